@@ -1,0 +1,49 @@
+cmake_minimum_required(VERSION 3.18)
+project(insitu VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(INSITU_BUILD_TESTS "Build the tests" ON)
+option(INSITU_BUILD_EXAMPLES "Build the examples and benchmark" ON)
+option(INSITU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+
+include(GNUInstallDirs)
+set(OpenGL_GL_PREFERENCE GLVND)
+find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
+find_package(OpenEXR 3 REQUIRED CONFIG)
+find_package(cJSON REQUIRED CONFIG)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
+
+if(INSITU_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+add_subdirectory(shaders)
+add_subdirectory(insitu)
+if(INSITU_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(INSITU_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/insituConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/insituConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/insitu)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/insituConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/insituConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/insituConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/insitu)
+install(EXPORT insituTargets NAMESPACE insitu:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/insitu)
+configure_file(cmake/insitu.pc.in ${CMAKE_CURRENT_BINARY_DIR}/insitu.pc @ONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/insitu.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)

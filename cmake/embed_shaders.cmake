@@ -1,0 +1,10 @@
+# Turns each GLSL file into a C string in the build folder (run by add_custom_command).
+# Inputs: OUT (the .c file), SOURCES (;-list of .glsl files).
+set(text "/* Generated from shaders/*.glsl by cmake/embed_shaders.cmake. Do not edit. */\n")
+foreach(src IN LISTS SOURCES)
+  get_filename_component(name "${src}" NAME_WE)
+  file(READ "${src}" hex HEX)
+  string(REGEX REPLACE "([0-9a-f][0-9a-f])" "0x\\1," hex "${hex}")
+  string(APPEND text "const char insitu__shader_${name}[] = {${hex}0x00};\n")
+endforeach()
+file(WRITE "${OUT}" "${text}")

@@ -1,0 +1,55 @@
+# One file per subsystem; see DESIGN.md.
+set(INSITU_SOURCES
+  src/context.c       # public API, step scheduling, error and log plumbing
+  src/params.c        # params file (inih) -> insitu__config
+  src/camera.c        # camera views, orbit, matrices
+  src/colormap.c      # built-in colormaps and ParaView JSON presets (cJSON)
+  src/transfer.c      # scalar scaling, ranges, opacity curves
+  src/egl_context.c   # headless EGL display + OpenGL 4.5 core context
+  src/render_gl.c     # GPU raycast of grid and particles
+  src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
+  src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
+  src/octree.c        # point octree (CPU) and its GPU encoding
+  src/util.c          # messages, small helpers
+)
+list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
+
+add_library(insitu_objects OBJECT ${INSITU_SOURCES} ${INSITU_SHADERS_C})
+add_dependencies(insitu_objects insitu_shaders)
+set_target_properties(insitu_objects PROPERTIES POSITION_INDEPENDENT_CODE ON C_VISIBILITY_PRESET hidden)
+target_include_directories(insitu_objects
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_compile_definitions(insitu_objects PRIVATE INSITU_BUILDING
+  INSITU_VERSION_STRING="${PROJECT_VERSION}"
+  INSITU_VERSION_MAJOR=${PROJECT_VERSION_MAJOR}
+  INSITU_VERSION_MINOR=${PROJECT_VERSION_MINOR}
+  INSITU_VERSION_PATCH=${PROJECT_VERSION_PATCH})
+target_compile_options(insitu_objects PRIVATE -Wall -Wextra -Wpedantic -Wno-overlength-strings)
+target_link_libraries(insitu_objects PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
+
+add_library(insitu SHARED $<TARGET_OBJECTS:insitu_objects>)
+add_library(insitu_static STATIC $<TARGET_OBJECTS:insitu_objects>)
+set_target_properties(insitu PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+                                         EXPORT_NAME insitu)
+set_target_properties(insitu_static PROPERTIES OUTPUT_NAME insitu EXPORT_NAME insitu_static)
+foreach(t insitu insitu_static)
+  target_include_directories(${t} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+endforeach()
+target_link_libraries(insitu PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
+target_link_libraries(insitu_static PUBLIC OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
+add_library(insitu::insitu ALIAS insitu)
+add_library(insitu::insitu_static ALIAS insitu_static)
+
+# Internal headers are never installed; tests reach them through this target.
+add_library(insitu_internal INTERFACE)
+target_include_directories(insitu_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(insitu_internal INTERFACE insitu_static)
+
+install(TARGETS insitu insitu_static EXPORT insituTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES include/insitu.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

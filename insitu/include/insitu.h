@@ -1,0 +1,205 @@
+/*
+ * insitu.h -- pictures of every timestep, from inside the simulation.
+ *
+ * How to use:
+ *   insitu_desc desc = {0};
+ *   desc.params_path = "insitu.ini";                 // or desc.params_text
+ *   insitu_context *vis = NULL;
+ *   if (insitu_create(&desc, &vis) != INSITU_OK) { ... the run goes on without pictures ... }
+ *   for (step = 0; step < nsteps; ++step) {
+ *       advance(...);
+ *       insitu_grid g = {0};  g.dims[0] = nx; ... g.values = rho; g.dtype = INSITU_FLOAT64;
+ *       insitu_set_grid(vis, &g);                     // borrowed until the next insitu_step
+ *       insitu_set_particles(vis, &p);                // likewise
+ *       insitu_step(vis, step, time);                 // renders only when the step is due
+ *   }
+ *   insitu_destroy(&vis);
+ *
+ * Errors: every fallible function returns an insitu_result; insitu_result_string() names it
+ * and insitu_last_error() gives the detail (file:line of a params error, which argument was
+ * bad). The library never aborts, exits or prints; it reports through results, the message on
+ * the context and the optional log callback. A failure means "no image this step".
+ *
+ * Threads: a context must be used from one thread at a time (the one that created it holds
+ * its OpenGL context current while it renders). Separate contexts may be used from separate
+ * threads at the same time. insitu_result_string() and insitu_version*() are thread safe.
+ */
+#ifndef INSITU_H
+#define INSITU_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#if defined(_WIN32) && defined(INSITU_BUILDING)
+#define INSITU_API __declspec(dllexport)
+#elif defined(__GNUC__)
+#define INSITU_API __attribute__((visibility("default")))
+#else
+#define INSITU_API
+#endif
+
+/* Result codes. The values are part of the ABI: new ones are appended, none renumbered. */
+typedef enum insitu_result {
+    INSITU_OK = 0,
+    INSITU_ERR_INVALID_ARGUMENT = 1, /* a NULL pointer, a zero or negative size, a bad enum */
+    INSITU_ERR_OUT_OF_MEMORY = 2,    /* host allocation failed */
+    INSITU_ERR_PARAMS = 3,           /* params file: syntax, unknown key, bad value, missing key */
+    INSITU_ERR_IO = 4,               /* reading params or a colormap, writing a frame */
+    INSITU_ERR_NO_DISPLAY = 5,       /* no EGL display or OpenGL 4.5 core context to be had */
+    INSITU_ERR_GL = 6,               /* shader compile/link, framebuffer, GL out of memory */
+    INSITU_ERR_CALL_ORDER = 7,       /* e.g. a step with a grid layer before any grid was set */
+    INSITU_ERR_EXR = 8,              /* OpenEXR reported an error */
+    INSITU_ERR_COLORMAP = 9,         /* unknown colormap name or bad ParaView preset */
+    INSITU_ERR_DISABLED = 10,        /* the context was disabled by an earlier error */
+    INSITU_ERR_OVERFLOW = 11,        /* a size computation would overflow size_t */
+    INSITU_ERR_INTERNAL = 12         /* a bug in insitu: please report it */
+} insitu_result;
+
+/* Element types of arrays handed over by the simulation. */
+typedef enum insitu_dtype {
+    INSITU_FLOAT32 = 1,
+    INSITU_FLOAT64 = 2
+} insitu_dtype;
+
+typedef enum insitu_log_level {
+    INSITU_LOG_ERROR = 0,
+    INSITU_LOG_WARNING = 1,
+    INSITU_LOG_INFO = 2,
+    INSITU_LOG_DEBUG = 3
+} insitu_log_level;
+
+/* Log callback. `message` is valid only during the call and carries no trailing newline.
+ * Called from the thread that called into the context. */
+typedef void (*insitu_log_fn)(void *user, insitu_log_level level, const char *message);
+
+typedef struct insitu_context insitu_context;
+
+/* How to create a context. Zero means "default" for every field.
+ * Exactly one of params_path and params_text must be set.
+ *   params_path  path of the params file; read once, inside insitu_create.
+ *   params_text  the params as text (for tests and codes that build params in memory);
+ *                copied, so the caller may free it after insitu_create returns.
+ *   params_name  the name used in error messages for params_text (default "<params>").
+ *   log, log_user  optional log callback; without one the library is silent.
+ *   log_level    most verbose level passed to `log` (default INSITU_LOG_INFO); the params key
+ *                [output] log_level overrides it.
+ * Relative paths inside the params file (output directory, colormap presets) are resolved
+ * against the params file's folder, or the current directory for params_text. */
+typedef struct insitu_desc {
+    const char *params_path;
+    const char *params_text;
+    const char *params_name;
+    insitu_log_fn log;
+    void *log_user;
+    insitu_log_level log_level;
+} insitu_desc;
+
+/* Creates a context: parses the params, opens a headless EGL display with an OpenGL 4.5 core
+ * context and compiles what the scene needs. On success *out holds the context. On failure
+ * *out is NULL unless a context could be made to carry the message: then it is a context
+ * whose every later call returns INSITU_ERR_DISABLED and whose insitu_last_error() says why;
+ * destroy it as usual. `desc` is only read during the call. */
+INSITU_API insitu_result insitu_create(const insitu_desc *desc, insitu_context **out);
+
+/* Frees everything the context owns and sets *ctx to NULL. Accepts NULL and *ctx == NULL. */
+INSITU_API void insitu_destroy(insitu_context **ctx);
+
+/* The last error message on the context ("" if none). Valid until the next call on the same
+ * context. For ctx == NULL returns the message of the last failed insitu_create on this
+ * thread. Never returns NULL. */
+INSITU_API const char *insitu_last_error(const insitu_context *ctx);
+
+/* A static English name of a result code, e.g. "INSITU_ERR_PARAMS: bad params". */
+INSITU_API const char *insitu_result_string(insitu_result result);
+
+/* Library version, e.g. "0.1.0", and its parts. */
+INSITU_API const char *insitu_version(void);
+INSITU_API void insitu_version_numbers(int *major, int *minor, int *patch);
+
+/* A structured grid of scalar values, x fastest: value(i,j,k) = values[i + nx*(j + ny*k)].
+ * Value (i,j,k) is the centre of a cell of size spacing at origin + (i,j,k)*spacing; the
+ * rendered volume covers all the cells, from origin - spacing/2 to
+ * origin + (dims - 1/2) * spacing, trilinearly interpolated between the centres.
+ *   name     optional field name; if [grid] field is set in the params, they must match.
+ *   values   borrowed: it must stay valid and unchanged until the next insitu_step returns.
+ * NaN and +-Inf values are rendered transparent and counted in the step's log line. */
+typedef struct insitu_grid {
+    int64_t dims[3];
+    double origin[3];
+    double spacing[3];
+    insitu_dtype dtype;
+    const void *values;
+    const char *name;
+} insitu_grid;
+
+/* Hands over the grid for the next step. Checks the arguments (dims > 0, their product fits
+ * size_t, spacing > 0 and finite, origin finite, values non-NULL) and keeps a borrowed view.
+ * Returns INSITU_ERR_INVALID_ARGUMENT / INSITU_ERR_OVERFLOW naming the field on failure, in
+ * which case the previous grid is forgotten. */
+INSITU_API insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *grid);
+
+/* One named per-particle scalar attribute (for [particles] color_by / opacity_by). */
+typedef struct insitu_attribute {
+    const char *name;
+    insitu_dtype dtype;
+    const void *values;   /* borrowed; element i at (char*)values + i*stride */
+    size_t stride;        /* bytes between elements; 0 means tightly packed */
+} insitu_attribute;
+
+/* A particle list. Zero means default for every field.
+ * Positions: either three arrays x, y, z, or one interleaved array xyz where particle i is at
+ * (char*)xyz + i*stride (3 consecutive values; stride 0 means 3 * element size).
+ * Radius: per particle (radius, radius_stride) or, when radius is NULL, constant_radius; the
+ * params key [particles] radius_scale multiplies either.
+ * ids: optional 64-bit ids; when present, particles are matched between steps by id (the
+ * simulation may reorder them), otherwise by index.
+ * Every pointer is borrowed until the next insitu_step returns. */
+typedef struct insitu_particles {
+    size_t count;
+    insitu_dtype position_dtype;
+    const void *x, *y, *z;
+    const void *xyz;
+    size_t stride;
+    insitu_dtype radius_dtype;
+    const void *radius;
+    size_t radius_stride;
+    double constant_radius;
+    const int64_t *ids;
+    size_t attribute_count;
+    const insitu_attribute *attributes;
+} insitu_particles;
+
+/* Hands over the particles for the next step (see insitu_particles). Checks the arguments:
+ * count * stride must fit size_t, position arrays set in exactly one of the two layouts,
+ * radii positive, attribute names unique and non-NULL. */
+INSITU_API insitu_result insitu_set_particles(insitu_context *ctx, const insitu_particles *particles);
+
+/* Advances to `step` at simulation time `time`. When the step is due ([output] every), renders
+ * every camera and writes one EXR per camera; otherwise returns INSITU_OK at once. The grid and
+ * particles handed over since the last step are used, then released: after this returns the
+ * caller may change or free them.
+ * Returns INSITU_ERR_CALL_ORDER if the scene has a grid layer and no grid was set this step;
+ * INSITU_ERR_IO / INSITU_ERR_EXR if a frame could not be written (earlier frames are untouched
+ * and no partial file is left); INSITU_ERR_DISABLED once the context is disabled. */
+INSITU_API insitu_result insitu_step(insitu_context *ctx, int64_t step, double time);
+
+/* Statistics of the last rendered step, for logs and tests. */
+typedef struct insitu_step_stats {
+    int64_t step;              /* step number of the last rendered step, -1 if none */
+    int frames_written;        /* EXR files written by that step */
+    uint64_t grid_invalid;     /* NaN or Inf grid values seen (rendered transparent) */
+    double grid_range[2];      /* value range the grid's transfer function used */
+    double upload_ms, render_ms, write_ms;
+} insitu_step_stats;
+
+/* Copies the statistics of the last rendered step into *out. */
+INSITU_API insitu_result insitu_get_step_stats(const insitu_context *ctx, insitu_step_stats *out);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* INSITU_H */

@@ -1,0 +1,399 @@
+/* internal.h -- interfaces between insitu's subsystems. Never installed. */
+#ifndef INSITU_INTERNAL_H
+#define INSITU_INTERNAL_H
+
+#include "insitu.h"
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define INSITU__PI 3.14159265358979323846
+
+/* ------------------------------------------------------------------ messages (util.c) */
+
+typedef struct insitu__msg {
+    char text[2048];
+} insitu__msg;
+
+/* printf-style into m->text (truncating). Returns `r` so callers can write
+ * `return insitu__fail(m, INSITU_ERR_IO, "cannot open %s", path);`. Only ever called with
+ * literal format strings: user text (patterns, names) goes in as %s arguments. */
+insitu_result insitu__fail(insitu__msg *m, insitu_result r, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 3, 4)))
+#endif
+    ;
+
+/* Overflow-checked a*b into *out; false on overflow. */
+bool insitu__mul_size(size_t a, size_t b, size_t *out);
+/* Monotonic clock in milliseconds. */
+double insitu__now_ms(void);
+/* Reads a whole file into a NUL-terminated malloc'd buffer. */
+insitu_result insitu__read_file(const char *path, char **text, size_t *len, insitu__msg *m);
+/* dir + "/" + rel unless rel is absolute or dir is empty; into out (size n). false if too long. */
+bool insitu__join_path(const char *dir, const char *rel, char *out, size_t n);
+
+/* ------------------------------------------------------------------ colormaps (colormap.c) */
+
+/* A colormap: piecewise-linear in its control points, colours as stored by the source
+ * (sRGB-encoded for the built-ins and for ParaView presets, which is how they are authored). */
+typedef struct insitu__colormap {
+    char name[128];
+    int count;          /* control points, >= 2 */
+    double *x;          /* count positions, strictly increasing, x[0] = 0, x[count-1] = 1 */
+    double *rgb;        /* 3 * count, each in [0,1] */
+} insitu__colormap;
+
+/* Loads `spec`: a built-in name (viridis, inferno, magma, plasma, grayscale, cool-to-warm),
+ * or a ParaView JSON preset file "path.json" (first preset with RGBPoints) or
+ * "path.json:Preset Name". Relative paths are resolved against base_dir.
+ * ParaView RGBPoints x values are rescaled to [0,1]. On failure returns INSITU_ERR_COLORMAP
+ * or INSITU_ERR_IO with a message naming what is wrong; *out is left zeroed. */
+insitu_result insitu__colormap_load(const char *spec, const char *base_dir,
+                                    insitu__colormap *out, insitu__msg *m);
+/* Parses a ParaView preset from memory (for fuzzing and tests). `preset` may be NULL. */
+insitu_result insitu__colormap_parse_paraview(const char *json, size_t len, const char *preset,
+                                              insitu__colormap *out, insitu__msg *m);
+void insitu__colormap_free(insitu__colormap *cm);
+/* Colour at t (clamped to [0,1]), as stored (sRGB-encoded). */
+void insitu__colormap_eval(const insitu__colormap *cm, double t, double rgb[3]);
+/* sRGB transfer function decode, per component. */
+double insitu__srgb_to_linear(double c);
+/* Names of the built-ins, NULL-terminated, for messages and docs. */
+extern const char *const insitu__builtin_colormaps[];
+
+/* ------------------------------------------------------------------ transfer (transfer.c) */
+
+#define INSITU__MAX_CURVE 64
+
+/* Maps a scalar to (linear RGB colour, extinction per unit world length).
+ * Scaling: t = (v - lo)/(hi - lo) (linear) or (log10 v - log10 lo)/(log10 hi - log10 lo)
+ * (log), clamped to [0,1]. Under log scaling, values <= 0 map to t = 0 (the range's lower end).
+ * NaN and +-Inf are invalid: transparent. Colour = sRGB-decoded colormap(t); extinction =
+ * opacity_scale * curve(t), the curve piecewise linear in (t, xi) points, constant beyond. */
+typedef struct insitu__transfer {
+    insitu__colormap cmap;
+    bool log_scale;
+    bool range_auto;           /* range recomputed each step from the finite (positive) data */
+    double range[2];           /* data-space range in use */
+    int curve_count;           /* >= 1 */
+    double curve_t[INSITU__MAX_CURVE];
+    double curve_xi[INSITU__MAX_CURVE];
+    double opacity_scale;      /* multiplies the curve (default 1) */
+} insitu__transfer;
+
+/* Scaled, clamped t of v; returns false (and t = 0) for NaN / Inf. */
+bool insitu__transfer_scale(const insitu__transfer *tf, double v, double *t);
+/* Colour (linear RGB) and extinction at t in [0,1], evaluated exactly (no table). */
+void insitu__transfer_eval(const insitu__transfer *tf, double t, double rgb[3], double *xi);
+/* Samples colour and extinction into n RGBA float entries (RGB colour, A extinction) at
+ * t_i = i/(n-1), for a GL texture with linear filtering. */
+void insitu__transfer_lut(const insitu__transfer *tf, int n, float *rgba);
+/* Finite (for log: finite and > 0) min and max of n values; false if there are none.
+ * Also counts NaN/Inf values into *invalid (may be NULL). */
+bool insitu__data_range(insitu_dtype dtype, const void *values, size_t n, size_t stride,
+                        bool positive_only, double range[2], uint64_t *invalid);
+
+/* ------------------------------------------------------------------ cameras (camera.c) */
+
+#define INSITU__MAX_CAMERAS 32
+
+typedef struct insitu__camera {
+    char name[64];
+    double position[3];
+    double look_at[3];
+    double up[3];
+    double fov_deg;            /* vertical field of view */
+    int width, height;
+    double orbit_deg;          /* degrees per step about the axis through look_at along up */
+} insitu__camera;
+
+/* A camera placed for one step: orthonormal right/up/forward (right-handed world; forward
+ * points from the eye to look_at; image x goes along right, image y down against up). */
+typedef struct insitu__view {
+    double eye[3], right[3], up[3], forward[3];
+    double tan_half_fov;       /* vertical */
+    double aspect;             /* width / height */
+    int width, height;
+    double near_plane, far_plane; /* for worldToNDC only */
+} insitu__view;
+
+/* Places camera c for `step` (orbit angle = orbit_deg * step). */
+void insitu__camera_view(const insitu__camera *c, int64_t step, insitu__view *v);
+/* Unit direction of the ray through image point (px, py): pixel (i, j) has its centre at
+ * (i + 0.5, j + 0.5), row j = 0 at the top of the image. */
+void insitu__view_ray(const insitu__view *v, double px, double py, double dir[3]);
+/* worldToCamera and worldToNDC as Imath M44f stores them (row-vector convention,
+ * p' = p * M, translation in m[12..14]), the form EXR compositing tools read. The camera
+ * space is OpenEXR's/Imath's: x right, y up, looking down -z. */
+void insitu__view_matrices(const insitu__view *v, float world_to_camera[16], float world_to_ndc[16]);
+
+/* ------------------------------------------------------------------ configuration (params.c) */
+
+typedef enum insitu__point_mode {
+    INSITU__POINTS_EXACT = 0,
+    INSITU__POINTS_PROJECT = 1,
+    INSITU__POINTS_SAMPLE = 2
+} insitu__point_mode;
+
+typedef enum insitu__quality {
+    INSITU__QUALITY_DRAFT = 0,
+    INSITU__QUALITY_BALANCED = 1,
+    INSITU__QUALITY_HIGH = 2,
+    INSITU__QUALITY_REFERENCE = 3
+} insitu__quality;
+
+typedef enum insitu__compression {
+    INSITU__COMPRESS_NONE = 0, INSITU__COMPRESS_RLE, INSITU__COMPRESS_ZIPS,
+    INSITU__COMPRESS_ZIP, INSITU__COMPRESS_PIZ, INSITU__COMPRESS_PXR24,
+    INSITU__COMPRESS_B44, INSITU__COMPRESS_B44A, INSITU__COMPRESS_DWAA, INSITU__COMPRESS_DWAB
+} insitu__compression;
+
+enum { /* extra EXR layers, bit mask */
+    INSITU__LAYER_Z = 1,
+    INSITU__LAYER_GRID = 2,
+    INSITU__LAYER_POINTS = 4
+};
+
+typedef enum insitu__on_error {
+    INSITU__ON_ERROR_SKIP_FRAME = 0,
+    INSITU__ON_ERROR_DISABLE = 1
+} insitu__on_error;
+
+typedef struct insitu__render_settings {
+    insitu__quality quality;
+    double step_voxels;        /* ray step in units of the smallest grid spacing */
+    double step_world;         /* > 0: absolute ray step in world units, overrides step_voxels */
+    insitu__point_mode point_mode;
+    bool sort;                 /* composite particles within a leaf in ray order */
+    double termination;        /* stop a ray once its opacity exceeds this */
+    int leaf_threshold;
+    int max_depth;
+    double far_field_distance; /* INFINITY: off */
+    double particle_step;      /* sample-mode step as a fraction of the leaf's smallest radius */
+    double reference_tolerance;/* quality = reference: CPU renderer's tolerance */
+    bool exact_filter;         /* trilinear in the shader from texelFetch (no 8-bit weights) */
+} insitu__render_settings;
+
+typedef struct insitu__config {
+    /* [output] */
+    char directory[4096];      /* resolved */
+    char pattern[512];         /* with {step} and {camera} */
+    int every;                 /* render every N steps (step % every == 0) */
+    int step_digits;           /* zero padding of {step} */
+    bool half;                 /* HALF (true) or FLOAT colour channels */
+    insitu__compression compression;
+    unsigned layers;           /* INSITU__LAYER_* */
+    insitu__on_error on_error;
+    int log_level;             /* -1: unset (use desc) */
+    /* [camera NAME] */
+    int camera_count;
+    insitu__camera cameras[INSITU__MAX_CAMERAS];
+    /* [grid] */
+    bool grid_enabled;
+    char grid_field[128];
+    insitu__transfer grid_tf;
+    /* [particles] */
+    bool particles_enabled;
+    double radius_scale;
+    double kappa;
+    double sigma;              /* peak extinction per unit length at a particle's centre */
+    char color_by[128];        /* "" : constant colour */
+    double color[3];           /* linear RGB when color_by is empty */
+    insitu__transfer particle_tf;  /* colormap + range/scaling of color_by; curve unused */
+    char opacity_by[128];      /* "" : none; else sigma *= t(opacity attribute) */
+    bool opacity_log;
+    bool opacity_range_auto;
+    double opacity_range[2];
+    /* [render] */
+    insitu__render_settings render;
+    /* the text that made it, written into every frame's header */
+    char *params_text;
+    char source_name[4096];    /* path or params_name, for messages */
+} insitu__config;
+
+/* Parses params text. `name` is used in messages ("name:line: ..."), `base_dir` resolves
+ * relative paths. Every key is checked: unknown section or key, bad value, missing required
+ * key give INSITU_ERR_PARAMS with "name:line: [section] key: expected ..., got '...'".
+ * On success *cfg owns params_text (a copy) and the colormaps; free with insitu__config_free. */
+insitu_result insitu__config_parse(const char *text, const char *name, const char *base_dir,
+                                   insitu__config *cfg, insitu__msg *m);
+void insitu__config_free(insitu__config *cfg);
+/* Applies a quality preset's knobs to r (called before explicit keys override them). */
+void insitu__render_preset(insitu__quality q, insitu__render_settings *r);
+
+/* ------------------------------------------------------------------ EXR (exr_writer.c) */
+
+#define INSITU__EXR_MAX_CHANNELS 16
+
+typedef struct insitu__exr_channel {
+    const char *name;          /* "R", "G", "B", "A", "Z", "grid.R", ... */
+    const float *data;         /* width*height values, row 0 at the top of the image */
+    bool force_float;          /* write as FLOAT even when the image is half (Z) */
+} insitu__exr_channel;
+
+typedef struct insitu__exr_image {
+    int width, height;
+    int channel_count;
+    insitu__exr_channel channels[INSITU__EXR_MAX_CHANNELS];
+    bool half;
+    insitu__compression compression;
+    int64_t step;
+    double time;
+    bool has_matrices;
+    float world_to_camera[16];
+    float world_to_ndc[16];
+    const char *params_text;   /* may be NULL */
+    const char *camera_name;   /* may be NULL */
+} insitu__exr_image;
+
+/* Writes img to `path`: to a temporary file in the same folder, then rename(2). On any failure
+ * the temporary file is removed, `path` is untouched, and a message names the cause.
+ * Attributes: "insitu.step" (int, and "insitu.stepString" when it does not fit an int),
+ * "insitu.time" (double), "worldToCamera", "worldToNDC" (m44f), "insitu.params" (string),
+ * "insitu.camera" (string), "software". Premultiplied alpha, as EXR requires. */
+insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, insitu__msg *m);
+
+/* Reading back, for tests: every channel as float. */
+typedef struct insitu__exr_readback {
+    int width, height;
+    int channel_count;
+    char channel_names[INSITU__EXR_MAX_CHANNELS * 2][32];
+    float *channel_data[INSITU__EXR_MAX_CHANNELS * 2];   /* malloc'd, width*height, top row first */
+    int channel_is_half[INSITU__EXR_MAX_CHANNELS * 2];
+    int64_t step;
+    double time;
+    float world_to_camera[16], world_to_ndc[16];
+    char *params_text;         /* malloc'd or NULL */
+    char *camera_name;         /* malloc'd or NULL */
+    insitu__compression compression;
+} insitu__exr_readback;
+insitu_result insitu__exr_read(const char *path, insitu__exr_readback *out, insitu__msg *m);
+void insitu__exr_readback_free(insitu__exr_readback *rb);
+/* The channel named `name`, or NULL. */
+const float *insitu__exr_find(const insitu__exr_readback *rb, const char *name);
+
+/* ------------------------------------------------------------------ scenes */
+
+/* A grid as the renderers see it. */
+typedef struct insitu__grid_view {
+    int64_t dims[3];
+    double origin[3];
+    double spacing[3];
+    insitu_dtype dtype;
+    const void *values;
+} insitu__grid_view;
+
+/* Particles resolved to what the model needs, in double, world coordinates. Built by the
+ * context from insitu_particles + [particles] (radius_scale, sigma * opacity attribute,
+ * colour from the colour attribute through the particle colormap, sRGB-decoded). */
+typedef struct insitu__particle_set {
+    size_t count;
+    double *pos;               /* 3 * count */
+    double *radius;            /* count, > 0 */
+    double *sigma;             /* count, peak extinction per unit length */
+    double *rgb;               /* 3 * count, linear RGB */
+    int64_t *ids;              /* count or NULL */
+    double kappa;
+} insitu__particle_set;
+
+/* ------------------------------------------------------------------ reference (reference.c) */
+
+/* The independent double-precision CPU renderer. It integrates
+ *   dT/ds = -(xi_g + sum_p xi_p) T,   dC/ds = (xi_g c_g + sum_p xi_p c_p) T
+ * along each ray to `tolerance`, with no code shared with the GPU path's integration. */
+typedef struct insitu__ref_scene {
+    const insitu__grid_view *grid;         /* NULL: no grid layer */
+    const insitu__transfer *grid_tf;       /* with its range set */
+    const insitu__particle_set *particles; /* NULL or count 0: no particles */
+    double tolerance;                      /* absolute, on each RGBA component; e.g. 1e-6 */
+} insitu__ref_scene;
+
+/* Integrates one ray (origin o, unit direction d, from s = 0 to infinity).
+ * rgba: premultiplied colour and opacity. grid_rgba (may be NULL): the grid's share of it
+ * (the points' share is rgba - grid_rgba). depth (may be NULL): distance along the ray where
+ * the opacity first exceeds 0.5, or INFINITY. */
+void insitu__reference_ray(const insitu__ref_scene *scene, const double o[3], const double d[3],
+                           double rgba[4], double grid_rgba[4], double *depth);
+/* Renders a whole view into rgba (4 floats per pixel, row 0 at the top); grid_rgba and depth
+ * may be NULL. Uses up to `threads` threads (<= 0: all cores). */
+insitu_result insitu__reference_render(const insitu__ref_scene *scene, const insitu__view *view,
+                                       int threads, float *rgba, float *grid_rgba, float *depth,
+                                       insitu__msg *m);
+
+/* ------------------------------------------------------------------ octree (octree.c) */
+
+/* CPU point octree (DESIGN.md "The octree"). The root box is a cube fitted to the particles'
+ * spheres, kept in double; a particle is inserted into every node its sphere overlaps;
+ * nodes split until they hold at most leaf_threshold particles or reach max_depth. */
+typedef struct insitu__octree insitu__octree;
+
+typedef struct insitu__octree_stats {
+    size_t nodes, internal_nodes, leaves, empty_leaves;
+    size_t point_entries;      /* sum over leaves of their particle counts */
+    int depth;                 /* deepest leaf */
+    size_t max_leaf_count;
+} insitu__octree_stats;
+
+/* GPU encoding (filled by insitu__octree_encode); the layout is documented in octree.c. */
+typedef struct insitu__octree_gpu {
+    uint32_t *nodes;  size_t node_words;   /* uvec2 per child slot, 8 slots per internal node */
+    uint32_t *entries; size_t entry_count; /* particle indices, per-leaf lists */
+    double root_min[3];                    /* root cube, double */
+    double root_size;
+} insitu__octree_gpu;
+
+insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
+                                   insitu__octree **out, insitu__msg *m);
+void insitu__octree_free(insitu__octree **t);
+void insitu__octree_get_stats(const insitu__octree *t, insitu__octree_stats *s);
+void insitu__octree_root(const insitu__octree *t, double min[3], double *size);
+insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m);
+void insitu__octree_gpu_free(insitu__octree_gpu *gpu);
+
+/* ------------------------------------------------------------------ EGL + GL */
+
+typedef struct insitu__gl insitu__gl;  /* EGL display + context (egl_context.c) */
+
+/* Opens a headless display: EGL_EXT_platform_device (device index from `device`, or the
+ * environment variable INSITU_EGL_DEVICE, default 0), falling back to
+ * EGL_MESA_platform_surfaceless; creates an OpenGL 4.5 core context with no surface.
+ * INSITU_ERR_NO_DISPLAY with the reason when neither works. */
+insitu_result insitu__gl_open(int device, insitu__gl **out, insitu__msg *m);
+void insitu__gl_close(insitu__gl **gl);
+insitu_result insitu__gl_make_current(insitu__gl *gl, insitu__msg *m);
+/* "llvmpipe (LLVM 15.0.6, 256 bits)", "NVIDIA H100 ..." etc. */
+const char *insitu__gl_renderer(const insitu__gl *gl);
+const char *insitu__gl_platform(const insitu__gl *gl); /* "device" or "surfaceless" */
+
+/* The raycaster (render_gl.c). */
+typedef struct insitu__renderer insitu__renderer;
+
+typedef struct insitu__frame {
+    int width, height;
+    float *rgba;               /* 4 * w * h, row 0 at the top, premultiplied */
+    float *grid_rgba;          /* NULL unless requested: the grid's share */
+    float *points_rgba;        /* NULL unless requested */
+    float *depth;              /* NULL unless requested */
+} insitu__frame;
+
+insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m);
+void insitu__renderer_destroy(insitu__renderer **r);
+/* Uploads the grid's scaled values (only when `changed`). */
+insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_view *g,
+                                        const insitu__transfer *tf, uint64_t *invalid,
+                                        insitu__msg *m);
+insitu_result insitu__renderer_clear_grid(insitu__renderer *r);
+insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                             const insitu__render_settings *rs, insitu__msg *m);
+/* Renders one view with the given settings into frame (buffers allocated by the caller). */
+insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
+                                    const insitu__render_settings *rs, unsigned layers,
+                                    insitu__frame *frame, insitu__msg *m);
+
+/* Embedded shader sources (generated from the .glsl files in shaders/). */
+extern const char insitu__shader_raycast_vert[];
+extern const char insitu__shader_raycast_frag[];
+
+#endif /* INSITU_INTERNAL_H */

@@ -1,0 +1,69 @@
+# One CTest entry per case, each in its own process, with a timeout.
+# insitu_test_program(NAME SOURCE CASES...) builds tests/SOURCE as test_NAME and adds
+# NAME.CASE for each case; a source that does not exist yet is skipped at configure time.
+function(insitu_test_program name source)
+  if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${source})
+    return()
+  endif()
+  add_executable(test_${name} ${source})
+  target_link_libraries(test_${name} PRIVATE insitu_internal)
+  target_compile_options(test_${name} PRIVATE -Wall -Wextra)
+  target_compile_definitions(test_${name} PRIVATE
+    INSITU_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    INSITU_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data"
+    INSITU_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+  foreach(c IN LISTS ARGN)
+    add_test(NAME ${name}.${c} COMMAND test_${name} ${c})
+    set_tests_properties(${name}.${c} PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+  endforeach()
+endfunction()
+file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
+
+insitu_test_program(util test_util.c overflow join_path)
+insitu_test_program(params test_params.c
+  roundtrip unknown_section unknown_key bad_value missing_required duplicate_camera
+  line_too_long defaults presets pattern_safety)
+insitu_test_program(exr test_exr.c
+  roundtrip_half roundtrip_float attributes compressions layers temp_file_and_rename
+  unwritable_dir)
+insitu_test_program(colormap test_colormap.c
+  builtins_exist builtin_endpoints paraview_preset paraview_named paraview_errors srgb)
+insitu_test_program(transfer test_transfer.c scale_linear scale_log curve data_range)
+insitu_test_program(camera test_camera.c basis orbit pixel_rays matrices)
+insitu_test_program(reference test_reference.c
+  constant_cube single_particle_closed_form particle_partial_chord ordering nan_transparent
+  tolerance_converges)
+insitu_test_program(octree test_octree.c
+  invariants_random coincident_max_depth root_box_fits encode_decode far_from_origin
+  empty_and_single)
+insitu_test_program(render test_render.c
+  analytic_cube gl_vs_reference orientation nan_inf_transparent step_independence)
+insitu_test_program(particles test_particles.c
+  single_exact seam ordering modes_vs_reference edge_cases gpu_buffers_decode layers_sum)
+insitu_test_program(api test_api.c
+  bad_arguments step_before_grid create_errors result_strings version dims_overflow
+  frame_files every_n no_display_message)
+
+# The public header compiles as C11 and as C++ with -Wall -Wextra -Werror.
+add_library(test_header_c OBJECT header_c.c)
+target_compile_options(test_header_c PRIVATE -std=c11 -Wall -Wextra -Wpedantic -Werror)
+target_include_directories(test_header_c PRIVATE ${PROJECT_SOURCE_DIR}/insitu/include)
+add_library(test_header_cxx OBJECT header_cxx.cpp)
+target_compile_options(test_header_cxx PRIVATE -Wall -Wextra -Wpedantic -Werror)
+target_include_directories(test_header_cxx PRIVATE ${PROJECT_SOURCE_DIR}/insitu/include)
+
+# Installed package: build a tiny program against it with find_package and with pkg-config.
+add_test(NAME install.consumers
+  COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DBIN=${PROJECT_BINARY_DIR}
+          -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install_check
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.cmake)
+set_tests_properties(install.consumers PROPERTIES TIMEOUT 600)
+
+# The examples run as tests so they never rot.
+if(TARGET insitu_example_blast)
+  add_test(NAME example.blast COMMAND ${CMAKE_COMMAND}
+    -DEXE=$<TARGET_FILE:insitu_example_blast> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_blast
+    -DPARAMS=${PROJECT_SOURCE_DIR}/examples/blast/blast_test.ini
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
+  set_tests_properties(example.blast PROPERTIES TIMEOUT 600)
+endif()

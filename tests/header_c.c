@@ -1,0 +1,2 @@
+#include "insitu.h"
+int header_c_compiles(void) { return (int)INSITU_OK; }
