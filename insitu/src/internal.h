@@ -344,6 +344,23 @@ typedef struct insitu__octree_gpu {
     double root_size;
 } insitu__octree_gpu;
 
+/* One leaf: its depth (root = 0; the root is always internal), its integer cell coordinates
+ * at that depth (0 .. 2^depth - 1 per axis, x/y/z) and its particles (ascending indices). */
+typedef struct insitu__octree_leaf {
+    int depth;
+    uint32_t coord[3];
+    size_t count;
+    const uint32_t *particles;
+} insitu__octree_leaf;
+typedef void (*insitu__leaf_fn)(void *user, const insitu__octree_leaf *leaf);
+/* Calls fn for every non-empty leaf of the CPU tree. */
+void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, void *user);
+/* Decodes a GPU encoding back into leaves (tests use it on buffers read back from GL).
+ * Fails with a message if the encoding is malformed (index out of range, cycles). */
+insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t node_words,
+                                               const uint32_t *entries, size_t entry_count,
+                                               insitu__leaf_fn fn, void *user, insitu__msg *m);
+
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m);
 void insitu__octree_free(insitu__octree **t);
