@@ -67,14 +67,14 @@ typedef struct check_case {
 } check_case;
 
 /* Exit codes: 0 pass, 1 fail, 2 unknown case, 77 skip (a case may call check_skip). */
-static void check_skip(const char *why)
+static inline void check_skip(const char *why)
 {
     printf("SKIP: %s\n", why);
     fflush(stdout);
     exit(77);
 }
 
-static int check_main(int argc, char **argv, const check_case *cases, size_t n)
+static inline int check_main(int argc, char **argv, const check_case *cases, size_t n)
 {
     int ran = 0;
     for (size_t i = 0; i < n; ++i) {
