@@ -25,7 +25,6 @@ if(INSITU_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-add_subdirectory(shaders)
 add_subdirectory(insitu)
 if(INSITU_BUILD_EXAMPLES)
   add_subdirectory(examples)

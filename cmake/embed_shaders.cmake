@@ -1,6 +1,7 @@
 # Turns each GLSL file into a C string in the build folder (run by add_custom_command).
-# Inputs: OUT (the .c file), SOURCES (;-list of .glsl files).
-set(text "/* Generated from shaders/*.glsl by cmake/embed_shaders.cmake. Do not edit. */\n")
+# Inputs: OUT (the .c file), SOURCES (|-separated list of .glsl files).
+string(REPLACE "|" ";" SOURCES "${SOURCES}")
+set(text "/* Generated from the .glsl files in shaders/ by cmake/embed_shaders.cmake. Do not edit. */\n")
 foreach(src IN LISTS SOURCES)
   get_filename_component(name "${src}" NAME_WE)
   file(READ "${src}" hex HEX)

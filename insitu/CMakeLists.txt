@@ -14,8 +14,17 @@ set(INSITU_SOURCES
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
 
+# GLSL files become C strings in the build folder (nothing generated is committed).
+file(GLOB INSITU_SHADER_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/shaders/*.glsl)
+set(INSITU_SHADERS_C ${CMAKE_CURRENT_BINARY_DIR}/shaders_embedded.c)
+string(REPLACE ";" "|" INSITU_SHADER_LIST "${INSITU_SHADER_SOURCES}")
+add_custom_command(OUTPUT ${INSITU_SHADERS_C}
+  COMMAND ${CMAKE_COMMAND} -DOUT=${INSITU_SHADERS_C} "-DSOURCES=${INSITU_SHADER_LIST}"
+          -P ${PROJECT_SOURCE_DIR}/cmake/embed_shaders.cmake
+  DEPENDS ${INSITU_SHADER_SOURCES} ${PROJECT_SOURCE_DIR}/cmake/embed_shaders.cmake
+  COMMENT "Embedding GLSL shaders" VERBATIM)
+
 add_library(insitu_objects OBJECT ${INSITU_SOURCES} ${INSITU_SHADERS_C})
-add_dependencies(insitu_objects insitu_shaders)
 set_target_properties(insitu_objects PROPERTIES POSITION_INDEPENDENT_CODE ON C_VISIBILITY_PRESET hidden)
 target_include_directories(insitu_objects
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
@@ -28,8 +37,10 @@ target_compile_definitions(insitu_objects PRIVATE INSITU_BUILDING
 target_compile_options(insitu_objects PRIVATE -Wall -Wextra -Wpedantic -Wno-overlength-strings)
 target_link_libraries(insitu_objects PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
 
-add_library(insitu SHARED $<TARGET_OBJECTS:insitu_objects>)
-add_library(insitu_static STATIC $<TARGET_OBJECTS:insitu_objects>)
+add_library(insitu SHARED)
+add_library(insitu_static STATIC)
+target_sources(insitu PRIVATE $<TARGET_OBJECTS:insitu_objects>)
+target_sources(insitu_static PRIVATE $<TARGET_OBJECTS:insitu_objects>)
 set_target_properties(insitu PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
                                          EXPORT_NAME insitu)
 set_target_properties(insitu_static PROPERTIES OUTPUT_NAME insitu EXPORT_NAME insitu_static)

@@ -99,10 +99,13 @@ typedef struct insitu_desc {
 } insitu_desc;
 
 /* Creates a context: parses the params, opens a headless EGL display with an OpenGL 4.5 core
- * context and compiles what the scene needs. On success *out holds the context. On failure
- * *out is NULL unless a context could be made to carry the message: then it is a context
- * whose every later call returns INSITU_ERR_DISABLED and whose insitu_last_error() says why;
- * destroy it as usual. `desc` is only read during the call. */
+ * context (not with [render] quality = reference, which renders on the CPU) and creates the
+ * output folder if it is missing. On success *out holds the context. On failure *out is NULL,
+ * the result names the kind of failure and insitu_last_error(NULL) says what went wrong
+ * (for a params error "file:line: [section] key: expected ..., got '...'"). Every later call
+ * with a NULL context returns INSITU_ERR_INVALID_ARGUMENT and does nothing, so a simulation
+ * that ignores the failure goes on without pictures. `desc` is only read during the call.
+ * May be called from any thread; the context then belongs to that thread (see above). */
 INSITU_API insitu_result insitu_create(const insitu_desc *desc, insitu_context **out);
 
 /* Frees everything the context owns and sets *ctx to NULL. Accepts NULL and *ctx == NULL. */

@@ -187,6 +187,7 @@ typedef struct insitu__config {
     unsigned layers;           /* INSITU__LAYER_* */
     insitu__on_error on_error;
     int log_level;             /* -1: unset (use desc) */
+    int egl_device;            /* -1: unset (INSITU_EGL_DEVICE or 0) */
     /* [camera NAME] */
     int camera_count;
     insitu__camera cameras[INSITU__MAX_CAMERAS];
@@ -220,6 +221,11 @@ typedef struct insitu__config {
 insitu_result insitu__config_parse(const char *text, const char *name, const char *base_dir,
                                    insitu__config *cfg, insitu__msg *m);
 void insitu__config_free(insitu__config *cfg);
+/* Expands an [output] pattern: {step} (zero padded to `digits`) and {camera}; no other
+ * braces (the parser rejects them). The pattern is never used as a printf format.
+ * false if the result does not fit in n bytes. */
+bool insitu__expand_pattern(const char *pattern, const char *camera, int64_t step, int digits,
+                            char *out, size_t n);
 /* Applies a quality preset's knobs to r (called before explicit keys override them). */
 void insitu__render_preset(insitu__quality q, insitu__render_settings *r);
 
@@ -254,6 +260,10 @@ typedef struct insitu__exr_image {
  * "insitu.time" (double), "worldToCamera", "worldToNDC" (m44f), "insitu.params" (string),
  * "insitu.camera" (string), "software". Premultiplied alpha, as EXR requires. */
 insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, insitu__msg *m);
+/* Whether the OpenEXR library in use can write compression c, found by encoding a tiny image
+ * in memory (OpenEXRCore 3.1 cannot write DWAA/DWAB: insitu__exr_write then fails with
+ * INSITU_ERR_EXR). For checking a params file before the first frame. */
+bool insitu__exr_compression_supported(insitu__compression c);
 
 /* Reading back, for tests: every channel as float. */
 typedef struct insitu__exr_readback {
@@ -408,6 +418,16 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
 insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
                                     const insitu__render_settings *rs, unsigned layers,
                                     insitu__frame *frame, insitu__msg *m);
+
+/* GPU memory held for the scene (grid texture + transfer table + particle buffers). */
+size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
+/* Octree + point data buffers alone. */
+size_t insitu__renderer_particle_bytes(const insitu__renderer *r);
+/* The CPU tree behind the uploaded buffers, or NULL. */
+const insitu__octree *insitu__renderer_octree(const insitu__renderer *r);
+/* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
+insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
+                                           uint32_t **entries, size_t *entry_count, insitu__msg *m);
 
 /* Embedded shader sources (generated from the .glsl files in shaders/). */
 extern const char insitu__shader_raycast_vert[];

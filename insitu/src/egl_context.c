@@ -1,0 +1,190 @@
+/* egl_context.c -- a headless EGL display and an OpenGL 4.5 core context with no surface.
+ * Device platform first (the GPU on an NVIDIA node, llvmpipe's software device elsewhere),
+ * then Mesa's surfaceless platform. Rendering goes to framebuffer objects. */
+#define _POSIX_C_SOURCE 200809L
+#include "internal.h"
+
+#include <EGL/egl.h>
+#include <EGL/eglext.h>
+#define GL_GLEXT_PROTOTYPES 1
+#include <GL/glcorearb.h>
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+struct insitu__gl {
+    EGLDisplay display;
+    EGLContext context;
+    char renderer[256];
+    const char *platform;
+};
+
+static bool has_ext(const char *list, const char *ext)
+{
+    if (!list)
+        return false;
+    size_t n = strlen(ext);
+    for (const char *s = list; (s = strstr(s, ext)) != NULL; s += n)
+        if ((s == list || s[-1] == ' ') && (s[n] == ' ' || s[n] == '\0'))
+            return true;
+    return false;
+}
+
+static const char *egl_error_name(EGLint e)
+{
+    switch (e) {
+    case EGL_SUCCESS: return "EGL_SUCCESS";
+    case EGL_NOT_INITIALIZED: return "EGL_NOT_INITIALIZED";
+    case EGL_BAD_ACCESS: return "EGL_BAD_ACCESS";
+    case EGL_BAD_ALLOC: return "EGL_BAD_ALLOC";
+    case EGL_BAD_ATTRIBUTE: return "EGL_BAD_ATTRIBUTE";
+    case EGL_BAD_CONFIG: return "EGL_BAD_CONFIG";
+    case EGL_BAD_CONTEXT: return "EGL_BAD_CONTEXT";
+    case EGL_BAD_DISPLAY: return "EGL_BAD_DISPLAY";
+    case EGL_BAD_MATCH: return "EGL_BAD_MATCH";
+    case EGL_BAD_PARAMETER: return "EGL_BAD_PARAMETER";
+    default: return "EGL error";
+    }
+}
+
+/* Initialises `dpy` and creates a 4.5 core context; on failure terminates dpy. */
+static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
+{
+    EGLint major = 0, minor = 0;
+    if (dpy == EGL_NO_DISPLAY) {
+        snprintf(why, n, "no display (%s)", egl_error_name(eglGetError()));
+        return false;
+    }
+    if (!eglInitialize(dpy, &major, &minor)) {
+        snprintf(why, n, "eglInitialize failed (%s)", egl_error_name(eglGetError()));
+        return false;
+    }
+    const char *exts = eglQueryString(dpy, EGL_EXTENSIONS);
+    if (!has_ext(exts, "EGL_KHR_surfaceless_context") && !has_ext(exts, "EGL_KHR_no_config_context")) {
+        snprintf(why, n, "EGL %d.%d without EGL_KHR_surfaceless_context", major, minor);
+        eglTerminate(dpy);
+        return false;
+    }
+    if (!eglBindAPI(EGL_OPENGL_API)) {
+        snprintf(why, n, "eglBindAPI(EGL_OPENGL_API) failed (%s)", egl_error_name(eglGetError()));
+        eglTerminate(dpy);
+        return false;
+    }
+    EGLConfig config = NULL;
+    EGLint nconf = 0;
+    const EGLint cattr[] = {EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT, EGL_SURFACE_TYPE, 0, EGL_NONE};
+    if (!has_ext(exts, "EGL_KHR_no_config_context")) {
+        if (!eglChooseConfig(dpy, cattr, &config, 1, &nconf) || nconf < 1) {
+            snprintf(why, n, "no EGL config for desktop OpenGL");
+            eglTerminate(dpy);
+            return false;
+        }
+    }
+    const EGLint attr[] = {EGL_CONTEXT_MAJOR_VERSION, 4, EGL_CONTEXT_MINOR_VERSION, 5,
+                           EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
+                           EGL_NONE};
+    EGLContext ctx = eglCreateContext(dpy, config ? config : (EGLConfig)0, EGL_NO_CONTEXT, attr);
+    if (ctx == EGL_NO_CONTEXT) {
+        snprintf(why, n, "no OpenGL 4.5 core context (%s)", egl_error_name(eglGetError()));
+        eglTerminate(dpy);
+        return false;
+    }
+    if (!eglMakeCurrent(dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, ctx)) {
+        snprintf(why, n, "eglMakeCurrent failed (%s)", egl_error_name(eglGetError()));
+        eglDestroyContext(dpy, ctx);
+        eglTerminate(dpy);
+        return false;
+    }
+    const char *r = (const char *)glGetString(GL_RENDERER);
+    const char *v = (const char *)glGetString(GL_VERSION);
+    GLint gmaj = 0, gmin = 0;
+    glGetIntegerv(GL_MAJOR_VERSION, &gmaj);
+    glGetIntegerv(GL_MINOR_VERSION, &gmin);
+    if (gmaj * 10 + gmin < 45) {
+        snprintf(why, n, "OpenGL %d.%d < 4.5 (%s)", gmaj, gmin, r ? r : "?");
+        eglMakeCurrent(dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
+        eglDestroyContext(dpy, ctx);
+        eglTerminate(dpy);
+        return false;
+    }
+    gl->display = dpy;
+    gl->context = ctx;
+    snprintf(gl->renderer, sizeof gl->renderer, "%s; OpenGL %s", r ? r : "?", v ? v : "?");
+    return true;
+}
+
+insitu_result insitu__gl_open(int device, insitu__gl **out, insitu__msg *m)
+{
+    *out = NULL;
+    insitu__gl *gl = calloc(1, sizeof *gl);
+    if (!gl)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory");
+    if (device < 0) {
+        const char *env = getenv("INSITU_EGL_DEVICE");
+        device = env && *env ? atoi(env) : 0;
+        if (device < 0)
+            device = 0;
+    }
+    char why_dev[256] = "EGL_EXT_platform_device not offered", why_sl[256] = "EGL_MESA_platform_surfaceless not offered";
+    const char *cexts = eglQueryString(EGL_NO_DISPLAY, EGL_EXTENSIONS);
+    PFNEGLGETPLATFORMDISPLAYEXTPROC get_platform_display =
+        (PFNEGLGETPLATFORMDISPLAYEXTPROC)eglGetProcAddress("eglGetPlatformDisplayEXT");
+    if (has_ext(cexts, "EGL_EXT_platform_device") && get_platform_display) {
+        PFNEGLQUERYDEVICESEXTPROC query_devices =
+            (PFNEGLQUERYDEVICESEXTPROC)eglGetProcAddress("eglQueryDevicesEXT");
+        EGLDeviceEXT devs[64];
+        EGLint ndev = 0;
+        if (!query_devices || !query_devices(64, devs, &ndev) || ndev < 1) {
+            snprintf(why_dev, sizeof why_dev, "eglQueryDevicesEXT found no device");
+        } else if (device >= ndev) {
+            snprintf(why_dev, sizeof why_dev, "device %d requested, %d found", device, (int)ndev);
+        } else {
+            EGLDisplay dpy = get_platform_display(EGL_PLATFORM_DEVICE_EXT, devs[device], NULL);
+            if (try_display(dpy, gl, why_dev, sizeof why_dev)) {
+                gl->platform = "device";
+                *out = gl;
+                return INSITU_OK;
+            }
+        }
+    }
+    if (has_ext(cexts, "EGL_MESA_platform_surfaceless") && get_platform_display) {
+        EGLDisplay dpy = get_platform_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, NULL);
+        if (try_display(dpy, gl, why_sl, sizeof why_sl)) {
+            gl->platform = "surfaceless";
+            *out = gl;
+            return INSITU_OK;
+        }
+    }
+    free(gl);
+    return insitu__fail(m, INSITU_ERR_NO_DISPLAY,
+                        "no headless OpenGL 4.5 core context: device platform: %s; surfaceless "
+                        "platform: %s (install Mesa's libegl-mesa0 and libgl1-mesa-dri, or a GPU "
+                        "driver with EGL)", why_dev, why_sl);
+}
+
+insitu_result insitu__gl_make_current(insitu__gl *gl, insitu__msg *m)
+{
+    if (eglGetCurrentContext() == gl->context)
+        return INSITU_OK;
+    if (!eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, gl->context))
+        return insitu__fail(m, INSITU_ERR_GL, "eglMakeCurrent failed (%s)", egl_error_name(eglGetError()));
+    return INSITU_OK;
+}
+
+void insitu__gl_close(insitu__gl **glp)
+{
+    if (!glp || !*glp)
+        return;
+    insitu__gl *gl = *glp;
+    eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
+    eglDestroyContext(gl->display, gl->context);
+    /* eglTerminate is per display and displays are shared by every context in the process:
+     * terminating here would pull the display from under another insitu context. */
+    eglReleaseThread();
+    free(gl);
+    *glp = NULL;
+}
+
+const char *insitu__gl_renderer(const insitu__gl *gl) { return gl->renderer; }
+const char *insitu__gl_platform(const insitu__gl *gl) { return gl->platform; }

@@ -1,0 +1,833 @@
+/* exr_writer.c -- OpenEXR (OpenEXRCore) output, temp file + rename, and a reader for tests. */
+#define _POSIX_C_SOURCE 200809L
+#define _FILE_OFFSET_BITS 64
+#include "internal.h"
+
+#include <openexr.h>
+
+#include <errno.h>
+#include <fcntl.h>
+#include <inttypes.h>
+#include <limits.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+#include <unistd.h>
+
+/* State shared with OpenEXR's callbacks through the context's user_data: our own fd (so
+ * that every write error, EFBIG and ENOSPC included, is seen and reported with its errno)
+ * and the library's last message (it would otherwise print to stderr). */
+typedef struct exr_io {
+    int fd;
+    int os_errno;              /* first OS error from a write, 0 if none */
+    char last_msg[512];
+} exr_io;
+
+static void on_exr_error(exr_const_context_t ctxt, exr_result_t code, const char *msg)
+{
+    void *ud = NULL;
+    if (!ctxt || exr_get_user_data(ctxt, &ud) != EXR_ERR_SUCCESS || !ud)
+        return;
+    exr_io *io = ud;
+    (void)code;
+    snprintf(io->last_msg, sizeof io->last_msg, "%s", msg ? msg : "");
+}
+
+static int64_t write_cb(exr_const_context_t ctxt, void *ud, const void *buffer, uint64_t sz,
+                        uint64_t offset, exr_stream_error_func_ptr_t error_cb)
+{
+    exr_io *io = ud;
+    const unsigned char *p = buffer;
+    uint64_t done = 0;
+    if (io->fd < 0)
+        return (int64_t)sz;
+    if (sz > (uint64_t)INT64_MAX || offset > (uint64_t)INT64_MAX - sz) {
+        io->os_errno = io->os_errno ? io->os_errno : EFBIG;
+        if (error_cb)
+            error_cb(ctxt, EXR_ERR_WRITE_IO, "write past the largest file offset");
+        return -1;
+    }
+    while (done < sz) {
+        uint64_t left = sz - done;
+        size_t n = left > ((uint64_t)1 << 30) ? ((size_t)1 << 30) : (size_t)left;
+        ssize_t w = pwrite(io->fd, p + done, n, (off_t)(offset + done));
+        if (w < 0 && errno == EINTR)
+            continue;
+        if (w <= 0) {
+            int e = w < 0 ? errno : EIO;
+            if (!io->os_errno)
+                io->os_errno = e;
+            if (error_cb)
+                error_cb(ctxt, EXR_ERR_WRITE_IO, "cannot write %" PRIu64 " bytes at offset %" PRIu64
+                         ": %s", left, offset + done, strerror(e));
+            return -1;
+        }
+        done += (uint64_t)w;
+    }
+    return (int64_t)done;
+}
+
+/* Round to nearest, ties to even, as IEEE 754 and Imath's half(float) do. Overflow (|x| >=
+ * 65520, the midpoint between 65504 and 2^16) goes to +-inf, results below 2^-14 become
+ * denormals or (at or below 2^-25) signed zero, NaN stays a quiet NaN. */
+static uint16_t float_to_half(float f)
+{
+    uint32_t x;
+    memcpy(&x, &f, sizeof x);
+    uint16_t sign = (uint16_t)((x >> 16) & 0x8000u);
+    uint32_t ax = x & 0x7fffffffu;
+    if (ax > 0x7f800000u)
+        return (uint16_t)(sign | 0x7e00u | ((ax >> 13) & 0x3ffu));
+    if (ax >= 0x477ff000u)
+        return (uint16_t)(sign | 0x7c00u);
+    if (ax < 0x38800000u) {
+        if (ax <= 0x33000000u)
+            return sign;
+        uint32_t e = ax >> 23;                      /* 102 .. 112 */
+        uint32_t mant = (ax & 0x7fffffu) | 0x800000u;
+        uint32_t shift = 126u - e;                  /* 14 .. 24 */
+        uint32_t h = mant >> shift;
+        uint32_t rem = mant & ((1u << shift) - 1u);
+        uint32_t halfway = 1u << (shift - 1u);
+        if (rem > halfway || (rem == halfway && (h & 1u)))
+            h++;
+        return (uint16_t)(sign | h);
+    }
+    uint32_t h = (ax >> 13) - (112u << 10);
+    uint32_t rem = ax & 0x1fffu;
+    if (rem > 0x1000u || (rem == 0x1000u && (h & 1u)))
+        h++;
+    return (uint16_t)(sign | h);
+}
+
+static float half_to_float(uint16_t h)
+{
+    uint32_t sign = (uint32_t)(h & 0x8000u) << 16;
+    uint32_t e = (h >> 10) & 0x1fu, mant = h & 0x3ffu, x;
+    if (e == 0x1f)
+        x = sign | 0x7f800000u | (mant << 13);
+    else if (e != 0)
+        x = sign | ((e + 112u) << 23) | (mant << 13);
+    else if (mant == 0)
+        x = sign;
+    else {
+        e = 113;
+        while (!(mant & 0x400u)) {
+            mant <<= 1;
+            e--;
+        }
+        x = sign | (e << 23) | ((mant & 0x3ffu) << 13);
+    }
+    float f;
+    memcpy(&f, &x, sizeof f);
+    return f;
+}
+
+static exr_compression_t to_exr_compression(insitu__compression c)
+{
+    switch (c) {
+    case INSITU__COMPRESS_NONE: return EXR_COMPRESSION_NONE;
+    case INSITU__COMPRESS_RLE: return EXR_COMPRESSION_RLE;
+    case INSITU__COMPRESS_ZIPS: return EXR_COMPRESSION_ZIPS;
+    case INSITU__COMPRESS_ZIP: return EXR_COMPRESSION_ZIP;
+    case INSITU__COMPRESS_PIZ: return EXR_COMPRESSION_PIZ;
+    case INSITU__COMPRESS_PXR24: return EXR_COMPRESSION_PXR24;
+    case INSITU__COMPRESS_B44: return EXR_COMPRESSION_B44;
+    case INSITU__COMPRESS_B44A: return EXR_COMPRESSION_B44A;
+    case INSITU__COMPRESS_DWAA: return EXR_COMPRESSION_DWAA;
+    case INSITU__COMPRESS_DWAB: return EXR_COMPRESSION_DWAB;
+    }
+    return EXR_COMPRESSION_LAST_TYPE;
+}
+
+static bool from_exr_compression(exr_compression_t c, insitu__compression *out)
+{
+    switch (c) {
+    case EXR_COMPRESSION_NONE: *out = INSITU__COMPRESS_NONE; return true;
+    case EXR_COMPRESSION_RLE: *out = INSITU__COMPRESS_RLE; return true;
+    case EXR_COMPRESSION_ZIPS: *out = INSITU__COMPRESS_ZIPS; return true;
+    case EXR_COMPRESSION_ZIP: *out = INSITU__COMPRESS_ZIP; return true;
+    case EXR_COMPRESSION_PIZ: *out = INSITU__COMPRESS_PIZ; return true;
+    case EXR_COMPRESSION_PXR24: *out = INSITU__COMPRESS_PXR24; return true;
+    case EXR_COMPRESSION_B44: *out = INSITU__COMPRESS_B44; return true;
+    case EXR_COMPRESSION_B44A: *out = INSITU__COMPRESS_B44A; return true;
+    case EXR_COMPRESSION_DWAA: *out = INSITU__COMPRESS_DWAA; return true;
+    case EXR_COMPRESSION_DWAB: *out = INSITU__COMPRESS_DWAB; return true;
+    default: return false;
+    }
+}
+
+/* An OpenEXR failure as an insitu result and message; an OS error seen by write_cb wins,
+ * because "No space left on device" says more than EXR_ERR_WRITE_IO. */
+static insitu_result exr_failure(insitu__msg *m, const exr_io *io, exr_result_t rv,
+                                 const char *what, const char *path)
+{
+    if (io->os_errno)
+        return insitu__fail(m, INSITU_ERR_IO, "cannot write '%s': %s", path,
+                            strerror(io->os_errno));
+    insitu_result r = rv == EXR_ERR_OUT_OF_MEMORY ? INSITU_ERR_OUT_OF_MEMORY : INSITU_ERR_EXR;
+    if (io->last_msg[0])
+        return insitu__fail(m, r, "OpenEXR: %s '%s': %s: %s", what, path,
+                            exr_get_error_code_as_string(rv), io->last_msg);
+    return insitu__fail(m, r, "OpenEXR: %s '%s': %s: %s", what, path,
+                        exr_get_error_code_as_string(rv), exr_get_default_error_message(rv));
+}
+
+static insitu_result check_image(const char *path, const insitu__exr_image *img, insitu__msg *m,
+                                 size_t *pixels)
+{
+    if (!path || !path[0])
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "EXR write: empty or NULL path");
+    if (!img)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "EXR write '%s': NULL image", path);
+    if (img->width <= 0 || img->height <= 0)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "EXR write '%s': image size %dx%d is not positive", path,
+                            img->width, img->height);
+    if (!insitu__mul_size((size_t)img->width, (size_t)img->height, pixels) ||
+        *pixels > SIZE_MAX / sizeof(float))
+        return insitu__fail(m, INSITU_ERR_OVERFLOW, "EXR write '%s': image %dx%d is too large",
+                            path, img->width, img->height);
+    if (img->channel_count <= 0 || img->channel_count > INSITU__EXR_MAX_CHANNELS)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "EXR write '%s': %d channels (want 1 to %d)", path,
+                            img->channel_count, INSITU__EXR_MAX_CHANNELS);
+    if (to_exr_compression(img->compression) == EXR_COMPRESSION_LAST_TYPE)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "EXR write '%s': bad compression %d",
+                            path, (int)img->compression);
+    for (int i = 0; i < img->channel_count; ++i) {
+        const insitu__exr_channel *c = &img->channels[i];
+        if (!c->name || !c->name[0] || strlen(c->name) > 255)
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "EXR write '%s': channel %d has an empty or over-long name",
+                                path, i);
+        if (!c->data)
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "EXR write '%s': channel '%s' has no data", path, c->name);
+        for (int j = 0; j < i; ++j)
+            if (strcmp(img->channels[j].name, c->name) == 0)
+                return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                    "EXR write '%s': channel '%s' appears twice", path, c->name);
+    }
+    return INSITU_OK;
+}
+
+/* Creates path + ".tmp.<pid>.<n>" with O_EXCL, so the file is ours and unique between the
+ * threads and processes that write into the same folder. It inherits the umask like any
+ * file the simulation creates. */
+static insitu_result create_temp(const char *path, char **tmp_out, int *fd_out, insitu__msg *m)
+{
+    static atomic_uint counter;
+    size_t len = strlen(path) + 64;
+    char *tmp = malloc(len);
+    if (!tmp)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory writing '%s'", path);
+    for (int attempt = 0; attempt < 100; ++attempt) {
+        unsigned n = atomic_fetch_add(&counter, 1u);
+        snprintf(tmp, len, "%s.tmp.%ld.%u", path, (long)getpid(), n);
+        int fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+        if (fd >= 0) {
+            *tmp_out = tmp;
+            *fd_out = fd;
+            return INSITU_OK;
+        }
+        if (errno == EINTR || errno == EEXIST)
+            continue;
+        int e = errno;
+        free(tmp);
+        return insitu__fail(m, INSITU_ERR_IO, "cannot create a temporary file next to '%s': %s",
+                            path, strerror(e));
+    }
+    free(tmp);
+    return insitu__fail(m, INSITU_ERR_IO, "cannot create a temporary file next to '%s': %s",
+                        path, strerror(EEXIST));
+}
+
+#define EXR_TRY(call, what)                                                                \
+    do {                                                                                   \
+        exr_result_t rv_ = (call);                                                         \
+        if (rv_ != EXR_ERR_SUCCESS) {                                                      \
+            res = exr_failure(m, iop, rv_, what, path);                                    \
+            goto done;                                                                     \
+        }                                                                                  \
+    } while (0)
+
+static insitu_result set_header(exr_context_t ctx, const insitu__exr_image *img, exr_io *iop,
+                                const char *path, insitu__msg *m)
+{
+    insitu_result res = INSITU_OK;
+    int part = 0;
+    bool long_names = false;
+    for (int i = 0; i < img->channel_count; ++i)
+        if (strlen(img->channels[i].name) > 31)
+            long_names = true;
+    if (long_names)
+        EXR_TRY(exr_set_longname_support(ctx, 1), "cannot enable long names for");
+    EXR_TRY(exr_add_part(ctx, NULL, EXR_STORAGE_SCANLINE, &part), "cannot add a part to");
+    EXR_TRY(exr_initialize_required_attr_simple(ctx, part, img->width, img->height,
+                                                to_exr_compression(img->compression)),
+            "cannot set the header of");
+    /* exr_add_channel keeps the list sorted by name, as the file format requires. */
+    for (int i = 0; i < img->channel_count; ++i) {
+        const insitu__exr_channel *c = &img->channels[i];
+        exr_pixel_type_t t = (img->half && !c->force_float) ? EXR_PIXEL_HALF : EXR_PIXEL_FLOAT;
+        EXR_TRY(exr_add_channel(ctx, part, c->name, t, EXR_PERCEPTUALLY_LOGARITHMIC, 1, 1),
+                "cannot add a channel to");
+    }
+    int32_t step32 = img->step > INT32_MAX ? INT32_MAX
+                   : img->step < INT32_MIN ? INT32_MIN : (int32_t)img->step;
+    EXR_TRY(exr_attr_set_int(ctx, part, "insitu.step", step32), "cannot set insitu.step of");
+    if ((int64_t)step32 != img->step) {
+        char s[32];
+        snprintf(s, sizeof s, "%" PRId64, img->step);
+        EXR_TRY(exr_attr_set_string(ctx, part, "insitu.stepString", s),
+                "cannot set insitu.stepString of");
+    }
+    EXR_TRY(exr_attr_set_double(ctx, part, "insitu.time", img->time), "cannot set insitu.time of");
+    if (img->has_matrices) {
+        exr_attr_m44f_t w2c, w2n;
+        memcpy(w2c.m, img->world_to_camera, sizeof w2c.m);
+        memcpy(w2n.m, img->world_to_ndc, sizeof w2n.m);
+        EXR_TRY(exr_attr_set_m44f(ctx, part, "worldToCamera", &w2c),
+                "cannot set worldToCamera of");
+        EXR_TRY(exr_attr_set_m44f(ctx, part, "worldToNDC", &w2n), "cannot set worldToNDC of");
+    }
+    if (img->params_text) {
+        if (strlen(img->params_text) > (size_t)INT32_MAX / 2) {
+            res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                               "EXR write '%s': params text too long for a header", path);
+            goto done;
+        }
+        EXR_TRY(exr_attr_set_string(ctx, part, "insitu.params", img->params_text),
+                "cannot set insitu.params of");
+    }
+    if (img->camera_name)
+        EXR_TRY(exr_attr_set_string(ctx, part, "insitu.camera", img->camera_name),
+                "cannot set insitu.camera of");
+    EXR_TRY(exr_attr_set_string(ctx, part, "software", "insitu"), "cannot set software of");
+done:
+    return res;
+}
+
+/* Readers take a chunk whose packed size equals its unpacked size as stored raw. OpenEXRCore
+ * 3.1's zip (and possibly other) compressors keep their output when it is exactly that size,
+ * and the chunk then decodes as garbage (upstream issue #2306). So whenever a compressor's
+ * output is not smaller than its input, store the input instead, as the format intends. */
+typedef struct compress_guard {
+    exr_result_t (*inner)(exr_encode_pipeline_t *);
+} compress_guard;
+
+static exr_result_t guarded_compress(exr_encode_pipeline_t *enc)
+{
+    const compress_guard *g = enc->encoding_user_data;
+    exr_result_t rv = g->inner(enc);
+    if (rv != EXR_ERR_SUCCESS || enc->compressed_buffer == enc->packed_buffer ||
+        enc->compressed_bytes < enc->packed_bytes)
+        return rv;
+    if (!enc->compressed_buffer || !enc->packed_buffer ||
+        enc->compressed_alloc_size < enc->packed_bytes)
+        return EXR_ERR_CORRUPT_CHUNK;
+    memcpy(enc->compressed_buffer, enc->packed_buffer, enc->packed_bytes);
+    enc->compressed_bytes = enc->packed_bytes;
+    return EXR_ERR_SUCCESS;
+}
+
+static void guard_compressor(exr_encode_pipeline_t *enc, compress_guard *g)
+{
+    if (!enc->compress_fn || enc->compress_fn == guarded_compress)
+        return;
+    g->inner = enc->compress_fn;
+    enc->encoding_user_data = g;
+    enc->compress_fn = guarded_compress;
+}
+
+static insitu_result write_pixels(exr_context_t ctx, const insitu__exr_image *img,
+                                  exr_io *iop, const char *path, insitu__msg *m)
+{
+    insitu_result res = INSITU_OK;
+    exr_encode_pipeline_t enc = EXR_ENCODE_PIPELINE_INITIALIZER;
+    bool enc_live = false;
+    uint16_t *scratch = NULL;
+    const int part = 0;
+    const size_t w = (size_t)img->width;
+    int32_t lines = 0, chunks = 0;
+    int src[INSITU__EXR_MAX_CHANNELS];
+    compress_guard guard = {NULL};
+
+    EXR_TRY(exr_get_scanlines_per_chunk(ctx, part, &lines), "cannot query chunks of");
+    EXR_TRY(exr_get_chunk_count(ctx, part, &chunks), "cannot query chunks of");
+    if (lines <= 0 || chunks <= 0) {
+        res = insitu__fail(m, INSITU_ERR_INTERNAL, "OpenEXR: '%s': %d chunks of %d lines", path,
+                           (int)chunks, (int)lines);
+        goto done;
+    }
+    /* Half channels are converted a chunk at a time into scratch, one slab per channel. */
+    size_t slab, scratch_bytes;
+    if (!insitu__mul_size(w, (size_t)lines, &slab) ||
+        !insitu__mul_size(slab, (size_t)img->channel_count * sizeof(uint16_t), &scratch_bytes)) {
+        res = insitu__fail(m, INSITU_ERR_OVERFLOW, "EXR write '%s': image too wide", path);
+        goto done;
+    }
+    if (img->half) {
+        scratch = malloc(scratch_bytes);
+        if (!scratch) {
+            res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory writing '%s'", path);
+            goto done;
+        }
+    }
+    for (int32_t k = 0; k < chunks; ++k) {
+        exr_chunk_info_t ci;
+        int y = k * lines;
+        EXR_TRY(exr_write_scanline_chunk_info(ctx, part, y, &ci), "cannot start a chunk of");
+        if (!enc_live) {
+            EXR_TRY(exr_encoding_initialize(ctx, part, &ci, &enc), "cannot encode");
+            enc_live = true;
+            if (enc.channel_count != img->channel_count) {
+                res = insitu__fail(m, INSITU_ERR_INTERNAL, "OpenEXR: '%s': %d channels, want %d",
+                                   path, (int)enc.channel_count, img->channel_count);
+                goto done;
+            }
+            for (int c = 0; c < enc.channel_count; ++c) {
+                src[c] = -1;
+                for (int i = 0; i < img->channel_count; ++i)
+                    if (strcmp(enc.channels[c].channel_name, img->channels[i].name) == 0)
+                        src[c] = i;
+                if (src[c] < 0) {
+                    res = insitu__fail(m, INSITU_ERR_INTERNAL,
+                                       "OpenEXR: '%s': unexpected channel '%s'", path,
+                                       enc.channels[c].channel_name);
+                    goto done;
+                }
+            }
+        } else {
+            EXR_TRY(exr_encoding_update(ctx, part, &ci, &enc), "cannot encode");
+        }
+        size_t row0 = (size_t)(ci.start_y);
+        size_t n = (size_t)ci.height * w;
+        for (int c = 0; c < enc.channel_count; ++c) {
+            exr_coding_channel_info_t *ch = &enc.channels[c];
+            const float *data = img->channels[src[c]].data + row0 * w;
+            if (ch->data_type == EXR_PIXEL_HALF) {
+                uint16_t *h = scratch + (size_t)c * slab;
+                for (size_t i = 0; i < n; ++i)
+                    h[i] = float_to_half(data[i]);
+                ch->user_bytes_per_element = 2;
+                ch->user_data_type = EXR_PIXEL_HALF;
+                ch->user_pixel_stride = 2;
+                ch->user_line_stride = (int32_t)(2 * w);
+                ch->encode_from_ptr = (const uint8_t *)h;
+            } else {
+                ch->user_bytes_per_element = 4;
+                ch->user_data_type = EXR_PIXEL_FLOAT;
+                ch->user_pixel_stride = 4;
+                ch->user_line_stride = (int32_t)(4 * w);
+                ch->encode_from_ptr = (const uint8_t *)data;
+            }
+        }
+        EXR_TRY(exr_encoding_choose_default_routines(ctx, part, &enc), "cannot encode");
+        guard_compressor(&enc, &guard);
+        EXR_TRY(exr_encoding_run(ctx, part, &enc), "cannot write a chunk of");
+        if (iop->os_errno)
+            break;
+    }
+done:
+    if (enc_live) {
+        exr_result_t rv = exr_encoding_destroy(ctx, &enc);
+        if (rv != EXR_ERR_SUCCESS && res == INSITU_OK)
+            res = exr_failure(m, iop, rv, "cannot finish encoding", path);
+    }
+    free(scratch);
+    return res;
+}
+
+/* Header, pixels and offset table of img through io (io->fd < 0: bytes are discarded).
+ * `name` is what OpenEXR calls the stream, `path` what messages call it. */
+static insitu_result encode(const char *name, const char *path, const insitu__exr_image *img,
+                            exr_io *io, insitu__msg *m)
+{
+    insitu_result res = INSITU_OK;
+    exr_context_t ctx = NULL;
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    init.error_handler_fn = on_exr_error;
+    init.user_data = io;
+    init.write_fn = write_cb;
+    exr_result_t rv = exr_start_write(&ctx, name, EXR_WRITE_FILE_DIRECTLY, &init);
+    if (rv != EXR_ERR_SUCCESS)
+        return exr_failure(m, io, rv, "cannot start writing", path);
+    res = set_header(ctx, img, io, path, m);
+    if (res != INSITU_OK)
+        goto fail;
+    rv = exr_write_header(ctx);
+    if (rv != EXR_ERR_SUCCESS || io->os_errno) {
+        res = exr_failure(m, io, rv != EXR_ERR_SUCCESS ? rv : EXR_ERR_WRITE_IO,
+                          "cannot write the header of", path);
+        goto fail;
+    }
+    res = write_pixels(ctx, img, io, path, m);
+    if (res != INSITU_OK)
+        goto fail;
+    if (io->os_errno) {
+        res = exr_failure(m, io, EXR_ERR_WRITE_IO, "cannot write", path);
+        goto fail;
+    }
+    /* exr_finish writes the chunk offset table. */
+    rv = exr_finish(&ctx);
+    if (rv != EXR_ERR_SUCCESS || io->os_errno)
+        return exr_failure(m, io, rv != EXR_ERR_SUCCESS ? rv : EXR_ERR_WRITE_IO,
+                           "cannot finish", path);
+    return INSITU_OK;
+fail:
+    exr_finish(&ctx);
+    return res;
+}
+
+insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, insitu__msg *m)
+{
+    size_t pixels = 0;
+    insitu_result res = check_image(path, img, m, &pixels);
+    if (res != INSITU_OK)
+        return res;
+    if (img->width > INT32_MAX / 4)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW, "EXR write '%s': image too wide", path);
+
+    char *tmp = NULL;
+    exr_io io = {.fd = -1};
+    res = create_temp(path, &tmp, &io.fd, m);
+    if (res != INSITU_OK)
+        return res;
+    res = encode(tmp, path, img, &io, m);
+    if (res != INSITU_OK)
+        goto fail;
+    /* Durable before it becomes visible: a crash after rename must not leave a short frame. */
+    if (fsync(io.fd) != 0) {
+        res = insitu__fail(m, INSITU_ERR_IO, "cannot write '%s': %s", path, strerror(errno));
+        goto fail;
+    }
+    int fd = io.fd;
+    io.fd = -1;
+    if (close(fd) != 0) {
+        res = insitu__fail(m, INSITU_ERR_IO, "cannot write '%s': %s", path, strerror(errno));
+        goto fail;
+    }
+    if (rename(tmp, path) != 0) {
+        res = insitu__fail(m, INSITU_ERR_IO, "cannot rename '%s' to '%s': %s", tmp, path,
+                           strerror(errno));
+        goto fail;
+    }
+    free(tmp);
+    return INSITU_OK;
+
+fail:
+    if (io.fd >= 0)
+        close(io.fd);
+    unlink(tmp);
+    free(tmp);
+    return res;
+}
+
+bool insitu__exr_compression_supported(insitu__compression c)
+{
+    if (to_exr_compression(c) == EXR_COMPRESSION_LAST_TYPE)
+        return false;
+    float px[64];
+    for (int i = 0; i < 64; ++i)
+        px[i] = (float)i / 64.0f;
+    insitu__exr_image img;
+    memset(&img, 0, sizeof img);
+    img.width = 8;
+    img.height = 8;
+    img.channel_count = 2;
+    img.channels[0].name = "R";
+    img.channels[0].data = px;
+    img.channels[1].name = "Z";
+    img.channels[1].data = px;
+    img.channels[1].force_float = true;
+    img.half = true;
+    img.compression = c;
+    exr_io io = {.fd = -1};
+    insitu__msg m;
+    return encode("probe", "probe", &img, &io, &m) == INSITU_OK;
+}
+
+/* ------------------------------------------------------------------ reading back */
+
+void insitu__exr_readback_free(insitu__exr_readback *rb)
+{
+    if (!rb)
+        return;
+    for (int i = 0; i < INSITU__EXR_MAX_CHANNELS * 2; ++i)
+        free(rb->channel_data[i]);
+    free(rb->params_text);
+    free(rb->camera_name);
+    memset(rb, 0, sizeof *rb);
+}
+
+const float *insitu__exr_find(const insitu__exr_readback *rb, const char *name)
+{
+    if (!rb || !name)
+        return NULL;
+    for (int i = 0; i < rb->channel_count; ++i)
+        if (strcmp(rb->channel_names[i], name) == 0)
+            return rb->channel_data[i];
+    return NULL;
+}
+
+static insitu_result read_string(exr_context_t ctx, const char *attr, char **out, exr_io *iop,
+                                 const char *path, insitu__msg *m)
+{
+    int32_t len = 0;
+    const char *s = NULL;
+    exr_result_t rv = exr_attr_get_string(ctx, 0, attr, &len, &s);
+    if (rv == EXR_ERR_NO_ATTR_BY_NAME)
+        return INSITU_OK;
+    if (rv != EXR_ERR_SUCCESS)
+        return exr_failure(m, iop, rv, "cannot read an attribute of", path);
+    if (len < 0 || (len > 0 && !s))
+        return insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': bad string attribute %s", path,
+                            attr);
+    *out = malloc((size_t)len + 1);
+    if (!*out)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory reading '%s'", path);
+    if (len)
+        memcpy(*out, s, (size_t)len);
+    (*out)[len] = '\0';
+    return INSITU_OK;
+}
+
+/* A chunk stored uncompressed although the part is compressed (the compressor could not make
+ * it smaller): lines one after another, in each the channels in header order, little-endian.
+ * OpenEXRCore 3.1 hands some of these (B44 with only FLOAT channels) to the decompressor, so
+ * they are unpacked here, as the C++ library does. */
+static insitu_result read_raw_chunk(exr_context_t ctx, const exr_chunk_info_t *ci,
+                                    insitu__exr_readback *out, const exr_attr_chlist_t *chl,
+                                    int64_t row0, exr_io *iop, const char *path, insitu__msg *m)
+{
+    const size_t w = (size_t)out->width;
+    size_t line_bytes = 0;
+    for (int c = 0; c < chl->num_channels; ++c)
+        line_bytes += w * (out->channel_is_half[c] ? 2u : 4u);
+    if (ci->width != out->width || ci->height <= 0 || row0 < 0 ||
+        row0 + ci->height > out->height ||
+        ci->packed_size != (uint64_t)line_bytes * (uint64_t)ci->height)
+        return insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': chunk at line %d has a bad size",
+                            path, (int)ci->start_y);
+    unsigned char *buf = malloc((size_t)ci->packed_size);
+    if (!buf)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory reading '%s'", path);
+    exr_result_t rv = exr_read_chunk(ctx, 0, ci, buf);
+    if (rv != EXR_ERR_SUCCESS) {
+        free(buf);
+        return exr_failure(m, iop, rv, "cannot read a chunk of", path);
+    }
+    const unsigned char *p = buf;
+    for (int y = 0; y < ci->height; ++y) {
+        for (int c = 0; c < chl->num_channels; ++c) {
+            float *dst = out->channel_data[c] + ((size_t)row0 + (size_t)y) * w;
+            for (size_t x = 0; x < w; ++x) {
+                if (out->channel_is_half[c]) {
+                    dst[x] = half_to_float((uint16_t)(p[0] | (p[1] << 8)));
+                    p += 2;
+                } else {
+                    uint32_t bits = (uint32_t)p[0] | ((uint32_t)p[1] << 8) |
+                                    ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+                    memcpy(&dst[x], &bits, sizeof bits);
+                    p += 4;
+                }
+            }
+        }
+    }
+    free(buf);
+    return INSITU_OK;
+}
+
+insitu_result insitu__exr_read(const char *path, insitu__exr_readback *out, insitu__msg *m)
+{
+    if (!out)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "EXR read: NULL output");
+    memset(out, 0, sizeof *out);
+    if (!path || !path[0])
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "EXR read: empty or NULL path");
+
+    insitu_result res = INSITU_OK;
+    exr_io io = {.fd = -1};
+    exr_io *iop = &io;
+    exr_context_t ctx = NULL;
+    exr_decode_pipeline_t dec = EXR_DECODE_PIPELINE_INITIALIZER;
+    bool dec_live = false;
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    init.error_handler_fn = on_exr_error;
+    init.user_data = &io;
+
+    exr_result_t rv0 = exr_start_read(&ctx, path, &init);
+    if (rv0 != EXR_ERR_SUCCESS) {
+        ctx = NULL;
+        if (rv0 == EXR_ERR_FILE_ACCESS)
+            res = insitu__fail(m, INSITU_ERR_IO, "cannot open '%s': %s", path,
+                               io.last_msg[0] ? io.last_msg : "file access error");
+        else
+            res = exr_failure(m, &io, rv0, "cannot read", path);
+        goto done;
+    }
+    exr_storage_t storage;
+    EXR_TRY(exr_get_storage(ctx, 0, &storage), "cannot read");
+    if (storage != EXR_STORAGE_SCANLINE) {
+        res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s' is not a scanline image", path);
+        goto done;
+    }
+    exr_attr_box2i_t dw;
+    EXR_TRY(exr_get_data_window(ctx, 0, &dw), "cannot read the data window of");
+    int64_t w64 = (int64_t)dw.max.x - dw.min.x + 1, h64 = (int64_t)dw.max.y - dw.min.y + 1;
+    if (w64 <= 0 || h64 <= 0 || w64 > INT32_MAX / 4 || h64 > INT32_MAX) {
+        res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': bad data window", path);
+        goto done;
+    }
+    out->width = (int)w64;
+    out->height = (int)h64;
+    size_t pixels;
+    if (!insitu__mul_size((size_t)w64, (size_t)h64, &pixels) || pixels > SIZE_MAX / sizeof(float)) {
+        res = insitu__fail(m, INSITU_ERR_OVERFLOW, "'%s': image too large", path);
+        goto done;
+    }
+    exr_compression_t comp;
+    EXR_TRY(exr_get_compression(ctx, 0, &comp), "cannot read the compression of");
+    if (!from_exr_compression(comp, &out->compression)) {
+        res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': unknown compression %d", path,
+                           (int)comp);
+        goto done;
+    }
+    const exr_attr_chlist_t *chl = NULL;
+    EXR_TRY(exr_get_channels(ctx, 0, &chl), "cannot read the channels of");
+    if (!chl || chl->num_channels <= 0 || chl->num_channels > INSITU__EXR_MAX_CHANNELS * 2) {
+        res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': %d channels (at most %d read)",
+                           path, chl ? chl->num_channels : 0, INSITU__EXR_MAX_CHANNELS * 2);
+        goto done;
+    }
+    for (int c = 0; c < chl->num_channels; ++c) {
+        const exr_attr_chlist_entry_t *e = &chl->entries[c];
+        if (e->name.length <= 0 || (size_t)e->name.length >= sizeof out->channel_names[c]) {
+            res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': channel name too long", path);
+            goto done;
+        }
+        if (e->x_sampling != 1 || e->y_sampling != 1 ||
+            (e->pixel_type != EXR_PIXEL_HALF && e->pixel_type != EXR_PIXEL_FLOAT)) {
+            res = insitu__fail(m, INSITU_ERR_EXR,
+                               "OpenEXR: '%s': channel '%s' is subsampled or not half/float",
+                               path, e->name.str);
+            goto done;
+        }
+        memcpy(out->channel_names[c], e->name.str, (size_t)e->name.length);
+        out->channel_names[c][e->name.length] = '\0';
+        out->channel_is_half[c] = e->pixel_type == EXR_PIXEL_HALF;
+        out->channel_data[c] = calloc(pixels, sizeof(float));
+        if (!out->channel_data[c]) {
+            res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory reading '%s'", path);
+            goto done;
+        }
+        out->channel_count = c + 1;
+    }
+
+    int32_t step32 = 0;
+    exr_result_t rv = exr_attr_get_int(ctx, 0, "insitu.step", &step32);
+    if (rv != EXR_ERR_SUCCESS && rv != EXR_ERR_NO_ATTR_BY_NAME)
+        EXR_TRY(rv, "cannot read insitu.step of");
+    out->step = step32;
+    char *step_text = NULL;
+    res = read_string(ctx, "insitu.stepString", &step_text, &io, path, m);
+    if (res != INSITU_OK)
+        goto done;
+    if (step_text) {
+        char *end = NULL;
+        errno = 0;
+        long long v = strtoll(step_text, &end, 10);
+        bool ok = errno == 0 && end != step_text && *end == '\0';
+        free(step_text);
+        if (!ok) {
+            res = insitu__fail(m, INSITU_ERR_EXR, "'%s': bad insitu.stepString", path);
+            goto done;
+        }
+        out->step = (int64_t)v;
+    }
+    rv = exr_attr_get_double(ctx, 0, "insitu.time", &out->time);
+    if (rv != EXR_ERR_SUCCESS && rv != EXR_ERR_NO_ATTR_BY_NAME)
+        EXR_TRY(rv, "cannot read insitu.time of");
+    exr_attr_m44f_t mat;
+    rv = exr_attr_get_m44f(ctx, 0, "worldToCamera", &mat);
+    if (rv == EXR_ERR_SUCCESS)
+        memcpy(out->world_to_camera, mat.m, sizeof mat.m);
+    else if (rv != EXR_ERR_NO_ATTR_BY_NAME)
+        EXR_TRY(rv, "cannot read worldToCamera of");
+    rv = exr_attr_get_m44f(ctx, 0, "worldToNDC", &mat);
+    if (rv == EXR_ERR_SUCCESS)
+        memcpy(out->world_to_ndc, mat.m, sizeof mat.m);
+    else if (rv != EXR_ERR_NO_ATTR_BY_NAME)
+        EXR_TRY(rv, "cannot read worldToNDC of");
+    res = read_string(ctx, "insitu.params", &out->params_text, &io, path, m);
+    if (res != INSITU_OK)
+        goto done;
+    res = read_string(ctx, "insitu.camera", &out->camera_name, &io, path, m);
+    if (res != INSITU_OK)
+        goto done;
+
+    int32_t chunks = 0;
+    EXR_TRY(exr_get_chunk_count(ctx, 0, &chunks), "cannot read");
+    const size_t w = (size_t)w64;
+    for (int32_t k = 0; k < chunks; ++k) {
+        exr_chunk_info_t ci;
+        int lines = 0;
+        EXR_TRY(exr_get_scanlines_per_chunk(ctx, 0, &lines), "cannot read");
+        EXR_TRY(exr_read_scanline_chunk_info(ctx, 0, dw.min.y + k * lines, &ci),
+                "cannot read a chunk of");
+        if (ci.packed_size == ci.unpacked_size && ci.compression != EXR_COMPRESSION_NONE) {
+            res = read_raw_chunk(ctx, &ci, out, chl, (int64_t)ci.start_y - dw.min.y, iop, path, m);
+            if (res != INSITU_OK)
+                goto done;
+            continue;
+        }
+        if (!dec_live) {
+            EXR_TRY(exr_decoding_initialize(ctx, 0, &ci, &dec), "cannot decode");
+            dec_live = true;
+        } else {
+            EXR_TRY(exr_decoding_update(ctx, 0, &ci, &dec), "cannot decode");
+        }
+        if (dec.channel_count != out->channel_count || ci.start_y < dw.min.y ||
+            (int64_t)ci.start_y - dw.min.y + ci.height > h64 || ci.width != (int32_t)w64) {
+            res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': chunk %d does not fit", path,
+                               (int)k);
+            goto done;
+        }
+        size_t row0 = (size_t)((int64_t)ci.start_y - dw.min.y);
+        for (int c = 0; c < dec.channel_count; ++c) {
+            exr_coding_channel_info_t *ch = &dec.channels[c];
+            int idx = -1;
+            for (int i = 0; i < out->channel_count; ++i)
+                if (strcmp(out->channel_names[i], ch->channel_name) == 0)
+                    idx = i;
+            if (idx < 0) {
+                res = insitu__fail(m, INSITU_ERR_EXR, "OpenEXR: '%s': unexpected channel", path);
+                goto done;
+            }
+            /* The library widens half to float, which is exact. */
+            ch->user_bytes_per_element = 4;
+            ch->user_data_type = EXR_PIXEL_FLOAT;
+            ch->user_pixel_stride = 4;
+            ch->user_line_stride = (int32_t)(4 * w);
+            ch->decode_to_ptr = (uint8_t *)(out->channel_data[idx] + row0 * w);
+        }
+        EXR_TRY(exr_decoding_choose_default_routines(ctx, 0, &dec), "cannot decode");
+        EXR_TRY(exr_decoding_run(ctx, 0, &dec), "cannot decode a chunk of");
+    }
+
+done:
+    if (dec_live) {
+        exr_result_t rv = exr_decoding_destroy(ctx, &dec);
+        if (rv != EXR_ERR_SUCCESS && res == INSITU_OK)
+            res = exr_failure(m, &io, rv, "cannot finish decoding", path);
+    }
+    if (ctx)
+        exr_finish(&ctx);
+    if (res != INSITU_OK)
+        insitu__exr_readback_free(out);
+    return res;
+}

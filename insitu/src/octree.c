@@ -1,0 +1,692 @@
+/* octree.c -- the point octree: build, GPU encoding, decoding (DESIGN.md "The octree").
+ *
+ * ROOT BOX. A cube fitted to the particles' spheres, in double: lo = min(c - r),
+ * hi = max(c + r) per axis, ext = max(hi - lo); size = ext * (1 + 1e-6) rounded up to a
+ * multiple of Q = 2^(ilogb(that) - 19) (a relative enlargement of at most ~3e-6), centred on
+ * the spheres' box: root_min = lo + (hi - lo)/2 - size/2. The rounding to Q makes root_min
+ * exactly representable whenever the centre is, so the tree of a scene does not depend on
+ * where it sits (a scene moved to 1e9 builds the same tree when its coordinates are exact
+ * there). If rounding still leaves a sphere outside, the cube is grown until all fit.
+ * Zero particles: root_min = 0, size = 1, and the root's 8 children are empty leaves.
+ *
+ * MEMBERSHIP (the one overlap test, used everywhere, relative to root_min in double):
+ *   p    = c - root_min                       (per axis)
+ *   cell = ldexp(root_size, -depth)
+ *   lo   = (double)coord * cell,  hi = (double)(coord + 1) * cell
+ *   d    = p < lo ? lo - p : (p > hi ? p - hi : 0)
+ *   particle in node  <=>  dx*dx + dy*dy + dz*dz <= r*r   (summed x, y, z, left to right)
+ * A particle is in every leaf its sphere overlaps by this test, and in no other leaf.
+ *
+ * SPLITTING. The root (depth 0) is always split, so leaves are at depth >= 1. A node at
+ * depth d >= 1 holding n particles stays a leaf when n <= leaf_threshold or d == max_depth.
+ * Otherwise its 8 children's counts n_c are computed, and it is split unless
+ * sum(n_c) >= SPLIT_GAIN * n (SPLIT_GAIN = 4). Why: a ray that crosses a cube crosses a given
+ * octant with probability 1/4 on average (Cauchy: the ratio of surface areas), so splitting
+ * cuts the expected particle entries a ray reads in that box from n to sum(n_c)/4; when that
+ * is no saving, the particles are large against the box and every further level would only
+ * duplicate them. Without this rule, wherever more than leaf_threshold spheres overlap one
+ * point (a dense cluster; coincident particles filling the root) the tree refines to
+ * max_depth over a whole volume: ~8^max_depth leaves. So every leaf satisfies
+ *   count <= leaf_threshold, or depth == max_depth, or sum(children's counts) >= 4 * count.
+ * Coincident particles whose sphere is small against the box still go down to max_depth
+ * (they fall into one child per level), and stop there.
+ *
+ * CPU TREE. nodes[0] is the root; every split appends a block of 8 contiguous children, so
+ * block b is nodes[1 + 8b .. 8 + 8b] and a node's GPU slot is its index - 1. Each node keeps
+ * its parent, depth and integer coordinates; a leaf's particles are entries[first ..
+ * first + count), ascending. An incremental update can edit this in place: re-point a leaf's
+ * (first, count) at a new range appended to entries (leaving a hole), turn a leaf into an
+ * internal node by appending a block, or free a block (a free list); each edit touches the
+ * GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
+ *
+ * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
+ *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
+ *            Internal node n owns slots [8n, 8n + 8); the root is internal node 0. Child
+ *            slot c = xbit | (ybit << 1) | (zbit << 2), a bit being 1 for the upper half of
+ *            its parent on that axis.
+ *            slot.x & 3  = type: 0 empty leaf (no particles, not refined),
+ *                                1 leaf with particles, 2 internal node (3 is never used).
+ *            slot.x >> 2 = type 1: the leaf's particle count (>= 1, < 2^30); else 0.
+ *            slot.y      = type 2: the child node index n' (its slots are 8n' .. 8n' + 7);
+ *                          type 1: offset into entries of the leaf's first particle index;
+ *                          type 0: 0.
+ *   entries: uint32 particle indices into the particle arrays, each leaf's list contiguous and
+ *            strictly ascending. entry_count = the point entries of a fresh build.
+ *   A slot's box: depth l and integer coordinates q (0 .. 2^l - 1 per axis) found on the way
+ *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
+ *   entry_count * 4.
+ */
+#include "internal.h"
+
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define NONE UINT32_MAX
+#define SPLIT_GAIN 4
+#define MAX_DEPTH_LIMIT 21
+#define GPU_COUNT_LIMIT (UINT32_C(1) << 30)
+
+typedef struct onode {
+    uint64_t first;            /* leaf: offset of its list in entries */
+    uint32_t parent;           /* NONE for the root */
+    uint32_t child;            /* first of 8 contiguous children; NONE for a leaf */
+    uint32_t coord[3];
+    uint32_t count;            /* leaf: particles in it */
+    uint8_t depth;
+    uint8_t slot;              /* child slot in its parent */
+} onode;
+
+struct insitu__octree {
+    double root_min[3];
+    double root_size;
+    int leaf_threshold, max_depth;
+    size_t particle_count;
+    onode *nodes;
+    size_t node_count, node_cap;
+    uint32_t *entries;
+    size_t entry_count, entry_cap;
+    insitu__octree_stats stats;
+};
+
+/* A particle relative to root_min, packed for the build. */
+typedef struct prel {
+    double p[3];
+    double r;
+} prel;
+
+typedef struct task {
+    uint32_t node;
+    size_t off, count;
+} task;
+
+static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
+{
+    if (need <= *cap)
+        return true;
+    size_t c = *cap ? *cap : 64;
+    while (c < need) {
+        if (c > SIZE_MAX / 2)
+            return false;
+        c *= 2;
+    }
+    size_t bytes;
+    if (!insitu__mul_size(c, elem, &bytes))
+        return false;
+    void *nb = realloc(*buf, bytes);
+    if (!nb)
+        return false;
+    *buf = nb;
+    *cap = c;
+    return true;
+}
+
+static inline double axis_dist(double p, double lo, double hi)
+{
+    return p < lo ? lo - p : (p > hi ? p - hi : 0.0);
+}
+
+/* ------------------------------------------------------------------ root box */
+
+static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
+{
+    size_t n = ps->count;
+    if (n == 0) {
+        t->root_min[0] = t->root_min[1] = t->root_min[2] = 0.0;
+        t->root_size = 1.0;
+        return INSITU_OK;
+    }
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    double rmin = INFINITY;
+    for (size_t i = 0; i < n; ++i) {
+        const double *c = ps->pos + 3 * i;
+        double r = ps->radius[i];
+        for (int k = 0; k < 3; ++k) {
+            double a = c[k] - r, b = c[k] + r;
+            if (a < lo[k]) lo[k] = a;
+            if (b > hi[k]) hi[k] = b;
+        }
+        if (r < rmin) rmin = r;
+    }
+    double ext = 0.0, mag = 0.0;
+    for (int k = 0; k < 3; ++k) {
+        double e = hi[k] - lo[k];
+        if (!isfinite(lo[k]) || !isfinite(hi[k]) || !isfinite(e))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particles: the spheres' bounding box on axis %d, [%g, %g], "
+                                "is not finite in double", k, lo[k], hi[k]);
+        if (e > ext) ext = e;
+        if (fabs(lo[k]) > mag) mag = fabs(lo[k]);
+        if (fabs(hi[k]) > mag) mag = fabs(hi[k]);
+    }
+    double size = ext * (1.0 + 1e-6);
+    if (!(size > 0.0))
+        size = rmin;
+    if (isnormal(size)) {
+        double q = ldexp(1.0, ilogb(size) - 19);
+        if (q > 0.0)
+            size = ceil(size / q) * q;
+    }
+    /* Grow until every sphere lies in the cube and every centre passes the root's test. */
+    for (int attempt = 0; attempt < 64; ++attempt) {
+        if (!isfinite(size))
+            break;
+        bool ok = true;
+        for (int k = 0; k < 3 && ok; ++k) {
+            double centre = lo[k] + (hi[k] - lo[k]) * 0.5;
+            t->root_min[k] = centre - size * 0.5;
+            if (!(t->root_min[k] <= lo[k] && t->root_min[k] + size >= hi[k]))
+                ok = false;
+        }
+        t->root_size = size;
+        for (size_t i = 0; i < n && ok; ++i) {
+            const double *c = ps->pos + 3 * i;
+            for (int k = 0; k < 3; ++k) {
+                double p = c[k] - t->root_min[k];
+                if (!(p >= 0.0 && p <= size)) {
+                    ok = false;
+                    break;
+                }
+            }
+        }
+        if (ok)
+            return INSITU_OK;
+        size += fmax(fmax(size * 0x1p-20, mag * DBL_EPSILON * 4.0), DBL_TRUE_MIN);
+    }
+    return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                        "particles: cannot fit a root cube around spheres spanning [%g, %g] x "
+                        "[%g, %g] x [%g, %g] in double", lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]);
+}
+
+/* ------------------------------------------------------------------ build */
+
+static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
+                              insitu__octree **out, insitu__msg *m)
+{
+    if (!out)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: out is NULL");
+    *out = NULL;
+    if (!ps)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: particle set is NULL");
+    if (leaf_threshold < 1)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: leaf_threshold %d: must be >= 1", leaf_threshold);
+    if (max_depth < 1 || max_depth > MAX_DEPTH_LIMIT)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: max_depth %d: must be in 1..%d", max_depth,
+                            MAX_DEPTH_LIMIT);
+    if (ps->count > UINT32_MAX)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                            "octree build: %zu particles: indices are 32-bit (at most %lu)",
+                            ps->count, (unsigned long)UINT32_MAX);
+    if (ps->count > 0 && (!ps->pos || !ps->radius))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: %zu particles but pos or radius is NULL", ps->count);
+    for (size_t i = 0; i < ps->count; ++i) {
+        const double *c = ps->pos + 3 * i;
+        double r = ps->radius[i];
+        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particle %zu: position (%g, %g, %g) is not finite", i, c[0],
+                                c[1], c[2]);
+        if (!(r > 0.0) || !isfinite(r))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particle %zu: radius %g must be finite and > 0", i, r);
+    }
+    return INSITU_OK;
+}
+
+/* Masks of the children of node (depth, coord) each listed particle overlaps; counts. */
+static void child_masks(const prel *P, const uint32_t *list, size_t n, double h,
+                        const uint32_t coord[3], uint8_t *mask, size_t cnt[8])
+{
+    double lo[3], mid[3], hi[3];
+    for (int k = 0; k < 3; ++k) {
+        lo[k] = (double)(2u * coord[k]) * h;
+        mid[k] = (double)(2u * coord[k] + 1u) * h;
+        hi[k] = (double)(2u * coord[k] + 2u) * h;
+    }
+    size_t c0 = 0, c1 = 0, c2 = 0, c3 = 0, c4 = 0, c5 = 0, c6 = 0, c7 = 0;
+    for (size_t j = 0; j < n; ++j) {
+        const prel *q = P + list[j];
+        double r2 = q->r * q->r;
+        double s[3][2];
+        unsigned lowok = 0, upok = 0;
+        for (int k = 0; k < 3; ++k) {
+            double dl = axis_dist(q->p[k], lo[k], mid[k]);
+            double du = axis_dist(q->p[k], mid[k], hi[k]);
+            s[k][0] = dl * dl;
+            s[k][1] = du * du;
+            lowok |= (unsigned)(s[k][0] <= r2) << k;
+            upok |= (unsigned)(s[k][1] <= r2) << k;
+        }
+        unsigned mk;
+        if ((lowok ^ upok) == 7u) {
+            /* One candidate per axis: the single candidate child holds the nearest point of
+             * the parent box, so it passes exactly when the parent did. */
+            mk = 1u << (upok & 7u);
+        } else {
+            mk = 0;
+            for (unsigned c = 0; c < 8; ++c) {
+                double d2 = s[0][c & 1] + s[1][(c >> 1) & 1];
+                d2 += s[2][c >> 2];
+                mk |= (unsigned)(d2 <= r2) << c;
+            }
+        }
+        mask[j] = (uint8_t)mk;
+        c0 += mk & 1u;
+        c1 += (mk >> 1) & 1u;
+        c2 += (mk >> 2) & 1u;
+        c3 += (mk >> 3) & 1u;
+        c4 += (mk >> 4) & 1u;
+        c5 += (mk >> 5) & 1u;
+        c6 += (mk >> 6) & 1u;
+        c7 += mk >> 7;
+    }
+    cnt[0] = c0; cnt[1] = c1; cnt[2] = c2; cnt[3] = c3;
+    cnt[4] = c4; cnt[5] = c5; cnt[6] = c6; cnt[7] = c7;
+}
+
+typedef struct builder {
+    insitu__octree *t;
+    const prel *P;
+    uint32_t *lists;
+    size_t lists_cap;
+    uint8_t *mask;
+    size_t mask_cap;
+} builder;
+
+static bool make_leaf(builder *b, uint32_t node, size_t off, size_t n)
+{
+    insitu__octree *t = b->t;
+    if (!grow((void **)&t->entries, &t->entry_cap, t->entry_count + n, sizeof *t->entries))
+        return false;
+    onode *nd = &t->nodes[node];
+    nd->child = NONE;
+    nd->first = t->entry_count;
+    nd->count = (uint32_t)n;
+    if (n)
+        memcpy(t->entries + t->entry_count, b->lists + off, n * sizeof *b->lists);
+    t->entry_count += n;
+    return true;
+}
+
+static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
+{
+    insitu__octree *t = b->t;
+    const size_t T = (size_t)t->leaf_threshold;
+    const int D = t->max_depth;
+    /* A task stack of pending children: at most 8 per level. */
+    task stack[8 * (MAX_DEPTH_LIMIT + 2)];
+    int sp = 0;
+
+    if (!grow((void **)&b->lists, &b->lists_cap, n > 0 ? n : 1, sizeof *b->lists))
+        goto oom;
+    for (size_t i = 0; i < n; ++i)
+        b->lists[i] = (uint32_t)i;
+    stack[sp++] = (task){0, 0, n};
+
+    while (sp > 0) {
+        task tk = stack[--sp];
+        const onode nd = t->nodes[tk.node];
+        size_t top = tk.off + tk.count;   /* everything above this list is dead */
+        if (nd.depth > 0 && (tk.count <= T || nd.depth >= D)) {
+            if (!make_leaf(b, tk.node, tk.off, tk.count))
+                goto oom;
+            continue;
+        }
+        if (!grow((void **)&b->mask, &b->mask_cap, tk.count, 1))
+            goto oom;
+        size_t cnt[8];
+        double h = ldexp(t->root_size, -(nd.depth + 1));
+        child_masks(b->P, b->lists + tk.off, tk.count, h, nd.coord, b->mask, cnt);
+        size_t sum = 0;
+        for (int c = 0; c < 8; ++c)
+            sum += cnt[c];
+        if (nd.depth > 0 && sum >= (size_t)SPLIT_GAIN * tk.count) {
+            if (!make_leaf(b, tk.node, tk.off, tk.count))
+                goto oom;
+            continue;
+        }
+        /* Split: a block of 8 children, their lists stacked above this one. */
+        if (t->node_count > (size_t)NONE - 8)
+            return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                                "octree build: more than 2^32 nodes");
+        if (!grow((void **)&t->nodes, &t->node_cap, t->node_count + 8, sizeof *t->nodes))
+            goto oom;
+        if (top > SIZE_MAX - sum ||
+            !grow((void **)&b->lists, &b->lists_cap, top + sum, sizeof *b->lists))
+            goto oom;
+        uint32_t first_child = (uint32_t)t->node_count;
+        t->nodes[tk.node].child = first_child;
+        size_t pos[8], o = top;
+        for (unsigned c = 0; c < 8; ++c) {
+            onode *ch = &t->nodes[first_child + c];
+            ch->first = 0;
+            ch->parent = tk.node;
+            ch->child = NONE;
+            ch->coord[0] = 2u * nd.coord[0] + (c & 1u);
+            ch->coord[1] = 2u * nd.coord[1] + ((c >> 1) & 1u);
+            ch->coord[2] = 2u * nd.coord[2] + (c >> 2);
+            ch->count = 0;
+            ch->depth = (uint8_t)(nd.depth + 1);
+            ch->slot = (uint8_t)c;
+            pos[c] = o;
+            o += cnt[c];
+        }
+        t->node_count += 8;
+        const uint32_t *src = b->lists + tk.off;
+        uint32_t *dst = b->lists;
+        const uint8_t *mk = b->mask;
+        for (size_t j = 0; j < tk.count; ++j) {
+            unsigned bits = mk[j];
+            uint32_t idx = src[j];
+            while (bits) {
+#if defined(__GNUC__)
+                unsigned c = (unsigned)__builtin_ctz(bits);
+#else
+                unsigned c = 0;
+                while (!((bits >> c) & 1u))
+                    ++c;
+#endif
+                dst[pos[c]++] = idx;
+                bits &= bits - 1u;
+            }
+        }
+        for (unsigned c = 0; c < 8; ++c)
+            stack[sp++] = (task){first_child + c, pos[c] - cnt[c], cnt[c]};
+    }
+    return INSITU_OK;
+oom:
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                        "octree build: out of memory (%zu nodes, %zu point entries so far)",
+                        t->node_count, t->entry_count);
+}
+
+static void compute_stats(insitu__octree *t)
+{
+    insitu__octree_stats *s = &t->stats;
+    memset(s, 0, sizeof *s);
+    s->nodes = t->node_count;
+    for (size_t i = 0; i < t->node_count; ++i) {
+        const onode *nd = &t->nodes[i];
+        if (nd->child != NONE) {
+            s->internal_nodes++;
+            continue;
+        }
+        s->leaves++;
+        if (nd->count == 0)
+            s->empty_leaves++;
+        s->point_entries += nd->count;
+        if (nd->depth > s->depth)
+            s->depth = nd->depth;
+        if (nd->count > s->max_leaf_count)
+            s->max_leaf_count = nd->count;
+    }
+}
+
+insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
+                                   insitu__octree **out, insitu__msg *m)
+{
+    insitu_result res = validate(ps, leaf_threshold, max_depth, out, m);
+    if (res != INSITU_OK)
+        return res;
+    size_t n = ps->count;
+    insitu__octree *t = calloc(1, sizeof *t);
+    builder b = {0};
+    if (!t)
+        goto oom;
+    t->leaf_threshold = leaf_threshold;
+    t->max_depth = max_depth;
+    t->particle_count = n;
+    res = fit_root(ps, t, m);
+    if (res != INSITU_OK)
+        goto fail;
+
+    size_t guess = n / 2 + 64;
+    if (!grow((void **)&t->nodes, &t->node_cap, guess, sizeof *t->nodes) ||
+        !grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
+        goto oom;
+    t->nodes[0] = (onode){0, NONE, NONE, {0, 0, 0}, 0, 0, 0};
+    t->node_count = 1;
+
+    prel *P = NULL;
+    if (n > 0) {
+        size_t bytes;
+        if (!insitu__mul_size(n, sizeof *P, &bytes) || !(P = malloc(bytes)))
+            goto oom;
+        for (size_t i = 0; i < n; ++i) {
+            for (int k = 0; k < 3; ++k)
+                P[i].p[k] = ps->pos[3 * i + k] - t->root_min[k];
+            P[i].r = ps->radius[i];
+        }
+    }
+    b.t = t;
+    b.P = P;
+    res = build_tree(&b, n, m);
+    free(P);
+    free(b.lists);
+    free(b.mask);
+    if (res != INSITU_OK)
+        goto fail;
+    compute_stats(t);
+    *out = t;
+    return INSITU_OK;
+oom:
+    free(b.lists);
+    free(b.mask);
+    res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
+                       n);
+fail:
+    insitu__octree_free(&t);
+    return res;
+}
+
+void insitu__octree_free(insitu__octree **t)
+{
+    if (!t || !*t)
+        return;
+    free((*t)->nodes);
+    free((*t)->entries);
+    free(*t);
+    *t = NULL;
+}
+
+void insitu__octree_get_stats(const insitu__octree *t, insitu__octree_stats *s)
+{
+    if (!s)
+        return;
+    if (!t) {
+        memset(s, 0, sizeof *s);
+        return;
+    }
+    *s = t->stats;
+}
+
+void insitu__octree_root(const insitu__octree *t, double min[3], double *size)
+{
+    if (!t)
+        return;
+    if (min)
+        memcpy(min, t->root_min, sizeof t->root_min);
+    if (size)
+        *size = t->root_size;
+}
+
+void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, void *user)
+{
+    if (!t || !fn)
+        return;
+    for (size_t i = 0; i < t->node_count; ++i) {
+        const onode *nd = &t->nodes[i];
+        if (nd->child != NONE || nd->count == 0)
+            continue;
+        insitu__octree_leaf leaf = {nd->depth, {nd->coord[0], nd->coord[1], nd->coord[2]},
+                                    nd->count, t->entries + nd->first};
+        fn(user, &leaf);
+    }
+}
+
+/* ------------------------------------------------------------------ GPU encoding */
+
+insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m)
+{
+    if (!gpu)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: gpu is NULL");
+    memset(gpu, 0, sizeof *gpu);
+    if (!t)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: tree is NULL");
+    size_t slots = t->node_count - 1;   /* every node but the root has a slot */
+    if (slots / 8 > (size_t)1 << 29)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                            "octree encode: %zu internal nodes: slot indices exceed 32 bits",
+                            slots / 8);
+    if (t->entry_count > UINT32_MAX)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                            "octree encode: %zu point entries: offsets exceed 32 bits",
+                            t->entry_count);
+    for (size_t i = 1; i < t->node_count; ++i)
+        if (t->nodes[i].child == NONE && t->nodes[i].count >= GPU_COUNT_LIMIT)
+            return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                                "octree encode: a leaf holds %lu particles (limit 2^30 - 1)",
+                                (unsigned long)t->nodes[i].count);
+    size_t words = 2 * slots;
+    gpu->nodes = malloc(words * sizeof *gpu->nodes);
+    gpu->entries = malloc((t->entry_count ? t->entry_count : 1) * sizeof *gpu->entries);
+    if (!gpu->nodes || !gpu->entries) {
+        insitu__octree_gpu_free(gpu);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                            "octree encode: out of memory (%zu node words, %zu entries)", words,
+                            t->entry_count);
+    }
+    for (size_t i = 1; i < t->node_count; ++i) {
+        const onode *nd = &t->nodes[i];
+        uint32_t *s = gpu->nodes + 2 * (i - 1);
+        if (nd->child != NONE) {
+            s[0] = 2u;
+            s[1] = (nd->child - 1u) / 8u;
+        } else if (nd->count > 0) {
+            s[0] = 1u | (nd->count << 2);
+            s[1] = (uint32_t)nd->first;
+        } else {
+            s[0] = 0u;
+            s[1] = 0u;
+        }
+    }
+    if (t->entry_count)
+        memcpy(gpu->entries, t->entries, t->entry_count * sizeof *gpu->entries);
+    gpu->node_words = words;
+    gpu->entry_count = t->entry_count;
+    memcpy(gpu->root_min, t->root_min, sizeof gpu->root_min);
+    gpu->root_size = t->root_size;
+    return INSITU_OK;
+}
+
+void insitu__octree_gpu_free(insitu__octree_gpu *gpu)
+{
+    if (!gpu)
+        return;
+    free(gpu->nodes);
+    free(gpu->entries);
+    memset(gpu, 0, sizeof *gpu);
+}
+
+typedef struct gtask {
+    uint32_t node;
+    int depth;                 /* of the node's children */
+    uint32_t coord[3];         /* of the node */
+} gtask;
+
+insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t node_words,
+                                               const uint32_t *entries, size_t entry_count,
+                                               insitu__leaf_fn fn, void *user, insitu__msg *m)
+{
+    if (!nodes || !fn || (entry_count > 0 && !entries))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree decode: nodes, entries or fn is NULL");
+    if (node_words < 16 || node_words % 16 != 0)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree decode: node_words %zu is not a positive multiple of 16 "
+                            "(8 slots of 2 words per internal node)", node_words);
+    size_t internal = node_words / 16;
+    unsigned char *seen = calloc(internal / 8 + 1, 1);
+    if (!seen)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree decode: out of memory");
+    gtask stack[8 * (MAX_DEPTH_LIMIT + 2)];
+    int sp = 0;
+    insitu_result res = INSITU_OK;
+    seen[0] = 1;
+    stack[sp++] = (gtask){0, 1, {0, 0, 0}};
+    while (sp > 0 && res == INSITU_OK) {
+        gtask g = stack[--sp];
+        for (unsigned c = 0; c < 8 && res == INSITU_OK; ++c) {
+            size_t slot = (size_t)g.node * 8 + c;
+            uint32_t x = nodes[2 * slot], y = nodes[2 * slot + 1];
+            uint32_t type = x & 3u, val = x >> 2;
+            uint32_t q[3] = {2u * g.coord[0] + (c & 1u), 2u * g.coord[1] + ((c >> 1) & 1u),
+                             2u * g.coord[2] + (c >> 2)};
+            if (type == 0) {
+                if (val != 0 || y != 0)
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): empty leaf with "
+                                       "nonzero payload (x = %lu, y = %lu)", slot, g.depth,
+                                       (unsigned long)x, (unsigned long)y);
+            } else if (type == 1) {
+                if (val == 0 || (uint64_t)y + val > entry_count) {
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): leaf entries "
+                                       "[%lu, %lu + %lu) outside the %zu entries", slot,
+                                       g.depth, (unsigned long)y, (unsigned long)y,
+                                       (unsigned long)val, entry_count);
+                    break;
+                }
+                const uint32_t *list = entries + y;
+                for (uint32_t j = 1; j < val; ++j)
+                    if (list[j] <= list[j - 1]) {
+                        res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                           "octree decode: slot %zu (depth %d): leaf list not "
+                                           "strictly ascending at entry %lu (%lu after %lu)",
+                                           slot, g.depth, (unsigned long)(y + j),
+                                           (unsigned long)list[j], (unsigned long)list[j - 1]);
+                        break;
+                    }
+                if (res != INSITU_OK)
+                    break;
+                insitu__octree_leaf leaf = {g.depth, {q[0], q[1], q[2]}, val, list};
+                fn(user, &leaf);
+            } else if (type == 2) {
+                if (val != 0)
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): internal node with "
+                                       "nonzero bits above the type (x = %lu)", slot, g.depth,
+                                       (unsigned long)x);
+                else if (y >= internal)
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): child node %lu out "
+                                       "of range (%zu internal nodes)", slot, g.depth,
+                                       (unsigned long)y, internal);
+                else if (seen[y / 8] & (1u << (y % 8)))
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): child node %lu is "
+                                       "referenced twice (a cycle or a shared subtree)", slot,
+                                       g.depth, (unsigned long)y);
+                else if (g.depth >= MAX_DEPTH_LIMIT)
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu: internal node at depth %d "
+                                       "(leaves are at most %d deep)", slot, g.depth,
+                                       MAX_DEPTH_LIMIT);
+                else {
+                    seen[y / 8] |= (unsigned char)(1u << (y % 8));
+                    stack[sp++] = (gtask){y, g.depth + 1, {q[0], q[1], q[2]}};
+                }
+            } else {
+                res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                   "octree decode: slot %zu (depth %d): type 3 is not a node "
+                                   "type (x = %lu)", slot, g.depth, (unsigned long)x);
+            }
+        }
+    }
+    free(seen);
+    return res;
+}

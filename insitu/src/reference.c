@@ -1,0 +1,1306 @@
+/* reference.c -- the independent double-precision CPU reference renderer.
+ *
+ * Each ray is cut at every point where the integrand is not smooth: the grid box faces,
+ * the cell-centre planes (trilinear derivative jumps), the points where the interpolated
+ * scalar crosses a transfer-function knot (roots of a cubic per cell), the particle chord
+ * ends (the kernel's jump at |x - c| = r) and, for sharp kernels, the chords' midpoints.
+ * Every piece is integrated front to back by adaptive Gauss-Kronrod (G7/K15) panels.
+ * In a panel, T at the nodes comes from the analytic particle optical depths plus the
+ * grid's optical depth from spectral (Lagrange) integration of xi_g through the nodes;
+ * the panel's error estimate is |K15 - G7| on every output plus the mismatch between the
+ * quadrature of xi T and the exact 1 - exp(-tau), which catches panels too coarse to see
+ * T fall (opaque media). A panel is accepted when its error is below
+ * tol/2 * (its share of the opacity + its share of the ray's length), so the errors of a
+ * ray sum to at most tol. Particles hitting a ray are gathered through a BVH, and those
+ * identical along the ray (coincident copies) are merged, which is exact in this model. */
+#define _POSIX_C_SOURCE 200809L
+#include "internal.h"
+
+#include <float.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#define NK 15
+#define NG 7
+#define MAX_DEPTH 64
+#define T_STOP 1e-12
+
+/* ------------------------------------------------------------------ quadrature tables */
+
+static const double kr_x[8] = {
+    0.991455371120812639206854697526329, 0.949107912342758524526189684047851,
+    0.864864423359769072789712788640926, 0.741531185599394439863864773280788,
+    0.586087235467691130294144845693013, 0.405845151377397166906606412076961,
+    0.207784955007898467600689403773245, 0.000000000000000000000000000000000};
+static const double kr_w[8] = {
+    0.022935322010529224963732008058970, 0.063092092629978553290700663189204,
+    0.104790010322250183839876322541518, 0.140653259715525918745189590510238,
+    0.169004726639267902826583426598550, 0.190350578064785409913256402421014,
+    0.204432940075298892414161999234649, 0.209482141084727828012999174891714};
+static const double ga_w[4] = {
+    0.129484966168869693270611432679082, 0.279705391489276667901467771423780,
+    0.381830050505118944950369775488975, 0.417959183673469387755102040816327};
+
+/* Nodes ascending on [-1, 1]; the Gauss nodes are the odd indices. S15[i][j] integrates
+ * the Lagrange basis polynomial j of the 15 nodes from -1 to node i; S7 the same for the
+ * 7 Gauss nodes alone. Integrating xi through them gives tau at every node. */
+static double X15[NK], W15[NK], W7[NG];
+static double S15[NK][NK], S7[NG][NG];
+static pthread_once_t tables_once = PTHREAD_ONCE_INIT;
+
+static double lagrange(const double *x, int n, int j, double y)
+{
+    double p = 1.0;
+    for (int m = 0; m < n; ++m)
+        if (m != j)
+            p *= (y - x[m]) / (x[j] - x[m]);
+    return p;
+}
+
+static void cumulative_matrix(const double *x, int n, double *S)
+{
+    /* K15 integrates polynomials up to degree 22 exactly; L_j has degree n - 1 <= 14. */
+    for (int i = 0; i < n; ++i) {
+        double half = 0.5 * (x[i] + 1.0);
+        for (int j = 0; j < n; ++j) {
+            double s = 0.0;
+            for (int k = 0; k < NK; ++k)
+                s += W15[k] * lagrange(x, n, j, -1.0 + half * (X15[k] + 1.0));
+            S[i * n + j] = half * s;
+        }
+    }
+}
+
+static void init_tables(void)
+{
+    for (int k = 0; k < 7; ++k) {
+        X15[k] = -kr_x[k];
+        X15[14 - k] = kr_x[k];
+        W15[k] = W15[14 - k] = kr_w[k];
+    }
+    X15[7] = 0.0;
+    W15[7] = kr_w[7];
+    double xg[NG];
+    for (int g = 0; g < NG; ++g) {
+        xg[g] = X15[2 * g + 1];
+        W7[g] = ga_w[g < 4 ? g : 6 - g];
+    }
+    cumulative_matrix(X15, NK, &S15[0][0]);
+    cumulative_matrix(xg, NG, &S7[0][0]);
+}
+
+/* ------------------------------------------------------------------ particles */
+
+/* Particles as the renderer uses them: either the scene's arrays as they are, or a merged
+ * copy (exact duplicates combined) with a BVH over the spheres. */
+typedef struct bvh_node {
+    double lo[3], hi[3];
+    uint32_t right;            /* internal: index of the second child (the first is next) */
+    uint32_t start, count;     /* leaf when count > 0 */
+} bvh_node;
+
+typedef struct pset {
+    size_t count;
+    const double *pos, *radius, *sigma, *rgb;
+    double kappa;
+    bvh_node *nodes;           /* NULL: test every particle */
+    uint32_t *order;           /* BVH leaf order */
+    double *owned;             /* storage of the merged copy */
+} pset;
+
+/* A particle's chord on one ray: xi(s) = e0 exp(-kappa ((s - sc)/r)^2) for s_in < s < s_out. */
+typedef struct hit {
+    double s_in, s_out;        /* clipped to s >= 0 */
+    double sc, q, r, inv_r, hr;/* closest approach, (d/r)^2, radius, 1/r, h/r */
+    double e0, erg[3];         /* sigma exp(-kappa q), and that times the colour */
+} hit;
+
+static bool particle_usable(const pset *P, size_t i)
+{
+    const double *c = P->pos + 3 * i;
+    double r = P->radius[i], s = P->sigma[i];
+    return isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2]) && isfinite(r) && r > 0.0 &&
+           isfinite(s) && s > 0.0;
+}
+
+/* The chord of particle i on ray o + s d; false if the ray misses it (or only behind). */
+static bool ray_particle(const pset *P, size_t i, const double o[3], const double d[3], hit *h)
+{
+    const double *c = P->pos + 3 * i;
+    double r = P->radius[i];
+    double w[3] = {c[0] - o[0], c[1] - o[1], c[2] - o[2]};
+    double sc = w[0] * d[0] + w[1] * d[1] + w[2] * d[2];
+    double v[3];
+    for (int a = 0; a < 3; ++a)
+        v[a] = w[a] - sc * d[a];
+    /* one correction step keeps v orthogonal to d when |w| >> r */
+    double corr = v[0] * d[0] + v[1] * d[1] + v[2] * d[2];
+    sc += corr;
+    for (int a = 0; a < 3; ++a)
+        v[a] = w[a] - sc * d[a];
+    double d2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if (!(d2 < r * r))
+        return false;
+    double dd = sqrt(d2);
+    double hh = sqrt((r - dd) * (r + dd));
+    double s_out = sc + hh;
+    double s_in = sc - hh;
+    if (!(s_out > 0.0))
+        return false;
+    if (s_in < 0.0)
+        s_in = 0.0;
+    if (!(s_in < s_out))
+        return false;
+    double q = (dd / r) * (dd / r);
+    double kappa = P->kappa;
+    double e0 = P->sigma[i] * exp(-kappa * q);
+    if (!(e0 > 0.0))
+        return false;
+    h->s_in = s_in;
+    h->s_out = s_out;
+    h->sc = sc;
+    h->q = q;
+    h->r = r;
+    h->inv_r = 1.0 / r;
+    h->hr = hh / r;
+    if (h->hr > 1.0)
+        h->hr = 1.0;
+    h->e0 = e0;
+    for (int k = 0; k < 3; ++k) {
+        double col = P->rgb[3 * i + k];
+        h->erg[k] = isfinite(col) ? e0 * col : 0.0;
+    }
+    return true;
+}
+
+static int cmp_hit(const void *pa, const void *pb)
+{
+    const hit *a = pa, *b = pb;
+    if (a->s_in != b->s_in) return a->s_in < b->s_in ? -1 : 1;
+    if (a->sc != b->sc) return a->sc < b->sc ? -1 : 1;
+    if (a->q != b->q) return a->q < b->q ? -1 : 1;
+    if (a->r != b->r) return a->r < b->r ? -1 : 1;
+    if (a->s_out != b->s_out) return a->s_out < b->s_out ? -1 : 1;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ BVH build / traversal */
+
+static double part_key(const pset *P, uint32_t i, int axis)
+{
+    return axis < 3 ? P->pos[3 * (size_t)i + axis] : P->radius[i];
+}
+
+/* Rearranges idx[lo..hi) so that idx[k] holds the k-th smallest key (quickselect). */
+static void select_kth(const pset *P, uint32_t *idx, size_t lo, size_t hi, size_t k, int axis)
+{
+    while (hi - lo > 1) {
+        size_t mid = lo + (hi - lo) / 2;
+        double a = part_key(P, idx[lo], axis), b = part_key(P, idx[mid], axis),
+               c = part_key(P, idx[hi - 1], axis);
+        double pivot = a < b ? (b < c ? b : (a < c ? c : a)) : (a < c ? a : (b < c ? c : b));
+        size_t i = lo, j = hi - 1;
+        for (;;) {
+            while (part_key(P, idx[i], axis) < pivot) ++i;
+            while (part_key(P, idx[j], axis) > pivot) --j;
+            if (i >= j)
+                break;
+            uint32_t t = idx[i]; idx[i] = idx[j]; idx[j] = t;
+            ++i;
+            --j;
+        }
+        /* [lo, j] <= pivot <= [j+1, hi) */
+        if (k <= j)
+            hi = j + 1;
+        else
+            lo = j + 1;
+    }
+}
+
+typedef struct bvh_build {
+    const pset *P;
+    uint32_t *idx;
+    bvh_node *nodes;
+    uint32_t used;
+} bvh_build;
+
+static void sphere_box(const pset *P, uint32_t i, double lo[3], double hi[3])
+{
+    const double *c = P->pos + 3 * (size_t)i;
+    double r = P->radius[i];
+    for (int a = 0; a < 3; ++a) {
+        /* padded so that rounding in the slab test never loses a sphere */
+        double pad = r * 1e-9 + (fabs(c[a]) + r) * 1e-13;
+        lo[a] = c[a] - r - pad;
+        hi[a] = c[a] + r + pad;
+    }
+}
+
+static uint32_t bvh_recurse(bvh_build *B, size_t lo, size_t hi)
+{
+    uint32_t me = B->used++;
+    bvh_node *n = &B->nodes[me];
+    double clo[3] = {INFINITY, INFINITY, INFINITY}, chi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int a = 0; a < 3; ++a) {
+        n->lo[a] = INFINITY;
+        n->hi[a] = -INFINITY;
+    }
+    double rmin = INFINITY, rmax = -INFINITY;
+    for (size_t k = lo; k < hi; ++k) {
+        uint32_t i = B->idx[k];
+        double blo[3], bhi[3];
+        sphere_box(B->P, i, blo, bhi);
+        for (int a = 0; a < 3; ++a) {
+            if (blo[a] < n->lo[a]) n->lo[a] = blo[a];
+            if (bhi[a] > n->hi[a]) n->hi[a] = bhi[a];
+            double c = B->P->pos[3 * (size_t)i + a];
+            if (c < clo[a]) clo[a] = c;
+            if (c > chi[a]) chi[a] = c;
+        }
+        double r = B->P->radius[i];
+        if (r < rmin) rmin = r;
+        if (r > rmax) rmax = r;
+    }
+    int axis = 0;
+    double ext = chi[0] - clo[0];
+    for (int a = 1; a < 3; ++a)
+        if (chi[a] - clo[a] > ext) {
+            ext = chi[a] - clo[a];
+            axis = a;
+        }
+    if (!(ext > 0.0))
+        axis = 3; /* same centre: split by radius, so small spheres get small boxes */
+    if (hi - lo <= 4 || (axis == 3 && !(rmax > rmin))) {
+        n->start = (uint32_t)lo;
+        n->count = (uint32_t)(hi - lo);
+        n->right = 0;
+        return me;
+    }
+    size_t mid = lo + (hi - lo) / 2;
+    select_kth(B->P, B->idx, lo, hi, mid, axis);
+    n->count = 0;
+    n->start = 0;
+    bvh_recurse(B, lo, mid);
+    uint32_t right = bvh_recurse(B, mid, hi);
+    B->nodes[me].right = right;
+    return me;
+}
+
+static bool ray_box(const double lo[3], const double hi[3], const double o[3], const double d[3],
+                    const double inv[3])
+{
+    double t0 = 0.0, t1 = INFINITY;
+    for (int a = 0; a < 3; ++a) {
+        if (d[a] == 0.0) {
+            if (o[a] < lo[a] || o[a] > hi[a])
+                return false;
+            continue;
+        }
+        double ta = (lo[a] - o[a]) * inv[a], tb = (hi[a] - o[a]) * inv[a];
+        if (ta > tb) { double t = ta; ta = tb; tb = t; }
+        if (ta > t0) t0 = ta;
+        if (tb < t1) t1 = tb;
+    }
+    return t0 <= t1 * (1.0 + 1e-12);
+}
+
+/* ------------------------------------------------------------------ per-thread workspace */
+
+typedef struct work {
+    hit *hits;
+    size_t nhits, cap_hits;
+    double *bp;
+    size_t nbp, cap_bp;
+    uint32_t *active;
+    size_t cap_active;
+    uint32_t *stack;
+    size_t cap_stack;
+    bool oom;
+} work;
+
+static void work_free(work *w)
+{
+    free(w->hits);
+    free(w->bp);
+    free(w->active);
+    free(w->stack);
+    memset(w, 0, sizeof *w);
+}
+
+static bool grow(void **p, size_t *cap, size_t need, size_t elem)
+{
+    if (need <= *cap)
+        return true;
+    size_t n = *cap ? *cap : 64;
+    while (n < need) {
+        if (n > SIZE_MAX / 2 / elem)
+            return false;
+        n *= 2;
+    }
+    void *q = realloc(*p, n * elem);
+    if (!q)
+        return false;
+    *p = q;
+    *cap = n;
+    return true;
+}
+
+static bool push_hit(work *w, const hit *h)
+{
+    if (!grow((void **)&w->hits, &w->cap_hits, w->nhits + 1, sizeof(hit)))
+        return false;
+    w->hits[w->nhits++] = *h;
+    return true;
+}
+
+static bool push_bp(work *w, double s)
+{
+    if (!grow((void **)&w->bp, &w->cap_bp, w->nbp + 1, sizeof(double)))
+        return false;
+    w->bp[w->nbp++] = s;
+    return true;
+}
+
+static bool gather_hits(const pset *P, const double o[3], const double d[3], work *w)
+{
+    w->nhits = 0;
+    if (!P || P->count == 0)
+        return true;
+    hit h;
+    if (!P->nodes) {
+        for (size_t i = 0; i < P->count; ++i)
+            if (particle_usable(P, i) && ray_particle(P, i, o, d, &h) && !push_hit(w, &h))
+                return false;
+        return true;
+    }
+    double inv[3];
+    for (int a = 0; a < 3; ++a)
+        inv[a] = d[a] != 0.0 ? 1.0 / d[a] : 0.0;
+    size_t sp = 0;
+    if (!grow((void **)&w->stack, &w->cap_stack, 128, sizeof(uint32_t)))
+        return false;
+    w->stack[sp++] = 0;
+    while (sp > 0) {
+        const bvh_node *n = &P->nodes[w->stack[--sp]];
+        if (!ray_box(n->lo, n->hi, o, d, inv))
+            continue;
+        if (n->count > 0) {
+            for (uint32_t k = 0; k < n->count; ++k) {
+                uint32_t i = P->order[n->start + k];
+                if (ray_particle(P, i, o, d, &h) && !push_hit(w, &h))
+                    return false;
+            }
+            continue;
+        }
+        if (!grow((void **)&w->stack, &w->cap_stack, sp + 2, sizeof(uint32_t)))
+            return false;
+        w->stack[sp++] = n->right;
+        w->stack[sp++] = (uint32_t)(n - P->nodes) + 1;
+    }
+    return true;
+}
+
+/* Sorts the hits by entry and merges those that are the same function along the ray. */
+static void sort_merge_hits(work *w)
+{
+    if (w->nhits < 2)
+        return;
+    qsort(w->hits, w->nhits, sizeof(hit), cmp_hit);
+    size_t out = 0;
+    for (size_t i = 1; i < w->nhits; ++i) {
+        hit *a = &w->hits[out], *b = &w->hits[i];
+        if (a->s_in == b->s_in && a->s_out == b->s_out && a->sc == b->sc && a->q == b->q &&
+            a->r == b->r) {
+            a->e0 += b->e0;
+            for (int k = 0; k < 3; ++k)
+                a->erg[k] += b->erg[k];
+        } else {
+            w->hits[++out] = *b;
+        }
+    }
+    w->nhits = out + 1;
+}
+
+/* ------------------------------------------------------------------ grid */
+
+typedef struct gridray {
+    const insitu__grid_view *g;
+    const insitu__transfer *tf;
+    double u0[3], du[3];       /* node-index coordinates along the ray: u0 + s du */
+    double s_in, s_out;        /* the box */
+    bool hit;
+} gridray;
+
+/* State of one cell piece: corner values and f_a(s) = f0[a] + (s - a) df[a]. */
+typedef struct cellctx {
+    double a;
+    double f0[3], df[3];
+    double t[8];
+    unsigned char valid[8];
+    int nvalid;
+    double tmin, tmax;
+} cellctx;
+
+static double grid_value(const insitu__grid_view *g, int64_t i, int64_t j, int64_t k)
+{
+    size_t idx = (size_t)i + (size_t)g->dims[0] * ((size_t)j + (size_t)g->dims[1] * (size_t)k);
+    if (g->dtype == INSITU_FLOAT64)
+        return ((const double *)g->values)[idx];
+    return (double)((const float *)g->values)[idx];
+}
+
+static bool grid_usable(const insitu__grid_view *g, const insitu__transfer *tf)
+{
+    if (!g || !tf || !g->values || (g->dtype != INSITU_FLOAT32 && g->dtype != INSITU_FLOAT64))
+        return false;
+    size_t n = 1;
+    for (int a = 0; a < 3; ++a) {
+        if (g->dims[a] < 1 || (uint64_t)g->dims[a] > SIZE_MAX ||
+            !insitu__mul_size(n, (size_t)g->dims[a], &n))
+            return false;
+        if (!(g->spacing[a] > 0.0) || !isfinite(g->spacing[a]) || !isfinite(g->origin[a]))
+            return false;
+    }
+    return true;
+}
+
+static void grid_setup(const insitu__grid_view *g, const insitu__transfer *tf, const double o[3],
+                       const double d[3], gridray *G)
+{
+    G->g = g;
+    G->tf = tf;
+    G->hit = false;
+    if (!grid_usable(g, tf))
+        return;
+    double s0 = 0.0, s1 = INFINITY;
+    for (int a = 0; a < 3; ++a) {
+        G->u0[a] = (o[a] - g->origin[a]) / g->spacing[a];
+        G->du[a] = d[a] / g->spacing[a];
+        double lo = -0.5, hi = (double)g->dims[a] - 0.5;
+        if (G->du[a] == 0.0) {
+            if (!(G->u0[a] >= lo && G->u0[a] <= hi))
+                return;
+            continue;
+        }
+        double ta = (lo - G->u0[a]) / G->du[a], tb = (hi - G->u0[a]) / G->du[a];
+        if (ta > tb) { double t = ta; ta = tb; tb = t; }
+        if (ta > s0) s0 = ta;
+        if (tb < s1) s1 = tb;
+    }
+    if (!(s0 < s1) || !isfinite(s1))
+        return;
+    G->s_in = s0;
+    G->s_out = s1;
+    G->hit = true;
+}
+
+static bool grid_planes(const gridray *G, work *w)
+{
+    if (!push_bp(w, G->s_in) || !push_bp(w, G->s_out))
+        return false;
+    for (int a = 0; a < 3; ++a) {
+        if (G->du[a] == 0.0)
+            continue;
+        double ua = G->u0[a] + G->s_in * G->du[a], ub = G->u0[a] + G->s_out * G->du[a];
+        double lo = fmin(ua, ub), hi = fmax(ua, ub);
+        double kmax = (double)G->g->dims[a] - 1.0;
+        double k0 = fmax(ceil(lo), 0.0), k1 = fmin(floor(hi), kmax);
+        for (double k = k0; k <= k1; k += 1.0) {
+            double s = (k - G->u0[a]) / G->du[a];
+            if (s > G->s_in && s < G->s_out && !push_bp(w, s))
+                return false;
+        }
+    }
+    return true;
+}
+
+/* Sets up the cell holding the piece [a, b]; false if the grid cannot emit or absorb there. */
+static bool cell_setup(const gridray *G, double a, double b, cellctx *c)
+{
+    const insitu__grid_view *g = G->g;
+    double m = 0.5 * (a + b);
+    int64_t i0[3], i1[3];
+    c->a = a;
+    for (int ax = 0; ax < 3; ++ax) {
+        int64_t n = g->dims[ax];
+        double u = G->u0[ax] + m * G->du[ax];
+        if (n == 1) {
+            i0[ax] = i1[ax] = 0;
+            c->f0[ax] = 0.0;
+            c->df[ax] = 0.0;
+        } else if (u <= 0.0) {
+            i0[ax] = 0;
+            i1[ax] = 1;
+            c->f0[ax] = 0.0;
+            c->df[ax] = 0.0;
+        } else if (u >= (double)(n - 1)) {
+            i0[ax] = n - 2;
+            i1[ax] = n - 1;
+            c->f0[ax] = 1.0;
+            c->df[ax] = 0.0;
+        } else {
+            int64_t k = (int64_t)floor(u);
+            if (k > n - 2) k = n - 2;
+            if (k < 0) k = 0;
+            i0[ax] = k;
+            i1[ax] = k + 1;
+            c->f0[ax] = (G->u0[ax] + a * G->du[ax]) - (double)k;
+            c->df[ax] = G->du[ax];
+        }
+    }
+    c->nvalid = 0;
+    c->tmin = INFINITY;
+    c->tmax = -INFINITY;
+    for (int n = 0; n < 8; ++n) {
+        double v = grid_value(g, (n & 1) ? i1[0] : i0[0], (n & 2) ? i1[1] : i0[1],
+                              (n & 4) ? i1[2] : i0[2]);
+        double t;
+        c->valid[n] = insitu__transfer_scale(G->tf, v, &t);
+        c->t[n] = t;
+        if (c->valid[n]) {
+            c->nvalid++;
+            if (t < c->tmin) c->tmin = t;
+            if (t > c->tmax) c->tmax = t;
+        }
+    }
+    if (c->nvalid == 0)
+        return false;
+    /* The largest extinction over the t values the cell can reach (the convex hull of its
+     * corners): if it is zero the piece is empty. */
+    const insitu__transfer *tf = G->tf;
+    double rgb[3], x0, x1;
+    insitu__transfer_eval(tf, c->tmin, rgb, &x0);
+    insitu__transfer_eval(tf, c->tmax, rgb, &x1);
+    double xmax = fmax(x0, x1);
+    for (int k = 0; k < tf->curve_count && k < INSITU__MAX_CURVE; ++k)
+        if (tf->curve_t[k] > c->tmin && tf->curve_t[k] < c->tmax)
+            xmax = fmax(xmax, tf->opacity_scale * tf->curve_xi[k]);
+    return xmax > 0.0;
+}
+
+static void cell_weights(const cellctx *c, double s, double w[8])
+{
+    double f[3];
+    for (int a = 0; a < 3; ++a) {
+        double x = c->f0[a] + (s - c->a) * c->df[a];
+        f[a] = x < 0.0 ? 0.0 : (x > 1.0 ? 1.0 : x);
+    }
+    for (int n = 0; n < 8; ++n)
+        w[n] = ((n & 1) ? f[0] : 1.0 - f[0]) * ((n & 2) ? f[1] : 1.0 - f[1]) *
+               ((n & 4) ? f[2] : 1.0 - f[2]);
+}
+
+/* xi_g at s; eg = xi_g * c_g. */
+static double grid_eval(const insitu__transfer *tf, const cellctx *c, double s, double eg[3])
+{
+    double w[8], N = 0.0, W = 0.0;
+    cell_weights(c, s, w);
+    for (int n = 0; n < 8; ++n)
+        if (c->valid[n]) {
+            N += w[n] * c->t[n];
+            W += w[n];
+        }
+    if (!(W > 1e-300)) {
+        eg[0] = eg[1] = eg[2] = 0.0;
+        return 0.0;
+    }
+    double t = N / W;
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    double rgb[3], xi;
+    insitu__transfer_eval(tf, t, rgb, &xi);
+    if (!(xi > 0.0)) {
+        eg[0] = eg[1] = eg[2] = 0.0;
+        return 0.0;
+    }
+    if (xi > 1e250)
+        xi = 1e250;
+    xi *= W;
+    for (int k = 0; k < 3; ++k)
+        eg[k] = isfinite(rgb[k]) ? xi * rgb[k] : 0.0;
+    return xi;
+}
+
+static double poly3(const double p[4], double x)
+{
+    return ((p[3] * x + p[2]) * x + p[1]) * x + p[0];
+}
+
+/* Roots of the cubic p in (0, 1), by splitting at its critical points and bisecting. */
+static int cubic_roots01(const double p[4], double out[3])
+{
+    double pts[4];
+    int np = 0;
+    pts[np++] = 0.0;
+    double A = 3.0 * p[3], B = 2.0 * p[2], C = p[1], cr[2];
+    int nc = 0;
+    if (A == 0.0) {
+        if (B != 0.0)
+            cr[nc++] = -C / B;
+    } else {
+        double disc = B * B - 4.0 * A * C;
+        if (disc >= 0.0) {
+            double qq = -0.5 * (B + copysign(sqrt(disc), B));
+            if (qq != 0.0) {
+                cr[nc++] = qq / A;
+                cr[nc++] = C / qq;
+            } else {
+                cr[nc++] = 0.0;
+            }
+        }
+    }
+    if (nc == 2 && cr[0] > cr[1]) { double t = cr[0]; cr[0] = cr[1]; cr[1] = t; }
+    for (int k = 0; k < nc; ++k)
+        if (cr[k] > 0.0 && cr[k] < 1.0)
+            pts[np++] = cr[k];
+    pts[np++] = 1.0;
+    int nr = 0;
+    for (int k = 0; k + 1 < np; ++k) {
+        double lo = pts[k], hi = pts[k + 1], flo = poly3(p, lo), fhi = poly3(p, hi);
+        if (flo == 0.0) {
+            if (lo > 0.0 && (nr == 0 || out[nr - 1] != lo))
+                out[nr++] = lo;
+            continue;
+        }
+        if (!(flo * fhi < 0.0))
+            continue;
+        for (int it = 0; it < 200 && hi - lo > 1e-15; ++it) {
+            double mid = 0.5 * (lo + hi), fm = poly3(p, mid);
+            if (fm == 0.0) {
+                lo = hi = mid;
+                break;
+            }
+            if ((fm < 0.0) == (flo < 0.0)) {
+                lo = mid;
+                flo = fm;
+            } else {
+                hi = mid;
+            }
+        }
+        double x = 0.5 * (lo + hi);
+        if (x > 0.0 && x < 1.0)
+            out[nr++] = x;
+    }
+    return nr;
+}
+
+static int cmp_double(const void *pa, const void *pb)
+{
+    double a = *(const double *)pa, b = *(const double *)pb;
+    return a < b ? -1 : (a > b ? 1 : 0);
+}
+
+/* Appends to w->bp (from index w->nbp on) the points in (a, b) where the interpolated
+ * scalar crosses a knot of the opacity curve or of the colormap. */
+static bool cell_kinks(const gridray *G, const cellctx *c, double a, double b, work *w)
+{
+    const insitu__transfer *tf = G->tf;
+    if (!(c->tmax > c->tmin))
+        return true;
+    /* corner weights as cubics in x = (s - a)/(b - a) */
+    double L = b - a, N[4] = {0, 0, 0, 0}, W[4] = {0, 0, 0, 0};
+    for (int n = 0; n < 8; ++n) {
+        if (!c->valid[n])
+            continue;
+        double p[4] = {1, 0, 0, 0};
+        for (int ax = 0; ax < 3; ++ax) {
+            double al = c->f0[ax], be = L * c->df[ax];
+            if (!((n >> ax) & 1)) {
+                al = 1.0 - al;
+                be = -be;
+            }
+            double q[4] = {p[0] * al, p[1] * al + p[0] * be, p[2] * al + p[1] * be,
+                           p[3] * al + p[2] * be};
+            memcpy(p, q, sizeof q);
+        }
+        for (int k = 0; k < 4; ++k) {
+            N[k] += c->t[n] * p[k];
+            W[k] += p[k];
+        }
+    }
+    int nk = tf->curve_count > 1 ? tf->curve_count : 0;
+    if (nk > INSITU__MAX_CURVE)
+        nk = INSITU__MAX_CURVE;
+    int nc = (tf->cmap.count > 2 && tf->cmap.x) ? tf->cmap.count - 2 : 0;
+    for (int k = 0; k < nk + nc; ++k) {
+        double knot = k < nk ? tf->curve_t[k] : tf->cmap.x[k - nk + 1];
+        if (!(knot > c->tmin && knot < c->tmax))
+            continue;
+        double p[4], roots[3];
+        for (int j = 0; j < 4; ++j)
+            p[j] = N[j] - knot * W[j];
+        int nr = cubic_roots01(p, roots);
+        for (int j = 0; j < nr; ++j) {
+            double s = a + roots[j] * L;
+            if (s > a && s < b && !push_bp(w, s))
+                return false;
+        }
+    }
+    return true;
+}
+
+/* ------------------------------------------------------------------ integration */
+
+typedef struct rayctx {
+    const insitu__transfer *tf;
+    const cellctx *cell;       /* NULL: no grid on this piece */
+    const hit *hits;
+    const uint32_t *act;
+    size_t nact;
+    double kappa, sqk, tauk;   /* sqrt(kappa); (1/2) sqrt(pi/kappa) (0 for kappa = 0) */
+    double tol, inv_span;
+    double tau;                /* optical depth so far */
+    double c[3], gc[3], ga;
+    double depth;
+    bool depth_done, stopped;
+} rayctx;
+
+typedef struct panel {
+    double tau, c[3], gc[3], ga, err;
+} panel;
+
+/* erf(y) - erf(x) for x <= y without cancellation in the tails. */
+static double erf_diff(double x, double y)
+{
+    if (x >= 0.0)
+        return erfc(x) - erfc(y);
+    if (y <= 0.0)
+        return erfc(-y) - erfc(-x);
+    return erf(y) - erf(x);
+}
+
+static double clampu(const hit *h, double s)
+{
+    double u = (s - h->sc) * h->inv_r;
+    return u < -h->hr ? -h->hr : (u > h->hr ? h->hr : u);
+}
+
+/* Optical depth of hit h over [a, b] (a <= b), analytic. */
+static double hit_tau(const rayctx *R, const hit *h, double a, double b)
+{
+    double ua = clampu(h, a), ub = clampu(h, b);
+    if (R->kappa > 0.0)
+        return h->e0 * h->r * R->tauk * erf_diff(R->sqk * ua, R->sqk * ub);
+    return h->e0 * h->r * (ub - ua);
+}
+
+static double xi_at(const rayctx *R, double s)
+{
+    double x = 0.0, eg[3];
+    if (R->cell)
+        x += grid_eval(R->tf, R->cell, s, eg);
+    for (size_t k = 0; k < R->nact; ++k) {
+        const hit *h = &R->hits[R->act[k]];
+        double u = (s - h->sc) * h->inv_r;
+        x += h->e0 * exp(-R->kappa * u * u);
+    }
+    return x;
+}
+
+/* Optical depth from l to s: particles analytic, grid by K15 (the piece is smooth). */
+static double tau_between(const rayctx *R, double l, double s)
+{
+    double t = 0.0;
+    for (size_t k = 0; k < R->nact; ++k)
+        t += hit_tau(R, &R->hits[R->act[k]], l, s);
+    if (R->cell && s > l) {
+        double half = 0.5 * (s - l), mid = 0.5 * (s + l), eg[3], g = 0.0;
+        for (int k = 0; k < NK; ++k)
+            g += W15[k] * grid_eval(R->tf, R->cell, mid + half * X15[k], eg);
+        t += half * g;
+    }
+    return t;
+}
+
+static void eval_panel(const rayctx *R, double l, double r, panel *P)
+{
+    double half = 0.5 * (r - l), mid = 0.5 * (l + r);
+    double s[NK], xg[NK], eg[NK][3], xp[NK], ep[NK][3], tp[NK], tp_tot = 0.0;
+    for (int k = 0; k < NK; ++k) {
+        s[k] = mid + half * X15[k];
+        xp[k] = tp[k] = 0.0;
+        ep[k][0] = ep[k][1] = ep[k][2] = 0.0;
+        if (R->cell) {
+            xg[k] = grid_eval(R->tf, R->cell, s[k], eg[k]);
+        } else {
+            xg[k] = 0.0;
+            eg[k][0] = eg[k][1] = eg[k][2] = 0.0;
+        }
+    }
+    for (size_t j = 0; j < R->nact; ++j) {
+        const hit *h = &R->hits[R->act[j]];
+        double ul = R->sqk * clampu(h, l), ur = R->sqk * clampu(h, r);
+        double fac = R->kappa > 0.0 ? h->e0 * h->r * R->tauk : h->e0 * h->r;
+        double el = erf(ul), ecl = erfc(ul), ecml = erfc(-ul);
+        tp_tot += R->kappa > 0.0 ? fac * erf_diff(ul, ur) : fac * (ur - ul);
+        for (int k = 0; k < NK; ++k) {
+            double u = (s[k] - h->sc) * h->inv_r;
+            double g = exp(-R->kappa * u * u);
+            xp[k] += h->e0 * g;
+            for (int c = 0; c < 3; ++c)
+                ep[k][c] += h->erg[c] * g;
+            double uk = R->sqk * clampu(h, s[k]), dtau;
+            if (R->kappa > 0.0) {
+                if (ul >= 0.0)
+                    dtau = ecl - erfc(uk);
+                else if (uk <= 0.0)
+                    dtau = erfc(-uk) - ecml;
+                else
+                    dtau = erf(uk) - el;
+            } else {
+                dtau = uk - ul;
+            }
+            tp[k] += fac * dtau;
+        }
+    }
+    /* grid optical depth at the nodes, K15 and G7 versions */
+    double tgK[NK], tgG[NG], tgK_tot = 0.0, tgG_tot = 0.0;
+    for (int i = 0; i < NK; ++i) {
+        double a = 0.0;
+        for (int j = 0; j < NK; ++j)
+            a += S15[i][j] * xg[j];
+        tgK[i] = half * a;
+        tgK_tot += W15[i] * xg[i];
+    }
+    for (int i = 0; i < NG; ++i) {
+        double a = 0.0;
+        for (int j = 0; j < NG; ++j)
+            a += S7[i][j] * xg[2 * j + 1];
+        tgG[i] = half * a;
+        tgG_tot += W7[i] * xg[2 * i + 1];
+    }
+    tgK_tot *= half;
+    tgG_tot *= half;
+    double cK[3] = {0, 0, 0}, gcK[3] = {0, 0, 0}, gaK = 0.0, aK = 0.0;
+    double cG[3] = {0, 0, 0}, gcG[3] = {0, 0, 0}, gaG = 0.0;
+    for (int k = 0; k < NK; ++k) {
+        double T = exp(-(tgK[k] + tp[k]));
+        double w = W15[k] * T;
+        for (int c = 0; c < 3; ++c) {
+            cK[c] += w * (eg[k][c] + ep[k][c]);
+            gcK[c] += w * eg[k][c];
+        }
+        gaK += w * xg[k];
+        aK += w * (xg[k] + xp[k]);
+    }
+    for (int g = 0; g < NG; ++g) {
+        int k = 2 * g + 1;
+        double T = exp(-(tgG[g] + tp[k]));
+        double w = W7[g] * T;
+        for (int c = 0; c < 3; ++c) {
+            cG[c] += w * (eg[k][c] + ep[k][c]);
+            gcG[c] += w * eg[k][c];
+        }
+        gaG += w * xg[k];
+    }
+    double tauK = tgK_tot + tp_tot, tauG = tgG_tot + tp_tot;
+    double alK = -expm1(-tauK), alG = -expm1(-tauG);
+    double err = fabs(alK - alG);
+    err = fmax(err, fabs(half * aK - alK));
+    for (int c = 0; c < 3; ++c) {
+        err = fmax(err, half * fabs(cK[c] - cG[c]));
+        err = fmax(err, half * fabs(gcK[c] - gcG[c]));
+    }
+    err = fmax(err, half * fabs(gaK - gaG));
+    P->tau = tauK;
+    for (int c = 0; c < 3; ++c) {
+        P->c[c] = half * cK[c];
+        P->gc[c] = half * gcK[c];
+    }
+    P->ga = half * gaK;
+    P->err = isfinite(err) ? err : INFINITY;
+}
+
+/* s in [l, r] where the optical depth from l reaches target (0 <= target < tau(l, r)). */
+static double find_depth(const rayctx *R, double l, double r, double target, double tau_lr)
+{
+    double lo = l, hi = r;
+    double s = l + (r - l) * (tau_lr > 0.0 ? target / tau_lr : 0.5);
+    for (int it = 0; it < 100; ++it) {
+        double f = tau_between(R, l, s) - target;
+        if (fabs(f) <= 1e-14 * (1.0 + target))
+            break;
+        if (f < 0.0)
+            lo = s;
+        else
+            hi = s;
+        if (!(hi - lo > 4.0 * DBL_EPSILON * fmax(fabs(lo), fabs(hi))))
+            break;
+        double x = xi_at(R, s), sn = x > 0.0 ? s - f / x : NAN;
+        s = (sn > lo && sn < hi) ? sn : 0.5 * (lo + hi);
+    }
+    return s;
+}
+
+static void accept(rayctx *R, double l, double r, const panel *P, double Tin)
+{
+    for (int c = 0; c < 3; ++c) {
+        R->c[c] += Tin * P->c[c];
+        R->gc[c] += Tin * P->gc[c];
+    }
+    R->ga += Tin * P->ga;
+    const double ln2 = 0.69314718055994530942;
+    if (!R->depth_done && R->tau + P->tau > ln2) {
+        R->depth = find_depth(R, l, r, ln2 - R->tau, P->tau);
+        R->depth_done = true;
+    }
+    R->tau += P->tau;
+    if (R->tau > -log(T_STOP))
+        R->stopped = true;
+}
+
+static void integrate(rayctx *R, double l, double r, int depth)
+{
+    if (R->stopped)
+        return;
+    panel P;
+    eval_panel(R, l, r, &P);
+    double Tin = exp(-R->tau);
+    double budget = 0.5 * R->tol * (Tin * -expm1(-P.tau) + (r - l) * R->inv_span);
+    double m = 0.5 * (l + r);
+    if (Tin * P.err <= budget || depth >= MAX_DEPTH || !(m > l && m < r)) {
+        accept(R, l, r, &P, Tin);
+        return;
+    }
+    integrate(R, l, m, depth + 1);
+    integrate(R, m, r, depth + 1);
+}
+
+static bool trace(const insitu__ref_scene *sc, const pset *P, work *w, const double o[3],
+                  const double dir[3], double rgba[4], double grid_rgba[4], double *depth)
+{
+    pthread_once(&tables_once, init_tables);
+    double d[3] = {dir[0], dir[1], dir[2]};
+    double dl = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    rayctx R;
+    memset(&R, 0, sizeof R);
+    R.depth = INFINITY;
+    bool ok = true;
+    if (!(dl > 0.0) || !isfinite(dl) || !isfinite(o[0]) || !isfinite(o[1]) || !isfinite(o[2]))
+        goto done;
+    for (int a = 0; a < 3; ++a)
+        d[a] /= dl;
+
+    gridray G;
+    grid_setup(sc->grid, sc->grid_tf, o, d, &G);
+    if (!gather_hits(P, o, d, w)) {
+        ok = false;
+        goto done;
+    }
+    sort_merge_hits(w);
+    double kappa = P ? P->kappa : 0.0;
+    if (!(kappa > 0.0) || !isfinite(kappa))
+        kappa = 0.0;
+    w->nbp = 0;
+    if (G.hit && !grid_planes(&G, w)) {
+        ok = false;
+        goto done;
+    }
+    for (size_t i = 0; i < w->nhits; ++i) {
+        const hit *h = &w->hits[i];
+        if (!push_bp(w, h->s_in) || !push_bp(w, h->s_out) ||
+            (kappa > 2.0 && h->sc > h->s_in && h->sc < h->s_out && !push_bp(w, h->sc))) {
+            ok = false;
+            goto done;
+        }
+    }
+    if (w->nbp < 2)
+        goto done;
+    qsort(w->bp, w->nbp, sizeof(double), cmp_double);
+    size_t nb = 1;
+    for (size_t i = 1; i < w->nbp; ++i)
+        if (w->bp[i] != w->bp[nb - 1])
+            w->bp[nb++] = w->bp[i];
+    w->nbp = nb;
+    if (!grow((void **)&w->active, &w->cap_active, w->nhits + 1, sizeof(uint32_t))) {
+        ok = false;
+        goto done;
+    }
+
+    R.tf = sc->grid_tf;
+    R.hits = w->hits;
+    R.act = w->active;
+    R.kappa = kappa;
+    R.sqk = sqrt(kappa);
+    R.tauk = kappa > 0.0 ? 0.5 * sqrt(INSITU__PI / kappa) : 0.0;
+    R.tol = sc->tolerance > 0.0 && isfinite(sc->tolerance) ? sc->tolerance : 1e-6;
+    if (R.tol < 1e-15)
+        R.tol = 1e-15;
+    double span = w->bp[nb - 1] - w->bp[0];
+    R.inv_span = span > 0.0 ? 1.0 / span : 0.0;
+
+    size_t next = 0, nact = 0;
+    size_t nsegs = nb; /* the kink points of a cell go after the breakpoints */
+    for (size_t i = 0; i + 1 < nsegs && !R.stopped; ++i) {
+        double a = w->bp[i], b = w->bp[i + 1];
+        while (next < w->nhits && w->hits[next].s_in <= a)
+            w->active[nact++] = (uint32_t)next++;
+        size_t keep = 0;
+        for (size_t k = 0; k < nact; ++k)
+            if (w->hits[w->active[k]].s_out > a)
+                w->active[keep++] = w->active[k];
+        nact = keep;
+        cellctx cell;
+        bool grid_on = G.hit && a >= G.s_in && b <= G.s_out && cell_setup(&G, a, b, &cell);
+        if (!grid_on && nact == 0)
+            continue;
+        R.cell = grid_on ? &cell : NULL;
+        R.nact = nact;
+        size_t base = w->nbp;
+        if (grid_on) {
+            if (!cell_kinks(&G, &cell, a, b, w)) {
+                ok = false;
+                goto done;
+            }
+            qsort(w->bp + base, w->nbp - base, sizeof(double), cmp_double);
+        }
+        double lo = a;
+        for (size_t k = base; k <= w->nbp && !R.stopped; ++k) {
+            double hi = k < w->nbp ? w->bp[k] : b;
+            if (hi > lo) {
+                integrate(&R, lo, hi, 0);
+                lo = hi;
+            }
+        }
+        w->nbp = base;
+    }
+
+done:
+    rgba[0] = ok ? R.c[0] : 0.0;
+    rgba[1] = ok ? R.c[1] : 0.0;
+    rgba[2] = ok ? R.c[2] : 0.0;
+    rgba[3] = ok ? -expm1(-R.tau) : 0.0;
+    if (grid_rgba) {
+        grid_rgba[0] = ok ? R.gc[0] : 0.0;
+        grid_rgba[1] = ok ? R.gc[1] : 0.0;
+        grid_rgba[2] = ok ? R.gc[2] : 0.0;
+        grid_rgba[3] = ok ? R.ga : 0.0;
+    }
+    if (depth)
+        *depth = ok ? R.depth : INFINITY;
+    return ok;
+}
+
+void insitu__reference_ray(const insitu__ref_scene *scene, const double o[3], const double d[3],
+                           double rgba[4], double grid_rgba[4], double *depth)
+{
+    pset P;
+    memset(&P, 0, sizeof P);
+    const insitu__particle_set *ps = scene ? scene->particles : NULL;
+    if (ps && ps->count > 0 && ps->pos && ps->radius && ps->sigma && ps->rgb) {
+        P.count = ps->count;
+        P.pos = ps->pos;
+        P.radius = ps->radius;
+        P.sigma = ps->sigma;
+        P.rgb = ps->rgb;
+        P.kappa = ps->kappa;
+    }
+    insitu__ref_scene empty;
+    memset(&empty, 0, sizeof empty);
+    work w;
+    memset(&w, 0, sizeof w);
+    /* Allocation failure cannot be reported here: the ray comes back transparent. */
+    trace(scene ? scene : &empty, &P, &w, o, d, rgba, grid_rgba, depth);
+    work_free(&w);
+}
+
+/* ------------------------------------------------------------------ whole views */
+
+typedef struct pkey {
+    double k[4];               /* x, y, z, radius */
+    uint32_t i;
+} pkey;
+
+static int cmp_pkey(const void *pa, const void *pb)
+{
+    const pkey *a = pa, *b = pb;
+    for (int k = 0; k < 4; ++k)
+        if (a->k[k] != b->k[k])
+            return a->k[k] < b->k[k] ? -1 : 1;
+    return a->i < b->i ? -1 : (a->i > b->i ? 1 : 0);
+}
+
+static void pset_free(pset *P)
+{
+    free(P->owned);
+    free(P->nodes);
+    free(P->order);
+    memset(P, 0, sizeof *P);
+}
+
+/* Merged copy (particles at the same place with the same radius become one, sigma summed,
+ * colour sigma-weighted: exact, since the model is additive) and its BVH. */
+static insitu_result pset_build(const insitu__particle_set *ps, pset *out, insitu__msg *m)
+{
+    memset(out, 0, sizeof *out);
+    if (!ps || ps->count == 0)
+        return INSITU_OK;
+    if (!ps->pos || !ps->radius || !ps->sigma || !ps->rgb)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "reference renderer: particle set with NULL arrays");
+    if (ps->count > UINT32_MAX / 2)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                            "reference renderer: %zu particles is more than it indexes",
+                            ps->count);
+    pset src = {.count = ps->count, .pos = ps->pos, .radius = ps->radius, .sigma = ps->sigma,
+                .rgb = ps->rgb, .kappa = ps->kappa};
+    size_t n = ps->count, bytes;
+    pkey *idx = malloc(n * sizeof(pkey));
+    if (!insitu__mul_size(n, 8 * sizeof(double), &bytes) || !idx)
+        goto oom;
+    size_t nu = 0;
+    for (size_t i = 0; i < n; ++i)
+        if (particle_usable(&src, i)) {
+            pkey *e = &idx[nu++];
+            memcpy(e->k, ps->pos + 3 * i, 3 * sizeof(double));
+            e->k[3] = ps->radius[i];
+            e->i = (uint32_t)i;
+        }
+    qsort(idx, nu, sizeof(pkey), cmp_pkey);
+    out->owned = malloc(bytes > 0 ? bytes : 1);
+    if (!out->owned)
+        goto oom;
+    double *pos = out->owned, *rad = pos + 3 * n, *sig = rad + n, *rgb = sig + n;
+    size_t k = 0;
+    for (size_t a = 0; a < nu;) {
+        size_t b = a;
+        double s = 0.0, c[3] = {0, 0, 0};
+        while (b < nu && memcmp(idx[a].k, idx[b].k, sizeof idx[a].k) == 0) {
+            uint32_t j = idx[b].i;
+            s += ps->sigma[j];
+            for (int q = 0; q < 3; ++q) {
+                double col = ps->rgb[3 * (size_t)j + q];
+                c[q] += ps->sigma[j] * (isfinite(col) ? col : 0.0);
+            }
+            ++b;
+        }
+        if (isfinite(s) && s > 0.0) {
+            memcpy(pos + 3 * k, idx[a].k, 3 * sizeof(double));
+            rad[k] = idx[a].k[3];
+            sig[k] = s;
+            for (int q = 0; q < 3; ++q)
+                rgb[3 * k + q] = c[q] / s;
+            ++k;
+        }
+        a = b;
+    }
+    free(idx);
+    idx = NULL;
+    out->count = k;
+    out->pos = pos;
+    out->radius = rad;
+    out->sigma = sig;
+    out->rgb = rgb;
+    out->kappa = ps->kappa;
+    if (k == 0)
+        return INSITU_OK;
+    out->order = malloc(k * sizeof(uint32_t));
+    out->nodes = malloc(2 * k * sizeof(bvh_node));
+    if (!out->order || !out->nodes)
+        goto oom;
+    for (size_t i = 0; i < k; ++i)
+        out->order[i] = (uint32_t)i;
+    bvh_build B = {.P = out, .idx = out->order, .nodes = out->nodes, .used = 0};
+    bvh_recurse(&B, 0, k);
+    return INSITU_OK;
+oom:
+    free(idx);
+    pset_free(out);
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                        "reference renderer: out of memory preparing %zu particles", n);
+}
+
+typedef struct job {
+    const insitu__ref_scene *scene;
+    const pset *P;
+    const insitu__view *view;
+    float *rgba, *grid_rgba, *depth;
+    pthread_mutex_t lock;
+    int next_row;
+    bool oom;
+} job;
+
+static void *worker(void *arg)
+{
+    job *J = arg;
+    work w;
+    memset(&w, 0, sizeof w);
+    const insitu__view *v = J->view;
+    for (;;) {
+        pthread_mutex_lock(&J->lock);
+        int row = J->oom ? v->height : J->next_row++;
+        pthread_mutex_unlock(&J->lock);
+        if (row >= v->height)
+            break;
+        for (int i = 0; i < v->width; ++i) {
+            double dir[3], c[4], g[4], z;
+            insitu__view_ray(v, i + 0.5, row + 0.5, dir);
+            if (!trace(J->scene, J->P, &w, v->eye, dir, c, g, &z)) {
+                pthread_mutex_lock(&J->lock);
+                J->oom = true;
+                pthread_mutex_unlock(&J->lock);
+                break;
+            }
+            size_t px = (size_t)row * (size_t)v->width + (size_t)i;
+            for (int k = 0; k < 4; ++k) {
+                J->rgba[4 * px + k] = (float)c[k];
+                if (J->grid_rgba)
+                    J->grid_rgba[4 * px + k] = (float)g[k];
+            }
+            if (J->depth)
+                J->depth[px] = (float)z;
+        }
+    }
+    work_free(&w);
+    return NULL;
+}
+
+insitu_result insitu__reference_render(const insitu__ref_scene *scene, const insitu__view *view,
+                                       int threads, float *rgba, float *grid_rgba, float *depth,
+                                       insitu__msg *m)
+{
+    if (!scene || !view || !rgba)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "reference renderer: NULL scene, view or output");
+    if (view->width <= 0 || view->height <= 0)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "reference renderer: view size %dx%d", view->width, view->height);
+    if (scene->grid && !grid_usable(scene->grid, scene->grid_tf))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "reference renderer: grid needs dims >= 1, finite origin, "
+                            "spacing > 0, values, a float dtype and a transfer function");
+    pthread_once(&tables_once, init_tables);
+    pset P;
+    insitu_result r = pset_build(scene->particles, &P, m);
+    if (r != INSITU_OK)
+        return r;
+    job J = {.scene = scene, .P = &P, .view = view, .rgba = rgba, .grid_rgba = grid_rgba,
+             .depth = depth, .next_row = 0, .oom = false};
+    if (pthread_mutex_init(&J.lock, NULL) != 0) {
+        pset_free(&P);
+        return insitu__fail(m, INSITU_ERR_INTERNAL, "reference renderer: pthread_mutex_init failed");
+    }
+    long nt = threads > 0 ? threads : sysconf(_SC_NPROCESSORS_ONLN);
+    if (nt < 1) nt = 1;
+    if (nt > 256) nt = 256;
+    if (nt > view->height) nt = view->height;
+    pthread_t tid[256];
+    int started = 0;
+    for (long t = 1; t < nt; ++t) {
+        if (pthread_create(&tid[started], NULL, worker, &J) != 0)
+            break; /* fewer threads, same result */
+        started++;
+    }
+    worker(&J);
+    for (int t = 0; t < started; ++t)
+        pthread_join(tid[t], NULL);
+    pthread_mutex_destroy(&J.lock);
+    pset_free(&P);
+    if (J.oom)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                            "reference renderer: out of memory tracing a %dx%d view",
+                            view->width, view->height);
+    return INSITU_OK;
+}

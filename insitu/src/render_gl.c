@@ -1,0 +1,661 @@
+/* render_gl.c -- the GPU raycaster: uploads (grid texture, transfer function, octree
+ * buffers), one shader program per feature set, one full-screen pass per camera, readback.
+ *
+ * Scene space: world coordinates shifted and scaled in double on the CPU so that the shader
+ * works on numbers near [0,1] in float. With particles it is the octree's root cube
+ * (p_scene = (p - root_min) / root_size), so a particle at 1e9 with radius 1e-3 keeps its
+ * precision; without particles it is the grid's box. */
+#define _POSIX_C_SOURCE 200809L
+#include "internal.h"
+
+#define GL_GLEXT_PROTOTYPES 1
+#include <GL/glcorearb.h>
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define TF_SIZE 4096
+#define MAX_PROGRAMS 32
+#define LOCAL_MAX 32
+
+enum { /* program feature bits */
+    F_GRID = 1u << 0, F_GRID_INVALID = 1u << 1, F_EXACT = 1u << 2, F_PARTICLES = 1u << 3,
+    F_SORT = 1u << 4, F_LAYERS = 1u << 5, F_DEPTH = 1u << 6,
+    F_MODE_SHIFT = 8 /* two bits of point mode */
+};
+
+typedef struct program {
+    unsigned key;
+    GLuint id;
+} program;
+
+struct insitu__renderer {
+    GLuint vao;
+    program programs[MAX_PROGRAMS];
+    int program_count;
+    /* grid */
+    bool has_grid;
+    GLuint grid_tex, tf_tex;
+    int64_t gdims[3];
+    bool grid_invalid;         /* texture is RG: (t * valid, valid) */
+    double glo[3], ghi[3];     /* world box of the cells */
+    double gorigin[3], gspacing[3];
+    float *scratch;
+    size_t scratch_len;
+    size_t grid_bytes;
+    /* particles */
+    bool has_particles;
+    insitu__octree *tree;
+    GLuint ssbo[4];
+    size_t ssbo_bytes[4];
+    double root_min[3], root_size;
+    double kappa;
+    /* framebuffer */
+    GLuint fbo, targets[4];
+    int fb_w, fb_h;
+    unsigned fb_layers;
+};
+
+static insitu_result gl_check(const char *what, insitu__msg *m)
+{
+    GLenum e = glGetError(), first = e;
+    while (e != GL_NO_ERROR)
+        e = glGetError();
+    if (first == GL_NO_ERROR)
+        return INSITU_OK;
+    if (first == GL_OUT_OF_MEMORY)
+        return insitu__fail(m, INSITU_ERR_GL, "%s: the GPU is out of memory (GL_OUT_OF_MEMORY)", what);
+    return insitu__fail(m, INSITU_ERR_GL, "%s: OpenGL error 0x%04x", what, (unsigned)first);
+}
+
+insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
+{
+    *out = NULL;
+    insitu__renderer *r = calloc(1, sizeof *r);
+    if (!r)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory");
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    glCreateVertexArrays(1, &r->vao);
+    insitu_result res = gl_check("creating the vertex array", m);
+    if (res != INSITU_OK) {
+        free(r);
+        return res;
+    }
+    *out = r;
+    return INSITU_OK;
+}
+
+static void free_targets(insitu__renderer *r)
+{
+    if (r->fbo)
+        glDeleteFramebuffers(1, &r->fbo);
+    for (int i = 0; i < 4; ++i)
+        if (r->targets[i])
+            glDeleteTextures(1, &r->targets[i]);
+    r->fbo = 0;
+    memset(r->targets, 0, sizeof r->targets);
+    r->fb_w = r->fb_h = 0;
+}
+
+static void free_particles(insitu__renderer *r)
+{
+    for (int i = 0; i < 4; ++i)
+        if (r->ssbo[i])
+            glDeleteBuffers(1, &r->ssbo[i]);
+    memset(r->ssbo, 0, sizeof r->ssbo);
+    memset(r->ssbo_bytes, 0, sizeof r->ssbo_bytes);
+    insitu__octree_free(&r->tree);
+    r->has_particles = false;
+}
+
+void insitu__renderer_destroy(insitu__renderer **rp)
+{
+    if (!rp || !*rp)
+        return;
+    insitu__renderer *r = *rp;
+    for (int i = 0; i < r->program_count; ++i)
+        glDeleteProgram(r->programs[i].id);
+    if (r->grid_tex)
+        glDeleteTextures(1, &r->grid_tex);
+    if (r->tf_tex)
+        glDeleteTextures(1, &r->tf_tex);
+    free_particles(r);
+    free_targets(r);
+    if (r->vao)
+        glDeleteVertexArrays(1, &r->vao);
+    free(r->scratch);
+    free(r);
+    *rp = NULL;
+}
+
+/* ------------------------------------------------------------------ programs */
+
+static insitu_result compile(GLenum type, const char *src, const char *defines, GLuint *out,
+                             insitu__msg *m)
+{
+    /* Insert the defines after the #version line. */
+    const char *nl = strchr(src, '\n');
+    size_t vlen = nl ? (size_t)(nl - src) + 1 : 0;
+    const char *parts[3] = {src, defines, src + vlen};
+    GLint lens[3] = {(GLint)vlen, (GLint)strlen(defines), (GLint)strlen(src + vlen)};
+    GLuint sh = glCreateShader(type);
+    glShaderSource(sh, 3, parts, lens);
+    glCompileShader(sh);
+    GLint ok = 0;
+    glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
+    if (!ok) {
+        char log[1024] = "";
+        glGetShaderInfoLog(sh, sizeof log, NULL, log);
+        glDeleteShader(sh);
+        return insitu__fail(m, INSITU_ERR_GL, "%s shader does not compile: %s",
+                            type == GL_VERTEX_SHADER ? "vertex" : "fragment", log);
+    }
+    *out = sh;
+    return INSITU_OK;
+}
+
+static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out, insitu__msg *m)
+{
+    for (int i = 0; i < r->program_count; ++i)
+        if (r->programs[i].key == key) {
+            *out = r->programs[i].id;
+            return INSITU_OK;
+        }
+    char defs[512];
+    snprintf(defs, sizeof defs, "%s%s%s%s%s%s%s#define POINT_MODE %u\n#define LOCAL_MAX %d\n#line 2\n",
+             key & F_GRID ? "#define HAS_GRID 1\n" : "",
+             key & F_GRID_INVALID ? "#define GRID_INVALID 1\n" : "",
+             key & F_EXACT ? "#define EXACT_FILTER 1\n" : "",
+             key & F_PARTICLES ? "#define HAS_PARTICLES 1\n" : "",
+             key & F_SORT ? "#define SORT 1\n" : "",
+             key & F_LAYERS ? "#define LAYERS 1\n" : "",
+             key & F_DEPTH ? "#define DEPTH 1\n" : "",
+             (key >> F_MODE_SHIFT) & 3u, LOCAL_MAX);
+    GLuint vs, fs;
+    insitu_result res = compile(GL_VERTEX_SHADER, insitu__shader_raycast_vert, "#line 2\n", &vs, m);
+    if (res != INSITU_OK)
+        return res;
+    res = compile(GL_FRAGMENT_SHADER, insitu__shader_raycast_frag, defs, &fs, m);
+    if (res != INSITU_OK) {
+        glDeleteShader(vs);
+        return res;
+    }
+    GLuint p = glCreateProgram();
+    glAttachShader(p, vs);
+    glAttachShader(p, fs);
+    glLinkProgram(p);
+    glDeleteShader(vs);
+    glDeleteShader(fs);
+    GLint ok = 0;
+    glGetProgramiv(p, GL_LINK_STATUS, &ok);
+    if (!ok) {
+        char log[1024] = "";
+        glGetProgramInfoLog(p, sizeof log, NULL, log);
+        glDeleteProgram(p);
+        return insitu__fail(m, INSITU_ERR_GL, "raycast program does not link: %s", log);
+    }
+    if (r->program_count == MAX_PROGRAMS) {
+        glDeleteProgram(r->programs[0].id);
+        memmove(r->programs, r->programs + 1, sizeof(program) * (MAX_PROGRAMS - 1));
+        r->program_count--;
+    }
+    r->programs[r->program_count].key = key;
+    r->programs[r->program_count].id = p;
+    r->program_count++;
+    *out = p;
+    return INSITU_OK;
+}
+
+/* ------------------------------------------------------------------ grid */
+
+static double load_value(insitu_dtype t, const void *values, size_t i)
+{
+    if (t == INSITU_FLOAT64)
+        return ((const double *)values)[i];
+    return ((const float *)values)[i];
+}
+
+insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_view *g,
+                                        const insitu__transfer *tf, uint64_t *invalid_out,
+                                        insitu__msg *m)
+{
+    size_t n = 1;
+    for (int a = 0; a < 3; ++a)
+        if (!insitu__mul_size(n, (size_t)g->dims[a], &n))
+            return insitu__fail(m, INSITU_ERR_OVERFLOW, "grid dims overflow size_t");
+    GLint max3d = 0;
+    glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max3d);
+    for (int a = 0; a < 3; ++a)
+        if (g->dims[a] > max3d)
+            return insitu__fail(m, INSITU_ERR_GL, "grid dims[%d] = %lld exceeds the GPU's 3D texture "
+                                "limit of %d", a, (long long)g->dims[a], (int)max3d);
+    /* Scale on the CPU (double), so the shader interpolates t, as the reference does. */
+    uint64_t invalid = 0;
+    for (size_t i = 0; i < n; ++i)
+        if (!isfinite(load_value(g->dtype, g->values, i)))
+            invalid++;
+    size_t comps = invalid ? 2 : 1, need;
+    if (!insitu__mul_size(n, comps, &need))
+        return insitu__fail(m, INSITU_ERR_OVERFLOW, "grid too large");
+    if (need > r->scratch_len) {
+        float *s = realloc(r->scratch, need * sizeof(float));
+        if (!s)
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory scaling the grid (%zu values)", n);
+        r->scratch = s;
+        r->scratch_len = need;
+    }
+    for (size_t i = 0; i < n; ++i) {
+        double t;
+        bool ok = insitu__transfer_scale(tf, load_value(g->dtype, g->values, i), &t);
+        if (comps == 1) {
+            r->scratch[i] = (float)t;
+        } else {
+            r->scratch[2 * i] = ok ? (float)t : 0.0f;
+            r->scratch[2 * i + 1] = ok ? 1.0f : 0.0f;
+        }
+    }
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    bool realloc_tex = !r->grid_tex || r->gdims[0] != g->dims[0] || r->gdims[1] != g->dims[1] ||
+                       r->gdims[2] != g->dims[2] || r->grid_invalid != (invalid > 0);
+    if (realloc_tex) {
+        if (r->grid_tex)
+            glDeleteTextures(1, &r->grid_tex);
+        glCreateTextures(GL_TEXTURE_3D, 1, &r->grid_tex);
+        glTextureStorage3D(r->grid_tex, 1, comps == 1 ? GL_R32F : GL_RG32F, (GLsizei)g->dims[0],
+                           (GLsizei)g->dims[1], (GLsizei)g->dims[2]);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+    }
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    glTextureSubImage3D(r->grid_tex, 0, 0, 0, 0, (GLsizei)g->dims[0], (GLsizei)g->dims[1],
+                        (GLsizei)g->dims[2], comps == 1 ? GL_RED : GL_RG, GL_FLOAT, r->scratch);
+    if (!r->tf_tex) {
+        glCreateTextures(GL_TEXTURE_1D, 1, &r->tf_tex);
+        glTextureStorage1D(r->tf_tex, 1, GL_RGBA32F, TF_SIZE);
+        glTextureParameteri(r->tf_tex, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+        glTextureParameteri(r->tf_tex, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+        glTextureParameteri(r->tf_tex, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    }
+    float lut[TF_SIZE * 4];
+    insitu__transfer_lut(tf, TF_SIZE, lut);
+    glTextureSubImage1D(r->tf_tex, 0, 0, TF_SIZE, GL_RGBA, GL_FLOAT, lut);
+    insitu_result res = gl_check("uploading the grid", m);
+    if (res != INSITU_OK) {
+        glDeleteTextures(1, &r->grid_tex);
+        r->grid_tex = 0;
+        r->has_grid = false;
+        return res;
+    }
+    for (int a = 0; a < 3; ++a) {
+        r->gdims[a] = g->dims[a];
+        r->gorigin[a] = g->origin[a];
+        r->gspacing[a] = g->spacing[a];
+        r->glo[a] = g->origin[a] - 0.5 * g->spacing[a];
+        r->ghi[a] = g->origin[a] + ((double)g->dims[a] - 0.5) * g->spacing[a];
+    }
+    r->grid_invalid = invalid > 0;
+    r->grid_bytes = n * comps * sizeof(float);
+    r->has_grid = true;
+    if (invalid_out)
+        *invalid_out = invalid;
+    return INSITU_OK;
+}
+
+insitu_result insitu__renderer_clear_grid(insitu__renderer *r)
+{
+    r->has_grid = false;
+    return INSITU_OK;
+}
+
+/* ------------------------------------------------------------------ particles */
+
+static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, size_t bytes,
+                                 insitu__msg *m)
+{
+    /* An empty SSBO cannot be bound: keep at least 16 bytes. */
+    static const uint32_t zero[4] = {0, 0, 0, 0};
+    if (bytes == 0) {
+        data = zero;
+        bytes = sizeof zero;
+    }
+    if (!r->ssbo[i] || r->ssbo_bytes[i] < bytes) {
+        if (r->ssbo[i])
+            glDeleteBuffers(1, &r->ssbo[i]);
+        glCreateBuffers(1, &r->ssbo[i]);
+        glNamedBufferData(r->ssbo[i], (GLsizeiptr)bytes, data, GL_DYNAMIC_DRAW);
+        r->ssbo_bytes[i] = bytes;
+    } else {
+        glNamedBufferSubData(r->ssbo[i], 0, (GLsizeiptr)bytes, data);
+    }
+    return gl_check("uploading particle buffers", m);
+}
+
+insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                             const insitu__render_settings *rs, insitu__msg *m)
+{
+    if (!ps || ps->count == 0) {
+        r->has_particles = false;
+        return INSITU_OK;
+    }
+    insitu__octree *tree = NULL;
+    insitu_result res = insitu__octree_build(ps, rs->leaf_threshold, rs->max_depth, &tree, m);
+    if (res != INSITU_OK)
+        return res;
+    insitu__octree_gpu gpu = {0};
+    res = insitu__octree_encode(tree, &gpu, m);
+    if (res != INSITU_OK) {
+        insitu__octree_free(&tree);
+        return res;
+    }
+    size_t pbytes;
+    if (!insitu__mul_size(ps->count, 8 * sizeof(float), &pbytes)) {
+        insitu__octree_gpu_free(&gpu);
+        insitu__octree_free(&tree);
+        return insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles");
+    }
+    float *pts = malloc(pbytes);
+    if (!pts) {
+        insitu__octree_gpu_free(&gpu);
+        insitu__octree_free(&tree);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particles", ps->count);
+    }
+    float *cols = pts + 4 * ps->count;
+    double inv = 1.0 / gpu.root_size;
+    for (size_t i = 0; i < ps->count; ++i) {
+        for (int a = 0; a < 3; ++a)
+            pts[4 * i + a] = (float)((ps->pos[3 * i + a] - gpu.root_min[a]) * inv);
+        pts[4 * i + 3] = (float)(ps->radius[i] * inv);
+        for (int a = 0; a < 3; ++a)
+            cols[4 * i + a] = (float)ps->rgb[3 * i + a];
+        cols[4 * i + 3] = (float)(ps->sigma[i] * gpu.root_size);
+    }
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    res = upload_ssbo(r, 0, gpu.nodes, gpu.node_words * sizeof(uint32_t), m);
+    if (res == INSITU_OK)
+        res = upload_ssbo(r, 1, gpu.entries, gpu.entry_count * sizeof(uint32_t), m);
+    if (res == INSITU_OK)
+        res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), m);
+    if (res == INSITU_OK)
+        res = upload_ssbo(r, 3, cols, ps->count * 4 * sizeof(float), m);
+    free(pts);
+    memcpy(r->root_min, gpu.root_min, sizeof r->root_min);
+    r->root_size = gpu.root_size;
+    insitu__octree_gpu_free(&gpu);
+    insitu__octree_free(&r->tree);
+    r->tree = tree;
+    r->kappa = ps->kappa;
+    r->has_particles = res == INSITU_OK;
+    return res;
+}
+
+/* ------------------------------------------------------------------ drawing */
+
+static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned layers, insitu__msg *m)
+{
+    if (r->fbo && r->fb_w == w && r->fb_h == h && r->fb_layers == layers)
+        return INSITU_OK;
+    free_targets(r);
+    glCreateFramebuffers(1, &r->fbo);
+    GLenum bufs[4];
+    int nb = 0;
+    for (int i = 0; i < 4; ++i) {
+        bool want = i == 0 || ((i == 1 || i == 2) && (layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS))) ||
+                    (i == 3 && (layers & INSITU__LAYER_Z));
+        if (!want) {
+            bufs[i] = GL_NONE;
+            continue;
+        }
+        glCreateTextures(GL_TEXTURE_2D, 1, &r->targets[i]);
+        glTextureStorage2D(r->targets[i], 1, GL_RGBA32F, w, h);
+        glNamedFramebufferTexture(r->fbo, GL_COLOR_ATTACHMENT0 + i, r->targets[i], 0);
+        bufs[i] = GL_COLOR_ATTACHMENT0 + i;
+        nb = i + 1;
+    }
+    glNamedFramebufferDrawBuffers(r->fbo, nb, bufs);
+    GLenum st = glCheckNamedFramebufferStatus(r->fbo, GL_FRAMEBUFFER);
+    insitu_result res = gl_check("creating the framebuffer", m);
+    if (res == INSITU_OK && st != GL_FRAMEBUFFER_COMPLETE)
+        res = insitu__fail(m, INSITU_ERR_GL, "framebuffer of %dx%d incomplete (0x%04x)", w, h, (unsigned)st);
+    if (res != INSITU_OK) {
+        free_targets(r);
+        return res;
+    }
+    r->fb_w = w;
+    r->fb_h = h;
+    r->fb_layers = layers;
+    return INSITU_OK;
+}
+
+/* Reads attachment i (RGBA32F) into dst as `comps` floats per pixel, top row first. */
+static void read_target(insitu__renderer *r, int i, int w, int h, float *dst, int comps, float *tmp)
+{
+    glNamedFramebufferReadBuffer(r->fbo, GL_COLOR_ATTACHMENT0 + i);
+    glBindFramebuffer(GL_READ_FRAMEBUFFER, r->fbo);
+    glPixelStorei(GL_PACK_ALIGNMENT, 4);
+    glReadPixels(0, 0, w, h, GL_RGBA, GL_FLOAT, tmp);
+    for (int y = 0; y < h; ++y) {
+        const float *src = tmp + (size_t)(h - 1 - y) * (size_t)w * 4;
+        float *row = dst + (size_t)y * (size_t)w * (size_t)comps;
+        if (comps == 4)
+            memcpy(row, src, (size_t)w * 4 * sizeof(float));
+        else
+            for (int x = 0; x < w; ++x)
+                row[x] = src[4 * x];
+    }
+}
+
+static void uniform3(GLuint p, const char *name, const double v[3])
+{
+    glProgramUniform3f(p, glGetUniformLocation(p, name), (float)v[0], (float)v[1], (float)v[2]);
+}
+
+static void uniform1(GLuint p, const char *name, double v)
+{
+    glProgramUniform1f(p, glGetUniformLocation(p, name), (float)v);
+}
+
+insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
+                                    const insitu__render_settings *rs, unsigned layers,
+                                    insitu__frame *frame, insitu__msg *m)
+{
+    if (!r->has_grid && !r->has_particles) {
+        size_t px = (size_t)v->width * (size_t)v->height;
+        memset(frame->rgba, 0, px * 4 * sizeof(float));
+        if (frame->grid_rgba) memset(frame->grid_rgba, 0, px * 4 * sizeof(float));
+        if (frame->points_rgba) memset(frame->points_rgba, 0, px * 4 * sizeof(float));
+        if (frame->depth)
+            for (size_t i = 0; i < px; ++i)
+                frame->depth[i] = 3.4e38f;
+        return INSITU_OK;
+    }
+    if (!frame->grid_rgba && !frame->points_rgba)
+        layers &= ~(unsigned)(INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
+    if (!frame->depth)
+        layers &= ~(unsigned)INSITU__LAYER_Z;
+    unsigned key = 0;
+    if (r->has_grid) {
+        key |= F_GRID;
+        if (r->grid_invalid) key |= F_GRID_INVALID;
+    }
+    if (rs->exact_filter) key |= F_EXACT;
+    if (r->has_particles) {
+        key |= F_PARTICLES | ((unsigned)rs->point_mode << F_MODE_SHIFT);
+        if (rs->sort) key |= F_SORT;
+    }
+    if (layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS)) key |= F_LAYERS;
+    if (layers & INSITU__LAYER_Z) key |= F_DEPTH;
+    GLuint prog = 0;
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    insitu_result res = get_program(r, key, &prog, m);
+    if (res != INSITU_OK)
+        return res;
+    res = ensure_targets(r, v->width, v->height, layers, m);
+    if (res != INSITU_OK)
+        return res;
+
+    /* Scene space. */
+    double origin[3], scale;
+    if (r->has_particles) {
+        memcpy(origin, r->root_min, sizeof origin);
+        scale = r->root_size;
+    } else {
+        memcpy(origin, r->glo, sizeof origin);
+        scale = fmax(r->ghi[0] - r->glo[0], fmax(r->ghi[1] - r->glo[1], r->ghi[2] - r->glo[2]));
+    }
+    double inv = 1.0 / scale;
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    double eye[3];
+    for (int a = 0; a < 3; ++a) {
+        eye[a] = (v->eye[a] - origin[a]) * inv;
+        if (r->has_grid) {
+            lo[a] = fmin(lo[a], (r->glo[a] - origin[a]) * inv);
+            hi[a] = fmax(hi[a], (r->ghi[a] - origin[a]) * inv);
+        }
+        if (r->has_particles) {
+            lo[a] = fmin(lo[a], 0.0);
+            hi[a] = fmax(hi[a], 1.0);
+        }
+    }
+    glUseProgram(prog);
+    glProgramUniform2f(prog, glGetUniformLocation(prog, "u_resolution"), (float)v->width, (float)v->height);
+    uniform3(prog, "u_eye", eye);
+    uniform3(prog, "u_right", v->right);
+    uniform3(prog, "u_up", v->up);
+    uniform3(prog, "u_forward", v->forward);
+    uniform1(prog, "u_tan_half_fov", v->tan_half_fov);
+    uniform1(prog, "u_aspect", v->aspect);
+    uniform1(prog, "u_termination", rs->termination);
+    uniform1(prog, "u_world_scale", scale);
+    uniform3(prog, "u_scene_lo", lo);
+    uniform3(prog, "u_scene_hi", hi);
+    double step;
+    if (rs->step_world > 0) {
+        step = rs->step_world;
+    } else if (r->has_grid) {
+        step = rs->step_voxels * fmin(r->gspacing[0], fmin(r->gspacing[1], r->gspacing[2]));
+    } else {
+        step = scale; /* no grid: steps come from the particles alone */
+    }
+    uniform1(prog, "u_step", step * inv);
+    if (r->has_grid) {
+        double glo[3], ghi[3], gor[3], gis[3], gd[3];
+        for (int a = 0; a < 3; ++a) {
+            glo[a] = (r->glo[a] - origin[a]) * inv;
+            ghi[a] = (r->ghi[a] - origin[a]) * inv;
+            gor[a] = (r->gorigin[a] - origin[a]) * inv;
+            gis[a] = scale / r->gspacing[a];
+            gd[a] = (double)r->gdims[a];
+        }
+        uniform3(prog, "u_grid_lo", glo);
+        uniform3(prog, "u_grid_hi", ghi);
+        uniform3(prog, "u_grid_origin", gor);
+        uniform3(prog, "u_grid_inv_spacing", gis);
+        uniform3(prog, "u_grid_dims", gd);
+        uniform1(prog, "u_tf_size", TF_SIZE);
+        glBindTextureUnit(0, r->grid_tex);
+        glBindTextureUnit(1, r->tf_tex);
+        glProgramUniform1i(prog, glGetUniformLocation(prog, "u_grid"), 0);
+        glProgramUniform1i(prog, glGetUniformLocation(prog, "u_tf"), 1);
+    }
+    if (r->has_particles) {
+        double zero[3] = {0, 0, 0};
+        uniform3(prog, "u_oct_min", zero);
+        uniform1(prog, "u_oct_size", 1.0);
+        uniform1(prog, "u_kappa", r->kappa);
+        uniform1(prog, "u_particle_step", rs->particle_step);
+        for (int i = 0; i < 4; ++i)
+            glBindBufferBase(GL_SHADER_STORAGE_BUFFER, (GLuint)i, r->ssbo[i]);
+    }
+    glBindFramebuffer(GL_DRAW_FRAMEBUFFER, r->fbo);
+    glViewport(0, 0, v->width, v->height);
+    glDisable(GL_DEPTH_TEST);
+    glDisable(GL_BLEND);
+    glBindVertexArray(r->vao);
+    glDrawArrays(GL_TRIANGLES, 0, 3);
+    res = gl_check("raycasting", m);
+    if (res != INSITU_OK)
+        return res;
+    size_t px = (size_t)v->width * (size_t)v->height;
+    float *tmp = malloc(px * 4 * sizeof(float));
+    if (!tmp)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory reading back %dx%d", v->width, v->height);
+    read_target(r, 0, v->width, v->height, frame->rgba, 4, tmp);
+    if (key & F_LAYERS) {
+        if (frame->grid_rgba)
+            read_target(r, 1, v->width, v->height, frame->grid_rgba, 4, tmp);
+        if (frame->points_rgba)
+            read_target(r, 2, v->width, v->height, frame->points_rgba, 4, tmp);
+    }
+    if (key & F_DEPTH)
+        read_target(r, 3, v->width, v->height, frame->depth, 1, tmp);
+    free(tmp);
+    glBindFramebuffer(GL_FRAMEBUFFER, 0);
+    return gl_check("reading the frame back", m);
+}
+
+size_t insitu__renderer_gpu_bytes(const insitu__renderer *r)
+{
+    size_t b = r->has_grid ? r->grid_bytes + TF_SIZE * 16 : 0;
+    if (r->has_particles)
+        for (int i = 0; i < 4; ++i)
+            b += r->ssbo_bytes[i];
+    return b;
+}
+
+size_t insitu__renderer_particle_bytes(const insitu__renderer *r)
+{
+    size_t b = 0;
+    if (r->has_particles)
+        for (int i = 0; i < 4; ++i)
+            b += r->ssbo_bytes[i];
+    return b;
+}
+
+const insitu__octree *insitu__renderer_octree(const insitu__renderer *r)
+{
+    return r->has_particles ? r->tree : NULL;
+}
+
+/* Reads the octree buffers back from GL, for the test that decodes them. */
+insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
+                                           uint32_t **entries, size_t *entry_count, insitu__msg *m)
+{
+    *nodes = NULL;
+    *entries = NULL;
+    if (!r->has_particles)
+        return insitu__fail(m, INSITU_ERR_CALL_ORDER, "no particles uploaded");
+    insitu__octree_gpu gpu = {0};
+    insitu_result res = insitu__octree_encode(r->tree, &gpu, m);
+    if (res != INSITU_OK)
+        return res;
+    size_t nw = gpu.node_words, ne = gpu.entry_count;
+    insitu__octree_gpu_free(&gpu);
+    uint32_t *n = malloc((nw ? nw : 1) * sizeof *n), *e = malloc((ne ? ne : 1) * sizeof *e);
+    if (!n || !e) {
+        free(n);
+        free(e);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory");
+    }
+    glGetNamedBufferSubData(r->ssbo[0], 0, (GLsizeiptr)(nw * sizeof *n), n);
+    glGetNamedBufferSubData(r->ssbo[1], 0, (GLsizeiptr)(ne * sizeof *e), e);
+    res = gl_check("reading octree buffers back", m);
+    if (res != INSITU_OK) {
+        free(n);
+        free(e);
+        return res;
+    }
+    *nodes = n;
+    *node_words = nw;
+    *entries = e;
+    *entry_count = ne;
+    return INSITU_OK;
+}

@@ -1,0 +1,464 @@
+#version 450 core
+// One ray per pixel through the grid and the particle octree, front to back, in one integral:
+//   dT/ds = -(xi_g + xi_p) T,   dC/ds = (xi_g c_g + xi_p c_p) T
+// Each step composites alpha = 1 - exp(-(tau_g + tau_p)) with colour weighted by each
+// component's share of tau (paper Eqs. 1-4). Coordinates are "scene space": world shifted
+// and scaled on the CPU (in double) so that the scene box is about [0,1]^3 in float.
+//
+// render_gl.c inserts feature #defines after the #version line, so a scene without particles
+// compiles no particle code and one without a grid no grid code:
+//   HAS_GRID, GRID_INVALID (grid texture holds (t*valid, valid)), EXACT_FILTER (trilinear and
+//   LUT lerp from texelFetch, no fixed-point hardware weights), HAS_PARTICLES,
+//   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX.
+
+layout(location = 0) out vec4 out_rgba;
+#ifdef LAYERS
+layout(location = 1) out vec4 out_grid;
+layout(location = 2) out vec4 out_points;
+#endif
+#ifdef DEPTH
+layout(location = 3) out vec4 out_depth;
+#endif
+
+uniform vec2 u_resolution;
+uniform vec3 u_eye;
+uniform vec3 u_right;
+uniform vec3 u_up;
+uniform vec3 u_forward;
+uniform float u_tan_half_fov;
+uniform float u_aspect;
+uniform float u_termination;
+uniform float u_world_scale;   // world length per scene length
+uniform float u_step;          // ray step (scene units) on the grid's lattice
+uniform vec3 u_scene_lo;       // box that holds everything to integrate
+uniform vec3 u_scene_hi;
+
+#ifdef HAS_GRID
+uniform sampler3D u_grid;
+uniform sampler1D u_tf;        // rgb linear colour, a extinction per world length
+uniform vec3 u_grid_lo;
+uniform vec3 u_grid_hi;
+uniform vec3 u_grid_origin;    // scene position of node (0,0,0)
+uniform vec3 u_grid_inv_spacing;
+uniform vec3 u_grid_dims;
+uniform float u_tf_size;
+#endif
+
+#ifdef HAS_PARTICLES
+// Octree layout: see the comment block at the top of insitu/src/octree.c.
+layout(std430, binding = 0) readonly buffer Nodes { uvec2 nodes[]; };
+layout(std430, binding = 1) readonly buffer Entries { uint entries[]; };
+layout(std430, binding = 2) readonly buffer Points { vec4 points[]; };  // centre, radius (scene)
+layout(std430, binding = 3) readonly buffer Colors { vec4 colors[]; };  // linear rgb, sigma (per scene length)
+uniform vec3 u_oct_min;
+uniform float u_oct_size;
+uniform float u_kappa;
+uniform float u_particle_step; // sample/exact step as a fraction of the leaf's smallest radius
+#endif
+
+// Ray state
+float T = 1.0;
+vec3 C = vec3(0.0);
+#ifdef LAYERS
+vec4 Cg = vec4(0.0);
+vec4 Cp = vec4(0.0);
+#endif
+float depth_s = -1.0;
+
+vec2 box_hit(vec3 o, vec3 d, vec3 lo, vec3 hi)
+{
+    vec3 inv = 1.0 / d;              // +-inf for axis-parallel rays: IEEE does the right thing
+    vec3 t0 = (lo - o) * inv;
+    vec3 t1 = (hi - o) * inv;
+    vec3 tmin = min(t0, t1), tmax = max(t0, t1);
+    // An axis-parallel ray exactly on a face gives 0 * inf = NaN: treat the slab as open.
+    tmin = mix(tmin, vec3(-1e30), isnan(tmin));
+    tmax = mix(tmax, vec3(1e30), isnan(tmax));
+    return vec2(max(max(tmin.x, tmin.y), max(tmin.z, 0.0)), min(min(tmax.x, tmax.y), tmax.z));
+}
+
+// 1 - exp(-tau) without cancellation for small tau.
+float opacity_of(float tau)
+{
+    return tau < 1e-3 ? tau * (1.0 - tau * (0.5 - tau * (1.0 / 6.0))) : 1.0 - exp(-tau);
+}
+
+// Composites one step of length h starting at s: grid optical depth tau_g with colour c_g,
+// particles' optical depth tau_p with tau-weighted colour sum ctau_p.
+void composite(float s, float h, float tau_g, vec3 c_g, float tau_p, vec3 ctau_p)
+{
+    float tau = tau_g + tau_p;
+    if (!(tau > 0.0))
+        return;
+    float a = opacity_of(tau);
+    float w = T * a / tau;
+    C += w * (tau_g * c_g + ctau_p);
+#ifdef LAYERS
+    Cg += w * vec4(tau_g * c_g, tau_g);
+    Cp += w * vec4(ctau_p, tau_p);
+#endif
+    float Tn = T * (1.0 - a);
+#ifdef DEPTH
+    if (depth_s < 0.0 && Tn <= 0.5)
+        depth_s = s + h * clamp(log(T / 0.5) / tau, 0.0, 1.0);
+#endif
+    T = Tn;
+}
+
+#ifdef HAS_GRID
+vec4 lut(float t)
+{
+#ifdef EXACT_FILTER
+    float x = clamp(t, 0.0, 1.0) * (u_tf_size - 1.0);
+    float f = floor(x);
+    int i0 = int(f);
+    int i1 = min(i0 + 1, int(u_tf_size) - 1);
+    return mix(texelFetch(u_tf, i0, 0), texelFetch(u_tf, i1, 0), x - f);
+#else
+    return texture(u_tf, (clamp(t, 0.0, 1.0) * (u_tf_size - 1.0) + 0.5) / u_tf_size);
+#endif
+}
+
+// Extinction (per scene length) and colour of the grid at p.
+float grid_sample(vec3 p, out vec3 c)
+{
+    vec3 u = (p - u_grid_origin) * u_grid_inv_spacing;   // node index space
+#ifdef EXACT_FILTER
+    u = clamp(u, vec3(0.0), u_grid_dims - 1.0);
+    vec3 f = floor(u);
+    vec3 w = u - f;
+    ivec3 i0 = ivec3(f);
+    ivec3 i1 = min(i0 + 1, ivec3(u_grid_dims) - 1);
+    vec2 v000 = texelFetch(u_grid, ivec3(i0.x, i0.y, i0.z), 0).rg;
+    vec2 v100 = texelFetch(u_grid, ivec3(i1.x, i0.y, i0.z), 0).rg;
+    vec2 v010 = texelFetch(u_grid, ivec3(i0.x, i1.y, i0.z), 0).rg;
+    vec2 v110 = texelFetch(u_grid, ivec3(i1.x, i1.y, i0.z), 0).rg;
+    vec2 v001 = texelFetch(u_grid, ivec3(i0.x, i0.y, i1.z), 0).rg;
+    vec2 v101 = texelFetch(u_grid, ivec3(i1.x, i0.y, i1.z), 0).rg;
+    vec2 v011 = texelFetch(u_grid, ivec3(i0.x, i1.y, i1.z), 0).rg;
+    vec2 v111 = texelFetch(u_grid, ivec3(i1.x, i1.y, i1.z), 0).rg;
+    vec2 v = mix(mix(mix(v000, v100, w.x), mix(v010, v110, w.x), w.y),
+                 mix(mix(v001, v101, w.x), mix(v011, v111, w.x), w.y), w.z);
+#else
+    vec2 v = texture(u_grid, (u + 0.5) / u_grid_dims).rg;
+#endif
+#ifdef GRID_INVALID
+    float W = v.g;
+    if (!(W > 1e-6)) {
+        c = vec3(0.0);
+        return 0.0;
+    }
+    float t = v.r / W;
+#else
+    float W = 1.0;
+    float t = v.r;
+#endif
+    vec4 tf = lut(t);
+    c = tf.rgb;
+    return tf.a * W * u_world_scale;
+}
+#endif
+
+#ifdef HAS_PARTICLES
+// Leaf of the octree at scene point p: its particle count, offset into entries, its box.
+bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi)
+{
+    vec3 q = (p - u_oct_min) / u_oct_size;
+    if (any(lessThan(q, vec3(0.0))) || any(greaterThanEqual(q, vec3(1.0))))
+        return false;
+    uvec3 ci = uvec3(min(q * 2097152.0, vec3(2097151.0)));
+    uint node = 0u;
+    for (int d = 1; d <= 21; ++d) {
+        uvec3 b = (ci >> uint(21 - d)) & 1u;
+        uvec2 s = nodes[8u * node + b.x + 2u * b.y + 4u * b.z];
+        uint type = s.x & 3u;
+        if (type == 2u) {
+            node = s.y;
+            continue;
+        }
+        count = type == 1u ? (s.x >> 2) : 0u;
+        offset = s.y;
+        float cell = u_oct_size / float(1u << uint(d));
+        lo = u_oct_min + vec3(ci >> uint(21 - d)) * cell;
+        hi = lo + cell;
+        return true;
+    }
+    return false;
+}
+
+const float SQRT_PI = 1.7724538509055159;
+
+// erf with |error| < 1.2e-7 (Numerical Recipes' erfc Chebyshev fit).
+float erf_approx(float x)
+{
+    float z = abs(x);
+    float t = 1.0 / (1.0 + 0.5 * z);
+    float r = t * exp(-z * z - 1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 +
+              t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 +
+              t * (-0.82215223 + t * 0.17087277)))))))));
+    return x >= 0.0 ? 1.0 - r : r - 1.0;
+}
+
+// Particles the ray hits within the current leaf segment.
+uint l_idx[LOCAL_MAX];
+float l_tc[LOCAL_MAX];
+float l_d2[LOCAL_MAX];
+int l_n = 0;
+
+// Optical depth of particle i over [a, b] on the ray (closest approach tc, impact^2 d2).
+float particle_tau(uint i, float tc, float d2, float a, float b)
+{
+    vec4 pr = points[i];
+    float r = pr.w;
+    float h = sqrt(max(r * r - d2, 0.0));
+    a = max(a, tc - h);
+    b = min(b, tc + h);
+    if (!(b > a))
+        return 0.0;
+    float k = sqrt(u_kappa) / r;
+    return colors[i].a * exp(-u_kappa * d2 / (r * r)) * (0.5 * SQRT_PI / k) *
+           (erf_approx(k * (b - tc)) - erf_approx(k * (a - tc)));
+}
+
+float particle_xi(uint i, vec3 x)
+{
+    vec4 pr = points[i];
+    vec3 dx = x - pr.xyz;
+    float q = dot(dx, dx) / (pr.w * pr.w);
+    return q <= 1.0 ? colors[i].a * exp(-u_kappa * q) : 0.0;
+}
+
+// Full-chord optical depth tau(d) of DESIGN.md.
+float particle_tau_full(uint i, float d2)
+{
+    vec4 pr = points[i];
+    float r = pr.w;
+    float q = d2 / (r * r);
+    return colors[i].a * exp(-u_kappa * q) * r * sqrt(3.14159265 / u_kappa) *
+           erf_approx(sqrt(u_kappa * max(1.0 - q, 0.0)));
+}
+#endif
+
+void main()
+{
+    vec2 frag = gl_FragCoord.xy;
+    float sx = (2.0 * frag.x / u_resolution.x - 1.0) * u_tan_half_fov * u_aspect;
+    float sy = (2.0 * frag.y / u_resolution.y - 1.0) * u_tan_half_fov;
+    vec3 o = u_eye;
+    vec3 d = normalize(u_forward + sx * u_right + sy * u_up);
+
+    vec2 span = box_hit(o, d, u_scene_lo, u_scene_hi);
+#ifdef HAS_GRID
+    vec2 gspan = box_hit(o, d, u_grid_lo, u_grid_hi);
+    bool grid_hit = gspan.x < gspan.y;
+#endif
+    float stop = 1.0 - u_termination;
+    if (span.x < span.y) {
+        float t = span.x;
+        int guard = 0;
+        while (t < span.y && T > stop && guard < 1000000) {
+            guard++;
+            float seg_end = span.y;
+#ifdef HAS_PARTICLES
+            uint count = 0u, offset = 0u;
+            vec3 lo, hi;
+            // Look the leaf up a hair past t so that a ray on a face picks the cell ahead.
+            float eps = 1e-6 * u_oct_size;
+            bool in_tree = find_leaf(o + d * (t + eps), count, offset, lo, hi);
+            if (in_tree) {
+                vec3 inv = 1.0 / d;
+                vec3 tf = max((lo - o) * inv, (hi - o) * inv);
+                tf = mix(tf, vec3(1e30), isnan(tf));
+                seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
+            } else {
+                // Outside the octree box: go to its entry, if ahead, else to the end.
+                vec2 ob = box_hit(o + d * t, d, u_oct_min, u_oct_min + u_oct_size);
+                if (ob.x < ob.y && ob.x > eps)
+                    seg_end = min(seg_end, t + ob.x);
+            }
+            if (!(seg_end > t))
+                seg_end = t + eps;
+            // Gather the particles whose chord meets this segment.
+            l_n = 0;
+            bool overflow = false;
+            float rmin = 1e30;
+            for (uint e = 0u; e < count; ++e) {
+                uint i = entries[offset + e];
+                vec4 pr = points[i];
+                vec3 oc = pr.xyz - o;
+                float tc = dot(oc, d);
+                vec3 perp = oc - tc * d;
+                float d2 = dot(perp, perp);
+                float r2 = pr.w * pr.w;
+                if (d2 >= r2)
+                    continue;
+                float h = sqrt(r2 - d2);
+                if (tc + h <= t || tc - h >= seg_end)
+                    continue;
+#if POINT_MODE == 1
+                if (tc < t || tc >= seg_end)
+                    continue;   // deposited in the segment that holds its projection
+#endif
+                if (l_n < LOCAL_MAX) {
+                    l_idx[l_n] = i;
+                    l_tc[l_n] = tc;
+                    l_d2[l_n] = d2;
+                    l_n++;
+                } else {
+                    overflow = true;
+                }
+                rmin = min(rmin, pr.w);
+            }
+#if POINT_MODE == 1 && defined(SORT)
+            for (int a = 1; a < l_n; ++a) {       // insertion sort by projection
+                uint ki = l_idx[a];
+                float kt = l_tc[a], kd = l_d2[a];
+                int b = a - 1;
+                while (b >= 0 && l_tc[b] > kt) {
+                    l_idx[b + 1] = l_idx[b];
+                    l_tc[b + 1] = l_tc[b];
+                    l_d2[b + 1] = l_d2[b];
+                    b--;
+                }
+                l_idx[b + 1] = ki;
+                l_tc[b + 1] = kt;
+                l_d2[b + 1] = kd;
+            }
+#endif
+            bool has_points = l_n > 0 || overflow;
+#else
+            bool has_points = false;
+#endif
+#ifdef HAS_GRID
+            bool grid_here = grid_hit && seg_end > gspan.x && t < gspan.y;
+#else
+            bool grid_here = false;
+#endif
+            if (!grid_here && !has_points) {
+                t = seg_end;   // empty space: skip the whole segment (paper Sec. 3.2)
+                continue;
+            }
+            // March the segment. Steps end on the grid's lattice (so the grid is sampled the
+            // same way whatever the leaves), at the grid box's faces, and, for particles, at
+            // a fraction of the smallest radius (exact, sample) or at projections (project+sort).
+            float s = t;
+#if defined(HAS_PARTICLES) && POINT_MODE == 1
+            int next_p = 0;
+#endif
+            while (s < seg_end && T > stop) {
+                float s1 = seg_end;
+#ifdef HAS_GRID
+                if (grid_here) {
+                    if (s < gspan.x)
+                        s1 = min(s1, gspan.x);
+                    else if (s < gspan.y) {
+                        float k = floor((s - gspan.x) / u_step) + 1.0;
+                        s1 = min(s1, min(gspan.x + k * u_step, gspan.y));
+                    }
+                }
+#endif
+#ifdef HAS_PARTICLES
+#if POINT_MODE == 0 || POINT_MODE == 2
+                if (has_points)
+                    s1 = min(s1, s + u_particle_step * rmin);
+#elif defined(SORT)
+                if (next_p < l_n && !overflow)
+                    s1 = min(s1, max(l_tc[next_p], s));
+#endif
+#endif
+                if (!(s1 > s))
+                    s1 = min(seg_end, s + max(1e-7, abs(s) * 4e-7));
+                float h = s1 - s;
+                float tau_g = 0.0;
+                vec3 c_g = vec3(0.0);
+#ifdef HAS_GRID
+                float mid = 0.5 * (s + s1);
+                if (grid_here && mid > gspan.x && mid < gspan.y)
+                    tau_g = grid_sample(o + d * mid, c_g) * h;
+#endif
+                float tau_p = 0.0;
+                vec3 ctau_p = vec3(0.0);
+#ifdef HAS_PARTICLES
+#if POINT_MODE == 0
+                for (int q = 0; q < l_n; ++q) {
+                    float tp = particle_tau(l_idx[q], l_tc[q], l_d2[q], s, s1);
+                    tau_p += tp;
+                    ctau_p += tp * colors[l_idx[q]].rgb;
+                }
+#elif POINT_MODE == 2
+                vec3 xm = o + d * (0.5 * (s + s1));
+                for (int q = 0; q < l_n; ++q) {
+                    float tp = particle_xi(l_idx[q], xm) * h;
+                    tau_p += tp;
+                    ctau_p += tp * colors[l_idx[q]].rgb;
+                }
+#endif
+                if (overflow) {
+                    // More hits than the local list holds: walk the leaf's list every step.
+                    for (uint e = 0u; e < count; ++e) {
+                        uint i = entries[offset + e];
+                        bool listed = false;
+                        for (int q = 0; q < l_n; ++q)
+                            listed = listed || l_idx[q] == i;
+                        if (listed)
+                            continue;
+                        vec4 pr = points[i];
+                        vec3 oc = pr.xyz - o;
+                        float tc = dot(oc, d);
+                        vec3 perp = oc - tc * d;
+                        float d2 = dot(perp, perp);
+                        if (d2 >= pr.w * pr.w)
+                            continue;
+#if POINT_MODE == 0
+                        float tp = particle_tau(i, tc, d2, s, s1);
+#elif POINT_MODE == 2
+                        float tp = particle_xi(i, o + d * (0.5 * (s + s1))) * h;
+#else
+                        float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
+#endif
+                        tau_p += tp;
+                        ctau_p += tp * colors[i].rgb;
+                    }
+                }
+#if POINT_MODE == 1
+#ifdef SORT
+                if (!overflow) {
+                    // The grid up to s1, then the particles projected at s1, one by one.
+                    composite(s, h, tau_g, c_g, 0.0, vec3(0.0));
+                    tau_g = 0.0;
+                    while (next_p < l_n && l_tc[next_p] <= s1 && T > stop) {
+                        uint i = l_idx[next_p];
+                        float tp = particle_tau_full(i, l_d2[next_p]);
+                        composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * colors[i].rgb);
+                        next_p++;
+                    }
+                } else
+#endif
+                {
+                    for (int q = 0; q < l_n; ++q) {
+                        if (l_tc[q] >= s && l_tc[q] < s1) {
+                            float tp = particle_tau_full(l_idx[q], l_d2[q]);
+                            tau_p += tp;
+                            ctau_p += tp * colors[l_idx[q]].rgb;
+                        }
+                    }
+                }
+#endif
+#endif
+                composite(s, h, tau_g, c_g, tau_p, ctau_p);
+                s = s1;
+            }
+            t = seg_end;
+        }
+    }
+    float A = 1.0 - T;
+    out_rgba = vec4(C, A);
+#ifdef LAYERS
+    out_grid = Cg;
+    out_points = Cp;
+#endif
+#ifdef DEPTH
+    // Depth along the camera's viewing axis, world units; never reached: a huge finite value.
+    out_depth = vec4(depth_s >= 0.0 ? depth_s * u_world_scale * dot(d, u_forward) : 3.4e38);
+#endif
+}

@@ -1,0 +1,128 @@
+# check_install.cmake -- the test install.consumers: install insitu into a fresh prefix and
+# build and run a small consumer against it, once through the CMake package
+# (find_package(insitu) + insitu::insitu) and once through pkg-config (insitu.pc).
+#
+# cmake -DSRC=<source dir> -DBIN=<build dir> -DWORK=<scratch dir> -P check_install.cmake
+foreach(v SRC BIN WORK)
+  if(NOT DEFINED ${v})
+    message(FATAL_ERROR "check_install.cmake: -D${v}=... is required")
+  endif()
+endforeach()
+
+set(prefix "${WORK}/prefix")
+set(consumer_src "${SRC}/tests/install/consumer")
+file(REMOVE_RECURSE "${WORK}")
+file(MAKE_DIRECTORY "${WORK}")
+
+# Runs a command; on failure stops the test with the step's name, the command and its output.
+function(checked step)
+  string(REPLACE ";" " " text "${ARGN}")
+  message(STATUS "${step}: ${text}")
+  execute_process(COMMAND ${ARGN} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(NOT rc STREQUAL "0")
+    message(FATAL_ERROR "install.consumers: ${step} failed (exit '${rc}')\n"
+                        "command: ${text}\nstdout:\n${out}\nstderr:\n${err}")
+  endif()
+  set(checked_output "${out}" PARENT_SCOPE)
+endfunction()
+
+# The compiler the project was built with, for both consumers.
+set(cc "cc")
+if(EXISTS "${BIN}/CMakeCache.txt")
+  file(STRINGS "${BIN}/CMakeCache.txt" cc_line REGEX "^CMAKE_C_COMPILER:[A-Z]+=")
+  if(cc_line MATCHES "=(.+)$")
+    set(cc "${CMAKE_MATCH_1}")
+  endif()
+endif()
+
+# ---- install
+checked("install" "${CMAKE_COMMAND}" --install "${BIN}" --prefix "${prefix}")
+
+if(NOT EXISTS "${prefix}/include/insitu.h")
+  message(FATAL_ERROR "install.consumers: ${prefix}/include/insitu.h was not installed")
+endif()
+file(GLOB_RECURSE installed_headers RELATIVE "${prefix}/include" "${prefix}/include/*")
+if(NOT installed_headers STREQUAL "insitu.h")
+  message(FATAL_ERROR "install.consumers: only insitu.h may be installed under include/, "
+                      "found: ${installed_headers}")
+endif()
+
+file(GLOB config_files
+  "${prefix}/lib*/cmake/insitu/insituConfig.cmake"
+  "${prefix}/lib/*/cmake/insitu/insituConfig.cmake")
+list(LENGTH config_files config_count)
+if(NOT config_count EQUAL 1)
+  message(FATAL_ERROR "install.consumers: want one insituConfig.cmake under ${prefix}/lib*, "
+                      "found ${config_count}: ${config_files}")
+endif()
+get_filename_component(libdir "${config_files}" DIRECTORY)   # <libdir>/cmake/insitu
+get_filename_component(libdir "${libdir}" DIRECTORY)
+get_filename_component(libdir "${libdir}" DIRECTORY)
+message(STATUS "libdir: ${libdir}")
+file(GLOB shared_libs "${libdir}/libinsitu.so*")
+if(NOT shared_libs)
+  message(FATAL_ERROR "install.consumers: no libinsitu.so in ${libdir}")
+endif()
+
+# ---- consumer 1: find_package(insitu) + insitu::insitu
+set(fp_build "${WORK}/find_package")
+checked("configure (find_package)" "${CMAKE_COMMAND}" -S "${consumer_src}" -B "${fp_build}"
+        "-DCMAKE_PREFIX_PATH=${prefix}" "-DCMAKE_C_COMPILER=${cc}" -DCMAKE_BUILD_TYPE=Release)
+file(STRINGS "${fp_build}/CMakeCache.txt" insitu_dir_line REGEX "^insitu_DIR:")
+string(FIND "${insitu_dir_line}" "=${prefix}/" at)
+if(at EQUAL -1)
+  message(FATAL_ERROR "install.consumers: find_package found insitu elsewhere than the "
+                      "fresh prefix ${prefix}: ${insitu_dir_line}")
+endif()
+checked("build (find_package)" "${CMAKE_COMMAND}" --build "${fp_build}")
+checked("run (find_package)" "${CMAKE_COMMAND}" -E env "LD_LIBRARY_PATH=${libdir}"
+        "${fp_build}/consumer")
+message(STATUS "${checked_output}")
+
+# ---- consumer 2: pkg-config insitu
+find_program(PKG_CONFIG_EXECUTABLE NAMES pkg-config pkgconf)
+if(NOT PKG_CONFIG_EXECUTABLE)
+  message(FATAL_ERROR "install.consumers: pkg-config not found (Debian package pkg-config)")
+endif()
+set(pc_dir "${libdir}/pkgconfig")
+if(NOT EXISTS "${pc_dir}/insitu.pc")
+  message(FATAL_ERROR "install.consumers: ${pc_dir}/insitu.pc was not installed")
+endif()
+checked("pkg-config" "${CMAKE_COMMAND}" -E env "PKG_CONFIG_PATH=${pc_dir}"
+        "${PKG_CONFIG_EXECUTABLE}" --cflags --libs insitu)
+string(STRIP "${checked_output}" pc_flags)
+message(STATUS "pkg-config --cflags --libs insitu: ${pc_flags}")
+separate_arguments(pc_args UNIX_COMMAND "${pc_flags}")
+# What a user gets who installed with --prefix and points PKG_CONFIG_PATH at it: the flags
+# must lead to this prefix, not to the prefix the build was configured with.
+get_filename_component(want_include "${prefix}/include" REALPATH)
+get_filename_component(want_lib "${libdir}" REALPATH)
+set(found_include FALSE)
+set(found_lib FALSE)
+foreach(arg IN LISTS pc_args)
+  if(arg MATCHES "^-I(.+)$")
+    get_filename_component(dir "${CMAKE_MATCH_1}" REALPATH)
+    if(dir STREQUAL want_include)
+      set(found_include TRUE)
+    endif()
+  elseif(arg MATCHES "^-L(.+)$")
+    get_filename_component(dir "${CMAKE_MATCH_1}" REALPATH)
+    if(dir STREQUAL want_lib)
+      set(found_lib TRUE)
+    endif()
+  endif()
+endforeach()
+if(NOT found_include OR NOT found_lib)
+  message(FATAL_ERROR "install.consumers: insitu.pc installed with --prefix ${prefix} gives "
+                      "'${pc_flags}', want -I${prefix}/include and -L${libdir}: insitu.pc is "
+                      "not relocatable (its prefix should be derived from \${pcfiledir})")
+endif()
+set(pc_build "${WORK}/pkg-config")
+file(MAKE_DIRECTORY "${pc_build}")
+checked("build (pkg-config)" "${cc}" -std=c11 -Wall -Wextra -Werror
+        "${consumer_src}/main.c" ${pc_args} -o "${pc_build}/consumer")
+checked("run (pkg-config)" "${CMAKE_COMMAND}" -E env "LD_LIBRARY_PATH=${libdir}"
+        "${pc_build}/consumer")
+message(STATUS "${checked_output}")
+
+message(STATUS "install.consumers: both consumers built and passed against ${prefix}")
