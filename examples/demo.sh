@@ -24,7 +24,7 @@ cmake --build build -j2 --target insitu_example_blast
 
 # The params file's output directory is relative to the params file, so running a copy in
 # build/demo/ puts the frames there and keeps the source tree clean.
-demo=build/demo
+demo=$root/build/demo
 mkdir -p "$demo"
 cp examples/blast/blast.ini "$demo/blast.ini"
 rm -f "$demo"/frames/*.exr
@@ -41,10 +41,15 @@ if ((${#frames[@]} == 0)); then
 fi
 first=${frames[0]}
 last=${frames[${#frames[@]} - 1]}
-echo "== ${#frames[@]} frames in $root/$demo/frames/"
+echo "== ${#frames[@]} frames in $demo/frames/"
 echo
-echo "Header of $first (step, time, camera matrices, the params that made it):"
-exrheader "$first" | sed -n '1,40p'
+echo "Header of $first:"
+# The params text that made the frame is in the header too; shown here as one line.
+exrheader "$first" | awk '
+    in_params { if ($0 ~ /"$/) in_params = 0; next }
+    /^insitu\.params / { print "insitu.params (type string): the params file text";
+                          if ($0 !~ /"$/ || $0 ~ /: "$/) in_params = 1; next }
+    { print }'
 echo
 
 # PNG previews of the last step of each camera, if a converter is installed.

@@ -42,7 +42,7 @@ insitu_test_program(particles test_particles.c
   single_exact seam ordering modes_vs_reference edge_cases gpu_buffers_decode layers_sum)
 insitu_test_program(api test_api.c
   bad_arguments step_before_grid create_errors result_strings version dims_overflow
-  frame_files every_n no_display_message)
+  frame_files every_n nan_counted_in_log no_display_message)
 
 # The public header compiles as C11 and as C++ with -Wall -Wextra -Werror.
 add_library(test_header_c OBJECT header_c.c)

@@ -19,7 +19,7 @@
  * Pictures are optional: if insitu fails, the run goes on and says so on stderr. With
  * --require-frames the exit code is 1 when any insitu call failed or no frame was written.
  */
-#include "insitu.h"
+#include <insitu.h>
 
 #include <errno.h>
 #include <math.h>
@@ -526,7 +526,7 @@ static int parse_args(int argc, char **argv, settings *s)
                 return -1;
             s->n = (int)v;
         } else if (strcmp(argv[i], "--particles") == 0 && i + 1 < argc) {
-            if (parse_count(argv[++i], 0, 100000000, &v))
+            if (parse_count(argv[++i], 1, 100000000, &v))
                 return -1;
             s->particles = (size_t)v;
         } else if (argv[i][0] == '-') {

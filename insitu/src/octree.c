@@ -18,26 +18,28 @@
  * A particle is in every leaf its sphere overlaps by this test, and in no other leaf.
  *
  * SPLITTING. The root (depth 0) is always split, so leaves are at depth >= 1. A node at
- * depth d >= 1 holding n particles stays a leaf when n <= leaf_threshold or d == max_depth.
- * Otherwise its 8 children's counts n_c are computed, and it is split unless
- * sum(n_c) >= SPLIT_GAIN * n (SPLIT_GAIN = 4). Why: a ray that crosses a cube crosses a given
- * octant with probability 1/4 on average (Cauchy: the ratio of surface areas), so splitting
- * cuts the expected particle entries a ray reads in that box from n to sum(n_c)/4; when that
- * is no saving, the particles are large against the box and every further level would only
- * duplicate them. Without this rule, wherever more than leaf_threshold spheres overlap one
- * point (a dense cluster; coincident particles filling the root) the tree refines to
- * max_depth over a whole volume: ~8^max_depth leaves. So every leaf satisfies
- *   count <= leaf_threshold, or depth == max_depth, or sum(children's counts) >= 4 * count.
+ * depth d >= 1 holding n particles stays a leaf when n <= T (leaf_threshold) or d == max_depth.
+ * Otherwise its 8 children's counts n_c are computed, and it is split only if
+ *     sum(n_c) / 4 + T < n.
+ * Why: a ray that crosses a cube crosses a given octant with probability 1/4 on average (the
+ * ratio of their surface areas, Cauchy), so a split turns the n entries a ray reads in that
+ * box into sum(n_c)/4 on average, at the price of visiting more leaves, priced at T entries
+ * (the budget the caller set per leaf). Without this rule, wherever more than T spheres
+ * overlap one point (the cores of dense clusters; coincident particles, whose sphere fills
+ * the root) the tree refines to max_depth over a whole volume: ~8^max_depth leaves. So every
+ * leaf satisfies
+ *     count <= T,  or  depth == max_depth,  or  sum(its would-be children's counts) >= 4 (count - T).
  * Coincident particles whose sphere is small against the box still go down to max_depth
- * (they fall into one child per level), and stop there.
+ * (they fall into one child per level) and stop there.
  *
  * CPU TREE. nodes[0] is the root; every split appends a block of 8 contiguous children, so
- * block b is nodes[1 + 8b .. 8 + 8b] and a node's GPU slot is its index - 1. Each node keeps
- * its parent, depth and integer coordinates; a leaf's particles are entries[first ..
- * first + count), ascending. An incremental update can edit this in place: re-point a leaf's
- * (first, count) at a new range appended to entries (leaving a hole), turn a leaf into an
- * internal node by appending a block, or free a block (a free list); each edit touches the
- * GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
+ * block b is nodes[1 + 8b .. 8 + 8b] (child slot = (index - 1) % 8) and a node's GPU slot is
+ * its index - 1. Each node keeps its parent and depth; integer coordinates follow from the
+ * path (the build and the leaf walks carry them). A leaf's particles are
+ * entries[link .. link + count), ascending. An incremental update can edit this in place:
+ * re-point a leaf's (link, count) at a new range appended to entries (leaving a hole), turn a
+ * leaf into an internal node by appending a block, or free a block (a free list); each edit
+ * touches the GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
  *
  * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
  *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
@@ -64,18 +66,17 @@
 #include <string.h>
 
 #define NONE UINT32_MAX
-#define SPLIT_GAIN 4
+#define SPLIT_GAIN 4         /* 1 / (chance a ray through a cube crosses one octant) */
 #define MAX_DEPTH_LIMIT 21
 #define GPU_COUNT_LIMIT (UINT32_C(1) << 30)
 
 typedef struct onode {
-    uint64_t first;            /* leaf: offset of its list in entries */
     uint32_t parent;           /* NONE for the root */
-    uint32_t child;            /* first of 8 contiguous children; NONE for a leaf */
-    uint32_t coord[3];
-    uint32_t count;            /* leaf: particles in it */
+    uint32_t link;             /* internal: first of its 8 children; leaf: offset in entries */
+    uint32_t count;            /* leaf: particles in it; internal: 0 */
     uint8_t depth;
-    uint8_t slot;              /* child slot in its parent */
+    uint8_t internal;
+    uint16_t unused;
 } onode;
 
 struct insitu__octree {
@@ -90,14 +91,9 @@ struct insitu__octree {
     insitu__octree_stats stats;
 };
 
-/* A particle relative to root_min, packed for the build. */
-typedef struct prel {
-    double p[3];
-    double r;
-} prel;
-
 typedef struct task {
     uint32_t node;
+    uint32_t coord[3];
     size_t off, count;
 } task;
 
@@ -122,9 +118,16 @@ static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
     return true;
 }
 
+static inline double dmax(double a, double b)
+{
+    return a > b ? a : b;
+}
+
+/* The canonical per-axis distance from p to [lo, hi] (see the top of the file); written as
+ * max(lo - p, p - hi, 0), which gives the same value. */
 static inline double axis_dist(double p, double lo, double hi)
 {
-    return p < lo ? lo - p : (p > hi ? p - hi : 0.0);
+    return dmax(dmax(lo - p, p - hi), 0.0);
 }
 
 /* ------------------------------------------------------------------ root box */
@@ -237,79 +240,72 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
     return INSITU_OK;
 }
 
-/* Masks of the children of node (depth, coord) each listed particle overlaps; counts. */
-static void child_masks(const prel *P, const uint32_t *list, size_t n, double h,
-                        const uint32_t coord[3], uint8_t *mask, size_t cnt[8])
+/* The children of a node (box [lo, hi], split at mid) that particle i overlaps, as a bit mask. */
+static inline unsigned child_mask(const double *c, double r, const double rmin[3],
+                                  const double lo[3], const double mid[3], const double hi[3])
 {
-    double lo[3], mid[3], hi[3];
+    double r2 = r * r;
+    double s[3][2];
+    unsigned lowok = 0, upok = 0;
     for (int k = 0; k < 3; ++k) {
-        lo[k] = (double)(2u * coord[k]) * h;
-        mid[k] = (double)(2u * coord[k] + 1u) * h;
-        hi[k] = (double)(2u * coord[k] + 2u) * h;
+        double p = c[k] - rmin[k];
+        double dl = axis_dist(p, lo[k], mid[k]);
+        double du = axis_dist(p, mid[k], hi[k]);
+        s[k][0] = dl * dl;
+        s[k][1] = du * du;
+        lowok |= (unsigned)(s[k][0] <= r2) << k;
+        upok |= (unsigned)(s[k][1] <= r2) << k;
     }
-    size_t c0 = 0, c1 = 0, c2 = 0, c3 = 0, c4 = 0, c5 = 0, c6 = 0, c7 = 0;
-    for (size_t j = 0; j < n; ++j) {
-        const prel *q = P + list[j];
-        double r2 = q->r * q->r;
-        double s[3][2];
-        unsigned lowok = 0, upok = 0;
-        for (int k = 0; k < 3; ++k) {
-            double dl = axis_dist(q->p[k], lo[k], mid[k]);
-            double du = axis_dist(q->p[k], mid[k], hi[k]);
-            s[k][0] = dl * dl;
-            s[k][1] = du * du;
-            lowok |= (unsigned)(s[k][0] <= r2) << k;
-            upok |= (unsigned)(s[k][1] <= r2) << k;
-        }
-        unsigned mk;
-        if ((lowok ^ upok) == 7u) {
-            /* One candidate per axis: the single candidate child holds the nearest point of
-             * the parent box, so it passes exactly when the parent did. */
-            mk = 1u << (upok & 7u);
-        } else {
-            mk = 0;
-            for (unsigned c = 0; c < 8; ++c) {
-                double d2 = s[0][c & 1] + s[1][(c >> 1) & 1];
-                d2 += s[2][c >> 2];
-                mk |= (unsigned)(d2 <= r2) << c;
-            }
-        }
-        mask[j] = (uint8_t)mk;
-        c0 += mk & 1u;
-        c1 += (mk >> 1) & 1u;
-        c2 += (mk >> 2) & 1u;
-        c3 += (mk >> 3) & 1u;
-        c4 += (mk >> 4) & 1u;
-        c5 += (mk >> 5) & 1u;
-        c6 += (mk >> 6) & 1u;
-        c7 += mk >> 7;
+    /* One candidate per axis: that child holds the parent's nearest point to the centre, its
+     * distance is computed from the same operands, so it passes exactly when the parent did. */
+    if ((lowok ^ upok) == 7u)
+        return 1u << upok;
+    unsigned mk = 0;
+    for (unsigned ch = 0; ch < 8; ++ch) {
+        if ((~lowok & ~ch & 7u) | (~upok & ch & 7u))
+            continue;
+        double d2 = s[0][ch & 1] + s[1][(ch >> 1) & 1];
+        d2 += s[2][ch >> 2];
+        mk |= (unsigned)(d2 <= r2) << ch;
     }
-    cnt[0] = c0; cnt[1] = c1; cnt[2] = c2; cnt[3] = c3;
-    cnt[4] = c4; cnt[5] = c5; cnt[6] = c6; cnt[7] = c7;
+    return mk;
 }
 
 typedef struct builder {
     insitu__octree *t;
-    const prel *P;
+    const double *pos, *radius;
     uint32_t *lists;
     size_t lists_cap;
     uint8_t *mask;
     size_t mask_cap;
 } builder;
 
-static bool make_leaf(builder *b, uint32_t node, size_t off, size_t n)
+static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
+                               insitu__msg *m)
 {
     insitu__octree *t = b->t;
+    if (t->entry_count + n > UINT32_MAX)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                            "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
     if (!grow((void **)&t->entries, &t->entry_cap, t->entry_count + n, sizeof *t->entries))
-        return false;
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                            "octree build: out of memory for %zu point entries",
+                            t->entry_count + n);
     onode *nd = &t->nodes[node];
-    nd->child = NONE;
-    nd->first = t->entry_count;
+    nd->internal = 0;
+    nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
     if (n)
-        memcpy(t->entries + t->entry_count, b->lists + off, n * sizeof *b->lists);
+        memcpy(t->entries + t->entry_count, list, n * sizeof *list);
     t->entry_count += n;
-    return true;
+    return INSITU_OK;
+}
+
+/* Split rule (see the top of the file): a node holding n > T particles, below max_depth, is
+ * split unless its children's counts sum to at least SPLIT_GAIN * (n - T). */
+static bool worth_splitting(size_t n, size_t sum, size_t T)
+{
+    return (uint64_t)sum + (uint64_t)SPLIT_GAIN * T < (uint64_t)SPLIT_GAIN * n;
 }
 
 static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
@@ -317,7 +313,9 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
     insitu__octree *t = b->t;
     const size_t T = (size_t)t->leaf_threshold;
     const int D = t->max_depth;
-    /* A task stack of pending children: at most 8 per level. */
+    const double *rmin = t->root_min;
+    insitu_result res;
+    /* Pending nodes: at most 8 per level. */
     task stack[8 * (MAX_DEPTH_LIMIT + 2)];
     int sp = 0;
 
@@ -325,77 +323,90 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
         goto oom;
     for (size_t i = 0; i < n; ++i)
         b->lists[i] = (uint32_t)i;
-    stack[sp++] = (task){0, 0, n};
+    stack[sp++] = (task){0, {0, 0, 0}, 0, n};
 
     while (sp > 0) {
         task tk = stack[--sp];
-        const onode nd = t->nodes[tk.node];
-        size_t top = tk.off + tk.count;   /* everything above this list is dead */
-        if (nd.depth > 0 && (tk.count <= T || nd.depth >= D)) {
-            if (!make_leaf(b, tk.node, tk.off, tk.count))
-                goto oom;
-            continue;
-        }
+        int depth = t->nodes[tk.node].depth;
+        size_t top = tk.off + tk.count;   /* every list above this one is dead */
+
         if (!grow((void **)&b->mask, &b->mask_cap, tk.count, 1))
             goto oom;
-        size_t cnt[8];
-        double h = ldexp(t->root_size, -(nd.depth + 1));
-        child_masks(b->P, b->lists + tk.off, tk.count, h, nd.coord, b->mask, cnt);
+        double h = ldexp(t->root_size, -(depth + 1));
+        double lo[3], mid[3], hi[3];
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = (double)(2u * tk.coord[k]) * h;
+            mid[k] = (double)(2u * tk.coord[k] + 1u) * h;
+            hi[k] = (double)(2u * tk.coord[k] + 2u) * h;
+        }
+        const uint32_t *list = b->lists + tk.off;
+        uint8_t *mask = b->mask;
+        size_t cnt[8] = {0};
+        for (size_t j = 0; j < tk.count; ++j) {
+            uint32_t i = list[j];
+            unsigned mk = child_mask(b->pos + 3 * (size_t)i, b->radius[i], rmin, lo, mid, hi);
+            mask[j] = (uint8_t)mk;
+            for (unsigned ch = 0; ch < 8; ++ch)
+                cnt[ch] += (mk >> ch) & 1u;
+        }
         size_t sum = 0;
-        for (int c = 0; c < 8; ++c)
-            sum += cnt[c];
-        if (nd.depth > 0 && sum >= (size_t)SPLIT_GAIN * tk.count) {
-            if (!make_leaf(b, tk.node, tk.off, tk.count))
-                goto oom;
+        for (int ch = 0; ch < 8; ++ch)
+            sum += cnt[ch];
+        if (depth > 0 && !worth_splitting(tk.count, sum, T)) {
+            if ((res = make_leaf(b, tk.node, list, tk.count, m)) != INSITU_OK)
+                return res;
             continue;
         }
+
         /* Split: a block of 8 children, their lists stacked above this one. */
         if (t->node_count > (size_t)NONE - 8)
-            return insitu__fail(m, INSITU_ERR_OVERFLOW,
-                                "octree build: more than 2^32 nodes");
+            return insitu__fail(m, INSITU_ERR_OVERFLOW, "octree build: more than 2^32 nodes");
         if (!grow((void **)&t->nodes, &t->node_cap, t->node_count + 8, sizeof *t->nodes))
             goto oom;
         if (top > SIZE_MAX - sum ||
             !grow((void **)&b->lists, &b->lists_cap, top + sum, sizeof *b->lists))
             goto oom;
+        list = b->lists + tk.off;
         uint32_t first_child = (uint32_t)t->node_count;
-        t->nodes[tk.node].child = first_child;
+        t->nodes[tk.node].internal = 1;
+        t->nodes[tk.node].link = first_child;
+        t->nodes[tk.node].count = 0;
         size_t pos[8], o = top;
-        for (unsigned c = 0; c < 8; ++c) {
-            onode *ch = &t->nodes[first_child + c];
-            ch->first = 0;
-            ch->parent = tk.node;
-            ch->child = NONE;
-            ch->coord[0] = 2u * nd.coord[0] + (c & 1u);
-            ch->coord[1] = 2u * nd.coord[1] + ((c >> 1) & 1u);
-            ch->coord[2] = 2u * nd.coord[2] + (c >> 2);
-            ch->count = 0;
-            ch->depth = (uint8_t)(nd.depth + 1);
-            ch->slot = (uint8_t)c;
-            pos[c] = o;
-            o += cnt[c];
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, (uint8_t)(depth + 1), 0, 0};
+            pos[ch] = o;
+            o += cnt[ch];
         }
         t->node_count += 8;
-        const uint32_t *src = b->lists + tk.off;
         uint32_t *dst = b->lists;
-        const uint8_t *mk = b->mask;
         for (size_t j = 0; j < tk.count; ++j) {
-            unsigned bits = mk[j];
-            uint32_t idx = src[j];
+            unsigned bits = mask[j];
+            uint32_t idx = list[j];
             while (bits) {
 #if defined(__GNUC__)
-                unsigned c = (unsigned)__builtin_ctz(bits);
+                unsigned ch = (unsigned)__builtin_ctz(bits);
 #else
-                unsigned c = 0;
-                while (!((bits >> c) & 1u))
-                    ++c;
+                unsigned ch = 0;
+                while (!((bits >> ch) & 1u))
+                    ++ch;
 #endif
-                dst[pos[c]++] = idx;
+                dst[pos[ch]++] = idx;
                 bits &= bits - 1u;
             }
         }
-        for (unsigned c = 0; c < 8; ++c)
-            stack[sp++] = (task){first_child + c, pos[c] - cnt[c], cnt[c]};
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            size_t off = pos[ch] - cnt[ch];
+            if (cnt[ch] <= T || depth + 1 >= D) {
+                if ((res = make_leaf(b, first_child + ch, b->lists + off, cnt[ch], m)) != INSITU_OK)
+                    return res;
+                continue;
+            }
+            task c = {first_child + ch,
+                      {2u * tk.coord[0] + (ch & 1u), 2u * tk.coord[1] + ((ch >> 1) & 1u),
+                       2u * tk.coord[2] + (ch >> 2)},
+                      off, cnt[ch]};
+            stack[sp++] = c;
+        }
     }
     return INSITU_OK;
 oom:
@@ -411,7 +422,7 @@ static void compute_stats(insitu__octree *t)
     s->nodes = t->node_count;
     for (size_t i = 0; i < t->node_count; ++i) {
         const onode *nd = &t->nodes[i];
-        if (nd->child != NONE) {
+        if (nd->internal) {
             s->internal_nodes++;
             continue;
         }
@@ -444,28 +455,16 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     if (res != INSITU_OK)
         goto fail;
 
-    size_t guess = n / 2 + 64;
-    if (!grow((void **)&t->nodes, &t->node_cap, guess, sizeof *t->nodes) ||
+    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes) ||
         !grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
         goto oom;
-    t->nodes[0] = (onode){0, NONE, NONE, {0, 0, 0}, 0, 0, 0};
+    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
-    prel *P = NULL;
-    if (n > 0) {
-        size_t bytes;
-        if (!insitu__mul_size(n, sizeof *P, &bytes) || !(P = malloc(bytes)))
-            goto oom;
-        for (size_t i = 0; i < n; ++i) {
-            for (int k = 0; k < 3; ++k)
-                P[i].p[k] = ps->pos[3 * i + k] - t->root_min[k];
-            P[i].r = ps->radius[i];
-        }
-    }
     b.t = t;
-    b.P = P;
+    b.pos = ps->pos;
+    b.radius = ps->radius;
     res = build_tree(&b, n, m);
-    free(P);
     free(b.lists);
     free(b.mask);
     if (res != INSITU_OK)
@@ -518,13 +517,29 @@ void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, v
 {
     if (!t || !fn)
         return;
-    for (size_t i = 0; i < t->node_count; ++i) {
+    struct { uint32_t node, coord[3]; } stack[8 * (MAX_DEPTH_LIMIT + 2)];
+    int sp = 0;
+    stack[sp].node = 0;
+    stack[sp].coord[0] = stack[sp].coord[1] = stack[sp].coord[2] = 0;
+    sp++;
+    while (sp > 0) {
+        --sp;
+        uint32_t i = stack[sp].node, q[3] = {stack[sp].coord[0], stack[sp].coord[1],
+                                              stack[sp].coord[2]};
         const onode *nd = &t->nodes[i];
-        if (nd->child != NONE || nd->count == 0)
-            continue;
-        insitu__octree_leaf leaf = {nd->depth, {nd->coord[0], nd->coord[1], nd->coord[2]},
-                                    nd->count, t->entries + nd->first};
-        fn(user, &leaf);
+        if (nd->internal) {
+            for (unsigned ch = 0; ch < 8; ++ch) {
+                stack[sp].node = nd->link + ch;
+                stack[sp].coord[0] = 2u * q[0] + (ch & 1u);
+                stack[sp].coord[1] = 2u * q[1] + ((ch >> 1) & 1u);
+                stack[sp].coord[2] = 2u * q[2] + (ch >> 2);
+                sp++;
+            }
+        } else if (nd->count > 0) {
+            insitu__octree_leaf leaf = {nd->depth, {q[0], q[1], q[2]}, nd->count,
+                                        t->entries + nd->link};
+            fn(user, &leaf);
+        }
     }
 }
 
@@ -547,7 +562,7 @@ insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu 
                             "octree encode: %zu point entries: offsets exceed 32 bits",
                             t->entry_count);
     for (size_t i = 1; i < t->node_count; ++i)
-        if (t->nodes[i].child == NONE && t->nodes[i].count >= GPU_COUNT_LIMIT)
+        if (!t->nodes[i].internal && t->nodes[i].count >= GPU_COUNT_LIMIT)
             return insitu__fail(m, INSITU_ERR_OVERFLOW,
                                 "octree encode: a leaf holds %lu particles (limit 2^30 - 1)",
                                 (unsigned long)t->nodes[i].count);
@@ -563,12 +578,12 @@ insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu 
     for (size_t i = 1; i < t->node_count; ++i) {
         const onode *nd = &t->nodes[i];
         uint32_t *s = gpu->nodes + 2 * (i - 1);
-        if (nd->child != NONE) {
+        if (nd->internal) {
             s[0] = 2u;
-            s[1] = (nd->child - 1u) / 8u;
+            s[1] = (nd->link - 1u) / 8u;
         } else if (nd->count > 0) {
             s[0] = 1u | (nd->count << 2);
-            s[1] = (uint32_t)nd->first;
+            s[1] = nd->link;
         } else {
             s[0] = 0u;
             s[1] = 0u;

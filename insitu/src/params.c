@@ -287,6 +287,10 @@ static void key_output(parser *p, const char *key, const char *v)
     } else if (!strcmp(key, "compression")) {
         if ((i = parse_enum(v, compressions)) < 0)
             errorf(p, "output", key, "one of none rle zips zip piz pxr24 b44 b44a dwaa dwab", v);
+        else if (!insitu__exr_compression_supported((insitu__compression)i))
+            errorf(p, "output", key,
+                   "a compression this OpenEXR library can write (its C API lacks this one; use zip, "
+                   "piz or b44)", v);
         else
             c->compression = (insitu__compression)i;
     } else if (!strcmp(key, "layers")) {
