@@ -44,5 +44,7 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/insituConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/insituConfigVersion.cmake
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/insitu)
 install(EXPORT insituTargets NAMESPACE insitu:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/insitu)
+# The .pc file finds its prefix from its own location, so `cmake --install --prefix X` works.
+file(RELATIVE_PATH INSITU_PC_PREFIX_FROM_PCFILEDIR "${CMAKE_INSTALL_FULL_LIBDIR}/pkgconfig" "${CMAKE_INSTALL_PREFIX}")
 configure_file(cmake/insitu.pc.in ${CMAKE_CURRENT_BINARY_DIR}/insitu.pc @ONLY)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/insitu.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)

@@ -252,6 +252,14 @@ void main()
     vec2 gspan = box_hit(o, d, u_grid_lo, u_grid_hi);
     bool grid_hit = gspan.x < gspan.y;
 #endif
+    // Re-origin the ray where it enters the scene box: inside it, ray parameters stay small
+    // and float keeps its precision however far away the camera is.
+    float t_base = max(span.x, 0.0);
+    o += d * t_base;
+    span -= t_base;
+#ifdef HAS_GRID
+    gspan -= t_base;
+#endif
     float stop = 1.0 - u_termination;
     if (span.x < span.y) {
         float t = span.x;
@@ -459,6 +467,6 @@ void main()
 #endif
 #ifdef DEPTH
     // Depth along the camera's viewing axis, world units; never reached: a huge finite value.
-    out_depth = vec4(depth_s >= 0.0 ? depth_s * u_world_scale * dot(d, u_forward) : 3.4e38);
+    out_depth = vec4(depth_s >= 0.0 ? (depth_s + t_base) * u_world_scale * dot(d, u_forward) : 3.4e38);
 #endif
 }

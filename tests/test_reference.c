@@ -267,7 +267,9 @@ static void single_particle_closed_form(void)
         for (int t = 0; t < 5; ++t) {
             pbuf b;
             pbuf_init(&b, 1, ks[t]);
-            const double c[3] = {0.25, 0.5, -0.75};
+            /* centred at the origin with the eye a few radii away, so that the rays'
+             * own rounding (relative to the coordinates) stays far below r */
+            const double c[3] = {0.0, 0.0, 0.0};
             double sigma = 1.5 / (rs[t] * sqrt(INSITU__PI / ks[t]));
             pbuf_set(&b, 0, c, rs[t], sigma, rgb);
             insitu__ref_scene sc = {NULL, NULL, &b.ps, 1e-10};
@@ -275,7 +277,7 @@ static void single_particle_closed_form(void)
             normalize(u);
             char label[64];
             snprintf(label, sizeof label, "r=%g kappa=%g", rs[t], ks[t]);
-            check_particle_rays(&sc, c, rs[t], sigma, ks[t], rgb, u, 2.0, 1e-9, label);
+            check_particle_rays(&sc, c, rs[t], sigma, ks[t], rgb, u, 3.0 * rs[t], 1e-9, label);
             pbuf_free(&b);
         }
     }

@@ -91,6 +91,12 @@ struct insitu__octree {
     insitu__octree_stats stats;
 };
 
+/* A particle relative to root_min (the canonical p), packed: one half cache line. */
+typedef struct prel {
+    double p[3];
+    double r;
+} prel;
+
 typedef struct task {
     uint32_t node;
     uint32_t coord[3];
@@ -123,11 +129,14 @@ static inline double dmax(double a, double b)
     return a > b ? a : b;
 }
 
-/* The canonical per-axis distance from p to [lo, hi] (see the top of the file); written as
- * max(lo - p, p - hi, 0), which gives the same value. */
+/* The canonical per-axis distance from p to [lo, hi] (see the top of the file), computed as
+ * max(a, 0) with a = max(lo - p, p - hi): the same value. (a + |a|) / 2 is exact (the scene's
+ * extent is below DBL_MAX / 4, checked when fitting the root) and keeps compilers from
+ * branching on the sign, a misprediction per axis at the levels where spheres straddle. */
 static inline double axis_dist(double p, double lo, double hi)
 {
-    return dmax(dmax(lo - p, p - hi), 0.0);
+    double a = dmax(lo - p, p - hi);
+    return (a + fabs(a)) * 0.5;
 }
 
 /* ------------------------------------------------------------------ root box */
@@ -155,10 +164,11 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
     double ext = 0.0, mag = 0.0;
     for (int k = 0; k < 3; ++k) {
         double e = hi[k] - lo[k];
-        if (!isfinite(lo[k]) || !isfinite(hi[k]) || !isfinite(e))
+        if (!isfinite(lo[k]) || !isfinite(hi[k]) || !(e < DBL_MAX / 4))
             return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                                 "particles: the spheres' bounding box on axis %d, [%g, %g], "
-                                "is not finite in double", k, lo[k], hi[k]);
+                                "is too large for double (extent >= DBL_MAX / 4)", k, lo[k],
+                                hi[k]);
         if (e > ext) ext = e;
         if (fabs(lo[k]) > mag) mag = fabs(lo[k]);
         if (fabs(hi[k]) > mag) mag = fabs(hi[k]);
@@ -240,45 +250,82 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
     return INSITU_OK;
 }
 
-/* The children of a node (box [lo, hi], split at mid) that particle i overlaps, as a bit mask. */
-static inline unsigned child_mask(const double *c, double r, const double rmin[3],
-                                  const double lo[3], const double mid[3], const double hi[3])
+/* The children of a node (box [lo, hi], split at mid) that a particle overlaps, as a bit
+ * mask; branch-free, every child's distance summed as the canonical test sums it. */
+static inline unsigned child_mask(const double p[3], double r, const double lo[3],
+                                  const double mid[3], const double hi[3])
 {
     double r2 = r * r;
-    double s[3][2];
-    unsigned lowok = 0, upok = 0;
+    double sl[3], su[3];
     for (int k = 0; k < 3; ++k) {
-        double p = c[k] - rmin[k];
-        double dl = axis_dist(p, lo[k], mid[k]);
-        double du = axis_dist(p, mid[k], hi[k]);
-        s[k][0] = dl * dl;
-        s[k][1] = du * du;
-        lowok |= (unsigned)(s[k][0] <= r2) << k;
-        upok |= (unsigned)(s[k][1] <= r2) << k;
+        double dl = axis_dist(p[k], lo[k], mid[k]);
+        double du = axis_dist(p[k], mid[k], hi[k]);
+        sl[k] = dl * dl;
+        su[k] = du * du;
     }
-    /* One candidate per axis: that child holds the parent's nearest point to the centre, its
-     * distance is computed from the same operands, so it passes exactly when the parent did. */
-    if ((lowok ^ upok) == 7u)
-        return 1u << upok;
+    double xy[4] = {sl[0] + sl[1], su[0] + sl[1], sl[0] + su[1], su[0] + su[1]};
     unsigned mk = 0;
-    for (unsigned ch = 0; ch < 8; ++ch) {
-        if ((~lowok & ~ch & 7u) | (~upok & ch & 7u))
-            continue;
-        double d2 = s[0][ch & 1] + s[1][(ch >> 1) & 1];
-        d2 += s[2][ch >> 2];
-        mk |= (unsigned)(d2 <= r2) << ch;
+    for (unsigned i = 0; i < 4; ++i) {
+        mk |= (unsigned)(xy[i] + sl[2] <= r2) << i;
+        mk |= (unsigned)(xy[i] + su[2] <= r2) << (i + 4);
     }
     return mk;
 }
 
 typedef struct builder {
     insitu__octree *t;
-    const double *pos, *radius;
+    const prel *P;             /* in build order: near each other in space, near in memory */
+    const uint32_t *orig;      /* build order -> particle index */
     uint32_t *lists;
     size_t lists_cap;
     uint8_t *mask;
     size_t mask_cap;
 } builder;
+
+static void insertion_sort_u32(uint32_t *e, size_t n)
+{
+    for (size_t j = 1; j < n; ++j) {
+        uint32_t v = e[j];
+        size_t k = j;
+        for (; k > 0 && e[k - 1] > v; --k)
+            e[k] = e[k - 1];
+        e[k] = v;
+    }
+}
+
+/* Quicksort (median of three, the smaller side first, so the stack stays O(log n)); the
+ * values are distinct particle indices. */
+static void sort_u32(uint32_t *e, size_t n)
+{
+    while (n > 24) {
+        uint32_t a = e[0], b = e[n / 2], c = e[n - 1];
+        uint32_t pivot = a < b ? (b < c ? b : (a < c ? c : a)) : (a < c ? a : (b < c ? c : b));
+        size_t i = 0, j = n - 1;
+        for (;;) {
+            while (e[i] < pivot)
+                ++i;
+            while (e[j] > pivot)
+                --j;
+            if (i >= j)
+                break;
+            uint32_t t = e[i];
+            e[i] = e[j];
+            e[j] = t;
+            ++i;
+            --j;
+        }
+        size_t left = j + 1;
+        if (left < n - left) {
+            sort_u32(e, left);
+            e += left;
+            n -= left;
+        } else {
+            sort_u32(e + left, n - left);
+            n = left;
+        }
+    }
+    insertion_sort_u32(e, n);
+}
 
 static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
                                insitu__msg *m)
@@ -295,8 +342,10 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     nd->internal = 0;
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
-    if (n)
-        memcpy(t->entries + t->entry_count, list, n * sizeof *list);
+    uint32_t *e = t->entries + t->entry_count;
+    for (size_t j = 0; j < n; ++j)
+        e[j] = b->orig[list[j]];
+    sort_u32(e, n);
     t->entry_count += n;
     return INSITU_OK;
 }
@@ -313,7 +362,6 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
     insitu__octree *t = b->t;
     const size_t T = (size_t)t->leaf_threshold;
     const int D = t->max_depth;
-    const double *rmin = t->root_min;
     insitu_result res;
     /* Pending nodes: at most 8 per level. */
     task stack[8 * (MAX_DEPTH_LIMIT + 2)];
@@ -344,7 +392,7 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
         size_t cnt[8] = {0};
         for (size_t j = 0; j < tk.count; ++j) {
             uint32_t i = list[j];
-            unsigned mk = child_mask(b->pos + 3 * (size_t)i, b->radius[i], rmin, lo, mid, hi);
+            unsigned mk = child_mask(b->P[i].p, b->P[i].r, lo, mid, hi);
             mask[j] = (uint8_t)mk;
             for (unsigned ch = 0; ch < 8; ++ch)
                 cnt[ch] += (mk >> ch) & 1u;
@@ -363,8 +411,10 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
             return insitu__fail(m, INSITU_ERR_OVERFLOW, "octree build: more than 2^32 nodes");
         if (!grow((void **)&t->nodes, &t->node_cap, t->node_count + 8, sizeof *t->nodes))
             goto oom;
-        if (top > SIZE_MAX - sum ||
-            !grow((void **)&b->lists, &b->lists_cap, top + sum, sizeof *b->lists))
+        /* Each child's list gets one spare slot, the target of the branch-free scatter's
+         * stores for particles not in that child. */
+        if (top > SIZE_MAX - sum - 8 ||
+            !grow((void **)&b->lists, &b->lists_cap, top + sum + 8, sizeof *b->lists))
             goto oom;
         list = b->lists + tk.off;
         uint32_t first_child = (uint32_t)t->node_count;
@@ -375,23 +425,16 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
         for (unsigned ch = 0; ch < 8; ++ch) {
             t->nodes[first_child + ch] = (onode){tk.node, 0, 0, (uint8_t)(depth + 1), 0, 0};
             pos[ch] = o;
-            o += cnt[ch];
+            o += cnt[ch] + 1;
         }
         t->node_count += 8;
         uint32_t *dst = b->lists;
         for (size_t j = 0; j < tk.count; ++j) {
             unsigned bits = mask[j];
             uint32_t idx = list[j];
-            while (bits) {
-#if defined(__GNUC__)
-                unsigned ch = (unsigned)__builtin_ctz(bits);
-#else
-                unsigned ch = 0;
-                while (!((bits >> ch) & 1u))
-                    ++ch;
-#endif
-                dst[pos[ch]++] = idx;
-                bits &= bits - 1u;
+            for (unsigned ch = 0; ch < 8; ++ch) {
+                dst[pos[ch]] = idx;
+                pos[ch] += (bits >> ch) & 1u;
             }
         }
         for (unsigned ch = 0; ch < 8; ++ch) {
@@ -413,6 +456,71 @@ oom:
     return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                         "octree build: out of memory (%zu nodes, %zu point entries so far)",
                         t->node_count, t->entry_count);
+}
+
+static uint32_t spread10(uint32_t v)
+{
+    v &= 0x3ffu;
+    v = (v | (v << 16)) & 0x030000ffu;
+    v = (v | (v << 8)) & 0x0300f00fu;
+    v = (v | (v << 4)) & 0x030c30c3u;
+    v = (v | (v << 2)) & 0x09249249u;
+    return v;
+}
+
+/* The build visits a node's particles in list order; sorted by a 30-bit Morton code of their
+ * centres, the particles of one node sit close together in P instead of all over it, which
+ * is what makes the gather fast (the order only affects speed, never the tree). Fills P in
+ * that order and returns order -> particle index (malloc'd), or NULL when out of memory. */
+static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
+{
+    size_t n = ps->count;
+    uint32_t *key = malloc(n * sizeof *key), *tmpk = malloc(n * sizeof *tmpk);
+    uint32_t *idx = malloc(n * sizeof *idx), *tmpi = malloc(n * sizeof *tmpi);
+    size_t *hist = malloc(((size_t)1 << 15) * sizeof *hist);
+    if (!key || !tmpk || !idx || !tmpi || !hist) {
+        free(key); free(tmpk); free(idx); free(tmpi); free(hist);
+        return NULL;
+    }
+    double scale = 1024.0 / t->root_size;
+    for (size_t i = 0; i < n; ++i) {
+        uint32_t code = 0;
+        for (int k = 0; k < 3; ++k) {
+            double q = (ps->pos[3 * i + k] - t->root_min[k]) * scale;
+            uint32_t c = q <= 0.0 ? 0u : q >= 1023.0 ? 1023u : (uint32_t)q;
+            code |= spread10(c) << k;
+        }
+        key[i] = code;
+        idx[i] = (uint32_t)i;
+    }
+    /* Two stable counting passes of 15 bits. */
+    for (int pass = 0; pass < 2; ++pass) {
+        int shift = 15 * pass;
+        memset(hist, 0, ((size_t)1 << 15) * sizeof *hist);
+        for (size_t i = 0; i < n; ++i)
+            hist[(key[i] >> shift) & 0x7fffu]++;
+        size_t sum = 0;
+        for (size_t b = 0; b < ((size_t)1 << 15); ++b) {
+            size_t c = hist[b];
+            hist[b] = sum;
+            sum += c;
+        }
+        for (size_t i = 0; i < n; ++i) {
+            size_t o = hist[(key[i] >> shift) & 0x7fffu]++;
+            tmpk[o] = key[i];
+            tmpi[o] = idx[i];
+        }
+        uint32_t *sw = key; key = tmpk; tmpk = sw;
+        sw = idx; idx = tmpi; tmpi = sw;
+    }
+    for (size_t j = 0; j < n; ++j) {
+        size_t i = idx[j];
+        for (int k = 0; k < 3; ++k)
+            P[j].p[k] = ps->pos[3 * i + k] - t->root_min[k];
+        P[j].r = ps->radius[i];
+    }
+    free(key); free(tmpk); free(tmpi); free(hist);
+    return idx;
 }
 
 static void compute_stats(insitu__octree *t)
@@ -462,9 +570,19 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     t->node_count = 1;
 
     b.t = t;
-    b.pos = ps->pos;
-    b.radius = ps->radius;
+    prel *P = NULL;
+    uint32_t *orig = NULL;
+    if (n > 0) {
+        if (!(P = malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
+            free(P);
+            goto oom;
+        }
+    }
+    b.P = P;
+    b.orig = orig;
     res = build_tree(&b, n, m);
+    free(P);
+    free(orig);
     free(b.lists);
     free(b.mask);
     if (res != INSITU_OK)

@@ -44,11 +44,25 @@ static const double ga_w[4] = {
     0.129484966168869693270611432679082, 0.279705391489276667901467771423780,
     0.381830050505118944950369775488975, 0.417959183673469387755102040816327};
 
-/* Nodes ascending on [-1, 1]; the Gauss nodes are the odd indices. S15[i][j] integrates
- * the Lagrange basis polynomial j of the 15 nodes from -1 to node i; S7 the same for the
- * 7 Gauss nodes alone. Integrating xi through them gives tau at every node. */
-static double X15[NK], W15[NK], W7[NG];
-static double S15[NK][NK], S7[NG][NG];
+static const double kr7_x[4] = {
+    0.960491268708020283423507092629080, 0.774596669241483377035853079956480,
+    0.434243749346802558002071502844628, 0.000000000000000000000000000000000};
+static const double kr7_w[4] = {
+    0.104656226026467265193823857192073, 0.268488089868333440728569280666710,
+    0.401397414775962222905051818618432, 0.450916538658474142345110087045571};
+static const double ga3_w[2] = {
+    0.555555555555555555555555555555556, 0.888888888888888888888888888888889};
+
+/* An embedded pair: n Kronrod nodes ascending on [-1, 1], the Gauss ones at the odd indices.
+ * S[i][j] integrates the Lagrange basis polynomial j of the n nodes from -1 to node i; SG the
+ * same for the Gauss nodes alone. Integrating xi through them gives tau at every node. */
+typedef struct rule {
+    int n, ng;
+    double x[NK], w[NK], wg[NG];
+    double S[NK][NK], SG[NG][NG];
+} rule;
+
+static rule K15, K7;
 static pthread_once_t tables_once = PTHREAD_ONCE_INIT;
 
 static double lagrange(const double *x, int n, int j, double y)
@@ -60,7 +74,7 @@ static double lagrange(const double *x, int n, int j, double y)
     return p;
 }
 
-static void cumulative_matrix(const double *x, int n, double *S)
+static void cumulative_matrix(const double *x, int n, double *S, int stride)
 {
     /* K15 integrates polynomials up to degree 22 exactly; L_j has degree n - 1 <= 14. */
     for (int i = 0; i < n; ++i) {
@@ -68,28 +82,45 @@ static void cumulative_matrix(const double *x, int n, double *S)
         for (int j = 0; j < n; ++j) {
             double s = 0.0;
             for (int k = 0; k < NK; ++k)
-                s += W15[k] * lagrange(x, n, j, -1.0 + half * (X15[k] + 1.0));
-            S[i * n + j] = half * s;
+                s += K15.w[k] * lagrange(x, n, j, -1.0 + half * (K15.x[k] + 1.0));
+            S[i * stride + j] = half * s;
         }
     }
 }
 
+static void make_rule(rule *q, int n, const double *kx, const double *kw, const double *gw)
+{
+    int h = n / 2;
+    q->n = n;
+    q->ng = h;
+    for (int k = 0; k < h; ++k) {
+        q->x[k] = -kx[k];
+        q->x[n - 1 - k] = kx[k];
+        q->w[k] = q->w[n - 1 - k] = kw[k];
+    }
+    q->x[h] = 0.0;
+    q->w[h] = kw[h];
+    double xg[NG];
+    for (int g = 0; g < h; ++g) {
+        xg[g] = q->x[2 * g + 1];
+        q->wg[g] = gw[g < (h + 1) / 2 ? g : h - 1 - g];
+    }
+    cumulative_matrix(q->x, n, &q->S[0][0], NK);
+    cumulative_matrix(xg, h, &q->SG[0][0], NG);
+}
+
 static void init_tables(void)
 {
+    /* K15's own nodes and weights first: cumulative_matrix integrates with them */
     for (int k = 0; k < 7; ++k) {
-        X15[k] = -kr_x[k];
-        X15[14 - k] = kr_x[k];
-        W15[k] = W15[14 - k] = kr_w[k];
+        K15.x[k] = -kr_x[k];
+        K15.x[14 - k] = kr_x[k];
+        K15.w[k] = K15.w[14 - k] = kr_w[k];
     }
-    X15[7] = 0.0;
-    W15[7] = kr_w[7];
-    double xg[NG];
-    for (int g = 0; g < NG; ++g) {
-        xg[g] = X15[2 * g + 1];
-        W7[g] = ga_w[g < 4 ? g : 6 - g];
-    }
-    cumulative_matrix(X15, NK, &S15[0][0]);
-    cumulative_matrix(xg, NG, &S7[0][0]);
+    K15.x[7] = 0.0;
+    K15.w[7] = kr_w[7];
+    make_rule(&K15, 15, kr_x, kr_w, ga_w);
+    make_rule(&K7, 7, kr7_x, kr7_w, ga3_w);
 }
 
 /* ------------------------------------------------------------------ particles */
@@ -194,7 +225,8 @@ static double part_key(const pset *P, uint32_t i, int axis)
     return axis < 3 ? P->pos[3 * (size_t)i + axis] : P->radius[i];
 }
 
-/* Rearranges idx[lo..hi) so that idx[k] holds the k-th smallest key (quickselect). */
+/* Rearranges idx[lo..hi) so that idx[k] holds the k-th smallest key, smaller keys before it
+ * and larger after (quickselect with a three-way partition, so equal keys always progress). */
 static void select_kth(const pset *P, uint32_t *idx, size_t lo, size_t hi, size_t k, int axis)
 {
     while (hi - lo > 1) {
@@ -202,21 +234,26 @@ static void select_kth(const pset *P, uint32_t *idx, size_t lo, size_t hi, size_
         double a = part_key(P, idx[lo], axis), b = part_key(P, idx[mid], axis),
                c = part_key(P, idx[hi - 1], axis);
         double pivot = a < b ? (b < c ? b : (a < c ? c : a)) : (a < c ? a : (b < c ? c : b));
-        size_t i = lo, j = hi - 1;
-        for (;;) {
-            while (part_key(P, idx[i], axis) < pivot) ++i;
-            while (part_key(P, idx[j], axis) > pivot) --j;
-            if (i >= j)
-                break;
-            uint32_t t = idx[i]; idx[i] = idx[j]; idx[j] = t;
-            ++i;
-            --j;
+        size_t lt = lo, i = lo, gt = hi; /* [lo,lt) < pivot, [lt,i) == pivot, [gt,hi) > pivot */
+        while (i < gt) {
+            double x = part_key(P, idx[i], axis);
+            if (x < pivot) {
+                uint32_t t = idx[i]; idx[i] = idx[lt]; idx[lt] = t;
+                ++lt;
+                ++i;
+            } else if (x > pivot) {
+                --gt;
+                uint32_t t = idx[i]; idx[i] = idx[gt]; idx[gt] = t;
+            } else {
+                ++i;
+            }
         }
-        /* [lo, j] <= pivot <= [j+1, hi) */
-        if (k <= j)
-            hi = j + 1;
+        if (k < lt)
+            hi = lt;
+        else if (k >= gt)
+            lo = gt;
         else
-            lo = j + 1;
+            return;
     }
 }
 
@@ -759,6 +796,7 @@ typedef struct rayctx {
 
 typedef struct panel {
     double tau, c[3], gc[3], ga, err;
+    double scale;              /* size of the quantities summed: what rounding is relative to */
 } panel;
 
 /* erf(y) - erf(x) for x <= y without cancellation in the tails. */
@@ -808,18 +846,19 @@ static double tau_between(const rayctx *R, double l, double s)
     if (R->cell && s > l) {
         double half = 0.5 * (s - l), mid = 0.5 * (s + l), eg[3], g = 0.0;
         for (int k = 0; k < NK; ++k)
-            g += W15[k] * grid_eval(R->tf, R->cell, mid + half * X15[k], eg);
+            g += K15.w[k] * grid_eval(R->tf, R->cell, mid + half * K15.x[k], eg);
         t += half * g;
     }
     return t;
 }
 
-static void eval_panel(const rayctx *R, double l, double r, panel *P)
+static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel *P)
 {
+    const int n = Q->n, ng = Q->ng;
     double half = 0.5 * (r - l), mid = 0.5 * (l + r);
     double s[NK], xg[NK], eg[NK][3], xp[NK], ep[NK][3], tp[NK], tp_tot = 0.0;
-    for (int k = 0; k < NK; ++k) {
-        s[k] = mid + half * X15[k];
+    for (int k = 0; k < n; ++k) {
+        s[k] = mid + half * Q->x[k];
         xp[k] = tp[k] = 0.0;
         ep[k][0] = ep[k][1] = ep[k][2] = 0.0;
         if (R->cell) {
@@ -835,7 +874,7 @@ static void eval_panel(const rayctx *R, double l, double r, panel *P)
         double fac = R->kappa > 0.0 ? h->e0 * h->r * R->tauk : h->e0 * h->r;
         double el = erf(ul), ecl = erfc(ul), ecml = erfc(-ul);
         tp_tot += R->kappa > 0.0 ? fac * erf_diff(ul, ur) : fac * (ur - ul);
-        for (int k = 0; k < NK; ++k) {
+        for (int k = 0; k < n; ++k) {
             double u = (s[k] - h->sc) * h->inv_r;
             double g = exp(-R->kappa * u * u);
             xp[k] += h->e0 * g;
@@ -857,27 +896,27 @@ static void eval_panel(const rayctx *R, double l, double r, panel *P)
     }
     /* grid optical depth at the nodes, K15 and G7 versions */
     double tgK[NK], tgG[NG], tgK_tot = 0.0, tgG_tot = 0.0;
-    for (int i = 0; i < NK; ++i) {
+    for (int i = 0; i < n; ++i) {
         double a = 0.0;
-        for (int j = 0; j < NK; ++j)
-            a += S15[i][j] * xg[j];
+        for (int j = 0; j < n; ++j)
+            a += Q->S[i][j] * xg[j];
         tgK[i] = half * a;
-        tgK_tot += W15[i] * xg[i];
+        tgK_tot += Q->w[i] * xg[i];
     }
-    for (int i = 0; i < NG; ++i) {
+    for (int i = 0; i < ng; ++i) {
         double a = 0.0;
-        for (int j = 0; j < NG; ++j)
-            a += S7[i][j] * xg[2 * j + 1];
+        for (int j = 0; j < ng; ++j)
+            a += Q->SG[i][j] * xg[2 * j + 1];
         tgG[i] = half * a;
-        tgG_tot += W7[i] * xg[2 * i + 1];
+        tgG_tot += Q->wg[i] * xg[2 * i + 1];
     }
     tgK_tot *= half;
     tgG_tot *= half;
     double cK[3] = {0, 0, 0}, gcK[3] = {0, 0, 0}, gaK = 0.0, aK = 0.0;
     double cG[3] = {0, 0, 0}, gcG[3] = {0, 0, 0}, gaG = 0.0;
-    for (int k = 0; k < NK; ++k) {
+    for (int k = 0; k < n; ++k) {
         double T = exp(-(tgK[k] + tp[k]));
-        double w = W15[k] * T;
+        double w = Q->w[k] * T;
         for (int c = 0; c < 3; ++c) {
             cK[c] += w * (eg[k][c] + ep[k][c]);
             gcK[c] += w * eg[k][c];
@@ -885,10 +924,10 @@ static void eval_panel(const rayctx *R, double l, double r, panel *P)
         gaK += w * xg[k];
         aK += w * (xg[k] + xp[k]);
     }
-    for (int g = 0; g < NG; ++g) {
+    for (int g = 0; g < ng; ++g) {
         int k = 2 * g + 1;
         double T = exp(-(tgG[g] + tp[k]));
-        double w = W7[g] * T;
+        double w = Q->wg[g] * T;
         for (int c = 0; c < 3; ++c) {
             cG[c] += w * (eg[k][c] + ep[k][c]);
             gcG[c] += w * eg[k][c];
@@ -911,6 +950,10 @@ static void eval_panel(const rayctx *R, double l, double r, panel *P)
     }
     P->ga = half * gaK;
     P->err = isfinite(err) ? err : INFINITY;
+    double mag = 0.0;
+    for (int k = 0; k < n; ++k)
+        mag += Q->w[k] * (xg[k] + xp[k]);
+    P->scale = fmax(alK, half * mag);
 }
 
 /* s in [l, r] where the optical depth from l reaches target (0 <= target < tau(l, r)). */
@@ -951,21 +994,31 @@ static void accept(rayctx *R, double l, double r, const panel *P, double Tin)
         R->stopped = true;
 }
 
+static bool panel_ok(const rayctx *R, const panel *P, double l, double r, double Tin)
+{
+    double budget = 0.5 * R->tol * (Tin * -expm1(-P->tau) + (r - l) * R->inv_span);
+    /* below rounding level the estimate is noise: refining would not help */
+    return Tin * P->err <= budget + Tin * 64.0 * DBL_EPSILON * P->scale;
+}
+
+/* K7 first (most pieces are short and smooth), then K15, then halves. */
 static void integrate(rayctx *R, double l, double r, int depth)
 {
     if (R->stopped)
         return;
     panel P;
-    eval_panel(R, l, r, &P);
     double Tin = exp(-R->tau);
-    double budget = 0.5 * R->tol * (Tin * -expm1(-P.tau) + (r - l) * R->inv_span);
-    double m = 0.5 * (l + r);
-    if (Tin * P.err <= budget || depth >= MAX_DEPTH || !(m > l && m < r)) {
-        accept(R, l, r, &P, Tin);
-        return;
+    eval_panel(R, &K7, l, r, &P);
+    if (!panel_ok(R, &P, l, r, Tin)) {
+        eval_panel(R, &K15, l, r, &P);
+        double m = 0.5 * (l + r);
+        if (!panel_ok(R, &P, l, r, Tin) && depth < MAX_DEPTH && m > l && m < r) {
+            integrate(R, l, m, depth + 1);
+            integrate(R, m, r, depth + 1);
+            return;
+        }
     }
-    integrate(R, l, m, depth + 1);
-    integrate(R, m, r, depth + 1);
+    accept(R, l, r, &P, Tin);
 }
 
 static bool trace(const insitu__ref_scene *sc, const pset *P, work *w, const double o[3],
@@ -984,6 +1037,7 @@ static bool trace(const insitu__ref_scene *sc, const pset *P, work *w, const dou
         d[a] /= dl;
 
     gridray G;
+    memset(&G, 0, sizeof G);
     grid_setup(sc->grid, sc->grid_tf, o, d, &G);
     if (!gather_hits(P, o, d, w)) {
         ok = false;
