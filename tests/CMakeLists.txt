@@ -67,3 +67,11 @@ if(TARGET insitu_example_blast)
     -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
   set_tests_properties(example.blast PROPERTIES TIMEOUT 600)
 endif()
+
+# The benchmark: a program (built by default); CTest only runs its quick form.
+add_executable(insitu_bench bench/insitu_bench.c)
+target_link_libraries(insitu_bench PRIVATE insitu_internal)
+target_compile_options(insitu_bench PRIVATE -Wall -Wextra)
+add_test(NAME bench.paper_quick COMMAND insitu_bench --scene paper --quick --frames 2
+         --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_paper_quick.csv)
+set_tests_properties(bench.paper_quick PROPERTIES TIMEOUT 600)
