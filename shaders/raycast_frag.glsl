@@ -11,14 +11,21 @@
 //   LUT lerp from texelFetch, no fixed-point hardware weights), HAS_PARTICLES,
 //   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX.
 
-layout(location = 0) out vec4 out_rgba;
+// Ray state, kept in images so that a ray can stop after a budget of loop iterations and go
+// on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
+// in all, silently; GPUs have watchdogs). render_gl.c repeats the pass until no ray is left.
+layout(rgba32f, binding = 0) uniform image2D u_state0;  // C.rgb, T
+layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, 0
 #ifdef LAYERS
-layout(location = 1) out vec4 out_grid;
-layout(location = 2) out vec4 out_points;
+layout(rgba32f, binding = 2) uniform image2D u_state2;  // grid share: C, A
+layout(rgba32f, binding = 3) uniform image2D u_state3;  // points share
 #endif
-#ifdef DEPTH
-layout(location = 3) out vec4 out_depth;
-#endif
+layout(binding = 0, offset = 0) uniform atomic_uint u_unfinished;
+layout(binding = 0, offset = 4) uniform atomic_uint u_failed;
+uniform int u_budget;          // loop iterations one invocation may spend
+uniform int u_first_pass;      // 1: no state to read yet
+const float ST_RUNNING = 1.0, ST_DONE = 2.0, ST_FAILED = 3.0;
+int it = 0;                    // loop iterations spent in this invocation (all loops count)
 
 uniform vec2 u_resolution;
 uniform vec3 u_eye;
@@ -169,6 +176,7 @@ bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi
     uvec3 ci = uvec3(min(q * 2097152.0, vec3(2097151.0)));
     uint node = 0u;
     for (int d = 1; d <= 21; ++d) {
+        it++;
         uvec3 b = (ci >> uint(21 - d)) & 1u;
         uvec2 s = nodes[8u * node + b.x + 2u * b.y + 4u * b.z];
         uint type = s.x & 3u;
@@ -239,8 +247,36 @@ float particle_tau_full(uint i, float d2)
 }
 #endif
 
+void save(ivec2 px, float t, float status)
+{
+    imageStore(u_state0, px, vec4(C, T));
+    imageStore(u_state1, px, vec4(t, status, depth_s, 0.0));
+#ifdef LAYERS
+    imageStore(u_state2, px, Cg);
+    imageStore(u_state3, px, Cp);
+#endif
+}
+
 void main()
 {
+    ivec2 px = ivec2(gl_FragCoord.xy);
+    float t_resume = 0.0;
+    bool resumed = false;
+    if (u_first_pass == 0) {
+        vec4 s1 = imageLoad(u_state1, px);
+        if (s1.y >= ST_DONE)
+            return;
+        vec4 s0 = imageLoad(u_state0, px);
+        C = s0.rgb;
+        T = s0.a;
+        t_resume = s1.x;
+        depth_s = s1.z;
+#ifdef LAYERS
+        Cg = imageLoad(u_state2, px);
+        Cp = imageLoad(u_state3, px);
+#endif
+        resumed = true;
+    }
     vec2 frag = gl_FragCoord.xy;
     float sx = (2.0 * frag.x / u_resolution.x - 1.0) * u_tan_half_fov * u_aspect;
     float sy = (2.0 * frag.y / u_resolution.y - 1.0) * u_tan_half_fov;
@@ -261,212 +297,243 @@ void main()
     gspan -= t_base;
 #endif
     float stop = 1.0 - u_termination;
-    if (span.x < span.y) {
-        float t = span.x;
-        int guard = 0;
-        while (t < span.y && T > stop && guard < 1000000) {
-            guard++;
-            float seg_end = span.y;
+    float t = resumed ? t_resume : span.x;
+    bool progress = false;     // has this pass done any work yet
+    while (t < span.y && T > stop) {
+        it++;
+        float seg_end = span.y;
+        uint count = 0u;
 #ifdef HAS_PARTICLES
-            uint count = 0u, offset = 0u;
-            vec3 lo, hi;
-            // Look the leaf up a hair past t so that a ray on a face picks the cell ahead.
-            float eps = 1e-6 * u_oct_size;
-            bool in_tree = find_leaf(o + d * (t + eps), count, offset, lo, hi);
-            if (in_tree) {
-                vec3 inv = 1.0 / d;
-                vec3 tf = max((lo - o) * inv, (hi - o) * inv);
-                tf = mix(tf, vec3(1e30), isnan(tf));
-                seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
+        uint offset = 0u;
+        vec3 lo, hi;
+        // Look the leaf up a hair past t so that a ray on a face picks the cell ahead.
+        float eps = 1e-6 * u_oct_size;
+        bool in_tree = find_leaf(o + d * (t + eps), count, offset, lo, hi);
+        if (in_tree) {
+            vec3 inv = 1.0 / d;
+            vec3 tf = max((lo - o) * inv, (hi - o) * inv);
+            tf = mix(tf, vec3(1e30), isnan(tf));
+            seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
+        } else {
+            // Outside the octree box: go to its entry, if ahead, else to the end.
+            vec2 ob = box_hit(o + d * t, d, u_oct_min, u_oct_min + u_oct_size);
+            if (ob.x < ob.y && ob.x > eps)
+                seg_end = min(seg_end, t + ob.x);
+        }
+        if (!(seg_end > t))
+            seg_end = t + eps;
+        // The gather costs `count` iterations (and the sort up to LOCAL_MAX^2 / 2).
+        int seg_cost = int(min(count, uint(1u << 30))) + LOCAL_MAX * LOCAL_MAX / 2 + 32;
+        if (it + seg_cost > u_budget) {
+            if (!progress) {
+                save(px, t, ST_FAILED);
+                atomicCounterIncrement(u_failed);
             } else {
-                // Outside the octree box: go to its entry, if ahead, else to the end.
-                vec2 ob = box_hit(o + d * t, d, u_oct_min, u_oct_min + u_oct_size);
-                if (ob.x < ob.y && ob.x > eps)
-                    seg_end = min(seg_end, t + ob.x);
+                save(px, t, ST_RUNNING);
+                atomicCounterIncrement(u_unfinished);
             }
-            if (!(seg_end > t))
-                seg_end = t + eps;
-            // Gather the particles whose chord meets this segment.
-            l_n = 0;
-            bool overflow = false;
-            float rmin = 1e30;
-            for (uint e = 0u; e < count; ++e) {
-                uint i = entries[offset + e];
-                vec4 pr = points[i];
-                vec3 oc = pr.xyz - o;
-                float tc = dot(oc, d);
-                vec3 perp = oc - tc * d;
-                float d2 = dot(perp, perp);
-                float r2 = pr.w * pr.w;
-                if (d2 >= r2)
-                    continue;
-                float h = sqrt(r2 - d2);
-                if (tc + h <= t || tc - h >= seg_end)
-                    continue;
-#if POINT_MODE == 1
-                if (tc < t || tc >= seg_end)
-                    continue;   // deposited in the segment that holds its projection
-#endif
-                if (l_n < LOCAL_MAX) {
-                    l_idx[l_n] = i;
-                    l_tc[l_n] = tc;
-                    l_d2[l_n] = d2;
-                    l_n++;
-                } else {
-                    overflow = true;
-                }
-                rmin = min(rmin, pr.w);
-            }
-#if POINT_MODE == 1 && defined(SORT)
-            for (int a = 1; a < l_n; ++a) {       // insertion sort by projection
-                uint ki = l_idx[a];
-                float kt = l_tc[a], kd = l_d2[a];
-                int b = a - 1;
-                while (b >= 0 && l_tc[b] > kt) {
-                    l_idx[b + 1] = l_idx[b];
-                    l_tc[b + 1] = l_tc[b];
-                    l_d2[b + 1] = l_d2[b];
-                    b--;
-                }
-                l_idx[b + 1] = ki;
-                l_tc[b + 1] = kt;
-                l_d2[b + 1] = kd;
-            }
-#endif
-            bool has_points = l_n > 0 || overflow;
-#else
-            bool has_points = false;
-#endif
-#ifdef HAS_GRID
-            bool grid_here = grid_hit && seg_end > gspan.x && t < gspan.y;
-#else
-            bool grid_here = false;
-#endif
-            if (!grid_here && !has_points) {
-                t = seg_end;   // empty space: skip the whole segment (paper Sec. 3.2)
+            return;
+        }
+        // Gather the particles whose chord meets this segment.
+        l_n = 0;
+        bool overflow = false;
+        float rmin = 1e30;
+        for (uint e = 0u; e < count; ++e) {
+            it++;
+            uint i = entries[offset + e];
+            vec4 pr = points[i];
+            vec3 oc = pr.xyz - o;
+            float tc = dot(oc, d);
+            vec3 perp = oc - tc * d;
+            float d2 = dot(perp, perp);
+            float r2 = pr.w * pr.w;
+            if (d2 >= r2)
                 continue;
-            }
-            // March the segment. Steps end on the grid's lattice (so the grid is sampled the
-            // same way whatever the leaves), at the grid box's faces, and, for particles, at
-            // a fraction of the smallest radius (exact, sample) or at projections (project+sort).
-            float s = t;
-#if defined(HAS_PARTICLES) && POINT_MODE == 1
-            int next_p = 0;
+            float h = sqrt(r2 - d2);
+            if (tc + h <= t || tc - h >= seg_end)
+                continue;
+#if POINT_MODE == 1
+            if (tc < t || tc >= seg_end)
+                continue;   // deposited in the segment that holds its projection
 #endif
-            while (s < seg_end && T > stop) {
-                float s1 = seg_end;
+            if (l_n < LOCAL_MAX) {
+                l_idx[l_n] = i;
+                l_tc[l_n] = tc;
+                l_d2[l_n] = d2;
+                l_n++;
+            } else {
+                overflow = true;
+            }
+            rmin = min(rmin, pr.w);
+        }
+        if (overflow)
+            l_n = 0;   // more hits than the local list holds: stream the leaf's list each step
+#if POINT_MODE == 1 && defined(SORT)
+        for (int a = 1; a < l_n; ++a) {       // insertion sort by projection
+            it++;
+            uint ki = l_idx[a];
+            float kt = l_tc[a], kd = l_d2[a];
+            int b = a - 1;
+            while (b >= 0 && l_tc[b] > kt) {
+                it++;
+                l_idx[b + 1] = l_idx[b];
+                l_tc[b + 1] = l_tc[b];
+                l_d2[b + 1] = l_d2[b];
+                b--;
+            }
+            l_idx[b + 1] = ki;
+            l_tc[b + 1] = kt;
+            l_d2[b + 1] = kd;
+        }
+#endif
+        bool has_points = l_n > 0 || overflow;
+#else
+        bool has_points = false;
+        bool overflow = false;
+#endif
 #ifdef HAS_GRID
-                if (grid_here) {
-                    if (s < gspan.x)
-                        s1 = min(s1, gspan.x);
-                    else if (s < gspan.y) {
-                        float k = floor((s - gspan.x) / u_step) + 1.0;
-                        s1 = min(s1, min(gspan.x + k * u_step, gspan.y));
-                    }
+        bool grid_here = grid_hit && seg_end > gspan.x && t < gspan.y;
+#else
+        bool grid_here = false;
+#endif
+        if (!grid_here && !has_points) {
+            t = seg_end;   // empty space: skip the whole segment (paper Sec. 3.2)
+            progress = true;
+            continue;
+        }
+        // March the segment. Steps end on the grid's lattice (so the grid is sampled the
+        // same way whatever the leaves), at the grid box's faces, and, for particles, at
+        // a fraction of the smallest radius (exact, sample) or at projections (project+sort).
+        float s = t;
+#if defined(HAS_PARTICLES) && POINT_MODE == 1
+        int next_p = 0;
+        while (next_p < l_n && l_tc[next_p] < s) { it++; next_p++; }
+#endif
+#ifdef HAS_PARTICLES
+        int step_cost = (overflow ? int(min(count, uint(1u << 30))) : l_n) * 2 + 8;
+#else
+        int step_cost = 8;
+#endif
+        while (s < seg_end && T > stop) {
+            it++;
+            if (it + step_cost > u_budget) {
+                // Out of budget: go on from s in the next pass.
+                if (!progress && s == t) {
+                    save(px, s, ST_FAILED);
+                    atomicCounterIncrement(u_failed);
+                } else {
+                    save(px, s, ST_RUNNING);
+                    atomicCounterIncrement(u_unfinished);
                 }
+                return;
+            }
+            progress = true;
+            float s1 = seg_end;
+#ifdef HAS_GRID
+            if (grid_here) {
+                if (s < gspan.x)
+                    s1 = min(s1, gspan.x);
+                else if (s < gspan.y) {
+                    float k = floor((s - gspan.x) / u_step) + 1.0;
+                    s1 = min(s1, min(gspan.x + k * u_step, gspan.y));
+                }
+            }
 #endif
 #ifdef HAS_PARTICLES
 #if POINT_MODE == 0 || POINT_MODE == 2
-                if (has_points)
-                    s1 = min(s1, s + u_particle_step * rmin);
+            if (has_points)
+                s1 = min(s1, s + u_particle_step * rmin);
 #elif defined(SORT)
-                if (next_p < l_n && !overflow)
-                    s1 = min(s1, max(l_tc[next_p], s));
+            if (next_p < l_n)
+                s1 = min(s1, max(l_tc[next_p], s));
 #endif
 #endif
-                if (!(s1 > s))
-                    s1 = min(seg_end, s + max(1e-7, abs(s) * 4e-7));
-                float h = s1 - s;
-                float tau_g = 0.0;
-                vec3 c_g = vec3(0.0);
+            if (!(s1 > s))
+                s1 = min(seg_end, s + max(1e-7, abs(s) * 4e-7));
+            float h = s1 - s;
+            float tau_g = 0.0;
+            vec3 c_g = vec3(0.0);
 #ifdef HAS_GRID
-                float mid = 0.5 * (s + s1);
-                if (grid_here && mid > gspan.x && mid < gspan.y)
-                    tau_g = grid_sample(o + d * mid, c_g) * h;
+            float mid = 0.5 * (s + s1);
+            if (grid_here && mid > gspan.x && mid < gspan.y)
+                tau_g = grid_sample(o + d * mid, c_g) * h;
 #endif
-                float tau_p = 0.0;
-                vec3 ctau_p = vec3(0.0);
+            float tau_p = 0.0;
+            vec3 ctau_p = vec3(0.0);
 #ifdef HAS_PARTICLES
 #if POINT_MODE == 0
-                for (int q = 0; q < l_n; ++q) {
-                    float tp = particle_tau(l_idx[q], l_tc[q], l_d2[q], s, s1);
-                    tau_p += tp;
-                    ctau_p += tp * colors[l_idx[q]].rgb;
-                }
+            for (int q = 0; q < l_n; ++q) {
+                it++;
+                float tp = particle_tau(l_idx[q], l_tc[q], l_d2[q], s, s1);
+                tau_p += tp;
+                ctau_p += tp * colors[l_idx[q]].rgb;
+            }
 #elif POINT_MODE == 2
-                vec3 xm = o + d * (0.5 * (s + s1));
-                for (int q = 0; q < l_n; ++q) {
-                    float tp = particle_xi(l_idx[q], xm) * h;
-                    tau_p += tp;
-                    ctau_p += tp * colors[l_idx[q]].rgb;
-                }
+            vec3 xm = o + d * (0.5 * (s + s1));
+            for (int q = 0; q < l_n; ++q) {
+                it++;
+                float tp = particle_xi(l_idx[q], xm) * h;
+                tau_p += tp;
+                ctau_p += tp * colors[l_idx[q]].rgb;
+            }
 #endif
-                if (overflow) {
-                    // More hits than the local list holds: walk the leaf's list every step.
-                    for (uint e = 0u; e < count; ++e) {
-                        uint i = entries[offset + e];
-                        bool listed = false;
-                        for (int q = 0; q < l_n; ++q)
-                            listed = listed || l_idx[q] == i;
-                        if (listed)
-                            continue;
-                        vec4 pr = points[i];
-                        vec3 oc = pr.xyz - o;
-                        float tc = dot(oc, d);
-                        vec3 perp = oc - tc * d;
-                        float d2 = dot(perp, perp);
-                        if (d2 >= pr.w * pr.w)
-                            continue;
+            if (overflow) {
+                for (uint e = 0u; e < count; ++e) {
+                    it++;
+                    uint i = entries[offset + e];
+                    vec4 pr = points[i];
+                    vec3 oc = pr.xyz - o;
+                    float tc = dot(oc, d);
+                    vec3 perp = oc - tc * d;
+                    float d2 = dot(perp, perp);
+                    if (d2 >= pr.w * pr.w)
+                        continue;
 #if POINT_MODE == 0
-                        float tp = particle_tau(i, tc, d2, s, s1);
+                    float tp = particle_tau(i, tc, d2, s, s1);
 #elif POINT_MODE == 2
-                        float tp = particle_xi(i, o + d * (0.5 * (s + s1))) * h;
+                    float tp = particle_xi(i, o + d * (0.5 * (s + s1))) * h;
 #else
-                        float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
+                    float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
 #endif
-                        tau_p += tp;
-                        ctau_p += tp * colors[i].rgb;
-                    }
+                    tau_p += tp;
+                    ctau_p += tp * colors[i].rgb;
                 }
+            }
 #if POINT_MODE == 1
 #ifdef SORT
-                if (!overflow) {
-                    // The grid up to s1, then the particles projected at s1, one by one.
-                    composite(s, h, tau_g, c_g, 0.0, vec3(0.0));
-                    tau_g = 0.0;
-                    while (next_p < l_n && l_tc[next_p] <= s1 && T > stop) {
-                        uint i = l_idx[next_p];
-                        float tp = particle_tau_full(i, l_d2[next_p]);
-                        composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * colors[i].rgb);
-                        next_p++;
-                    }
-                } else
+            if (!overflow) {
+                // The grid up to s1, then the particles projected at s1, one by one.
+                composite(s, h, tau_g, c_g, 0.0, vec3(0.0));
+                tau_g = 0.0;
+                while (next_p < l_n && l_tc[next_p] <= s1 && T > stop) {
+                    it++;
+                    uint i = l_idx[next_p];
+                    float tp = particle_tau_full(i, l_d2[next_p]);
+                    composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * colors[i].rgb);
+                    next_p++;
+                }
+            } else
 #endif
-                {
-                    for (int q = 0; q < l_n; ++q) {
-                        if (l_tc[q] >= s && l_tc[q] < s1) {
-                            float tp = particle_tau_full(l_idx[q], l_d2[q]);
-                            tau_p += tp;
-                            ctau_p += tp * colors[l_idx[q]].rgb;
-                        }
+            {
+                for (int q = 0; q < l_n; ++q) {
+                    it++;
+                    if (l_tc[q] >= s && l_tc[q] < s1) {
+                        float tp = particle_tau_full(l_idx[q], l_d2[q]);
+                        tau_p += tp;
+                        ctau_p += tp * colors[l_idx[q]].rgb;
                     }
                 }
-#endif
-#endif
-                composite(s, h, tau_g, c_g, tau_p, ctau_p);
-                s = s1;
             }
-            t = seg_end;
-        }
-    }
-    float A = 1.0 - T;
-    out_rgba = vec4(C, A);
-#ifdef LAYERS
-    out_grid = Cg;
-    out_points = Cp;
 #endif
+#endif
+            composite(s, h, tau_g, c_g, tau_p, ctau_p);
+            s = s1;
+        }
+        t = seg_end;
+    }
 #ifdef DEPTH
     // Depth along the camera's viewing axis, world units; never reached: a huge finite value.
-    out_depth = vec4(depth_s >= 0.0 ? (depth_s + t_base) * u_world_scale * dot(d, u_forward) : 3.4e38);
+    depth_s = depth_s >= 0.0 ? (depth_s + t_base) * u_world_scale * dot(d, u_forward) : 3.4e38;
 #endif
+    save(px, 0.0, ST_DONE);
 }

@@ -421,6 +421,8 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
 
 /* GPU memory held for the scene (grid texture + transfer table + particle buffers). */
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
+/* Passes the last draw needed (rays are cut into passes of a bounded loop budget). */
+int insitu__renderer_last_passes(const insitu__renderer *r);
 /* Octree + point data buffers alone. */
 size_t insitu__renderer_particle_bytes(const insitu__renderer *r);
 /* The CPU tree behind the uploaded buffers, or NULL. */

@@ -27,6 +27,7 @@
 #define NG 7
 #define MAX_DEPTH 64
 #define T_STOP 1e-12
+#define MAX_PANELS 4000000L
 
 /* ------------------------------------------------------------------ quadrature tables */
 
@@ -792,16 +793,39 @@ typedef struct rayctx {
     double c[3], gc[3], ga;
     double depth;
     bool depth_done, stopped;
+    long panels;               /* refinements so far: a backstop against runaway inputs */
 } rayctx;
 
 typedef struct panel {
     double tau, c[3], gc[3], ga, err;
     double scale;              /* size of the quantities summed: what rounding is relative to */
+    double xmax;               /* largest extinction at a node */
 } panel;
 
-/* erf(y) - erf(x) for x <= y without cancellation in the tails. */
+/* erf(y) - erf(x) for x <= y close together: 5-point Gauss-Legendre of (2/sqrt(pi)) e^{-t^2}
+ * over [x, y], accurate to rounding for y - x <= 0.05 (where the difference of two erf
+ * values would cancel). */
+static double erf_diff_close(double x, double y)
+{
+    static const double gx[3] = {0.0, 0.538469310105683091036314420700208,
+                                 0.906179845938663992797626878299393};
+    static const double gw[3] = {0.568888888888888888888888888888889,
+                                 0.478628670499366468041291514835638,
+                                 0.236926885056189087514264040719918};
+    double m = 0.5 * (x + y), h = 0.5 * (y - x), t = m + h * gx[1], u = m - h * gx[1],
+           v = m + h * gx[2], w = m - h * gx[2];
+    double sum = gw[0] * exp(-m * m) + gw[1] * (exp(-t * t) + exp(-u * u)) +
+                 gw[2] * (exp(-v * v) + exp(-w * w));
+    return 1.12837916709551257389615890312154517 * h * sum;
+}
+
+#define ERF_CLOSE 0.05
+
+/* erf(y) - erf(x) for x <= y without cancellation, in the tails or for close arguments. */
 static double erf_diff(double x, double y)
 {
+    if (y - x <= ERF_CLOSE)
+        return erf_diff_close(x, y);
     if (x >= 0.0)
         return erfc(x) - erfc(y);
     if (y <= 0.0)
@@ -882,7 +906,9 @@ static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel
                 ep[k][c] += h->erg[c] * g;
             double uk = R->sqk * clampu(h, s[k]), dtau;
             if (R->kappa > 0.0) {
-                if (ul >= 0.0)
+                if (uk - ul <= ERF_CLOSE)
+                    dtau = erf_diff_close(ul, uk);
+                else if (ul >= 0.0)
                     dtau = ecl - erfc(uk);
                 else if (uk <= 0.0)
                     dtau = erfc(-uk) - ecml;
@@ -950,10 +976,13 @@ static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel
     }
     P->ga = half * gaK;
     P->err = isfinite(err) ? err : INFINITY;
-    double mag = 0.0;
-    for (int k = 0; k < n; ++k)
+    double mag = 0.0, xmax = 0.0;
+    for (int k = 0; k < n; ++k) {
         mag += Q->w[k] * (xg[k] + xp[k]);
+        xmax = fmax(xmax, xg[k] + xp[k]);
+    }
     P->scale = fmax(alK, half * mag);
+    P->xmax = xmax;
 }
 
 /* s in [l, r] where the optical depth from l reaches target (0 <= target < tau(l, r)). */
@@ -997,8 +1026,10 @@ static void accept(rayctx *R, double l, double r, const panel *P, double Tin)
 static bool panel_ok(const rayctx *R, const panel *P, double l, double r, double Tin)
 {
     double budget = 0.5 * R->tol * (Tin * -expm1(-P->tau) + (r - l) * R->inv_span);
-    /* below rounding level the estimate is noise: refining would not help */
-    return Tin * P->err <= budget + Tin * 64.0 * DBL_EPSILON * P->scale;
+    /* Below rounding level the estimate is noise and halving would not help: rounding of
+     * the sums, and of the node positions themselves (an ulp of s, whatever the width). */
+    double noise = 64.0 * P->scale + 8.0 * fmax(fabs(l), fabs(r)) * P->xmax;
+    return Tin * P->err <= budget + Tin * DBL_EPSILON * noise;
 }
 
 /* K7 first (most pieces are short and smooth), then K15, then halves. */
@@ -1012,7 +1043,9 @@ static void integrate(rayctx *R, double l, double r, int depth)
     if (!panel_ok(R, &P, l, r, Tin)) {
         eval_panel(R, &K15, l, r, &P);
         double m = 0.5 * (l + r);
-        if (!panel_ok(R, &P, l, r, Tin) && depth < MAX_DEPTH && m > l && m < r) {
+        R->panels += 2;
+        if (!panel_ok(R, &P, l, r, Tin) && depth < MAX_DEPTH && m > l && m < r &&
+            R->panels < MAX_PANELS) {
             integrate(R, l, m, depth + 1);
             integrate(R, m, r, depth + 1);
             return;

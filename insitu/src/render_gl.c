@@ -52,10 +52,12 @@ struct insitu__renderer {
     size_t ssbo_bytes[4];
     double root_min[3], root_size;
     double kappa;
-    /* framebuffer */
-    GLuint fbo, targets[4];
+    /* ray state images (see raycast_frag.glsl), an attachment-less framebuffer, counters */
+    GLuint fbo, targets[4], counters;
     int fb_w, fb_h;
     unsigned fb_layers;
+    int budget;                /* loop iterations per shader invocation and pass */
+    int last_passes;
 };
 
 static insitu_result gl_check(const char *what, insitu__msg *m)
@@ -79,6 +81,13 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
     while (glGetError() != GL_NO_ERROR)
         ;
     glCreateVertexArrays(1, &r->vao);
+    /* llvmpipe (and softpipe) end a shader invocation's loops after 65535 iterations in all,
+     * silently, and an invocation is a 4x4 block whose lanes' divergent loops add up (measured:
+     * two branches of 40000 iterations each come to 65535). So each ray gets 65535 / 16
+     * iterations per pass and goes on in the next. GPUs get a generous budget that still keeps
+     * one pass short enough for display watchdogs. */
+    const char *ren = (const char *)glGetString(GL_RENDERER);
+    r->budget = ren && (strstr(ren, "llvmpipe") || strstr(ren, "softpipe")) ? 65535 / 16 - 64 : 4000000;
     insitu_result res = gl_check("creating the vertex array", m);
     if (res != INSITU_OK) {
         free(r);
@@ -92,6 +101,9 @@ static void free_targets(insitu__renderer *r)
 {
     if (r->fbo)
         glDeleteFramebuffers(1, &r->fbo);
+    if (r->counters)
+        glDeleteBuffers(1, &r->counters);
+    r->counters = 0;
     for (int i = 0; i < 4; ++i)
         if (r->targets[i])
             glDeleteTextures(1, &r->targets[i]);
@@ -337,13 +349,121 @@ static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, s
     return gl_check("uploading particle buffers", m);
 }
 
-insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *ps,
+static insitu_result upload_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                      const insitu__render_settings *rs, insitu__msg *m);
+
+/* Particles at exactly the same place with exactly the same radius are one kernel with the
+ * summed extinction and the extinction-weighted colour: exact for this model (the kernels
+ * add), and it keeps a pile of coincident particles from becoming a leaf that no ray can
+ * afford to walk. Returns false when there is nothing to merge (out stays empty). */
+typedef struct merge_key {
+    double x, y, z, r;
+    size_t first;
+} merge_key;
+
+static uint64_t hash_particle(const double *p, double r)
+{
+    uint64_t h = 1469598103934665603ull, w[4];
+    memcpy(&w[0], &p[0], 8); memcpy(&w[1], &p[1], 8); memcpy(&w[2], &p[2], 8); memcpy(&w[3], &r, 8);
+    for (int i = 0; i < 4; ++i) {
+        h ^= w[i];
+        h *= 1099511628211ull;
+        h ^= h >> 29;
+    }
+    return h;
+}
+
+static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__particle_set *out, bool *merged,
+                                      insitu__msg *m)
+{
+    *merged = false;
+    memset(out, 0, sizeof *out);
+    size_t n = ps->count, cap = 16;
+    while (cap < 2 * n)
+        cap *= 2;
+    size_t *table = malloc(cap * sizeof *table), *rep = malloc(n * sizeof *rep);
+    if (!table || !rep) {
+        free(table);
+        free(rep);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
+    }
+    for (size_t i = 0; i < cap; ++i)
+        table[i] = SIZE_MAX;
+    size_t unique = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const double *p = &ps->pos[3 * i];
+        size_t h = (size_t)hash_particle(p, ps->radius[i]) & (cap - 1);
+        for (;;) {
+            size_t j = table[h];
+            if (j == SIZE_MAX) {
+                table[h] = i;
+                rep[i] = unique++;
+                break;
+            }
+            const double *q = &ps->pos[3 * j];
+            if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && ps->radius[j] == ps->radius[i]) {
+                rep[i] = rep[j];
+                break;
+            }
+            h = (h + 1) & (cap - 1);
+        }
+    }
+    free(table);
+    if (unique == n) {
+        free(rep);
+        return INSITU_OK;
+    }
+    out->count = unique;
+    out->kappa = ps->kappa;
+    out->pos = calloc(3 * unique, sizeof(double));
+    out->radius = calloc(unique, sizeof(double));
+    out->sigma = calloc(unique, sizeof(double));
+    out->rgb = calloc(3 * unique, sizeof(double));
+    if (!out->pos || !out->radius || !out->sigma || !out->rgb) {
+        free(rep);
+        free(out->pos); free(out->radius); free(out->sigma); free(out->rgb);
+        memset(out, 0, sizeof *out);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
+    }
+    for (size_t i = 0; i < n; ++i) {
+        size_t k = rep[i];
+        memcpy(&out->pos[3 * k], &ps->pos[3 * i], 3 * sizeof(double));
+        out->radius[k] = ps->radius[i];
+        out->sigma[k] += ps->sigma[i];
+        for (int a = 0; a < 3; ++a)
+            out->rgb[3 * k + a] += ps->sigma[i] * ps->rgb[3 * i + a];
+    }
+    for (size_t k = 0; k < unique; ++k)
+        for (int a = 0; a < 3; ++a)
+            out->rgb[3 * k + a] = out->sigma[k] > 0 ? out->rgb[3 * k + a] / out->sigma[k] : 0.0;
+    free(rep);
+    *merged = true;
+    return INSITU_OK;
+}
+
+insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *in,
                                              const insitu__render_settings *rs, insitu__msg *m)
 {
-    if (!ps || ps->count == 0) {
+    if (!in || in->count == 0) {
         r->has_particles = false;
         return INSITU_OK;
     }
+    insitu__particle_set merged_set;
+    bool merged = false;
+    insitu_result mres = merge_coincident(in, &merged_set, &merged, m);
+    if (mres != INSITU_OK)
+        return mres;
+    const insitu__particle_set *ps = merged ? &merged_set : in;
+    insitu_result res = upload_particles(r, ps, rs, m);
+    if (merged) {
+        free(merged_set.pos); free(merged_set.radius); free(merged_set.sigma); free(merged_set.rgb);
+    }
+    return res;
+}
+
+static insitu_result upload_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                      const insitu__render_settings *rs, insitu__msg *m)
+{
     insitu__octree *tree = NULL;
     insitu_result res = insitu__octree_build(ps, rs->leaf_threshold, rs->max_depth, &tree, m);
     if (res != INSITU_OK)
@@ -404,24 +524,17 @@ static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned 
         return INSITU_OK;
     free_targets(r);
     glCreateFramebuffers(1, &r->fbo);
-    GLenum bufs[4];
-    int nb = 0;
-    for (int i = 0; i < 4; ++i) {
-        bool want = i == 0 || ((i == 1 || i == 2) && (layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS))) ||
-                    (i == 3 && (layers & INSITU__LAYER_Z));
-        if (!want) {
-            bufs[i] = GL_NONE;
-            continue;
-        }
+    glNamedFramebufferParameteri(r->fbo, GL_FRAMEBUFFER_DEFAULT_WIDTH, w);
+    glNamedFramebufferParameteri(r->fbo, GL_FRAMEBUFFER_DEFAULT_HEIGHT, h);
+    int n = (layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS)) ? 4 : 2;
+    for (int i = 0; i < n; ++i) {
         glCreateTextures(GL_TEXTURE_2D, 1, &r->targets[i]);
         glTextureStorage2D(r->targets[i], 1, GL_RGBA32F, w, h);
-        glNamedFramebufferTexture(r->fbo, GL_COLOR_ATTACHMENT0 + i, r->targets[i], 0);
-        bufs[i] = GL_COLOR_ATTACHMENT0 + i;
-        nb = i + 1;
     }
-    glNamedFramebufferDrawBuffers(r->fbo, nb, bufs);
+    glCreateBuffers(1, &r->counters);
+    glNamedBufferStorage(r->counters, 2 * sizeof(GLuint), NULL, GL_DYNAMIC_STORAGE_BIT);
     GLenum st = glCheckNamedFramebufferStatus(r->fbo, GL_FRAMEBUFFER);
-    insitu_result res = gl_check("creating the framebuffer", m);
+    insitu_result res = gl_check("creating the ray state images", m);
     if (res == INSITU_OK && st != GL_FRAMEBUFFER_COMPLETE)
         res = insitu__fail(m, INSITU_ERR_GL, "framebuffer of %dx%d incomplete (0x%04x)", w, h, (unsigned)st);
     if (res != INSITU_OK) {
@@ -432,24 +545,6 @@ static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned 
     r->fb_h = h;
     r->fb_layers = layers;
     return INSITU_OK;
-}
-
-/* Reads attachment i (RGBA32F) into dst as `comps` floats per pixel, top row first. */
-static void read_target(insitu__renderer *r, int i, int w, int h, float *dst, int comps, float *tmp)
-{
-    glNamedFramebufferReadBuffer(r->fbo, GL_COLOR_ATTACHMENT0 + i);
-    glBindFramebuffer(GL_READ_FRAMEBUFFER, r->fbo);
-    glPixelStorei(GL_PACK_ALIGNMENT, 4);
-    glReadPixels(0, 0, w, h, GL_RGBA, GL_FLOAT, tmp);
-    for (int y = 0; y < h; ++y) {
-        const float *src = tmp + (size_t)(h - 1 - y) * (size_t)w * 4;
-        float *row = dst + (size_t)y * (size_t)w * (size_t)comps;
-        if (comps == 4)
-            memcpy(row, src, (size_t)w * 4 * sizeof(float));
-        else
-            for (int x = 0; x < w; ++x)
-                row[x] = src[4 * x];
-    }
 }
 
 static void uniform3(GLuint p, const char *name, const double v[3])
@@ -575,31 +670,83 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
         for (int i = 0; i < 4; ++i)
             glBindBufferBase(GL_SHADER_STORAGE_BUFFER, (GLuint)i, r->ssbo[i]);
     }
+    int nimg = (key & F_LAYERS) ? 4 : 2;
+    for (int i = 0; i < nimg; ++i)
+        glBindImageTexture((GLuint)i, r->targets[i], 0, GL_FALSE, 0, GL_READ_WRITE, GL_RGBA32F);
+    glBindBufferBase(GL_ATOMIC_COUNTER_BUFFER, 0, r->counters);
+    glProgramUniform1i(prog, glGetUniformLocation(prog, "u_budget"), r->budget);
     glBindFramebuffer(GL_DRAW_FRAMEBUFFER, r->fbo);
     glViewport(0, 0, v->width, v->height);
     glDisable(GL_DEPTH_TEST);
     glDisable(GL_BLEND);
     glBindVertexArray(r->vao);
-    glDrawArrays(GL_TRIANGLES, 0, 3);
+    /* Passes until every ray is done; each pass goes on where the last one stopped. */
+    GLuint counts[2] = {0, 0};
+    int pass = 0;
+    for (;; ++pass) {
+        static const GLuint zero[2] = {0, 0};
+        glNamedBufferSubData(r->counters, 0, sizeof zero, zero);
+        glProgramUniform1i(prog, glGetUniformLocation(prog, "u_first_pass"), pass == 0);
+        glDrawArrays(GL_TRIANGLES, 0, 3);
+        glMemoryBarrier(GL_SHADER_IMAGE_ACCESS_BARRIER_BIT | GL_ATOMIC_COUNTER_BARRIER_BIT |
+                        GL_BUFFER_UPDATE_BARRIER_BIT | GL_TEXTURE_UPDATE_BARRIER_BIT);
+        glGetNamedBufferSubData(r->counters, 0, sizeof counts, counts);
+        if (counts[0] == 0 || counts[1] > 0 || pass >= 100000)
+            break;
+    }
+    r->last_passes = pass + 1;
+    glBindFramebuffer(GL_FRAMEBUFFER, 0);
     res = gl_check("raycasting", m);
     if (res != INSITU_OK)
         return res;
+    if (counts[1] > 0)
+        return insitu__fail(m, INSITU_ERR_GL,
+                            "%u rays need more than %d shader loop iterations in one step (an octree leaf "
+                            "with about that many overlapping particles); this driver cannot run that",
+                            counts[1], r->budget);
+    if (counts[0] > 0)
+        return insitu__fail(m, INSITU_ERR_GL, "%u rays unfinished after %d passes", counts[0], pass + 1);
     size_t px = (size_t)v->width * (size_t)v->height;
-    float *tmp = malloc(px * 4 * sizeof(float));
+    float *tmp = malloc(px * 4 * sizeof(float) * 2);
     if (!tmp)
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory reading back %dx%d", v->width, v->height);
-    read_target(r, 0, v->width, v->height, frame->rgba, 4, tmp);
-    if (key & F_LAYERS) {
-        if (frame->grid_rgba)
-            read_target(r, 1, v->width, v->height, frame->grid_rgba, 4, tmp);
-        if (frame->points_rgba)
-            read_target(r, 2, v->width, v->height, frame->points_rgba, 4, tmp);
+    float *st1 = tmp + px * 4;
+    GLsizei bytes = (GLsizei)(px * 4 * sizeof(float));
+    glPixelStorei(GL_PACK_ALIGNMENT, 4);
+    glGetTextureImage(r->targets[0], 0, GL_RGBA, GL_FLOAT, bytes, tmp);
+    glGetTextureImage(r->targets[1], 0, GL_RGBA, GL_FLOAT, bytes, st1);
+    int w = v->width, h = v->height;
+    for (int y = 0; y < h; ++y) { /* GL rows go bottom up; frames top down */
+        const float *src = tmp + (size_t)(h - 1 - y) * (size_t)w * 4;
+        const float *s1 = st1 + (size_t)(h - 1 - y) * (size_t)w * 4;
+        float *dst = frame->rgba + (size_t)y * (size_t)w * 4;
+        for (int x = 0; x < w; ++x) {
+            dst[4 * x] = src[4 * x];
+            dst[4 * x + 1] = src[4 * x + 1];
+            dst[4 * x + 2] = src[4 * x + 2];
+            dst[4 * x + 3] = 1.0f - src[4 * x + 3];
+            if (key & F_DEPTH)
+                frame->depth[(size_t)y * (size_t)w + (size_t)x] = s1[4 * x + 2];
+        }
     }
-    if (key & F_DEPTH)
-        read_target(r, 3, v->width, v->height, frame->depth, 1, tmp);
+    if (key & F_LAYERS) {
+        float *outs[2] = {frame->grid_rgba, frame->points_rgba};
+        for (int k = 0; k < 2; ++k) {
+            if (!outs[k])
+                continue;
+            glGetTextureImage(r->targets[2 + k], 0, GL_RGBA, GL_FLOAT, bytes, tmp);
+            for (int y = 0; y < h; ++y)
+                memcpy(outs[k] + (size_t)y * (size_t)w * 4, tmp + (size_t)(h - 1 - y) * (size_t)w * 4,
+                       (size_t)w * 4 * sizeof(float));
+        }
+    }
     free(tmp);
-    glBindFramebuffer(GL_FRAMEBUFFER, 0);
     return gl_check("reading the frame back", m);
+}
+
+int insitu__renderer_last_passes(const insitu__renderer *r)
+{
+    return r->last_passes;
 }
 
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r)
