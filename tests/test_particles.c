@@ -486,6 +486,62 @@ static void layers_sum(void)
     su_done(&ren);
 }
 
-CHECK_MAIN({"single_exact", single_exact}, {"seam", seam}, {"ordering", ordering},
+#define GL_GLEXT_PROTOTYPES 1
+#include <GL/glcorearb.h>
+
+/* What the program in use holds: is there a particle buffer, a grid sampler? */
+static void program_has(bool *particles, bool *grid)
+{
+    GLint prog = 0;
+    glGetIntegerv(GL_CURRENT_PROGRAM, &prog);
+    *particles = glGetProgramResourceIndex((GLuint)prog, GL_SHADER_STORAGE_BLOCK, "Nodes") != GL_INVALID_INDEX;
+    *grid = glGetUniformLocation((GLuint)prog, "u_grid") >= 0;
+}
+
+/* Model only what the scene requires: no particle code without particles, no grid code
+ * without a grid (checked on the linked program's active resources). */
+static void shader_features(void)
+{
+    insitu__renderer *ren = su_renderer();
+    const int W = 16, H = 16;
+    float img[16 * 16 * 4];
+    insitu__camera cam;
+    su_camera(&cam, 0.5, 0.5, 3, 0.5, 0.5, 0.5, 30, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    insitu__grid_view g;
+    double *vals = su_grid(&g, 8, 8, 8, f_smooth);
+    static const double A[3] = {0.1, 0.1, 0.4};
+    const double t[1] = {0}, xi[1] = {1};
+    insitu__transfer tf;
+    su_transfer(&tf, A, A, 0, 1, 1, t, xi);
+    insitu__msg m;
+    bool has_p, has_g;
+    CHECK(insitu__renderer_set_grid(ren, &g, &tf, NULL, &m) == INSITU_OK);
+    draw(ren, &v, &rs, 0, img, NULL, NULL);
+    program_has(&has_p, &has_g);
+    CHECK(!has_p && has_g);
+    insitu__particle_set ps;
+    pset_alloc(&ps, 3, 2.0);
+    for (int i = 0; i < 3; ++i)
+        pset_set(&ps, (size_t)i, 0.3 + 0.2 * i, 0.5, 0.5, 0.1, 10, 1, 1, 1);
+    upload(ren, &ps, &rs);
+    draw(ren, &v, &rs, 0, img, NULL, NULL);
+    program_has(&has_p, &has_g);
+    CHECK(has_p && has_g);
+    insitu__renderer_clear_grid(ren);
+    draw(ren, &v, &rs, 0, img, NULL, NULL);
+    program_has(&has_p, &has_g);
+    CHECK(has_p && !has_g);
+    printf("grid-only, mixed and particle-only programs hold only their own code\n");
+    pset_free(&ps);
+    insitu__colormap_free(&tf.cmap);
+    free(vals);
+    su_done(&ren);
+}
+
+CHECK_MAIN({"shader_features", shader_features}, {"single_exact", single_exact}, {"seam", seam}, {"ordering", ordering},
            {"modes_vs_reference", modes_vs_reference}, {"edge_cases", edge_cases},
            {"gpu_buffers_decode", gpu_buffers_decode}, {"layers_sum", layers_sum})
