@@ -521,23 +521,91 @@ static void nan_transparent(void)
 
 /* ------------------------------------------------------------------ tolerance */
 
+/* An independent integrator for checking: fixed midpoint steps, the medium constant over
+ * each step (second order where the integrand is continuous), its own trilinear
+ * interpolation and its own 3D particle kernel. */
+static void brute_ray(const insitu__grid_view *g, const insitu__transfer *tf,
+                      const insitu__particle_set *ps, const double o[3], const double d[3],
+                      double s1, long steps, double out[4])
+{
+    double h = s1 / steps, T = 1.0, C[3] = {0, 0, 0};
+    for (long n = 0; n < steps; ++n) {
+        double s = (n + 0.5) * h, x[3], xi = 0.0, e[3] = {0, 0, 0};
+        for (int a = 0; a < 3; ++a)
+            x[a] = o[a] + s * d[a];
+        bool inside = true;
+        double u[3];
+        for (int a = 0; a < 3; ++a) {
+            u[a] = (x[a] - g->origin[a]) / g->spacing[a];
+            if (u[a] < -0.5 || u[a] > g->dims[a] - 0.5)
+                inside = false;
+            if (u[a] < 0) u[a] = 0;
+            if (u[a] > g->dims[a] - 1) u[a] = (double)(g->dims[a] - 1);
+        }
+        if (inside) {
+            int64_t i0[3];
+            double f[3];
+            for (int a = 0; a < 3; ++a) {
+                i0[a] = (int64_t)floor(u[a]);
+                if (i0[a] > g->dims[a] - 2) i0[a] = g->dims[a] - 2;
+                if (i0[a] < 0) i0[a] = 0;
+                f[a] = u[a] - i0[a];
+            }
+            double tsum = 0.0;
+            for (int c = 0; c < 8; ++c) {
+                int64_t ix = i0[0] + (c & 1), iy = i0[1] + ((c >> 1) & 1), iz = i0[2] + ((c >> 2) & 1);
+                double w = ((c & 1) ? f[0] : 1 - f[0]) * ((c & 2) ? f[1] : 1 - f[1]) *
+                           ((c & 4) ? f[2] : 1 - f[2]);
+                double v = ((const float *)g->values)[ix + g->dims[0] * (iy + g->dims[1] * iz)], t;
+                insitu__transfer_scale(tf, v, &t);
+                tsum += w * t;
+            }
+            double rgb[3], xg;
+            insitu__transfer_eval(tf, tsum, rgb, &xg);
+            xi += xg;
+            for (int k = 0; k < 3; ++k)
+                e[k] += xg * rgb[k];
+        }
+        for (size_t p = 0; p < ps->count; ++p) {
+            double r2 = 0.0, rr = ps->radius[p] * ps->radius[p];
+            for (int a = 0; a < 3; ++a)
+                r2 += (x[a] - ps->pos[3 * p + a]) * (x[a] - ps->pos[3 * p + a]);
+            if (r2 > rr)
+                continue;
+            double xp = ps->sigma[p] * exp(-ps->kappa * r2 / rr);
+            xi += xp;
+            for (int k = 0; k < 3; ++k)
+                e[k] += xp * ps->rgb[3 * p + k];
+        }
+        if (xi > 0.0) {
+            double a = -expm1(-xi * h);
+            for (int k = 0; k < 3; ++k)
+                C[k] += T * a * e[k] / xi;
+            T *= exp(-xi * h);
+        }
+    }
+    out[0] = C[0]; out[1] = C[1]; out[2] = C[2]; out[3] = 1.0 - T;
+}
+
 static void tolerance_converges(void)
 {
-    enum { N = 16 };
+    /* coarse cells and steep extinction (T falls by orders of magnitude inside one cell and
+     * inside one chord), so the adaptive refinement has work to do */
+    enum { N = 6 };
     static float vals[N * N * N];
     for (int k = 0; k < N; ++k)
         for (int j = 0; j < N; ++j)
             for (int i = 0; i < N; ++i) {
-                double x = (i - 7.3) / 5.0, y = (j - 8.1) / 4.0, z = (k - 6.9) / 6.0;
+                double x = (i - 2.3) / 2.0, y = (j - 2.6) / 1.7, z = (k - 2.4) / 2.2;
                 vals[i + N * (j + N * k)] = (float)exp(-(x * x + y * y + z * z));
             }
-    insitu__grid_view g = {{N, N, N}, {-0.75, -0.75, -0.75}, {0.1, 0.1, 0.1}, INSITU_FLOAT32, vals};
+    insitu__grid_view g = {{N, N, N}, {-0.75, -0.75, -0.75}, {0.3, 0.3, 0.3}, INSITU_FLOAT32, vals};
     const double c0[3] = {0.1, 0.2, 0.6}, c1[3] = {0.95, 0.8, 0.3};
-    const double ct[3] = {0.0, 0.3, 1.0}, cx[3] = {0.0, 0.8, 6.0};
+    const double ct[3] = {0.0, 0.5, 1.0}, cx[3] = {0.0, 1.0, 12.0};
     insitu__transfer tf;
     make_tf(&tf, c0, c1, 3, ct, cx);
     pbuf b;
-    pbuf_init(&b, 40, 2.0);
+    pbuf_init(&b, 40, 1.5);
     uint32_t seed = 12345;
     for (int i = 0; i < 40; ++i) {
         double p[3], col[3];
@@ -548,8 +616,8 @@ static void tolerance_converges(void)
             col[a] = (seed >> 8) / 16777216.0;
         }
         seed = seed * 1664525u + 1013904223u;
-        double r = 0.05 + 0.3 * (seed >> 8) / 16777216.0;
-        pbuf_set(&b, (size_t)i, p, r, 2.0 + 3.0 * (i % 4), col);
+        double r = 0.1 + 0.4 * (seed >> 8) / 16777216.0;
+        pbuf_set(&b, (size_t)i, p, r, 1.0 + 20.0 * (i % 4), col);
     }
     insitu__view v;
     const double eye[3] = {1.5, 1.0, -3.0}, at[3] = {0, 0, 0};
@@ -600,6 +668,23 @@ static void tolerance_converges(void)
     printf("single rays in double: 1e-6 vs 1e-11 %.3g, 1e-8 vs 1e-11 %.3g\n", worst6, worst8);
     CHECK_LE(worst6, 1e-6);
     CHECK_LE(worst8, 1e-8);
+
+    /* against the independent integrator, with a sharp kernel (kappa 12) so that its jump
+     * at r, which the fixed steps resolve only to first order, is negligible */
+    b.ps.kappa = 12.0;
+    double worstb = 0.0;
+    for (int j = 1; j < 24; j += 5)
+        for (int i = 1; i < 32; i += 6) {
+            double dir[3], x[4], y[4];
+            insitu__view_ray(&v, i + 0.5, j + 0.5, dir);
+            insitu__ref_scene sc = {&g, &tf, &b.ps, 1e-9};
+            insitu__reference_ray(&sc, v.eye, dir, x, NULL, NULL);
+            brute_ray(&g, &tf, &b.ps, v.eye, dir, 7.0, 400000, y);
+            for (int q = 0; q < 4; ++q)
+                worstb = fmax(worstb, fabs(x[q] - y[q]));
+        }
+    printf("against a fixed-step integration (400000 steps): max diff %.3g\n", worstb);
+    CHECK_LE(worstb, 2e-6);
     for (int t = 0; t < 3; ++t) {
         free(img[t]);
         free(gimg[t]);

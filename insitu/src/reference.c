@@ -798,7 +798,8 @@ typedef struct rayctx {
 
 typedef struct panel {
     double tau, c[3], gc[3], ga, err;
-    double scale;              /* size of the quantities summed: what rounding is relative to */
+    double scale;              /* what rounding is relative to: the sums' sizes, and the
+                                * absolute error of plain erf differences (eps * fac) */
     double xmax;               /* largest extinction at a node */
 } panel;
 
@@ -880,7 +881,7 @@ static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel
 {
     const int n = Q->n, ng = Q->ng;
     double half = 0.5 * (r - l), mid = 0.5 * (l + r);
-    double s[NK], xg[NK], eg[NK][3], xp[NK], ep[NK][3], tp[NK], tp_tot = 0.0;
+    double s[NK], xg[NK], eg[NK][3], xp[NK], ep[NK][3], tp[NK], tp_tot = 0.0, fac_plain = 0.0;
     for (int k = 0; k < n; ++k) {
         s[k] = mid + half * Q->x[k];
         xp[k] = tp[k] = 0.0;
@@ -896,7 +897,19 @@ static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel
         const hit *h = &R->hits[R->act[j]];
         double ul = R->sqk * clampu(h, l), ur = R->sqk * clampu(h, r);
         double fac = R->kappa > 0.0 ? h->e0 * h->r * R->tauk : h->e0 * h->r;
-        double el = erf(ul), ecl = erfc(ul), ecml = erfc(-ul);
+        /* At the nodes tau only needs to be accurate in absolute terms (it goes into T), and
+         * the plain erf differences are, to about eps * fac; the close-argument form is
+         * needed only where fac is large. The panel total always uses the accurate form. */
+        bool close_ok = fac > 256.0;
+        if (!close_ok)
+            fac_plain += fac;
+        double ecl = 0.0, ecml = 0.0, el = 0.0;
+        if (ul >= 0.0) {
+            ecl = erfc(ul);
+        } else {
+            ecml = erfc(-ul);
+            el = ecml - 1.0;
+        }
         tp_tot += R->kappa > 0.0 ? fac * erf_diff(ul, ur) : fac * (ur - ul);
         for (int k = 0; k < n; ++k) {
             double u = (s[k] - h->sc) * h->inv_r;
@@ -906,7 +919,7 @@ static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel
                 ep[k][c] += h->erg[c] * g;
             double uk = R->sqk * clampu(h, s[k]), dtau;
             if (R->kappa > 0.0) {
-                if (uk - ul <= ERF_CLOSE)
+                if (close_ok && uk - ul <= ERF_CLOSE)
                     dtau = erf_diff_close(ul, uk);
                 else if (ul >= 0.0)
                     dtau = ecl - erfc(uk);
@@ -981,7 +994,7 @@ static void eval_panel(const rayctx *R, const rule *Q, double l, double r, panel
         mag += Q->w[k] * (xg[k] + xp[k]);
         xmax = fmax(xmax, xg[k] + xp[k]);
     }
-    P->scale = fmax(alK, half * mag);
+    P->scale = fmax(alK, half * mag) + 4.0 * fac_plain;
     P->xmax = xmax;
 }
 
