@@ -70,9 +70,19 @@ if(TARGET insitu_example_blast)
 endif()
 
 # The benchmark: a program (built by default); CTest only runs its quick form.
-add_executable(insitu_bench bench/insitu_bench.c)
+file(GLOB INSITU_BENCH_SCENES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/scene_*.c)
+add_executable(insitu_bench bench/bench_main.c ${INSITU_BENCH_SCENES})
 target_link_libraries(insitu_bench PRIVATE insitu_internal)
 target_compile_options(insitu_bench PRIVATE -Wall -Wextra)
 add_test(NAME bench.paper_quick COMMAND insitu_bench --scene paper --quick --frames 2
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_paper_quick.csv)
 set_tests_properties(bench.paper_quick PROPERTIES TIMEOUT 600)
+
+
+# Each topic registers its tests in tests/cmake/TOPIC.cmake (robustness, incremental octree,
+# adapters, ...), so topics do not edit one list.
+file(GLOB INSITU_TEST_TOPICS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmake/*.cmake)
+list(SORT INSITU_TEST_TOPICS)
+foreach(topic IN LISTS INSITU_TEST_TOPICS)
+  include(${topic})
+endforeach()

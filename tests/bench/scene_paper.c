@@ -1,0 +1,109 @@
+/* scene_paper.c -- insitu_bench --scene paper: the paper's scene (Kaehler et al. Sec. 4):
+ * 830x520 pixels, a 256^3 grid and 150,000 particles clustered in a few blobs with radii
+ * log-uniform in [0.004, 0.02] of the box, a camera outside the box. One CSV row per particle
+ * mode and quality preset:
+ *   scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err
+ * ms_* over the frames after one warm-up frame; rmse and max_abs_err of RGBA against the
+ * double-precision reference renderer (computed once per run). --quick: 208x130, 64^3,
+ * 15,000 particles. */
+#include "bench.h"
+
+int bench_scene_paper(const bench_args *a)
+{
+    const char *csv_path = a->csv;
+    const bool quick = a->quick;
+    const int frames = a->frames;
+    scene s;
+    memset(&s, 0, sizeof s);
+    int W = quick ? 208 : 830, H = quick ? 130 : 520;
+    make_grid(&s, quick ? 64 : 256);
+    make_particles(&s, quick ? 15000 : 150000);
+    paper_camera(&s.cam, W, H);
+    insitu__view view;
+    insitu__camera_view(&s.cam, 0, &view);
+
+    insitu__gl *gl = NULL;
+    insitu__renderer *ren = NULL;
+    insitu__msg m = {{0}};
+    if (insitu__gl_open(-1, &gl, &m) != INSITU_OK || insitu__renderer_create(&ren, &m) != INSITU_OK) {
+        fprintf(stderr, "insitu_bench: %s\n", m.text);
+        return 1;
+    }
+    fprintf(stderr, "GL: %s (%s platform)\n", insitu__gl_renderer(gl), insitu__gl_platform(gl));
+    size_t px = (size_t)W * H;
+    float *img = malloc(px * 4 * sizeof(float)), *ref = malloc(px * 4 * sizeof(float));
+    double t0 = insitu__now_ms();
+    insitu__ref_scene rsc = {&s.gv, &s.tf, &s.ps, 1e-5};
+    if (insitu__reference_render(&rsc, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
+        fprintf(stderr, "reference: %s\n", m.text);
+        return 1;
+    }
+    fprintf(stderr, "reference image: %.1f s\n", (insitu__now_ms() - t0) / 1e3);
+    if (insitu__renderer_set_grid(ren, &s.gv, &s.tf, NULL, &m) != INSITU_OK) {
+        fprintf(stderr, "grid: %s\n", m.text);
+        return 1;
+    }
+    FILE *csv = fopen(csv_path, "w");
+    if (!csv) {
+        fprintf(stderr, "insitu_bench: cannot write %s\n", csv_path);
+        return 1;
+    }
+    fprintf(csv, "scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err\n");
+    const char *modes[3] = {"exact", "project", "sample"};
+    const char *presets[3] = {"draft", "balanced", "high"};
+    double *ms = malloc(sizeof(double) * (size_t)frames);
+    for (int p = 0; p < 3; ++p)
+        for (int mo = 0; mo < 3; ++mo) {
+            insitu__render_settings rs;
+            memset(&rs, 0, sizeof rs);
+            insitu__render_preset((insitu__quality)p, &rs);
+            rs.point_mode = (insitu__point_mode)mo;
+            double b0 = insitu__now_ms();
+            if (insitu__renderer_set_particles(ren, &s.ps, &rs, &m) != INSITU_OK) {
+                fprintf(stderr, "particles: %s\n", m.text);
+                return 1;
+            }
+            double build_ms = insitu__now_ms() - b0;
+            insitu__frame fr = {W, H, img, NULL, NULL, NULL};
+            if (insitu__renderer_draw(ren, &view, &rs, 0, &fr, &m) != INSITU_OK) { /* warm-up */
+                fprintf(stderr, "draw: %s\n", m.text);
+                return 1;
+            }
+            for (int f = 0; f < frames; ++f) {
+                double f0 = insitu__now_ms();
+                insitu__renderer_draw(ren, &view, &rs, 0, &fr, &m);
+                ms[f] = insitu__now_ms() - f0;
+            }
+            double se = 0, mx = 0;
+            for (size_t i = 0; i < 4 * px; ++i) {
+                double d = (double)img[i] - ref[i];
+                se += d * d;
+                mx = fmax(mx, fabs(d));
+            }
+            double mn = ms[0], mxs = ms[0];
+            for (int f = 0; f < frames; ++f) {
+                mn = fmin(mn, ms[f]);
+                mxs = fmax(mxs, ms[f]);
+            }
+            double med = median(ms, (size_t)frames);
+            insitu__octree_stats st;
+            insitu__octree_get_stats(insitu__renderer_octree(ren), &st);
+            fprintf(csv, "paper,%s,%s,%d,%d,%d,%zu,%.2f,%.2f,%.2f,%.2f,%zu,%.6g,%.6g\n", modes[mo], presets[p], W, H,
+                    s.grid_n, s.ps.count, med, mn, mxs, build_ms, insitu__renderer_gpu_bytes(ren), sqrt(se / (4.0 * px)),
+                    mx);
+            fflush(csv);
+            fprintf(stderr, "%-7s %-8s %8.1f ms (%.2f frames/s), build %.1f ms, duplication %.2f, particle GPU bytes %.1f "
+                            "per particle, RMSE %.3g\n",
+                    modes[mo], presets[p], med, 1e3 / med, build_ms, (double)st.point_entries / (double)s.ps.count,
+                    (double)insitu__renderer_particle_bytes(ren) / (double)s.ps.count, sqrt(se / (4.0 * px)));
+        }
+    fclose(csv);
+    fprintf(stderr, "peak host memory: %.1f MB\n", peak_rss_kb() / 1024.0);
+    free(ms);
+    free(img);
+    free(ref);
+    insitu__renderer_destroy(&ren);
+    insitu__gl_close(&gl);
+    return 0;
+}
+
