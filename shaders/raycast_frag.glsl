@@ -56,7 +56,16 @@ uniform float u_tf_size;
 layout(std430, binding = 0) readonly buffer Nodes { uvec2 nodes[]; };
 layout(std430, binding = 1) readonly buffer Entries { uint entries[]; };
 layout(std430, binding = 2) readonly buffer Points { vec4 points[]; };  // centre, radius (scene)
-layout(std430, binding = 3) readonly buffer Colors { vec4 colors[]; };  // linear rgb, sigma (per scene length)
+// Per particle: x = linear rgb as 10-bit unorms (r in bits 0-9, g 10-19, b 20-29; a
+// quantisation of 1/1023, RMS 2.8e-4, below the presets' error budgets), y = the bits of
+// sigma as a float (per scene length). 8 bytes instead of 16: the GPU memory budget.
+layout(std430, binding = 3) readonly buffer Colors { uvec2 colors[]; };
+vec3 p_rgb(uint i)
+{
+    uint c = colors[i].x;
+    return vec3(float(c & 1023u), float((c >> 10) & 1023u), float((c >> 20) & 1023u)) * (1.0 / 1023.0);
+}
+float p_sigma(uint i) { return uintBitsToFloat(colors[i].y); }
 uniform vec3 u_oct_min;
 uniform float u_oct_size;
 uniform float u_kappa;
@@ -224,7 +233,7 @@ float particle_tau(uint i, float tc, float d2, float a, float b)
     if (!(b > a))
         return 0.0;
     float k = sqrt(u_kappa) / r;
-    return colors[i].a * exp(-u_kappa * d2 / (r * r)) * (0.5 * SQRT_PI / k) *
+    return p_sigma(i) * exp(-u_kappa * d2 / (r * r)) * (0.5 * SQRT_PI / k) *
            (erf_approx(k * (b - tc)) - erf_approx(k * (a - tc)));
 }
 
@@ -233,7 +242,7 @@ float particle_xi(uint i, vec3 x)
     vec4 pr = points[i];
     vec3 dx = x - pr.xyz;
     float q = dot(dx, dx) / (pr.w * pr.w);
-    return q <= 1.0 ? colors[i].a * exp(-u_kappa * q) : 0.0;
+    return q <= 1.0 ? p_sigma(i) * exp(-u_kappa * q) : 0.0;
 }
 
 // Full-chord optical depth tau(d) of DESIGN.md.
@@ -242,7 +251,7 @@ float particle_tau_full(uint i, float d2)
     vec4 pr = points[i];
     float r = pr.w;
     float q = d2 / (r * r);
-    return colors[i].a * exp(-u_kappa * q) * r * sqrt(3.14159265 / u_kappa) *
+    return p_sigma(i) * exp(-u_kappa * q) * r * sqrt(3.14159265 / u_kappa) *
            erf_approx(sqrt(u_kappa * max(1.0 - q, 0.0)));
 }
 #endif
@@ -466,7 +475,7 @@ void main()
                 it++;
                 float tp = particle_tau(l_idx[q], l_tc[q], l_d2[q], s, s1);
                 tau_p += tp;
-                ctau_p += tp * colors[l_idx[q]].rgb;
+                ctau_p += tp * p_rgb(l_idx[q]);
             }
 #elif POINT_MODE == 2
             vec3 xm = o + d * (0.5 * (s + s1));
@@ -474,7 +483,7 @@ void main()
                 it++;
                 float tp = particle_xi(l_idx[q], xm) * h;
                 tau_p += tp;
-                ctau_p += tp * colors[l_idx[q]].rgb;
+                ctau_p += tp * p_rgb(l_idx[q]);
             }
 #endif
             if (overflow) {
@@ -496,7 +505,7 @@ void main()
                     float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
 #endif
                     tau_p += tp;
-                    ctau_p += tp * colors[i].rgb;
+                    ctau_p += tp * p_rgb(i);
                 }
             }
 #if POINT_MODE == 1
@@ -509,7 +518,7 @@ void main()
                     it++;
                     uint i = l_idx[next_p];
                     float tp = particle_tau_full(i, l_d2[next_p]);
-                    composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * colors[i].rgb);
+                    composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * p_rgb(i));
                     next_p++;
                 }
             } else
@@ -520,7 +529,7 @@ void main()
                     if (l_tc[q] >= s && l_tc[q] < s1) {
                         float tp = particle_tau_full(l_idx[q], l_d2[q]);
                         tau_p += tp;
-                        ctau_p += tp * colors[l_idx[q]].rgb;
+                        ctau_p += tp * p_rgb(l_idx[q]);
                     }
                 }
             }

@@ -461,6 +461,17 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     return res;
 }
 
+/* Linear RGB in [0, 1] (clamped; NaN as 0) as 10-bit unorms, rounded to nearest. */
+static uint32_t pack_rgb10(const double rgb[3])
+{
+    uint32_t c = 0;
+    for (int a = 0; a < 3; ++a) {
+        double v = rgb[a] > 0.0 ? (rgb[a] < 1.0 ? rgb[a] : 1.0) : 0.0;
+        c |= (uint32_t)(v * 1023.0 + 0.5) << (10 * a);
+    }
+    return c;
+}
+
 static insitu_result upload_particles(insitu__renderer *r, const insitu__particle_set *ps,
                                       const insitu__render_settings *rs, insitu__msg *m)
 {
@@ -474,8 +485,11 @@ static insitu_result upload_particles(insitu__renderer *r, const insitu__particl
         insitu__octree_free(&tree);
         return res;
     }
+    /* Point data, 24 bytes a particle: centre and radius relative to the root cube as vec4
+     * (binding 2); colour as three 10-bit unorms plus sigma's float bits as uvec2 (binding 3;
+     * the shader's Colors block says why). */
     size_t pbytes;
-    if (!insitu__mul_size(ps->count, 8 * sizeof(float), &pbytes)) {
+    if (!insitu__mul_size(ps->count, 6 * sizeof(float), &pbytes)) {
         insitu__octree_gpu_free(&gpu);
         insitu__octree_free(&tree);
         return insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles");
@@ -486,15 +500,15 @@ static insitu_result upload_particles(insitu__renderer *r, const insitu__particl
         insitu__octree_free(&tree);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particles", ps->count);
     }
-    float *cols = pts + 4 * ps->count;
+    uint32_t *cols = (uint32_t *)(pts + 4 * ps->count);
     double inv = 1.0 / gpu.root_size;
     for (size_t i = 0; i < ps->count; ++i) {
         for (int a = 0; a < 3; ++a)
             pts[4 * i + a] = (float)((ps->pos[3 * i + a] - gpu.root_min[a]) * inv);
         pts[4 * i + 3] = (float)(ps->radius[i] * inv);
-        for (int a = 0; a < 3; ++a)
-            cols[4 * i + a] = (float)ps->rgb[3 * i + a];
-        cols[4 * i + 3] = (float)(ps->sigma[i] * gpu.root_size);
+        cols[2 * i] = pack_rgb10(&ps->rgb[3 * i]);
+        float sg = (float)(ps->sigma[i] * gpu.root_size);
+        memcpy(&cols[2 * i + 1], &sg, sizeof sg);
     }
     while (glGetError() != GL_NO_ERROR)
         ;
@@ -504,7 +518,7 @@ static insitu_result upload_particles(insitu__renderer *r, const insitu__particl
     if (res == INSITU_OK)
         res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), m);
     if (res == INSITU_OK)
-        res = upload_ssbo(r, 3, cols, ps->count * 4 * sizeof(float), m);
+        res = upload_ssbo(r, 3, cols, ps->count * 2 * sizeof(uint32_t), m);
     free(pts);
     memcpy(r->root_min, gpu.root_min, sizeof r->root_min);
     r->root_size = gpu.root_size;
