@@ -730,7 +730,7 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
         r->termination = 0.98;
-        r->leaf_threshold = 16;
+        r->leaf_threshold = 64;
         r->particle_step = 0.5;
         r->exact_filter = false;
         break;
@@ -739,7 +739,7 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = true;
         r->termination = 0.99;
-        r->leaf_threshold = 8;
+        r->leaf_threshold = 64;
         r->particle_step = 0.25;
         r->exact_filter = false;
         break;

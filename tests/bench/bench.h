@@ -174,4 +174,34 @@ static inline void paper_camera(insitu__camera *cam, int w, int h)
     cam->height = h;
 }
 
+/* The value of a scene option "--NAME VALUE" among the arguments insitu_bench left, or NULL. */
+static inline const char *bench_option(const bench_args *a, const char *name)
+{
+    for (int i = 0; i + 1 < a->argc; ++i)
+        if (!strcmp(a->argv[i], name))
+            return a->argv[i + 1];
+    return NULL;
+}
+
+/* A cache of n floats (a reference image): read only when the file holds exactly n, so a
+ * cache from another size is recomputed. The scene's parameters are deterministic. */
+static inline bool bench_read_floats(const char *path, float *v, size_t n)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return false;
+    bool ok = fread(v, sizeof *v, n, f) == n && fgetc(f) == EOF;
+    fclose(f);
+    return ok;
+}
+static inline void bench_write_floats(const char *path, const float *v, size_t n)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f)
+        return;
+    bool ok = fwrite(v, sizeof *v, n, f) == n;
+    if (fclose(f) != 0 || !ok)
+        remove(path);
+}
+
 #endif

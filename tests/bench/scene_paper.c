@@ -4,7 +4,8 @@
  * mode and quality preset:
  *   scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err
  * ms_* over the frames after one warm-up frame; rmse and max_abs_err of RGBA against the
- * double-precision reference renderer (computed once per run). --quick: 208x130, 64^3,
+ * double-precision reference renderer (computed once per run; `--ref FILE` keeps it in FILE
+ * and reads it from there on the next run of the same size). --quick: 208x130, 64^3,
  * 15,000 particles. */
 #include "bench.h"
 
@@ -34,9 +35,16 @@ int bench_scene_paper(const bench_args *a)
     float *img = malloc(px * 4 * sizeof(float)), *ref = malloc(px * 4 * sizeof(float));
     double t0 = insitu__now_ms();
     insitu__ref_scene rsc = {&s.gv, &s.tf, &s.ps, 1e-5};
-    if (insitu__reference_render(&rsc, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
-        fprintf(stderr, "reference: %s\n", m.text);
-        return 1;
+    const char *ref_cache = bench_option(a, "--ref");
+    if (!ref_cache || !bench_read_floats(ref_cache, ref, 4 * px)) {
+        if (insitu__reference_render(&rsc, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
+            fprintf(stderr, "reference: %s\n", m.text);
+            return 1;
+        }
+        if (ref_cache)
+            bench_write_floats(ref_cache, ref, 4 * px);
+    } else {
+        fprintf(stderr, "reference image read from %s\n", ref_cache);
     }
     fprintf(stderr, "reference image: %.1f s\n", (insitu__now_ms() - t0) / 1e3);
     if (insitu__renderer_set_grid(ren, &s.gv, &s.tf, NULL, &m) != INSITU_OK) {
