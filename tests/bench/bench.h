@@ -153,6 +153,15 @@ static inline long peak_rss_kb(void)
     return ru.ru_maxrss;
 }
 
+/* CPU time of the whole process (every thread: llvmpipe's too), ms. On a shared machine it
+ * moves less than wall-clock time when other jobs compete for the cores. */
+static inline double cpu_ms(void)
+{
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return (ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) * 1e3 + (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e3;
+}
+
 /* Median of n values (sorts them). */
 static inline double median(double *v, size_t n)
 {

@@ -2,7 +2,10 @@
  * 830x520 pixels, a 256^3 grid and 150,000 particles clustered in a few blobs with radii
  * log-uniform in [0.004, 0.02] of the box, a camera outside the box. One CSV row per particle
  * mode and quality preset:
- *   scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err
+ *   scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err,
+ *   cpu_ms_median,points_per_particle,particle_gpu_bytes,peak_rss_kb
+ * (gpu_bytes: everything on the GPU, the grid's 3D texture included; particle_gpu_bytes: the
+ * octree and point data alone, the figure the issue's 64 bytes a particle is about).
  * ms_* over the frames after one warm-up frame; rmse and max_abs_err of RGBA against the
  * double-precision reference renderer (computed once per run; `--ref FILE` keeps it in FILE
  * and reads it from there on the next run of the same size). --quick: 208x130, 64^3,
@@ -56,10 +59,10 @@ int bench_scene_paper(const bench_args *a)
         fprintf(stderr, "insitu_bench: cannot write %s\n", csv_path);
         return 1;
     }
-    fprintf(csv, "scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err\n");
+    fprintf(csv, "scene,mode,preset,width,height,grid_n,particles,ms_median,ms_min,ms_max,build_ms,gpu_bytes,rmse,max_abs_err,cpu_ms_median,points_per_particle,particle_gpu_bytes,peak_rss_kb\n");
     const char *modes[3] = {"exact", "project", "sample"};
     const char *presets[3] = {"draft", "balanced", "high"};
-    double *ms = malloc(sizeof(double) * (size_t)frames);
+    double *ms = malloc(sizeof(double) * (size_t)frames), *cpu = malloc(sizeof(double) * (size_t)frames);
     for (int p = 0; p < 3; ++p)
         for (int mo = 0; mo < 3; ++mo) {
             insitu__render_settings rs;
@@ -78,9 +81,10 @@ int bench_scene_paper(const bench_args *a)
                 return 1;
             }
             for (int f = 0; f < frames; ++f) {
-                double f0 = insitu__now_ms();
+                double f0 = insitu__now_ms(), c0 = cpu_ms();
                 insitu__renderer_draw(ren, &view, &rs, 0, &fr, &m);
                 ms[f] = insitu__now_ms() - f0;
+                cpu[f] = cpu_ms() - c0;
             }
             double se = 0, mx = 0;
             for (size_t i = 0; i < 4 * px; ++i) {
@@ -96,9 +100,11 @@ int bench_scene_paper(const bench_args *a)
             double med = median(ms, (size_t)frames);
             insitu__octree_stats st;
             insitu__octree_get_stats(insitu__renderer_octree(ren), &st);
-            fprintf(csv, "paper,%s,%s,%d,%d,%d,%zu,%.2f,%.2f,%.2f,%.2f,%zu,%.6g,%.6g\n", modes[mo], presets[p], W, H,
-                    s.grid_n, s.ps.count, med, mn, mxs, build_ms, insitu__renderer_gpu_bytes(ren), sqrt(se / (4.0 * px)),
-                    mx);
+            double dup = (double)st.point_entries / (double)s.ps.count;
+            fprintf(csv, "paper,%s,%s,%d,%d,%d,%zu,%.2f,%.2f,%.2f,%.2f,%zu,%.6g,%.6g,%.2f,%.3f,%zu,%ld\n", modes[mo], presets[p],
+                    W, H, s.grid_n, s.ps.count, med, mn, mxs, build_ms, insitu__renderer_gpu_bytes(ren),
+                    sqrt(se / (4.0 * px)), mx, median(cpu, (size_t)frames), dup,
+                    insitu__renderer_particle_bytes(ren), peak_rss_kb());
             fflush(csv);
             fprintf(stderr, "%-7s %-8s %8.1f ms (%.2f frames/s), build %.1f ms, duplication %.2f, particle GPU bytes %.1f "
                             "per particle, RMSE %.3g\n",
@@ -108,6 +114,7 @@ int bench_scene_paper(const bench_args *a)
     fclose(csv);
     fprintf(stderr, "peak host memory: %.1f MB\n", peak_rss_kb() / 1024.0);
     free(ms);
+    free(cpu);
     free(img);
     free(ref);
     insitu__renderer_destroy(&ren);
