@@ -26,6 +26,7 @@ if(INSITU_SANITIZE)
 endif()
 
 add_subdirectory(insitu)
+add_subdirectory(adapters)
 if(INSITU_BUILD_EXAMPLES)
   add_subdirectory(examples)
 endif()

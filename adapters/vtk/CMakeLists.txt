@@ -1,0 +1,18 @@
+# The VTK adapter (vtkImageData + vtkPolyData in), built when VTK 9 is found (Debian:
+# libvtk9-dev). INSITU_WITH_VTK=OFF skips it even then.
+option(INSITU_WITH_VTK "Build the VTK adapter when VTK is found" ON)
+if(NOT INSITU_WITH_VTK)
+  return()
+endif()
+find_package(VTK 9 QUIET COMPONENTS CommonCore CommonDataModel IOXML IOLegacy)
+if(NOT VTK_FOUND)
+  message(STATUS "insitu: VTK not found; the VTK adapter and the replay tool's VTK input are not built")
+  return()
+endif()
+message(STATUS "insitu: VTK ${VTK_VERSION} found; building the VTK adapter")
+add_library(insitu_vtk STATIC insitu_vtk.cxx)
+add_library(insitu::vtk ALIAS insitu_vtk)
+set_target_properties(insitu_vtk PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_STANDARD 11 CXX_STANDARD_REQUIRED ON)
+target_include_directories(insitu_vtk PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(insitu_vtk PUBLIC insitu::insitu VTK::CommonCore VTK::CommonDataModel)
+target_compile_options(insitu_vtk PRIVATE -Wall -Wextra)
