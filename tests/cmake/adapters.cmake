@@ -1,0 +1,105 @@
+# Adapters and real clients (issue 7): the replay tool on every data set in ../shared/data,
+# its readers, the VTK adapter, the Fortran module and example, the LAMMPS example.
+set(INSITU_SHARED_DATA ${PROJECT_SOURCE_DIR}/../shared/data)
+# Imported targets and results of find_package are scoped to the folder that found them.
+find_package(HDF5 QUIET COMPONENTS C)
+if(TARGET insitu_vtk)
+  find_package(VTK 9 QUIET COMPONENTS CommonCore CommonDataModel)
+endif()
+
+# ---------------------------------------------------------------- replay readers
+if(TARGET insitu_replay_readers)
+  insitu_test_program(replay_readers test_replay_readers.c
+    gadget1_real gadget1_damaged npy_real_and_damaged knn_vs_brute_force enzo_hierarchy_errors
+    enzo_real gadget_hdf5_roundtrip deposit_conserves_count)
+  target_link_libraries(test_replay_readers PRIVATE insitu_replay_readers)
+  target_include_directories(test_replay_readers PRIVATE ${PROJECT_SOURCE_DIR}/examples/replay)
+  if(HDF5_FOUND)
+    target_compile_definitions(test_replay_readers PRIVATE INSITU_REPLAY_HAVE_HDF5)
+    target_include_directories(test_replay_readers PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+    target_link_libraries(test_replay_readers PRIVATE ${HDF5_C_LIBRARIES})
+    # replay_readers.gadget_hdf5_roundtrip writes the snapshot replay.gadget_hdf5 renders.
+    set_tests_properties(replay_readers.gadget_hdf5_roundtrip PROPERTIES FIXTURES_SETUP gadget_hdf5)
+  endif()
+endif()
+
+# ---------------------------------------------------------------- replay tool on real data
+if(TARGET insitu_replay)
+  add_executable(replay_check replay_check.c)
+  target_link_libraries(replay_check PRIVATE insitu_internal)
+  target_compile_options(replay_check PRIVATE -Wall -Wextra)
+
+  # insitu_replay_test(NAME PARAMS INPUTS FRAMES [STEPS s] [ARGS a] [LAYERS] [REPLACE r]
+  #                    [REFERENCE rmse]): lists separated by '|'.
+  function(insitu_replay_test name params inputs frames)
+    cmake_parse_arguments(R "LAYERS" "STEPS;ARGS;REPLACE;REFERENCE" "" ${ARGN})
+    set(defs -DREPLAY=$<TARGET_FILE:insitu_replay> -DCHECK=$<TARGET_FILE:replay_check>
+             -DWORK=${CMAKE_CURRENT_BINARY_DIR}/replay_${name}
+             -DPARAMS=${PROJECT_SOURCE_DIR}/examples/replay/params/${params}
+             "-DINPUTS=${inputs}" "-DFRAMES=${frames}")
+    if(DEFINED R_STEPS)
+      list(APPEND defs "-DSTEPS=${R_STEPS}")
+    endif()
+    if(DEFINED R_ARGS)
+      list(APPEND defs "-DARGS=${R_ARGS}")
+    endif()
+    if(DEFINED R_REPLACE)
+      list(APPEND defs "-DREPLACE=${R_REPLACE}")
+    endif()
+    if(DEFINED R_REFERENCE)
+      list(APPEND defs "-DREFERENCE=${R_REFERENCE}")
+    endif()
+    if(R_LAYERS)
+      list(APPEND defs -DLAYERS=1)
+    endif()
+    add_test(NAME replay.${name} COMMAND ${CMAKE_COMMAND} ${defs}
+             -P ${PROJECT_SOURCE_DIR}/tests/replay_run.cmake)
+    set_tests_properties(replay.${name} PROPERTIES TIMEOUT 300)
+  endfunction()
+
+  set(enzo ${INSITU_SHARED_DATA}/enzo_moving7/moving7_0010)
+  set(gadget ${INSITU_SHARED_DATA}/gadget2_gassphere/gassphere_littleendian.dat)
+  if(HDF5_FOUND)
+    # root-grid Density + 9,233 dark-matter particles, radii from the 32nd neighbour
+    insitu_replay_test(enzo_moving7 enzo.ini ${enzo} enzo_main_0000.exr STEPS 0 LAYERS)
+    # a sequence: three names of the same output give frames for steps 0, 1, 2
+    insitu_replay_test(enzo_sequence enzo.ini "${enzo}.cpu0000|${enzo}.hierarchy|${enzo}"
+      "enzo_main_0000.exr|enzo_main_0001.exr|enzo_main_0002.exr" STEPS "0|1|2" LAYERS
+      ARGS "--knn|16")
+    # the file's cycle number as the step
+    insitu_replay_test(enzo_cycle_step enzo.ini ${enzo} enzo_main_0010.exr STEPS 10 LAYERS
+      ARGS "--step|cycle")
+    # against the double-precision reference renderer (quality = reference, same public API):
+    # point_mode exact, 64 x 48 pixels; RMSE over RGBA <= 2e-3, the tolerance the render tests
+    # hold the exact mode to (tests/test_particles.c modes_vs_reference).
+    insitu_replay_test(enzo_vs_reference enzo.ini ${enzo} enzo_main_0000.exr STEPS 0 LAYERS
+      REPLACE "width = 128=>width = 64|height = 96=>height = 48|quality = balanced=>quality = high"
+      REFERENCE 2e-3)
+    if(TEST replay_readers.gadget_hdf5_roundtrip)
+      insitu_replay_test(gadget_hdf5 gadget.ini ${CMAKE_CURRENT_BINARY_DIR}/tmp/gadget_hdf5_snapshot.hdf5
+        gadget_main_0000.exr STEPS 0 ARGS "--radius|file")
+      set_tests_properties(replay.gadget_hdf5 PROPERTIES FIXTURES_REQUIRED gadget_hdf5)
+    endif()
+  endif()
+  insitu_replay_test(gadget2_gassphere gadget.ini ${gadget} gadget_main_0000.exr STEPS 0)
+  insitu_replay_test(gadget2_constant_radius gadget.ini ${gadget} gadget_main_0000.exr STEPS 0
+    ARGS "--radius|constant")
+  insitu_replay_test(halo_npy halo.ini ${INSITU_SHARED_DATA}/vtk/halo_low_res.npy
+    halo_main_0000.exr STEPS 0)
+  if(TARGET insitu_vtk)
+    insitu_replay_test(vtk_hydrogen hydrogen.ini ${INSITU_SHARED_DATA}/vtk/hydrogen.vti
+      hydrogen_main_0000.exr STEPS 0)
+    insitu_replay_test(vtk_ironprot ironprot.ini ${INSITU_SHARED_DATA}/vtk/ironProt.vtk
+      ironprot_main_0000.exr STEPS 0)
+  endif()
+endif()
+
+# ---------------------------------------------------------------- VTK adapter
+if(TARGET insitu_vtk)
+  # The adapter's source is compiled into the test so it runs against the static library
+  # the test's internal checks (EXR read-back) come from, never two copies of insitu.
+  insitu_test_program(vtk_adapter test_vtk_adapter.cxx image_point_float image_cell_uint8 bad_inputs)
+  target_sources(test_vtk_adapter PRIVATE ${PROJECT_SOURCE_DIR}/adapters/vtk/insitu_vtk.cxx)
+  target_include_directories(test_vtk_adapter PRIVATE ${PROJECT_SOURCE_DIR}/adapters/vtk)
+  target_link_libraries(test_vtk_adapter PRIVATE VTK::CommonCore VTK::CommonDataModel)
+endif()
