@@ -103,3 +103,20 @@ if(TARGET insitu_vtk)
   target_include_directories(test_vtk_adapter PRIVATE ${PROJECT_SOURCE_DIR}/adapters/vtk)
   target_link_libraries(test_vtk_adapter PRIVATE VTK::CommonCore VTK::CommonDataModel)
 endif()
+
+# ---------------------------------------------------------------- Fortran
+if(TARGET insitu_fortran)
+  add_executable(test_fortran_api test_fortran_api.f90 fortran_layout.c)
+  target_link_libraries(test_fortran_api PRIVATE insitu_fortran)
+  foreach(c layout errors render)
+    add_test(NAME fortran.${c} COMMAND test_fortran_api ${c} WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
+    set_tests_properties(fortran.${c} PROPERTIES TIMEOUT 300)
+  endforeach()
+endif()
+if(TARGET insitu_example_fortran)
+  add_test(NAME example.fortran COMMAND ${CMAKE_COMMAND}
+    -DEXE=$<TARGET_FILE:insitu_example_fortran> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_fortran
+    -DPARAMS=${PROJECT_SOURCE_DIR}/examples/fortran/swirl_test.ini
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
+  set_tests_properties(example.fortran PROPERTIES TIMEOUT 600)
+endif()
