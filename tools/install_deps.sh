@@ -22,6 +22,9 @@ packages=(
     libcjson-dev      # cJSON: ParaView colormap presets
     libhdf5-dev       # HDF5: examples that read simulation snapshots
     openexr           # exrheader: looking at frames
+    libvtk9-dev       # VTK: the VTK adapter and the replay tool's .vti/.vtp/.vtk input
+    gfortran          # Fortran: the `use insitu` module and the Fortran example
+    liblammps-dev     # LAMMPS's C library: the LAMMPS example (a granular pour)
 )
 packages+=("$@")
 

@@ -120,3 +120,22 @@ if(TARGET insitu_example_fortran)
     -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
   set_tests_properties(example.fortran PROPERTIES TIMEOUT 600)
 endif()
+
+# ---------------------------------------------------------------- LAMMPS
+# The pour runs in-process through LAMMPS's C library; 6 hand-overs of 500 steps each. A
+# LAMMPS without the GRANULAR package makes the example print "SKIP: ..." and exit 77, which
+# run_example.cmake reports as a failure unless the skip expression below catches it first.
+if(TARGET insitu_example_lammps)
+  add_test(NAME example.lammps COMMAND ${CMAKE_COMMAND}
+    -DEXE=$<TARGET_FILE:insitu_example_lammps> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_lammps
+    -DPARAMS=${PROJECT_SOURCE_DIR}/examples/lammps/pour_test.ini
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
+  set_tests_properties(example.lammps PROPERTIES TIMEOUT 600 FIXTURES_SETUP lammps_frames
+    SKIP_REGULAR_EXPRESSION "SKIP: this LAMMPS library was built without")
+  # The last frame shows grains: finite, non-empty, step 6.
+  if(TARGET replay_check)
+    add_test(NAME example.lammps_frames_sensible COMMAND replay_check frame
+      ${CMAKE_CURRENT_BINARY_DIR}/example_lammps/frames/pour_side_0006.exr --step 6)
+    set_tests_properties(example.lammps_frames_sensible PROPERTIES TIMEOUT 60 FIXTURES_REQUIRED lammps_frames)
+  endif()
+endif()
