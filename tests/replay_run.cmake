@@ -2,7 +2,7 @@
 #
 # cmake -DREPLAY=... -DCHECK=... -DWORK=... -DPARAMS=file.ini -DINPUTS="a|b" -DFRAMES="f0|f1"
 #       [-DSTEPS="0|1"] [-DARGS="--knn|16"] [-DLAYERS=1] [-DREPLACE="from=>to|..."]
-#       [-DREFERENCE=rmse_tolerance] -P replay_run.cmake
+#       [-DREFERENCE=rmse_tolerance] [-DEXPECT_FAILED=n] -P replay_run.cmake
 #
 # PARAMS is copied into WORK (its relative [output] directory, frames/, lands there), with each
 # REPLACE pair applied to its text. insitu_replay must exit 0 and report every frame; each
@@ -12,6 +12,8 @@
 # With REFERENCE set, the run is made twice: once as given (the GPU path) and once with
 # "quality = reference" in the params (the double-precision CPU reference renderer, through
 # the same public API), and the first frame of each is compared: RMSE <= REFERENCE.
+# With EXPECT_FAILED=n, n of the inputs are bad: insitu_replay must exit 1, name each, report
+# "inputs failed: n of N", and still write the frames of the good inputs (checked as above).
 foreach(v REPLAY CHECK WORK PARAMS INPUTS FRAMES)
   if(NOT DEFINED ${v})
     message(FATAL_ERROR "replay_run.cmake: -D${v}=... is required")
@@ -50,12 +52,21 @@ function(run_replay params_file label)
   if(NOT err STREQUAL "")
     message(STATUS "stderr:\n${err}")
   endif()
-  if(NOT rc STREQUAL "0")
-    message(FATAL_ERROR "insitu_replay exited with '${rc}', want 0 (stderr above)")
+  set(want_rc 0)
+  set(want_failed 0)
+  if(DEFINED EXPECT_FAILED)
+    set(want_rc 1)
+    set(want_failed ${EXPECT_FAILED})
+  endif()
+  if(NOT rc STREQUAL "${want_rc}")
+    message(FATAL_ERROR "insitu_replay exited with '${rc}', want ${want_rc} (stderr above)")
   endif()
   list(LENGTH inputs n)
-  if(NOT out MATCHES "frames written: [0-9]+, inputs failed: 0 of ${n}")
-    message(FATAL_ERROR "insitu_replay did not report 'inputs failed: 0 of ${n}'")
+  if(NOT out MATCHES "frames written: [0-9]+, inputs failed: ${want_failed} of ${n}")
+    message(FATAL_ERROR "insitu_replay did not report 'inputs failed: ${want_failed} of ${n}'")
+  endif()
+  if(DEFINED EXPECT_FAILED AND NOT err MATCHES "insitu_replay: ")
+    message(FATAL_ERROR "insitu_replay named no failed input on stderr")
   endif()
 endfunction()
 

@@ -338,6 +338,11 @@ int main(int argc, char **argv)
         const char *format = o.format ? o.format : detect_format(path);
         char err[2048] = "", how[96] = "";
         int64_t step = i;
+        if (!format && !file_exists(path)) {
+            fprintf(stderr, "insitu_replay: %s: cannot open it\n", path);
+            ++failed;
+            continue;
+        }
         if (!format) {
             fprintf(stderr, "insitu_replay: %s: cannot tell its format (not Enzo, Gadget, .npy or "
                             "VTK by name or content; try --format)\n", path);

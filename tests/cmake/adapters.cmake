@@ -32,7 +32,7 @@ if(TARGET insitu_replay)
   # insitu_replay_test(NAME PARAMS INPUTS FRAMES [STEPS s] [ARGS a] [LAYERS] [REPLACE r]
   #                    [REFERENCE rmse]): lists separated by '|'.
   function(insitu_replay_test name params inputs frames)
-    cmake_parse_arguments(R "LAYERS" "STEPS;ARGS;REPLACE;REFERENCE" "" ${ARGN})
+    cmake_parse_arguments(R "LAYERS" "STEPS;ARGS;REPLACE;REFERENCE;EXPECT_FAILED" "" ${ARGN})
     set(defs -DREPLAY=$<TARGET_FILE:insitu_replay> -DCHECK=$<TARGET_FILE:replay_check>
              -DWORK=${CMAKE_CURRENT_BINARY_DIR}/replay_${name}
              -DPARAMS=${PROJECT_SOURCE_DIR}/examples/replay/params/${params}
@@ -48,6 +48,9 @@ if(TARGET insitu_replay)
     endif()
     if(DEFINED R_REFERENCE)
       list(APPEND defs "-DREFERENCE=${R_REFERENCE}")
+    endif()
+    if(DEFINED R_EXPECT_FAILED)
+      list(APPEND defs "-DEXPECT_FAILED=${R_EXPECT_FAILED}")
     endif()
     if(R_LAYERS)
       list(APPEND defs -DLAYERS=1)
@@ -84,6 +87,10 @@ if(TARGET insitu_replay)
   insitu_replay_test(gadget2_gassphere gadget.ini ${gadget} gadget_main_0000.exr STEPS 0)
   insitu_replay_test(gadget2_constant_radius gadget.ini ${gadget} gadget_main_0000.exr STEPS 0
     ARGS "--radius|constant")
+  # bad inputs in a sequence (missing, not a snapshot, truncated): named, the others rendered
+  insitu_replay_test(bad_inputs_skipped gadget.ini
+    "${gadget}|${CMAKE_CURRENT_BINARY_DIR}/no_such_snapshot.dat|${PROJECT_SOURCE_DIR}/README.md|${INSITU_SHARED_DATA}/vtk/halo_low_res.npy|${gadget}"
+    "gadget_main_0000.exr|gadget_main_0004.exr" STEPS "0|4" EXPECT_FAILED 3)
   insitu_replay_test(halo_npy halo.ini ${INSITU_SHARED_DATA}/vtk/halo_low_res.npy
     halo_main_0000.exr STEPS 0)
   if(TARGET insitu_vtk)
@@ -138,4 +145,13 @@ if(TARGET insitu_example_lammps)
       ${CMAKE_CURRENT_BINARY_DIR}/example_lammps/frames/pour_side_0006.exr --step 6)
     set_tests_properties(example.lammps_frames_sensible PROPERTIES TIMEOUT 60 FIXTURES_REQUIRED lammps_frames)
   endif()
+endif()
+
+# The README's Fortran recipes against a fresh install: find_package and pkg-config.
+if(TARGET insitu_fortran)
+  add_test(NAME install.fortran_consumer
+    COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DBIN=${PROJECT_BINARY_DIR}
+            -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install_fortran -DFC=${CMAKE_Fortran_COMPILER}
+            -P ${PROJECT_SOURCE_DIR}/tests/install/fortran/check_fortran_install.cmake)
+  set_tests_properties(install.fortran_consumer PROPERTIES TIMEOUT 600)
 endif()

@@ -1,0 +1,5 @@
+cmake_minimum_required(VERSION 3.18)
+project(fortran_consumer Fortran C)
+find_package(insitu REQUIRED)
+add_executable(consumer consumer.f90)
+target_link_libraries(consumer PRIVATE insitu::insitu_fortran)
