@@ -47,8 +47,11 @@ if(NOT rc STREQUAL "0")
   message(FATAL_ERROR "install.fortran_consumer: pkg-config --libs insitu failed")
 endif()
 separate_arguments(libs UNIX_COMMAND "${libs}")
-checked("build (pkg-config)" ${FC} -o ${WORK}/consumer_pc ${here}/consumer.f90 -I${moddir} -L${libdir}
-        -linsitu_fortran ${libs})
+# as the README: LIBDIR=$(pkg-config --variable=libdir insitu)
+execute_process(COMMAND ${CMAKE_COMMAND} -E env PKG_CONFIG_PATH=${libdir}/pkgconfig ${PKG_CONFIG}
+  --variable=libdir insitu OUTPUT_VARIABLE pc_libdir OUTPUT_STRIP_TRAILING_WHITESPACE)
+checked("build (pkg-config)" ${FC} -o ${WORK}/consumer_pc ${here}/consumer.f90 -I${pc_libdir}/insitu/fortran
+        -L${pc_libdir} -linsitu_fortran ${libs})
 checked("run (pkg-config)" ${CMAKE_COMMAND} -E env LD_LIBRARY_PATH=${libdir} ${WORK}/consumer_pc)
 foreach(s 1 2 3 4)
   if(NOT EXISTS ${WORK}/frames/s_00000${s}.exr)
