@@ -530,7 +530,8 @@ static insitu_result render_camera(insitu_context *ctx, int ci, int64_t step, do
     size_t floats = px * 4 * (want_split ? 3 : 1) + px + (want_split ? 4 * px : 0) + 4 * px;
     float *mem = calloc(floats, sizeof(float));
     if (!mem)
-        return set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "out of memory for a %dx%d frame", cam->width, cam->height);
+        return set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "step %lld, camera %s: out of memory for a %dx%d frame",
+                         (long long)step, cam->name, cam->width, cam->height);
     insitu__frame fr = {cam->width, cam->height, mem, NULL, NULL, NULL};
     float *next = mem + 4 * px;
     if (want_split) {
@@ -596,7 +597,8 @@ static insitu_result render_camera(insitu_context *ctx, int ci, int64_t step, do
     plane_mem = malloc(sizeof(float) * px * 4 * (size_t)nsets);
     if (!plane_mem) {
         free(mem);
-        return set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "out of memory for EXR planes");
+        return set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "step %lld, camera %s: out of memory for the EXR planes",
+                         (long long)step, cam->name);
     }
     (void)pl;
     int set = 0;

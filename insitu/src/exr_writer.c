@@ -16,22 +16,28 @@
 #include <sys/types.h>
 #include <unistd.h>
 
-/* State shared with OpenEXR's callbacks through the context's user_data: our own fd (so
- * that every write error, EFBIG and ENOSPC included, is seen and reported with its errno)
- * and the library's last message (it would otherwise print to stderr). */
+/* State shared with OpenEXR's callbacks: our own fd (so that every write error, EFBIG and
+ * ENOSPC included, is seen and reported with its errno) and the library's last message (it
+ * would otherwise print to stderr). The write callback gets it as its user data argument.
+ * The error handler cannot ask the context for it: OpenEXRCore calls the handler with the
+ * context's mutex held (from exr_write_header, for instance) and exr_get_user_data takes
+ * that mutex again, which deadlocked the simulation on a full disk. So the handler finds the
+ * state through a per-thread pointer, set for as long as this thread drives a context. */
 typedef struct exr_io {
     int fd;
     int os_errno;              /* first OS error from a write, 0 if none */
     char last_msg[512];
 } exr_io;
 
+static _Thread_local exr_io *thread_io;
+
 static void on_exr_error(exr_const_context_t ctxt, exr_result_t code, const char *msg)
 {
-    void *ud = NULL;
-    if (!ctxt || exr_get_user_data(ctxt, &ud) != EXR_ERR_SUCCESS || !ud)
-        return;
-    exr_io *io = ud;
+    (void)ctxt;
     (void)code;
+    exr_io *io = thread_io;
+    if (!io)
+        return;
     snprintf(io->last_msg, sizeof io->last_msg, "%s", msg ? msg : "");
 }
 
@@ -442,21 +448,11 @@ done:
     return res;
 }
 
-/* Header, pixels and offset table of img through io (io->fd < 0: bytes are discarded).
- * `name` is what OpenEXR calls the stream, `path` what messages call it. */
-static insitu_result encode(const char *name, const char *path, const insitu__exr_image *img,
-                            exr_io *io, insitu__msg *m)
+static insitu_result encode_started(exr_context_t ctx, const char *path, const insitu__exr_image *img,
+                                    exr_io *io, insitu__msg *m)
 {
-    insitu_result res = INSITU_OK;
-    exr_context_t ctx = NULL;
-    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
-    init.error_handler_fn = on_exr_error;
-    init.user_data = io;
-    init.write_fn = write_cb;
-    exr_result_t rv = exr_start_write(&ctx, name, EXR_WRITE_FILE_DIRECTLY, &init);
-    if (rv != EXR_ERR_SUCCESS)
-        return exr_failure(m, io, rv, "cannot start writing", path);
-    res = set_header(ctx, img, io, path, m);
+    insitu_result res = set_header(ctx, img, io, path, m);
+    exr_result_t rv;
     if (res != INSITU_OK)
         goto fail;
     rv = exr_write_header(ctx);
@@ -480,6 +476,28 @@ static insitu_result encode(const char *name, const char *path, const insitu__ex
     return INSITU_OK;
 fail:
     exr_finish(&ctx);
+    return res;
+}
+
+/* Header, pixels and offset table of img through io (io->fd < 0: bytes are discarded).
+ * `name` is what OpenEXR calls the stream, `path` what messages call it. */
+static insitu_result encode(const char *name, const char *path, const insitu__exr_image *img,
+                            exr_io *io, insitu__msg *m)
+{
+    exr_context_t ctx = NULL;
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    init.error_handler_fn = on_exr_error;
+    init.user_data = io;
+    init.write_fn = write_cb;
+    exr_io *outer = thread_io;
+    thread_io = io;
+    insitu_result res;
+    exr_result_t rv = exr_start_write(&ctx, name, EXR_WRITE_FILE_DIRECTLY, &init);
+    if (rv != EXR_ERR_SUCCESS)
+        res = exr_failure(m, io, rv, "cannot start writing", path);
+    else
+        res = encode_started(ctx, path, img, io, m);
+    thread_io = outer;
     return res;
 }
 
@@ -659,6 +677,8 @@ insitu_result insitu__exr_read(const char *path, insitu__exr_readback *out, insi
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     init.error_handler_fn = on_exr_error;
     init.user_data = &io;
+    exr_io *outer = thread_io;
+    thread_io = &io;
 
     exr_result_t rv0 = exr_start_read(&ctx, path, &init);
     if (rv0 != EXR_ERR_SUCCESS) {
@@ -827,6 +847,7 @@ done:
     }
     if (ctx)
         exr_finish(&ctx);
+    thread_io = outer;
     if (res != INSITU_OK)
         insitu__exr_readback_free(out);
     return res;

@@ -1,0 +1,685 @@
+/* test_robust.c -- never hurt the host: bad input, failed create, output failures (missing or
+ * unwritable folder, file size limit, full disk), on_error, dtype changes, huge frames. Every
+ * failure must come back as a named result with no partial or temporary file, earlier frames
+ * byte-identical, and the next step writing again once it can. */
+#define _GNU_SOURCE
+#include "check.h"
+#include "internal.h"
+
+#include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdint.h>
+#include <sys/mount.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+static char dir[512];
+
+static void fresh_dir(const char *name)
+{
+    snprintf(dir, sizeof dir, "%s/robust_%s_%d", INSITU_TEST_TMP, name, (int)getpid());
+    mkdir(INSITU_TEST_TMP, 0777);
+    mkdir(dir, 0777);
+}
+
+/* Entries in folder d whose name contains needle (NULL: every entry); -1 if d is unreadable. */
+static int count_files(const char *d, const char *needle)
+{
+    DIR *dp = opendir(d);
+    if (!dp)
+        return -1;
+    int n = 0;
+    struct dirent *e;
+    while ((e = readdir(dp)))
+        if (e->d_name[0] != '.' && (!needle || strstr(e->d_name, needle)))
+            n++;
+    closedir(dp);
+    return n;
+}
+
+static unsigned char *slurp(const char *path, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return NULL;
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    unsigned char *b = malloc(n > 0 ? (size_t)n : 1);
+    if (b && fread(b, 1, (size_t)n, f) != (size_t)n) {
+        free(b);
+        b = NULL;
+    }
+    fclose(f);
+    *len = (size_t)n;
+    return b;
+}
+
+static bool same_bytes(const unsigned char *a, size_t na, const char *path)
+{
+    size_t nb = 0;
+    unsigned char *b = slurp(path, &nb);
+    bool same = a && b && na == nb && memcmp(a, b, na) == 0;
+    free(b);
+    return same;
+}
+
+/* A grid + particles scene writing uncompressed float frames of w x h into `out_dir`. */
+static insitu_context *make_in(const char *out_dir, int w, int h, const char *extra)
+{
+    char text[4096];
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\npixel_type = float\n"
+             "compression = none\n%s\n"
+             "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = %d\nheight = %d\n"
+             "[grid]\nopacity = 0:0, 1:8\n[particles]\nsigma = 40\n",
+             out_dir, extra ? extra : "", w, h);
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.params_name = "robust.ini";
+    insitu_context *ctx = NULL;
+    insitu_result r = insitu_create(&d, &ctx);
+    CHECK_MSG(r == INSITU_OK, "%s", insitu_last_error(NULL));
+    return ctx;
+}
+
+static float field[16 * 16 * 16];
+static double field64[16 * 16 * 16];
+static double px_[64], py_[64], pz_[64];
+
+static insitu_grid small_grid(void)
+{
+    for (int i = 0; i < 16 * 16 * 16; ++i)
+        field[i] = (float)(i % 16) / 16.0f;
+    insitu_grid g;
+    memset(&g, 0, sizeof g);
+    g.dims[0] = g.dims[1] = g.dims[2] = 16;
+    for (int a = 0; a < 3; ++a) {
+        g.spacing[a] = 1.0 / 16;
+        g.origin[a] = 0.5 / 16;
+    }
+    g.dtype = INSITU_FLOAT32;
+    g.values = field;
+    return g;
+}
+
+static insitu_particles some_particles(size_t n)
+{
+    for (size_t i = 0; i < n && i < 64; ++i) {
+        px_[i] = 0.2 + 0.6 * (double)((i * 37) % 64) / 64.0;
+        py_[i] = 0.2 + 0.6 * (double)((i * 11) % 64) / 64.0;
+        pz_[i] = 0.2 + 0.6 * (double)((i * 23) % 64) / 64.0;
+    }
+    insitu_particles p;
+    memset(&p, 0, sizeof p);
+    p.count = n;
+    p.position_dtype = INSITU_FLOAT64;
+    p.x = px_;
+    p.y = py_;
+    p.z = pz_;
+    p.constant_radius = 0.05;
+    return p;
+}
+
+/* set_grid + set_particles + step */
+static insitu_result full_step(insitu_context *ctx, int64_t step)
+{
+    insitu_grid g = small_grid();
+    insitu_particles p = some_particles(40);
+    insitu_result r = insitu_set_grid(ctx, &g);
+    if (r != INSITU_OK)
+        return r;
+    if ((r = insitu_set_particles(ctx, &p)) != INSITU_OK)
+        return r;
+    return insitu_step(ctx, step, 0.1 * (double)step);
+}
+
+static void frame_path(char *out, size_t n, const char *d, int step)
+{
+    snprintf(out, n, "%s/f_%04d.exr", d, step);
+}
+
+/* Runs fn in a child process and checks that it exited with status 0 (its CHECKs passed). */
+static void in_child(void (*fn)(void))
+{
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        fn();
+        fflush(NULL);
+        _exit(check_failures ? 1 : 0);
+    }
+    int status = 0;
+    if (pid > 0) {
+        CHECK(waitpid(pid, &status, 0) == pid);
+        CHECK_MSG(WIFEXITED(status) && WEXITSTATUS(status) == 0,
+                  "child: %s %d", WIFSIGNALED(status) ? "killed by signal" : "exit status",
+                  WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
+    }
+}
+
+/* After a failed create every call answers with a result and does nothing. */
+static void after_failed_create(void)
+{
+    insitu_desc d = {0};
+    d.params_text = "[output]\nevery = 0\n[camera a]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n";
+    d.params_name = "broken.ini";
+    insitu_context *ctx = (insitu_context *)(uintptr_t)0x10;
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_ERR_PARAMS);
+    CHECK(ctx == NULL);
+    char msg[2048];
+    snprintf(msg, sizeof msg, "%s", insitu_last_error(NULL));
+    CHECK_MSG(strstr(msg, "broken.ini:2: [output] every"), "'%s'", msg);
+    insitu_grid g = small_grid();
+    insitu_particles p = some_particles(4);
+    insitu_step_stats st;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_EQ_INT(insitu_get_step_stats(ctx, &st), INSITU_ERR_INVALID_ARGUMENT);
+    insitu_destroy(&ctx);
+    insitu_destroy(&ctx);
+    /* the create message survives the calls that did nothing */
+    CHECK(!strcmp(insitu_last_error(NULL), msg));
+    /* an empty params text and one with no layer */
+    d.params_text = "";
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_ERR_PARAMS);
+    d.params_text = "[camera a]\nposition = 0,0,3\nlook_at = 0,0,0\n";
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_ERR_PARAMS);
+    CHECK(ctx == NULL);
+    /* and after destroy the handle is NULL, so later calls are harmless too */
+    fresh_dir("destroyed");
+    ctx = make_in(dir, 8, 8, NULL);
+    insitu_destroy(&ctx);
+    CHECK(ctx == NULL);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_ERR_INVALID_ARGUMENT);
+}
+
+/* Particle arguments beyond test_api's: overflowing strides, attributes, bad values. */
+static void particle_arguments(void)
+{
+    fresh_dir("pargs");
+    insitu_context *ctx = make_in(dir, 8, 8, NULL);
+    if (!ctx)
+        return;
+    float r4[4] = {0.1f, 0.1f, 0.1f, 0.1f};
+    insitu_particles p = some_particles(4);
+    p.radius = r4;
+    p.radius_dtype = (insitu_dtype)5;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(strstr(insitu_last_error(ctx), "radius_dtype"));
+    p.radius_dtype = INSITU_FLOAT32;
+    p.count = SIZE_MAX / 2;
+    p.radius_stride = 16;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_OVERFLOW);
+    p = some_particles(4);
+    p.constant_radius = INFINITY;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    p.constant_radius = -1;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    p = some_particles(4);
+    insitu_attribute a = {"mass", INSITU_FLOAT32, r4, 0};
+    p.attribute_count = 1;
+    p.attributes = &a;
+    a.name = "";
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(strstr(insitu_last_error(ctx), "no name"));
+    a.name = "mass";
+    a.dtype = (insitu_dtype)0;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(strstr(insitu_last_error(ctx), "bad dtype"));
+    a.dtype = INSITU_FLOAT32;
+    a.values = NULL;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(strstr(insitu_last_error(ctx), "values is NULL"));
+    a.values = r4;
+    a.stride = SIZE_MAX / 2;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_OVERFLOW);
+    a.stride = 0;
+    /* xyz interleaved with a stride whose product overflows */
+    insitu_particles q;
+    memset(&q, 0, sizeof q);
+    q.count = SIZE_MAX / 8;
+    q.position_dtype = INSITU_FLOAT64;
+    q.xyz = px_;
+    q.stride = 64;
+    q.constant_radius = 1;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &q), INSITU_ERR_OVERFLOW);
+    /* a failed set_particles forgets the previous particles */
+    insitu_grid g = small_grid();
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_ERR_CALL_ORDER);
+    CHECK(strstr(insitu_last_error(ctx), "insitu_set_particles"));
+    /* count 0 with no arrays is a valid "no particles this step" */
+    memset(&q, 0, sizeof q);
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &q), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 1, 0.0), INSITU_OK);
+    /* a NaN position or radius is found at step time: an error for that step only */
+    p = some_particles(4);
+    px_[2] = NAN;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 2, 0.0), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "particle 2"), "'%s'", insitu_last_error(ctx));
+    r4[1] = -0.5f;
+    p = some_particles(4);
+    p.radius = r4;
+    p.radius_dtype = INSITU_FLOAT32;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 3, 0.0), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "particle 1: radius"), "'%s'", insitu_last_error(ctx));
+    char path[700];
+    frame_path(path, sizeof path, dir, 1);
+    CHECK_EQ_INT(access(path, F_OK), 0);
+    CHECK_EQ_INT(count_files(dir, NULL), 1);
+    CHECK_EQ_INT(full_step(ctx, 4), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, ".exr"), 2);
+    insitu_destroy(&ctx);
+}
+
+/* The dtype is per step: the same pointer may hold float one step and double the next. */
+static void dtype_changes(void)
+{
+    fresh_dir("dtype");
+    insitu_context *ctx = make_in(dir, 24, 24, NULL);
+    if (!ctx)
+        return;
+    /* one buffer, big enough for either type */
+    void *buf = field64;
+    insitu_grid g = small_grid();
+    insitu_particles p = some_particles(16);
+    /* positions a float holds exactly, so both steps see the same particles */
+    for (int i = 0; i < 16; ++i) {
+        px_[i] = (float)px_[i];
+        py_[i] = (float)py_[i];
+        pz_[i] = (float)pz_[i];
+    }
+    float *f32 = buf;
+    for (int i = 0; i < 4096; ++i)
+        f32[i] = (float)(i % 16) / 16.0f;
+    g.values = buf;
+    g.dtype = INSITU_FLOAT32;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_OK);
+    double *f64 = buf;
+    for (int i = 0; i < 4096; ++i)
+        f64[i] = (double)(i % 16) / 16.0;
+    g.dtype = INSITU_FLOAT64;
+    /* and the particle positions switch to float at the same pointers */
+    float fx[16], fy[16], fz[16];
+    for (int i = 0; i < 16; ++i) {
+        fx[i] = (float)px_[i];
+        fy[i] = (float)py_[i];
+        fz[i] = (float)pz_[i];
+        CHECK((double)fx[i] == px_[i] && (double)fy[i] == py_[i] && (double)fz[i] == pz_[i]);
+    }
+    memcpy(px_, fx, sizeof fx);
+    memcpy(py_, fy, sizeof fy);
+    memcpy(pz_, fz, sizeof fz);
+    p.position_dtype = INSITU_FLOAT32;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 1, 0.0), INSITU_OK);
+    insitu_step_stats st;
+    CHECK_EQ_INT(insitu_get_step_stats(ctx, &st), INSITU_OK);
+    CHECK_NEAR(st.grid_range[1], 15.0 / 16.0, 0);
+    char a[700], b[700];
+    frame_path(a, sizeof a, dir, 0);
+    frame_path(b, sizeof b, dir, 1);
+    insitu__exr_readback ra, rb;
+    insitu__msg m;
+    if (insitu__exr_read(a, &ra, &m) == INSITU_OK) {
+        if (insitu__exr_read(b, &rb, &m) == INSITU_OK) {
+            double maxd = 0, suma = 0;
+            const char *ch[4] = {"R", "G", "B", "A"};
+            for (int c = 0; c < 4; ++c) {
+                const float *x = insitu__exr_find(&ra, ch[c]), *y = insitu__exr_find(&rb, ch[c]);
+                CHECK(x && y);
+                for (int i = 0; x && y && i < 24 * 24; ++i) {
+                    maxd = fmax(maxd, fabs((double)x[i] - y[i]));
+                    suma += x[i];
+                }
+            }
+            /* the same values in either type: the same picture */
+            CHECK_NEAR(maxd, 0.0, 1e-6);
+            CHECK(suma > 1.0);
+            insitu__exr_readback_free(&rb);
+        } else {
+            CHECK_MSG(0, "%s", m.text);
+        }
+        insitu__exr_readback_free(&ra);
+    } else {
+        CHECK_MSG(0, "%s", m.text);
+    }
+    /* a dtype that is neither type is refused, and forgets the grid set before it */
+    const int bad[4] = {0, 3, -1, 0x7fffffff};
+    for (int i = 0; i < 4; ++i) {
+        insitu_grid ok = small_grid();
+        CHECK_EQ_INT(insitu_set_grid(ctx, &ok), INSITU_OK);
+        g.dtype = (insitu_dtype)bad[i];
+        CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
+        CHECK(strstr(insitu_last_error(ctx), "dtype"));
+        p.position_dtype = (insitu_dtype)bad[i];
+        CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+        CHECK(strstr(insitu_last_error(ctx), "position_dtype"));
+        CHECK_EQ_INT(insitu_step(ctx, 2 + i, 0.0), INSITU_ERR_CALL_ORDER);
+    }
+    CHECK_EQ_INT(count_files(dir, NULL), 2);
+    insitu_destroy(&ctx);
+}
+
+/* The output folder disappears mid-run: an error for the frame, the next step after it is
+ * back writes again, earlier frames untouched. */
+static void folder_missing_at_step(void)
+{
+    fresh_dir("missing");
+    char out[700];
+    snprintf(out, sizeof out, "%s/out", dir);
+    insitu_context *ctx = make_in(out, 16, 16, NULL);
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    char f1[800], f2[800], f3[800];
+    frame_path(f1, sizeof f1, out, 1);
+    frame_path(f2, sizeof f2, out, 2);
+    frame_path(f3, sizeof f3, out, 3);
+    size_t n1 = 0;
+    unsigned char *b1 = slurp(f1, &n1);
+    CHECK(b1 && n1 > 0);
+    /* moved away (a user cleaning up), then gone */
+    char moved[800];
+    snprintf(moved, sizeof moved, "%s/moved", dir);
+    CHECK(rename(out, moved) == 0);
+    insitu_result r = full_step(ctx, 2);
+    CHECK_EQ_INT(r, INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 2") && strstr(insitu_last_error(ctx), strerror(ENOENT)),
+              "'%s'", insitu_last_error(ctx));
+    CHECK(access(out, F_OK) != 0);
+    insitu_step_stats st;
+    insitu_get_step_stats(ctx, &st);
+    CHECK_EQ_INT(st.step, 2);
+    CHECK_EQ_INT(st.frames_written, 0);
+    /* back: the next step writes (on_error = skip_frame is the default) */
+    CHECK(rename(moved, out) == 0);
+    CHECK_EQ_INT(full_step(ctx, 3), INSITU_OK);
+    CHECK_EQ_INT(access(f3, F_OK), 0);
+    CHECK(access(f2, F_OK) != 0);
+    CHECK(same_bytes(b1, n1, f1));
+    CHECK_EQ_INT(count_files(out, NULL), 2);
+    free(b1);
+    insitu_destroy(&ctx);
+}
+
+/* The output folder's path runs through a regular file: it cannot be created, create still
+ * succeeds (the simulation may fix it later) and each step reports the cause. */
+static void folder_not_creatable(void)
+{
+    fresh_dir("notdir");
+    char file[700], out[800];
+    snprintf(file, sizeof file, "%s/plainfile", dir);
+    FILE *f = fopen(file, "w");
+    CHECK(f != NULL);
+    if (f) {
+        fputs("not a folder\n", f);
+        fclose(f);
+    }
+    snprintf(out, sizeof out, "%s/frames", file);
+    insitu_context *ctx = make_in(out, 8, 8, NULL);
+    if (!ctx)
+        return;
+    for (int s = 0; s < 3; ++s) {
+        CHECK_EQ_INT(full_step(ctx, s), INSITU_ERR_IO);
+        CHECK_MSG(strstr(insitu_last_error(ctx), strerror(ENOTDIR)), "'%s'", insitu_last_error(ctx));
+    }
+    CHECK_EQ_INT(count_files(dir, NULL), 1);
+    insitu_destroy(&ctx);
+}
+
+/* A folder the process may not write to (as root, the child drops to nobody first). */
+static void unwritable_child(void)
+{
+    if (geteuid() == 0) {
+        if (setgid(65534) != 0 || setuid(65534) != 0) {
+            CHECK_MSG(0, "cannot drop to uid 65534: %s", strerror(errno));
+            return;
+        }
+    }
+    char out[700];
+    snprintf(out, sizeof out, "%s/ro", dir);
+    CHECK_MSG(access(out, W_OK) != 0, "%s is writable", out);
+    insitu_context *ctx = make_in(out, 8, 8, NULL);
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(ctx), strerror(EACCES)), "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_IO);
+    insitu_destroy(&ctx);
+}
+
+static void folder_not_writable(void)
+{
+    fresh_dir("readonly");
+    char out[700];
+    snprintf(out, sizeof out, "%s/ro", dir);
+    CHECK(mkdir(out, 0777) == 0);
+    CHECK(chmod(out, 0555) == 0);
+    chmod(dir, 0777);
+    in_child(unwritable_child);
+    CHECK_EQ_INT(count_files(out, NULL), 0);
+    chmod(out, 0777);
+}
+
+/* The file size limit (RLIMIT_FSIZE, EFBIG) through insitu_step, in a child. */
+static void fsize_child(void)
+{
+    signal(SIGXFSZ, SIG_IGN); /* what a simulation that writes big files does */
+    insitu_context *ctx = make_in(dir, 64, 64, NULL);
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    char f1[700], f2[700], f3[700];
+    frame_path(f1, sizeof f1, dir, 1);
+    frame_path(f2, sizeof f2, dir, 2);
+    frame_path(f3, sizeof f3, dir, 3);
+    size_t n1 = 0;
+    unsigned char *b1 = slurp(f1, &n1);
+    CHECK_MSG(n1 > 64 * 64 * 16, "frame of %zu bytes", n1);
+    struct rlimit old, rl;
+    CHECK(getrlimit(RLIMIT_FSIZE, &old) == 0);
+    rl = old;
+    rl.rlim_cur = 20000;
+    CHECK(setrlimit(RLIMIT_FSIZE, &rl) == 0);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(ctx), strerror(EFBIG)) && strstr(insitu_last_error(ctx), "step 2"), "'%s'",
+              insitu_last_error(ctx));
+    CHECK(access(f2, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    CHECK_EQ_INT(count_files(dir, NULL), 1);
+    CHECK(same_bytes(b1, n1, f1));
+    /* the limit lifted: the next step writes again */
+    CHECK(setrlimit(RLIMIT_FSIZE, &old) == 0);
+    CHECK_EQ_INT(full_step(ctx, 3), INSITU_OK);
+    CHECK_EQ_INT(access(f3, F_OK), 0);
+    CHECK_EQ_INT(count_files(dir, NULL), 2);
+    CHECK(same_bytes(b1, n1, f1));
+    free(b1);
+    insitu_destroy(&ctx);
+}
+
+static void file_size_limit(void)
+{
+    fresh_dir("fsize");
+    in_child(fsize_child);
+}
+
+/* A full disk (ENOSPC) on a small tmpfs, mounted in a private mount namespace of a child so
+ * that nothing outlives the test. */
+static void disk_full_child(void)
+{
+    char mnt[700];
+    snprintf(mnt, sizeof mnt, "%s/tmpfs", dir);
+    CHECK(mkdir(mnt, 0777) == 0);
+    if (unshare(CLONE_NEWNS) != 0 || mount("none", "/", NULL, MS_REC | MS_PRIVATE, NULL) != 0 ||
+        mount("insitu_test", mnt, "tmpfs", 0, "size=512k") != 0) {
+        printf("disk_full: cannot mount a tmpfs here (%s)\n", strerror(errno));
+        fflush(stdout);
+        _exit(77);
+    }
+    insitu_context *ctx = make_in(mnt, 64, 64, NULL);
+    if (ctx) {
+        CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+        char f1[800], f2[800], f3[800], filler[800];
+        frame_path(f1, sizeof f1, mnt, 1);
+        frame_path(f2, sizeof f2, mnt, 2);
+        frame_path(f3, sizeof f3, mnt, 3);
+        size_t n1 = 0;
+        unsigned char *b1 = slurp(f1, &n1);
+        CHECK(b1 && n1 > 64 * 64 * 16);
+        /* fill the disk, leaving less than a frame */
+        snprintf(filler, sizeof filler, "%s/filler", mnt);
+        int fd = open(filler, O_WRONLY | O_CREAT | O_TRUNC, 0666);
+        CHECK(fd >= 0);
+        static char block[4096];
+        size_t filled = 0;
+        while (fd >= 0 && write(fd, block, sizeof block) == (ssize_t)sizeof block)
+            filled += sizeof block;
+        if (fd >= 0)
+            close(fd);
+        CHECK(filled > 0);
+        CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_IO);
+        CHECK_MSG(strstr(insitu_last_error(ctx), strerror(ENOSPC)), "'%s'", insitu_last_error(ctx));
+        CHECK(access(f2, F_OK) != 0);
+        CHECK_EQ_INT(count_files(mnt, ".tmp"), 0);
+        CHECK_EQ_INT(count_files(mnt, NULL), 2);
+        CHECK(same_bytes(b1, n1, f1));
+        /* still full: still an error, still nothing left behind */
+        CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_IO);
+        CHECK_EQ_INT(count_files(mnt, NULL), 2);
+        /* space again */
+        CHECK(unlink(filler) == 0);
+        CHECK_EQ_INT(full_step(ctx, 3), INSITU_OK);
+        CHECK_EQ_INT(access(f3, F_OK), 0);
+        CHECK(same_bytes(b1, n1, f1));
+        CHECK_EQ_INT(count_files(mnt, NULL), 2);
+        free(b1);
+        insitu_destroy(&ctx);
+    }
+    umount(mnt);
+}
+
+static void disk_full(void)
+{
+    fresh_dir("diskfull");
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        disk_full_child();
+        fflush(NULL);
+        _exit(check_failures ? 1 : 0);
+    }
+    int status = 0;
+    CHECK(waitpid(pid, &status, 0) == pid);
+    if (WIFEXITED(status) && WEXITSTATUS(status) == 77)
+        check_skip("no permission to mount a tmpfs (needs CAP_SYS_ADMIN); file_size_limit covers the "
+                   "write error path");
+    CHECK_MSG(WIFEXITED(status) && WEXITSTATUS(status) == 0, "child status %d", status);
+}
+
+/* on_error = disable: the first failure turns the context off; every later call says so and
+ * touches nothing. skip_frame (the default) tries again at the next step. */
+static void on_error_disable(void)
+{
+    fresh_dir("disable");
+    char out[700];
+    snprintf(out, sizeof out, "%s/out", dir);
+    insitu_context *ctx = make_in(out, 8, 8, "on_error = disable");
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 0), INSITU_OK);
+    char moved[800];
+    snprintf(moved, sizeof moved, "%s/moved", dir);
+    CHECK(rename(out, moved) == 0);
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_IO);
+    CHECK(rename(moved, out) == 0);
+    insitu_grid g = small_grid();
+    insitu_particles p = some_particles(4);
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_DISABLED);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_DISABLED);
+    CHECK_EQ_INT(insitu_step(ctx, 2, 0.0), INSITU_ERR_DISABLED);
+    CHECK_EQ_INT(insitu_step(ctx, 3, 0.0), INSITU_ERR_DISABLED);
+    insitu_step_stats st;
+    CHECK_EQ_INT(insitu_get_step_stats(ctx, &st), INSITU_OK);
+    CHECK_EQ_INT(st.step, 1);
+    CHECK_EQ_INT(count_files(out, NULL), 1);
+    insitu_destroy(&ctx);
+    /* a call-order error disables too */
+    ctx = make_in(out, 8, 8, "on_error = disable");
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(insitu_step(ctx, 10, 0.0), INSITU_ERR_CALL_ORDER);
+    CHECK_EQ_INT(full_step(ctx, 11), INSITU_ERR_DISABLED);
+    CHECK_EQ_INT(count_files(out, NULL), 1);
+    insitu_destroy(&ctx);
+    /* skip_frame: the same failure, then frames again */
+    ctx = make_in(out, 8, 8, "on_error = skip_frame");
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(insitu_step(ctx, 20, 0.0), INSITU_ERR_CALL_ORDER);
+    CHECK_EQ_INT(full_step(ctx, 21), INSITU_OK);
+    CHECK_EQ_INT(count_files(out, NULL), 2);
+    insitu_destroy(&ctx);
+}
+
+/* A 16384 x 16384 float camera with every layer, grid and particles, in a child whose address
+ * space is capped (so the machine is never at risk): the step fails with a named result, no
+ * file is left, and the process goes on rendering small frames. */
+static void huge_child(void)
+{
+    struct rlimit rl = {(rlim_t)8 << 30, (rlim_t)8 << 30};
+    CHECK(setrlimit(RLIMIT_AS, &rl) == 0);
+    const int sizes[2] = {16384, 8192};
+    for (int k = 0; k < 2; ++k) {
+        char out[700];
+        snprintf(out, sizeof out, "%s/huge%d", dir, sizes[k]);
+        insitu_context *ctx = make_in(out, sizes[k], sizes[k], "layers = Z, grid, points");
+        if (!ctx)
+            return;
+        insitu_result r = full_step(ctx, 1);
+        printf("%dx%d float frame with Z, grid, points under an 8 GiB address space: %s: %s\n", sizes[k],
+               sizes[k], insitu_result_string(r), insitu_last_error(ctx));
+        CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY || r == INSITU_ERR_GL, "%s", insitu_result_string(r));
+        CHECK(strstr(insitu_last_error(ctx), "step 1"));
+        CHECK_EQ_INT(count_files(out, NULL), 0);
+        insitu_destroy(&ctx);
+    }
+    char out[700];
+    snprintf(out, sizeof out, "%s/small", dir);
+    insitu_context *ctx = make_in(out, 16, 16, "layers = Z, grid, points");
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_OK);
+    CHECK_EQ_INT(count_files(out, ".exr"), 1);
+    insitu_destroy(&ctx);
+}
+
+static void huge_frame(void)
+{
+    fresh_dir("huge");
+    in_child(huge_child);
+}
+
+CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", particle_arguments},
+           {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
+           {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
+           {"file_size_limit", file_size_limit}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
+           {"huge_frame", huge_frame})
