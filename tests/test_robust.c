@@ -640,6 +640,96 @@ static void on_error_disable(void)
     insitu_destroy(&ctx);
 }
 
+/* EGL and GL failures (internal.h, insitu__fault): a context the driver refuses fails create
+ * with INSITU_ERR_NO_DISPLAY naming the cause; a shader that does not compile or link and GL
+ * out of memory fail that step with INSITU_ERR_GL naming the stage, leave no file, and then
+ * (skip_frame) the next step renders again or (disable) every later call is refused. */
+static void gl_faults(void)
+{
+    fresh_dir("glfaults");
+    /* a context that works, so the refused one below is refused by the driver, on a display
+     * another context uses (which must survive it) */
+    char keep_dir[700];
+    snprintf(keep_dir, sizeof keep_dir, "%s/keep", dir);
+    insitu_context *keep = make_in(keep_dir, 8, 8, NULL);
+    if (!keep)
+        return;
+    CHECK_EQ_INT(full_step(keep, 0), INSITU_OK);
+
+    insitu__set_fault(INSITU__FAULT_CONTEXT_REFUSED);
+    char text[1024];
+    snprintf(text, sizeof text, "[output]\ndirectory = %s/refused\n[camera a]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n",
+             dir);
+    insitu_desc d = {0};
+    d.params_text = text;
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_ERR_NO_DISPLAY);
+    CHECK(ctx == NULL);
+    printf("context refused: %s\n", insitu_last_error(NULL));
+    CHECK_MSG(strstr(insitu_last_error(NULL), "no OpenGL 4.5 core context (EGL_BAD"), "'%s'", insitu_last_error(NULL));
+    insitu__set_fault(INSITU__FAULT_NONE);
+    CHECK_EQ_INT(full_step(keep, 1), INSITU_OK);
+    CHECK_EQ_INT(count_files(keep_dir, ".exr"), 2);
+    insitu_destroy(&keep);
+
+    static const struct {
+        insitu__fault fault;
+        const char *needle;
+    } step_faults[] = {
+        {INSITU__FAULT_SHADER_COMPILE, "fragment shader does not compile"},
+        {INSITU__FAULT_SHADER_LINK, "raycast program does not link"},
+        {INSITU__FAULT_GL_OUT_OF_MEMORY, "out of memory (GL_OUT_OF_MEMORY)"},
+    };
+    for (int k = 0; k < 3; ++k) {
+        for (int disable = 0; disable < 2; ++disable) {
+            char out[800];
+            snprintf(out, sizeof out, "%s/fault%d_%d", dir, k, disable);
+            ctx = make_in(out, 16, 16, disable ? "on_error = disable" : NULL);
+            if (!ctx)
+                return;
+            insitu__set_fault(step_faults[k].fault);
+            CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_GL);
+            CHECK_MSG(strstr(insitu_last_error(ctx), step_faults[k].needle) && strstr(insitu_last_error(ctx), "step 1"),
+                      "fault %d: '%s'", k, insitu_last_error(ctx));
+            if (!disable)
+                printf("fault %d: %s\n", k, insitu_last_error(ctx));
+            CHECK_EQ_INT(count_files(out, NULL), 0);
+            insitu__set_fault(INSITU__FAULT_NONE);
+            /* the driver is fine again */
+            CHECK_EQ_INT(full_step(ctx, 2), disable ? INSITU_ERR_DISABLED : INSITU_OK);
+            CHECK_EQ_INT(full_step(ctx, 3), disable ? INSITU_ERR_DISABLED : INSITU_OK);
+            CHECK_EQ_INT(count_files(out, ".exr"), disable ? 0 : 2);
+            if (!disable) {
+                /* and the frames after the failure are what a context that never failed makes */
+                char clean_dir[800], a[900], b[900];
+                snprintf(clean_dir, sizeof clean_dir, "%s/clean%d", dir, k);
+                insitu_context *clean = make_in(clean_dir, 16, 16, NULL);
+                if (clean) {
+                    CHECK_EQ_INT(full_step(clean, 3), INSITU_OK);
+                    frame_path(a, sizeof a, out, 3);
+                    frame_path(b, sizeof b, clean_dir, 3);
+                    insitu__exr_readback ra, rb;
+                    insitu__msg m;
+                    if (insitu__exr_read(a, &ra, &m) == INSITU_OK) {
+                        if (insitu__exr_read(b, &rb, &m) == INSITU_OK) {
+                            double maxd = 0;
+                            const float *x = insitu__exr_find(&ra, "A"), *y = insitu__exr_find(&rb, "A");
+                            CHECK(x && y);
+                            for (int i = 0; x && y && i < 16 * 16; ++i)
+                                maxd = fmax(maxd, fabs((double)x[i] - y[i]));
+                            CHECK_NEAR(maxd, 0.0, 0.0);
+                            insitu__exr_readback_free(&rb);
+                        }
+                        insitu__exr_readback_free(&ra);
+                    }
+                    insitu_destroy(&clean);
+                }
+            }
+            insitu_destroy(&ctx);
+        }
+    }
+}
+
 /* A 16384 x 16384 float camera with every layer, grid and particles, in a child whose address
  * space is capped (so the machine is never at risk): the step fails with a named result, no
  * file is left, and the process goes on rendering small frames. */
@@ -682,4 +772,5 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
            {"file_size_limit", file_size_limit}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
+           {"gl_faults", gl_faults},
            {"huge_frame", huge_frame})

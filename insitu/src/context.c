@@ -71,11 +71,6 @@ static insitu_result set_error(insitu_context *ctx, insitu_result r, const char 
     return r;
 }
 
-static insitu_result from_msg(insitu_context *ctx, insitu_result r, const insitu__msg *m)
-{
-    return set_error(ctx, r, "%s", m->text);
-}
-
 const char *insitu_result_string(insitu_result r)
 {
     switch (r) {
@@ -199,9 +194,12 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
         ctx->log_level = ctx->cfg.log_level;
     make_dirs(ctx->cfg.directory);
     if (ctx->cfg.render.quality != INSITU__QUALITY_REFERENCE) {
+        insitu__gl_saved saved;
+        insitu__gl_save(&saved);
         r = insitu__gl_open(ctx->cfg.egl_device, &ctx->gl, &m);
         if (r == INSITU_OK)
             r = insitu__renderer_create(&ctx->renderer, &m);
+        insitu__gl_end(ctx->gl, &saved);
         if (r != INSITU_OK)
             return create_fail(ctx, r, m.text);
         log_msg(ctx, INSITU_LOG_INFO, "insitu %s: OpenGL on EGL %s platform: %s", INSITU_VERSION_STRING,
@@ -219,8 +217,13 @@ void insitu_destroy(insitu_context **pctx)
     if (!pctx || !*pctx)
         return;
     insitu_context *ctx = *pctx;
-    if (ctx->gl && insitu__gl_make_current(ctx->gl, NULL) == INSITU_OK)
-        insitu__renderer_destroy(&ctx->renderer);
+    if (ctx->gl) {
+        insitu__gl_saved saved;
+        if (insitu__gl_begin(ctx->gl, &saved, NULL) == INSITU_OK) {
+            insitu__renderer_destroy(&ctx->renderer);
+            insitu__gl_end(ctx->gl, &saved);
+        }
+    }
     insitu__gl_close(&ctx->gl);
     insitu__config_free(&ctx->cfg);
     free(ctx->attributes);
@@ -637,6 +640,8 @@ static insitu_result render_camera(insitu_context *ctx, int ci, int64_t step, do
     return INSITU_OK;
 }
 
+static insitu_result render_step(insitu_context *ctx, int64_t step, double time);
+
 static insitu_result step_failed(insitu_context *ctx, insitu_result r)
 {
     ctx->grid_set = false;
@@ -670,8 +675,21 @@ insitu_result insitu_step(insitu_context *ctx, int64_t step, double time)
                                           "were handed over (insitu_set_particles, count 0 for none) since the last step",
                                           (long long)step));
     insitu__msg m = {{0}};
-    if (ctx->gl && (r = insitu__gl_make_current(ctx->gl, &m)) != INSITU_OK)
-        return step_failed(ctx, from_msg(ctx, r, &m));
+    insitu__gl_saved saved;
+    if (ctx->gl && (r = insitu__gl_begin(ctx->gl, &saved, &m)) != INSITU_OK)
+        return step_failed(ctx, set_error(ctx, r, "step %lld: %s", (long long)step, m.text));
+    r = render_step(ctx, step, time);
+    if (ctx->gl)
+        insitu__gl_end(ctx->gl, &saved);
+    return r;
+}
+
+/* A due step with its inputs checked, our GL context current. */
+static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
+{
+    const insitu__config *c = &ctx->cfg;
+    insitu__msg m = {{0}};
+    insitu_result r;
     insitu_step_stats st = {0};
     st.step = step;
     double t0 = insitu__now_ms();

@@ -48,7 +48,9 @@ static const char *egl_error_name(EGLint e)
     }
 }
 
-/* Initialises `dpy` and creates a 4.5 core context; on failure terminates dpy. */
+/* Initialises `dpy` and creates a 4.5 core context. A failure never calls eglTerminate: an
+ * EGLDisplay of a platform and device is one per process, shared with the simulation's own
+ * contexts and other insitu contexts, and eglTerminate is not reference counted. */
 static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
 {
     EGLint major = 0, minor = 0;
@@ -63,12 +65,10 @@ static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
     const char *exts = eglQueryString(dpy, EGL_EXTENSIONS);
     if (!has_ext(exts, "EGL_KHR_surfaceless_context") && !has_ext(exts, "EGL_KHR_no_config_context")) {
         snprintf(why, n, "EGL %d.%d without EGL_KHR_surfaceless_context", major, minor);
-        eglTerminate(dpy);
         return false;
     }
     if (!eglBindAPI(EGL_OPENGL_API)) {
         snprintf(why, n, "eglBindAPI(EGL_OPENGL_API) failed (%s)", egl_error_name(eglGetError()));
-        eglTerminate(dpy);
         return false;
     }
     EGLConfig config = NULL;
@@ -77,23 +77,21 @@ static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
     if (!has_ext(exts, "EGL_KHR_no_config_context")) {
         if (!eglChooseConfig(dpy, cattr, &config, 1, &nconf) || nconf < 1) {
             snprintf(why, n, "no EGL config for desktop OpenGL");
-            eglTerminate(dpy);
-            return false;
+                return false;
         }
     }
-    const EGLint attr[] = {EGL_CONTEXT_MAJOR_VERSION, 4, EGL_CONTEXT_MINOR_VERSION, 5,
+    bool refuse = insitu__fault_now() == INSITU__FAULT_CONTEXT_REFUSED;
+    const EGLint attr[] = {EGL_CONTEXT_MAJOR_VERSION, refuse ? 9 : 4, EGL_CONTEXT_MINOR_VERSION, refuse ? 9 : 5,
                            EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
                            EGL_NONE};
     EGLContext ctx = eglCreateContext(dpy, config ? config : (EGLConfig)0, EGL_NO_CONTEXT, attr);
     if (ctx == EGL_NO_CONTEXT) {
         snprintf(why, n, "no OpenGL 4.5 core context (%s)", egl_error_name(eglGetError()));
-        eglTerminate(dpy);
         return false;
     }
     if (!eglMakeCurrent(dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, ctx)) {
         snprintf(why, n, "eglMakeCurrent failed (%s)", egl_error_name(eglGetError()));
         eglDestroyContext(dpy, ctx);
-        eglTerminate(dpy);
         return false;
     }
     const char *r = (const char *)glGetString(GL_RENDERER);
@@ -105,7 +103,6 @@ static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
         snprintf(why, n, "OpenGL %d.%d < 4.5 (%s)", gmaj, gmin, r ? r : "?");
         eglMakeCurrent(dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
         eglDestroyContext(dpy, ctx);
-        eglTerminate(dpy);
         return false;
     }
     gl->display = dpy;
@@ -172,16 +169,76 @@ insitu_result insitu__gl_make_current(insitu__gl *gl, insitu__msg *m)
     return INSITU_OK;
 }
 
+void insitu__gl_save(insitu__gl_saved *s)
+{
+    /* eglGetCurrentContext answers for the bound API: ask under the caller's API first */
+    s->api = (unsigned)eglQueryAPI();
+    s->display = eglGetCurrentDisplay();
+    s->context = eglGetCurrentContext();
+    s->draw = eglGetCurrentSurface(EGL_DRAW);
+    s->read = eglGetCurrentSurface(EGL_READ);
+    s->ours = false;
+    if (s->api != EGL_OPENGL_API)
+        eglBindAPI(EGL_OPENGL_API);
+}
+
+insitu_result insitu__gl_begin(insitu__gl *gl, insitu__gl_saved *s, insitu__msg *m)
+{
+    insitu__gl_save(s);
+    s->ours = eglGetCurrentContext() == gl->context;
+    if (s->ours)
+        return INSITU_OK;
+    if (!eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, gl->context)) {
+        EGLint e = eglGetError();
+        insitu__gl_end(gl, s);
+        return insitu__fail(m, INSITU_ERR_GL, "eglMakeCurrent failed (%s)%s", egl_error_name(e),
+                            e == EGL_BAD_ACCESS ? ": the context is current on another thread" : "");
+    }
+    return INSITU_OK;
+}
+
+void insitu__gl_end(insitu__gl *gl, const insitu__gl_saved *s)
+{
+    if (!gl) {
+        if ((unsigned)eglQueryAPI() != s->api)
+            eglBindAPI((EGLenum)s->api);
+        return;
+    }
+    if (!s->ours) {
+        if (s->context != EGL_NO_CONTEXT && s->display != EGL_NO_DISPLAY) {
+            eglBindAPI((EGLenum)s->api);
+            eglMakeCurrent((EGLDisplay)s->display, (EGLSurface)s->draw, (EGLSurface)s->read,
+                           (EGLContext)s->context);
+        } else if (eglGetCurrentContext() == gl->context) {
+            eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
+        }
+    }
+    if ((unsigned)eglQueryAPI() != s->api)
+        eglBindAPI((EGLenum)s->api);
+}
+
 void insitu__gl_close(insitu__gl **glp)
 {
     if (!glp || !*glp)
         return;
     insitu__gl *gl = *glp;
-    eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
+    EGLenum api = eglQueryAPI();
+    if (api != EGL_OPENGL_API)
+        eglBindAPI(EGL_OPENGL_API);
+    /* Release ours only: whatever else is current on this thread (the simulation's context)
+     * stays current. */
+    if (eglGetCurrentContext() == gl->context)
+        eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
     eglDestroyContext(gl->display, gl->context);
     /* eglTerminate is per display and displays are shared by every context in the process:
-     * terminating here would pull the display from under another insitu context. */
-    eglReleaseThread();
+     * terminating here would pull the display from under another insitu context. The
+     * thread's EGL state is freed only when nothing is current on it any more. */
+    if (eglGetCurrentContext() == EGL_NO_CONTEXT && api == EGL_OPENGL_API) {
+        eglReleaseThread();
+        eglBindAPI(api); /* eglReleaseThread reset it to the default */
+    } else if (api != EGL_OPENGL_API) {
+        eglBindAPI(api);
+    }
     free(gl);
     *glp = NULL;
 }

@@ -34,6 +34,23 @@ insitu_result insitu__read_file(const char *path, char **text, size_t *len, insi
 /* dir + "/" + rel unless rel is absolute or dir is empty; into out (size n). false if too long. */
 bool insitu__join_path(const char *dir, const char *rel, char *out, size_t n);
 
+/* Fault injection, for tests only (tests/test_robust.c, gl_faults): makes one EGL or GL stage
+ * fail the way a driver does, so the paths that turn such failures into results and on_error
+ * behaviour run on a driver that never fails. Per thread, so one test's fault is never seen
+ * by another thread's context; the library itself never sets it. Where it can, the fault is
+ * real (an EGL context request the driver refuses, GLSL the compiler or linker rejects);
+ * GL_OUT_OF_MEMORY is reported by the upload checks as glGetError would (tests/test_robust.c
+ * huge_frame gets a real one from llvmpipe under an address-space limit). */
+typedef enum insitu__fault {
+    INSITU__FAULT_NONE = 0,
+    INSITU__FAULT_CONTEXT_REFUSED = 1, /* eglCreateContext is asked for OpenGL 9.9 */
+    INSITU__FAULT_SHADER_COMPILE = 2,  /* the fragment shader gets an #error line */
+    INSITU__FAULT_SHADER_LINK = 3,     /* the program gets two fragment shaders with main() */
+    INSITU__FAULT_GL_OUT_OF_MEMORY = 4 /* GL checks after allocations see GL_OUT_OF_MEMORY */
+} insitu__fault;
+void insitu__set_fault(insitu__fault f);
+insitu__fault insitu__fault_now(void);
+
 /* ------------------------------------------------------------------ colormaps (colormap.c) */
 
 /* A colormap: piecewise-linear in its control points, colours as stored by the source
@@ -390,6 +407,21 @@ typedef struct insitu__gl insitu__gl;  /* EGL display + context (egl_context.c) 
 insitu_result insitu__gl_open(int device, insitu__gl **out, insitu__msg *m);
 void insitu__gl_close(insitu__gl **gl);
 insitu_result insitu__gl_make_current(insitu__gl *gl, insitu__msg *m);
+/* What was current on the calling thread before insitu made its context current: the
+ * simulation's own EGL context (if it has one) must find itself current again, and our
+ * context must not stay bound to a thread that may exit or hand the context on. */
+typedef struct insitu__gl_saved {
+    unsigned api;              /* EGLenum: eglQueryAPI() */
+    void *display, *draw, *read, *context;
+    bool ours;                 /* our context was already current: nothing to restore */
+} insitu__gl_saved;
+/* Saves what is current on this thread (and binds EGL_OPENGL_API) without changing it. */
+void insitu__gl_save(insitu__gl_saved *s);
+/* insitu__gl_make_current after saving what was current into *s. */
+insitu_result insitu__gl_begin(insitu__gl *gl, insitu__gl_saved *s, insitu__msg *m);
+/* Puts back what insitu__gl_begin / insitu__gl_save found (or releases our context if nothing
+ * was current). gl may be NULL (after a failed open): only the API binding is restored. */
+void insitu__gl_end(insitu__gl *gl, const insitu__gl_saved *s);
 /* "llvmpipe (LLVM 15.0.6, 256 bits)", "NVIDIA H100 ..." etc. */
 const char *insitu__gl_renderer(const insitu__gl *gl);
 const char *insitu__gl_platform(const insitu__gl *gl); /* "device" or "surfaceless" */
@@ -419,6 +451,11 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
                                     const insitu__render_settings *rs, unsigned layers,
                                     insitu__frame *frame, insitu__msg *m);
 
+/* Live GL objects the renderer created and has not deleted (textures, buffers, framebuffers,
+ * vertex arrays, programs, shaders), for the soak benchmark. */
+long insitu__renderer_gl_objects(const insitu__renderer *r);
+/* The renderer behind a context (NULL for quality = reference), for benchmarks and tests. */
+const insitu__renderer *insitu__context_renderer(const insitu_context *ctx);
 /* GPU memory held for the scene (grid texture + transfer table + particle buffers). */
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
 /* Passes the last draw needed (rays are cut into passes of a bounded loop budget). */

@@ -58,13 +58,21 @@ struct insitu__renderer {
     unsigned fb_layers;
     int budget;                /* loop iterations per shader invocation and pass */
     int last_passes;
+    long gl_names;             /* live GL objects created here (NAMES_NEW / NAMES_GONE) */
 };
+
+/* Every GL object the renderer creates is counted here and uncounted where it is deleted, so
+ * the soak benchmark sees a leak (a name overwritten or never deleted) as growth. */
+#define NAMES_NEW(r, n) ((r)->gl_names += (long)(n))
+#define NAMES_GONE(r, n) ((r)->gl_names -= (long)(n))
 
 static insitu_result gl_check(const char *what, insitu__msg *m)
 {
     GLenum e = glGetError(), first = e;
     while (e != GL_NO_ERROR)
         e = glGetError();
+    if (insitu__fault_now() == INSITU__FAULT_GL_OUT_OF_MEMORY)
+        first = GL_OUT_OF_MEMORY; /* as a driver reports an allocation it cannot make */
     if (first == GL_NO_ERROR)
         return INSITU_OK;
     if (first == GL_OUT_OF_MEMORY)
@@ -81,6 +89,7 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
     while (glGetError() != GL_NO_ERROR)
         ;
     glCreateVertexArrays(1, &r->vao);
+    NAMES_NEW(r, 1);
     /* llvmpipe (and softpipe) end a shader invocation's loops after 65535 iterations in all,
      * silently, and an invocation is a 4x4 block whose lanes' divergent loops add up (measured:
      * two branches of 40000 iterations each come to 65535). So each ray gets 65535 / 16
@@ -99,14 +108,20 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
 
 static void free_targets(insitu__renderer *r)
 {
-    if (r->fbo)
+    if (r->fbo) {
         glDeleteFramebuffers(1, &r->fbo);
-    if (r->counters)
+        NAMES_GONE(r, 1);
+    }
+    if (r->counters) {
         glDeleteBuffers(1, &r->counters);
+        NAMES_GONE(r, 1);
+    }
     r->counters = 0;
     for (int i = 0; i < 4; ++i)
-        if (r->targets[i])
+        if (r->targets[i]) {
             glDeleteTextures(1, &r->targets[i]);
+            NAMES_GONE(r, 1);
+        }
     r->fbo = 0;
     memset(r->targets, 0, sizeof r->targets);
     r->fb_w = r->fb_h = 0;
@@ -115,8 +130,10 @@ static void free_targets(insitu__renderer *r)
 static void free_particles(insitu__renderer *r)
 {
     for (int i = 0; i < 4; ++i)
-        if (r->ssbo[i])
+        if (r->ssbo[i]) {
             glDeleteBuffers(1, &r->ssbo[i]);
+            NAMES_GONE(r, 1);
+        }
     memset(r->ssbo, 0, sizeof r->ssbo);
     memset(r->ssbo_bytes, 0, sizeof r->ssbo_bytes);
     insitu__octree_free(&r->tree);
@@ -145,8 +162,8 @@ void insitu__renderer_destroy(insitu__renderer **rp)
 
 /* ------------------------------------------------------------------ programs */
 
-static insitu_result compile(GLenum type, const char *src, const char *defines, GLuint *out,
-                             insitu__msg *m)
+static insitu_result compile(insitu__renderer *r, GLenum type, const char *src, const char *defines,
+                             GLuint *out, insitu__msg *m)
 {
     /* Insert the defines after the #version line. */
     const char *nl = strchr(src, '\n');
@@ -154,6 +171,10 @@ static insitu_result compile(GLenum type, const char *src, const char *defines, 
     const char *parts[3] = {src, defines, src + vlen};
     GLint lens[3] = {(GLint)vlen, (GLint)strlen(defines), (GLint)strlen(src + vlen)};
     GLuint sh = glCreateShader(type);
+    if (!sh)
+        return gl_check("creating a shader", m) == INSITU_OK
+                   ? insitu__fail(m, INSITU_ERR_GL, "glCreateShader failed") : INSITU_ERR_GL;
+    NAMES_NEW(r, 1);
     glShaderSource(sh, 3, parts, lens);
     glCompileShader(sh);
     GLint ok = 0;
@@ -162,6 +183,7 @@ static insitu_result compile(GLenum type, const char *src, const char *defines, 
         char log[1024] = "";
         glGetShaderInfoLog(sh, sizeof log, NULL, log);
         glDeleteShader(sh);
+        NAMES_GONE(r, 1);
         return insitu__fail(m, INSITU_ERR_GL, "%s shader does not compile: %s",
                             type == GL_VERTEX_SHADER ? "vertex" : "fragment", log);
     }
@@ -186,31 +208,64 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
              key & F_LAYERS ? "#define LAYERS 1\n" : "",
              key & F_DEPTH ? "#define DEPTH 1\n" : "",
              (key >> F_MODE_SHIFT) & 3u, LOCAL_MAX);
-    GLuint vs, fs;
-    insitu_result res = compile(GL_VERTEX_SHADER, insitu__shader_raycast_vert, "#line 2\n", &vs, m);
+    insitu__fault fault = insitu__fault_now();
+    if (fault == INSITU__FAULT_SHADER_COMPILE) /* the driver's compiler rejects the source */
+        strcat(defs, "#error insitu fault injection: a fragment shader that does not compile\n");
+    GLuint vs, fs, fs2 = 0;
+    insitu_result res = compile(r, GL_VERTEX_SHADER, insitu__shader_raycast_vert, "#line 2\n", &vs, m);
     if (res != INSITU_OK)
         return res;
-    res = compile(GL_FRAGMENT_SHADER, insitu__shader_raycast_frag, defs, &fs, m);
+    res = compile(r, GL_FRAGMENT_SHADER, insitu__shader_raycast_frag, defs, &fs, m);
     if (res != INSITU_OK) {
         glDeleteShader(vs);
+        NAMES_GONE(r, 1);
+        return res;
+    }
+    /* the linker rejects a program with two main()s */
+    if (fault == INSITU__FAULT_SHADER_LINK &&
+        (res = compile(r, GL_FRAGMENT_SHADER, insitu__shader_raycast_frag, defs, &fs2, m)) != INSITU_OK) {
+        glDeleteShader(vs);
+        glDeleteShader(fs);
+        NAMES_GONE(r, 2);
         return res;
     }
     GLuint p = glCreateProgram();
+    if (!p) {
+        glDeleteShader(vs);
+        glDeleteShader(fs);
+        NAMES_GONE(r, 2);
+        if (fs2) {
+            glDeleteShader(fs2);
+            NAMES_GONE(r, 1);
+        }
+        return gl_check("creating the raycast program", m) == INSITU_OK
+                   ? insitu__fail(m, INSITU_ERR_GL, "glCreateProgram failed") : INSITU_ERR_GL;
+    }
+    NAMES_NEW(r, 1);
     glAttachShader(p, vs);
     glAttachShader(p, fs);
+    if (fs2)
+        glAttachShader(p, fs2);
     glLinkProgram(p);
     glDeleteShader(vs);
     glDeleteShader(fs);
+    NAMES_GONE(r, 2);
+    if (fs2) {
+        glDeleteShader(fs2);
+        NAMES_GONE(r, 1);
+    }
     GLint ok = 0;
     glGetProgramiv(p, GL_LINK_STATUS, &ok);
     if (!ok) {
         char log[1024] = "";
         glGetProgramInfoLog(p, sizeof log, NULL, log);
         glDeleteProgram(p);
+        NAMES_GONE(r, 1);
         return insitu__fail(m, INSITU_ERR_GL, "raycast program does not link: %s", log);
     }
     if (r->program_count == MAX_PROGRAMS) {
         glDeleteProgram(r->programs[0].id);
+        NAMES_GONE(r, 1);
         memmove(r->programs, r->programs + 1, sizeof(program) * (MAX_PROGRAMS - 1));
         r->program_count--;
     }
@@ -274,9 +329,12 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
     bool realloc_tex = !r->grid_tex || r->gdims[0] != g->dims[0] || r->gdims[1] != g->dims[1] ||
                        r->gdims[2] != g->dims[2] || r->grid_invalid != (invalid > 0);
     if (realloc_tex) {
-        if (r->grid_tex)
+        if (r->grid_tex) {
             glDeleteTextures(1, &r->grid_tex);
+            NAMES_GONE(r, 1);
+        }
         glCreateTextures(GL_TEXTURE_3D, 1, &r->grid_tex);
+        NAMES_NEW(r, 1);
         glTextureStorage3D(r->grid_tex, 1, comps == 1 ? GL_R32F : GL_RG32F, (GLsizei)g->dims[0],
                            (GLsizei)g->dims[1], (GLsizei)g->dims[2]);
         glTextureParameteri(r->grid_tex, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
@@ -290,6 +348,7 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
                         (GLsizei)g->dims[2], comps == 1 ? GL_RED : GL_RG, GL_FLOAT, r->scratch);
     if (!r->tf_tex) {
         glCreateTextures(GL_TEXTURE_1D, 1, &r->tf_tex);
+        NAMES_NEW(r, 1);
         glTextureStorage1D(r->tf_tex, 1, GL_RGBA32F, TF_SIZE);
         glTextureParameteri(r->tf_tex, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
         glTextureParameteri(r->tf_tex, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
@@ -300,7 +359,10 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
     glTextureSubImage1D(r->tf_tex, 0, 0, TF_SIZE, GL_RGBA, GL_FLOAT, lut);
     insitu_result res = gl_check("uploading the grid", m);
     if (res != INSITU_OK) {
-        glDeleteTextures(1, &r->grid_tex);
+        if (r->grid_tex) {
+            glDeleteTextures(1, &r->grid_tex);
+            NAMES_GONE(r, 1);
+        }
         r->grid_tex = 0;
         r->has_grid = false;
         return res;
@@ -338,15 +400,27 @@ static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, s
         bytes = sizeof zero;
     }
     if (!r->ssbo[i] || r->ssbo_bytes[i] < bytes) {
-        if (r->ssbo[i])
+        if (r->ssbo[i]) {
             glDeleteBuffers(1, &r->ssbo[i]);
+            NAMES_GONE(r, 1);
+        }
         glCreateBuffers(1, &r->ssbo[i]);
+        NAMES_NEW(r, 1);
         glNamedBufferData(r->ssbo[i], (GLsizeiptr)bytes, data, GL_DYNAMIC_DRAW);
         r->ssbo_bytes[i] = bytes;
     } else {
         glNamedBufferSubData(r->ssbo[i], 0, (GLsizeiptr)bytes, data);
     }
-    return gl_check("uploading particle buffers", m);
+    insitu_result res = gl_check("uploading particle buffers", m);
+    if (res != INSITU_OK) {
+        /* A buffer whose storage could not be made is not the size we think: drop it so the
+         * next step allocates again instead of writing past it. */
+        glDeleteBuffers(1, &r->ssbo[i]);
+        NAMES_GONE(r, 1);
+        r->ssbo[i] = 0;
+        r->ssbo_bytes[i] = 0;
+    }
+    return res;
 }
 
 static insitu_result upload_particles(insitu__renderer *r, const insitu__particle_set *ps,
@@ -524,14 +598,17 @@ static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned 
         return INSITU_OK;
     free_targets(r);
     glCreateFramebuffers(1, &r->fbo);
+    NAMES_NEW(r, 1);
     glNamedFramebufferParameteri(r->fbo, GL_FRAMEBUFFER_DEFAULT_WIDTH, w);
     glNamedFramebufferParameteri(r->fbo, GL_FRAMEBUFFER_DEFAULT_HEIGHT, h);
     int n = (layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS)) ? 4 : 2;
     for (int i = 0; i < n; ++i) {
         glCreateTextures(GL_TEXTURE_2D, 1, &r->targets[i]);
+        NAMES_NEW(r, 1);
         glTextureStorage2D(r->targets[i], 1, GL_RGBA32F, w, h);
     }
     glCreateBuffers(1, &r->counters);
+    NAMES_NEW(r, 1);
     glNamedBufferStorage(r->counters, 2 * sizeof(GLuint), NULL, GL_DYNAMIC_STORAGE_BIT);
     GLenum st = glCheckNamedFramebufferStatus(r->fbo, GL_FRAMEBUFFER);
     insitu_result res = gl_check("creating the ray state images", m);
@@ -747,6 +824,11 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
 int insitu__renderer_last_passes(const insitu__renderer *r)
 {
     return r->last_passes;
+}
+
+long insitu__renderer_gl_objects(const insitu__renderer *r)
+{
+    return r ? r->gl_names : 0;
 }
 
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r)

@@ -92,3 +92,15 @@ bool insitu__join_path(const char *dir, const char *rel, char *out, size_t n)
         k = snprintf(out, n, "%s/%s", dir, rel);
     return k >= 0 && (size_t)k < n;
 }
+
+static _Thread_local insitu__fault fault_injected;
+
+void insitu__set_fault(insitu__fault f)
+{
+    fault_injected = f;
+}
+
+insitu__fault insitu__fault_now(void)
+{
+    return fault_injected;
+}
