@@ -20,9 +20,15 @@
  * bad). The library never aborts, exits or prints; it reports through results, the message on
  * the context and the optional log callback. A failure means "no image this step".
  *
- * Threads: a context must be used from one thread at a time (the one that created it holds
- * its OpenGL context current while it renders). Separate contexts may be used from separate
- * threads at the same time. insitu_result_string() and insitu_version*() are thread safe.
+ * Threads: a context must be used from one thread at a time; it may move between threads
+ * (the caller orders the calls, e.g. with a mutex or a join). Separate contexts may be used
+ * from separate threads at the same time (tests/test_threads.c). Each call that touches
+ * OpenGL makes the context's own EGL context current on the calling thread only for the
+ * duration of the call and then puts back whatever was current before (the simulation's own
+ * EGL/OpenGL context and bound API), so a code that renders with OpenGL itself keeps its
+ * state. insitu_result_string(), insitu_version*() and insitu_last_error(NULL) (per thread)
+ * are thread safe. The library installs no signal handlers and changes no process-wide
+ * setting (locale, umask, rlimits, signal dispositions).
  */
 #ifndef INSITU_H
 #define INSITU_H
