@@ -750,3 +750,8 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
         return step_failed(ctx, first);
     return INSITU_OK;
 }
+
+const insitu__renderer *insitu__context_renderer(const insitu_context *ctx)
+{
+    return ctx ? ctx->renderer : NULL;
+}

@@ -11,3 +11,10 @@ insitu_test_program(threads test_threads.c separate_contexts context_moves host_
 if(TARGET test_threads)
   target_link_libraries(test_threads PRIVATE OpenGL::OpenGL OpenGL::EGL)
 endif()
+
+# Soak, reduced: 1000 steps of a small grid + particles scene with a changing particle count;
+# RSS at the end within 5% of that at step 100, GL objects not growing (insitu_bench --check).
+# The full run is `insitu_bench --scene soak --steps 10000 --csv FILE --check`.
+add_test(NAME soak.reduced COMMAND insitu_bench --scene soak --steps 1000 --check
+         --csv ${CMAKE_CURRENT_BINARY_DIR}/soak_reduced.csv)
+set_tests_properties(soak.reduced PROPERTIES TIMEOUT 600)
