@@ -601,9 +601,18 @@ static void root_box_fits(void)
                    "%.3g)\n", (unsigned long long)seed, scale, offset, ext, size, size / ext - 1);
             CHECK_EQ_INT(outside, 0);
             CHECK(size >= ext);
-            CHECK_LE(size, ext * (1 + 1e-5));
-            for (int k = 0; k < 3; ++k)   /* centred on the spheres' box */
-                CHECK_NEAR(rmin[k] + size / 2, (lo[k] + hi[k]) / 2, 1e-5 * ext);
+            /* The spheres' box snapped outwards to multiples of G = 2^(ilogb(ext) - 4), and the
+             * cube centred on it (octree.c, ROOT BOX): at most 2G = ext / 8 larger. */
+            double g = ldexp(1.0, ilogb(ext) - 4), slo[3], shi[3], want = 0;
+            for (int k = 0; k < 3; ++k) {
+                slo[k] = floor(lo[k] / g) * g;
+                shi[k] = ceil(hi[k] / g) * g;
+                want = fmax(want, shi[k] - slo[k]);
+            }
+            CHECK_LE(size, ext * (1 + 0.125));
+            CHECK_NEAR(size, want, 1e-9 * ext);
+            for (int k = 0; k < 3; ++k)   /* centred on the snapped box */
+                CHECK_NEAR(rmin[k] + size / 2, (slo[k] + shi[k]) / 2, 1e-9 * ext);
             check_tree("root box", &s.ps, 8, 12, t, NULL);
         }
         insitu__octree_free(&t);

@@ -379,6 +379,49 @@ void insitu__octree_root(const insitu__octree *t, double min[3], double *size);
 insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m);
 void insitu__octree_gpu_free(insitu__octree_gpu *gpu);
 
+/* ------------------------------------------------------------------ incremental update */
+
+/* A range of 32-bit words in one of the GPU buffers. */
+typedef struct insitu__word_range {
+    size_t first, count;
+} insitu__word_range;
+
+/* What one insitu__octree_update did. The ranges are owned by the tree and valid until its
+ * next update, rebuild or free. */
+typedef struct insitu__octree_delta {
+    bool updated;              /* false: the tree was left as it was and must be rebuilt */
+    const char *reason;        /* why not updated (static text), or NULL */
+    size_t changed;            /* particles whose centre or radius changed, born or died */
+    size_t moved;              /* of those, the ones whose set of overlapped leaves changed */
+    size_t node_words, entry_words;  /* sizes of the GPU encoding after the update */
+    const insitu__word_range *node_ranges;   /* words of the node buffer that changed */
+    size_t node_range_count;
+    const insitu__word_range *entry_ranges;  /* words of the entry buffer that changed */
+    size_t entry_range_count;
+} insitu__octree_delta;
+
+/* Brings t, built from (or last updated to) `prev`, to `next`, in place. Particle i of next
+ * is particle i of prev for i < min(prev->count, next->count); particles of prev beyond
+ * next->count died, particles of next beyond prev->count are born (callers that match by id
+ * put the particles in that order first). Afterwards t has exactly the leaves, holding exactly
+ * the particle sets, of insitu__octree_build(next, ...) with the tree's own leaf_threshold and
+ * max_depth; only the node slots and entry lists that differ are rewritten, and *delta lists
+ * them as word ranges of the GPU encoding (insitu__octree_encode_nodes, insitu__octree_entries).
+ * The root box is a function of the particle set (see octree.c); when the box of next differs
+ * from the tree's, or the entry buffer holds more holes than entries, t is left untouched and
+ * delta->updated is false: rebuild. On an error (bad input, out of memory, or a failed
+ * consistency check: INSITU_ERR_INTERNAL) t is unusable: free it and rebuild. */
+insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
+                                    const insitu__particle_set *next, insitu__octree_delta *delta,
+                                    insitu__msg *m);
+/* Writes `count` words of the GPU node encoding starting at word `first` (as
+ * insitu__octree_encode would) into out. The range must lie inside the node words. */
+void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);
+/* The entry words of the GPU encoding (the tree's own array, holes included) and their count. */
+const uint32_t *insitu__octree_entries(const insitu__octree *t, size_t *count);
+/* Node words and entry words of the GPU encoding. */
+void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_t *entry_words);
+
 /* ------------------------------------------------------------------ EGL + GL */
 
 typedef struct insitu__gl insitu__gl;  /* EGL display + context (egl_context.c) */
@@ -425,8 +468,30 @@ size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
 int insitu__renderer_last_passes(const insitu__renderer *r);
 /* Octree + point data buffers alone. */
 size_t insitu__renderer_particle_bytes(const insitu__renderer *r);
-/* The CPU tree behind the uploaded buffers, or NULL. */
+/* The CPU tree behind the uploaded buffers, or NULL. Its particle indices are slots (below). */
 const insitu__octree *insitu__renderer_octree(const insitu__renderer *r);
+/* The slot order of the uploaded particles: slot s holds particle slots[s] of the set last
+ * given to insitu__renderer_set_particles; *count = slots in use. NULL when coincident
+ * particles were merged (the slots are then indices of the merged set). */
+const uint32_t *insitu__renderer_slots(const insitu__renderer *r, size_t *count);
+
+/* What the last insitu__renderer_set_particles did, for the step's log line. */
+typedef enum insitu__update_kind {
+    INSITU__UPDATE_NONE = 0,        /* nothing changed: nothing uploaded */
+    INSITU__UPDATE_INCREMENTAL = 1, /* insitu__octree_update, dirty ranges uploaded */
+    INSITU__UPDATE_REBUILD = 2      /* insitu__octree_build, everything uploaded */
+} insitu__update_kind;
+typedef struct insitu__particle_update {
+    insitu__update_kind kind;
+    const char *why;           /* static text: what made the choice */
+    size_t particles, changed, moved;
+    double ms;                 /* slot matching + octree update or build + upload */
+    size_t bytes;              /* bytes sent to the GPU buffers */
+    double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
+} insitu__particle_update;
+void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);
+/* Makes the next insitu__renderer_set_particles rebuild (benchmark and tests). */
+void insitu__renderer_force_rebuild(insitu__renderer *r);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);

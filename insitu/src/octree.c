@@ -69,15 +69,25 @@
 #define SPLIT_GAIN 4         /* 1 / (chance a ray through a cube crosses one octant) */
 #define MAX_DEPTH_LIMIT 21
 #define GPU_COUNT_LIMIT (UINT32_C(1) << 30)
+#define ROOT_SNAP_BITS 4     /* root box snapped to 1/16 .. 1/32 of the extent */
 
 typedef struct onode {
     uint32_t parent;           /* NONE for the root */
     uint32_t link;             /* internal: first of its 8 children; leaf: offset in entries */
-    uint32_t count;            /* leaf: particles in it; internal: 0 */
+    uint32_t count;            /* particles overlapping the node's cell (a leaf: its list) */
+    uint32_t cap;              /* leaf: entries reserved at link (>= count) */
     uint8_t depth;
     uint8_t internal;
-    uint16_t unused;
+    uint8_t flags;             /* NODE_FREE, NODE_TOUCHED, NODE_DIRTY */
+    uint8_t unused;
 } onode;
+
+enum { NODE_FREE = 1, NODE_TOUCHED = 2, NODE_DIRTY = 4 };
+
+typedef struct u32vec {
+    uint32_t *v;
+    size_t n, cap;
+} u32vec;
 
 struct insitu__octree {
     double root_min[3];
@@ -88,7 +98,18 @@ struct insitu__octree {
     size_t node_count, node_cap;
     uint32_t *entries;
     size_t entry_count, entry_cap;
+    size_t entry_live;         /* sum of the live leaves' caps; the rest are holes */
     insitu__octree_stats stats;
+    /* Incremental update state (see insitu__octree_update). */
+    bool tracking;             /* record the nodes and entries an edit touches */
+    bool dirty_failed;         /* a record was lost to out of memory: upload everything */
+    insitu__word_range *eranges;   /* entry ranges written by the update */
+    size_t erange_count, erange_cap;
+    u32vec free_blocks;        /* first node of each freed block of 8 */
+    u32vec dirty_nodes;
+    insitu__word_range *ranges;/* node ranges, then entry ranges, of the last update */
+    size_t range_cap;
+    insitu__octree_delta delta;
 };
 
 /* A particle relative to root_min (the canonical p), packed: one half cache line. */
@@ -173,13 +194,25 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
         if (fabs(lo[k]) > mag) mag = fabs(lo[k]);
         if (fabs(hi[k]) > mag) mag = fabs(hi[k]);
     }
-    double size = ext * (1.0 + 1e-6);
+    /* Snap the spheres' box outwards to the grid of G = 2^(ilogb(ext) - ROOT_SNAP_BITS) (see
+     * the top of the file), then take the cube centred on the snapped box. */
+    double slo[3], shi[3], size = 0.0;
+    double g = isnormal(ext) ? ldexp(1.0, ilogb(ext) - ROOT_SNAP_BITS) : 0.0;
+    for (int k = 0; k < 3; ++k) {
+        slo[k] = lo[k];
+        shi[k] = hi[k];
+        if (g > 0.0 && isnormal(g) && mag / g < 0x1p52) {
+            slo[k] = floor(lo[k] / g) * g;
+            shi[k] = ceil(hi[k] / g) * g;
+        }
+        if (shi[k] - slo[k] > size)
+            size = shi[k] - slo[k];
+    }
     if (!(size > 0.0))
         size = rmin;
-    if (isnormal(size)) {
-        double q = ldexp(1.0, ilogb(size) - 19);
-        if (q > 0.0)
-            size = ceil(size / q) * q;
+    for (int k = 0; k < 3; ++k) {
+        lo[k] = slo[k];
+        hi[k] = shi[k];
     }
     /* Grow until every sphere lies in the cube and every centre passes the root's test. */
     for (int attempt = 0; attempt < 64; ++attempt) {
@@ -214,21 +247,8 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
 
 /* ------------------------------------------------------------------ build */
 
-static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
-                              insitu__octree **out, insitu__msg *m)
+static insitu_result validate_particles(const insitu__particle_set *ps, insitu__msg *m)
 {
-    if (!out)
-        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: out is NULL");
-    *out = NULL;
-    if (!ps)
-        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: particle set is NULL");
-    if (leaf_threshold < 1)
-        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                            "octree build: leaf_threshold %d: must be >= 1", leaf_threshold);
-    if (max_depth < 1 || max_depth > MAX_DEPTH_LIMIT)
-        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                            "octree build: max_depth %d: must be in 1..%d", max_depth,
-                            MAX_DEPTH_LIMIT);
     if (ps->count > UINT32_MAX)
         return insitu__fail(m, INSITU_ERR_OVERFLOW,
                             "octree build: %zu particles: indices are 32-bit (at most %lu)",
@@ -248,6 +268,24 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
                                 "particle %zu: radius %g must be finite and > 0", i, r);
     }
     return INSITU_OK;
+}
+
+static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
+                              insitu__octree **out, insitu__msg *m)
+{
+    if (!out)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: out is NULL");
+    *out = NULL;
+    if (!ps)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: particle set is NULL");
+    if (leaf_threshold < 1)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: leaf_threshold %d: must be >= 1", leaf_threshold);
+    if (max_depth < 1 || max_depth > MAX_DEPTH_LIMIT)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: max_depth %d: must be in 1..%d", max_depth,
+                            MAX_DEPTH_LIMIT);
+    return validate_particles(ps, m);
 }
 
 /* The children of a node (box [lo, hi], split at mid) that a particle overlaps, as a bit
@@ -327,6 +365,49 @@ static void sort_u32(uint32_t *e, size_t n)
     insertion_sort_u32(e, n);
 }
 
+static bool vec_push(u32vec *v, uint32_t x)
+{
+    if (v->n == v->cap && !grow((void **)&v->v, &v->cap, v->n + 1, sizeof *v->v))
+        return false;
+    v->v[v->n++] = x;
+    return true;
+}
+
+static void note_dirty(insitu__octree *t, uint32_t node)
+{
+    if (!t->tracking || (t->nodes[node].flags & NODE_DIRTY))
+        return;
+    /* Out of memory here only loses the mark: the caller checks dirty_failed. */
+    if (vec_push(&t->dirty_nodes, node))
+        t->nodes[node].flags |= NODE_DIRTY;
+    else
+        t->dirty_failed = true;
+}
+
+/* A block of 8 children: a freed one when there is one, else appended. NONE when out of
+ * memory or out of 32-bit indices. */
+static uint32_t alloc_block(insitu__octree *t)
+{
+    if (t->free_blocks.n > 0)
+        return t->free_blocks.v[--t->free_blocks.n];
+    if (t->node_count > (size_t)NONE - 8)
+        return NONE;
+    if (!grow((void **)&t->nodes, &t->node_cap, t->node_count + 8, sizeof *t->nodes))
+        return NONE;
+    uint32_t first = (uint32_t)t->node_count;
+    t->node_count += 8;
+    return first;
+}
+
+static bool note_entries(insitu__octree *t, size_t first, size_t count)
+{
+    if (t->erange_count == t->erange_cap &&
+        !grow((void **)&t->eranges, &t->erange_cap, t->erange_count + 1, sizeof *t->eranges))
+        return false;
+    t->eranges[t->erange_count++] = (insitu__word_range){first, count};
+    return true;
+}
+
 static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
                                insitu__msg *m)
 {
@@ -342,11 +423,16 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     nd->internal = 0;
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
+    nd->cap = (uint32_t)n;
     uint32_t *e = t->entries + t->entry_count;
     for (size_t j = 0; j < n; ++j)
         e[j] = b->orig[list[j]];
     sort_u32(e, n);
     t->entry_count += n;
+    t->entry_live += n;
+    note_dirty(t, node);
+    if (t->tracking && n > 0 && !note_entries(t, nd->link, n))
+        t->dirty_failed = true;
     return INSITU_OK;
 }
 
@@ -357,7 +443,8 @@ static bool worth_splitting(size_t n, size_t sum, size_t T)
     return (uint64_t)sum + (uint64_t)SPLIT_GAIN * T < (uint64_t)SPLIT_GAIN * n;
 }
 
-static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
+/* Builds the subtree of task `start` from b->P[0 .. n) (the particles in the task's cell). */
+static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m)
 {
     insitu__octree *t = b->t;
     const size_t T = (size_t)t->leaf_threshold;
@@ -371,7 +458,7 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
         goto oom;
     for (size_t i = 0; i < n; ++i)
         b->lists[i] = (uint32_t)i;
-    stack[sp++] = (task){0, {0, 0, 0}, 0, n};
+    stack[sp++] = start;
 
     while (sp > 0) {
         task tk = stack[--sp];
@@ -407,9 +494,10 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
         }
 
         /* Split: a block of 8 children, their lists stacked above this one. */
-        if (t->node_count > (size_t)NONE - 8)
+        if (t->node_count > (size_t)NONE - 8 && t->free_blocks.n == 0)
             return insitu__fail(m, INSITU_ERR_OVERFLOW, "octree build: more than 2^32 nodes");
-        if (!grow((void **)&t->nodes, &t->node_cap, t->node_count + 8, sizeof *t->nodes))
+        uint32_t first_child = alloc_block(t);
+        if (first_child == NONE)
             goto oom;
         /* Each child's list gets one spare slot, the target of the branch-free scatter's
          * stores for particles not in that child. */
@@ -417,17 +505,18 @@ static insitu_result build_tree(builder *b, size_t n, insitu__msg *m)
             !grow((void **)&b->lists, &b->lists_cap, top + sum + 8, sizeof *b->lists))
             goto oom;
         list = b->lists + tk.off;
-        uint32_t first_child = (uint32_t)t->node_count;
         t->nodes[tk.node].internal = 1;
         t->nodes[tk.node].link = first_child;
-        t->nodes[tk.node].count = 0;
+        t->nodes[tk.node].count = (uint32_t)tk.count;
+        t->nodes[tk.node].cap = 0;
+        note_dirty(t, tk.node);
         size_t pos[8], o = top;
         for (unsigned ch = 0; ch < 8; ++ch) {
-            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, (uint8_t)(depth + 1), 0, 0};
+            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
+            note_dirty(t, first_child + ch);
             pos[ch] = o;
             o += cnt[ch] + 1;
         }
-        t->node_count += 8;
         uint32_t *dst = b->lists;
         for (size_t j = 0; j < tk.count; ++j) {
             unsigned bits = mask[j];
@@ -530,6 +619,10 @@ static void compute_stats(insitu__octree *t)
     s->nodes = t->node_count;
     for (size_t i = 0; i < t->node_count; ++i) {
         const onode *nd = &t->nodes[i];
+        if (nd->flags & NODE_FREE) {
+            s->nodes--;
+            continue;
+        }
         if (nd->internal) {
             s->internal_nodes++;
             continue;
@@ -566,7 +659,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes) ||
         !grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
         goto oom;
-    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0};
+    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
     b.t = t;
@@ -580,7 +673,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     }
     b.P = P;
     b.orig = orig;
-    res = build_tree(&b, n, m);
+    res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
     free(P);
     free(orig);
     free(b.lists);
@@ -606,6 +699,10 @@ void insitu__octree_free(insitu__octree **t)
         return;
     free((*t)->nodes);
     free((*t)->entries);
+    free((*t)->free_blocks.v);
+    free((*t)->dirty_nodes.v);
+    free((*t)->ranges);
+    free((*t)->eranges);
     free(*t);
     *t = NULL;
 }
@@ -661,6 +758,593 @@ void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, v
     }
 }
 
+/* ------------------------------------------------------------------ incremental update */
+
+typedef struct u64vec {
+    uint64_t *v;
+    size_t n, cap;
+} u64vec;
+
+static bool vec64_push(u64vec *v, uint64_t x)
+{
+    if (v->n == v->cap && !grow((void **)&v->v, &v->cap, v->n + 1, sizeof *v->v))
+        return false;
+    v->v[v->n++] = x;
+    return true;
+}
+
+/* LSD radix sort of 64-bit keys (8 passes of 8 bits, skipping the passes where every key has
+ * the same byte); tmp holds n keys. */
+static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
+{
+    uint64_t all_or = 0, all_and = ~(uint64_t)0;
+    for (size_t i = 0; i < n; ++i) {
+        all_or |= a[i];
+        all_and &= a[i];
+    }
+    for (int shift = 0; shift < 64; shift += 8) {
+        if ((((all_or ^ all_and) >> shift) & 0xffu) == 0)
+            continue;
+        size_t hist[256] = {0};
+        for (size_t i = 0; i < n; ++i)
+            hist[(a[i] >> shift) & 0xffu]++;
+        size_t sum = 0;
+        for (int b = 0; b < 256; ++b) {
+            size_t c = hist[b];
+            hist[b] = sum;
+            sum += c;
+        }
+        for (size_t i = 0; i < n; ++i)
+            tmp[hist[(a[i] >> shift) & 0xffu]++] = a[i];
+        memcpy(a, tmp, n * sizeof *a);
+    }
+}
+
+static int cmp_u32(const void *a, const void *b)
+{
+    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+static int cmp_range(const void *a, const void *b)
+{
+    const insitu__word_range *x = a, *y = b;
+    return x->first < y->first ? -1 : x->first > y->first;
+}
+
+/* The internal nodes a sphere's walk visits and the leaves (empty ones included) it reaches,
+ * by the same child_mask the build uses, so membership is decided exactly as in the build. */
+static bool walk_particle(const insitu__octree *t, const double c[3], double r, u32vec *inner,
+                          u32vec *leaves)
+{
+    inner->n = leaves->n = 0;
+    struct { uint32_t node, coord[3]; } stack[8 * (MAX_DEPTH_LIMIT + 2)];
+    int sp = 0;
+    double p[3];
+    for (int k = 0; k < 3; ++k)
+        p[k] = c[k] - t->root_min[k];
+    stack[sp].node = 0;
+    stack[sp].coord[0] = stack[sp].coord[1] = stack[sp].coord[2] = 0;
+    sp++;
+    while (sp > 0) {
+        --sp;
+        uint32_t node = stack[sp].node, q[3] = {stack[sp].coord[0], stack[sp].coord[1],
+                                                 stack[sp].coord[2]};
+        const onode *nd = &t->nodes[node];
+        if (!vec_push(inner, node))
+            return false;
+        double h = ldexp(t->root_size, -(nd->depth + 1));
+        double lo[3], mid[3], hi[3];
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = (double)(2u * q[k]) * h;
+            mid[k] = (double)(2u * q[k] + 1u) * h;
+            hi[k] = (double)(2u * q[k] + 2u) * h;
+        }
+        unsigned mk = child_mask(p, r, lo, mid, hi);
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            if (!((mk >> ch) & 1u))
+                continue;
+            uint32_t child = nd->link + ch;
+            if (t->nodes[child].internal) {
+                stack[sp].node = child;
+                stack[sp].coord[0] = 2u * q[0] + (ch & 1u);
+                stack[sp].coord[1] = 2u * q[1] + ((ch >> 1) & 1u);
+                stack[sp].coord[2] = 2u * q[2] + (ch >> 2);
+                sp++;
+            } else if (!vec_push(leaves, child)) {
+                return false;
+            }
+        }
+    }
+    return true;
+}
+
+/* Marks a node and its ancestors for the restructuring pass. */
+static void touch_path(insitu__octree *t, uint32_t node)
+{
+    while (node != NONE && !(t->nodes[node].flags & NODE_TOUCHED)) {
+        t->nodes[node].flags |= NODE_TOUCHED;
+        node = t->nodes[node].parent;
+    }
+}
+
+/* Reserves cap entries at the end of the entry array (zeroed), returning their offset. */
+static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
+{
+    if (t->entry_count + cap > UINT32_MAX ||
+        !grow((void **)&t->entries, &t->entry_cap, t->entry_count + cap, sizeof *t->entries))
+        return false;
+    *off = (uint32_t)t->entry_count;
+    memset(t->entries + t->entry_count, 0, cap * sizeof *t->entries);
+    t->entry_count += cap;
+    t->entry_live += cap;
+    return true;
+}
+
+/* Gives leaf `node` the list tmp[0 .. n): in place when it fits its reservation, else in a new
+ * one with room to grow (the old one becomes a hole). */
+static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n)
+{
+    onode *nd = &t->nodes[node];
+    if (n > nd->cap || nd->internal) {
+        size_t cap = n + n / 4 + 4;
+        uint32_t off;
+        if (!alloc_entries(t, cap, &off))
+            return false;
+        nd = &t->nodes[node];
+        if (!nd->internal)
+            t->entry_live -= nd->cap;
+        nd->link = off;
+        nd->cap = (uint32_t)cap;
+    }
+    nd->internal = 0;
+    nd->count = (uint32_t)n;
+    if (n > 0)
+        memcpy(t->entries + nd->link, tmp, n * sizeof *tmp);
+    note_dirty(t, node);
+    if (n > 0 && !note_entries(t, nd->link, n))
+        t->dirty_failed = true;
+    return true;
+}
+
+typedef struct updater {
+    insitu__octree *t;
+    const insitu__particle_set *next;
+    u32vec tmp, stack;
+} updater;
+
+/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits). */
+static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, size_t nr,
+                                const uint64_t *add, size_t na, insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    const onode *nd = &t->nodes[node];
+    size_t cnt = nd->count;
+    if (nd->internal || nr > cnt)
+        return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
+                            (unsigned long)node);
+    size_t newn = cnt - nr + na;
+    if (!grow((void **)&u->tmp.v, &u->tmp.cap, newn + 1, sizeof *u->tmp.v))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    const uint32_t *L = t->entries + nd->link;
+    size_t a = 0, b = 0, c = 0, o = 0;
+    while (a < cnt || c < na) {
+        if (b < nr && a < cnt && L[a] == (uint32_t)rem[b]) {
+            a++;
+            b++;
+        } else if (b < nr && (a >= cnt || (uint32_t)rem[b] < L[a])) {
+            break;   /* a removed particle that is not in the list */
+        } else if (a < cnt && (c >= na || L[a] < (uint32_t)add[c])) {
+            u->tmp.v[o++] = L[a++];
+        } else if (c < na && (a >= cnt || (uint32_t)add[c] < L[a])) {
+            u->tmp.v[o++] = (uint32_t)add[c++];
+        } else {
+            break;   /* an added particle already in the list */
+        }
+    }
+    if (b != nr || o != newn || a != cnt || c != na)
+        return insitu__fail(m, INSITU_ERR_INTERNAL,
+                            "octree update: leaf %lu: the lists disagree with the walks "
+                            "(%zu of %zu removals, %zu of %zu additions)", (unsigned long)node,
+                            b, nr, c, na);
+    if (!set_leaf_list(t, node, u->tmp.v, newn))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    return INSITU_OK;
+}
+
+/* Internal `node` becomes a leaf holding the union of its subtree's leaves (exactly the
+ * particles overlapping its cell: a sphere overlaps a cell iff it overlaps one of its
+ * children, by the canonical test, exactly); the subtree's blocks are freed. */
+static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    u->tmp.n = 0;
+    u->stack.n = 0;
+    if (!vec_push(&u->stack, node))
+        goto oom;
+    while (u->stack.n > 0) {
+        uint32_t x = u->stack.v[--u->stack.n];
+        onode *nd = &t->nodes[x];
+        if (nd->internal) {
+            uint32_t first = nd->link;
+            for (unsigned ch = 0; ch < 8; ++ch)
+                if (!vec_push(&u->stack, first + ch))
+                    goto oom;
+            if (!vec_push(&t->free_blocks, first))
+                goto oom;
+        } else {
+            if (!grow((void **)&u->tmp.v, &u->tmp.cap, u->tmp.n + nd->count + 1, sizeof *u->tmp.v))
+                goto oom;
+            memcpy(u->tmp.v + u->tmp.n, t->entries + nd->link, nd->count * sizeof *u->tmp.v);
+            u->tmp.n += nd->count;
+            t->entry_live -= nd->cap;
+        }
+        if (x != node) {
+            uint8_t dirty = nd->flags & NODE_DIRTY;
+            *nd = (onode){NONE, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
+        }
+    }
+    qsort(u->tmp.v, u->tmp.n, sizeof *u->tmp.v, cmp_u32);
+    size_t n = 0;
+    for (size_t i = 0; i < u->tmp.n; ++i)
+        if (n == 0 || u->tmp.v[i] != u->tmp.v[n - 1])
+            u->tmp.v[n++] = u->tmp.v[i];
+    if (n != t->nodes[node].count)
+        return insitu__fail(m, INSITU_ERR_INTERNAL,
+                            "octree update: node %lu: its leaves hold %zu particles, its count "
+                            "says %lu", (unsigned long)node, n,
+                            (unsigned long)t->nodes[node].count);
+    t->nodes[node].cap = 0;
+    if (!set_leaf_list(t, node, u->tmp.v, n))
+        goto oom;
+    return INSITU_OK;
+oom:
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+}
+
+/* Leaf `node` (cell q) is split as the build would split it, from its own list. */
+static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    onode *nd = &t->nodes[node];
+    size_t n = nd->count;
+    prel *P = malloc(n * sizeof *P);
+    uint32_t *orig = malloc(n * sizeof *orig);
+    if (!P || !orig) {
+        free(P);
+        free(orig);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    }
+    for (size_t j = 0; j < n; ++j) {
+        uint32_t s = t->entries[nd->link + j];
+        orig[j] = s;
+        for (int k = 0; k < 3; ++k)
+            P[j].p[k] = u->next->pos[3 * (size_t)s + k] - t->root_min[k];
+        P[j].r = u->next->radius[s];
+    }
+    t->entry_live -= nd->cap;
+    nd->cap = 0;
+    builder b = {0};
+    b.t = t;
+    b.P = P;
+    b.orig = orig;
+    insitu_result res = build_tree(&b, (task){node, {q[0], q[1], q[2]}, 0, n}, n, m);
+    free(P);
+    free(orig);
+    free(b.lists);
+    free(b.mask);
+    return res;
+}
+
+/* The split rule evaluated on a leaf's own list: its would-be children's counts. */
+static size_t leaf_children_sum(const updater *u, uint32_t node, const uint32_t q[3])
+{
+    const insitu__octree *t = u->t;
+    const onode *nd = &t->nodes[node];
+    double h = ldexp(t->root_size, -(nd->depth + 1));
+    double lo[3], mid[3], hi[3];
+    for (int k = 0; k < 3; ++k) {
+        lo[k] = (double)(2u * q[k]) * h;
+        mid[k] = (double)(2u * q[k] + 1u) * h;
+        hi[k] = (double)(2u * q[k] + 2u) * h;
+    }
+    size_t sum = 0;
+    for (size_t j = 0; j < nd->count; ++j) {
+        uint32_t s = t->entries[nd->link + j];
+        double p[3];
+        for (int k = 0; k < 3; ++k)
+            p[k] = u->next->pos[3 * (size_t)s + k] - t->root_min[k];
+        unsigned mk = child_mask(p, u->next->radius[s], lo, mid, hi);
+        sum += (size_t)__builtin_popcount(mk);
+    }
+    return sum;
+}
+
+/* Top down through the touched nodes: each gets the decision a fresh build would make from
+ * its cell's count and its children's counts (both final after the list edits). */
+static insitu_result restructure(updater *u, insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    const size_t T = (size_t)t->leaf_threshold;
+    const int D = t->max_depth;
+    struct { uint32_t node, coord[3]; } stack[8 * (MAX_DEPTH_LIMIT + 2)];
+    int sp = 0;
+    stack[sp].node = 0;
+    stack[sp].coord[0] = stack[sp].coord[1] = stack[sp].coord[2] = 0;
+    sp++;
+    while (sp > 0) {
+        --sp;
+        uint32_t node = stack[sp].node, q[3] = {stack[sp].coord[0], stack[sp].coord[1],
+                                                 stack[sp].coord[2]};
+        onode *nd = &t->nodes[node];
+        nd->flags &= (uint8_t)~NODE_TOUCHED;
+        size_t n = nd->count;
+        int d = nd->depth;
+        insitu_result res;
+        if (nd->internal) {
+            bool keep = d == 0;
+            if (!keep && n > T && d < D) {
+                size_t sum = 0;
+                for (unsigned ch = 0; ch < 8; ++ch)
+                    sum += t->nodes[nd->link + ch].count;
+                keep = worth_splitting(n, sum, T);
+            }
+            if (!keep) {
+                if ((res = collapse(u, node, m)) != INSITU_OK)
+                    return res;
+                continue;
+            }
+            for (unsigned ch = 0; ch < 8; ++ch) {
+                uint32_t c = nd->link + ch;
+                if (!(t->nodes[c].flags & NODE_TOUCHED))
+                    continue;
+                stack[sp].node = c;
+                stack[sp].coord[0] = 2u * q[0] + (ch & 1u);
+                stack[sp].coord[1] = 2u * q[1] + ((ch >> 1) & 1u);
+                stack[sp].coord[2] = 2u * q[2] + (ch >> 2);
+                sp++;
+            }
+        } else if (n > T && d < D && worth_splitting(n, leaf_children_sum(u, node, q), T)) {
+            if ((res = split_leaf(u, node, q, m)) != INSITU_OK)
+                return res;
+        }
+    }
+    return INSITU_OK;
+}
+
+/* Sorts and merges ranges that touch or lie within `gap` words of each other. */
+static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
+{
+    if (n == 0)
+        return 0;
+    qsort(r, n, sizeof *r, cmp_range);
+    size_t o = 0;
+    for (size_t i = 1; i < n; ++i) {
+        size_t end = r[o].first + r[o].count;
+        if (r[i].first <= end + gap) {
+            size_t e2 = r[i].first + r[i].count;
+            if (e2 > end)
+                r[o].count = e2 - r[o].first;
+        } else {
+            r[++o] = r[i];
+        }
+    }
+    return o + 1;
+}
+
+#define RANGE_GAP 16   /* words: a gap this small is uploaded rather than split into two calls */
+
+static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta, insitu__msg *m)
+{
+    size_t node_words = 2 * (t->node_count - 1);
+    size_t nn = t->dirty_nodes.n, ne = t->erange_count;
+    if (!grow((void **)&t->ranges, &t->range_cap, nn + ne + 2, sizeof *t->ranges))
+        t->dirty_failed = true;
+    for (size_t i = 0; i < nn; ++i)
+        t->nodes[t->dirty_nodes.v[i]].flags &= (uint8_t)~NODE_DIRTY;
+    size_t rn = 0, re = 0;
+    if (t->dirty_failed) {
+        if (!t->ranges && !grow((void **)&t->ranges, &t->range_cap, 2, sizeof *t->ranges))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        t->ranges[0] = (insitu__word_range){0, node_words};
+        t->ranges[1] = (insitu__word_range){0, t->entry_count};
+        rn = re = 1;
+    } else {
+        for (size_t i = 0; i < nn; ++i) {
+            uint32_t node = t->dirty_nodes.v[i];
+            if (node == 0)
+                continue;   /* the root has no slot */
+            t->ranges[rn++] = (insitu__word_range){2 * ((size_t)node - 1), 2};
+        }
+        rn = coalesce(t->ranges, rn, RANGE_GAP);
+        memcpy(t->ranges + rn, t->eranges, ne * sizeof *t->eranges);
+        re = coalesce(t->ranges + rn, ne, RANGE_GAP);
+    }
+    t->dirty_nodes.n = 0;
+    t->erange_count = 0;
+    delta->node_words = node_words;
+    delta->entry_words = t->entry_count;
+    delta->node_ranges = t->ranges;
+    delta->node_range_count = rn;
+    delta->entry_ranges = t->ranges + rn;
+    delta->entry_range_count = re;
+    return INSITU_OK;
+}
+
+static bool same_particle(const insitu__particle_set *a, const insitu__particle_set *b, size_t i)
+{
+    const double *p = a->pos + 3 * i, *q = b->pos + 3 * i;
+    return p[0] == q[0] && p[1] == q[1] && p[2] == q[2] && a->radius[i] == b->radius[i];
+}
+
+static bool same_sorted(const u32vec *a, const u32vec *b)
+{
+    return a->n == b->n && (a->n == 0 || !memcmp(a->v, b->v, a->n * sizeof *a->v));
+}
+
+insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
+                                    const insitu__particle_set *next, insitu__octree_delta *delta,
+                                    insitu__msg *m)
+{
+    if (!delta)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree update: delta is NULL");
+    memset(delta, 0, sizeof *delta);
+    if (!t || !prev || !next)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree update: tree, prev or next is NULL");
+    if (prev->count != t->particle_count || (prev->count > 0 && (!prev->pos || !prev->radius)))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree update: prev holds %zu particles, the tree was made from %zu",
+                            prev->count, t->particle_count);
+    insitu_result res = validate_particles(next, m);
+    if (res != INSITU_OK)
+        return res;
+    insitu__octree probe;
+    memset(&probe, 0, sizeof probe);
+    if ((res = fit_root(next, &probe, m)) != INSITU_OK)
+        return res;
+    if (memcmp(probe.root_min, t->root_min, sizeof probe.root_min) != 0 ||
+        probe.root_size != t->root_size) {
+        delta->reason = "the root box changed";
+        return INSITU_OK;
+    }
+    if (t->entry_count - t->entry_live > t->entry_live + 4096) {
+        delta->reason = "the entry buffer is more holes than entries";
+        return INSITU_OK;
+    }
+
+    updater u = {0};
+    u.t = t;
+    u.next = next;
+    u32vec inner_old = {0}, leaves_old = {0}, inner_new = {0}, leaves_new = {0};
+    u64vec rem = {0}, add = {0};
+    uint64_t *sort_tmp = NULL;
+    t->tracking = true;
+    t->dirty_failed = false;
+    t->dirty_nodes.n = 0;
+    t->erange_count = 0;
+    size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
+    for (size_t s = 0; s < nmax; ++s) {
+        bool has_old = s < nold, has_new = s < nnew;
+        if (has_old && has_new && same_particle(prev, next, s))
+            continue;
+        delta->changed++;
+        inner_old.n = leaves_old.n = inner_new.n = leaves_new.n = 0;
+        if ((has_old && !walk_particle(t, prev->pos + 3 * s, prev->radius[s], &inner_old,
+                                       &leaves_old)) ||
+            (has_new && !walk_particle(t, next->pos + 3 * s, next->radius[s], &inner_new,
+                                       &leaves_new)))
+            goto oom;
+        qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u32);
+        qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u32);
+        if (has_old && has_new && same_sorted(&leaves_old, &leaves_new)) {
+            /* Same leaves: only the split rule of a leaf it is in may see a change (its
+             * would-be children's counts). */
+            for (size_t j = 0; j < leaves_new.n; ++j)
+                if (t->nodes[leaves_new.v[j]].depth < t->max_depth)
+                    touch_path(t, leaves_new.v[j]);
+            continue;
+        }
+        delta->moved++;
+        for (size_t j = 0; j < inner_old.n; ++j) {
+            t->nodes[inner_old.v[j]].count--;
+            t->nodes[inner_old.v[j]].flags |= NODE_TOUCHED;
+        }
+        for (size_t j = 0; j < inner_new.n; ++j) {
+            t->nodes[inner_new.v[j]].count++;
+            t->nodes[inner_new.v[j]].flags |= NODE_TOUCHED;
+        }
+        for (size_t j = 0; j < leaves_old.n; ++j) {
+            t->nodes[leaves_old.v[j]].flags |= NODE_TOUCHED;
+            if (!vec64_push(&rem, (uint64_t)leaves_old.v[j] << 32 | s))
+                goto oom;
+        }
+        for (size_t j = 0; j < leaves_new.n; ++j) {
+            t->nodes[leaves_new.v[j]].flags |= NODE_TOUCHED;
+            if (!vec64_push(&add, (uint64_t)leaves_new.v[j] << 32 | s))
+                goto oom;
+        }
+    }
+    size_t big = rem.n > add.n ? rem.n : add.n;
+    if (big > 0 && !(sort_tmp = malloc(big * sizeof *sort_tmp)))
+        goto oom;
+    radix_sort_u64(rem.v, sort_tmp, rem.n);
+    radix_sort_u64(add.v, sort_tmp, add.n);
+    for (size_t i = 0, j = 0; i < rem.n || j < add.n;) {
+        uint32_t leaf = UINT32_MAX;
+        if (i < rem.n)
+            leaf = (uint32_t)(rem.v[i] >> 32);
+        if (j < add.n && (uint32_t)(add.v[j] >> 32) < leaf)
+            leaf = (uint32_t)(add.v[j] >> 32);
+        size_t i2 = i, j2 = j;
+        while (i2 < rem.n && (uint32_t)(rem.v[i2] >> 32) == leaf)
+            i2++;
+        while (j2 < add.n && (uint32_t)(add.v[j2] >> 32) == leaf)
+            j2++;
+        if ((res = apply_leaf(&u, leaf, rem.v + i, i2 - i, add.v + j, j2 - j, m)) != INSITU_OK)
+            goto fail;
+        i = i2;
+        j = j2;
+    }
+    t->particle_count = nnew;
+    if ((res = restructure(&u, m)) != INSITU_OK)
+        goto fail;
+    if ((res = finish_delta(t, delta, m)) != INSITU_OK)
+        goto fail;
+    compute_stats(t);
+    delta->updated = true;
+    goto done;
+oom:
+    res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory (%zu particles)",
+                       nmax);
+fail:
+    memset(delta, 0, sizeof *delta);
+done:
+    t->tracking = false;
+    free(inner_old.v); free(leaves_old.v); free(inner_new.v); free(leaves_new.v);
+    free(rem.v); free(add.v); free(sort_tmp);
+    free(u.tmp.v); free(u.stack.v);
+    return res;
+}
+
+static void encode_node(const onode *nd, uint32_t s[2])
+{
+    if (nd->internal) {
+        s[0] = 2u;
+        s[1] = (nd->link - 1u) / 8u;
+    } else if (nd->count > 0) {
+        s[0] = 1u | (nd->count << 2);
+        s[1] = nd->link;
+    } else {
+        s[0] = 0u;
+        s[1] = 0u;
+    }
+}
+
+void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out)
+{
+    for (size_t w = first; w < first + count; ++w) {
+        uint32_t s[2];
+        encode_node(&t->nodes[w / 2 + 1], s);
+        out[w - first] = s[w % 2];
+    }
+}
+
+const uint32_t *insitu__octree_entries(const insitu__octree *t, size_t *count)
+{
+    if (count)
+        *count = t ? t->entry_count : 0;
+    return t ? t->entries : NULL;
+}
+
+void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_t *entry_words)
+{
+    if (node_words)
+        *node_words = t ? 2 * (t->node_count - 1) : 0;
+    if (entry_words)
+        *entry_words = t ? t->entry_count : 0;
+}
+
 /* ------------------------------------------------------------------ GPU encoding */
 
 insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m)
@@ -693,20 +1377,8 @@ insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu 
                             "octree encode: out of memory (%zu node words, %zu entries)", words,
                             t->entry_count);
     }
-    for (size_t i = 1; i < t->node_count; ++i) {
-        const onode *nd = &t->nodes[i];
-        uint32_t *s = gpu->nodes + 2 * (i - 1);
-        if (nd->internal) {
-            s[0] = 2u;
-            s[1] = (nd->link - 1u) / 8u;
-        } else if (nd->count > 0) {
-            s[0] = 1u | (nd->count << 2);
-            s[1] = nd->link;
-        } else {
-            s[0] = 0u;
-            s[1] = 0u;
-        }
-    }
+    for (size_t i = 1; i < t->node_count; ++i)
+        encode_node(&t->nodes[i], gpu->nodes + 2 * (i - 1));
     if (t->entry_count)
         memcpy(gpu->entries, t->entries, t->entry_count * sizeof *gpu->entries);
     gpu->node_words = words;

@@ -49,9 +49,19 @@ struct insitu__renderer {
     bool has_particles;
     insitu__octree *tree;
     GLuint ssbo[4];
-    size_t ssbo_bytes[4];
+    size_t ssbo_bytes[4];      /* capacity of each buffer */
     double root_min[3], root_size;
     double kappa;
+    /* Slots (see set_particles): the uploaded particles in slot order, what the tree indexes. */
+    insitu__particle_set slots, scratch_set;  /* owned arrays; scratch_set: the next step's */
+    size_t slots_cap, scratch_cap;
+    uint32_t *slot_src, *scratch_src;         /* slot -> index in the set handed over */
+    int64_t *slot_id, *scratch_id;            /* slot -> id, when matched by id */
+    bool slots_valid, slots_by_id;
+    bool force_rebuild;
+    int tree_threshold, tree_depth;
+    double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
+    insitu__particle_update last;
     /* ray state images (see raycast_frag.glsl), an attachment-less framebuffer, counters */
     GLuint fbo, targets[4], counters;
     int fb_w, fb_h;
@@ -121,6 +131,30 @@ static void free_particles(insitu__renderer *r)
     memset(r->ssbo_bytes, 0, sizeof r->ssbo_bytes);
     insitu__octree_free(&r->tree);
     r->has_particles = false;
+    r->slots_valid = false;
+}
+
+static void free_set(insitu__particle_set *ps)
+{
+    free(ps->pos);
+    free(ps->radius);
+    free(ps->sigma);
+    free(ps->rgb);
+    memset(ps, 0, sizeof *ps);
+}
+
+static void free_slots(insitu__renderer *r)
+{
+    free_set(&r->slots);
+    free_set(&r->scratch_set);
+    free(r->slot_src);
+    free(r->scratch_src);
+    free(r->slot_id);
+    free(r->scratch_id);
+    r->slot_src = r->scratch_src = NULL;
+    r->slot_id = r->scratch_id = NULL;
+    r->slots_cap = r->scratch_cap = 0;
+    r->slots_valid = false;
 }
 
 void insitu__renderer_destroy(insitu__renderer **rp)
@@ -135,6 +169,7 @@ void insitu__renderer_destroy(insitu__renderer **rp)
     if (r->tf_tex)
         glDeleteTextures(1, &r->tf_tex);
     free_particles(r);
+    free_slots(r);
     free_targets(r);
     if (r->vao)
         glDeleteVertexArrays(1, &r->vao);
@@ -349,8 +384,6 @@ static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, s
     return gl_check("uploading particle buffers", m);
 }
 
-static insitu_result upload_particles(insitu__renderer *r, const insitu__particle_set *ps,
-                                      const insitu__render_settings *rs, insitu__msg *m);
 
 /* Particles at exactly the same place with exactly the same radius are one kernel with the
  * summed extinction and the extinction-weighted colour: exact for this model (the kernels
@@ -441,28 +474,376 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
     return INSITU_OK;
 }
 
+/* SLOTS. The particle buffers and the tree's entries are indexed by slot, not by the order the
+ * simulation hands the particles over in. Matched by id (insitu_particles.ids), a particle
+ * keeps its slot from step to step however the simulation reorders its arrays; without ids
+ * slot = index. Slots stay dense, 0 .. count - 1: survivors keep their slot when it is below
+ * the new count, and the free slots below it go, in ascending order, first to the survivors
+ * whose slot is not, then to the newborn (in the order handed over). A particle whose centre
+ * or radius changed (or that took over a slot) goes to insitu__octree_update; one whose colour
+ * or sigma changed is re-uploaded in place. */
+static bool grow_set(insitu__particle_set *ps, size_t *cap, uint32_t **src, int64_t **ids, size_t n)
+{
+    if (n <= *cap && ps->pos)
+        return true;
+    size_t c = n + n / 4 + 16;
+    double *pos = realloc(ps->pos, 3 * c * sizeof *pos);
+    if (pos) ps->pos = pos;
+    double *rad = realloc(ps->radius, c * sizeof *rad);
+    if (rad) ps->radius = rad;
+    double *sig = realloc(ps->sigma, c * sizeof *sig);
+    if (sig) ps->sigma = sig;
+    double *rgb = realloc(ps->rgb, 3 * c * sizeof *rgb);
+    if (rgb) ps->rgb = rgb;
+    uint32_t *sr = realloc(*src, c * sizeof *sr);
+    if (sr) *src = sr;
+    int64_t *id = realloc(*ids, c * sizeof *id);
+    if (id) *ids = id;
+    if (!pos || !rad || !sig || !rgb || !sr || !id)
+        return false;
+    *cap = c;
+    return true;
+}
+
+static uint64_t hash_id(int64_t id)
+{
+    uint64_t h = (uint64_t)id * 0x9E3779B97F4A7C15ull;
+    return h ^ (h >> 31);
+}
+
+/* Fills r->scratch_set (and scratch_src, scratch_id) with `in` in slot order, matched against
+ * the current slots. *matched: false when there was nothing to match against (every slot new). */
+static insitu_result assign_slots(insitu__renderer *r, const insitu__particle_set *in, bool *matched,
+                                  insitu__msg *m)
+{
+    size_t n = in->count;
+    if (!grow_set(&r->scratch_set, &r->scratch_cap, &r->scratch_src, &r->scratch_id, n))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particle slots", n);
+    uint32_t *src = r->scratch_src;
+    bool by_id = in->ids != NULL;
+    *matched = r->slots_valid && r->slots_by_id == by_id;
+    if (!by_id || !*matched) {
+        for (size_t i = 0; i < n; ++i)
+            src[i] = (uint32_t)i;
+    }
+    if (by_id) {
+        size_t nold = *matched ? r->slots.count : 0, cap = 16;
+        while (cap < 2 * (n + nold))
+            cap *= 2;
+        /* id -> (old slot or NONE, input index that claimed it or NONE) */
+        struct ent { int64_t id; uint32_t slot, claimed; } *tab = malloc(cap * sizeof *tab);
+        uint32_t *mt = malloc((n ? n : 1) * sizeof *mt);
+        unsigned char *kept = calloc(n ? n : 1, 1);
+        if (!tab || !mt || !kept) {
+            free(tab); free(mt); free(kept);
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory matching particle ids");
+        }
+        for (size_t i = 0; i < cap; ++i)
+            tab[i].slot = tab[i].claimed = UINT32_MAX, tab[i].id = 0;
+        for (size_t s = 0; s < nold; ++s) {
+            size_t h = hash_id(r->slot_id[s]) & (cap - 1);
+            while (tab[h].slot != UINT32_MAX || tab[h].claimed != UINT32_MAX)
+                h = (h + 1) & (cap - 1);
+            tab[h].id = r->slot_id[s];
+            tab[h].slot = (uint32_t)s;
+        }
+        insitu_result res = INSITU_OK;
+        for (size_t i = 0; i < n && res == INSITU_OK; ++i) {
+            int64_t id = in->ids[i];
+            size_t h = hash_id(id) & (cap - 1);
+            while ((tab[h].slot != UINT32_MAX || tab[h].claimed != UINT32_MAX) && tab[h].id != id)
+                h = (h + 1) & (cap - 1);
+            if (tab[h].claimed != UINT32_MAX) {
+                res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                   "particles: id %lld is given twice (particles %lu and %zu); ids "
+                                   "must be unique", (long long)id, (unsigned long)tab[h].claimed, i);
+                break;
+            }
+            tab[h].id = id;
+            tab[h].claimed = (uint32_t)i;
+            mt[i] = tab[h].slot;   /* UINT32_MAX: newborn */
+        }
+        if (res == INSITU_OK && *matched) {
+            /* Survivors below the new count keep their slot; the rest fill the holes. */
+            for (size_t i = 0; i < n; ++i)
+                if (mt[i] < n) {
+                    kept[mt[i]] = 1;
+                    src[mt[i]] = (uint32_t)i;
+                }
+            size_t hole = 0;
+            for (int pass = 0; pass < 2; ++pass)
+                for (size_t i = 0; i < n; ++i) {
+                    bool mine = pass == 0 ? (mt[i] != UINT32_MAX && mt[i] >= n) : mt[i] == UINT32_MAX;
+                    if (!mine)
+                        continue;
+                    while (kept[hole])
+                        hole++;
+                    kept[hole] = 1;
+                    src[hole] = (uint32_t)i;
+                }
+        }
+        free(tab); free(mt); free(kept);
+        if (res != INSITU_OK)
+            return res;
+    }
+    insitu__particle_set *ps = &r->scratch_set;
+    ps->count = n;
+    ps->kappa = in->kappa;
+    ps->ids = NULL;
+    for (size_t s = 0; s < n; ++s) {
+        size_t i = src[s];
+        memcpy(ps->pos + 3 * s, in->pos + 3 * i, 3 * sizeof(double));
+        ps->radius[s] = in->radius[i];
+        ps->sigma[s] = in->sigma[i];
+        memcpy(ps->rgb + 3 * s, in->rgb + 3 * i, 3 * sizeof(double));
+        r->scratch_id[s] = by_id ? in->ids[i] : (int64_t)s;
+    }
+    return INSITU_OK;
+}
+
+static void swap_slots(insitu__renderer *r, bool by_id)
+{
+    insitu__particle_set ts = r->slots; r->slots = r->scratch_set; r->scratch_set = ts;
+    size_t tc = r->slots_cap; r->slots_cap = r->scratch_cap; r->scratch_cap = tc;
+    uint32_t *tsrc = r->slot_src; r->slot_src = r->scratch_src; r->scratch_src = tsrc;
+    int64_t *tid = r->slot_id; r->slot_id = r->scratch_id; r->scratch_id = tid;
+    r->slots_valid = true;
+    r->slots_by_id = by_id;
+}
+
+/* Makes buffer i hold at least `bytes`, keeping its first `keep` bytes (copied on the GPU). */
+static insitu_result reserve_ssbo(insitu__renderer *r, int i, size_t bytes, size_t keep, insitu__msg *m)
+{
+    if (bytes < 16)
+        bytes = 16;
+    if (r->ssbo[i] && r->ssbo_bytes[i] >= bytes)
+        return INSITU_OK;
+    size_t cap = bytes + bytes / 4;
+    GLuint nb;
+    glCreateBuffers(1, &nb);
+    glNamedBufferData(nb, (GLsizeiptr)cap, NULL, GL_DYNAMIC_DRAW);
+    if (r->ssbo[i]) {
+        if (keep > r->ssbo_bytes[i])
+            keep = r->ssbo_bytes[i];
+        if (keep > 0)
+            glCopyNamedBufferSubData(r->ssbo[i], nb, 0, 0, (GLsizeiptr)keep);
+        glDeleteBuffers(1, &r->ssbo[i]);
+    }
+    r->ssbo[i] = nb;
+    r->ssbo_bytes[i] = cap;
+    return gl_check("growing a particle buffer", m);
+}
+
+static void point_words(const insitu__renderer *r, const insitu__particle_set *ps, size_t s, float pt[4],
+                        float col[4])
+{
+    double inv = 1.0 / r->root_size;
+    for (int a = 0; a < 3; ++a)
+        pt[a] = (float)((ps->pos[3 * s + a] - r->root_min[a]) * inv);
+    pt[3] = (float)(ps->radius[s] * inv);
+    for (int a = 0; a < 3; ++a)
+        col[a] = (float)ps->rgb[3 * s + a];
+    col[3] = (float)(ps->sigma[s] * r->root_size);
+}
+
+static bool same_point(const insitu__particle_set *a, const insitu__particle_set *b, size_t s)
+{
+    return !memcmp(a->pos + 3 * s, b->pos + 3 * s, 3 * sizeof(double)) &&
+           a->radius[s] == b->radius[s] && a->sigma[s] == b->sigma[s] &&
+           !memcmp(a->rgb + 3 * s, b->rgb + 3 * s, 3 * sizeof(double));
+}
+
+/* The incremental path: the tree updated in place, only the changed ranges uploaded.
+ * *done false: the tree wants a rebuild (delta's reason in r->last.why). */
+static insitu_result update_particles(insitu__renderer *r, const insitu__particle_set *next, bool *done,
+                                      insitu__msg *m)
+{
+    *done = false;
+    insitu__octree_delta d;
+    insitu_result res = insitu__octree_update(r->tree, &r->slots, next, &d, m);
+    if (res != INSITU_OK) {
+        insitu__octree_free(&r->tree);   /* unusable after a failed update */
+        r->has_particles = false;
+        r->last.why = "the update failed; rebuilt";
+        return INSITU_OK;
+    }
+    if (!d.updated) {
+        r->last.why = d.reason;
+        return INSITU_OK;
+    }
+    *done = true;
+    r->last.changed = d.changed;
+    r->last.moved = d.moved;
+    size_t bytes = 0;
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    size_t nw, ew;
+    insitu__octree_gpu_sizes(r->tree, &nw, &ew);
+    size_t old_nw = 0, old_ew = 0;  /* what the buffers hold today is at least their used part */
+    old_nw = r->ssbo_bytes[0];
+    old_ew = r->ssbo_bytes[1];
+    if ((res = reserve_ssbo(r, 0, nw * 4, old_nw, m)) != INSITU_OK ||
+        (res = reserve_ssbo(r, 1, ew * 4, old_ew, m)) != INSITU_OK ||
+        (res = reserve_ssbo(r, 2, next->count * 16, r->ssbo_bytes[2], m)) != INSITU_OK ||
+        (res = reserve_ssbo(r, 3, next->count * 16, r->ssbo_bytes[3], m)) != INSITU_OK)
+        return res;
+    size_t maxw = 0;
+    for (size_t i = 0; i < d.node_range_count; ++i)
+        if (d.node_ranges[i].count > maxw)
+            maxw = d.node_ranges[i].count;
+    uint32_t *tmp = malloc((maxw ? maxw : 1) * sizeof *tmp);
+    if (!tmp)
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory uploading octree nodes");
+    for (size_t i = 0; i < d.node_range_count; ++i) {
+        const insitu__word_range *rg = &d.node_ranges[i];
+        insitu__octree_encode_nodes(r->tree, rg->first, rg->count, tmp);
+        glNamedBufferSubData(r->ssbo[0], (GLintptr)(rg->first * 4), (GLsizeiptr)(rg->count * 4), tmp);
+        bytes += rg->count * 4;
+    }
+    free(tmp);
+    const uint32_t *entries = insitu__octree_entries(r->tree, NULL);
+    for (size_t i = 0; i < d.entry_range_count; ++i) {
+        const insitu__word_range *rg = &d.entry_ranges[i];
+        glNamedBufferSubData(r->ssbo[1], (GLintptr)(rg->first * 4), (GLsizeiptr)(rg->count * 4),
+                             entries + rg->first);
+        bytes += rg->count * 4;
+    }
+    /* Point data: runs of slots whose centre, radius, colour or sigma changed. */
+    enum { RUN = 1024 };
+    float pts[4 * RUN], cols[4 * RUN];
+    size_t nold = r->slots.count;
+    for (size_t s = 0; s < next->count;) {
+        if (s < nold && same_point(&r->slots, next, s)) {
+            ++s;
+            continue;
+        }
+        size_t first = s, k = 0;
+        while (s < next->count && k < RUN && !(s < nold && same_point(&r->slots, next, s))) {
+            point_words(r, next, s, pts + 4 * k, cols + 4 * k);
+            ++s;
+            ++k;
+        }
+        glNamedBufferSubData(r->ssbo[2], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), pts);
+        glNamedBufferSubData(r->ssbo[3], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), cols);
+        bytes += 32 * k;
+    }
+    r->last.bytes = bytes;
+    return gl_check("uploading the changed particle ranges", m);
+}
+
+static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                       const insitu__render_settings *rs, insitu__msg *m);
+
 insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *in,
                                              const insitu__render_settings *rs, insitu__msg *m)
 {
+    double t0 = insitu__now_ms();
+    insitu__particle_update last = {0};
+    last.particles = in ? in->count : 0;
+    last.est_update_ms = last.est_rebuild_ms = 0;
+    r->last = last;
     if (!in || in->count == 0) {
         r->has_particles = false;
+        r->slots_valid = false;
+        r->last.why = "no particles";
         return INSITU_OK;
     }
     insitu__particle_set merged_set;
     bool merged = false;
-    insitu_result mres = merge_coincident(in, &merged_set, &merged, m);
-    if (mres != INSITU_OK)
-        return mres;
-    const insitu__particle_set *ps = merged ? &merged_set : in;
-    insitu_result res = upload_particles(r, ps, rs, m);
+    insitu_result res = merge_coincident(in, &merged_set, &merged, m);
+    if (res != INSITU_OK)
+        return res;
     if (merged) {
-        free(merged_set.pos); free(merged_set.radius); free(merged_set.sigma); free(merged_set.rgb);
+        /* Merged kernels have no ids to follow: a plain rebuild, and no slots to match next time. */
+        r->slots_valid = false;
+        res = rebuild_particles(r, &merged_set, rs, m);
+        free_set(&merged_set);
+        r->last.kind = INSITU__UPDATE_REBUILD;
+        r->last.why = "coincident particles merged";
+        r->last.changed = r->last.moved = in->count;
+        r->last.ms = insitu__now_ms() - t0;
+        return res;
     }
+    bool matched = false;
+    if ((res = assign_slots(r, in, &matched, m)) != INSITU_OK)
+        return res;
+    const insitu__particle_set *next = &r->scratch_set;
+    bool by_id = in->ids != NULL;
+    size_t n = next->count;
+    double est_rebuild = r->ms_per_particle > 0 ? r->ms_per_particle * (double)n : 0.0;
+    bool try_update = matched && r->has_particles && r->tree && !r->force_rebuild;
+    const char *why = !matched ? (r->slots_valid ? "ids appeared or vanished" : "first set")
+                      : r->force_rebuild ? "rebuild forced" : "no tree";
+    if (try_update) {
+        /* Changed centres or radii: what the update's cost grows with. */
+        size_t nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold;
+        for (size_t s = 0; s < nmax; ++s)
+            if (s >= n || s >= nold || memcmp(r->slots.pos + 3 * s, next->pos + 3 * s, 3 * sizeof(double)) ||
+                r->slots.radius[s] != next->radius[s])
+                changed++;
+        if (rs->leaf_threshold != r->tree_threshold || rs->max_depth != r->tree_depth) {
+            try_update = false;
+            why = "leaf_threshold or max_depth changed";
+        } else {
+            double per = r->ms_per_moved > 0 ? r->ms_per_moved : 4.0 * r->ms_per_particle;
+            double est_update = per * (double)changed;
+            r->last.est_update_ms = est_update;
+            if (est_rebuild > 0 && est_update > est_rebuild) {
+                try_update = false;
+                why = "estimated cheaper to rebuild";
+            }
+        }
+        r->last.changed = changed;
+    }
+    r->last.est_rebuild_ms = est_rebuild;
+    r->force_rebuild = false;
+    if (try_update) {
+        double t1 = insitu__now_ms();
+        bool done;
+        if ((res = update_particles(r, next, &done, m)) != INSITU_OK) {
+            /* The buffers may be half written: drop them, rebuild below. */
+            free_particles(r);
+            r->last.why = "upload failed";
+            done = false;
+        }
+        if (done) {
+            double ms = insitu__now_ms() - t1;
+            if (r->last.changed > 0) {
+                double per = ms / (double)r->last.changed;
+                r->ms_per_moved = r->ms_per_moved > 0 ? 0.7 * r->ms_per_moved + 0.3 * per : per;
+            }
+            r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
+                                                                    : INSITU__UPDATE_NONE;
+            r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
+                                                              : "estimated cheaper to update";
+            r->kappa = next->kappa;
+            swap_slots(r, by_id);
+            r->last.ms = insitu__now_ms() - t0;
+            return INSITU_OK;
+        }
+        why = r->last.why;
+    }
+    double t1 = insitu__now_ms();
+    res = rebuild_particles(r, next, rs, m);
+    double ms = insitu__now_ms() - t1;
+    if (res == INSITU_OK) {
+        double per = ms / (double)(n ? n : 1);
+        r->ms_per_particle = r->ms_per_particle > 0 ? 0.7 * r->ms_per_particle + 0.3 * per : per;
+        swap_slots(r, by_id);
+    } else {
+        r->slots_valid = false;
+    }
+    r->last.kind = INSITU__UPDATE_REBUILD;
+    r->last.why = why;
+    if (!matched)
+        r->last.changed = n;
+    r->last.moved = r->last.changed;
+    r->last.ms = insitu__now_ms() - t0;
     return res;
 }
 
-static insitu_result upload_particles(insitu__renderer *r, const insitu__particle_set *ps,
-                                      const insitu__render_settings *rs, insitu__msg *m)
+static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                       const insitu__render_settings *rs, insitu__msg *m)
 {
     insitu__octree *tree = NULL;
     insitu_result res = insitu__octree_build(ps, rs->leaf_threshold, rs->max_depth, &tree, m);
@@ -487,15 +868,10 @@ static insitu_result upload_particles(insitu__renderer *r, const insitu__particl
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particles", ps->count);
     }
     float *cols = pts + 4 * ps->count;
-    double inv = 1.0 / gpu.root_size;
-    for (size_t i = 0; i < ps->count; ++i) {
-        for (int a = 0; a < 3; ++a)
-            pts[4 * i + a] = (float)((ps->pos[3 * i + a] - gpu.root_min[a]) * inv);
-        pts[4 * i + 3] = (float)(ps->radius[i] * inv);
-        for (int a = 0; a < 3; ++a)
-            cols[4 * i + a] = (float)ps->rgb[3 * i + a];
-        cols[4 * i + 3] = (float)(ps->sigma[i] * gpu.root_size);
-    }
+    memcpy(r->root_min, gpu.root_min, sizeof r->root_min);
+    r->root_size = gpu.root_size;
+    for (size_t i = 0; i < ps->count; ++i)
+        point_words(r, ps, i, pts + 4 * i, cols + 4 * i);
     while (glGetError() != GL_NO_ERROR)
         ;
     res = upload_ssbo(r, 0, gpu.nodes, gpu.node_words * sizeof(uint32_t), m);
@@ -505,12 +881,13 @@ static insitu_result upload_particles(insitu__renderer *r, const insitu__particl
         res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), m);
     if (res == INSITU_OK)
         res = upload_ssbo(r, 3, cols, ps->count * 4 * sizeof(float), m);
+    r->last.bytes = (gpu.node_words + gpu.entry_count + 8 * ps->count) * sizeof(uint32_t);
     free(pts);
-    memcpy(r->root_min, gpu.root_min, sizeof r->root_min);
-    r->root_size = gpu.root_size;
     insitu__octree_gpu_free(&gpu);
     insitu__octree_free(&r->tree);
     r->tree = tree;
+    r->tree_threshold = rs->leaf_threshold;
+    r->tree_depth = rs->max_depth;
     r->kappa = ps->kappa;
     r->has_particles = res == INSITU_OK;
     return res;
@@ -770,6 +1147,24 @@ size_t insitu__renderer_particle_bytes(const insitu__renderer *r)
 const insitu__octree *insitu__renderer_octree(const insitu__renderer *r)
 {
     return r->has_particles ? r->tree : NULL;
+}
+
+const uint32_t *insitu__renderer_slots(const insitu__renderer *r, size_t *count)
+{
+    if (count)
+        *count = r->has_particles && r->slots_valid ? r->slots.count : 0;
+    return r->has_particles && r->slots_valid ? r->slot_src : NULL;
+}
+
+void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out)
+{
+    if (out)
+        *out = r->last;
+}
+
+void insitu__renderer_force_rebuild(insitu__renderer *r)
+{
+    r->force_rebuild = true;
 }
 
 /* Reads the octree buffers back from GL, for the test that decodes them. */
