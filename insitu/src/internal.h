@@ -490,8 +490,13 @@ typedef struct insitu__particle_update {
     double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
 } insitu__particle_update;
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);
-/* Makes the next insitu__renderer_set_particles rebuild (benchmark and tests). */
-void insitu__renderer_force_rebuild(insitu__renderer *r);
+/* How set_particles chooses (benchmark and tests pin it; the library uses AUTO). */
+typedef enum insitu__update_policy {
+    INSITU__POLICY_AUTO = 0,        /* from the running cost estimates */
+    INSITU__POLICY_UPDATE = 1,      /* update whenever the tree allows it (same root box) */
+    INSITU__POLICY_REBUILD = 2      /* always rebuild */
+} insitu__update_policy;
+void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);

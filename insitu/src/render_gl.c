@@ -58,7 +58,7 @@ struct insitu__renderer {
     uint32_t *slot_src, *scratch_src;         /* slot -> index in the set handed over */
     int64_t *slot_id, *scratch_id;            /* slot -> id, when matched by id */
     bool slots_valid, slots_by_id;
-    bool force_rebuild;
+    insitu__update_policy policy;
     int tree_threshold, tree_depth;
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
     insitu__particle_update last;
@@ -734,6 +734,20 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
 static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
                                        const insitu__render_settings *rs, insitu__msg *m);
 
+/* Running cost estimate (ms per particle): an average of the recent samples, each first held
+ * within a factor 2 of the estimate, so one step slowed by another process on a shared machine
+ * cannot flip the next choice. */
+static double running_estimate(double est, double sample)
+{
+    if (!(est > 0))
+        return sample;
+    if (sample > 2 * est)
+        sample = 2 * est;
+    if (sample < 0.5 * est)
+        sample = 0.5 * est;
+    return 0.75 * est + 0.25 * sample;
+}
+
 insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *in,
                                              const insitu__render_settings *rs, insitu__msg *m)
 {
@@ -771,9 +785,9 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     bool by_id = in->ids != NULL;
     size_t n = next->count;
     double est_rebuild = r->ms_per_particle > 0 ? r->ms_per_particle * (double)n : 0.0;
-    bool try_update = matched && r->has_particles && r->tree && !r->force_rebuild;
+    bool try_update = matched && r->has_particles && r->tree && r->policy != INSITU__POLICY_REBUILD;
     const char *why = !matched ? (r->slots_valid ? "ids appeared or vanished" : "first set")
-                      : r->force_rebuild ? "rebuild forced" : "no tree";
+                      : r->policy == INSITU__POLICY_REBUILD ? "rebuild asked for" : "no tree";
     if (try_update) {
         /* Changed centres or radii: what the update's cost grows with. */
         size_t nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold;
@@ -788,7 +802,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             double per = r->ms_per_moved > 0 ? r->ms_per_moved : 4.0 * r->ms_per_particle;
             double est_update = per * (double)changed;
             r->last.est_update_ms = est_update;
-            if (est_rebuild > 0 && est_update > est_rebuild) {
+            if (r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 && est_update > est_rebuild) {
                 try_update = false;
                 why = "estimated cheaper to rebuild";
             }
@@ -796,7 +810,6 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         r->last.changed = changed;
     }
     r->last.est_rebuild_ms = est_rebuild;
-    r->force_rebuild = false;
     if (try_update) {
         double t1 = insitu__now_ms();
         bool done;
@@ -808,10 +821,8 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         }
         if (done) {
             double ms = insitu__now_ms() - t1;
-            if (r->last.changed > 0) {
-                double per = ms / (double)r->last.changed;
-                r->ms_per_moved = r->ms_per_moved > 0 ? 0.7 * r->ms_per_moved + 0.3 * per : per;
-            }
+            if (r->last.changed > 0)
+                r->ms_per_moved = running_estimate(r->ms_per_moved, ms / (double)r->last.changed);
             r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
                                                                     : INSITU__UPDATE_NONE;
             r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
@@ -827,8 +838,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     res = rebuild_particles(r, next, rs, m);
     double ms = insitu__now_ms() - t1;
     if (res == INSITU_OK) {
-        double per = ms / (double)(n ? n : 1);
-        r->ms_per_particle = r->ms_per_particle > 0 ? 0.7 * r->ms_per_particle + 0.3 * per : per;
+        r->ms_per_particle = running_estimate(r->ms_per_particle, ms / (double)(n ? n : 1));
         swap_slots(r, by_id);
     } else {
         r->slots_valid = false;
@@ -1162,9 +1172,9 @@ void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_up
         *out = r->last;
 }
 
-void insitu__renderer_force_rebuild(insitu__renderer *r)
+void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p)
 {
-    r->force_rebuild = true;
+    r->policy = p;
 }
 
 /* Reads the octree buffers back from GL, for the test that decodes them. */

@@ -1,9 +1,122 @@
-/* scene_incremental.c -- insitu_bench --scene incremental (not written yet). */
+/* scene_incremental.c -- insitu_bench --scene incremental: the octree's incremental update
+ * against a rebuild, by the fraction of particles moved across leaves per step.
+ *
+ * The paper scene's clustered particles (make_particles: 5 blobs, radii 0.004 .. 0.02 of the
+ * box) at 150,000 and 1,000,000; each step moves a fraction 0.1%, 1%, 10%, 100% of them to
+ * where another (random) particle is, plus a jitter of 0.01: across leaves, within the same
+ * distribution, so the root box stays. Two renderers get every step's particles: one pinned
+ * to the incremental update, one to the rebuild (insitu__renderer_set_update_policy); each is
+ * timed over insitu__renderer_set_particles + glFinish (octree work, encoding, uploads; the
+ * slot matching both share is inside too), and its bytes uploaded counted.
+ *
+ * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
+ *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
+ * --quick: 20,000 particles, 1% and 100%, 3 steps. */
 #include "bench.h"
+
+#define GL_GLEXT_PROTOTYPES 1
+#include <GL/glcorearb.h>
+
+static double timed_set(insitu__renderer *r, const insitu__particle_set *ps,
+                        const insitu__render_settings *rs, insitu__particle_update *u)
+{
+    insitu__msg m;
+    double t0 = insitu__now_ms();
+    insitu_result res = insitu__renderer_set_particles(r, ps, rs, &m);
+    glFinish();
+    double ms = insitu__now_ms() - t0;
+    if (res != INSITU_OK) {
+        fprintf(stderr, "insitu_bench incremental: set_particles: %s\n", m.text);
+        exit(1);
+    }
+    insitu__renderer_last_update(r, u);
+    return ms;
+}
 
 int bench_scene_incremental(const bench_args *a)
 {
-    (void)a;
-    fprintf(stderr, "insitu_bench: scene 'incremental' is not built yet\n");
-    return 2;
+    FILE *csv = fopen(a->csv, "w");
+    if (!csv) {
+        fprintf(stderr, "insitu_bench: cannot write %s\n", a->csv);
+        return 1;
+    }
+    fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes\n");
+    insitu__gl *gl = NULL;
+    insitu__msg m;
+    if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
+        fprintf(stderr, "insitu_bench: no GL: %s\n", m.text);
+        fclose(csv);
+        return 1;
+    }
+    fprintf(stderr, "incremental: %s\n", insitu__gl_renderer(gl));
+    const size_t full_n[2] = {150000, 1000000}, quick_n[1] = {20000};
+    const double full_f[4] = {0.001, 0.01, 0.1, 1.0}, quick_f[2] = {0.01, 1.0};
+    const size_t *ns = a->quick ? quick_n : full_n;
+    const double *fs = a->quick ? quick_f : full_f;
+    int nn = a->quick ? 1 : 2, nf = a->quick ? 2 : 4;
+    int steps = a->steps > 0 ? (int)a->steps : a->quick ? 3 : 10;
+    insitu__render_settings rs;
+    memset(&rs, 0, sizeof rs);
+    insitu__render_preset(INSITU__QUALITY_BALANCED, &rs);
+    int rc = 0;
+    for (int ni = 0; ni < nn; ++ni) {
+        bench_seed(0xB10Cull + (uint64_t)ni);
+        scene s;
+        make_particles(&s, ns[ni]);
+        size_t n = s.ps.count;
+        double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
+        double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
+        for (int fi = 0; fi < nf; ++fi) {
+            insitu__renderer *ru = NULL, *rr = NULL;
+            if (insitu__renderer_create(&ru, &m) != INSITU_OK ||
+                insitu__renderer_create(&rr, &m) != INSITU_OK) {
+                fprintf(stderr, "insitu_bench: renderer: %s\n", m.text);
+                exit(1);
+            }
+            insitu__renderer_set_update_policy(ru, INSITU__POLICY_UPDATE);
+            insitu__renderer_set_update_policy(rr, INSITU__POLICY_REBUILD);
+            insitu__particle_update uu, ur;
+            timed_set(ru, &s.ps, &rs, &uu);
+            timed_set(rr, &s.ps, &rs, &ur);
+            size_t k = (size_t)llround(fs[fi] * (double)n), moved = 0, rebuilt = 0;
+            double est_u = 0, est_r = 0;
+            for (int st = 0; st < steps; ++st) {
+                for (size_t j = 0; j < k; ++j) {
+                    size_t i = fs[fi] >= 1.0 ? j : (size_t)(urand() * (double)n) % n;
+                    size_t o = (size_t)(urand() * (double)n) % n;
+                    for (int c = 0; c < 3; ++c) {
+                        double x = s.ps.pos[3 * o + c] + 0.01 * (urand() - 0.5);
+                        s.ps.pos[3 * i + c] = fmin(fmax(x, 0.0), 1.0);
+                    }
+                }
+                ms_u[st] = timed_set(ru, &s.ps, &rs, &uu);
+                ms_r[st] = timed_set(rr, &s.ps, &rs, &ur);
+                b_u[st] = (double)uu.bytes;
+                b_r[st] = (double)ur.bytes;
+                moved += uu.moved;
+                rebuilt += uu.kind != INSITU__UPDATE_INCREMENTAL;
+                est_u = uu.est_update_ms;
+                est_r = uu.est_rebuild_ms;
+            }
+            double mu = median(ms_u, (size_t)steps), mr = median(ms_r, (size_t)steps);
+            double bu = median(b_u, (size_t)steps), br = median(b_r, (size_t)steps);
+            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f\n", n, fs[fi], mu, mr, bu, br);
+            fflush(csv);
+            fprintf(stderr,
+                    "  %zu particles, %g moved: update %.2f ms %.0f B, rebuild %.2f ms %.0f B "
+                    "(x%.1f faster, %.2f%% of the bytes); %.0f%% of the moved crossed leaves; "
+                    "%zu of %d steps rebuilt anyway (root box); last estimates: update %.1f ms, "
+                    "rebuild %.1f ms\n",
+                    n, fs[fi], mu, bu, mr, br, mr / mu, 100.0 * bu / br,
+                    k ? 100.0 * (double)moved / ((double)k * steps) : 0.0, rebuilt, steps, est_u,
+                    est_r);
+            insitu__renderer_destroy(&ru);
+            insitu__renderer_destroy(&rr);
+        }
+        free(ms_u); free(ms_r); free(b_u); free(b_r);
+        free(s.ps.pos); free(s.ps.radius); free(s.ps.sigma); free(s.ps.rgb);
+    }
+    insitu__gl_close(&gl);
+    fclose(csv);
+    return rc;
 }

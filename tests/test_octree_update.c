@@ -1,0 +1,614 @@
+/* test_octree_update.c -- the incremental octree: after every step of a random sequence the
+ * updated tree has exactly the leaves (cells) holding exactly the particle sets of a fresh
+ * build from the same particles, the GPU buffers read back from GL decode to it, and a frame
+ * rendered after many incremental steps equals one rendered after a fresh build, bit for bit. */
+#include "scene_util.h"
+
+#include <stdio.h>
+
+/* ------------------------------------------------------------------ random numbers */
+
+static uint64_t rng_s = 0x0C7EEULL;
+static double ur(void)
+{
+    rng_s ^= rng_s << 13;
+    rng_s ^= rng_s >> 7;
+    rng_s ^= rng_s << 17;
+    return (double)(rng_s >> 11) / 9007199254740992.0;
+}
+static double nr(void)
+{
+    double u = ur(), v = ur();
+    return sqrt(-2.0 * log(u > 1e-300 ? u : 1e-300)) * cos(2 * INSITU__PI * v);
+}
+static size_t ui(size_t n)
+{
+    return n ? (size_t)(ur() * (double)n) % n : 0;
+}
+
+/* ------------------------------------------------------------------ a changing particle list */
+
+typedef struct plist {
+    size_t n, cap;
+    double *pos, *radius, *sigma, *rgb;
+    int64_t *ids;
+    int64_t next_id;
+    double centre[4][3];
+} plist;
+
+static void pl_reserve(plist *p, size_t n)
+{
+    if (n <= p->cap)
+        return;
+    size_t c = 2 * n + 16;
+    p->pos = realloc(p->pos, 3 * c * sizeof(double));
+    p->radius = realloc(p->radius, c * sizeof(double));
+    p->sigma = realloc(p->sigma, c * sizeof(double));
+    p->rgb = realloc(p->rgb, 3 * c * sizeof(double));
+    p->ids = realloc(p->ids, c * sizeof(int64_t));
+    p->cap = c;
+}
+
+static void pl_place(plist *p, size_t i)
+{
+    const double *c = p->centre[ui(4)];
+    for (int k = 0; k < 3; ++k)
+        p->pos[3 * i + k] = fmin(fmax(c[k] + 0.08 * nr(), 0.0), 1.0);
+}
+
+static void pl_add(plist *p)
+{
+    pl_reserve(p, p->n + 1);
+    size_t i = p->n++;
+    pl_place(p, i);
+    p->radius[i] = 0.004 * pow(6.0, ur());
+    p->sigma[i] = 20 + 40 * ur();
+    for (int k = 0; k < 3; ++k)
+        p->rgb[3 * i + k] = ur();
+    p->ids[i] = p->next_id++;
+}
+
+static void pl_init(plist *p, size_t n)
+{
+    memset(p, 0, sizeof *p);
+    p->next_id = 1000;
+    for (int b = 0; b < 4; ++b)
+        for (int k = 0; k < 3; ++k)
+            p->centre[b][k] = 0.25 + 0.5 * ur();
+    for (size_t i = 0; i < n; ++i)
+        pl_add(p);
+}
+
+static void pl_free(plist *p)
+{
+    free(p->pos); free(p->radius); free(p->sigma); free(p->rgb); free(p->ids);
+    memset(p, 0, sizeof *p);
+}
+
+static void pl_swap(plist *p, size_t a, size_t b)
+{
+    for (int k = 0; k < 3; ++k) {
+        double t = p->pos[3 * a + k]; p->pos[3 * a + k] = p->pos[3 * b + k]; p->pos[3 * b + k] = t;
+        t = p->rgb[3 * a + k]; p->rgb[3 * a + k] = p->rgb[3 * b + k]; p->rgb[3 * b + k] = t;
+    }
+    double t = p->radius[a]; p->radius[a] = p->radius[b]; p->radius[b] = t;
+    t = p->sigma[a]; p->sigma[a] = p->sigma[b]; p->sigma[b] = t;
+    int64_t id = p->ids[a]; p->ids[a] = p->ids[b]; p->ids[b] = id;
+}
+
+static void pl_set(const plist *p, insitu__particle_set *ps, bool with_ids)
+{
+    memset(ps, 0, sizeof *ps);
+    ps->count = p->n;
+    ps->pos = p->pos;
+    ps->radius = p->radius;
+    ps->sigma = p->sigma;
+    ps->rgb = p->rgb;
+    ps->ids = with_ids ? p->ids : NULL;
+    ps->kappa = 3.0;
+}
+
+enum { ACT_SMALL, ACT_JUMP, ACT_BIRTH, ACT_DEATH, ACT_REORDER, ACT_RADIUS, ACT_LEAVE,
+       ACT_COLOUR, ACT_COUNT };
+static const char *act_names[ACT_COUNT] = {"small moves", "large jumps", "births", "deaths",
+                                           "reorders", "radius changes", "leaving the box",
+                                           "colour changes"};
+
+/* One random step. `reorder` allows shuffles (particles matched by id); without it deaths
+ * remove from the tail or swap the last particle in (slot-friendly), never shifting. */
+static void pl_step(plist *p, bool reorder, size_t acts[ACT_COUNT])
+{
+    for (int a = 0; a < ACT_COUNT; ++a) {
+        if (ur() > (a == ACT_LEAVE ? 0.12 : a == ACT_REORDER ? 0.25 : 0.4))
+            continue;
+        if (a == ACT_REORDER && !reorder)
+            continue;
+        acts[a]++;
+        size_t k = 1 + ui(p->n / 20 + 2);
+        switch (a) {
+        case ACT_SMALL:
+            for (size_t j = 0; j < 4 * k; ++j) {
+                size_t i = ui(p->n);
+                for (int c = 0; c < 3; ++c)
+                    p->pos[3 * i + c] = fmin(fmax(p->pos[3 * i + c] + 0.003 * nr(), 0.0), 1.0);
+            }
+            break;
+        case ACT_JUMP:
+            for (size_t j = 0; j < k; ++j)
+                pl_place(p, ui(p->n));
+            break;
+        case ACT_BIRTH:
+            for (size_t j = 0; j < k; ++j)
+                pl_add(p);
+            break;
+        case ACT_DEATH:
+            for (size_t j = 0; j < k && p->n > 10; ++j) {
+                size_t i = ur() < 0.5 ? p->n - 1 : ui(p->n);
+                pl_swap(p, i, p->n - 1);
+                p->n--;
+            }
+            break;
+        case ACT_REORDER:
+            if (ur() < 0.3) {
+                for (size_t i = p->n - 1; i > 0; --i)
+                    pl_swap(p, i, ui(i + 1));
+            } else {
+                for (size_t j = 0; j < k; ++j)
+                    pl_swap(p, ui(p->n), ui(p->n));
+            }
+            break;
+        case ACT_RADIUS:
+            for (size_t j = 0; j < k; ++j) {
+                size_t i = ui(p->n);
+                p->radius[i] = fmin(fmax(p->radius[i] * pow(3.0, 2 * ur() - 1), 0.002), 0.06);
+            }
+            break;
+        case ACT_LEAVE: {
+            /* Out of the root box (it grows: a rebuild), or back in (it shrinks). */
+            size_t i = ui(p->n);
+            for (int c = 0; c < 3; ++c)
+                p->pos[3 * i + c] = ur() < 0.5 ? -0.3 * ur() : 1.0 + 0.3 * ur();
+            break;
+        }
+        case ACT_COLOUR:
+            for (size_t j = 0; j < k; ++j) {
+                size_t i = ui(p->n);
+                p->sigma[i] = 20 + 40 * ur();
+                p->rgb[3 * i] = ur();
+            }
+            break;
+        }
+    }
+    /* Wanderers outside the box come back now and then, so the box shrinks again. */
+    if (ur() < 0.15)
+        for (size_t i = 0; i < p->n; ++i)
+            for (int c = 0; c < 3; ++c)
+                if (p->pos[3 * i + c] < 0.0 || p->pos[3 * i + c] > 1.0)
+                    p->pos[3 * i + c] = fmin(fmax(p->pos[3 * i + c], 0.0), 1.0);
+}
+
+/* ------------------------------------------------------------------ leaf sets */
+
+typedef struct leaf {
+    int depth;
+    uint32_t q[3];
+    size_t count;
+    uint32_t *list;            /* sorted, in the numbering of the comparison */
+} leaf;
+
+typedef struct leafset {
+    leaf *v;
+    size_t n, cap;
+    const uint32_t *map;       /* optional: particle index -> comparison numbering */
+} leafset;
+
+static int cmp_u32(const void *a, const void *b)
+{
+    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+static void collect(void *user, const insitu__octree_leaf *l)
+{
+    leafset *ls = user;
+    if (ls->n == ls->cap) {
+        ls->cap = ls->cap ? 2 * ls->cap : 256;
+        ls->v = realloc(ls->v, ls->cap * sizeof *ls->v);
+    }
+    leaf *o = &ls->v[ls->n++];
+    o->depth = l->depth;
+    memcpy(o->q, l->coord, sizeof o->q);
+    o->count = l->count;
+    o->list = malloc((l->count ? l->count : 1) * sizeof *o->list);
+    for (size_t j = 0; j < l->count; ++j)
+        o->list[j] = ls->map ? ls->map[l->particles[j]] : l->particles[j];
+    qsort(o->list, l->count, sizeof *o->list, cmp_u32);
+}
+
+static int cmp_leaf(const void *a, const void *b)
+{
+    const leaf *x = a, *y = b;
+    if (x->depth != y->depth)
+        return x->depth < y->depth ? -1 : 1;
+    for (int k = 0; k < 3; ++k)
+        if (x->q[k] != y->q[k])
+            return x->q[k] < y->q[k] ? -1 : 1;
+    return 0;
+}
+
+static void leafset_free(leafset *ls)
+{
+    for (size_t i = 0; i < ls->n; ++i)
+        free(ls->v[i].list);
+    free(ls->v);
+    memset(ls, 0, sizeof *ls);
+}
+
+/* Number of leaves that differ (cell, count or members); prints the first few. */
+static size_t leafsets_diff(leafset *a, leafset *b, const char *what, int step)
+{
+    qsort(a->v, a->n, sizeof *a->v, cmp_leaf);
+    qsort(b->v, b->n, sizeof *b->v, cmp_leaf);
+    size_t diff = a->n > b->n ? a->n - b->n : b->n - a->n, printed = 0;
+    for (size_t i = 0; i < a->n && i < b->n; ++i) {
+        const leaf *x = &a->v[i], *y = &b->v[i];
+        if (cmp_leaf(x, y) || x->count != y->count ||
+            memcmp(x->list, y->list, x->count * sizeof *x->list)) {
+            if (printed++ < 3)
+                printf("  step %d %s: leaf %zu: depth %d (%u %u %u) count %zu vs depth %d "
+                       "(%u %u %u) count %zu\n", step, what, i, x->depth, x->q[0], x->q[1],
+                       x->q[2], x->count, y->depth, y->q[0], y->q[1], y->q[2], y->count);
+            diff++;
+        }
+    }
+    if (diff && a->n != b->n)
+        printf("  step %d %s: %zu leaves vs %zu\n", step, what, a->n, b->n);
+    return diff;
+}
+
+/* ------------------------------------------------------------------ the octree alone */
+
+/* The update called directly, slot i = particle i (deaths swap the last particle in, births
+ * append), for 300 steps at two settings of threshold and depth. */
+static void matches_rebuild(void)
+{
+    const int Ts[2] = {4, 12}, Ds[2] = {7, 10};
+    for (int c = 0; c < 2; ++c) {
+        rng_s = 0xABCDEFULL + (uint64_t)c;
+        plist p;
+        pl_init(&p, 2500);
+        /* prev: a copy of the set the tree was made from */
+        plist prev;
+        memset(&prev, 0, sizeof prev);
+        insitu__particle_set ps, pp;
+        pl_set(&p, &ps, false);
+        insitu__octree *t = NULL;
+        insitu__msg m = {{0}};
+        CHECK_MSG(insitu__octree_build(&ps, Ts[c], Ds[c], &t, &m) == INSITU_OK, "%s", m.text);
+        if (!t)
+            return;
+        size_t acts[ACT_COUNT] = {0}, updated = 0, rebuilt = 0, moved = 0, bad_steps = 0;
+        size_t node_words_up = 0, entry_words_up = 0;
+        for (int step = 0; step < 300; ++step) {
+            pl_reserve(&prev, p.n);
+            prev.n = p.n;
+            memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
+            memcpy(prev.radius, p.radius, p.n * sizeof(double));
+            pl_step(&p, false, acts);
+            pl_set(&prev, &pp, false);
+            pl_set(&p, &ps, false);
+            insitu__octree_delta d;
+            insitu_result r = insitu__octree_update(t, &pp, &ps, &d, &m);
+            CHECK_MSG(r == INSITU_OK, "step %d: %s", step, m.text);
+            if (r != INSITU_OK)
+                break;
+            if (d.updated) {
+                updated++;
+                moved += d.moved;
+                for (size_t i = 0; i < d.node_range_count; ++i)
+                    node_words_up += d.node_ranges[i].count;
+                for (size_t i = 0; i < d.entry_range_count; ++i)
+                    entry_words_up += d.entry_ranges[i].count;
+                /* The delta lies inside the encoding. */
+                for (size_t i = 0; i < d.node_range_count; ++i)
+                    CHECK_LE(d.node_ranges[i].first + d.node_ranges[i].count, d.node_words);
+                for (size_t i = 0; i < d.entry_range_count; ++i)
+                    CHECK_LE(d.entry_ranges[i].first + d.entry_ranges[i].count, d.entry_words);
+            } else {
+                rebuilt++;
+                insitu__octree_free(&t);
+                CHECK(insitu__octree_build(&ps, Ts[c], Ds[c], &t, &m) == INSITU_OK);
+                if (!t)
+                    break;
+            }
+            insitu__octree *fresh = NULL;
+            CHECK(insitu__octree_build(&ps, Ts[c], Ds[c], &fresh, &m) == INSITU_OK);
+            leafset a = {0}, b = {0};
+            insitu__octree_for_each_leaf(t, collect, &a);
+            insitu__octree_for_each_leaf(fresh, collect, &b);
+            insitu__octree_stats sa, sb;
+            insitu__octree_get_stats(t, &sa);
+            insitu__octree_get_stats(fresh, &sb);
+            size_t diff = leafsets_diff(&a, &b, "updated vs fresh", step);
+            if (diff || sa.nodes != sb.nodes || sa.leaves != sb.leaves ||
+                sa.point_entries != sb.point_entries || sa.empty_leaves != sb.empty_leaves)
+                bad_steps++;
+            CHECK_EQ_INT(diff, 0);
+            CHECK_EQ_INT(sa.nodes, sb.nodes);
+            CHECK_EQ_INT(sa.leaves, sb.leaves);
+            CHECK_EQ_INT(sa.empty_leaves, sb.empty_leaves);
+            CHECK_EQ_INT(sa.point_entries, sb.point_entries);
+            /* The tree's own encoding decodes to the same leaves. */
+            insitu__octree_gpu g;
+            CHECK(insitu__octree_encode(t, &g, &m) == INSITU_OK);
+            leafset e = {0};
+            CHECK_MSG(insitu__octree_gpu_for_each_leaf(g.nodes, g.node_words, g.entries,
+                                                       g.entry_count, collect, &e, &m) == INSITU_OK,
+                      "step %d: %s", step, m.text);
+            CHECK_EQ_INT(leafsets_diff(&e, &b, "encoding vs fresh", step), 0);
+            insitu__octree_gpu_free(&g);
+            leafset_free(&a);
+            leafset_free(&b);
+            leafset_free(&e);
+            insitu__octree_free(&fresh);
+            if (check_failures > 20)
+                break;
+        }
+        printf("T %d, max_depth %d: 300 steps, %zu updated in place, %zu rebuilt (root box "
+               "changed or fragmented), %zu particles moved across leaves, %zu node words and "
+               "%zu entry words rewritten; %zu steps differ from a fresh build\n  actions:",
+               Ts[c], Ds[c], updated, rebuilt, moved, node_words_up, entry_words_up, bad_steps);
+        for (int a = 0; a < ACT_COUNT; ++a)
+            printf(" %s %zu%s", act_names[a], acts[a], a + 1 < ACT_COUNT ? "," : "\n");
+        /* The sequence must exercise the update, not only rebuilds. */
+        CHECK(updated >= 150);
+        CHECK(rebuilt >= 5);
+        insitu__octree_free(&t);
+        pl_free(&p);
+        pl_free(&prev);
+    }
+}
+
+/* Bad arguments: a message, and the tree left usable. */
+static void update_bad_input(void)
+{
+    rng_s = 0x5EEDULL;
+    plist p;
+    pl_init(&p, 300);
+    insitu__particle_set ps, q;
+    pl_set(&p, &ps, false);
+    insitu__octree *t = NULL;
+    insitu__msg m = {{0}};
+    CHECK(insitu__octree_build(&ps, 8, 8, &t, &m) == INSITU_OK);
+    insitu__octree_delta d;
+    CHECK(insitu__octree_update(t, &ps, NULL, &d, &m) == INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(!d.updated);
+    q = ps;
+    q.count = ps.count - 1;   /* prev is not what the tree was made from */
+    CHECK(insitu__octree_update(t, &q, &ps, &d, &m) == INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(m.text, "prev holds 299") != NULL, "message: %s", m.text);
+    plist bad;
+    pl_init(&bad, 300);
+    memcpy(bad.pos, p.pos, 3 * p.n * sizeof(double));
+    memcpy(bad.radius, p.radius, p.n * sizeof(double));
+    bad.radius[7] = -1;
+    pl_set(&bad, &q, false);
+    CHECK(insitu__octree_update(t, &ps, &q, &d, &m) == INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(m.text, "particle 7") != NULL, "message: %s", m.text);
+    /* Unchanged input: updated, nothing rewritten. */
+    CHECK(insitu__octree_update(t, &ps, &ps, &d, &m) == INSITU_OK);
+    CHECK(d.updated);
+    CHECK_EQ_INT(d.changed, 0);
+    CHECK_EQ_INT(d.node_range_count + d.entry_range_count, 0);
+    insitu__octree_free(&t);
+    pl_free(&p);
+    pl_free(&bad);
+}
+
+/* ------------------------------------------------------------------ through the renderer */
+
+/* Slots of the renderer mapped back to the indices handed over. */
+static void renderer_leaves(insitu__renderer *ren, leafset *ls, bool gpu, int step)
+{
+    size_t ns = 0;
+    const uint32_t *slots = insitu__renderer_slots(ren, &ns);
+    CHECK(slots != NULL);
+    ls->map = slots;
+    if (!gpu) {
+        insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect, ls);
+        return;
+    }
+    uint32_t *nodes = NULL, *entries = NULL;
+    size_t nw = 0, ne = 0;
+    insitu__msg m = {{0}};
+    CHECK_MSG(insitu__renderer_read_octree(ren, &nodes, &nw, &entries, &ne, &m) == INSITU_OK, "%s", m.text);
+    CHECK_MSG(insitu__octree_gpu_for_each_leaf(nodes, nw, entries, ne, collect, ls, &m) == INSITU_OK,
+              "step %d: GPU buffers: %s", step, m.text);
+    free(nodes);
+    free(entries);
+}
+
+static void set_particles_ok(insitu__renderer *ren, const insitu__particle_set *ps,
+                             const insitu__render_settings *rs, int step)
+{
+    insitu__msg m = {{0}};
+    insitu_result r = insitu__renderer_set_particles(ren, ps, rs, &m);
+    CHECK_MSG(r == INSITU_OK, "step %d: %s", step, m.text);
+}
+
+/* 250 steps with ids and reordering through insitu__renderer_set_particles: the renderer's
+ * tree, and the node and entry buffers read back from GL, hold the leaves of a fresh build
+ * from the particles in the order handed over. */
+static void gpu_matches_rebuild(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 6;
+    rs.max_depth = 9;
+    rng_s = 0x6E0ULL;
+    plist p;
+    pl_init(&p, 3000);
+    insitu__particle_set ps;
+    size_t acts[ACT_COUNT] = {0}, kinds[3] = {0}, moved = 0, bytes_inc = 0, bytes_full = 0;
+    for (int step = 0; step < 250; ++step) {
+        if (step > 0)
+            pl_step(&p, true, acts);
+        pl_set(&p, &ps, true);
+        set_particles_ok(ren, &ps, &rs, step);
+        insitu__particle_update u;
+        insitu__renderer_last_update(ren, &u);
+        kinds[u.kind]++;
+        if (u.kind == INSITU__UPDATE_INCREMENTAL) {
+            moved += u.moved;
+            bytes_inc += u.bytes;
+        } else if (u.kind == INSITU__UPDATE_REBUILD) {
+            bytes_full += u.bytes;
+        }
+        insitu__octree *fresh = NULL;
+        insitu__msg m = {{0}};
+        CHECK(insitu__octree_build(&ps, rs.leaf_threshold, rs.max_depth, &fresh, &m) == INSITU_OK);
+        leafset f = {0}, a = {0}, g = {0};
+        insitu__octree_for_each_leaf(fresh, collect, &f);
+        renderer_leaves(ren, &a, false, step);
+        renderer_leaves(ren, &g, true, step);
+        CHECK_EQ_INT(leafsets_diff(&a, &f, "renderer tree vs fresh", step), 0);
+        CHECK_EQ_INT(leafsets_diff(&g, &f, "GL buffers vs fresh", step), 0);
+        leafset_free(&f);
+        leafset_free(&a);
+        leafset_free(&g);
+        insitu__octree_free(&fresh);
+        if (check_failures > 20)
+            break;
+    }
+    printf("250 steps with ids: %zu incremental, %zu rebuilt, %zu unchanged; %zu particles moved "
+           "across leaves; %.1f KB per incremental step, %.1f KB per rebuild\n  actions:",
+           kinds[INSITU__UPDATE_INCREMENTAL], kinds[INSITU__UPDATE_REBUILD], kinds[INSITU__UPDATE_NONE],
+           moved, kinds[1] ? bytes_inc / 1024.0 / (double)kinds[1] : 0.0,
+           kinds[2] ? bytes_full / 1024.0 / (double)kinds[2] : 0.0);
+    for (int a = 0; a < ACT_COUNT; ++a)
+        printf(" %s %zu%s", act_names[a], acts[a], a + 1 < ACT_COUNT ? "," : "\n");
+    CHECK(kinds[INSITU__UPDATE_INCREMENTAL] >= 100);
+    pl_free(&p);
+    su_done(&ren);
+}
+
+/* Ids given twice: a clear error naming the id, nothing uploaded half. */
+static void duplicate_ids(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rng_s = 0xD0BULL;
+    plist p;
+    pl_init(&p, 500);
+    insitu__particle_set ps;
+    pl_set(&p, &ps, true);
+    set_particles_ok(ren, &ps, &rs, 0);
+    p.ids[400] = p.ids[17];
+    insitu__msg m = {{0}};
+    CHECK(insitu__renderer_set_particles(ren, &ps, &rs, &m) == INSITU_ERR_INVALID_ARGUMENT);
+    char want[64];
+    snprintf(want, sizeof want, "id %lld is given twice", (long long)p.ids[17]);
+    CHECK_MSG(strstr(m.text, want) && strstr(m.text, "17") && strstr(m.text, "400"),
+              "message: %s", m.text);
+    /* The previous upload is intact and the next good set updates from it. */
+    CHECK(insitu__renderer_octree(ren) != NULL);
+    p.ids[400] = p.next_id++;
+    set_particles_ok(ren, &ps, &rs, 2);
+    pl_free(&p);
+    su_done(&ren);
+}
+
+/* 50 incremental steps, then one frame; a second renderer given the same particles in the
+ * same buffer order builds from scratch and draws the same frame: every float equal. Run
+ * matched by index and by id (then the fresh renderer gets the particles in the first one's
+ * slot order, which is the order its buffers hold). */
+static void render_after_updates(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer *fresh = NULL;
+    insitu__msg m = {{0}};
+    CHECK(insitu__renderer_create(&fresh, &m) == INSITU_OK);
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 8;
+    const int W = 64, H = 48;
+    insitu__camera cam;
+    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
+    for (int by_id = 0; by_id < 2; ++by_id) {
+        rng_s = 0x50ULL + (uint64_t)by_id;
+        plist p;
+        pl_init(&p, 4000);
+        insitu__particle_set ps;
+        size_t acts[ACT_COUNT] = {0}, incremental = 0;
+        for (int step = 0; step <= 50; ++step) {
+            if (step > 0)
+                pl_step(&p, by_id, acts);
+            pl_set(&p, &ps, by_id);
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__particle_update u;
+            insitu__renderer_last_update(ren, &u);
+            incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+            if (getenv("VERBOSE")) printf("step %d kind %d why %s changed %zu moved %zu est %g %g ms %g bytes %zu\n", step, u.kind, u.why, u.changed, u.moved, u.est_update_ms, u.est_rebuild_ms, u.ms, u.bytes);
+        }
+        insitu__frame fa = {W, H, a, NULL, NULL, NULL};
+        CHECK_MSG(insitu__renderer_draw(ren, &v, &rs, 0, &fa, &m) == INSITU_OK, "%s", m.text);
+        /* The same particles in slot order, for the fresh renderer. */
+        size_t ns = 0;
+        const uint32_t *slots = insitu__renderer_slots(ren, &ns);
+        CHECK_EQ_INT(ns, p.n);
+        plist q;
+        memset(&q, 0, sizeof q);
+        pl_reserve(&q, p.n);
+        q.n = p.n;
+        for (size_t s = 0; s < ns && slots; ++s) {
+            size_t i = slots[s];
+            memcpy(q.pos + 3 * s, p.pos + 3 * i, 3 * sizeof(double));
+            memcpy(q.rgb + 3 * s, p.rgb + 3 * i, 3 * sizeof(double));
+            q.radius[s] = p.radius[i];
+            q.sigma[s] = p.sigma[i];
+        }
+        insitu__particle_set qs;
+        pl_set(&q, &qs, false);
+        set_particles_ok(fresh, &qs, &rs, -1);
+        insitu__particle_update u;
+        insitu__renderer_last_update(fresh, &u);
+        CHECK_EQ_INT(u.kind, INSITU__UPDATE_REBUILD);
+        insitu__frame fb = {W, H, b, NULL, NULL, NULL};
+        CHECK_MSG(insitu__renderer_draw(fresh, &v, &rs, 0, &fb, &m) == INSITU_OK, "%s", m.text);
+        size_t differ = 0, lit = 0;
+        double maxd = 0;
+        for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
+            if (memcmp(&a[i], &b[i], sizeof(float)) != 0)
+                differ++;
+            maxd = fmax(maxd, fabs((double)a[i] - (double)b[i]));
+            lit += i % 4 == 3 && a[i] > 0.01f;
+        }
+        printf("%s: 50 steps (%zu incremental), %zu of %d pixels lit; %zu of %d floats differ "
+               "from the fresh build's frame (max |diff| %g); want 0\n",
+               by_id ? "matched by id" : "matched by index", incremental, lit, W * H, differ,
+               W * H * 4, maxd);
+        CHECK_EQ_INT(differ, 0);
+        CHECK(lit > (size_t)(W * H) / 10);
+        CHECK(incremental >= 25);
+        pl_free(&p);
+        pl_free(&q);
+    }
+    (void)su_grid;   /* scene_util.h helpers this program does not need */
+    (void)su_transfer;
+    (void)su_compare;
+    free(a);
+    free(b);
+    insitu__renderer_destroy(&fresh);
+    su_done(&ren);
+}
+
+CHECK_MAIN({"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
+           {"gpu_matches_rebuild", gpu_matches_rebuild}, {"duplicate_ids", duplicate_ids},
+           {"render_after_updates", render_after_updates})
