@@ -609,6 +609,72 @@ static void render_after_updates(void)
     su_done(&ren);
 }
 
+/* ------------------------------------------------------------------ the step's log line */
+
+typedef struct logs {
+    char lines[8][2048];
+    int n;
+} logs;
+
+static void log_fn(void *user, insitu_log_level level, const char *msg)
+{
+    logs *l = user;
+    if (level == INSITU_LOG_INFO && strncmp(msg, "step ", 5) == 0 && l->n < 8)
+        snprintf(l->lines[l->n++], sizeof l->lines[0], "%s", msg);
+}
+
+/* Through the public API: each step logs the update kind, the particles moved, its ms and
+ * bytes, and the render and write ms. First step: a rebuild; a step moving a few particles:
+ * incremental; the same particles again: none. */
+static void step_log_line(void)
+{
+    char dir[600], text[2048];
+    snprintf(dir, sizeof dir, "%s/octree_update_log", INSITU_TEST_TMP);
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = {camera}_{step}.exr\n"
+             "[camera main]\nposition = 1.5, 1.2, 2.5\nlook_at = 0.5, 0.5, 0.5\nwidth = 24\nheight = 16\n"
+             "[particles]\nsigma = 30\n", dir);
+    logs l;
+    memset(&l, 0, sizeof l);
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.log = log_fn;
+    d.log_user = &l;
+    insitu_context *ctx = NULL;
+    CHECK_MSG(insitu_create(&d, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+    if (!ctx)
+        return;
+    rng_s = 0x106ULL;
+    plist p;
+    pl_init(&p, 2000);
+    insitu_particles ip = {0};
+    ip.count = p.n;
+    ip.position_dtype = INSITU_FLOAT64;
+    ip.xyz = p.pos;
+    ip.radius_dtype = INSITU_FLOAT64;
+    ip.radius = p.radius;
+    ip.ids = p.ids;
+    for (int step = 0; step < 3; ++step) {
+        if (step == 1)
+            for (int j = 0; j < 10; ++j)
+                pl_place(&p, (size_t)j * 97);
+        CHECK_EQ_INT(insitu_set_particles(ctx, &ip), INSITU_OK);
+        CHECK_MSG(insitu_step(ctx, step, step) == INSITU_OK, "%s", insitu_last_error(ctx));
+    }
+    CHECK_EQ_INT(l.n, 3);
+    for (int i = 0; i < l.n; ++i)
+        printf("  log: %s\n", l.lines[i]);
+    CHECK(strstr(l.lines[0], "octree rebuild (first set)") != NULL);
+    CHECK(strstr(l.lines[1], "octree incremental") != NULL);
+    CHECK(strstr(l.lines[1], "moved across leaves") != NULL);
+    CHECK(strstr(l.lines[2], "octree none") != NULL && strstr(l.lines[2], " 0 bytes uploaded"));
+    for (int i = 0; i < l.n; ++i)
+        CHECK(strstr(l.lines[i], " ms, ") && strstr(l.lines[i], "bytes uploaded") &&
+              strstr(l.lines[i], "render ") && strstr(l.lines[i], "write "));
+    insitu_destroy(&ctx);
+    pl_free(&p);
+}
+
 CHECK_MAIN({"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"duplicate_ids", duplicate_ids},
-           {"render_after_updates", render_after_updates})
+           {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})

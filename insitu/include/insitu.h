@@ -160,7 +160,31 @@ typedef struct insitu_attribute {
  * params key [particles] radius_scale multiplies either.
  * ids: optional 64-bit ids; when present, particles are matched between steps by id (the
  * simulation may reorder them), otherwise by index.
- * Every pointer is borrowed until the next insitu_step returns. */
+ * Every pointer is borrowed until the next insitu_step returns.
+ *
+ * Between two steps anything may change: positions, radii, attributes, the count (births and
+ * deaths) and, with ids, the order. Every frame is exactly the frame of a scene built afresh
+ * from the particles handed over for it; what changes only decides how much work the step
+ * does (the octree is updated in place and only the changed parts are uploaded):
+ *   - With ids, particle id X of this step is particle id X of the previous one wherever it
+ *     sits in the arrays; new ids are births, missing ids deaths. Ids must be unique within a
+ *     step: a repeated id fails the step with INSITU_ERR_INVALID_ARGUMENT naming the id and
+ *     both indices (checked when rendering with OpenGL, not with quality = reference).
+ *   - Without ids, particle i is particle i of the previous step: append births at the end
+ *     and take deaths from the end; a particle removed from the middle shifts every later one,
+ *     which is correct but costs as if they had all moved.
+ *   - Switching between ids and no ids, or changing leaf_threshold / max_depth, rebuilds.
+ *   - A particle whose centre and radius are unchanged costs a comparison; one that moved
+ *     (or changed radius) within the same octree leaves costs two tree walks; one that crossed
+ *     leaf boundaries also rewrites those leaves' lists. A changed colour or opacity attribute
+ *     re-uploads that particle's 32 bytes only.
+ *   - The octree's root box is the spheres' bounding box snapped outwards to a grid of 1/16 to
+ *     1/32 of its extent. A step whose spheres' box crosses a grid line of it (a particle
+ *     leaves the box, or the outermost ones retreat by a grid step) rebuilds the tree, as does
+ *     a step with particles at exactly the same centre and radius (they are merged into one).
+ *   - Otherwise the step updates in place or rebuilds, whichever the measured cost of recent
+ *     steps says is cheaper; the INFO log line of each rendered step says which, why, how many
+ *     particles moved across leaves, its milliseconds and the bytes uploaded. */
 typedef struct insitu_particles {
     size_t count;
     insitu_dtype position_dtype;

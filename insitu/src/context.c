@@ -720,10 +720,25 @@ insitu_result insitu_step(insitu_context *ctx, int64_t step, double time)
     if (st.grid_invalid)
         log_msg(ctx, INSITU_LOG_WARNING, "step %lld: %llu NaN/Inf grid values rendered transparent",
                 (long long)step, (unsigned long long)st.grid_invalid);
-    log_msg(ctx, INSITU_LOG_INFO,
-            "step %lld: %d frame(s), %zu particles, upload %.1f ms, render %.1f ms, write %.1f ms",
-            (long long)step, ctx->stats.frames_written, ctx->pset.count, ctx->stats.upload_ms,
-            ctx->stats.render_ms, ctx->stats.write_ms);
+    if (c->particles_enabled && ctx->renderer) {
+        /* The octree's part: what was done and why, so a user can see what a step costs. */
+        insitu__particle_update u;
+        insitu__renderer_last_update(ctx->renderer, &u);
+        static const char *const kinds[3] = {"none", "incremental", "rebuild"};
+        log_msg(ctx, INSITU_LOG_INFO,
+                "step %lld: %d frame(s), %zu particles, octree %s (%s): %zu moved across leaves "
+                "(%zu changed), %.1f ms, %zu bytes uploaded (estimates: update %.1f ms, rebuild "
+                "%.1f ms); upload %.1f ms, render %.1f ms, write %.1f ms",
+                (long long)step, ctx->stats.frames_written, ctx->pset.count,
+                kinds[u.kind <= INSITU__UPDATE_REBUILD ? u.kind : 0], u.why ? u.why : "", u.moved,
+                u.changed, u.ms, u.bytes, u.est_update_ms, u.est_rebuild_ms, ctx->stats.upload_ms,
+                ctx->stats.render_ms, ctx->stats.write_ms);
+    } else {
+        log_msg(ctx, INSITU_LOG_INFO,
+                "step %lld: %d frame(s), %zu particles, upload %.1f ms, render %.1f ms, write %.1f ms",
+                (long long)step, ctx->stats.frames_written, ctx->pset.count, ctx->stats.upload_ms,
+                ctx->stats.render_ms, ctx->stats.write_ms);
+    }
     ctx->grid_set = false;
     ctx->particles_set = false;
     if (first != INSITU_OK)

@@ -1,12 +1,18 @@
 /* octree.c -- the point octree: build, GPU encoding, decoding (DESIGN.md "The octree").
  *
- * ROOT BOX. A cube fitted to the particles' spheres, in double: lo = min(c - r),
- * hi = max(c + r) per axis, ext = max(hi - lo); size = ext * (1 + 1e-6) rounded up to a
- * multiple of Q = 2^(ilogb(that) - 19) (a relative enlargement of at most ~3e-6), centred on
- * the spheres' box: root_min = lo + (hi - lo)/2 - size/2. The rounding to Q makes root_min
- * exactly representable whenever the centre is, so the tree of a scene does not depend on
- * where it sits (a scene moved to 1e9 builds the same tree when its coordinates are exact
- * there). If rounding still leaves a sphere outside, the cube is grown until all fit.
+ * ROOT BOX. A function of the particle set alone (so an updated tree can equal a fresh build)
+ * that stays put while particles move a little. In double: lo = min(c - r), hi = max(c + r)
+ * per axis, ext = max(hi - lo); G = 2^(ilogb(ext) - 4) (1/16 to 1/32 of ext); the box
+ * [floor(lo / G) G, ceil(hi / G) G] per axis, and the cube of its largest side centred on it:
+ * root_size = max(side), root_min = box centre - root_size / 2, all multiples of G / 2, so
+ * exact (a scene moved by a multiple of G builds the same tree), at most 2G = ext / 8 larger
+ * than the spheres' extent. The box changes only when lo or hi crosses a multiple of G or ext
+ * crosses a power of two; insitu__octree_update then leaves the tree alone and the caller
+ * rebuilds (every cell boundary moves: nothing of the old tree survives). Why not keep a
+ * grown box between steps: then the tree would depend on history, and a fresh build (a
+ * restart, a second renderer) would give a different tree and different pixels. When G is
+ * below the coordinates' resolution (|coordinate| / G >= 2^52) the box is not snapped. If a
+ * sphere still pokes out, the cube is grown until all fit.
  * Zero particles: root_min = 0, size = 1, and the root's 8 children are empty leaves.
  *
  * MEMBERSHIP (the one overlap test, used everywhere, relative to root_min in double):
@@ -40,6 +46,32 @@
  * re-point a leaf's (link, count) at a new range appended to entries (leaving a hole), turn a
  * leaf into an internal node by appending a block, or free a block (a free list); each edit
  * touches the GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
+ * Every node keeps `count`, the number of particles overlapping its cell (for a leaf, its
+ * list), which is all the split rule needs; free blocks are marked and skipped.
+ *
+ * INCREMENTAL UPDATE (insitu__octree_update). A node's particle set is a function of its cell
+ * alone, and the split rule a function of the counts of its cell and its 8 children's cells;
+ * so the fresh build's tree is fixed by those counts, and an update that gets them right and
+ * applies the rule top down wherever they changed gives exactly that tree. Steps:
+ *  1. For every slot whose centre or radius changed (or that was born or died), walk the
+ *     current tree with the old sphere and with the new one, by the build's own child_mask
+ *     (so membership is decided bit for bit as in the build). Same leaves: only those leaves'
+ *     would-be children counts can change; they are marked for re-evaluation. Otherwise the
+ *     particle "moved": every internal node walked gets count -1 (old) / +1 (new), and each
+ *     leaf gets a removal / an addition.
+ *  2. Each leaf's list is rewritten once, sorted, from its removals and additions (in place
+ *     if it fits its reservation, else at the end of the entries with 25% room to grow,
+ *     leaving a hole). A removal that is not in the list or an addition that already is fails
+ *     with INSITU_ERR_INTERNAL: the caller rebuilds.
+ *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
+ *     becomes one holding the union of its subtree's lists (a sphere overlaps a cell iff it
+ *     overlaps one of its children, exactly, since the children's bounds are the parent's
+ *     halves in exact arithmetic; the union's size must equal the node's count), its blocks
+ *     freed; a leaf that the rule now splits is split by build_tree from its own list.
+ * The edited node slots and entry ranges are collected, sorted and merged (gaps under 16
+ * words uploaded rather than split) into the delta's word ranges. The root box must be the
+ * one the new set fits (else no update, see ROOT BOX); when holes outnumber live entries the
+ * update declines too (a rebuild compacts).
  *
  * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
  *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
@@ -53,7 +85,8 @@
  *                          type 1: offset into entries of the leaf's first particle index;
  *                          type 0: 0.
  *   entries: uint32 particle indices into the particle arrays, each leaf's list contiguous and
- *            strictly ascending. entry_count = the point entries of a fresh build.
+ *            strictly ascending. entry_count = the point entries of a fresh build; after
+ *            updates it also counts the holes (words no slot refers to).
  *   A slot's box: depth l and integer coordinates q (0 .. 2^l - 1 per axis) found on the way
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
  *   entry_count * 4.
