@@ -919,7 +919,9 @@ static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
 static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n)
 {
     onode *nd = &t->nodes[node];
+    bool moved = false;
     if (n > nd->cap || nd->internal) {
+        moved = true;
         size_t cap = n + n / 4 + 4;
         uint32_t off;
         if (!alloc_entries(t, cap, &off))
@@ -930,13 +932,28 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
         nd->link = off;
         nd->cap = (uint32_t)cap;
     }
+    /* In place, only the words from the first difference to the last one (the GPU copy of
+     * the words before and after is already right; words past the new count are unused). */
+    size_t first = 0, end = n;
+    if (!moved) {
+        size_t common = n < nd->count ? n : nd->count;
+        const uint32_t *old = t->entries + nd->link;
+        while (first < common && old[first] == tmp[first])
+            first++;
+        if (n == nd->count)
+            while (end > first && old[end - 1] == tmp[end - 1])
+                end--;
+    }
+    bool slot_changed = moved || nd->internal || nd->count != n;
     nd->internal = 0;
     nd->count = (uint32_t)n;
-    if (n > 0)
-        memcpy(t->entries + nd->link, tmp, n * sizeof *tmp);
-    note_dirty(t, node);
-    if (n > 0 && !note_entries(t, nd->link, n))
-        t->dirty_failed = true;
+    if (end > first) {
+        memcpy(t->entries + nd->link + first, tmp + first, (end - first) * sizeof *tmp);
+        if (!note_entries(t, nd->link + first, end - first))
+            t->dirty_failed = true;
+    }
+    if (slot_changed)
+        note_dirty(t, node);
     return true;
 }
 
@@ -1165,7 +1182,7 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
     return o + 1;
 }
 
-#define RANGE_GAP 16   /* words: a gap this small is uploaded rather than split into two calls */
+#define RANGE_GAP 2   /* words: a gap this small is uploaded rather than split into two calls */
 
 static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta, insitu__msg *m)
 {
