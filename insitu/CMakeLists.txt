@@ -7,6 +7,7 @@ set(INSITU_SOURCES
   src/transfer.c      # scalar scaling, ranges, opacity curves
   src/egl_context.c   # headless EGL display + OpenGL 4.5 core context
   src/render_gl.c     # GPU raycast of grid and particles
+  src/splat_gl.c      # far-field splats (the paper's hybrid two-pass mode)
   src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
   src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
   src/octree.c        # point octree (CPU) and its GPU encoding

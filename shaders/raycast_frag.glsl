@@ -9,13 +9,17 @@
 // compiles no particle code and one without a grid no grid code:
 //   HAS_GRID, GRID_INVALID (grid texture holds (t*valid, valid)), EXACT_FILTER (trilinear and
 //   LUT lerp from texelFetch, no fixed-point hardware weights), HAS_PARTICLES,
-//   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX.
+//   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX,
+//   HAS_SPLATS (far-field splats, the paper's hybrid mode: splat_gl.c drew the far particles
+//   into a colour + depth layer; the ray integrates grid and near particles up to that depth,
+//   composites the layer there (Eqs. 3-4), and only the grid beyond; far particles, flagged
+//   in a bit per particle, are skipped here).
 
 // Ray state, kept in images so that a ray can stop after a budget of loop iterations and go
 // on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
 // in all, silently; GPUs have watchdogs). render_gl.c repeats the pass until no ray is left.
 layout(rgba32f, binding = 0) uniform image2D u_state0;  // C.rgb, T
-layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, 0
+layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, splat done
 #ifdef LAYERS
 layout(rgba32f, binding = 2) uniform image2D u_state2;  // grid share: C, A
 layout(rgba32f, binding = 3) uniform image2D u_state3;  // points share
@@ -63,6 +67,18 @@ uniform float u_kappa;
 uniform float u_particle_step; // sample/exact step as a fraction of the leaf's smallest radius
 #endif
 
+#ifdef HAS_SPLATS
+uniform sampler2D u_splat_color;   // premultiplied colour and opacity of the far splats
+uniform sampler2D u_splat_depth;   // r: distance along the ray (scene units from the eye) of the nearest
+#ifdef HAS_PARTICLES
+layout(std430, binding = 4) readonly buffer Far { uint far_bits[]; };
+bool is_far(uint i)
+{
+    return ((far_bits[i >> 5] >> (i & 31u)) & 1u) != 0u;
+}
+#endif
+#endif
+
 // Ray state
 float T = 1.0;
 vec3 C = vec3(0.0);
@@ -71,6 +87,7 @@ vec4 Cg = vec4(0.0);
 vec4 Cp = vec4(0.0);
 #endif
 float depth_s = -1.0;
+float splat_done = 0.0;
 
 vec2 box_hit(vec3 o, vec3 d, vec3 lo, vec3 hi)
 {
@@ -111,6 +128,26 @@ void composite(float s, float h, float tau_g, vec3 c_g, float tau_p, vec3 ctau_p
 #endif
     T = Tn;
 }
+
+#ifdef HAS_SPLATS
+// Adds the splat layer at ray parameter s, front to back (paper Eqs. 3-4).
+void composite_splat(float s, vec4 sp)
+{
+    splat_done = 1.0;
+    if (!(sp.a > 0.0))
+        return;
+    C += T * sp.rgb;
+#ifdef LAYERS
+    Cp += T * sp;
+#endif
+    float Tn = T * (1.0 - sp.a);
+#ifdef DEPTH
+    if (depth_s < 0.0 && Tn <= 0.5)
+        depth_s = s;
+#endif
+    T = Tn;
+}
+#endif
 
 #ifdef HAS_GRID
 vec4 lut(float t)
@@ -250,7 +287,7 @@ float particle_tau_full(uint i, float d2)
 void save(ivec2 px, float t, float status)
 {
     imageStore(u_state0, px, vec4(C, T));
-    imageStore(u_state1, px, vec4(t, status, depth_s, 0.0));
+    imageStore(u_state1, px, vec4(t, status, depth_s, splat_done));
 #ifdef LAYERS
     imageStore(u_state2, px, Cg);
     imageStore(u_state3, px, Cp);
@@ -271,6 +308,7 @@ void main()
         T = s0.a;
         t_resume = s1.x;
         depth_s = s1.z;
+        splat_done = s1.w;
 #ifdef LAYERS
         Cg = imageLoad(u_state2, px);
         Cp = imageLoad(u_state3, px);
@@ -298,10 +336,25 @@ void main()
 #endif
     float stop = 1.0 - u_termination;
     float t = resumed ? t_resume : span.x;
+#ifdef HAS_SPLATS
+    vec4 splat = texelFetch(u_splat_color, px, 0);
+    float t_splat = texelFetch(u_splat_depth, px, 0).r - t_base;
+    if (!(splat.a > 0.0))
+        splat_done = 1.0;
+#endif
     bool progress = false;     // has this pass done any work yet
     while (t < span.y && T > stop) {
         it++;
         float seg_end = span.y;
+#ifdef HAS_SPLATS
+        if (splat_done == 0.0) {
+            if (t >= t_splat) {
+                composite_splat(t, splat);
+                continue;
+            }
+            seg_end = min(seg_end, t_splat);   // segments end at the splat layer
+        }
+#endif
         uint count = 0u;
 #ifdef HAS_PARTICLES
         uint offset = 0u;
@@ -341,6 +394,10 @@ void main()
         for (uint e = 0u; e < count; ++e) {
             it++;
             uint i = entries[offset + e];
+#ifdef HAS_SPLATS
+            if (is_far(i))
+                continue;
+#endif
             vec4 pr = points[i];
             vec3 oc = pr.xyz - o;
             float tc = dot(oc, d);
@@ -481,6 +538,10 @@ void main()
                 for (uint e = 0u; e < count; ++e) {
                     it++;
                     uint i = entries[offset + e];
+#ifdef HAS_SPLATS
+                    if (is_far(i))
+                        continue;
+#endif
                     vec4 pr = points[i];
                     vec3 oc = pr.xyz - o;
                     float tc = dot(oc, d);
@@ -531,6 +592,10 @@ void main()
         }
         t = seg_end;
     }
+#ifdef HAS_SPLATS
+    if (splat_done == 0.0 && T > stop)
+        composite_splat(t_splat, splat);   // the layer lies at (or, rounded, beyond) the box's end
+#endif
 #ifdef DEPTH
     // Depth along the camera's viewing axis, world units; never reached: a huge finite value.
     depth_s = depth_s >= 0.0 ? (depth_s + t_base) * u_world_scale * dot(d, u_forward) : 3.4e38;

@@ -431,8 +431,39 @@ const insitu__octree *insitu__renderer_octree(const insitu__renderer *r);
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);
 
+/* Far-field splats (splat_gl.c): the paper's hybrid mode; see the comment at its top. */
+typedef struct insitu__splat insitu__splat;
+typedef struct insitu__splat_scene {
+    size_t count;              /* particles in the point buffers */
+    uint64_t generation;       /* changes whenever the point buffers are re-uploaded */
+    unsigned points_buffer;    /* GL buffers: vec4 centre, radius (scene); vec4 rgb, sigma */
+    unsigned colors_buffer;
+    unsigned vao;              /* an empty vertex array */
+    double eye[3];             /* scene space */
+    double scale;              /* world length per scene length */
+    double kappa;
+    double far_distance;       /* world units; INFINITY: off */
+} insitu__splat_scene;
+insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m);
+void insitu__splat_destroy(insitu__splat **s);
+/* Classifies the particles for this view (far: centre farther than far_distance from the eye
+ * and the eye outside the sphere), sorts the far ones far to near, uploads the far bits and
+ * the order. Far and near counts after it: insitu__splat_far_count / _near_count. */
+insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene *sc, insitu__msg *m);
+size_t insitu__splat_far_count(const insitu__splat *s);
+size_t insitu__splat_near_count(const insitu__splat *s);
+/* Draws the far particles into the splat colour and depth textures (nothing if none). */
+insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc, const insitu__view *v,
+                                 insitu__msg *m);
+/* Binds the splat textures to the given units and the far bits to SSBO binding 4 for the raycast. */
+void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit, int depth_unit);
+/* Far particles drawn as splats by the last draw (0 when the splat pass did not run). */
+size_t insitu__renderer_last_splats(const insitu__renderer *r);
+
 /* Embedded shader sources (generated from the .glsl files in shaders/). */
 extern const char insitu__shader_raycast_vert[];
 extern const char insitu__shader_raycast_frag[];
+extern const char insitu__shader_splat_vert[];
+extern const char insitu__shader_splat_frag[];
 
 #endif /* INSITU_INTERNAL_H */

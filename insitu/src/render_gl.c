@@ -22,7 +22,7 @@
 
 enum { /* program feature bits */
     F_GRID = 1u << 0, F_GRID_INVALID = 1u << 1, F_EXACT = 1u << 2, F_PARTICLES = 1u << 3,
-    F_SORT = 1u << 4, F_LAYERS = 1u << 5, F_DEPTH = 1u << 6,
+    F_SORT = 1u << 4, F_LAYERS = 1u << 5, F_DEPTH = 1u << 6, F_SPLATS = 1u << 7,
     F_MODE_SHIFT = 8 /* two bits of point mode */
 };
 
@@ -58,6 +58,11 @@ struct insitu__renderer {
     unsigned fb_layers;
     int budget;                /* loop iterations per shader invocation and pass */
     int last_passes;
+    /* far-field splats (splat_gl.c), created on first use */
+    insitu__splat *splat;
+    uint64_t particle_generation;  /* bumped by every particle upload */
+    size_t particle_count;         /* particles in the point buffers */
+    size_t last_splats;
 };
 
 static insitu_result gl_check(const char *what, insitu__msg *m)
@@ -136,6 +141,7 @@ void insitu__renderer_destroy(insitu__renderer **rp)
         glDeleteTextures(1, &r->tf_tex);
     free_particles(r);
     free_targets(r);
+    insitu__splat_destroy(&r->splat);
     if (r->vao)
         glDeleteVertexArrays(1, &r->vao);
     free(r->scratch);
@@ -177,7 +183,7 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
             return INSITU_OK;
         }
     char defs[512];
-    snprintf(defs, sizeof defs, "%s%s%s%s%s%s%s#define POINT_MODE %u\n#define LOCAL_MAX %d\n#line 2\n",
+    snprintf(defs, sizeof defs, "%s%s%s%s%s%s%s%s#define POINT_MODE %u\n#define LOCAL_MAX %d\n#line 2\n",
              key & F_GRID ? "#define HAS_GRID 1\n" : "",
              key & F_GRID_INVALID ? "#define GRID_INVALID 1\n" : "",
              key & F_EXACT ? "#define EXACT_FILTER 1\n" : "",
@@ -185,6 +191,7 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
              key & F_SORT ? "#define SORT 1\n" : "",
              key & F_LAYERS ? "#define LAYERS 1\n" : "",
              key & F_DEPTH ? "#define DEPTH 1\n" : "",
+             key & F_SPLATS ? "#define HAS_SPLATS 1\n" : "",
              (key >> F_MODE_SHIFT) & 3u, LOCAL_MAX);
     GLuint vs, fs;
     insitu_result res = compile(GL_VERTEX_SHADER, insitu__shader_raycast_vert, "#line 2\n", &vs, m);
@@ -455,6 +462,8 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         return mres;
     const insitu__particle_set *ps = merged ? &merged_set : in;
     insitu_result res = upload_particles(r, ps, rs, m);
+    r->particle_generation++;      /* far-field splats re-read the point buffer */
+    r->particle_count = res == INSITU_OK ? ps->count : 0;
     if (merged) {
         free(merged_set.pos); free(merged_set.radius); free(merged_set.sigma); free(merged_set.rgb);
     }
@@ -547,6 +556,50 @@ static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned 
     return INSITU_OK;
 }
 
+/* The hybrid mode (splat_gl.c): with [render] far_field_distance finite, classify this
+ * view's particles, and if any are far, draw them as splats first and have the raycast
+ * composite that layer (HAS_SPLATS) and skip them; with no near particle left, the raycast
+ * holds no particle code at all. Nothing runs and no code is compiled when none is far. */
+static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, const insitu__render_settings *rs,
+                                    unsigned *key, insitu__msg *m)
+{
+    r->last_splats = 0;
+    if (!r->has_particles || !(rs->far_field_distance < INFINITY) || r->particle_count == 0)
+        return INSITU_OK;
+    insitu_result res = INSITU_OK;
+    if (!r->splat && (res = insitu__splat_create(&r->splat, m)) != INSITU_OK)
+        return res;
+    insitu__splat_scene sc;
+    memset(&sc, 0, sizeof sc);
+    sc.count = r->particle_count;
+    sc.generation = r->particle_generation;
+    sc.points_buffer = r->ssbo[2];
+    sc.colors_buffer = r->ssbo[3];
+    sc.vao = r->vao;
+    for (int a = 0; a < 3; ++a)
+        sc.eye[a] = (v->eye[a] - r->root_min[a]) / r->root_size;
+    sc.scale = r->root_size;
+    sc.kappa = r->kappa;
+    sc.far_distance = rs->far_field_distance;
+    if ((res = insitu__splat_prepare(r->splat, &sc, m)) != INSITU_OK)
+        return res;
+    size_t nfar = insitu__splat_far_count(r->splat);
+    if (nfar == 0)
+        return INSITU_OK;
+    if ((res = insitu__splat_draw(r->splat, &sc, v, m)) != INSITU_OK)
+        return res;
+    r->last_splats = nfar;
+    *key |= F_SPLATS;
+    if (insitu__splat_near_count(r->splat) == 0)
+        *key &= ~(F_PARTICLES | F_SORT | (3u << F_MODE_SHIFT));
+    return INSITU_OK;
+}
+
+size_t insitu__renderer_last_splats(const insitu__renderer *r)
+{
+    return r->last_splats;
+}
+
 static void uniform3(GLuint p, const char *name, const double v[3])
 {
     glProgramUniform3f(p, glGetUniformLocation(p, name), (float)v[0], (float)v[1], (float)v[2]);
@@ -590,7 +643,10 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
     GLuint prog = 0;
     while (glGetError() != GL_NO_ERROR)
         ;
-    insitu_result res = get_program(r, key, &prog, m);
+    insitu_result res = far_field_pass(r, v, rs, &key, m);
+    if (res != INSITU_OK)
+        return res;
+    res = get_program(r, key, &prog, m);
     if (res != INSITU_OK)
         return res;
     res = ensure_targets(r, v->width, v->height, layers, m);
@@ -670,6 +726,8 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
         for (int i = 0; i < 4; ++i)
             glBindBufferBase(GL_SHADER_STORAGE_BUFFER, (GLuint)i, r->ssbo[i]);
     }
+    if (key & F_SPLATS)
+        insitu__splat_bind(r->splat, prog, 2, 3);
     int nimg = (key & F_LAYERS) ? 4 : 2;
     for (int i = 0; i < nimg; ++i)
         glBindImageTexture((GLuint)i, r->targets[i], 0, GL_FALSE, 0, GL_READ_WRITE, GL_RGBA32F);
