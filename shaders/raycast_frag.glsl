@@ -12,8 +12,8 @@
 //   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX,
 //   HAS_SPLATS (far-field splats, the paper's hybrid mode: splat_gl.c drew the far particles
 //   into a colour + depth layer; the ray integrates grid and near particles up to that depth,
-//   composites the layer there (Eqs. 3-4), and only the grid beyond; far particles, flagged
-//   in a bit per particle, are skipped here).
+//   composites the layer there (Eqs. 3-4), and only the grid beyond; the octree bound here
+//   then holds the near particles alone).
 
 // Ray state, kept in images so that a ray can stop after a budget of loop iterations and go
 // on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
@@ -70,13 +70,6 @@ uniform float u_particle_step; // sample/exact step as a fraction of the leaf's 
 #ifdef HAS_SPLATS
 uniform sampler2D u_splat_color;   // premultiplied colour and opacity of the far splats
 uniform sampler2D u_splat_depth;   // r: distance along the ray (scene units from the eye) of the nearest
-#ifdef HAS_PARTICLES
-layout(std430, binding = 4) readonly buffer Far { uint far_bits[]; };
-bool is_far(uint i)
-{
-    return ((far_bits[i >> 5] >> (i & 31u)) & 1u) != 0u;
-}
-#endif
 #endif
 
 // Ray state
@@ -368,10 +361,12 @@ void main()
             tf = mix(tf, vec3(1e30), isnan(tf));
             seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
         } else {
-            // Outside the octree box: go to its entry, if ahead, else to the end.
+            // Outside the octree box: go to its entry, if ahead, else to the end. A ray that
+            // meets a face at a grazing angle can still be outside at t + eps, rounded: then
+            // creep on by eps rather than skip the box (ob.x <= eps, the box not yet behind).
             vec2 ob = box_hit(o + d * t, d, u_oct_min, u_oct_min + u_oct_size);
-            if (ob.x < ob.y && ob.x > eps)
-                seg_end = min(seg_end, t + ob.x);
+            if (ob.x < ob.y)
+                seg_end = min(seg_end, t + max(ob.x, eps));
         }
         if (!(seg_end > t))
             seg_end = t + eps;
@@ -394,10 +389,6 @@ void main()
         for (uint e = 0u; e < count; ++e) {
             it++;
             uint i = entries[offset + e];
-#ifdef HAS_SPLATS
-            if (is_far(i))
-                continue;
-#endif
             vec4 pr = points[i];
             vec3 oc = pr.xyz - o;
             float tc = dot(oc, d);
@@ -538,10 +529,6 @@ void main()
                 for (uint e = 0u; e < count; ++e) {
                     it++;
                     uint i = entries[offset + e];
-#ifdef HAS_SPLATS
-                    if (is_far(i))
-                        continue;
-#endif
                     vec4 pr = points[i];
                     vec3 oc = pr.xyz - o;
                     float tc = dot(oc, d);

@@ -249,6 +249,41 @@ static void near_far_split(void)
     su_done(&ren);
 }
 
+/* A ray that enters the octree's box through a face at a grazing angle, just where a particle's
+ * sphere touches that face (the box is fitted to the spheres): the leaf lookup a hair past
+ * the entry can still round to outside the box, and the raycast must not skip the box then.
+ * Found with the near-field octree (a box fitted to a few near particles); checked here on the
+ * plain raycast of those particles. Metric: max abs error over RGBA; tolerance 1e-4. */
+static void grazing_box_face(void)
+{
+    insitu__renderer *ren = su_renderer();
+    const int W = 96, H = 40;
+    size_t nv = (size_t)4 * W * H;
+    float *img = malloc(sizeof(float) * nv), *ref = malloc(sizeof(float) * nv);
+    insitu__particle_set ps;
+    const int n = 4;
+    pset_alloc(&ps, (size_t)n, 3.0);
+    for (int i = 0; i < n; ++i)   /* the near half of near_far_split's row */
+        pset_set(&ps, (size_t)i, 0.1 + 0.8 * i / 7.0, 0.5, 0.9 - 0.8 * i / 7.0, 0.04, 40.0, i % 2 ? 1.0 : 0.2, 0.6,
+                 i % 2 ? 0.1 : 1.0);
+    insitu__camera cam;
+    su_camera(&cam, 0.5, 0.5, 2.5, 0.5, 0.5, 0.5, 14.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    reference(NULL, NULL, &ps, &v, ref);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_HIGH);
+    upload(ren, &ps, &rs);
+    draw(ren, &v, &rs, 0, img, NULL, NULL);
+    su_metrics mt = su_compare(img, ref, nv);
+    printf("plain raycast, rays grazing the octree box's face: max abs to the reference %.3g\n", mt.max_abs);
+    CHECK_LE(mt.max_abs, 1e-4);
+    pset_free(&ps);
+    free(img);
+    free(ref);
+    su_done(&ren);
+}
+
 static double f_slab(double x, double y, double z)
 {
     (void)x; (void)y;
@@ -323,4 +358,4 @@ static void ordering_grid_slab(void)
 
 CHECK_MAIN({"beyond_all_equals_raycast", beyond_all_equals_raycast},
            {"single_splat_vs_reference", single_splat_vs_reference}, {"near_far_split", near_far_split},
-           {"ordering_grid_slab", ordering_grid_slab})
+           {"ordering_grid_slab", ordering_grid_slab}, {"grazing_box_face", grazing_box_face})

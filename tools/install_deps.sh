@@ -22,6 +22,7 @@ packages=(
     libcjson-dev      # cJSON: ParaView colormap presets
     libhdf5-dev       # HDF5: examples that read simulation snapshots
     openexr           # exrheader: looking at frames
+    gnuplot-nox       # insitu_bench --scene farfield: the side-by-side PNG (bench.farfield_quick)
 )
 packages+=("$@")
 

@@ -443,22 +443,29 @@ typedef struct insitu__splat_scene {
     double scale;              /* world length per scene length */
     double kappa;
     double far_distance;       /* world units; INFINITY: off */
+    int leaf_threshold, max_depth; /* for the near particles' octree */
 } insitu__splat_scene;
 insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m);
 void insitu__splat_destroy(insitu__splat **s);
 /* Classifies the particles for this view (far: centre farther than far_distance from the eye
- * and the eye outside the sphere), sorts the far ones far to near, uploads the far bits and
- * the order. Far and near counts after it: insitu__splat_far_count / _near_count. */
+ * and the eye outside the sphere), sorts the far ones far to near and uploads that order,
+ * builds and uploads the octree of the near ones (when some are far). Kept while the view,
+ * distance, tree knobs and particles stay the same. Counts: insitu__splat_far_count /
+ * _near_count; insitu__splat_build_ms: time this call spent (0 when it kept the last). */
 insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene *sc, insitu__msg *m);
+double insitu__splat_build_ms(const insitu__splat *s);
 size_t insitu__splat_far_count(const insitu__splat *s);
 size_t insitu__splat_near_count(const insitu__splat *s);
 /* Draws the far particles into the splat colour and depth textures (nothing if none). */
 insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc, const insitu__view *v,
                                  insitu__msg *m);
-/* Binds the splat textures to the given units and the far bits to SSBO binding 4 for the raycast. */
+/* For the raycast: binds the splat textures to the given units and, when there are near
+ * particles, their octree in place of the full one (SSBO bindings 0 and 1, u_oct_min/size). */
 void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit, int depth_unit);
-/* Far particles drawn as splats by the last draw (0 when the splat pass did not run). */
+/* Far particles drawn as splats by the last draw (0 when the splat pass did not run), and the
+ * time it spent classifying and building the near-field octree (0 when it kept the last). */
 size_t insitu__renderer_last_splats(const insitu__renderer *r);
+double insitu__renderer_last_far_field_ms(const insitu__renderer *r);
 
 /* Embedded shader sources (generated from the .glsl files in shaders/). */
 extern const char insitu__shader_raycast_vert[];

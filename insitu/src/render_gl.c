@@ -581,6 +581,8 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
     sc.scale = r->root_size;
     sc.kappa = r->kappa;
     sc.far_distance = rs->far_field_distance;
+    sc.leaf_threshold = rs->leaf_threshold;
+    sc.max_depth = rs->max_depth;
     if ((res = insitu__splat_prepare(r->splat, &sc, m)) != INSITU_OK)
         return res;
     size_t nfar = insitu__splat_far_count(r->splat);
@@ -598,6 +600,11 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
 size_t insitu__renderer_last_splats(const insitu__renderer *r)
 {
     return r->last_splats;
+}
+
+double insitu__renderer_last_far_field_ms(const insitu__renderer *r)
+{
+    return r->last_splats ? insitu__splat_build_ms(r->splat) : 0.0;
 }
 
 static void uniform3(GLuint p, const char *name, const double v[3])

@@ -12,10 +12,17 @@
  * colour there (Eqs. 3-4) and integrates the grid only beyond it (raycast_frag.glsl,
  * HAS_SPLATS).
  *
- * One classification serves both passes: a bit per particle (SSBO binding 4) that the
- * raycast tests to skip far particles, and the sorted list of far ones (binding 5) that the
- * splat pass draws, both made here from the same test in double. A particle whose sphere
+ * One classification serves both passes, made here from one test in double: the sorted list
+ * of far particles (SSBO binding 5) that the splat pass draws, and an octree of the near ones
+ * alone that the raycast walks instead of the full tree (its node and entry buffers bound at
+ * 0 and 1, its entries remapped to indices into the shared point buffers, its root box passed
+ * as u_oct_min / u_oct_size). So the raycast never sees a far particle, and it walks no leaf
+ * outside the near particles' box: the far part of every ray is a plain grid march, which is
+ * where the hybrid mode saves time (a flag per particle tested in the raycast would still walk
+ * the far leaves; measured slower than no splats at all on llvmpipe). A particle whose sphere
  * holds the eye is always near (no quad can cover it; the raycast handles it exactly).
+ * The near tree is rebuilt when the view, the distance, the tree knobs or the particles change
+ * (in situ every step: particles move), and kept otherwise.
  *
  * The classification needs the particles' positions on the CPU. They are read back once per
  * particle upload from the raycast's own point buffer (binding 2, scene space), so the
@@ -35,15 +42,22 @@ struct insitu__splat {
     GLuint program;
     GLuint fbo, color_tex, depth_tex;
     int w, h;
-    GLuint bits_ssbo, order_ssbo;
-    size_t bits_cap, order_cap;        /* bytes */
+    GLuint order_ssbo, near_nodes, near_entries;
+    size_t order_cap, nodes_cap, entries_cap;  /* bytes */
+    double near_min[3], near_size;     /* near tree's root box, scene space */
+    /* what the lists and the near tree were made for */
+    bool made;
+    uint64_t made_generation;
+    double made_eye[3], made_distance;
+    int made_leaf, made_depth;
+    double build_ms;
     /* CPU copy of the point buffer (centre, radius in scene space) */
     float *pts;
     size_t count;
     uint64_t generation;
     bool have_pts;
     /* per-view scratch */
-    uint32_t *bits;
+    uint32_t *near_idx;
     uint32_t *order, *order_tmp;
     uint32_t *keys, *keys_tmp;
     size_t scratch_cap;
@@ -90,12 +104,12 @@ void insitu__splat_destroy(insitu__splat **sp)
     free_fbo(s);
     if (s->program)
         glDeleteProgram(s->program);
-    if (s->bits_ssbo)
-        glDeleteBuffers(1, &s->bits_ssbo);
-    if (s->order_ssbo)
-        glDeleteBuffers(1, &s->order_ssbo);
+    GLuint bufs[3] = {s->order_ssbo, s->near_nodes, s->near_entries};
+    for (int i = 0; i < 3; ++i)
+        if (bufs[i])
+            glDeleteBuffers(1, &bufs[i]);
     free(s->pts);
-    free(s->bits);
+    free(s->near_idx);
     free(s->order);
     free(s->order_tmp);
     free(s->keys);
@@ -200,9 +214,8 @@ static bool grow_scratch(insitu__splat *s, size_t n)
 {
     if (n <= s->scratch_cap)
         return true;
-    size_t words = n / 32 + 1;
-    uint32_t *b = realloc(s->bits, words * sizeof *b);
-    if (b) s->bits = b;
+    uint32_t *b = realloc(s->near_idx, n * sizeof *b);
+    if (b) s->near_idx = b;
     uint32_t *o = realloc(s->order, n * sizeof *o);
     if (o) s->order = o;
     uint32_t *ot = realloc(s->order_tmp, n * sizeof *ot);
@@ -240,14 +253,72 @@ static void sort_far_to_near(insitu__splat *s, size_t n)
     /* four passes: the result is back in s->keys / s->order */
 }
 
+/* The octree of the near particles (scene space), its entries remapped to indices into the
+ * shared point buffers, uploaded to the splat module's own node and entry buffers. */
+static insitu_result build_near_tree(insitu__splat *s, const insitu__splat_scene *sc, insitu__msg *m)
+{
+    size_t nn = s->near_count;
+    insitu__particle_set ps;
+    memset(&ps, 0, sizeof ps);
+    ps.count = nn;
+    ps.pos = malloc(nn * 3 * sizeof(double));
+    ps.radius = malloc(nn * sizeof(double));
+    ps.kappa = sc->kappa;
+    if (!ps.pos || !ps.radius) {
+        free(ps.pos);
+        free(ps.radius);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for the near-field octree (%zu particles)", nn);
+    }
+    for (size_t k = 0; k < nn; ++k) {
+        const float *p = &s->pts[4 * (size_t)s->near_idx[k]];
+        for (int a = 0; a < 3; ++a)
+            ps.pos[3 * k + a] = p[a];
+        ps.radius[k] = p[3];
+    }
+    insitu__octree *tree = NULL;
+    insitu__octree_gpu gpu = {0};
+    insitu_result res = insitu__octree_build(&ps, sc->leaf_threshold, sc->max_depth, &tree, m);
+    free(ps.pos);
+    free(ps.radius);
+    if (res == INSITU_OK)
+        res = insitu__octree_encode(tree, &gpu, m);
+    insitu__octree_free(&tree);
+    if (res != INSITU_OK) {
+        insitu__octree_gpu_free(&gpu);
+        return res;
+    }
+    for (size_t e = 0; e < gpu.entry_count; ++e)
+        gpu.entries[e] = s->near_idx[gpu.entries[e]];
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    res = upload(&s->near_nodes, &s->nodes_cap, gpu.nodes, gpu.node_words * sizeof(uint32_t), m);
+    if (res == INSITU_OK)
+        res = upload(&s->near_entries, &s->entries_cap, gpu.entries, gpu.entry_count * sizeof(uint32_t), m);
+    memcpy(s->near_min, gpu.root_min, sizeof s->near_min);
+    s->near_size = gpu.root_size;
+    insitu__octree_gpu_free(&gpu);
+    return res;
+}
+
 insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene *sc, insitu__msg *m)
 {
-    s->far_count = s->near_count = 0;
     size_t n = sc->count;
-    if (n == 0 || !(sc->far_distance < INFINITY))
+    if (n == 0 || !(sc->far_distance < INFINITY)) {
+        s->far_count = s->near_count = 0;
+        s->made = false;
         return INSITU_OK;
+    }
     if (n > UINT32_MAX)
         return insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles for far-field splats");
+    if (s->made && s->made_generation == sc->generation && s->made_distance == sc->far_distance &&
+        s->made_eye[0] == sc->eye[0] && s->made_eye[1] == sc->eye[1] && s->made_eye[2] == sc->eye[2] &&
+        s->made_leaf == sc->leaf_threshold && s->made_depth == sc->max_depth && s->count == n) {
+        s->build_ms = 0;
+        return INSITU_OK;
+    }
+    double t0 = insitu__now_ms();
+    s->made = false;
+    s->far_count = s->near_count = 0;
     if (!s->have_pts || s->generation != sc->generation || s->count != n) {
         size_t bytes;
         if (!insitu__mul_size(n, 4 * sizeof(float), &bytes))
@@ -256,6 +327,7 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
         if (!p)
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for far-field splats (%zu particles)", n);
         s->pts = p;
+        s->have_pts = false;
         while (glGetError() != GL_NO_ERROR)
             ;
         glGetNamedBufferSubData((GLuint)sc->points_buffer, 0, (GLsizeiptr)bytes, p);
@@ -268,37 +340,51 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
     }
     if (!grow_scratch(s, n))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for far-field splats (%zu particles)", n);
-    size_t words = (n + 31) / 32;
-    memset(s->bits, 0, words * sizeof *s->bits);
     double limit = sc->far_distance / sc->scale; /* in scene units */
-    size_t nf = 0;
+    size_t nf = 0, nn = 0;
     for (size_t i = 0; i < n; ++i) {
         const float *p = &s->pts[4 * i];
         double dx = p[0] - sc->eye[0], dy = p[1] - sc->eye[1], dz = p[2] - sc->eye[2];
         double D = sqrt(dx * dx + dy * dy + dz * dz), r = p[3];
         if (D > limit && D > r * (1.0 + 1e-5)) {
-            s->bits[i >> 5] |= UINT32_C(1) << (i & 31);
             float fd = (float)D;
             uint32_t key;
             memcpy(&key, &fd, sizeof key);
             s->keys[nf] = key;
             s->order[nf] = (uint32_t)i;
             nf++;
+        } else {
+            s->near_idx[nn++] = (uint32_t)i;
         }
     }
     s->far_count = nf;
-    s->near_count = n - nf;
-    if (nf == 0)
-        return INSITU_OK;
-    sort_far_to_near(s, nf);
-    while (glGetError() != GL_NO_ERROR)
-        ;
-    insitu_result res = upload(&s->bits_ssbo, &s->bits_cap, s->bits, words * sizeof *s->bits, m);
-    if (res == INSITU_OK)
+    s->near_count = nn;
+    insitu_result res = INSITU_OK;
+    if (nf > 0) {
+        sort_far_to_near(s, nf);
+        while (glGetError() != GL_NO_ERROR)
+            ;
         res = upload(&s->order_ssbo, &s->order_cap, s->order, nf * sizeof *s->order, m);
-    if (res != INSITU_OK)
-        s->far_count = 0;
-    return res;
+        if (res == INSITU_OK && nn > 0)
+            res = build_near_tree(s, sc, m);
+    }
+    if (res != INSITU_OK) {
+        s->far_count = s->near_count = 0;
+        return res;
+    }
+    s->made = true;
+    s->made_generation = sc->generation;
+    memcpy(s->made_eye, sc->eye, sizeof s->made_eye);
+    s->made_distance = sc->far_distance;
+    s->made_leaf = sc->leaf_threshold;
+    s->made_depth = sc->max_depth;
+    s->build_ms = insitu__now_ms() - t0;
+    return INSITU_OK;
+}
+
+double insitu__splat_build_ms(const insitu__splat *s)
+{
+    return s ? s->build_ms : 0;
 }
 
 size_t insitu__splat_far_count(const insitu__splat *s)
@@ -375,5 +461,11 @@ void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit
     glBindTextureUnit((GLuint)depth_unit, s->depth_tex);
     glProgramUniform1i(p, glGetUniformLocation(p, "u_splat_color"), color_unit);
     glProgramUniform1i(p, glGetUniformLocation(p, "u_splat_depth"), depth_unit);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, s->bits_ssbo);
+    if (s->near_count > 0) {
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, s->near_nodes);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, s->near_entries);
+        glProgramUniform3f(p, glGetUniformLocation(p, "u_oct_min"), (float)s->near_min[0], (float)s->near_min[1],
+                           (float)s->near_min[2]);
+        glProgramUniform1f(p, glGetUniformLocation(p, "u_oct_size"), (float)s->near_size);
+    }
 }
