@@ -1,6 +1,8 @@
 #version 450 core
 // Far-field splats (paper Sec. 3.2, end): one screen-facing quad per far particle, drawn
-// back to front (render_gl.c / splat_gl.c sort them on the CPU). Each quad is a square
+// back to front (splat_gl.c sorts them on the CPU), as two triangles: vertex v belongs to
+// splat v / 6 (one plain draw, not instanced: llvmpipe runs its vertex pipeline once per
+// instance, measured ~5 us per splat). Each quad is a square
 // perpendicular to the eye->centre axis, at the centre, of half side D r / sqrt(D^2 - r^2):
 // it holds the disk in which the sphere's cone of rays from the eye cuts that plane, so every
 // pixel whose ray meets the sphere is covered (point sprites would be capped in size).
@@ -20,7 +22,8 @@ flat out uint v_index;
 
 void main()
 {
-    uint i = order[gl_InstanceID];
+    int splat = gl_VertexID / 6, corner_id = gl_VertexID - 6 * splat;
+    uint i = order[splat];
     v_index = i;
     vec4 pr = points[i];
     vec3 oc = pr.xyz - u_eye;
@@ -33,7 +36,8 @@ void main()
     vec3 a = abs(ax.y) < 0.9 ? vec3(0.0, 1.0, 0.0) : vec3(1.0, 0.0, 0.0);
     vec3 u = normalize(cross(ax, a));
     vec3 v = cross(ax, u);
-    vec2 corner = vec2(float(gl_VertexID & 1) * 2.0 - 1.0, float(gl_VertexID >> 1) * 2.0 - 1.0);
+    const ivec2 corners[6] = ivec2[6](ivec2(-1, -1), ivec2(1, -1), ivec2(-1, 1), ivec2(-1, 1), ivec2(1, -1), ivec2(1, 1));
+    vec2 corner = vec2(corners[corner_id]);
     vec3 p = oc + half_side * (corner.x * u + corner.y * v);   // relative to the eye
     float xc = dot(p, u_right), yc = dot(p, u_up), zc = dot(p, u_forward);
     // w = zc: perspective divide gives the raycast's sx, sy; z = zc - near clips what lies

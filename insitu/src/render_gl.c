@@ -558,7 +558,8 @@ static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned 
 
 /* The hybrid mode (splat_gl.c): with [render] far_field_distance finite, classify this
  * view's particles, and if any are far, draw them as splats first and have the raycast
- * composite that layer (HAS_SPLATS) and skip them; with no near particle left, the raycast
+ * composite that layer (HAS_SPLATS) while it walks an octree of the near particles only
+ * (splat_gl.c binds it in place of the full one); with no near particle left, the raycast
  * holds no particle code at all. Nothing runs and no code is compiled when none is far. */
 static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, const insitu__render_settings *rs,
                                     unsigned *key, insitu__msg *m)

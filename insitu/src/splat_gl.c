@@ -308,8 +308,9 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
         s->made = false;
         return INSITU_OK;
     }
-    if (n > UINT32_MAX)
-        return insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles for far-field splats");
+    if (n > (size_t)INT32_MAX / 6)
+        return insitu__fail(m, INSITU_ERR_OVERFLOW, "%zu particles: too many for far-field splats (one draw of 6 "
+                            "vertices each, at most %d)", n, INT32_MAX / 6);
     if (s->made && s->made_generation == sc->generation && s->made_distance == sc->far_distance &&
         s->made_eye[0] == sc->eye[0] && s->made_eye[1] == sc->eye[1] && s->made_eye[2] == sc->eye[2] &&
         s->made_leaf == sc->leaf_threshold && s->made_depth == sc->max_depth && s->count == n) {
@@ -445,7 +446,7 @@ insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, (GLuint)sc->colors_buffer);
     glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, s->order_ssbo);
     glBindVertexArray((GLuint)sc->vao);
-    glDrawArraysInstanced(GL_TRIANGLE_STRIP, 0, 4, (GLsizei)s->far_count);
+    glDrawArrays(GL_TRIANGLES, 0, (GLsizei)(6 * s->far_count));
     glDisablei(GL_BLEND, 0);
     glDisablei(GL_BLEND, 1);
     glBlendEquationi(1, GL_FUNC_ADD);

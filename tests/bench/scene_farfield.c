@@ -15,8 +15,9 @@
  * distance: the far_field_distance used (world units; "inf" for off); ms_median over the
  * timed frames after one warm-up (a frame: classification, sort, splat pass, raycast,
  * readback; the cases are timed round robin, frame by frame, so that they share the load;
- * the classification and the near particles' octree are made once per view, like the full
- * octree once per upload, so neither is in the frame time: stderr gives their time); rmse and max_abs_err of RGBA against the double-precision reference renderer.
+ * the classification and the near particles' octree are made once per view (an untimed draw
+ * before each timed one), like the full octree once per upload, so neither is in the frame
+ * time: stderr gives both times); rmse and max_abs_err of RGBA against the double-precision reference renderer.
  * Settings: the balanced preset (project mode, sorted). The five images side by side go to
  * --plot FILE.png (default: the CSV's name with .png), written by gnuplot from a raw RGB
  * file beside it (premultiplied colour over black, sRGB-encoded).
@@ -156,11 +157,13 @@ int bench_scene_farfield(const bench_args *a)
     insitu__render_settings rs;
     memset(&rs, 0, sizeof rs);
     insitu__render_preset(INSITU__QUALITY_BALANCED, &rs);
+    double u0 = insitu__now_ms();
     if (insitu__renderer_set_grid(ren, &s.gv, &s.tf, NULL, &m) != INSITU_OK ||
-        insitu__renderer_set_particles(ren, &s.ps, &rs, &m) != INSITU_OK) {
+        (u0 = insitu__now_ms(), insitu__renderer_set_particles(ren, &s.ps, &rs, &m)) != INSITU_OK) {
         fprintf(stderr, "upload: %s\n", m.text);
         return 1;
     }
+    fprintf(stderr, "particle upload (merge, full octree build, buffers): %.1f ms\n", insitu__now_ms() - u0);
     /* distances from the camera to the data box [0,1]^3: nearest point, and its diagonal */
     double dn2 = 0;
     for (int k = 0; k < 3; ++k) {
@@ -189,6 +192,14 @@ int bench_scene_farfield(const bench_args *a)
     for (int f = -1; f < a->frames; ++f) /* f = -1: warm-up */
         for (int k = 0; k < NCASE; ++k) {
             insitu__frame frm = {W, H, imgs[k], NULL, NULL, NULL};
+            /* an untimed draw first: it makes this case's near octree (the last case's is
+             * gone), as the full octree is made by the upload, untimed, for every case */
+            if (f >= 0 && insitu__renderer_draw(ren, &view, &rsk[k], 0, &frm, &m) != INSITU_OK) {
+                fprintf(stderr, "draw: %s\n", m.text);
+                return 1;
+            }
+            if (f >= 0 && insitu__renderer_last_far_field_ms(ren) > 0)
+                build[k] = insitu__renderer_last_far_field_ms(ren);
             double f0 = insitu__now_ms();
             if (insitu__renderer_draw(ren, &view, &rsk[k], 0, &frm, &m) != INSITU_OK) {
                 fprintf(stderr, "draw: %s\n", m.text);
@@ -197,9 +208,6 @@ int bench_scene_farfield(const bench_args *a)
             if (f >= 0)
                 ms[(size_t)k * a->frames + f] = insitu__now_ms() - f0;
             splats[k] = insitu__renderer_last_splats(ren);
-            double b = insitu__renderer_last_far_field_ms(ren);
-            if (b > 0)
-                build[k] = b;
         }
     char labels[NCASE][96];
     const char *lab[NCASE];
