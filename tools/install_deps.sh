@@ -25,6 +25,7 @@ packages=(
     libvtk9-dev       # VTK: the VTK adapter and the replay tool's .vti/.vtp/.vtk input
     gfortran          # Fortran: the `use insitu` module and the Fortran example
     liblammps-dev     # LAMMPS's C library: the LAMMPS example (a granular pour)
+    gnuplot-nox       # insitu_bench --scene farfield: the side-by-side PNG (bench.farfield_quick)
 )
 packages+=("$@")
 

@@ -22,7 +22,7 @@
 
 enum { /* program feature bits */
     F_GRID = 1u << 0, F_GRID_INVALID = 1u << 1, F_EXACT = 1u << 2, F_PARTICLES = 1u << 3,
-    F_SORT = 1u << 4, F_LAYERS = 1u << 5, F_DEPTH = 1u << 6,
+    F_SORT = 1u << 4, F_LAYERS = 1u << 5, F_DEPTH = 1u << 6, F_SPLATS = 1u << 7,
     F_MODE_SHIFT = 8 /* two bits of point mode */
 };
 
@@ -69,6 +69,11 @@ struct insitu__renderer {
     int budget;                /* loop iterations per shader invocation and pass */
     int last_passes;
     long gl_names;             /* live GL objects created here (NAMES_NEW / NAMES_GONE) */
+    /* far-field splats (splat_gl.c), created on first use */
+    insitu__splat *splat;
+    uint64_t particle_generation;  /* bumped by every particle upload */
+    size_t particle_count;         /* particles in the point buffers */
+    size_t last_splats;
 };
 
 /* Every GL object the renderer creates is counted here and uncounted where it is deleted, so
@@ -188,6 +193,7 @@ void insitu__renderer_destroy(insitu__renderer **rp)
     free_particles(r);
     free_slots(r);
     free_targets(r);
+    insitu__splat_destroy(&r->splat);
     if (r->vao)
         glDeleteVertexArrays(1, &r->vao);
     free(r->scratch);
@@ -234,7 +240,7 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
             return INSITU_OK;
         }
     char defs[512];
-    snprintf(defs, sizeof defs, "%s%s%s%s%s%s%s#define POINT_MODE %u\n#define LOCAL_MAX %d\n#line 2\n",
+    snprintf(defs, sizeof defs, "%s%s%s%s%s%s%s%s#define POINT_MODE %u\n#define LOCAL_MAX %d\n#line 2\n",
              key & F_GRID ? "#define HAS_GRID 1\n" : "",
              key & F_GRID_INVALID ? "#define GRID_INVALID 1\n" : "",
              key & F_EXACT ? "#define EXACT_FILTER 1\n" : "",
@@ -242,6 +248,7 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
              key & F_SORT ? "#define SORT 1\n" : "",
              key & F_LAYERS ? "#define LAYERS 1\n" : "",
              key & F_DEPTH ? "#define DEPTH 1\n" : "",
+             key & F_SPLATS ? "#define HAS_SPLATS 1\n" : "",
              (key >> F_MODE_SHIFT) & 3u, LOCAL_MAX);
     insitu__fault fault = insitu__fault_now();
     if (fault == INSITU__FAULT_SHADER_COMPILE) /* the driver's compiler rejects the source */
@@ -856,6 +863,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     insitu_result res = merge_coincident(in, &merged_set, &merged, m);
     if (res != INSITU_OK)
         return res;
+    r->particle_generation++;      /* far-field splats re-read the point buffer */
     if (merged) {
         /* Merged kernels have no ids to follow: a plain rebuild, and no slots to match next time. */
         r->slots_valid = false;
@@ -917,6 +925,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
                                                               : "estimated cheaper to update";
             r->kappa = next->kappa;
+            r->particle_count = next->count;
             swap_slots(r, by_id);
             r->last.ms = insitu__now_ms() - t0;
             return INSITU_OK;
@@ -989,6 +998,7 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     r->tree_depth = rs->max_depth;
     r->kappa = ps->kappa;
     r->has_particles = res == INSITU_OK;
+    r->particle_count = r->has_particles ? ps->count : 0;
     return res;
 }
 
@@ -1024,6 +1034,58 @@ static insitu_result ensure_targets(insitu__renderer *r, int w, int h, unsigned 
     r->fb_h = h;
     r->fb_layers = layers;
     return INSITU_OK;
+}
+
+/* The hybrid mode (splat_gl.c): with [render] far_field_distance finite, classify this
+ * view's particles, and if any are far, draw them as splats first and have the raycast
+ * composite that layer (HAS_SPLATS) while it walks an octree of the near particles only
+ * (splat_gl.c binds it in place of the full one); with no near particle left, the raycast
+ * holds no particle code at all. Nothing runs and no code is compiled when none is far. */
+static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, const insitu__render_settings *rs,
+                                    unsigned *key, insitu__msg *m)
+{
+    r->last_splats = 0;
+    if (!r->has_particles || !(rs->far_field_distance < INFINITY) || r->particle_count == 0)
+        return INSITU_OK;
+    insitu_result res = INSITU_OK;
+    if (!r->splat && (res = insitu__splat_create(&r->splat, m)) != INSITU_OK)
+        return res;
+    insitu__splat_scene sc;
+    memset(&sc, 0, sizeof sc);
+    sc.count = r->particle_count;
+    sc.generation = r->particle_generation;
+    sc.points_buffer = r->ssbo[2];
+    sc.colors_buffer = r->ssbo[3];
+    sc.vao = r->vao;
+    for (int a = 0; a < 3; ++a)
+        sc.eye[a] = (v->eye[a] - r->root_min[a]) / r->root_size;
+    sc.scale = r->root_size;
+    sc.kappa = r->kappa;
+    sc.far_distance = rs->far_field_distance;
+    sc.leaf_threshold = rs->leaf_threshold;
+    sc.max_depth = rs->max_depth;
+    if ((res = insitu__splat_prepare(r->splat, &sc, m)) != INSITU_OK)
+        return res;
+    size_t nfar = insitu__splat_far_count(r->splat);
+    if (nfar == 0)
+        return INSITU_OK;
+    if ((res = insitu__splat_draw(r->splat, &sc, v, m)) != INSITU_OK)
+        return res;
+    r->last_splats = nfar;
+    *key |= F_SPLATS;
+    if (insitu__splat_near_count(r->splat) == 0)
+        *key &= ~(F_PARTICLES | F_SORT | (3u << F_MODE_SHIFT));
+    return INSITU_OK;
+}
+
+size_t insitu__renderer_last_splats(const insitu__renderer *r)
+{
+    return r->last_splats;
+}
+
+double insitu__renderer_last_far_field_ms(const insitu__renderer *r)
+{
+    return r->last_splats ? insitu__splat_build_ms(r->splat) : 0.0;
 }
 
 static void uniform3(GLuint p, const char *name, const double v[3])
@@ -1069,7 +1131,10 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
     GLuint prog = 0;
     while (glGetError() != GL_NO_ERROR)
         ;
-    insitu_result res = get_program(r, key, &prog, m);
+    insitu_result res = far_field_pass(r, v, rs, &key, m);
+    if (res != INSITU_OK)
+        return res;
+    res = get_program(r, key, &prog, m);
     if (res != INSITU_OK)
         return res;
     res = ensure_targets(r, v->width, v->height, layers, m);
@@ -1149,6 +1214,8 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
         for (int i = 0; i < 4; ++i)
             glBindBufferBase(GL_SHADER_STORAGE_BUFFER, (GLuint)i, r->ssbo[i]);
     }
+    if (key & F_SPLATS)
+        insitu__splat_bind(r->splat, prog, 2, 3);
     int nimg = (key & F_LAYERS) ? 4 : 2;
     for (int i = 0; i < nimg; ++i)
         glBindImageTexture((GLuint)i, r->targets[i], 0, GL_FALSE, 0, GL_READ_WRITE, GL_RGBA32F);
