@@ -77,10 +77,12 @@ vec2 box_hit(vec3 o, vec3 d, vec3 lo, vec3 hi)
     vec3 inv = 1.0 / d;              // +-inf for axis-parallel rays: IEEE does the right thing
     vec3 t0 = (lo - o) * inv;
     vec3 t1 = (hi - o) * inv;
-    vec3 tmin = min(t0, t1), tmax = max(t0, t1);
     // An axis-parallel ray exactly on a face gives 0 * inf = NaN: treat the slab as open.
-    tmin = mix(tmin, vec3(-1e30), isnan(tmin));
-    tmax = mix(tmax, vec3(1e30), isnan(tmax));
+    // Test t0 and t1 themselves: GLSL leaves min/max of a NaN undefined (llvmpipe returns
+    // the other operand), so a NaN is gone after them and the ray missed the box.
+    bvec3 on_face = bvec3(uvec3(isnan(t0)) | uvec3(isnan(t1)));
+    vec3 tmin = mix(min(t0, t1), vec3(-1e30), on_face);
+    vec3 tmax = mix(max(t0, t1), vec3(1e30), on_face);
     return vec2(max(max(tmin.x, tmin.y), max(tmin.z, 0.0)), min(min(tmax.x, tmax.y), tmax.z));
 }
 
@@ -311,8 +313,10 @@ void main()
         bool in_tree = find_leaf(o + d * (t + eps), count, offset, lo, hi);
         if (in_tree) {
             vec3 inv = 1.0 / d;
-            vec3 tf = max((lo - o) * inv, (hi - o) * inv);
-            tf = mix(tf, vec3(1e30), isnan(tf));
+            vec3 ta = (lo - o) * inv, tb = (hi - o) * inv;
+            // NaN (on a face, parallel to it) before max, which would drop it (see box_hit)
+            bvec3 on_face = bvec3(uvec3(isnan(ta)) | uvec3(isnan(tb)));
+            vec3 tf = mix(max(ta, tb), vec3(1e30), on_face);
             seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
         } else {
             // Outside the octree box: go to its entry, if ahead, else to the end.
