@@ -15,7 +15,7 @@
 // on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
 // in all, silently; GPUs have watchdogs). render_gl.c repeats the pass until no ray is left.
 layout(rgba32f, binding = 0) uniform image2D u_state0;  // C.rgb, T
-layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, 0
+layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, samples
 #ifdef LAYERS
 layout(rgba32f, binding = 2) uniform image2D u_state2;  // grid share: C, A
 layout(rgba32f, binding = 3) uniform image2D u_state3;  // points share
@@ -71,6 +71,7 @@ vec4 Cg = vec4(0.0);
 vec4 Cp = vec4(0.0);
 #endif
 float depth_s = -1.0;
+float n_samples = 0.0;         // march steps taken (the benchmark's samples per pixel)
 
 vec2 box_hit(vec3 o, vec3 d, vec3 lo, vec3 hi)
 {
@@ -252,7 +253,7 @@ float particle_tau_full(uint i, float d2)
 void save(ivec2 px, float t, float status)
 {
     imageStore(u_state0, px, vec4(C, T));
-    imageStore(u_state1, px, vec4(t, status, depth_s, 0.0));
+    imageStore(u_state1, px, vec4(t, status, depth_s, n_samples));
 #ifdef LAYERS
     imageStore(u_state2, px, Cg);
     imageStore(u_state3, px, Cp);
@@ -273,6 +274,7 @@ void main()
         T = s0.a;
         t_resume = s1.x;
         depth_s = s1.z;
+        n_samples = s1.w;
 #ifdef LAYERS
         Cg = imageLoad(u_state2, px);
         Cp = imageLoad(u_state3, px);
@@ -432,6 +434,7 @@ void main()
                 return;
             }
             progress = true;
+            n_samples += 1.0;
             float s1 = seg_end;
 #ifdef HAS_GRID
             if (grid_here) {

@@ -423,6 +423,9 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
 /* Passes the last draw needed (rays are cut into passes of a bounded loop budget). */
 int insitu__renderer_last_passes(const insitu__renderer *r);
+/* Mean ray-march steps per pixel of the last draw (one step: a grid sample and/or the
+ * particles' contributions over it; empty-space skips are not steps). */
+double insitu__renderer_last_samples(const insitu__renderer *r);
 /* Octree + point data buffers alone. */
 size_t insitu__renderer_particle_bytes(const insitu__renderer *r);
 /* The CPU tree behind the uploaded buffers, or NULL. */

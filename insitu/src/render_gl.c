@@ -58,6 +58,7 @@ struct insitu__renderer {
     unsigned fb_layers;
     int budget;                /* loop iterations per shader invocation and pass */
     int last_passes;
+    double last_samples;       /* mean march steps per pixel of the last draw */
 };
 
 static insitu_result gl_check(const char *what, insitu__msg *m)
@@ -716,6 +717,10 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
     glGetTextureImage(r->targets[0], 0, GL_RGBA, GL_FLOAT, bytes, tmp);
     glGetTextureImage(r->targets[1], 0, GL_RGBA, GL_FLOAT, bytes, st1);
     int w = v->width, h = v->height;
+    double samples = 0.0;
+    for (size_t i = 0; i < px; ++i)
+        samples += st1[4 * i + 3];
+    r->last_samples = samples / (double)px;
     for (int y = 0; y < h; ++y) { /* GL rows go bottom up; frames top down */
         const float *src = tmp + (size_t)(h - 1 - y) * (size_t)w * 4;
         const float *s1 = st1 + (size_t)(h - 1 - y) * (size_t)w * 4;
@@ -747,6 +752,11 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
 int insitu__renderer_last_passes(const insitu__renderer *r)
 {
     return r->last_passes;
+}
+
+double insitu__renderer_last_samples(const insitu__renderer *r)
+{
+    return r->last_samples;
 }
 
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r)
