@@ -231,12 +231,20 @@ float particle_tau(uint i, float tc, float d2, float a, float b)
            (erf_approx(k * (b - tc)) - erf_approx(k * (a - tc)));
 }
 
-float particle_xi(uint i, vec3 x)
+// Midpoint-rule optical depth of particle i over [a, b] clipped to its chord. The kernel
+// drops to zero at the sphere; sampling a step that straddles the sphere at its middle would
+// charge the whole step or none of it (measured: 0.04 in alpha for kappa = 0.1).
+float particle_sample(uint i, float tc, float d2, float a, float b)
 {
     vec4 pr = points[i];
-    vec3 dx = x - pr.xyz;
-    float q = dot(dx, dx) / (pr.w * pr.w);
-    return q <= 1.0 ? colors[i].a * exp(-u_kappa * q) : 0.0;
+    float r2 = pr.w * pr.w;
+    float h = sqrt(max(r2 - d2, 0.0));
+    a = max(a, tc - h);
+    b = min(b, tc + h);
+    if (!(b > a))
+        return 0.0;
+    float m = 0.5 * (a + b) - tc;
+    return colors[i].a * exp(-u_kappa * (d2 + m * m) / r2) * (b - a);
 }
 
 // Full-chord optical depth tau(d) of DESIGN.md.
@@ -447,9 +455,14 @@ void main()
             }
 #endif
 #ifdef HAS_PARTICLES
-#if POINT_MODE == 0 || POINT_MODE == 2
+#if POINT_MODE == 0
             if (has_points)
                 s1 = min(s1, s + u_particle_step * rmin);
+#elif POINT_MODE == 2
+            // steps resolve the kernel: its width is r / sqrt(kappa), narrower than r for
+            // kappa > 4 (at kappa = 1000 steps of r/8 alias: 0.6 in alpha)
+            if (has_points)
+                s1 = min(s1, s + u_particle_step * rmin * min(1.0, 2.0 * inversesqrt(u_kappa)));
 #elif defined(SORT)
             if (next_p < l_n)
                 s1 = min(s1, max(l_tc[next_p], s));
@@ -476,10 +489,9 @@ void main()
                 ctau_p += tp * colors[l_idx[q]].rgb;
             }
 #elif POINT_MODE == 2
-            vec3 xm = o + d * (0.5 * (s + s1));
             for (int q = 0; q < l_n; ++q) {
                 it++;
-                float tp = particle_xi(l_idx[q], xm) * h;
+                float tp = particle_sample(l_idx[q], l_tc[q], l_d2[q], s, s1);
                 tau_p += tp;
                 ctau_p += tp * colors[l_idx[q]].rgb;
             }
@@ -498,7 +510,7 @@ void main()
 #if POINT_MODE == 0
                     float tp = particle_tau(i, tc, d2, s, s1);
 #elif POINT_MODE == 2
-                    float tp = particle_xi(i, o + d * (0.5 * (s + s1))) * h;
+                    float tp = particle_sample(i, tc, d2, s, s1);
 #else
                     float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
 #endif

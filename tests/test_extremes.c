@@ -427,15 +427,12 @@ static void kappa_range(void)
                     double want = 1 - exp(-tau_closed(sigma, kappas[k], 0.2, sqrt(q)));
                     worst = fmax(worst, fabs(gl.rgba[4 * (y * W + x) + 3] - want));
                 }
-            printf("  %s: max |alpha - closed form| = %.3g\n", label, worst);
-            if (mode != 2)
-                CHECK_LE(worst, 2e-3);
-            /* sample mode steps at particle_step (1/8) of the radius, evaluating the kernel at
-             * the midpoints: the midpoint rule's error grows as the kernel narrows (width
-             * r / sqrt(kappa)) until kappa ~ 64 and then it aliases; its error is stated
-             * here and bounded loosely (sample mode is for smooth kernels). */
-            compare(&gl, &ref, label, mode == 2 ? (kappas[k] > 50 ? 0.25 : 2e-2) : 2e-3,
-                    mode == 2 ? 1.0 : 2e-3);
+            printf("  %s: max |alpha - closed form| = %.3g (bound 2e-3)\n", label, worst);
+            /* sample mode: before its steps were clipped to the chord and sized from the
+             * kernel's width r / sqrt(kappa), its error was 0.04 at kappa 0.1 (the kernel's
+             * jump at the sphere) and 0.62 at kappa 1000 (steps of r/8 aliasing) */
+            CHECK_LE(worst, 2e-3);
+            compare(&gl, &ref, label, 2e-3, 2e-3);
         }
         pset_free(&ps);
     }
