@@ -20,8 +20,9 @@ packages=(
     libopenexr-dev    # OpenEXRCore: writing the frames
     libinih-dev       # inih: params files
     libcjson-dev      # cJSON: ParaView colormap presets
-    libhdf5-dev       # HDF5: examples that read simulation snapshots
+    libhdf5-dev       # HDF5: examples that read simulation snapshots; the tradeoff bench
     openexr           # exrheader: looking at frames
+    gnuplot-nox       # the benchmark's plots (bench.tradeoff_quick draws one)
 )
 packages+=("$@")
 

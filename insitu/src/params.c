@@ -735,9 +735,14 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->exact_filter = false;
         break;
     case INSITU__QUALITY_BALANCED:
+        /* sort off (issue 5's tradeoff bench): in project mode the in-leaf sort cuts the ray
+         * at every particle's projection, costing steps, and on both benchmark scenes it was
+         * also less accurate (mixing a step's particles approximates their interleaved
+         * kernels better than whole particles at their centres, in order), so balanced with
+         * sort on was dominated by the same with sort off */
         r->step_voxels = 1.0;
         r->point_mode = INSITU__POINTS_PROJECT;
-        r->sort = true;
+        r->sort = false;
         r->termination = 0.99;
         r->leaf_threshold = 8;
         r->particle_step = 0.25;

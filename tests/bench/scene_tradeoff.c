@@ -1,6 +1,7 @@
 /* scene_tradeoff.c -- insitu_bench --scene tradeoff: speed against accuracy.
  *
  *   insitu_bench --scene tradeoff --csv FILE [--plot FILE.png] [--quick] [--frames N] [--check]
+ *                [--cpu-time]
  *
  * Two scenes:
  *   paper  the paper scene of bench.h (smooth 3D field, particles in blobs), 256x160 pixels,
@@ -17,7 +18,10 @@
  *   scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr
  * ms_median: median over --frames timed rounds (default 5, after a warm-up frame; each round
  * draws every setting once, so a shared machine's load falls on all alike); preset=reference:
- * one frame (--quick: the ground truth's own time and image). samples_per_pixel: mean ray-march steps per pixel (GL
+ * one frame (--quick: the ground truth's own time and image). --cpu-time: the times are the
+ * process's CPU time (every thread: llvmpipe's workers, the reference's) instead of wall
+ * time: on a machine shared with other jobs wall times of one setting spread threefold,
+ * CPU time does not (on a GPU it misses the GPU's work: use wall time there). samples_per_pixel: mean ray-march steps per pixel (GL
  * rows; 0 for the CPU reference, which does not count them). rmse, max_abs_err over RGBA and
  * psnr = 10 log10(1 / MSE) (200 when MSE = 0) against the reference renderer at tolerance
  * 1e-6 (--quick: 1e-5), the ground truth of the run. Rows whose settings equal another's (a
@@ -27,6 +31,7 @@
 #include "bench.h"
 
 #include <errno.h>
+#include <time.h>
 
 #ifdef INSITU_BENCH_HDF5
 #include <hdf5.h>
@@ -314,8 +319,17 @@ typedef struct setting {
 
 #define MAX_LEAF_RENDERERS 8
 
-static int run_scene(const char *name, scene *s, int frames, bool quick, FILE *csv, result *res)
+/* CPU time of the whole process (every llvmpipe thread), in ms. */
+static double cpu_ms(void)
 {
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
+}
+
+static int run_scene(const char *name, scene *s, int frames, bool quick, bool cpu_time, FILE *csv, result *res)
+{
+    double (*clock_ms)(void) = cpu_time ? cpu_ms : insitu__now_ms;
     insitu__view view;
     insitu__camera_view(&s->cam, 0, &view);
     int W = view.width, H = view.height;
@@ -330,13 +344,13 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, FILE *c
     memset(&refrs, 0, sizeof refrs);
     insitu__render_preset(INSITU__QUALITY_REFERENCE, &refrs);
     double truth_tol = quick ? refrs.reference_tolerance : 1e-6;
-    double t0 = insitu__now_ms();
+    double t0 = clock_ms();
     insitu__ref_scene truth = {&s->gv, &s->tf, &s->ps, truth_tol};
     if (insitu__reference_render(&truth, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
         fprintf(stderr, "reference: %s\n", m.text);
         return 1;
     }
-    double truth_ms = insitu__now_ms() - t0;
+    double truth_ms = clock_ms() - t0;
     fprintf(stderr, "%s: %dx%d, grid %lldx%lldx%lld, %zu particles; ground truth (reference, tolerance %g) %.1f s\n",
             name, W, H, (long long)s->gv.dims[0], (long long)s->gv.dims[1], (long long)s->gv.dims[2], s->ps.count,
             truth_tol, truth_ms / 1e3);
@@ -414,9 +428,9 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, FILE *c
             if (res->rows[i].preset && set[i].rs.quality == INSITU__QUALITY_REFERENCE)
                 continue;
             insitu__frame fr = {W, H, img, NULL, NULL, NULL};
-            double f0 = insitu__now_ms();
+            double f0 = clock_ms();
             insitu__renderer_draw(ren[set[i].renderer], &view, &set[i].rs, 0, &fr, &m);
-            ms[i][f] = insitu__now_ms() - f0;
+            ms[i][f] = clock_ms() - f0;
         }
     for (int i = 0; i < ns; ++i)
         if (!(res->rows[i].preset && set[i].rs.quality == INSITU__QUALITY_REFERENCE))
@@ -435,12 +449,12 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, FILE *c
             continue;
         }
         insitu__ref_scene sc = {&s->gv, &s->tf, &s->ps, set[i].rs.reference_tolerance};
-        double r0 = insitu__now_ms();
+        double r0 = clock_ms();
         if (insitu__reference_render(&sc, &view, 0, img, NULL, NULL, &m) != INSITU_OK) {
             fprintf(stderr, "reference: %s\n", m.text);
             return 1;
         }
-        r->ms = insitu__now_ms() - r0;
+        r->ms = clock_ms() - r0;
         errors(img, ref, px * 4, r);
     }
     for (int i = 0; i < res->n; ++i) {
@@ -482,7 +496,7 @@ static int cmp_row_ms(const void *a, const void *b)
 }
 
 /* Data files and a gnuplot script next to the PNG; gnuplot renders it. */
-static int plot(const char *png, const result *res, int nres)
+static int plot(const char *png, const result *res, int nres, bool cpu_time)
 {
     char dat[4200], gp[4200];
     snprintf(gp, sizeof gp, "%s.gp", png);
@@ -493,7 +507,8 @@ static int plot(const char *png, const result *res, int nres)
     }
     fprintf(g, "set terminal pngcairo size %d,520 font 'sans,10' noenhanced\nset output '%s'\n", 560 * nres, png);
     fprintf(g, "set multiplot layout 1,%d\nset logscale xy\nset grid\nset key bottom left\n", nres);
-    fprintf(g, "set xlabel 'ms per frame (median)'\nset ylabel 'RMSE against the reference (RGBA)'\n");
+    fprintf(g, "set xlabel '%s per frame (median)'\n", cpu_time ? "CPU ms" : "ms");
+    fprintf(g, "set ylabel 'RMSE against the reference (RGBA)'\n");
     for (int s = 0; s < nres; ++s) {
         const result *r = &res[s];
         snprintf(dat, sizeof dat, "%s.%s.dat", png, r->scene);
@@ -547,6 +562,15 @@ static int plot(const char *png, const result *res, int nres)
 int bench_scene_tradeoff(const bench_args *a)
 {
     const bool quick = a->quick;
+    bool cpu_time = false;
+    for (int i = 0; i < a->argc; ++i) {
+        if (!strcmp(a->argv[i], "--cpu-time")) {
+            cpu_time = true;
+        } else {
+            fprintf(stderr, "tradeoff: unknown option '%s' (scene options: --cpu-time)\n", a->argv[i]);
+            return 2;
+        }
+    }
     const int W = quick ? 96 : 256, H = quick ? 60 : 160;
     FILE *csv = fopen(a->csv, "w");
     if (!csv) {
@@ -563,7 +587,7 @@ int bench_scene_tradeoff(const bench_args *a)
         make_grid(&s, quick ? 32 : 128);
         make_particles(&s, quick ? 3000 : 40000);
         paper_camera(&s.cam, W, H);
-        rc = run_scene("paper", &s, a->frames, quick, csv, &res[nres]);
+        rc = run_scene("paper", &s, a->frames, quick, cpu_time, csv, &res[nres]);
         if (rc == 0)
             nres++;
         free(s.grid);
@@ -575,7 +599,7 @@ int bench_scene_tradeoff(const bench_args *a)
         scene s;
         memset(&s, 0, sizeof s);
         if (make_enzo(&s, quick, W, H)) {
-            rc = run_scene("enzo", &s, a->frames, quick, csv, &res[nres]);
+            rc = run_scene("enzo", &s, a->frames, quick, cpu_time, csv, &res[nres]);
             if (rc == 0)
                 nres++;
             free(s.grid);
@@ -605,7 +629,7 @@ int bench_scene_tradeoff(const bench_args *a)
                 fprintf(stderr, "%s: %s is on the Pareto front\n", res[s].scene, r->setting);
             }
         }
-    if (a->plot && plot(a->plot, res, nres) != 0)
+    if (a->plot && plot(a->plot, res, nres, cpu_time) != 0)
         return 1;
     fprintf(stderr, "peak host memory: %.1f MB\n", peak_rss_kb() / 1024.0);
     return a->check && dominated ? 1 : 0;
