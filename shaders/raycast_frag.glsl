@@ -19,7 +19,7 @@
 // on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
 // in all, silently; GPUs have watchdogs). render_gl.c repeats the pass until no ray is left.
 layout(rgba32f, binding = 0) uniform image2D u_state0;  // C.rgb, T
-layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, splat done
+layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, 2 * samples + splat done
 #ifdef LAYERS
 layout(rgba32f, binding = 2) uniform image2D u_state2;  // grid share: C, A
 layout(rgba32f, binding = 3) uniform image2D u_state3;  // points share
@@ -90,16 +90,19 @@ vec4 Cp = vec4(0.0);
 #endif
 float depth_s = -1.0;
 float splat_done = 0.0;
+float n_samples = 0.0;         // march steps taken (the benchmark's samples per pixel)
 
 vec2 box_hit(vec3 o, vec3 d, vec3 lo, vec3 hi)
 {
     vec3 inv = 1.0 / d;              // +-inf for axis-parallel rays: IEEE does the right thing
     vec3 t0 = (lo - o) * inv;
     vec3 t1 = (hi - o) * inv;
-    vec3 tmin = min(t0, t1), tmax = max(t0, t1);
     // An axis-parallel ray exactly on a face gives 0 * inf = NaN: treat the slab as open.
-    tmin = mix(tmin, vec3(-1e30), isnan(tmin));
-    tmax = mix(tmax, vec3(1e30), isnan(tmax));
+    // Test t0 and t1 themselves: GLSL leaves min/max of a NaN undefined (llvmpipe returns
+    // the other operand), so a NaN is gone after them and the ray missed the box.
+    bvec3 on_face = bvec3(uvec3(isnan(t0)) | uvec3(isnan(t1)));
+    vec3 tmin = mix(min(t0, t1), vec3(-1e30), on_face);
+    vec3 tmax = mix(max(t0, t1), vec3(1e30), on_face);
     return vec2(max(max(tmin.x, tmin.y), max(tmin.z, 0.0)), min(min(tmax.x, tmax.y), tmax.z));
 }
 
@@ -267,12 +270,20 @@ float particle_tau(uint i, float tc, float d2, float a, float b)
            (erf_approx(k * (b - tc)) - erf_approx(k * (a - tc)));
 }
 
-float particle_xi(uint i, vec3 x)
+// Midpoint-rule optical depth of particle i over [a, b] clipped to its chord. The kernel
+// drops to zero at the sphere; sampling a step that straddles the sphere at its middle would
+// charge the whole step or none of it (measured: 0.04 in alpha for kappa = 0.1).
+float particle_sample(uint i, float tc, float d2, float a, float b)
 {
     vec4 pr = points[i];
-    vec3 dx = x - pr.xyz;
-    float q = dot(dx, dx) / (pr.w * pr.w);
-    return q <= 1.0 ? p_sigma(i) * exp(-u_kappa * q) : 0.0;
+    float r2 = pr.w * pr.w;
+    float h = sqrt(max(r2 - d2, 0.0));
+    a = max(a, tc - h);
+    b = min(b, tc + h);
+    if (!(b > a))
+        return 0.0;
+    float m = 0.5 * (a + b) - tc;
+    return p_sigma(i) * exp(-u_kappa * (d2 + m * m) / r2) * (b - a);
 }
 
 // Full-chord optical depth tau(d) of DESIGN.md.
@@ -289,7 +300,7 @@ float particle_tau_full(uint i, float d2)
 void save(ivec2 px, float t, float status)
 {
     imageStore(u_state0, px, vec4(C, T));
-    imageStore(u_state1, px, vec4(t, status, depth_s, splat_done));
+    imageStore(u_state1, px, vec4(t, status, depth_s, 2.0 * n_samples + splat_done));
 #ifdef LAYERS
     imageStore(u_state2, px, Cg);
     imageStore(u_state3, px, Cp);
@@ -310,7 +321,8 @@ void main()
         T = s0.a;
         t_resume = s1.x;
         depth_s = s1.z;
-        splat_done = s1.w;
+        splat_done = mod(s1.w, 2.0);
+        n_samples = floor(0.5 * s1.w);
 #ifdef LAYERS
         Cg = imageLoad(u_state2, px);
         Cp = imageLoad(u_state3, px);
@@ -366,8 +378,10 @@ void main()
         bool in_tree = find_leaf(o + d * (t + eps), count, offset, lo, hi);
         if (in_tree) {
             vec3 inv = 1.0 / d;
-            vec3 tf = max((lo - o) * inv, (hi - o) * inv);
-            tf = mix(tf, vec3(1e30), isnan(tf));
+            vec3 ta = (lo - o) * inv, tb = (hi - o) * inv;
+            // NaN (on a face, parallel to it) before max, which would drop it (see box_hit)
+            bvec3 on_face = bvec3(uvec3(isnan(ta)) | uvec3(isnan(tb)));
+            vec3 tf = mix(max(ta, tb), vec3(1e30), on_face);
             seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
         } else {
             // Outside the octree box: go to its entry, if ahead, else to the end. A ray that
@@ -485,6 +499,7 @@ void main()
                 return;
             }
             progress = true;
+            n_samples += 1.0;
             float s1 = seg_end;
 #ifdef HAS_GRID
             if (grid_here) {
@@ -497,9 +512,14 @@ void main()
             }
 #endif
 #ifdef HAS_PARTICLES
-#if POINT_MODE == 0 || POINT_MODE == 2
+#if POINT_MODE == 0
             if (has_points)
                 s1 = min(s1, s + u_particle_step * rmin);
+#elif POINT_MODE == 2
+            // steps resolve the kernel: its width is r / sqrt(kappa), narrower than r for
+            // kappa > 4 (at kappa = 1000 steps of r/8 alias: 0.6 in alpha)
+            if (has_points)
+                s1 = min(s1, s + u_particle_step * rmin * min(1.0, 2.0 * inversesqrt(u_kappa)));
 #elif defined(SORT)
             if (next_p < l_n)
                 s1 = min(s1, max(l_tc[next_p], s));
@@ -526,10 +546,9 @@ void main()
                 ctau_p += tp * p_rgb(l_idx[q]);
             }
 #elif POINT_MODE == 2
-            vec3 xm = o + d * (0.5 * (s + s1));
             for (int q = 0; q < l_n; ++q) {
                 it++;
-                float tp = particle_xi(l_idx[q], xm) * h;
+                float tp = particle_sample(l_idx[q], l_tc[q], l_d2[q], s, s1);
                 tau_p += tp;
                 ctau_p += tp * p_rgb(l_idx[q]);
             }
@@ -548,7 +567,7 @@ void main()
 #if POINT_MODE == 0
                     float tp = particle_tau(i, tc, d2, s, s1);
 #elif POINT_MODE == 2
-                    float tp = particle_xi(i, o + d * (0.5 * (s + s1))) * h;
+                    float tp = particle_sample(i, tc, d2, s, s1);
 #else
                     float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
 #endif

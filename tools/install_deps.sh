@@ -20,12 +20,12 @@ packages=(
     libopenexr-dev    # OpenEXRCore: writing the frames
     libinih-dev       # inih: params files
     libcjson-dev      # cJSON: ParaView colormap presets
-    libhdf5-dev       # HDF5: examples that read simulation snapshots
+    libhdf5-dev       # HDF5: examples that read simulation snapshots; the tradeoff bench
     openexr           # exrheader: looking at frames
     libvtk9-dev       # VTK: the VTK adapter and the replay tool's .vti/.vtp/.vtk input
     gfortran          # Fortran: the `use insitu` module and the Fortran example
     liblammps-dev     # LAMMPS's C library: the LAMMPS example (a granular pour)
-    gnuplot-nox       # insitu_bench --scene farfield: the side-by-side PNG (bench.farfield_quick)
+    gnuplot-nox       # insitu_bench's pictures: farfield side by side, the tradeoff plot
 )
 packages+=("$@")
 

@@ -74,6 +74,7 @@ struct insitu__renderer {
     uint64_t particle_generation;  /* bumped by every particle upload */
     size_t particle_count;         /* particles in the point buffers */
     size_t last_splats;
+    double last_samples;       /* mean march steps per pixel of the last draw */
 };
 
 /* Every GL object the renderer creates is counted here and uncounted where it is deleted, so
@@ -1262,6 +1263,10 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
     glGetTextureImage(r->targets[0], 0, GL_RGBA, GL_FLOAT, bytes, tmp);
     glGetTextureImage(r->targets[1], 0, GL_RGBA, GL_FLOAT, bytes, st1);
     int w = v->width, h = v->height;
+    double samples = 0.0;
+    for (size_t i = 0; i < px; ++i)
+        samples += floor(0.5 * st1[4 * i + 3]);   /* w = 2 * samples + splat done */
+    r->last_samples = samples / (double)px;
     for (int y = 0; y < h; ++y) { /* GL rows go bottom up; frames top down */
         const float *src = tmp + (size_t)(h - 1 - y) * (size_t)w * 4;
         const float *s1 = st1 + (size_t)(h - 1 - y) * (size_t)w * 4;
@@ -1298,6 +1303,11 @@ int insitu__renderer_last_passes(const insitu__renderer *r)
 long insitu__renderer_gl_objects(const insitu__renderer *r)
 {
     return r ? r->gl_names : 0;
+}
+
+double insitu__renderer_last_samples(const insitu__renderer *r)
+{
+    return r->last_samples;
 }
 
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r)
