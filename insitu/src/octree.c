@@ -56,9 +56,12 @@
  *  1. For every slot whose centre or radius changed (or that was born or died), walk the
  *     current tree with the old sphere and with the new one, by the build's own child_mask
  *     (so membership is decided bit for bit as in the build). Same leaves: only those leaves'
- *     would-be children counts can change; they are marked for re-evaluation. Otherwise the
- *     particle "moved": every internal node walked gets count -1 (old) / +1 (new), and each
- *     leaf gets a removal / an addition.
+ *     would-be children counts can change. A leaf that the split rule looked at (count > T
+ *     below max_depth) keeps that sum (csum, NODE_CSUM), and each walk adds or takes off the
+ *     sphere's share of it (the popcount of its child_mask in the leaf's cell), so looking
+ *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
+ *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
+ *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
  *  2. Each leaf's list is rewritten once, sorted, from its removals and additions (in place
  *     if it fits its reservation, else at the end of the entries with 25% room to grow,
  *     leaving a hole). A removal that is not in the list or an addition that already is fails
@@ -109,13 +112,14 @@ typedef struct onode {
     uint32_t link;             /* internal: first of its 8 children; leaf: offset in entries */
     uint32_t count;            /* particles overlapping the node's cell (a leaf: its list) */
     uint32_t cap;              /* leaf: entries reserved at link (>= count) */
+    uint32_t csum;             /* leaf with NODE_CSUM: its would-be children's counts, summed */
     uint8_t depth;
     uint8_t internal;
     uint8_t flags;             /* NODE_FREE, NODE_TOUCHED, NODE_DIRTY */
     uint8_t unused;
 } onode;
 
-enum { NODE_FREE = 1, NODE_TOUCHED = 2, NODE_DIRTY = 4 };
+enum { NODE_FREE = 1, NODE_TOUCHED = 2, NODE_DIRTY = 4, NODE_CSUM = 8 };
 
 typedef struct u32vec {
     uint32_t *v;
@@ -523,6 +527,8 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         if (depth > 0 && !worth_splitting(tk.count, sum, T)) {
             if ((res = make_leaf(b, tk.node, list, tk.count, m)) != INSITU_OK)
                 return res;
+            t->nodes[tk.node].csum = (uint32_t)sum;
+            t->nodes[tk.node].flags |= NODE_CSUM;
             continue;
         }
 
@@ -539,13 +545,14 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
             goto oom;
         list = b->lists + tk.off;
         t->nodes[tk.node].internal = 1;
+        t->nodes[tk.node].flags &= (uint8_t)~NODE_CSUM;
         t->nodes[tk.node].link = first_child;
         t->nodes[tk.node].count = (uint32_t)tk.count;
         t->nodes[tk.node].cap = 0;
         note_dirty(t, tk.node);
         size_t pos[8], o = top;
         for (unsigned ch = 0; ch < 8; ++ch) {
-            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
+            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
             note_dirty(t, first_child + ch);
             pos[ch] = o;
             o += cnt[ch] + 1;
@@ -692,7 +699,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes) ||
         !grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
         goto oom;
-    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0};
+    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
     b.t = t;
@@ -847,8 +854,10 @@ static int cmp_range(const void *a, const void *b)
 
 /* The internal nodes a sphere's walk visits and the leaves (empty ones included) it reaches,
  * by the same child_mask the build uses, so membership is decided exactly as in the build. */
+#define PC_NONE 15u   /* no would-be-children count kept for that leaf */
+
 static bool walk_particle(const insitu__octree *t, const double c[3], double r, u32vec *inner,
-                          u32vec *leaves)
+                          u64vec *leaves)
 {
     inner->n = leaves->n = 0;
     struct { uint32_t node, coord[3]; } stack[8 * (MAX_DEPTH_LIMIT + 2)];
@@ -884,8 +893,22 @@ static bool walk_particle(const insitu__octree *t, const double c[3], double r, 
                 stack[sp].coord[1] = 2u * q[1] + ((ch >> 1) & 1u);
                 stack[sp].coord[2] = 2u * q[2] + (ch >> 2);
                 sp++;
-            } else if (!vec_push(leaves, child)) {
-                return false;
+            } else {
+                /* A leaf that keeps its would-be children's count sum also needs this
+                 * sphere's share of it. */
+                unsigned pc = PC_NONE;
+                if (t->nodes[child].flags & NODE_CSUM) {
+                    double h2 = h * 0.5, clo[3], cmid[3], chi[3];
+                    for (int k = 0; k < 3; ++k) {
+                        uint32_t cq = 2u * q[k] + ((ch >> k) & 1u);
+                        clo[k] = (double)(2u * cq) * h2;
+                        cmid[k] = (double)(2u * cq + 1u) * h2;
+                        chi[k] = (double)(2u * cq + 2u) * h2;
+                    }
+                    pc = (unsigned)__builtin_popcount(child_mask(p, r, clo, cmid, chi));
+                }
+                if (!vec64_push(leaves, (uint64_t)child << 4 | pc))
+                    return false;
             }
         }
     }
@@ -1031,7 +1054,7 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
         }
         if (x != node) {
             uint8_t dirty = nd->flags & NODE_DIRTY;
-            *nd = (onode){NONE, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
+            *nd = (onode){NONE, 0, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
         }
     }
     qsort(u->tmp.v, u->tmp.n, sizeof *u->tmp.v, cmp_u32);
@@ -1140,8 +1163,15 @@ static insitu_result restructure(updater *u, insitu__msg *m)
                 keep = worth_splitting(n, sum, T);
             }
             if (!keep) {
+                size_t sum = 0;
+                for (unsigned ch = 0; ch < 8; ++ch)
+                    sum += t->nodes[nd->link + ch].count;
                 if ((res = collapse(u, node, m)) != INSITU_OK)
                     return res;
+                if (d < D) {   /* its children's counts are its would-be children's */
+                    t->nodes[node].csum = (uint32_t)sum;
+                    t->nodes[node].flags |= NODE_CSUM;
+                }
                 continue;
             }
             for (unsigned ch = 0; ch < 8; ++ch) {
@@ -1154,8 +1184,12 @@ static insitu_result restructure(updater *u, insitu__msg *m)
                 stack[sp].coord[2] = 2u * q[2] + (ch >> 2);
                 sp++;
             }
-        } else if (n > T && d < D && worth_splitting(n, leaf_children_sum(u, node, q), T)) {
-            if ((res = split_leaf(u, node, q, m)) != INSITU_OK)
+        } else if (n > T && d < D) {
+            if (!(nd->flags & NODE_CSUM)) {
+                nd->csum = (uint32_t)leaf_children_sum(u, node, q);
+                nd->flags |= NODE_CSUM;
+            }
+            if (worth_splitting(n, nd->csum, T) && (res = split_leaf(u, node, q, m)) != INSITU_OK)
                 return res;
         }
     }
@@ -1227,9 +1261,20 @@ static bool same_particle(const insitu__particle_set *a, const insitu__particle_
     return p[0] == q[0] && p[1] == q[1] && p[2] == q[2] && a->radius[i] == b->radius[i];
 }
 
-static bool same_sorted(const u32vec *a, const u32vec *b)
+static bool same_leaves(const u64vec *a, const u64vec *b)
 {
-    return a->n == b->n && (a->n == 0 || !memcmp(a->v, b->v, a->n * sizeof *a->v));
+    if (a->n != b->n)
+        return false;
+    for (size_t i = 0; i < a->n; ++i)
+        if ((a->v[i] >> 4) != (b->v[i] >> 4))
+            return false;
+    return true;
+}
+
+static int cmp_u64(const void *a, const void *b)
+{
+    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
+    return x < y ? -1 : x > y;
 }
 
 insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
@@ -1266,7 +1311,8 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
     updater u = {0};
     u.t = t;
     u.next = next;
-    u32vec inner_old = {0}, leaves_old = {0}, inner_new = {0}, leaves_new = {0};
+    u32vec inner_old = {0}, inner_new = {0};
+    u64vec leaves_old = {0}, leaves_new = {0};
     u64vec rem = {0}, add = {0};
     uint64_t *sort_tmp = NULL;
     t->tracking = true;
@@ -1285,14 +1331,26 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             (has_new && !walk_particle(t, next->pos + 3 * s, next->radius[s], &inner_new,
                                        &leaves_new)))
             goto oom;
-        qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u32);
-        qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u32);
-        if (has_old && has_new && same_sorted(&leaves_old, &leaves_new)) {
+        qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u64);
+        qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u64);
+        if (has_old && has_new && same_leaves(&leaves_old, &leaves_new)) {
             /* Same leaves: only the split rule of a leaf it is in may see a change (its
-             * would-be children's counts). */
-            for (size_t j = 0; j < leaves_new.n; ++j)
-                if (t->nodes[leaves_new.v[j]].depth < t->max_depth)
-                    touch_path(t, leaves_new.v[j]);
+             * would-be children's counts). A leaf that keeps that sum gets the difference
+             * and is looked at again only when it changed; one that does not is looked at
+             * again anyway (the sum is then counted from its list). */
+            for (size_t j = 0; j < leaves_new.n; ++j) {
+                uint32_t leaf = (uint32_t)(leaves_new.v[j] >> 4);
+                onode *ln = &t->nodes[leaf];
+                if (ln->depth >= t->max_depth)
+                    continue;
+                if (ln->flags & NODE_CSUM) {
+                    unsigned po = (unsigned)(leaves_old.v[j] & 15u), pn = (unsigned)(leaves_new.v[j] & 15u);
+                    if (po == pn)
+                        continue;
+                    ln->csum = ln->csum + pn - po;
+                }
+                touch_path(t, leaf);
+            }
             continue;
         }
         delta->moved++;
@@ -1305,13 +1363,21 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             t->nodes[inner_new.v[j]].flags |= NODE_TOUCHED;
         }
         for (size_t j = 0; j < leaves_old.n; ++j) {
-            t->nodes[leaves_old.v[j]].flags |= NODE_TOUCHED;
-            if (!vec64_push(&rem, (uint64_t)leaves_old.v[j] << 32 | s))
+            uint32_t leaf = (uint32_t)(leaves_old.v[j] >> 4);
+            onode *ln = &t->nodes[leaf];
+            ln->flags |= NODE_TOUCHED;
+            if (ln->flags & NODE_CSUM)
+                ln->csum -= (uint32_t)(leaves_old.v[j] & 15u);
+            if (!vec64_push(&rem, (uint64_t)leaf << 32 | s))
                 goto oom;
         }
         for (size_t j = 0; j < leaves_new.n; ++j) {
-            t->nodes[leaves_new.v[j]].flags |= NODE_TOUCHED;
-            if (!vec64_push(&add, (uint64_t)leaves_new.v[j] << 32 | s))
+            uint32_t leaf = (uint32_t)(leaves_new.v[j] >> 4);
+            onode *ln = &t->nodes[leaf];
+            ln->flags |= NODE_TOUCHED;
+            if (ln->flags & NODE_CSUM)
+                ln->csum += (uint32_t)(leaves_new.v[j] & 15u);
+            if (!vec64_push(&add, (uint64_t)leaf << 32 | s))
                 goto oom;
         }
     }

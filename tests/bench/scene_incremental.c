@@ -11,7 +11,7 @@
  *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
- * --quick: 20,000 particles, 1% and 100%, 3 steps. */
+ * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene option --particles N: that count only. */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -51,9 +51,13 @@ int bench_scene_incremental(const bench_args *a)
     fprintf(stderr, "incremental: %s\n", insitu__gl_renderer(gl));
     const size_t full_n[2] = {150000, 1000000}, quick_n[1] = {20000};
     const double full_f[4] = {0.001, 0.01, 0.1, 1.0}, quick_f[2] = {0.01, 1.0};
-    const size_t *ns = a->quick ? quick_n : full_n;
+    size_t one_n[1] = {0};
+    for (int i = 0; i + 1 < a->argc; ++i)
+        if (!strcmp(a->argv[i], "--particles"))
+            one_n[0] = (size_t)atol(a->argv[i + 1]);
+    const size_t *ns = one_n[0] ? one_n : a->quick ? quick_n : full_n;
     const double *fs = a->quick ? quick_f : full_f;
-    int nn = a->quick ? 1 : 2, nf = a->quick ? 2 : 4;
+    int nn = one_n[0] || a->quick ? 1 : 2, nf = a->quick ? 2 : 4;
     int steps = a->steps > 0 ? (int)a->steps : a->quick ? 3 : 10;
     insitu__render_settings rs;
     memset(&rs, 0, sizeof rs);
@@ -64,6 +68,26 @@ int bench_scene_incremental(const bench_args *a)
         scene s;
         make_particles(&s, ns[ni]);
         size_t n = s.ps.count;
+        {
+            /* The octree build alone (no encoding, no upload), for the build-speed figures. */
+            double bt[5];
+            int reps = n > 500000 ? 3 : 5;
+            insitu__octree_stats ost;
+            for (int r = 0; r < reps; ++r) {
+                insitu__octree *o = NULL;
+                double t0 = insitu__now_ms();
+                if (insitu__octree_build(&s.ps, rs.leaf_threshold, rs.max_depth, &o, &m) != INSITU_OK) {
+                    fprintf(stderr, "insitu_bench: build: %s\n", m.text);
+                    exit(1);
+                }
+                bt[r] = insitu__now_ms() - t0;
+                insitu__octree_get_stats(o, &ost);
+                insitu__octree_free(&o);
+            }
+            fprintf(stderr, "  %zu particles: insitu__octree_build alone %.1f ms (median of %d); %zu "
+                    "leaves, %.2f entries per particle, depth %d\n", n, median(bt, (size_t)reps), reps,
+                    ost.leaves, (double)ost.point_entries / (double)n, ost.depth);
+        }
         double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
         double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
         for (int fi = 0; fi < nf; ++fi) {
