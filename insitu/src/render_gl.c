@@ -618,7 +618,9 @@ static insitu_result reserve_ssbo(insitu__renderer *r, int i, size_t bytes, size
         bytes = 16;
     if (r->ssbo[i] && r->ssbo_bytes[i] >= bytes)
         return INSITU_OK;
-    size_t cap = bytes + bytes / 4;
+    /* Doubling: a tree that keeps growing (lists moved to the end of the entries) copies its
+     * buffer O(log) times, not at every step. */
+    size_t cap = r->ssbo[i] && 2 * r->ssbo_bytes[i] > bytes ? 2 * r->ssbo_bytes[i] : bytes + bytes / 4;
     GLuint nb;
     glCreateBuffers(1, &nb);
     glNamedBufferData(nb, (GLsizeiptr)cap, NULL, GL_DYNAMIC_DRAW);

@@ -11,7 +11,8 @@
  *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
- * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene option --particles N: that count only. */
+ * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
+ * --fraction F: that count, that fraction only. */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -56,8 +57,12 @@ int bench_scene_incremental(const bench_args *a)
         if (!strcmp(a->argv[i], "--particles"))
             one_n[0] = (size_t)atol(a->argv[i + 1]);
     const size_t *ns = one_n[0] ? one_n : a->quick ? quick_n : full_n;
-    const double *fs = a->quick ? quick_f : full_f;
-    int nn = one_n[0] || a->quick ? 1 : 2, nf = a->quick ? 2 : 4;
+    double one_f[1] = {0};
+    for (int i = 0; i + 1 < a->argc; ++i)
+        if (!strcmp(a->argv[i], "--fraction"))
+            one_f[0] = atof(a->argv[i + 1]);
+    const double *fs = one_f[0] > 0 ? one_f : a->quick ? quick_f : full_f;
+    int nn = one_n[0] || a->quick ? 1 : 2, nf = one_f[0] > 0 ? 1 : a->quick ? 2 : 4;
     int steps = a->steps > 0 ? (int)a->steps : a->quick ? 3 : 10;
     insitu__render_settings rs;
     memset(&rs, 0, sizeof rs);
