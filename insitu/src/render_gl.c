@@ -828,7 +828,8 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
                                                                     : INSITU__UPDATE_NONE;
             r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
-                                                              : "estimated cheaper to update";
+                          : r->policy == INSITU__POLICY_UPDATE ? "update asked for"
+                                                               : "estimated cheaper to update";
             r->kappa = next->kappa;
             swap_slots(r, by_id);
             r->last.ms = insitu__now_ms() - t0;
