@@ -625,7 +625,8 @@ static void log_fn(void *user, insitu_log_level level, const char *msg)
 
 /* Through the public API: each step logs the update kind, the particles moved, its ms and
  * bytes, and the render and write ms. First step: a rebuild; a step moving a few particles:
- * incremental; the same particles again: none. */
+ * incremental; the same particles again: none; all of them nudged: a rebuild, chosen from
+ * the running cost estimates. */
 static void step_log_line(void)
 {
     char dir[600], text[2048];
@@ -636,6 +637,7 @@ static void step_log_line(void)
              "[particles]\nsigma = 30\n", dir);
     logs l;
     memset(&l, 0, sizeof l);
+    /* (the root box cannot change in step 3: the nudge is far below its 1/32 snap) */
     insitu_desc d = {0};
     d.params_text = text;
     d.log = log_fn;
@@ -654,20 +656,27 @@ static void step_log_line(void)
     ip.radius_dtype = INSITU_FLOAT64;
     ip.radius = p.radius;
     ip.ids = p.ids;
-    for (int step = 0; step < 3; ++step) {
+    for (int step = 0; step < 4; ++step) {
         if (step == 1)
             for (int j = 0; j < 10; ++j)
                 pl_place(&p, (size_t)j * 97);
+        if (step == 3)   /* every centre nudged: an update would walk them all */
+            for (size_t i = 0; i < p.n; ++i)
+                p.pos[3 * i] += 1e-6;
         CHECK_EQ_INT(insitu_set_particles(ctx, &ip), INSITU_OK);
         CHECK_MSG(insitu_step(ctx, step, step) == INSITU_OK, "%s", insitu_last_error(ctx));
     }
-    CHECK_EQ_INT(l.n, 3);
+    CHECK_EQ_INT(l.n, 4);
     for (int i = 0; i < l.n; ++i)
         printf("  log: %s\n", l.lines[i]);
     CHECK(strstr(l.lines[0], "octree rebuild (first set)") != NULL);
     CHECK(strstr(l.lines[1], "octree incremental") != NULL);
     CHECK(strstr(l.lines[1], "moved across leaves") != NULL);
     CHECK(strstr(l.lines[2], "octree none") != NULL && strstr(l.lines[2], " 0 bytes uploaded"));
+    /* The measured costs (an update walks each changed particle twice; a rebuild visits each
+     * once per level) make the choice for the step that changed all of them. */
+    CHECK_MSG(strstr(l.lines[3], "octree rebuild (estimated cheaper to rebuild)") != NULL,
+              "%s", l.lines[3]);
     for (int i = 0; i < l.n; ++i)
         CHECK(strstr(l.lines[i], " ms, ") && strstr(l.lines[i], "bytes uploaded") &&
               strstr(l.lines[i], "render ") && strstr(l.lines[i], "write "));

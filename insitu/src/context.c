@@ -725,13 +725,19 @@ insitu_result insitu_step(insitu_context *ctx, int64_t step, double time)
         insitu__particle_update u;
         insitu__renderer_last_update(ctx->renderer, &u);
         static const char *const kinds[3] = {"none", "incremental", "rebuild"};
+        /* A rebuild does not find out which particles crossed leaves: it says how many changed. */
+        char moved[96];
+        if (u.kind == INSITU__UPDATE_REBUILD)
+            snprintf(moved, sizeof moved, "%zu changed", u.changed);
+        else
+            snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed)", u.moved, u.changed);
         log_msg(ctx, INSITU_LOG_INFO,
-                "step %lld: %d frame(s), %zu particles, octree %s (%s): %zu moved across leaves "
-                "(%zu changed), %.1f ms, %zu bytes uploaded (estimates: update %.1f ms, rebuild "
-                "%.1f ms); upload %.1f ms, render %.1f ms, write %.1f ms",
+                "step %lld: %d frame(s), %zu particles, octree %s (%s): %s, %.1f ms, %zu bytes "
+                "uploaded (estimates: update %.1f ms, rebuild %.1f ms); upload %.1f ms, render "
+                "%.1f ms, write %.1f ms",
                 (long long)step, ctx->stats.frames_written, ctx->pset.count,
-                kinds[u.kind <= INSITU__UPDATE_REBUILD ? u.kind : 0], u.why ? u.why : "", u.moved,
-                u.changed, u.ms, u.bytes, u.est_update_ms, u.est_rebuild_ms, ctx->stats.upload_ms,
+                kinds[u.kind <= INSITU__UPDATE_REBUILD ? u.kind : 0], u.why ? u.why : "", moved,
+                u.ms, u.bytes, u.est_update_ms, u.est_rebuild_ms, ctx->stats.upload_ms,
                 ctx->stats.render_ms, ctx->stats.write_ms);
     } else {
         log_msg(ctx, INSITU_LOG_INFO,
