@@ -700,7 +700,9 @@ static insitu_result reserve_ssbo(insitu__renderer *r, int i, size_t bytes, size
         bytes = 16;
     if (r->ssbo[i] && r->ssbo_bytes[i] >= bytes)
         return INSITU_OK;
-    size_t cap = bytes + bytes / 4;
+    /* Doubling: a tree that keeps growing (lists moved to the end of the entries) copies its
+     * buffer O(log) times, not at every step. */
+    size_t cap = r->ssbo[i] && 2 * r->ssbo_bytes[i] > bytes ? 2 * r->ssbo_bytes[i] : bytes + bytes / 4;
     GLuint nb;
     glCreateBuffers(1, &nb);
     glNamedBufferData(nb, (GLsizeiptr)cap, NULL, GL_DYNAMIC_DRAW);
@@ -924,7 +926,8 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
                                                                     : INSITU__UPDATE_NONE;
             r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
-                                                              : "estimated cheaper to update";
+                          : r->policy == INSITU__POLICY_UPDATE ? "update asked for"
+                                                               : "estimated cheaper to update";
             r->kappa = next->kappa;
             r->particle_count = next->count;
             swap_slots(r, by_id);
