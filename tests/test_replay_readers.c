@@ -352,6 +352,54 @@ static void gadget_hdf5_roundtrip(void)
 #endif
 }
 
+/* Random byte corruptions of the real files (headers, record markers, the npy header text,
+ * the hierarchy's numbers): every reader either reads or names a problem, never crashes or
+ * reads out of bounds (the sanitizer build, INSITU_SANITIZE=ON, checks the latter). */
+static void random_corruption(void)
+{
+    const char *paths[3] = {gadget_path, npy_path, INSITU_DATA_DIR "/enzo_moving7/moving7_0010.hierarchy"};
+    uint64_t s = 99;
+    for (int f = 0; f < 3; ++f) {
+        size_t len;
+        unsigned char *b = slurp(paths[f], &len);
+        unsigned char *c = malloc(len + 1);
+        size_t ok = 0, failed = 0, silent = 0;
+        for (int trial = 0; trial < 1500; ++trial) {
+            memcpy(c, b, len + 1);
+            int flips = 1 + trial % 4;
+            for (int k = 0; k < flips; ++k) {
+                s = s * 6364136223846793005ull + 1442695040888963407ull;
+                size_t at = (size_t)(s >> 33) % (len < 700 ? len : 700);
+                c[at] = (unsigned char)(s >> 17);
+            }
+            size_t n = trial % 5 == 4 ? (size_t)(s >> 40) % len : len;  /* sometimes truncated too */
+            char err[512] = "";
+            int rc;
+            if (f == 2) {
+                replay_enzo_grid *g = NULL;
+                size_t ng = 0;
+                rc = replay_parse_enzo_hierarchy((const char *)c, n, &g, &ng, err, sizeof err);
+                free(g);
+            } else {
+                replay_data d;
+                rc = f == 0 ? replay_read_gadget1_memory(c, n, &d, err, sizeof err)
+                            : replay_read_npy_memory(c, n, &d, err, sizeof err);
+                replay_data_free(&d);
+            }
+            if (rc == 0)
+                ++ok;
+            else {
+                ++failed;
+                silent += err[0] == 0;
+            }
+        }
+        printf("%s: 1500 corruptions: %zu read, %zu refused (%zu without a message)\n", paths[f], ok, failed, silent);
+        CHECK_EQ_INT(silent, 0);
+        free(c);
+        free(b);
+    }
+}
+
 static void deposit_conserves_count(void)
 {
     size_t len;
@@ -379,6 +427,7 @@ int main(int argc, char **argv)
         {"enzo_real", enzo_real},
         {"gadget_hdf5_roundtrip", gadget_hdf5_roundtrip},
         {"deposit_conserves_count", deposit_conserves_count},
+        {"random_corruption", random_corruption},
     };
     return check_main(argc, argv, cases, sizeof cases / sizeof cases[0]);
 }

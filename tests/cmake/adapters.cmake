@@ -11,7 +11,7 @@ endif()
 if(TARGET insitu_replay_readers)
   insitu_test_program(replay_readers test_replay_readers.c
     gadget1_real gadget1_damaged npy_real_and_damaged knn_vs_brute_force enzo_hierarchy_errors
-    enzo_real gadget_hdf5_roundtrip deposit_conserves_count)
+    enzo_real gadget_hdf5_roundtrip deposit_conserves_count random_corruption)
   target_link_libraries(test_replay_readers PRIVATE insitu_replay_readers)
   target_include_directories(test_replay_readers PRIVATE ${PROJECT_SOURCE_DIR}/examples/replay)
   if(HDF5_FOUND)
