@@ -220,7 +220,8 @@ int replay_read_gadget1_memory(const void *buf, size_t len, replay_data *out, ch
         int have_mass_block = with_mass > 0 &&
             gadget_record(b, len, &moff, swap, &p, &l, "MASS", ignored, sizeof ignored) == 0 &&
             (l == with_mass * 4 || l == with_mass * 8);
-        double *m = malloc(out->count * sizeof *m);
+        /* "mass" only where every particle's mass is known: from the header, or the block */
+        double *m = with_mass == 0 || have_mass_block ? malloc(out->count * sizeof *m) : NULL;
         if (m) {
             size_t i = 0, j = 0, mw = have_mass_block ? l / with_mass : 0;
             for (int t = 0; t < 6; ++t)
@@ -720,6 +721,9 @@ int replay_read_enzo(const char *path, const char *field, replay_data *out, char
                     if (nm) {
                         memcpy(nm + first, m, (size_t)dx[0] * sizeof *nm);
                         out->attr[0] = nm;
+                    } else {
+                        fail(err, errlen, "out of memory for particle_mass");
+                        bad = 1;
                     }
                 } else if (out->attr_count == 1) {
                     free(out->attr[0]);

@@ -87,6 +87,9 @@ if(TARGET insitu_replay)
   insitu_replay_test(gadget2_gassphere gadget.ini ${gadget} gadget_main_0000.exr STEPS 0)
   insitu_replay_test(gadget2_constant_radius gadget.ini ${gadget} gadget_main_0000.exr STEPS 0
     ARGS "--radius|constant")
+  # a particle-only input with a deposited density grid: both layers
+  insitu_replay_test(gadget2_deposit gadget_deposit.ini ${gadget} gadget_deposit_main_0000.exr
+    STEPS 0 LAYERS ARGS "--deposit|32")
   # bad inputs in a sequence (missing, not a snapshot, truncated): named, the others rendered
   insitu_replay_test(bad_inputs_skipped gadget.ini
     "${gadget}|${CMAKE_CURRENT_BINARY_DIR}/no_such_snapshot.dat|${PROJECT_SOURCE_DIR}/README.md|${INSITU_SHARED_DATA}/vtk/halo_low_res.npy|${gadget}"
@@ -115,6 +118,9 @@ endif()
 if(TARGET insitu_fortran)
   add_executable(test_fortran_api test_fortran_api.f90 fortran_layout.c)
   target_link_libraries(test_fortran_api PRIVATE insitu_fortran)
+  if(CMAKE_Fortran_COMPILER_ID STREQUAL "GNU")
+    target_compile_options(test_fortran_api PRIVATE $<$<COMPILE_LANGUAGE:Fortran>:-Wall -Wextra -std=f2008>)
+  endif()
   foreach(c layout errors render)
     add_test(NAME fortran.${c} COMMAND test_fortran_api ${c} WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
     set_tests_properties(fortran.${c} PROPERTIES TIMEOUT 300)
