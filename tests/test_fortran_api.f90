@@ -1,9 +1,40 @@
 ! test_fortran_api.f90 -- the `insitu` Fortran module: struct layouts against C's, errors and
 ! strings through the wrappers, and one rendered step whose statistics come back.
 ! Usage: test_fortran_api CASE (layout | errors | render); exit 0 pass, 1 fail.
+! The log callback must be a module procedure: C calls it through c_funloc.
+module test_fortran_log
+    use, intrinsic :: iso_c_binding
+    implicit none
+    integer :: log_calls = 0
+    character(len=512) :: last_log = ""
+contains
+    subroutine on_log(user, level, message) bind(c)
+        type(c_ptr), value :: user
+        integer(c_int), value :: level
+        type(c_ptr), value :: message
+        character(kind=c_char), pointer :: chars(:)
+        integer :: i
+        interface
+            function strlen(s) bind(c) result(n)
+                import :: c_ptr, c_size_t
+                type(c_ptr), value :: s
+                integer(c_size_t) :: n
+            end function
+        end interface
+        if (c_associated(user) .or. level < 0) return
+        log_calls = log_calls + 1
+        call c_f_pointer(message, chars, [int(strlen(message))])
+        last_log = ""
+        do i = 1, min(size(chars), len(last_log))
+            last_log(i:i) = chars(i)
+        end do
+    end subroutine
+end module test_fortran_log
+
 program test_fortran_api
     use, intrinsic :: iso_c_binding
     use insitu
+    use test_fortran_log
     implicit none
     interface
         function insitu_test_sizeof(which) bind(c) result(n)
@@ -115,15 +146,23 @@ contains
         integer(c_int64_t), target :: ids(3) = [7_c_int64_t, 8_c_int64_t, 9_c_int64_t]
         type(insitu_attribute_f), allocatable, target :: attrs(:)
         type(insitu_step_stats_c) :: st
+        type(c_funptr) :: log_fn
         character(len=*), parameter :: nl = new_line("a")
         integer :: i, j, k
-        r = insitu_create(vis, params_text="[output]" // nl // "directory = " // &
+        ! (through a variable: gfortran 12 would put c_funloc(on_log) of an actual argument in
+        ! .rodata, a text relocation in a PIE)
+        log_fn = c_funloc(on_log)
+        r = insitu_create(vis, log=log_fn, log_level=INSITU_LOG_INFO, &
+            params_text="[output]" // nl // "directory = " // &
             "fortran_api_frames" // nl // "pattern = f_{step}.exr" // nl // &
             "[camera c]" // nl // "position = 2, 1.5, 2.5" // nl // "look_at = 0.5, 0.5, 0.5" // nl // &
             "width = 32" // nl // "height = 24" // nl // "[grid]" // nl // "field = rho" // nl // &
             "[particles]" // nl // "color_by = w" // nl)
         call check(r == INSITU_OK, "create: " // insitu_last_error())
         if (r /= INSITU_OK) return
+        ! the log callback (a bind(c) Fortran subroutine through c_funloc) hears the start-up line
+        print '(a, i0, 2a)', "log calls after create: ", log_calls, ", last: ", trim(last_log)
+        call check(log_calls > 0 .and. index(last_log, "insitu") > 0, "log callback called from C")
         allocate(rho(8, 6, 4), pos(3, 5), w(5))
         do k = 1, 4
             do j = 1, 6
@@ -168,5 +207,6 @@ contains
         call insitu_destroy(vis)
         call check(.not. c_associated(vis), "destroy clears the handle")
     end subroutine
+
 
 end program test_fortran_api
