@@ -131,7 +131,13 @@ if(TARGET insitu_example_fortran)
     -DEXE=$<TARGET_FILE:insitu_example_fortran> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_fortran
     -DPARAMS=${PROJECT_SOURCE_DIR}/examples/fortran/swirl_test.ini
     -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
-  set_tests_properties(example.fortran PROPERTIES TIMEOUT 600)
+  set_tests_properties(example.fortran PROPERTIES TIMEOUT 600 FIXTURES_SETUP fortran_frames)
+  # The last frame: finite, non-empty, with both the grid's and the particles' layers.
+  if(TARGET replay_check)
+    add_test(NAME example.fortran_frames_sensible COMMAND replay_check frame
+      ${CMAKE_CURRENT_BINARY_DIR}/example_fortran/frames/swirl_main_000006.exr --step 6 --layers)
+    set_tests_properties(example.fortran_frames_sensible PROPERTIES TIMEOUT 60 FIXTURES_REQUIRED fortran_frames)
+  endif()
 endif()
 
 # ---------------------------------------------------------------- LAMMPS
