@@ -61,7 +61,8 @@ static void usage(FILE *f)
         "                     cloud-in-cell on an N^3 grid (name 'particle_density')\n"
         "  --step index|cycle step number: the input's index (default) or the file's cycle\n"
         "                     number where it has one (Enzo)\n"
-        "  --repeat N         render each input N times and report the median (timing)\n"
+        "  --repeat N         render each input N times (the same step again) and report\n"
+        "                     the first and the median step time\n"
         "  --format F         enzo, gadget1, gadget-hdf5, npy, vtk (default: detect)\n"
         "  --quiet            only errors and the summary\n");
 }
@@ -79,6 +80,7 @@ static int cmp_double(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+/* Median of n values; sorts v in place. */
 static double median(double *v, int n)
 {
     qsort(v, (size_t)n, sizeof *v, cmp_double);
@@ -369,10 +371,11 @@ int main(int argc, char **argv)
                            (long long)info.dims[1], (long long)info.dims[2], info.field);
                 if (info.particles)
                     printf(", %zu particles (radii: %s)", info.particles, info.radii);
-                printf(", %zu bytes converted by the adapter, step %lld: %d frames, median step "
-                       "%.1f ms of %d (render %.1f ms, write %.1f ms)\n",
-                       info.copied_bytes, (long long)step, st.frames_written, median(times, o.repeat),
-                       o.repeat, st.render_ms, st.write_ms);
+                double first = times[0];
+                printf(", %zu bytes converted by the adapter, step %lld: %d frames, first step "
+                       "%.1f ms, median %.1f ms of %d (last: render %.1f ms, write %.1f ms)\n",
+                       info.copied_bytes, (long long)step, st.frames_written, first,
+                       median(times, o.repeat), o.repeat, st.render_ms, st.write_ms);
             }
 #else
             fprintf(stderr, "insitu_replay: %s: this insitu_replay was built without VTK "
@@ -451,9 +454,10 @@ int main(int argc, char **argv)
                        (long long)d.dims[2], d.grid_name);
             if (d.count)
                 printf(", %zu particles (radii: %s)", d.count, how);
-            printf(", step %lld, time %g: %d frames, median step %.1f ms of %d (render %.1f ms, "
-                   "write %.1f ms)\n", (long long)step, time, st.frames_written,
-                   median(times, o.repeat), o.repeat, st.render_ms, st.write_ms);
+            double first = times[0];
+            printf(", step %lld, time %g: %d frames, first step %.1f ms, median %.1f ms of %d "
+                   "(last: render %.1f ms, write %.1f ms)\n", (long long)step, time, st.frames_written,
+                   first, median(times, o.repeat), o.repeat, st.render_ms, st.write_ms);
         }
         replay_data_free(&d);
     }
