@@ -11,7 +11,7 @@ endif()
 if(TARGET insitu_replay_readers)
   insitu_test_program(replay_readers test_replay_readers.c
     gadget1_real gadget1_damaged npy_real_and_damaged knn_vs_brute_force enzo_hierarchy_errors
-    enzo_real gadget_hdf5_roundtrip deposit_conserves_count)
+    enzo_real gadget_hdf5_roundtrip deposit_conserves_count random_corruption)
   target_link_libraries(test_replay_readers PRIVATE insitu_replay_readers)
   target_include_directories(test_replay_readers PRIVATE ${PROJECT_SOURCE_DIR}/examples/replay)
   if(HDF5_FOUND)
@@ -87,6 +87,9 @@ if(TARGET insitu_replay)
   insitu_replay_test(gadget2_gassphere gadget.ini ${gadget} gadget_main_0000.exr STEPS 0)
   insitu_replay_test(gadget2_constant_radius gadget.ini ${gadget} gadget_main_0000.exr STEPS 0
     ARGS "--radius|constant")
+  # a particle-only input with a deposited density grid: both layers
+  insitu_replay_test(gadget2_deposit gadget_deposit.ini ${gadget} gadget_deposit_main_0000.exr
+    STEPS 0 LAYERS ARGS "--deposit|32")
   # bad inputs in a sequence (missing, not a snapshot, truncated): named, the others rendered
   insitu_replay_test(bad_inputs_skipped gadget.ini
     "${gadget}|${CMAKE_CURRENT_BINARY_DIR}/no_such_snapshot.dat|${PROJECT_SOURCE_DIR}/README.md|${INSITU_SHARED_DATA}/vtk/halo_low_res.npy|${gadget}"
@@ -115,6 +118,9 @@ endif()
 if(TARGET insitu_fortran)
   add_executable(test_fortran_api test_fortran_api.f90 fortran_layout.c)
   target_link_libraries(test_fortran_api PRIVATE insitu_fortran)
+  if(CMAKE_Fortran_COMPILER_ID STREQUAL "GNU")
+    target_compile_options(test_fortran_api PRIVATE $<$<COMPILE_LANGUAGE:Fortran>:-Wall -Wextra -std=f2008>)
+  endif()
   foreach(c layout errors render)
     add_test(NAME fortran.${c} COMMAND test_fortran_api ${c} WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
     set_tests_properties(fortran.${c} PROPERTIES TIMEOUT 300)
@@ -125,7 +131,13 @@ if(TARGET insitu_example_fortran)
     -DEXE=$<TARGET_FILE:insitu_example_fortran> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_fortran
     -DPARAMS=${PROJECT_SOURCE_DIR}/examples/fortran/swirl_test.ini
     -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
-  set_tests_properties(example.fortran PROPERTIES TIMEOUT 600)
+  set_tests_properties(example.fortran PROPERTIES TIMEOUT 600 FIXTURES_SETUP fortran_frames)
+  # The last frame: finite, non-empty, with both the grid's and the particles' layers.
+  if(TARGET replay_check)
+    add_test(NAME example.fortran_frames_sensible COMMAND replay_check frame
+      ${CMAKE_CURRENT_BINARY_DIR}/example_fortran/frames/swirl_main_000006.exr --step 6 --layers)
+    set_tests_properties(example.fortran_frames_sensible PROPERTIES TIMEOUT 60 FIXTURES_REQUIRED fortran_frames)
+  endif()
 endif()
 
 # ---------------------------------------------------------------- LAMMPS
