@@ -11,6 +11,7 @@ endif()
 option(INSITU_BUILD_TESTS "Build the tests" ON)
 option(INSITU_BUILD_EXAMPLES "Build the examples and benchmark" ON)
 option(INSITU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(INSITU_FUZZ "Build the libFuzzer targets in tests/fuzz (clang; implies ASan + UBSan)" OFF)
 
 include(GNUInstallDirs)
 set(OpenGL_GL_PREFERENCE GLVND)
@@ -20,9 +21,22 @@ find_package(cJSON REQUIRED CONFIG)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
 
-if(INSITU_SANITIZE)
+if(INSITU_SANITIZE OR INSITU_FUZZ)
+  # -fno-sanitize-recover: a UBSan finding ends the process (a failed test), not a line on stderr
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  # whatever links a sanitizer build of the library needs the runtimes, first in line
+  set(INSITU_SANITIZE_LINK -fsanitize=address,undefined)
+  set(INSITU_PC_EXTRA_LIBS " -fsanitize=address,undefined")
+endif()
+if(INSITU_FUZZ)
+  if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "INSITU_FUZZ=ON needs clang (libFuzzer): "
+                        "cmake -DINSITU_FUZZ=ON -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  # coverage instrumentation for everything the fuzz targets reach; libFuzzer's main is linked
+  # into the targets only (tests/fuzz/CMakeLists.txt)
+  add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 
 add_subdirectory(insitu)

@@ -730,6 +730,64 @@ static void gl_faults(void)
     }
 }
 
+/* One full grid + particles render with every layer, created and destroyed: the program
+ * CTest's valgrind.render runs under memcheck (tests/cmake/robust.cmake). */
+static void render_once(void)
+{
+    fresh_dir("once");
+    insitu_context *ctx = make_in(dir, 24, 16, "layers = Z, grid, points");
+    if (!ctx)
+        return;
+    float temp[40];
+    for (int i = 0; i < 40; ++i)
+        temp[i] = (float)i;
+    insitu_grid g = small_grid();
+    insitu_particles p = some_particles(40);
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 1, 0.5), INSITU_OK);
+    /* a second step with fewer particles, interleaved float positions and an attribute, so
+     * buffers are reused and re-sized */
+    float xyz[3 * 20];
+    for (int i = 0; i < 20; ++i) {
+        xyz[3 * i] = (float)px_[i];
+        xyz[3 * i + 1] = (float)py_[i];
+        xyz[3 * i + 2] = (float)pz_[i];
+    }
+    insitu_particles q;
+    memset(&q, 0, sizeof q);
+    q.count = 20;
+    q.position_dtype = INSITU_FLOAT32;
+    q.xyz = xyz;
+    q.constant_radius = 0.07;
+    insitu_attribute at = {"temperature", INSITU_FLOAT32, temp, 0};
+    q.attribute_count = 1;
+    q.attributes = &at;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &q), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 2, 1.0), INSITU_OK);
+    insitu_step_stats st;
+    CHECK_EQ_INT(insitu_get_step_stats(ctx, &st), INSITU_OK);
+    CHECK_EQ_INT(st.frames_written, 1);
+    insitu_destroy(&ctx);
+    char path[700];
+    frame_path(path, sizeof path, dir, 2);
+    insitu__exr_readback rb;
+    insitu__msg m;
+    if (insitu__exr_read(path, &rb, &m) == INSITU_OK) {
+        CHECK_EQ_INT(rb.channel_count, 13);
+        const float *a = insitu__exr_find(&rb, "A");
+        double sum = 0;
+        for (int i = 0; a && i < 24 * 16; ++i)
+            sum += a[i];
+        CHECK_MSG(sum > 1.0, "alpha sum %g: an empty frame", sum);
+        insitu__exr_readback_free(&rb);
+    } else {
+        CHECK_MSG(0, "%s", m.text);
+    }
+    CHECK_EQ_INT(count_files(dir, ".exr"), 2);
+}
+
 /* A 16384 x 16384 float camera with every layer, grid and particles, in a child whose address
  * space is capped (so the machine is never at risk): the step fails with a named result, no
  * file is left, and the process goes on rendering small frames. */
@@ -772,5 +830,5 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
            {"file_size_limit", file_size_limit}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
-           {"gl_faults", gl_faults},
+           {"gl_faults", gl_faults}, {"render_once", render_once},
            {"huge_frame", huge_frame})

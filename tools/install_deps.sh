@@ -22,6 +22,8 @@ packages=(
     libcjson-dev      # cJSON: ParaView colormap presets
     libhdf5-dev       # HDF5: examples that read simulation snapshots
     openexr           # exrheader: looking at frames
+    clang             # libFuzzer targets in tests/fuzz (tools/ci_extra.sh)
+    valgrind          # CTest valgrind.render (memcheck of a full render)
 )
 packages+=("$@")
 

@@ -545,10 +545,27 @@ fail:
     return res;
 }
 
+/* The answer depends only on the OpenEXR library loaded, so it is found once per process and
+ * compression (a PIZ probe alone costs tens of milliseconds of table set-up). 0: not known
+ * yet, 1: yes, 2: no; threads that race compute the same answer. */
+static atomic_int compression_known[INSITU__COMPRESS_DWAB + 1];
+
+static bool probe_compression(insitu__compression c);
+
 bool insitu__exr_compression_supported(insitu__compression c)
 {
-    if (to_exr_compression(c) == EXR_COMPRESSION_LAST_TYPE)
+    if (to_exr_compression(c) == EXR_COMPRESSION_LAST_TYPE || (int)c < 0 || c > INSITU__COMPRESS_DWAB)
         return false;
+    int known = atomic_load(&compression_known[c]);
+    if (!known) {
+        known = probe_compression(c) ? 1 : 2;
+        atomic_store(&compression_known[c], known);
+    }
+    return known == 1;
+}
+
+static bool probe_compression(insitu__compression c)
+{
     float px[64];
     for (int i = 0; i < 64; ++i)
         px[i] = (float)i / 64.0f;

@@ -174,4 +174,16 @@ static inline void paper_camera(insitu__camera *cam, int w, int h)
     cam->height = h;
 }
 
+/* Frees what make_grid and make_particles allocated. */
+static inline void free_scene(scene *s)
+{
+    free(s->grid);
+    free(s->ps.pos);
+    free(s->ps.radius);
+    free(s->ps.sigma);
+    free(s->ps.rgb);
+    insitu__colormap_free(&s->tf.cmap);
+    memset(s, 0, sizeof *s);
+}
+
 #endif

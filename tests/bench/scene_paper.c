@@ -104,6 +104,7 @@ int bench_scene_paper(const bench_args *a)
     free(ref);
     insitu__renderer_destroy(&ren);
     insitu__gl_close(&gl);
+    free_scene(&s);
     return 0;
 }
 

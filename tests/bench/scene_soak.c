@@ -13,6 +13,8 @@
  * holds (insitu__renderer_gl_objects, counted where they are created and deleted).
  * --check (exit 1 on failure): RSS at the end at most 5% above RSS at step 100, GL objects at
  * the end not above those at step 100, and every step succeeded.
+ * Scene option --no-rss-check: leave RSS out of --check (sanitizer builds, whose allocator
+ * keeps freed memory in quarantine, so RSS grows without a leak; LeakSanitizer checks leaks).
  * Default 10000 steps. */
 #include "bench.h"
 
@@ -52,6 +54,15 @@ static size_t particle_count(long s)
 int bench_scene_soak(const bench_args *a)
 {
     long steps = a->steps > 0 ? a->steps : 10000;
+    bool rss_check = true;
+    for (int i = 0; i < a->argc; ++i) {
+        if (!strcmp(a->argv[i], "--no-rss-check")) {
+            rss_check = false;
+        } else {
+            fprintf(stderr, "soak: unknown option '%s'\n", a->argv[i]);
+            return 2;
+        }
+    }
     FILE *csv = fopen(a->csv, "w");
     if (!csv) {
         fprintf(stderr, "soak: cannot write %s\n", a->csv);
@@ -188,7 +199,7 @@ int bench_scene_soak(const bench_args *a)
         fprintf(stderr, "soak --check: needs at least 100 steps\n");
         ok = false;
     } else {
-        if ((double)rss_end > 1.05 * (double)rss100) {
+        if (rss_check && (double)rss_end > 1.05 * (double)rss100) {
             fprintf(stderr, "soak --check: RSS grew from %ld kB (step 100) to %ld kB (step %ld), more than 5%%\n",
                     rss100, rss_end, steps);
             ok = false;

@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# ci_extra.sh -- the checks too slow for every push (issue 8, "never hurt the host"):
+#   (a) the whole test suite built with AddressSanitizer + UndefinedBehaviorSanitizer
+#       (-DINSITU_SANITIZE=ON, gcc) in its own build folder; any sanitizer report fails a test;
+#   (b) the libFuzzer targets (tests/fuzz, clang, -DINSITU_FUZZ=ON), each run for
+#       FUZZ_SECONDS (default 60) from its seed corpus; any crash, leak, sanitizer report or
+#       timeout fails.
+# Usage: tools/ci_extra.sh [sanitize|fuzz|all]     (default all)
+# Environment: BUILD_ROOT (default build-ci-extra, under the repository), JOBS (default 2),
+#              FUZZ_SECONDS (default 60).
+# Takes about 15-20 minutes on 2 cores (the sanitizer build and suite dominate).
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+root=$(pwd)
+what=${1:-all}
+build_root=${BUILD_ROOT:-$root/build-ci-extra}
+jobs=${JOBS:-2}
+fuzz_seconds=${FUZZ_SECONDS:-60}
+# the targets and their seed corpora (tests/fuzz/corpus/NAME); the replay tool's snapshot
+# readers join here when examples/replay lands (see tests/fuzz/CMakeLists.txt)
+FUZZ_TARGETS=(params colormap)
+
+bash tools/install_deps.sh
+
+sanitize() {
+    local b=$build_root/sanitize
+    echo "== ci_extra: ASan + UBSan build and full test suite in $b"
+    cmake -S "$root" -B "$b" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DINSITU_SANITIZE=ON
+    cmake --build "$b" -j"$jobs"
+    ctest --test-dir "$b" -j"$jobs" --output-on-failure
+}
+
+fuzz() {
+    local b=$build_root/fuzz
+    echo "== ci_extra: libFuzzer targets (clang) in $b"
+    CC=clang CXX=clang++ cmake -S "$root" -B "$b" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DINSITU_FUZZ=ON \
+        -DINSITU_BUILD_EXAMPLES=OFF
+    local targets=()
+    for t in "${FUZZ_TARGETS[@]}"; do targets+=("fuzz_$t"); done
+    cmake --build "$b" -j"$jobs" --target "${targets[@]}"
+    local failed=0
+    for t in "${FUZZ_TARGETS[@]}"; do
+        local work=$b/run_$t
+        rm -rf "$work"
+        mkdir -p "$work/corpus" "$work/artifacts"
+        echo "== fuzz_$t: ${fuzz_seconds} s"
+        # new inputs go to the scratch corpus (first folder); the seeds are only read
+        if ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+            "$b/tests/fuzz/fuzz_$t" -max_total_time="$fuzz_seconds" -timeout=10 -rss_limit_mb=2048 \
+                -print_final_stats=1 -artifact_prefix="$work/artifacts/" \
+                "$work/corpus" "$root/tests/fuzz/corpus/$t" >"$work/log.txt" 2>&1; then
+            echo "fuzz_$t: $(grep -E '^Done [0-9]+ runs' "$work/log.txt" || echo 'no summary')"
+        else
+            echo "fuzz_$t FAILED; the end of its log ($work/log.txt):" >&2
+            tail -n 60 "$work/log.txt" >&2
+            ls -l "$work/artifacts" >&2 || true
+            failed=1
+        fi
+    done
+    return $failed
+}
+
+case $what in
+    sanitize) sanitize ;;
+    fuzz) fuzz ;;
+    all) sanitize && fuzz ;;
+    *) echo "usage: $0 [sanitize|fuzz|all]" >&2; exit 2 ;;
+esac
+echo "== ci_extra: $what passed"
