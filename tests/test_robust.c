@@ -667,6 +667,11 @@ static void gl_faults(void)
     CHECK(ctx == NULL);
     printf("context refused: %s\n", insitu_last_error(NULL));
     CHECK_MSG(strstr(insitu_last_error(NULL), "no OpenGL 4.5 core context (EGL_BAD"), "'%s'", insitu_last_error(NULL));
+    /* GL out of memory while create sets up the renderer */
+    insitu__set_fault(INSITU__FAULT_GL_OUT_OF_MEMORY);
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_ERR_GL);
+    CHECK(ctx == NULL);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "out of memory (GL_OUT_OF_MEMORY)"), "'%s'", insitu_last_error(NULL));
     insitu__set_fault(INSITU__FAULT_NONE);
     CHECK_EQ_INT(full_step(keep, 1), INSITU_OK);
     CHECK_EQ_INT(count_files(keep_dir, ".exr"), 2);

@@ -302,6 +302,14 @@ static void host_context_kept(void)
         CHECK_MSG(cc[0] == 0.25f && cc[1] == 0.5f && cc[2] == 0.125f && (GLuint)bound == host_tex, \
                   "after %s the simulation's GL state changed", when);                             \
     } while (0)
+    /* a create the driver refuses (internal.h, insitu__fault) */
+    insitu__set_fault(INSITU__FAULT_CONTEXT_REFUSED);
+    insitu_desc bad = {0};
+    bad.params_text = "[camera a]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n";
+    insitu_context *none = NULL;
+    CHECK_EQ_INT(insitu_create(&bad, &none), INSITU_ERR_NO_DISPLAY);
+    insitu__set_fault(INSITU__FAULT_NONE);
+    HOST_INTACT("a failed insitu_create");
     insitu_context *ctx = move_ctx(out);
     HOST_INTACT("insitu_create");
     if (ctx) {

@@ -199,17 +199,13 @@ insitu_result insitu__gl_begin(insitu__gl *gl, insitu__gl_saved *s, insitu__msg 
 
 void insitu__gl_end(insitu__gl *gl, const insitu__gl_saved *s)
 {
-    if (!gl) {
-        if ((unsigned)eglQueryAPI() != s->api)
-            eglBindAPI((EGLenum)s->api);
-        return;
-    }
     if (!s->ours) {
         if (s->context != EGL_NO_CONTEXT && s->display != EGL_NO_DISPLAY) {
+            /* also after a failed open (gl NULL), which may have released it */
             eglBindAPI((EGLenum)s->api);
             eglMakeCurrent((EGLDisplay)s->display, (EGLSurface)s->draw, (EGLSurface)s->read,
                            (EGLContext)s->context);
-        } else if (eglGetCurrentContext() == gl->context) {
+        } else if (gl && eglGetCurrentContext() == gl->context) {
             eglMakeCurrent(gl->display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
         }
     }

@@ -420,7 +420,7 @@ void insitu__gl_save(insitu__gl_saved *s);
 /* insitu__gl_make_current after saving what was current into *s. */
 insitu_result insitu__gl_begin(insitu__gl *gl, insitu__gl_saved *s, insitu__msg *m);
 /* Puts back what insitu__gl_begin / insitu__gl_save found (or releases our context if nothing
- * was current). gl may be NULL (after a failed open): only the API binding is restored. */
+ * was current). gl may be NULL (after a failed open). */
 void insitu__gl_end(insitu__gl *gl, const insitu__gl_saved *s);
 /* "llvmpipe (LLVM 15.0.6, 256 bits)", "NVIDIA H100 ..." etc. */
 const char *insitu__gl_renderer(const insitu__gl *gl);
