@@ -5,6 +5,13 @@
 #define _GNU_SOURCE
 #include "check.h"
 #include "internal.h"
+#include "scene_util.h"
+/* scene_util.h helpers this program does not use */
+static void (*const unused_su_[])(void) __attribute__((unused)) = {(void (*)(void))su_compare,
+                                                                      (void (*)(void))su_grid};
+
+#define GL_GLEXT_PROTOTYPES 1
+#include <GL/glcorearb.h>
 
 #include <dirent.h>
 #include <errno.h>
@@ -793,6 +800,73 @@ static void render_once(void)
     CHECK_EQ_INT(count_files(dir, ".exr"), 2);
 }
 
+/* The soak's gl_objects (insitu__renderer_gl_objects) is what GL itself holds: every name
+ * 1..4096 asked with glIs* (textures, buffers, framebuffers, vertex arrays, programs,
+ * shaders) after draws that create, grow, shrink and drop buffers and programs. */
+static long gl_names_alive(void)
+{
+    long n = 0;
+    for (GLuint i = 1; i <= 4096; ++i)
+        n += glIsTexture(i) + glIsBuffer(i) + glIsFramebuffer(i) + glIsVertexArray(i) + glIsProgram(i) +
+             glIsShader(i);
+    return n;
+}
+
+static void gl_objects_counted(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__msg m = {{0}};
+    const double a[3] = {0.1, 0.2, 0.9}, b[3] = {0.9, 0.8, 0.1}, ct[2] = {0, 1}, cx[2] = {0, 5};
+    insitu__transfer tf;
+    su_transfer(&tf, a, b, 0.0, 1.0, 2, ct, cx);
+    insitu__grid_view gv = {{16, 16, 16}, {0.5 / 16, 0.5 / 16, 0.5 / 16}, {1.0 / 16, 1.0 / 16, 1.0 / 16},
+                            INSITU_FLOAT32, small_grid().values};
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_DRAFT);
+    insitu__camera cam;
+    su_camera(&cam, 0.5, 0.5, 3, 0.5, 0.5, 0.5, 30, 20, 16);
+    insitu__view view;
+    insitu__camera_view(&cam, 0, &view);
+    float *px = calloc(20 * 16 * 13, sizeof(float));
+    insitu__frame fr = {20, 16, px, px + 4 * 320, px + 8 * 320, px + 12 * 320};
+    static double pos[3 * 300], rad[300], sig[300], rgb[3 * 300];
+    const size_t counts[6] = {40, 300, 0, 7, 300, 1};
+    CHECK_EQ_INT(insitu__renderer_gl_objects(ren), gl_names_alive());
+    for (int k = 0; k < 6; ++k) {
+        for (size_t i = 0; i < counts[k]; ++i) {
+            for (int c = 0; c < 3; ++c) {
+                pos[3 * i + c] = 0.2 + 0.6 * fmod(0.618 * (double)(i * 3 + (size_t)c + 1) + 0.1 * k, 1.0);
+                rgb[3 * i + c] = 0.5;
+            }
+            rad[i] = 0.03;
+            sig[i] = 20;
+        }
+        insitu__particle_set ps = {counts[k], pos, rad, sig, rgb, NULL, 4.0};
+        CHECK_EQ_INT(insitu__renderer_set_grid(ren, &gv, &tf, NULL, &m), INSITU_OK);
+        CHECK_EQ_INT(insitu__renderer_set_particles(ren, &ps, &rs, &m), INSITU_OK);
+        /* alternate the layers, so programs and ray state images are made again */
+        unsigned layers = k % 2 ? (INSITU__LAYER_Z | INSITU__LAYER_GRID | INSITU__LAYER_POINTS) : 0;
+        insitu__frame f = fr;
+        if (!layers)
+            f.grid_rgba = f.points_rgba = f.depth = NULL;
+        CHECK_MSG(insitu__renderer_draw(ren, &view, &rs, layers, &f, &m) == INSITU_OK, "%s", m.text);
+        long counted = insitu__renderer_gl_objects(ren), alive = gl_names_alive();
+        printf("draw %d (%zu particles, layers %u): counted %ld GL objects, GL has %ld\n", k, counts[k], layers,
+               counted, alive);
+        CHECK_EQ_INT(counted, alive);
+    }
+    /* a failing draw (shader fault) leaves nothing behind either */
+    insitu__set_fault(INSITU__FAULT_SHADER_LINK);
+    rs.sort = !rs.sort; /* a program not made yet */
+    CHECK_EQ_INT(insitu__renderer_draw(ren, &view, &rs, 0, &(insitu__frame){20, 16, px, NULL, NULL, NULL}, &m),
+                 INSITU_ERR_GL);
+    insitu__set_fault(INSITU__FAULT_NONE);
+    CHECK_EQ_INT(insitu__renderer_gl_objects(ren), gl_names_alive());
+    free(px);
+    insitu__colormap_free(&tf.cmap);
+    su_done(&ren);
+}
+
 /* A 16384 x 16384 float camera with every layer, grid and particles, in a child whose address
  * space is capped (so the machine is never at risk): the step fails with a named result, no
  * file is left, and the process goes on rendering small frames. */
@@ -836,4 +910,5 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
            {"file_size_limit", file_size_limit}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
            {"gl_faults", gl_faults}, {"render_once", render_once},
+           {"gl_objects_counted", gl_objects_counted},
            {"huge_frame", huge_frame})

@@ -247,10 +247,15 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
     if (fs2)
         glAttachShader(p, fs2);
     glLinkProgram(p);
+    /* Detached, the shaders really go (attached, a deleted shader lives as long as the
+     * program, with its source and compiled code). */
+    glDetachShader(p, vs);
+    glDetachShader(p, fs);
     glDeleteShader(vs);
     glDeleteShader(fs);
     NAMES_GONE(r, 2);
     if (fs2) {
+        glDetachShader(p, fs2);
         glDeleteShader(fs2);
         NAMES_GONE(r, 1);
     }
