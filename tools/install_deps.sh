@@ -26,6 +26,8 @@ packages=(
     gfortran          # Fortran: the `use insitu` module and the Fortran example
     liblammps-dev     # LAMMPS's C library: the LAMMPS example (a granular pour)
     gnuplot-nox       # insitu_bench's pictures: farfield side by side, the tradeoff plot
+    clang             # libFuzzer targets in tests/fuzz (tools/ci_extra.sh)
+    valgrind          # CTest valgrind.render (memcheck of a full render)
 )
 packages+=("$@")
 
