@@ -16,9 +16,9 @@ what=${1:-all}
 build_root=${BUILD_ROOT:-$root/build-ci-extra}
 jobs=${JOBS:-2}
 fuzz_seconds=${FUZZ_SECONDS:-60}
-# the targets and their seed corpora (tests/fuzz/corpus/NAME); the replay tool's snapshot
-# readers join here when examples/replay lands (see tests/fuzz/CMakeLists.txt)
-FUZZ_TARGETS=(params colormap)
+# the targets and their seed corpora (tests/fuzz/corpus/NAME): the params parser, the
+# ParaView colormap reader, the replay tool's snapshot readers
+FUZZ_TARGETS=(params colormap snapshot)
 
 bash tools/install_deps.sh
 

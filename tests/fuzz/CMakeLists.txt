@@ -16,10 +16,8 @@ endfunction()
 insitu_fuzzer(params)     # params.c: the INI params parser (inih) and every key's value parser
 insitu_fuzzer(colormap)   # colormap.c: ParaView JSON presets (cJSON)
 
-# ---------------------------------------------------------------------------------------
-# PLACE FOR THE REPLAY TOOL'S SNAPSHOT READERS (examples/replay, written on another branch).
-# When examples/replay lands, add one target per snapshot reader here, e.g.
-#   insitu_fuzzer(snapshot)   # fuzz_snapshot.c: feeds the bytes to the replay tool's reader
-# with its sources and seed files in tests/fuzz/corpus/snapshot/ (a placeholder README is
-# there now), and add the name to FUZZ_TARGETS in tools/ci_extra.sh.
-# ---------------------------------------------------------------------------------------
+# The replay tool's snapshot readers that parse bytes themselves (Gadget-1, .npy, Enzo
+# hierarchy): readers.c is compiled in here, so the fuzz build needs no examples.
+insitu_fuzzer(snapshot)
+target_sources(fuzz_snapshot PRIVATE ${PROJECT_SOURCE_DIR}/examples/replay/readers.c)
+target_include_directories(fuzz_snapshot PRIVATE ${PROJECT_SOURCE_DIR}/examples/replay)
