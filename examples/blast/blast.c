@@ -18,6 +18,8 @@
  * Usage: insitu_example_blast PARAMS [STEPS] [--grid N] [--particles N] [--require-frames]
  * Pictures are optional: if insitu fails, the run goes on and says so on stderr. With
  * --require-frames the exit code is 1 when any insitu call failed or no frame was written.
+ * With INSITU_VERBOSE set in the environment, insitu's info log (one line per rendered step:
+ * octree update, upload, render and write times) goes to stderr too.
  */
 #include <insitu.h>
 
@@ -568,7 +570,7 @@ int main(int argc, char **argv)
     insitu_desc desc = {0};
     desc.params_path = set.params_path;
     desc.log = log_to_stderr;
-    desc.log_level = INSITU_LOG_WARNING;
+    desc.log_level = getenv("INSITU_VERBOSE") ? INSITU_LOG_INFO : INSITU_LOG_WARNING;
     insitu_result r = insitu_create(&desc, &pic.vis);
     if (r != INSITU_OK) {
         fprintf(stderr, "warning: no pictures this run: %s: %s\n", insitu_result_string(r),
