@@ -210,10 +210,16 @@ float grid_sample(vec3 p, out vec3 c)
 
 #ifdef HAS_PARTICLES
 // Leaf of the octree at scene point p: its particle count, offset into entries, its box.
+// The root box is closed, like box_hit's boxes and the octree's membership test: a point on
+// an upper face (q == 1) is in the last cell along that axis. Were that face open, a ray
+// lying in it (axis-parallel, in the plane x = root_min + root_size) would be outside the
+// tree at every t yet inside the box by box_hit, and so creep through the whole box by eps
+// steps: ~10^6 composites in float, whose rounded 1 - a moved alpha by 4e-3 (and a cost of
+// many passes). Every sphere lies in the root box, so such a ray only touches them.
 bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi)
 {
     vec3 q = (p - u_oct_min) / u_oct_size;
-    if (any(lessThan(q, vec3(0.0))) || any(greaterThanEqual(q, vec3(1.0))))
+    if (any(lessThan(q, vec3(0.0))) || any(greaterThan(q, vec3(1.0))))
         return false;
     uvec3 ci = uvec3(min(q * 2097152.0, vec3(2097151.0)));
     uint node = 0u;
