@@ -884,10 +884,7 @@ static void grazing(void)
     smooth_tf(&tf, 0, 1.2, 3.0);
     insitu__particle_set ps;
     pset_alloc(&ps, 4, 2.0);
-    /* tangent to x = 0, off the line y = 0.5 that the checked pixel of the "face x = 0" view
-     * runs along: on that line the ray would graze the sphere too, where the optical depth
-     * goes as sqrt(r^2 - d^2) and float's rounding of the centre alone moves alpha by ~4e-3 */
-    pset_set(&ps, 0, 0.1, 0.3, 0.5, 0.1, 30, 1, 0.2, 0.1);
+    pset_set(&ps, 0, 0.1, 0.5, 0.5, 0.1, 30, 1, 0.2, 0.1);   /* tangent to x = 0 */
     pset_set(&ps, 1, 0.5, 0.9, 0.5, 0.1, 30, 0.2, 1, 0.1);   /* tangent to y = 1 */
     pset_set(&ps, 2, 0.9, 0.1, 0.9, 0.1, 30, 0.1, 0.2, 1);   /* in a corner */
     pset_set(&ps, 3, 0.0, 0.0, 0.5, 0.1, 30, 1, 1, 0.2);     /* centred on an edge */
