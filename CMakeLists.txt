@@ -35,6 +35,10 @@ pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
 if(INSITU_SANITIZE OR INSITU_FUZZ)
   # -fno-sanitize-recover: a UBSan finding ends the process (a failed test), not a line on stderr
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  # gfortran passes an absent optional array on to another optional dummy by reading its
+  # (null) descriptor's bounds, which UBSan's null check reports although nothing is used;
+  # Fortran sources keep every other check and AddressSanitizer
+  add_compile_options($<$<COMPILE_LANGUAGE:Fortran>:-fno-sanitize=null>)
   add_link_options(-fsanitize=address,undefined)
   # whatever links a sanitizer build of the library needs the runtimes, first in line
   set(INSITU_SANITIZE_LINK -fsanitize=address,undefined)

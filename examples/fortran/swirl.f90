@@ -116,6 +116,7 @@ program swirl
     call insitu_destroy(vis)
     print '(a, i0, a, es10.3)', "frames written: ", frames, " ; relative mass change ", &
         sum(rho) * dx**3 / mass0 - 1
+    deallocate(rho, flux, pos, radius, speed, attrs)
     if (require_frames .and. (failures > 0 .or. frames == 0)) stop 1
 
 contains

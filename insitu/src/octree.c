@@ -817,6 +817,8 @@ static bool vec64_push(u64vec *v, uint64_t x)
  * the same byte); tmp holds n keys. */
 static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
 {
+    if (n < 2)
+        return;   /* (and a and tmp may be NULL: memcpy must not see them) */
     uint64_t all_or = 0, all_and = ~(uint64_t)0;
     for (size_t i = 0; i < n; ++i) {
         all_or |= a[i];
@@ -1048,7 +1050,8 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
         } else {
             if (!grow((void **)&u->tmp.v, &u->tmp.cap, u->tmp.n + nd->count + 1, sizeof *u->tmp.v))
                 goto oom;
-            memcpy(u->tmp.v + u->tmp.n, t->entries + nd->link, nd->count * sizeof *u->tmp.v);
+            if (nd->count > 0)
+                memcpy(u->tmp.v + u->tmp.n, t->entries + nd->link, nd->count * sizeof *u->tmp.v);
             u->tmp.n += nd->count;
             t->entry_live -= nd->cap;
         }
@@ -1057,7 +1060,8 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
             *nd = (onode){NONE, 0, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
         }
     }
-    qsort(u->tmp.v, u->tmp.n, sizeof *u->tmp.v, cmp_u32);
+    if (u->tmp.n > 1)
+        qsort(u->tmp.v, u->tmp.n, sizeof *u->tmp.v, cmp_u32);
     size_t n = 0;
     for (size_t i = 0; i < u->tmp.n; ++i)
         if (n == 0 || u->tmp.v[i] != u->tmp.v[n - 1])
@@ -1201,7 +1205,8 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
 {
     if (n == 0)
         return 0;
-    qsort(r, n, sizeof *r, cmp_range);
+    if (n > 1)
+        qsort(r, n, sizeof *r, cmp_range);
     size_t o = 0;
     for (size_t i = 1; i < n; ++i) {
         size_t end = r[o].first + r[o].count;
@@ -1241,7 +1246,8 @@ static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta
             t->ranges[rn++] = (insitu__word_range){2 * ((size_t)node - 1), 2};
         }
         rn = coalesce(t->ranges, rn, RANGE_GAP);
-        memcpy(t->ranges + rn, t->eranges, ne * sizeof *t->eranges);
+        if (ne > 0)   /* eranges may be NULL when empty */
+            memcpy(t->ranges + rn, t->eranges, ne * sizeof *t->eranges);
         re = coalesce(t->ranges + rn, ne, RANGE_GAP);
     }
     t->dirty_nodes.n = 0;
@@ -1331,8 +1337,10 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             (has_new && !walk_particle(t, next->pos + 3 * s, next->radius[s], &inner_new,
                                        &leaves_new)))
             goto oom;
-        qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u64);
-        qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u64);
+        if (leaves_old.n > 1)   /* empty lists may have no array: qsort must not see NULL */
+            qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u64);
+        if (leaves_new.n > 1)
+            qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u64);
         if (has_old && has_new && same_leaves(&leaves_old, &leaves_new)) {
             /* Same leaves: only the split rule of a leaf it is in may see a change (its
              * would-be children's counts). A leaf that keeps that sum gets the difference

@@ -252,5 +252,6 @@ int bench_scene_farfield(const bench_args *a)
     free(ref);
     insitu__renderer_destroy(&ren);
     insitu__gl_close(&gl);
+    free_scene(&s);
     return rc;
 }

@@ -151,6 +151,11 @@ if(TARGET insitu_example_lammps)
     -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
   set_tests_properties(example.lammps PROPERTIES TIMEOUT 600 FIXTURES_SETUP lammps_frames
     SKIP_REGULAR_EXPRESSION "SKIP: this LAMMPS library was built without")
+  if(INSITU_SANITIZE)
+    # Open MPI (under LAMMPS) keeps its start-up allocations to the end: see the file
+    set_property(TEST example.lammps APPEND PROPERTY ENVIRONMENT
+      "LSAN_OPTIONS=suppressions=${PROJECT_SOURCE_DIR}/tests/sanitize/lsan_mpi.supp")
+  endif()
   # The last frame shows grains: finite, non-empty, step 6.
   if(TARGET replay_check)
     add_test(NAME example.lammps_frames_sensible COMMAND replay_check frame

@@ -15,5 +15,6 @@ program consumer
         ierr = insitu_step(vis, step, 0.1d0 * step)         ! renders when the step is due
     end do
     call insitu_destroy(vis)
+    deallocate(rho, x, y, z)
     print *, "consumer done, frames to frames/, insitu ", insitu_version()
 end program consumer
