@@ -326,25 +326,47 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
 }
 
 /* The children of a node (box [lo, hi], split at mid) that a particle overlaps, as a bit
- * mask; branch-free, every child's distance summed as the canonical test sums it. */
-static inline unsigned child_mask(const double p[3], double r, const double lo[3],
+ * mask; branch-free, every child's distance summed as the canonical test sums it
+ * ((x + y) + z). Written out per child, with no arrays, so that it stays in registers. */
+#if defined(__GNUC__)
+#define ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE inline
+#endif
+
+static ALWAYS_INLINE unsigned child_mask(const double p[3], double r, const double lo[3],
                                   const double mid[3], const double hi[3])
 {
     double r2 = r * r;
-    double sl[3], su[3];
-    for (int k = 0; k < 3; ++k) {
-        double dl = axis_dist(p[k], lo[k], mid[k]);
-        double du = axis_dist(p[k], mid[k], hi[k]);
-        sl[k] = dl * dl;
-        su[k] = du * du;
+    double dl0 = axis_dist(p[0], lo[0], mid[0]), du0 = axis_dist(p[0], mid[0], hi[0]);
+    double dl1 = axis_dist(p[1], lo[1], mid[1]), du1 = axis_dist(p[1], mid[1], hi[1]);
+    double dl2 = axis_dist(p[2], lo[2], mid[2]), du2 = axis_dist(p[2], mid[2], hi[2]);
+    double sl0 = dl0 * dl0, su0 = du0 * du0, sl1 = dl1 * dl1, su1 = du1 * du1;
+    double sl2 = dl2 * dl2, su2 = du2 * du2;
+    double xy0 = sl0 + sl1, xy1 = su0 + sl1, xy2 = sl0 + su1, xy3 = su0 + su1;
+    return (unsigned)(xy0 + sl2 <= r2) | (unsigned)(xy1 + sl2 <= r2) << 1 |
+           (unsigned)(xy2 + sl2 <= r2) << 2 | (unsigned)(xy3 + sl2 <= r2) << 3 |
+           (unsigned)(xy0 + su2 <= r2) << 4 | (unsigned)(xy1 + su2 <= r2) << 5 |
+           (unsigned)(xy2 + su2 <= r2) << 6 | (unsigned)(xy3 + su2 <= r2) << 7;
+}
+
+/* The 4 bits of a nibble spread to 4 16-bit counters of a word: the child counts of a node are
+ * summed 4 at a time, two adds per particle instead of 8 (flushed before a field can wrap). */
+static const uint64_t nibble_spread[16] = {
+#define SP(v) ((uint64_t)((v) & 1) | (uint64_t)(((v) >> 1) & 1) << 16 | \
+               (uint64_t)(((v) >> 2) & 1) << 32 | (uint64_t)(((v) >> 3) & 1) << 48)
+    SP(0), SP(1), SP(2), SP(3), SP(4), SP(5), SP(6), SP(7),
+    SP(8), SP(9), SP(10), SP(11), SP(12), SP(13), SP(14), SP(15)
+#undef SP
+};
+
+static inline void flush_counts(uint64_t *lo4, uint64_t *hi4, size_t cnt[8])
+{
+    for (unsigned ch = 0; ch < 4; ++ch) {
+        cnt[ch] += (size_t)((*lo4 >> (16 * ch)) & 0xffffu);
+        cnt[ch + 4] += (size_t)((*hi4 >> (16 * ch)) & 0xffffu);
     }
-    double xy[4] = {sl[0] + sl[1], su[0] + sl[1], sl[0] + su[1], su[0] + su[1]};
-    unsigned mk = 0;
-    for (unsigned i = 0; i < 4; ++i) {
-        mk |= (unsigned)(xy[i] + sl[2] <= r2) << i;
-        mk |= (unsigned)(xy[i] + su[2] <= r2) << (i + 4);
-    }
-    return mk;
+    *lo4 = *hi4 = 0;
 }
 
 typedef struct builder {
@@ -355,6 +377,8 @@ typedef struct builder {
     size_t lists_cap;
     uint8_t *mask;
     size_t mask_cap;
+    uint32_t *tmp;             /* make_leaf's sort buffer */
+    size_t tmp_cap;
 } builder;
 
 static void insertion_sort_u32(uint32_t *e, size_t n)
@@ -368,38 +392,51 @@ static void insertion_sort_u32(uint32_t *e, size_t n)
     }
 }
 
-/* Quicksort (median of three, the smaller side first, so the stack stays O(log n)); the
- * values are distinct particle indices. */
-static void sort_u32(uint32_t *e, size_t n)
+/* Sorts a leaf's n distinct particle indices ascending: insertion sort for short lists, else
+ * a least significant digit radix sort (8-bit digits, as many as the largest index needs; a
+ * digit all n share is skipped) through tmp[0 .. n), which ends with e holding the result.
+ * The lists come out of the build in spatial order, unrelated to the index order, and this
+ * was a fifth of the build's time as a quicksort. */
+static void sort_entries(uint32_t *e, uint32_t *tmp, size_t n)
 {
-    while (n > 24) {
-        uint32_t a = e[0], b = e[n / 2], c = e[n - 1];
-        uint32_t pivot = a < b ? (b < c ? b : (a < c ? c : a)) : (a < c ? a : (b < c ? c : b));
-        size_t i = 0, j = n - 1;
-        for (;;) {
-            while (e[i] < pivot)
-                ++i;
-            while (e[j] > pivot)
-                --j;
-            if (i >= j)
-                break;
-            uint32_t t = e[i];
-            e[i] = e[j];
-            e[j] = t;
-            ++i;
-            --j;
-        }
-        size_t left = j + 1;
-        if (left < n - left) {
-            sort_u32(e, left);
-            e += left;
-            n -= left;
-        } else {
-            sort_u32(e + left, n - left);
-            n = left;
-        }
+    if (n <= 48) {
+        insertion_sort_u32(e, n);
+        return;
     }
-    insertion_sort_u32(e, n);
+    uint32_t all = 0;
+    for (size_t j = 0; j < n; ++j)
+        all |= e[j];
+    int digits = 0;
+    while (digits < 4 && (all >> (8 * digits)) != 0)
+        ++digits;
+    size_t hist[4][256];
+    memset(hist, 0, (size_t)digits * sizeof hist[0]);
+    for (size_t j = 0; j < n; ++j) {
+        uint32_t v = e[j];
+        for (int d = 0; d < digits; ++d)
+            hist[d][(v >> (8 * d)) & 0xffu]++;
+    }
+    uint32_t *src = e, *dst = tmp;
+    for (int d = 0; d < digits; ++d) {
+        size_t *h = hist[d];
+        if (h[(src[0] >> (8 * d)) & 0xffu] == n)
+            continue;
+        size_t sum = 0;
+        for (int k = 0; k < 256; ++k) {
+            size_t c = h[k];
+            h[k] = sum;
+            sum += c;
+        }
+        for (size_t j = 0; j < n; ++j) {
+            uint32_t v = src[j];
+            dst[h[(v >> (8 * d)) & 0xffu]++] = v;
+        }
+        uint32_t *sw = src;
+        src = dst;
+        dst = sw;
+    }
+    if (src != e)
+        memcpy(e, src, n * sizeof *e);
 }
 
 static bool vec_push(u32vec *v, uint32_t x)
@@ -461,10 +498,13 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
     nd->cap = (uint32_t)n;
+    if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                            "octree build: out of memory for a leaf of %zu particles", n);
     uint32_t *e = t->entries + t->entry_count;
     for (size_t j = 0; j < n; ++j)
         e[j] = b->orig[list[j]];
-    sort_u32(e, n);
+    sort_entries(e, b->tmp, n);
     t->entry_count += n;
     t->entry_live += n;
     note_dirty(t, node);
@@ -491,7 +531,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
     task stack[8 * (MAX_DEPTH_LIMIT + 2)];
     int sp = 0;
 
-    if (!grow((void **)&b->lists, &b->lists_cap, n > 0 ? n : 1, sizeof *b->lists))
+    /* Room for the lists stacked above the first one from the start (the children's lists
+     * of the top levels add up to ~3n here): growing by realloc copies them. */
+    if (n > (SIZE_MAX - 64) / 4 ||
+        !grow((void **)&b->lists, &b->lists_cap, 4 * n + 64, sizeof *b->lists))
         goto oom;
     for (size_t i = 0; i < n; ++i)
         b->lists[i] = (uint32_t)i;
@@ -514,12 +557,17 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         const uint32_t *list = b->lists + tk.off;
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
-        for (size_t j = 0; j < tk.count; ++j) {
-            uint32_t i = list[j];
-            unsigned mk = child_mask(b->P[i].p, b->P[i].r, lo, mid, hi);
-            mask[j] = (uint8_t)mk;
-            for (unsigned ch = 0; ch < 8; ++ch)
-                cnt[ch] += (mk >> ch) & 1u;
+        uint64_t lo4 = 0, hi4 = 0;
+        for (size_t j0 = 0; j0 < tk.count; j0 += 65535) {
+            size_t j1 = tk.count - j0 > 65535 ? j0 + 65535 : tk.count;
+            for (size_t j = j0; j < j1; ++j) {
+                const prel *q = &b->P[list[j]];
+                unsigned mk = child_mask(q->p, q->r, lo, mid, hi);
+                mask[j] = (uint8_t)mk;
+                lo4 += nibble_spread[mk & 15u];
+                hi4 += nibble_spread[mk >> 4];
+            }
+            flush_counts(&lo4, &hi4, cnt);
         }
         size_t sum = 0;
         for (int ch = 0; ch < 8; ++ch)
@@ -718,6 +766,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     free(orig);
     free(b.lists);
     free(b.mask);
+    free(b.tmp);
     if (res != INSITU_OK)
         goto fail;
     compute_stats(t);
@@ -726,6 +775,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
 oom:
     free(b.lists);
     free(b.mask);
+    free(b.tmp);
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
@@ -1106,6 +1156,7 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
     free(orig);
     free(b.lists);
     free(b.mask);
+    free(b.tmp);
     return res;
 }
 
