@@ -94,17 +94,22 @@
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
  *   entry_count * 4.
  */
+#define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE) */
 #include "internal.h"
 
 #include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #define NONE UINT32_MAX
 #define SPLIT_GAIN 4         /* 1 / (chance a ray through a cube crosses one octant) */
 #define MAX_DEPTH_LIMIT 21
 #define GPU_COUNT_LIMIT (UINT32_C(1) << 30)
+#define ENTRY_RESERVE 24      /* entries reserved per particle by a build (see there) */
 #define ROOT_SNAP_BITS 4     /* root box snapped to 1/16 .. 1/32 of the extent */
 
 typedef struct onode {
@@ -161,6 +166,26 @@ typedef struct task {
     size_t off, count;
 } task;
 
+/* The build's large buffers (the particles in build order, the lists, the entries) are
+ * written once, front to back, right after they are allocated; at 4 KiB pages the page
+ * faults of those first touches were a fifth of the build (a fault costs microseconds in a
+ * VM). On Linux a buffer of 2 MiB and more is aligned to 2 MiB and asked for transparent huge
+ * pages (the "madvise" mode most distributions ship), one fault per 2 MiB. free() frees it. */
+#define BIG_ALLOC ((size_t)2 << 20)
+static void *big_malloc(size_t bytes)
+{
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (bytes >= BIG_ALLOC) {
+        void *p = NULL;
+        if (posix_memalign(&p, BIG_ALLOC, bytes) != 0)
+            return NULL;
+        (void)madvise(p, bytes & ~(BIG_ALLOC - 1), MADV_HUGEPAGE);  /* a hint: errors harmless */
+        return p;
+    }
+#endif
+    return malloc(bytes ? bytes : 1);
+}
+
 static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
 {
     if (need <= *cap)
@@ -174,7 +199,7 @@ static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
     size_t bytes;
     if (!insitu__mul_size(c, elem, &bytes))
         return false;
-    void *nb = realloc(*buf, bytes);
+    void *nb = *buf ? realloc(*buf, bytes) : big_malloc(bytes);
     if (!nb)
         return false;
     *buf = nb;
@@ -652,8 +677,8 @@ static uint32_t spread10(uint32_t v)
 static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
 {
     size_t n = ps->count;
-    uint32_t *key = malloc(n * sizeof *key), *tmpk = malloc(n * sizeof *tmpk);
-    uint32_t *idx = malloc(n * sizeof *idx), *tmpi = malloc(n * sizeof *tmpi);
+    uint32_t *key = big_malloc(n * sizeof *key), *tmpk = big_malloc(n * sizeof *tmpk);
+    uint32_t *idx = big_malloc(n * sizeof *idx), *tmpi = big_malloc(n * sizeof *tmpi);
     size_t *hist = malloc(((size_t)1 << 15) * sizeof *hist);
     if (!key || !tmpk || !idx || !tmpi || !hist) {
         free(key); free(tmpk); free(idx); free(tmpi); free(hist);
@@ -744,9 +769,16 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     if (res != INSITU_OK)
         goto fail;
 
-    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes) ||
-        !grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
+    /* The entries: clustered scenes put 5 to 20 entries per particle, and growing by realloc
+     * copied them (a tenth of the build). So reserve ENTRY_RESERVE per particle (address
+     * space: only the pages written are backed), falling back to 2 per particle when that is
+     * refused, and give back what is left over at the end. */
+    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes))
         goto oom;
+    if (n > SIZE_MAX / sizeof *t->entries / ENTRY_RESERVE - 64 ||
+        !grow((void **)&t->entries, &t->entry_cap, ENTRY_RESERVE * n + 64, sizeof *t->entries))
+        if (!grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
+            goto oom;
     t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
@@ -754,7 +786,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     prel *P = NULL;
     uint32_t *orig = NULL;
     if (n > 0) {
-        if (!(P = malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
+        if (!(P = big_malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
             free(P);
             goto oom;
         }
@@ -769,6 +801,15 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     free(b.tmp);
     if (res != INSITU_OK)
         goto fail;
+    /* Keep a quarter for the updates' appends; shrinking a large block moves nothing. */
+    size_t keep = t->entry_count + t->entry_count / 4 + 64;
+    if (keep < t->entry_cap) {
+        uint32_t *e = realloc(t->entries, keep * sizeof *t->entries);
+        if (e) {
+            t->entries = e;
+            t->entry_cap = keep;
+        }
+    }
     compute_stats(t);
     *out = t;
     return INSITU_OK;
