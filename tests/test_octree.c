@@ -431,6 +431,9 @@ static void invariants_random(void)
         {"uniform T32 D4", 5000, SCENE_UNIFORM, 0.001, 0.03, 32, 4, 0xABCDEFULL},
         {"clustered T8 D16", 4000, SCENE_CLUSTERED, 0.0005, 0.02, 8, 16, 0x5EED5ULL},
         {"clustered wide T1 D8", 2000, SCENE_CLUSTERED, 1e-4, 0.1, 1, 8, 0x77ULL},
+        /* Large enough for the build's big-buffer path (>= 2 MiB) and for the leaf sort's
+         * third radix digit (indices >= 2^16), at the balanced preset's T. */
+        {"clustered T64 D16 70k", 70000, SCENE_CLUSTERED, 0.002, 0.02, 64, 16, 0x70000ULL},
     };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; ++c) {
         scene s;

@@ -417,51 +417,63 @@ static void insertion_sort_u32(uint32_t *e, size_t n)
     }
 }
 
-/* Sorts a leaf's n distinct particle indices ascending: insertion sort for short lists, else
- * a least significant digit radix sort (8-bit digits, as many as the largest index needs; a
- * digit all n share is skipped) through tmp[0 .. n), which ends with e holding the result.
- * The lists come out of the build in spatial order, unrelated to the index order, and this
- * was a fifth of the build's time as a quicksort. */
-static void sort_entries(uint32_t *e, uint32_t *tmp, size_t n)
+/* Writes the particle indices orig[list[j]] of a leaf's n entries to e, ascending (they are
+ * distinct): insertion sort for short lists, else a least significant digit radix sort
+ * (8-bit digits, as many as the largest index needs; a digit all n share is skipped), whose
+ * first pass reads orig[list[j]] itself and which alternates between e and tmp[0 .. n) so
+ * that the last pass lands in e. The lists come out of the build in spatial order,
+ * unrelated to the index order; as a quicksort this was a fifth of the build's time. */
+static void sort_entries(uint32_t *e, uint32_t *tmp, const uint32_t *orig, const uint32_t *list,
+                         size_t n)
 {
     if (n <= 48) {
+        for (size_t j = 0; j < n; ++j)
+            e[j] = orig[list[j]];
         insertion_sort_u32(e, n);
         return;
     }
-    uint32_t all = 0;
-    for (size_t j = 0; j < n; ++j)
-        all |= e[j];
-    int digits = 0;
-    while (digits < 4 && (all >> (8 * digits)) != 0)
-        ++digits;
     size_t hist[4][256];
-    memset(hist, 0, (size_t)digits * sizeof hist[0]);
+    memset(hist, 0, sizeof hist);
+    uint32_t all = 0;
     for (size_t j = 0; j < n; ++j) {
-        uint32_t v = e[j];
-        for (int d = 0; d < digits; ++d)
+        uint32_t v = orig[list[j]];
+        all |= v;
+        for (int d = 0; d < 4; ++d)
             hist[d][(v >> (8 * d)) & 0xffu]++;
     }
-    uint32_t *src = e, *dst = tmp;
-    for (int d = 0; d < digits; ++d) {
-        size_t *h = hist[d];
-        if (h[(src[0] >> (8 * d)) & 0xffu] == n)
-            continue;
-        size_t sum = 0;
+    int pass[4], passes = 0;
+    uint32_t first = orig[list[0]];
+    for (int d = 0; d < 4 && (all >> (8 * d)) != 0; ++d)
+        if (hist[d][(first >> (8 * d)) & 0xffu] != n)
+            pass[passes++] = d;
+    if (passes == 0) {         /* cannot happen for distinct indices; kept total */
+        for (size_t j = 0; j < n; ++j)
+            e[j] = orig[list[j]];
+        return;
+    }
+    uint32_t *dst = passes % 2 ? e : tmp, *src = NULL;
+    for (int pi = 0; pi < passes; ++pi) {
+        int d = pass[pi];
+        size_t *h = hist[d], sum = 0;
         for (int k = 0; k < 256; ++k) {
             size_t c = h[k];
             h[k] = sum;
             sum += c;
         }
-        for (size_t j = 0; j < n; ++j) {
-            uint32_t v = src[j];
-            dst[h[(v >> (8 * d)) & 0xffu]++] = v;
+        if (pi == 0) {
+            for (size_t j = 0; j < n; ++j) {
+                uint32_t v = orig[list[j]];
+                dst[h[(v >> (8 * d)) & 0xffu]++] = v;
+            }
+        } else {
+            for (size_t j = 0; j < n; ++j) {
+                uint32_t v = src[j];
+                dst[h[(v >> (8 * d)) & 0xffu]++] = v;
+            }
         }
-        uint32_t *sw = src;
         src = dst;
-        dst = sw;
+        dst = dst == e ? tmp : e;
     }
-    if (src != e)
-        memcpy(e, src, n * sizeof *e);
 }
 
 static bool vec_push(u32vec *v, uint32_t x)
@@ -526,10 +538,7 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                             "octree build: out of memory for a leaf of %zu particles", n);
-    uint32_t *e = t->entries + t->entry_count;
-    for (size_t j = 0; j < n; ++j)
-        e[j] = b->orig[list[j]];
-    sort_entries(e, b->tmp, n);
+    sort_entries(t->entries + t->entry_count, b->tmp, b->orig, list, n);
     t->entry_count += n;
     t->entry_live += n;
     note_dirty(t, node);
