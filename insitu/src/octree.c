@@ -94,17 +94,22 @@
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
  *   entry_count * 4.
  */
+#define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE) */
 #include "internal.h"
 
 #include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #define NONE UINT32_MAX
 #define SPLIT_GAIN 4         /* 1 / (chance a ray through a cube crosses one octant) */
 #define MAX_DEPTH_LIMIT 21
 #define GPU_COUNT_LIMIT (UINT32_C(1) << 30)
+#define ENTRY_RESERVE 24      /* entries reserved per particle by a build (see there) */
 #define ROOT_SNAP_BITS 4     /* root box snapped to 1/16 .. 1/32 of the extent */
 
 typedef struct onode {
@@ -161,6 +166,26 @@ typedef struct task {
     size_t off, count;
 } task;
 
+/* The build's large buffers (the particles in build order, the lists, the entries) are
+ * written once, front to back, right after they are allocated; at 4 KiB pages the page
+ * faults of those first touches were a fifth of the build (a fault costs microseconds in a
+ * VM). On Linux a buffer of 2 MiB and more is aligned to 2 MiB and asked for transparent huge
+ * pages (the "madvise" mode most distributions ship), one fault per 2 MiB. free() frees it. */
+#define BIG_ALLOC ((size_t)2 << 20)
+static void *big_malloc(size_t bytes)
+{
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (bytes >= BIG_ALLOC) {
+        void *p = NULL;
+        if (posix_memalign(&p, BIG_ALLOC, bytes) != 0)
+            return NULL;
+        (void)madvise(p, bytes & ~(BIG_ALLOC - 1), MADV_HUGEPAGE);  /* a hint: errors harmless */
+        return p;
+    }
+#endif
+    return malloc(bytes ? bytes : 1);
+}
+
 static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
 {
     if (need <= *cap)
@@ -174,7 +199,7 @@ static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
     size_t bytes;
     if (!insitu__mul_size(c, elem, &bytes))
         return false;
-    void *nb = realloc(*buf, bytes);
+    void *nb = *buf ? realloc(*buf, bytes) : big_malloc(bytes);
     if (!nb)
         return false;
     *buf = nb;
@@ -326,25 +351,47 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
 }
 
 /* The children of a node (box [lo, hi], split at mid) that a particle overlaps, as a bit
- * mask; branch-free, every child's distance summed as the canonical test sums it. */
-static inline unsigned child_mask(const double p[3], double r, const double lo[3],
+ * mask; branch-free, every child's distance summed as the canonical test sums it
+ * ((x + y) + z). Written out per child, with no arrays, so that it stays in registers. */
+#if defined(__GNUC__)
+#define ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE inline
+#endif
+
+static ALWAYS_INLINE unsigned child_mask(const double p[3], double r, const double lo[3],
                                   const double mid[3], const double hi[3])
 {
     double r2 = r * r;
-    double sl[3], su[3];
-    for (int k = 0; k < 3; ++k) {
-        double dl = axis_dist(p[k], lo[k], mid[k]);
-        double du = axis_dist(p[k], mid[k], hi[k]);
-        sl[k] = dl * dl;
-        su[k] = du * du;
+    double dl0 = axis_dist(p[0], lo[0], mid[0]), du0 = axis_dist(p[0], mid[0], hi[0]);
+    double dl1 = axis_dist(p[1], lo[1], mid[1]), du1 = axis_dist(p[1], mid[1], hi[1]);
+    double dl2 = axis_dist(p[2], lo[2], mid[2]), du2 = axis_dist(p[2], mid[2], hi[2]);
+    double sl0 = dl0 * dl0, su0 = du0 * du0, sl1 = dl1 * dl1, su1 = du1 * du1;
+    double sl2 = dl2 * dl2, su2 = du2 * du2;
+    double xy0 = sl0 + sl1, xy1 = su0 + sl1, xy2 = sl0 + su1, xy3 = su0 + su1;
+    return (unsigned)(xy0 + sl2 <= r2) | (unsigned)(xy1 + sl2 <= r2) << 1 |
+           (unsigned)(xy2 + sl2 <= r2) << 2 | (unsigned)(xy3 + sl2 <= r2) << 3 |
+           (unsigned)(xy0 + su2 <= r2) << 4 | (unsigned)(xy1 + su2 <= r2) << 5 |
+           (unsigned)(xy2 + su2 <= r2) << 6 | (unsigned)(xy3 + su2 <= r2) << 7;
+}
+
+/* The 4 bits of a nibble spread to 4 16-bit counters of a word: the child counts of a node are
+ * summed 4 at a time, two adds per particle instead of 8 (flushed before a field can wrap). */
+static const uint64_t nibble_spread[16] = {
+#define SP(v) ((uint64_t)((v) & 1) | (uint64_t)(((v) >> 1) & 1) << 16 | \
+               (uint64_t)(((v) >> 2) & 1) << 32 | (uint64_t)(((v) >> 3) & 1) << 48)
+    SP(0), SP(1), SP(2), SP(3), SP(4), SP(5), SP(6), SP(7),
+    SP(8), SP(9), SP(10), SP(11), SP(12), SP(13), SP(14), SP(15)
+#undef SP
+};
+
+static inline void flush_counts(uint64_t *lo4, uint64_t *hi4, size_t cnt[8])
+{
+    for (unsigned ch = 0; ch < 4; ++ch) {
+        cnt[ch] += (size_t)((*lo4 >> (16 * ch)) & 0xffffu);
+        cnt[ch + 4] += (size_t)((*hi4 >> (16 * ch)) & 0xffffu);
     }
-    double xy[4] = {sl[0] + sl[1], su[0] + sl[1], sl[0] + su[1], su[0] + su[1]};
-    unsigned mk = 0;
-    for (unsigned i = 0; i < 4; ++i) {
-        mk |= (unsigned)(xy[i] + sl[2] <= r2) << i;
-        mk |= (unsigned)(xy[i] + su[2] <= r2) << (i + 4);
-    }
-    return mk;
+    *lo4 = *hi4 = 0;
 }
 
 typedef struct builder {
@@ -355,6 +402,8 @@ typedef struct builder {
     size_t lists_cap;
     uint8_t *mask;
     size_t mask_cap;
+    uint32_t *tmp;             /* make_leaf's sort buffer */
+    size_t tmp_cap;
 } builder;
 
 static void insertion_sort_u32(uint32_t *e, size_t n)
@@ -368,38 +417,63 @@ static void insertion_sort_u32(uint32_t *e, size_t n)
     }
 }
 
-/* Quicksort (median of three, the smaller side first, so the stack stays O(log n)); the
- * values are distinct particle indices. */
-static void sort_u32(uint32_t *e, size_t n)
+/* Writes the particle indices orig[list[j]] of a leaf's n entries to e, ascending (they are
+ * distinct): insertion sort for short lists, else a least significant digit radix sort
+ * (8-bit digits, as many as the largest index needs; a digit all n share is skipped), whose
+ * first pass reads orig[list[j]] itself and which alternates between e and tmp[0 .. n) so
+ * that the last pass lands in e. The lists come out of the build in spatial order,
+ * unrelated to the index order; as a quicksort this was a fifth of the build's time. */
+static void sort_entries(uint32_t *e, uint32_t *tmp, const uint32_t *orig, const uint32_t *list,
+                         size_t n)
 {
-    while (n > 24) {
-        uint32_t a = e[0], b = e[n / 2], c = e[n - 1];
-        uint32_t pivot = a < b ? (b < c ? b : (a < c ? c : a)) : (a < c ? a : (b < c ? c : b));
-        size_t i = 0, j = n - 1;
-        for (;;) {
-            while (e[i] < pivot)
-                ++i;
-            while (e[j] > pivot)
-                --j;
-            if (i >= j)
-                break;
-            uint32_t t = e[i];
-            e[i] = e[j];
-            e[j] = t;
-            ++i;
-            --j;
-        }
-        size_t left = j + 1;
-        if (left < n - left) {
-            sort_u32(e, left);
-            e += left;
-            n -= left;
-        } else {
-            sort_u32(e + left, n - left);
-            n = left;
-        }
+    if (n <= 48) {
+        for (size_t j = 0; j < n; ++j)
+            e[j] = orig[list[j]];
+        insertion_sort_u32(e, n);
+        return;
     }
-    insertion_sort_u32(e, n);
+    size_t hist[4][256];
+    memset(hist, 0, sizeof hist);
+    uint32_t all = 0;
+    for (size_t j = 0; j < n; ++j) {
+        uint32_t v = orig[list[j]];
+        all |= v;
+        for (int d = 0; d < 4; ++d)
+            hist[d][(v >> (8 * d)) & 0xffu]++;
+    }
+    int pass[4], passes = 0;
+    uint32_t first = orig[list[0]];
+    for (int d = 0; d < 4 && (all >> (8 * d)) != 0; ++d)
+        if (hist[d][(first >> (8 * d)) & 0xffu] != n)
+            pass[passes++] = d;
+    if (passes == 0) {         /* cannot happen for distinct indices; kept total */
+        for (size_t j = 0; j < n; ++j)
+            e[j] = orig[list[j]];
+        return;
+    }
+    uint32_t *dst = passes % 2 ? e : tmp, *src = NULL;
+    for (int pi = 0; pi < passes; ++pi) {
+        int d = pass[pi];
+        size_t *h = hist[d], sum = 0;
+        for (int k = 0; k < 256; ++k) {
+            size_t c = h[k];
+            h[k] = sum;
+            sum += c;
+        }
+        if (pi == 0) {
+            for (size_t j = 0; j < n; ++j) {
+                uint32_t v = orig[list[j]];
+                dst[h[(v >> (8 * d)) & 0xffu]++] = v;
+            }
+        } else {
+            for (size_t j = 0; j < n; ++j) {
+                uint32_t v = src[j];
+                dst[h[(v >> (8 * d)) & 0xffu]++] = v;
+            }
+        }
+        src = dst;
+        dst = dst == e ? tmp : e;
+    }
 }
 
 static bool vec_push(u32vec *v, uint32_t x)
@@ -461,10 +535,10 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
     nd->cap = (uint32_t)n;
-    uint32_t *e = t->entries + t->entry_count;
-    for (size_t j = 0; j < n; ++j)
-        e[j] = b->orig[list[j]];
-    sort_u32(e, n);
+    if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                            "octree build: out of memory for a leaf of %zu particles", n);
+    sort_entries(t->entries + t->entry_count, b->tmp, b->orig, list, n);
     t->entry_count += n;
     t->entry_live += n;
     note_dirty(t, node);
@@ -491,7 +565,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
     task stack[8 * (MAX_DEPTH_LIMIT + 2)];
     int sp = 0;
 
-    if (!grow((void **)&b->lists, &b->lists_cap, n > 0 ? n : 1, sizeof *b->lists))
+    /* Room for the lists stacked above the first one from the start (the children's lists
+     * of the top levels add up to ~3n here): growing by realloc copies them. */
+    if (n > (SIZE_MAX - 64) / 4 ||
+        !grow((void **)&b->lists, &b->lists_cap, 4 * n + 64, sizeof *b->lists))
         goto oom;
     for (size_t i = 0; i < n; ++i)
         b->lists[i] = (uint32_t)i;
@@ -514,12 +591,17 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         const uint32_t *list = b->lists + tk.off;
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
-        for (size_t j = 0; j < tk.count; ++j) {
-            uint32_t i = list[j];
-            unsigned mk = child_mask(b->P[i].p, b->P[i].r, lo, mid, hi);
-            mask[j] = (uint8_t)mk;
-            for (unsigned ch = 0; ch < 8; ++ch)
-                cnt[ch] += (mk >> ch) & 1u;
+        uint64_t lo4 = 0, hi4 = 0;
+        for (size_t j0 = 0; j0 < tk.count; j0 += 65535) {
+            size_t j1 = tk.count - j0 > 65535 ? j0 + 65535 : tk.count;
+            for (size_t j = j0; j < j1; ++j) {
+                const prel *q = &b->P[list[j]];
+                unsigned mk = child_mask(q->p, q->r, lo, mid, hi);
+                mask[j] = (uint8_t)mk;
+                lo4 += nibble_spread[mk & 15u];
+                hi4 += nibble_spread[mk >> 4];
+            }
+            flush_counts(&lo4, &hi4, cnt);
         }
         size_t sum = 0;
         for (int ch = 0; ch < 8; ++ch)
@@ -604,8 +686,8 @@ static uint32_t spread10(uint32_t v)
 static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
 {
     size_t n = ps->count;
-    uint32_t *key = malloc(n * sizeof *key), *tmpk = malloc(n * sizeof *tmpk);
-    uint32_t *idx = malloc(n * sizeof *idx), *tmpi = malloc(n * sizeof *tmpi);
+    uint32_t *key = big_malloc(n * sizeof *key), *tmpk = big_malloc(n * sizeof *tmpk);
+    uint32_t *idx = big_malloc(n * sizeof *idx), *tmpi = big_malloc(n * sizeof *tmpi);
     size_t *hist = malloc(((size_t)1 << 15) * sizeof *hist);
     if (!key || !tmpk || !idx || !tmpi || !hist) {
         free(key); free(tmpk); free(idx); free(tmpi); free(hist);
@@ -696,9 +778,16 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     if (res != INSITU_OK)
         goto fail;
 
-    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes) ||
-        !grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
+    /* The entries: clustered scenes put 5 to 20 entries per particle, and growing by realloc
+     * copied them (a tenth of the build). So reserve ENTRY_RESERVE per particle (address
+     * space: only the pages written are backed), falling back to 2 per particle when that is
+     * refused, and give back what is left over at the end. */
+    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes))
         goto oom;
+    if (n > SIZE_MAX / sizeof *t->entries / ENTRY_RESERVE - 64 ||
+        !grow((void **)&t->entries, &t->entry_cap, ENTRY_RESERVE * n + 64, sizeof *t->entries))
+        if (!grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
+            goto oom;
     t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
@@ -706,7 +795,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     prel *P = NULL;
     uint32_t *orig = NULL;
     if (n > 0) {
-        if (!(P = malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
+        if (!(P = big_malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
             free(P);
             goto oom;
         }
@@ -718,14 +807,25 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     free(orig);
     free(b.lists);
     free(b.mask);
+    free(b.tmp);
     if (res != INSITU_OK)
         goto fail;
+    /* Keep a quarter for the updates' appends; shrinking a large block moves nothing. */
+    size_t keep = t->entry_count + t->entry_count / 4 + 64;
+    if (keep < t->entry_cap) {
+        uint32_t *e = realloc(t->entries, keep * sizeof *t->entries);
+        if (e) {
+            t->entries = e;
+            t->entry_cap = keep;
+        }
+    }
     compute_stats(t);
     *out = t;
     return INSITU_OK;
 oom:
     free(b.lists);
     free(b.mask);
+    free(b.tmp);
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
@@ -1110,6 +1210,7 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
     free(orig);
     free(b.lists);
     free(b.mask);
+    free(b.tmp);
     return res;
 }
 
