@@ -726,7 +726,8 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
     r->reference_tolerance = 1e-5;
     switch (q) {
     case INSITU__QUALITY_DRAFT:
-        r->step_voxels = 2.0;
+        /* step 3 (was 2): with balanced at 2 voxels, draft must be the cheaper one */
+        r->step_voxels = 3.0;
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
         r->termination = 0.98;
@@ -735,25 +736,31 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->exact_filter = false;
         break;
     case INSITU__QUALITY_BALANCED:
-        /* sort off (issue 5's tradeoff bench): in project mode the in-leaf sort cuts the ray
-         * at every particle's projection, costing steps, and on both benchmark scenes it was
-         * also less accurate (mixing a step's particles approximates their interleaved
-         * kernels better than whole particles at their centres, in order), so balanced with
-         * sort on was dominated by the same with sort off */
-        r->step_voxels = 1.0;
+        /* Retuned on the tradeoff bench (issue 5; README "Speed against accuracy"). Was
+         * step 1, sort on, termination 0.99, and was dominated: sort on costs steps (the
+         * ray is cut at every particle's projection) and was less accurate on both scenes
+         * (mixing a step's particles approximates their interleaved kernels better than
+         * whole particles in centre order); termination 0.99 left an error floor (RMSE
+         * 8e-4 on the paper scene) under which 1.5- and 2-voxel steps were as accurate as
+         * 1 and faster, while 0.999 cut the RMSE fivefold for 3% more samples. With 0.999,
+         * 1.5 voxels was still dominated by 2 on the Enzo scene (project mode mixes a
+         * step's particles, and coarser steps mix more: closer to the interleaved truth). */
+        r->step_voxels = 2.0;
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
-        r->termination = 0.99;
+        r->termination = 0.999;
         r->leaf_threshold = 8;
         r->particle_step = 0.25;
         r->exact_filter = false;
         break;
     case INSITU__QUALITY_HIGH:
     case INSITU__QUALITY_REFERENCE:
+        /* termination was 0.999: on the Enzo scene of the tradeoff bench that floor left
+         * high no more accurate than balanced at eight times the cost (issue 5) */
         r->step_voxels = 0.5;
         r->point_mode = INSITU__POINTS_EXACT;
         r->sort = true;
-        r->termination = 0.999;
+        r->termination = 0.9999;
         r->leaf_threshold = 8;
         r->particle_step = 0.125;
         r->exact_filter = true;

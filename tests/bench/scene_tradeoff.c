@@ -5,12 +5,13 @@
  *
  * Two scenes:
  *   paper  the paper scene of bench.h (smooth 3D field, particles in blobs), 256x160 pixels,
- *          a 128^3 grid and 40,000 particles (--quick: 96x60, 32^3, 3,000);
+ *          a 128^3 grid and 40,000 particles (--quick: 80x50, 32^3, 3,000);
  *   enzo   ../shared/data/enzo_moving7: the root grid's Density (16^3, log scaled) and every
  *          dark-matter particle of the output (all grids, ~9.2k), radius = distance to the
- *          32nd nearest neighbour, sigma = 0.4 / radius; 256x160 (--quick: 96x60, every third particle). Read with
- *          HDF5 directly (a minimal reader: the replay example's reader was not on main yet).
- *          Skipped (a line on stderr) when the build has no HDF5 or the data are missing.
+ *          32nd nearest neighbour, sigma = 0.4 / radius; 256x160 (--quick: 80x50, every
+ *          fourth particle). Read with HDF5 directly (a minimal reader: the replay example's
+ *          reader was not on main yet). Skipped, with a line on stderr, when the build has no
+ *          HDF5 or the data are missing.
  * Each knob is swept alone from the balanced preset (step 0.25..2 voxels, the three point
  * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..32, particle_step,
  * filter), and each preset gets its own row `preset=NAME` (`reference` is the CPU reference
@@ -18,16 +19,19 @@
  *   scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr
  * ms_median: median over --frames timed rounds (default 5, after a warm-up frame; each round
  * draws every setting once, so a shared machine's load falls on all alike); preset=reference:
- * one frame (--quick: the ground truth's own time and image). --cpu-time: the times are the
- * process's CPU time (every thread: llvmpipe's workers, the reference's) instead of wall
- * time: on a machine shared with other jobs wall times of one setting spread threefold,
- * CPU time does not (on a GPU it misses the GPU's work: use wall time there). samples_per_pixel: mean ray-march steps per pixel (GL
- * rows; 0 for the CPU reference, which does not count them). rmse, max_abs_err over RGBA and
- * psnr = 10 log10(1 / MSE) (200 when MSE = 0) against the reference renderer at tolerance
- * 1e-6 (--quick: 1e-5), the ground truth of the run. Rows whose settings equal another's (a
- * knob at its balanced value, preset=balanced) are one point: never said to dominate it. --plot: error (RMSE) against time per scene, log-log, the Pareto front
- * drawn and the presets marked (gnuplot). --check: exit 1 when a preset is dominated (another
- * row both faster and more accurate), which is also reported on stderr either way. */
+ * one frame (--quick: the ground truth's own time and image). --cpu-time: the process's CPU
+ * time (every thread: llvmpipe's workers, the reference's) instead of wall time; on a machine
+ * shared with other jobs the wall times of one setting spread threefold, CPU times by ~15%
+ * (on a GPU CPU time misses the GPU's work: use wall time there).
+ * samples_per_pixel: mean ray-march steps per pixel (0 for the CPU reference, which does not
+ * count them). rmse, max_abs_err over RGBA and psnr = 10 log10(1 / MSE) (200 when MSE = 0)
+ * against the reference renderer at tolerance 1e-6 (--quick: 1e-5), the ground truth of the
+ * run. Rows whose settings equal another's (a knob at its balanced value, preset=balanced)
+ * are one point, never said to dominate each other.
+ * --plot: RMSE against time per scene, log-log, the Pareto front drawn and the presets
+ * marked (gnuplot). Dominance of each preset (another row both faster and more accurate) is
+ * reported on stderr by the raw medians and beyond the run's timing noise (the spread of the
+ * rows that repeat balanced's settings); --check: exit 1 on the latter. */
 #include "bench.h"
 
 #include <errno.h>
@@ -207,9 +211,9 @@ static bool make_enzo(scene *s, bool quick, int W, int H)
         free(z);
     }
     H5Fclose(f);
-    if (quick) { /* --quick: every third particle (radii then from the thinned set) */
+    if (quick) { /* --quick: every fourth particle (radii then from the thinned set) */
         size_t k = 0;
-        for (size_t i = 0; i < np; i += 3, ++k)
+        for (size_t i = 0; i < np; i += 4, ++k)
             memmove(&pos[3 * k], &pos[3 * i], 3 * sizeof(double));
         np = k;
     }
@@ -475,18 +479,41 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
     return 0;
 }
 
-/* A row is dominated when another is at least as fast and as accurate and better in one. */
-static const row *dominated_by(const result *res, const row *r)
+/* A row is dominated when another is at least as fast and as accurate and better in one.
+ * `margin`: the other must be faster by that fraction too (the timing noise; see noise()). */
+static const row *dominated_by(const result *res, const row *r, double margin)
 {
     for (int i = 0; i < res->n; ++i) {
         const row *o = &res->rows[i];
         if (o == r || o->same_as == (int)(r - res->rows) + 1 || r->same_as == i + 1 ||
             (o->same_as && o->same_as == r->same_as))
             continue; /* the same settings: the same point, whatever the timer said */
-        if (o->ms <= r->ms && o->rmse <= r->rmse && (o->ms < r->ms || o->rmse < r->rmse))
+        if (o->ms <= r->ms * (1.0 - margin) && o->rmse <= r->rmse && (o->ms < r->ms || o->rmse < r->rmse))
             return o;
     }
     return NULL;
+}
+
+/* The timing noise of a run, measured: the rows with the balanced preset's very settings (a
+ * knob at its balanced value) are timed separately; their spread (max - min) / min. */
+static double noise(const result *res)
+{
+    double lo = INFINITY, hi = 0;
+    int n = 0;
+    for (int i = 0; i < res->n; ++i) {
+        const row *r = &res->rows[i];
+        int root = r->same_as ? r->same_as - 1 : i;
+        bool balanced = !strcmp(res->rows[root].setting, "preset=balanced");
+        for (int j = 0; j < res->n && !balanced; ++j)
+            if (res->rows[j].same_as == root + 1 && !strcmp(res->rows[j].setting, "preset=balanced"))
+                balanced = true;
+        if (!balanced)
+            continue;
+        lo = fmin(lo, r->ms);
+        hi = fmax(hi, r->ms);
+        n++;
+    }
+    return n >= 2 ? (hi - lo) / lo : 0.0;
 }
 
 static int cmp_row_ms(const void *a, const void *b)
@@ -571,7 +598,7 @@ int bench_scene_tradeoff(const bench_args *a)
             return 2;
         }
     }
-    const int W = quick ? 96 : 256, H = quick ? 60 : 160;
+    const int W = quick ? 80 : 256, H = quick ? 50 : 160;
     FILE *csv = fopen(a->csv, "w");
     if (!csv) {
         fprintf(stderr, "insitu_bench: cannot write %s\n", a->csv);
@@ -613,22 +640,29 @@ int bench_scene_tradeoff(const bench_args *a)
     fclose(csv);
     if (rc != 0)
         return rc;
-    /* no preset may be dominated */
+    /* No preset may be dominated. Reported twice: by the raw medians, and beyond the run's
+     * measured timing noise (the dominating row faster by more than the spread of the rows
+     * that repeat balanced's settings); --check fails on the latter. */
     int dominated = 0;
-    for (int s = 0; s < nres; ++s)
+    for (int s = 0; s < nres; ++s) {
+        double nz = noise(&res[s]);
+        fprintf(stderr, "%s: timing noise (spread of the rows repeating balanced's settings) %.1f%%\n", res[s].scene,
+                100 * nz);
         for (int i = 0; i < res[s].n; ++i) {
             const row *r = &res[s].rows[i];
             if (!r->preset)
                 continue;
-            const row *o = dominated_by(&res[s], r);
-            if (o) {
+            const row *o = dominated_by(&res[s], r, 0.0), *o2 = dominated_by(&res[s], r, nz);
+            if (o2)
                 dominated++;
-                fprintf(stderr, "%s: %s (%.2f ms, RMSE %.3g) is dominated by %s (%.2f ms, RMSE %.3g)\n", res[s].scene,
-                        r->setting, r->ms, r->rmse, o->setting, o->ms, o->rmse);
-            } else {
+            if (o)
+                fprintf(stderr, "%s: %s (%.2f ms, RMSE %.3g) is dominated by %s (%.2f ms, RMSE %.3g)%s\n",
+                        res[s].scene, r->setting, r->ms, r->rmse, o->setting, o->ms, o->rmse,
+                        o2 ? " beyond the timing noise" : ", within the timing noise");
+            else
                 fprintf(stderr, "%s: %s is on the Pareto front\n", res[s].scene, r->setting);
-            }
         }
+    }
     if (a->plot && plot(a->plot, res, nres, cpu_time) != 0)
         return 1;
     fprintf(stderr, "peak host memory: %.1f MB\n", peak_rss_kb() / 1024.0);

@@ -8,7 +8,7 @@ if(HDF5_FOUND)
   target_compile_definitions(insitu_bench PRIVATE INSITU_BENCH_HDF5=1 ${HDF5_DEFINITIONS}
     INSITU_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
 endif()
-# The reduced form (96x60, small scenes, 2 frames per setting): keeps the sweep, the Pareto
+# The reduced form (80x50, small scenes, 2 frames per setting): keeps the sweep, the Pareto
 # check and the plot building and running. --check is left off: at this size and with 2
 # frames on a shared machine the timings are too noisy to judge dominance.
 add_test(NAME bench.tradeoff_quick COMMAND insitu_bench --scene tradeoff --quick --frames 2
