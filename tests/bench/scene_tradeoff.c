@@ -522,7 +522,8 @@ static int cmp_row_ms(const void *a, const void *b)
     return x->ms < y->ms ? -1 : x->ms > y->ms;
 }
 
-/* Data files and a gnuplot script next to the PNG; gnuplot renders it. */
+/* Data files and a gnuplot script next to the PNG (kept when gnuplot fails); gnuplot
+ * renders it. */
 static int plot(const char *png, const result *res, int nres, bool cpu_time)
 {
     char dat[4200], gp[4200];
@@ -533,9 +534,9 @@ static int plot(const char *png, const result *res, int nres, bool cpu_time)
         return 1;
     }
     fprintf(g, "set terminal pngcairo size %d,520 font 'sans,10' noenhanced\nset output '%s'\n", 560 * nres, png);
-    fprintf(g, "set multiplot layout 1,%d\nset logscale xy\nset grid\nset key bottom left\n", nres);
+    fprintf(g, "set multiplot layout 1,%d\nset logscale xy\nset grid\nset key bottom left\nset rmargin 7\n", nres);
     fprintf(g, "set xlabel '%s per frame (median)'\n", cpu_time ? "CPU ms" : "ms");
-    fprintf(g, "set ylabel 'RMSE against the reference (RGBA)'\n");
+    fprintf(g, "set ylabel 'RMSE against the reference (RGBA; below 1e-7 drawn at 1e-7)'\n");
     for (int s = 0; s < nres; ++s) {
         const result *r = &res[s];
         snprintf(dat, sizeof dat, "%s.%s.dat", png, r->scene);
@@ -561,14 +562,15 @@ static int plot(const char *png, const result *res, int nres, bool cpu_time)
         for (int i = 0; i < r->n; ++i)
             if (sorted[i]->rmse < best) {
                 best = sorted[i]->rmse;
-                fprintf(d, "%g %g\n", sorted[i]->ms, fmax(best, 1e-7));
+                fprintf(d, "%g %g \"%s\"\n", sorted[i]->ms, fmax(best, 1e-7),
+                        sorted[i]->preset ? "" : sorted[i]->setting);
             }
         fclose(d);
         fprintf(g, "set title '%s scene: error against time'\n", r->scene);
         fprintf(g,
                 "plot '%s' index 0 using 1:2 with points pt 7 ps 0.8 lc rgb '#7f7f7f' title 'one knob from balanced', \\\n"
-                "     '' index 0 using 1:2:3 with labels font 'sans,7' offset 0.6,0.35 left tc rgb '#7f7f7f' notitle, \\\n"
                 "     '' index 2 using 1:2 with steps lw 2 lc rgb '#1f77b4' title 'Pareto front', \\\n"
+                "     '' index 2 using 1:2:3 with labels font 'sans,8' offset 0.6,0.5 left tc rgb '#1f77b4' notitle, \\\n"
                 "     '' index 1 using 1:2 with points pt 5 ps 1.6 lc rgb '#d62728' title 'presets', \\\n"
                 "     '' index 1 using 1:2:3 with labels font 'sans,10' offset 0.8,-0.7 left tc rgb '#d62728' notitle\n",
                 dat);
@@ -582,7 +584,13 @@ static int plot(const char *png, const result *res, int nres, bool cpu_time)
         fprintf(stderr, "tradeoff: gnuplot failed (%d) on %s\n", rc, gp);
         return 1;
     }
-    fprintf(stderr, "plot: %s (script %s)\n", png, gp);
+    /* the script and its data were only the means */
+    remove(gp);
+    for (int s = 0; s < nres; ++s) {
+        snprintf(dat, sizeof dat, "%s.%s.dat", png, res[s].scene);
+        remove(dat);
+    }
+    fprintf(stderr, "plot: %s\n", png);
     return 0;
 }
 
