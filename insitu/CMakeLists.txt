@@ -7,6 +7,7 @@ set(INSITU_SOURCES
   src/transfer.c      # scalar scaling, ranges, opacity curves
   src/egl_context.c   # headless EGL display + OpenGL 4.5 core context
   src/render_gl.c     # GPU raycast of grid and particles
+  src/splat_gl.c      # far-field splats (the paper's hybrid two-pass mode)
   src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
   src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
   src/octree.c        # point octree (CPU) and its GPU encoding
@@ -51,6 +52,10 @@ foreach(t insitu insitu_static)
 endforeach()
 target_link_libraries(insitu PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
 target_link_libraries(insitu_static PUBLIC OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
+if(INSITU_SANITIZE_LINK)
+  target_link_options(insitu INTERFACE ${INSITU_SANITIZE_LINK})
+  target_link_options(insitu_static INTERFACE ${INSITU_SANITIZE_LINK})
+endif()
 add_library(insitu::insitu ALIAS insitu)
 add_library(insitu::insitu_static ALIAS insitu_static)
 

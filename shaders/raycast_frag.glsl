@@ -9,13 +9,17 @@
 // compiles no particle code and one without a grid no grid code:
 //   HAS_GRID, GRID_INVALID (grid texture holds (t*valid, valid)), EXACT_FILTER (trilinear and
 //   LUT lerp from texelFetch, no fixed-point hardware weights), HAS_PARTICLES,
-//   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX.
+//   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX,
+//   HAS_SPLATS (far-field splats, the paper's hybrid mode: splat_gl.c drew the far particles
+//   into a colour + depth layer; the ray integrates grid and near particles up to that depth,
+//   composites the layer there (Eqs. 3-4), and only the grid beyond; the octree bound here
+//   then holds the near particles alone).
 
 // Ray state, kept in images so that a ray can stop after a budget of loop iterations and go
 // on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
 // in all, silently; GPUs have watchdogs). render_gl.c repeats the pass until no ray is left.
 layout(rgba32f, binding = 0) uniform image2D u_state0;  // C.rgb, T
-layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, samples
+layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, 2 * samples + splat done
 #ifdef LAYERS
 layout(rgba32f, binding = 2) uniform image2D u_state2;  // grid share: C, A
 layout(rgba32f, binding = 3) uniform image2D u_state3;  // points share
@@ -56,11 +60,25 @@ uniform float u_tf_size;
 layout(std430, binding = 0) readonly buffer Nodes { uvec2 nodes[]; };
 layout(std430, binding = 1) readonly buffer Entries { uint entries[]; };
 layout(std430, binding = 2) readonly buffer Points { vec4 points[]; };  // centre, radius (scene)
-layout(std430, binding = 3) readonly buffer Colors { vec4 colors[]; };  // linear rgb, sigma (per scene length)
+// Per particle: x = linear rgb as 10-bit unorms (r in bits 0-9, g 10-19, b 20-29; a
+// quantisation of 1/1023, RMS 2.8e-4, below the presets' error budgets), y = the bits of
+// sigma as a float (per scene length). 8 bytes instead of 16: the GPU memory budget.
+layout(std430, binding = 3) readonly buffer Colors { uvec2 colors[]; };
+vec3 p_rgb(uint i)
+{
+    uint c = colors[i].x;
+    return vec3(float(c & 1023u), float((c >> 10) & 1023u), float((c >> 20) & 1023u)) * (1.0 / 1023.0);
+}
+float p_sigma(uint i) { return uintBitsToFloat(colors[i].y); }
 uniform vec3 u_oct_min;
 uniform float u_oct_size;
 uniform float u_kappa;
 uniform float u_particle_step; // sample/exact step as a fraction of the leaf's smallest radius
+#endif
+
+#ifdef HAS_SPLATS
+uniform sampler2D u_splat_color;   // premultiplied colour and opacity of the far splats
+uniform sampler2D u_splat_depth;   // r: distance along the ray (scene units from the eye) of the nearest
 #endif
 
 // Ray state
@@ -71,6 +89,7 @@ vec4 Cg = vec4(0.0);
 vec4 Cp = vec4(0.0);
 #endif
 float depth_s = -1.0;
+float splat_done = 0.0;
 float n_samples = 0.0;         // march steps taken (the benchmark's samples per pixel)
 
 vec2 box_hit(vec3 o, vec3 d, vec3 lo, vec3 hi)
@@ -114,6 +133,26 @@ void composite(float s, float h, float tau_g, vec3 c_g, float tau_p, vec3 ctau_p
 #endif
     T = Tn;
 }
+
+#ifdef HAS_SPLATS
+// Adds the splat layer at ray parameter s, front to back (paper Eqs. 3-4).
+void composite_splat(float s, vec4 sp)
+{
+    splat_done = 1.0;
+    if (!(sp.a > 0.0))
+        return;
+    C += T * sp.rgb;
+#ifdef LAYERS
+    Cp += T * sp;
+#endif
+    float Tn = T * (1.0 - sp.a);
+#ifdef DEPTH
+    if (depth_s < 0.0 && Tn <= 0.5)
+        depth_s = s;
+#endif
+    T = Tn;
+}
+#endif
 
 #ifdef HAS_GRID
 vec4 lut(float t)
@@ -171,10 +210,16 @@ float grid_sample(vec3 p, out vec3 c)
 
 #ifdef HAS_PARTICLES
 // Leaf of the octree at scene point p: its particle count, offset into entries, its box.
+// The root box is closed, like box_hit's boxes and the octree's membership test: a point on
+// an upper face (q == 1) is in the last cell along that axis. Were that face open, a ray
+// lying in it (axis-parallel, in the plane x = root_min + root_size) would be outside the
+// tree at every t yet inside the box by box_hit, and so creep through the whole box by eps
+// steps: ~10^6 composites in float, whose rounded 1 - a moved alpha by 4e-3 (and a cost of
+// many passes). Every sphere lies in the root box, so such a ray only touches them.
 bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi)
 {
     vec3 q = (p - u_oct_min) / u_oct_size;
-    if (any(lessThan(q, vec3(0.0))) || any(greaterThanEqual(q, vec3(1.0))))
+    if (any(lessThan(q, vec3(0.0))) || any(greaterThan(q, vec3(1.0))))
         return false;
     uvec3 ci = uvec3(min(q * 2097152.0, vec3(2097151.0)));
     uint node = 0u;
@@ -227,7 +272,7 @@ float particle_tau(uint i, float tc, float d2, float a, float b)
     if (!(b > a))
         return 0.0;
     float k = sqrt(u_kappa) / r;
-    return colors[i].a * exp(-u_kappa * d2 / (r * r)) * (0.5 * SQRT_PI / k) *
+    return p_sigma(i) * exp(-u_kappa * d2 / (r * r)) * (0.5 * SQRT_PI / k) *
            (erf_approx(k * (b - tc)) - erf_approx(k * (a - tc)));
 }
 
@@ -244,7 +289,7 @@ float particle_sample(uint i, float tc, float d2, float a, float b)
     if (!(b > a))
         return 0.0;
     float m = 0.5 * (a + b) - tc;
-    return colors[i].a * exp(-u_kappa * (d2 + m * m) / r2) * (b - a);
+    return p_sigma(i) * exp(-u_kappa * (d2 + m * m) / r2) * (b - a);
 }
 
 // Full-chord optical depth tau(d) of DESIGN.md.
@@ -253,7 +298,7 @@ float particle_tau_full(uint i, float d2)
     vec4 pr = points[i];
     float r = pr.w;
     float q = d2 / (r * r);
-    return colors[i].a * exp(-u_kappa * q) * r * sqrt(3.14159265 / u_kappa) *
+    return p_sigma(i) * exp(-u_kappa * q) * r * sqrt(3.14159265 / u_kappa) *
            erf_approx(sqrt(u_kappa * max(1.0 - q, 0.0)));
 }
 #endif
@@ -261,7 +306,7 @@ float particle_tau_full(uint i, float d2)
 void save(ivec2 px, float t, float status)
 {
     imageStore(u_state0, px, vec4(C, T));
-    imageStore(u_state1, px, vec4(t, status, depth_s, n_samples));
+    imageStore(u_state1, px, vec4(t, status, depth_s, 2.0 * n_samples + splat_done));
 #ifdef LAYERS
     imageStore(u_state2, px, Cg);
     imageStore(u_state3, px, Cp);
@@ -282,7 +327,8 @@ void main()
         T = s0.a;
         t_resume = s1.x;
         depth_s = s1.z;
-        n_samples = s1.w;
+        splat_done = mod(s1.w, 2.0);
+        n_samples = floor(0.5 * s1.w);
 #ifdef LAYERS
         Cg = imageLoad(u_state2, px);
         Cp = imageLoad(u_state3, px);
@@ -310,10 +356,25 @@ void main()
 #endif
     float stop = 1.0 - u_termination;
     float t = resumed ? t_resume : span.x;
+#ifdef HAS_SPLATS
+    vec4 splat = texelFetch(u_splat_color, px, 0);
+    float t_splat = texelFetch(u_splat_depth, px, 0).r - t_base;
+    if (!(splat.a > 0.0))
+        splat_done = 1.0;
+#endif
     bool progress = false;     // has this pass done any work yet
     while (t < span.y && T > stop) {
         it++;
         float seg_end = span.y;
+#ifdef HAS_SPLATS
+        if (splat_done == 0.0) {
+            if (t >= t_splat) {
+                composite_splat(t, splat);
+                continue;
+            }
+            seg_end = min(seg_end, t_splat);   // segments end at the splat layer
+        }
+#endif
         uint count = 0u;
 #ifdef HAS_PARTICLES
         uint offset = 0u;
@@ -329,10 +390,12 @@ void main()
             vec3 tf = mix(max(ta, tb), vec3(1e30), on_face);
             seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
         } else {
-            // Outside the octree box: go to its entry, if ahead, else to the end.
+            // Outside the octree box: go to its entry, if ahead, else to the end. A ray that
+            // meets a face at a grazing angle can still be outside at t + eps, rounded: then
+            // creep on by eps rather than skip the box (ob.x <= eps, the box not yet behind).
             vec2 ob = box_hit(o + d * t, d, u_oct_min, u_oct_min + u_oct_size);
-            if (ob.x < ob.y && ob.x > eps)
-                seg_end = min(seg_end, t + ob.x);
+            if (ob.x < ob.y)
+                seg_end = min(seg_end, t + max(ob.x, eps));
         }
         if (!(seg_end > t))
             seg_end = t + eps;
@@ -486,14 +549,14 @@ void main()
                 it++;
                 float tp = particle_tau(l_idx[q], l_tc[q], l_d2[q], s, s1);
                 tau_p += tp;
-                ctau_p += tp * colors[l_idx[q]].rgb;
+                ctau_p += tp * p_rgb(l_idx[q]);
             }
 #elif POINT_MODE == 2
             for (int q = 0; q < l_n; ++q) {
                 it++;
                 float tp = particle_sample(l_idx[q], l_tc[q], l_d2[q], s, s1);
                 tau_p += tp;
-                ctau_p += tp * colors[l_idx[q]].rgb;
+                ctau_p += tp * p_rgb(l_idx[q]);
             }
 #endif
             if (overflow) {
@@ -515,7 +578,7 @@ void main()
                     float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
 #endif
                     tau_p += tp;
-                    ctau_p += tp * colors[i].rgb;
+                    ctau_p += tp * p_rgb(i);
                 }
             }
 #if POINT_MODE == 1
@@ -528,7 +591,7 @@ void main()
                     it++;
                     uint i = l_idx[next_p];
                     float tp = particle_tau_full(i, l_d2[next_p]);
-                    composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * colors[i].rgb);
+                    composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * p_rgb(i));
                     next_p++;
                 }
             } else
@@ -539,7 +602,7 @@ void main()
                     if (l_tc[q] >= s && l_tc[q] < s1) {
                         float tp = particle_tau_full(l_idx[q], l_d2[q]);
                         tau_p += tp;
-                        ctau_p += tp * colors[l_idx[q]].rgb;
+                        ctau_p += tp * p_rgb(l_idx[q]);
                     }
                 }
             }
@@ -550,6 +613,10 @@ void main()
         }
         t = seg_end;
     }
+#ifdef HAS_SPLATS
+    if (splat_done == 0.0 && T > stop)
+        composite_splat(t_splat, splat);   // the layer lies at (or, rounded, beyond) the box's end
+#endif
 #ifdef DEPTH
     // Depth along the camera's viewing axis, world units; never reached: a huge finite value.
     depth_s = depth_s >= 0.0 ? (depth_s + t_base) * u_world_scale * dot(d, u_forward) : 3.4e38;

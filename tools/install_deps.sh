@@ -22,7 +22,12 @@ packages=(
     libcjson-dev      # cJSON: ParaView colormap presets
     libhdf5-dev       # HDF5: examples that read simulation snapshots; the tradeoff bench
     openexr           # exrheader: looking at frames
-    gnuplot-nox       # the benchmark's plots (bench.tradeoff_quick draws one)
+    libvtk9-dev       # VTK: the VTK adapter and the replay tool's .vti/.vtp/.vtk input
+    gfortran          # Fortran: the `use insitu` module and the Fortran example
+    liblammps-dev     # LAMMPS's C library: the LAMMPS example (a granular pour)
+    gnuplot-nox       # insitu_bench's pictures: farfield side by side, the tradeoff plot
+    clang             # libFuzzer targets in tests/fuzz (tools/ci_extra.sh)
+    valgrind          # CTest valgrind.render (memcheck of a full render)
 )
 packages+=("$@")
 

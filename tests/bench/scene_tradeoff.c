@@ -323,13 +323,7 @@ typedef struct setting {
 
 #define MAX_LEAF_RENDERERS 8
 
-/* CPU time of the whole process (every llvmpipe thread), in ms. */
-static double cpu_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
-}
+/* cpu_ms (bench.h): CPU time of the whole process, every llvmpipe thread's too. */
 
 static int run_scene(const char *name, scene *s, int frames, bool quick, bool cpu_time, FILE *csv, result *res)
 {
