@@ -33,6 +33,8 @@ int bench_scene_paper(const bench_args *a)
         fprintf(stderr, "insitu_bench: %s\n", m.text);
         return 1;
     }
+    /* build_ms is a full build each time (not the incremental path's "nothing changed") */
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_REBUILD);
     fprintf(stderr, "GL: %s (%s platform)\n", insitu__gl_renderer(gl), insitu__gl_platform(gl));
     size_t px = (size_t)W * H;
     float *img = malloc(px * 4 * sizeof(float)), *ref = malloc(px * 4 * sizeof(float));
