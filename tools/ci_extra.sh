@@ -25,19 +25,22 @@ bash tools/install_deps.sh
 sanitize() {
     local b=$build_root/sanitize
     echo "== ci_extra: ASan + UBSan build and full test suite in $b"
-    cmake -S "$root" -B "$b" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DINSITU_SANITIZE=ON
-    cmake --build "$b" -j"$jobs"
-    ctest --test-dir "$b" -j"$jobs" --output-on-failure
+    cmake -S "$root" -B "$b" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DINSITU_SANITIZE=ON || return 1
+    cmake --build "$b" -j"$jobs" || return 1
+    # --repeat until-pass:2: LeakSanitizer's exit-time scan now and then dies itself
+    # ("Tracer caught signal 11", while llvmpipe's threads wind down); a real finding fails
+    # both tries
+    ctest --test-dir "$b" -j"$jobs" --output-on-failure --repeat until-pass:2
 }
 
 fuzz() {
     local b=$build_root/fuzz
     echo "== ci_extra: libFuzzer targets (clang) in $b"
     CC=clang CXX=clang++ cmake -S "$root" -B "$b" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DINSITU_FUZZ=ON \
-        -DINSITU_BUILD_EXAMPLES=OFF
+        -DINSITU_BUILD_EXAMPLES=OFF || return 1
     local targets=()
     for t in "${FUZZ_TARGETS[@]}"; do targets+=("fuzz_$t"); done
-    cmake --build "$b" -j"$jobs" --target "${targets[@]}"
+    cmake --build "$b" -j"$jobs" --target "${targets[@]}" || return 1
     local failed=0
     for t in "${FUZZ_TARGETS[@]}"; do
         local work=$b/run_$t
@@ -60,10 +63,17 @@ fuzz() {
     return $failed
 }
 
+# (set -e does not reach into a function called as part of && or ||: each status is
+# checked here)
+status=0
 case $what in
-    sanitize) sanitize ;;
-    fuzz) fuzz ;;
-    all) sanitize && fuzz ;;
+    sanitize) sanitize || status=1 ;;
+    fuzz) fuzz || status=1 ;;
+    all) sanitize || status=1; fuzz || status=1 ;;
     *) echo "usage: $0 [sanitize|fuzz|all]" >&2; exit 2 ;;
 esac
+if ((status != 0)); then
+    echo "== ci_extra: $what FAILED" >&2
+    exit 1
+fi
 echo "== ci_extra: $what passed"
