@@ -82,6 +82,11 @@ if(TARGET insitu_replay)
       insitu_replay_test(gadget_hdf5 gadget.ini ${CMAKE_CURRENT_BINARY_DIR}/tmp/gadget_hdf5_snapshot.hdf5
         gadget_main_0000.exr STEPS 0 ARGS "--radius|file")
       set_tests_properties(replay.gadget_hdf5 PROPERTIES FIXTURES_REQUIRED gadget_hdf5)
+      if(INSITU_SANITIZE)
+        # Under -j2 load LeakSanitizer's own exit-time tracer crashes in this program ("Tracer
+        # caught signal 11"); run alone, it passes with the leak check on
+        set_tests_properties(replay.gadget_hdf5 PROPERTIES RUN_SERIAL TRUE)
+      endif()
     endif()
   endif()
   insitu_replay_test(gadget2_gassphere gadget.ini ${gadget} gadget_main_0000.exr STEPS 0)
