@@ -213,6 +213,29 @@ static inline void bench_write_floats(const char *path, const float *v, size_t n
         remove(path);
 }
 
+/* The reference image of a view (RGBA, px pixels): read from the cache `--ref FILE` when it
+ * holds exactly that many floats (scenes are deterministic: the paper and farfield scenes at
+ * the same size share one), else rendered and, with --ref, kept there. 0 or 1 (failed). */
+static inline int bench_reference(const bench_args *a, const insitu__ref_scene *rsc, const insitu__view *view,
+                                  float *ref, size_t px)
+{
+    double t0 = insitu__now_ms();
+    const char *cache = bench_option(a, "--ref");
+    if (cache && bench_read_floats(cache, ref, 4 * px)) {
+        fprintf(stderr, "reference image read from %s\n", cache);
+        return 0;
+    }
+    insitu__msg m = {{0}};
+    if (insitu__reference_render(rsc, view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
+        fprintf(stderr, "reference: %s\n", m.text);
+        return 1;
+    }
+    if (cache)
+        bench_write_floats(cache, ref, 4 * px);
+    fprintf(stderr, "reference image: %.1f s\n", (insitu__now_ms() - t0) / 1e3);
+    return 0;
+}
+
 /* Frees what make_grid and make_particles allocated. */
 static inline void free_scene(scene *s)
 {

@@ -3,7 +3,7 @@
  * splats, near ones raycast, at several far-field distances, against the reference.
  *
  *   insitu_bench --scene farfield --csv FILE [--quick] [--frames N] [--check] [--plot FILE.png]
- *                [--width W] [--height H] [--grid N] [--particles N]
+ *                [--width W] [--height H] [--grid N] [--particles N] [--ref FILE]
  *
  * Distances: d_near + f * diagonal for f = 0, 0.25, 0.5, 1, where d_near is the distance from
  * the camera to the nearest point of the data box [0,1]^3 and diagonal its diagonal; then
@@ -147,13 +147,9 @@ int bench_scene_farfield(const bench_args *a)
     float *ref = malloc(px * 4 * sizeof(float)), *imgs[NCASE];
     for (int k = 0; k < NCASE; ++k)
         imgs[k] = malloc(px * 4 * sizeof(float));
-    double t0 = insitu__now_ms();
     insitu__ref_scene rsc = {&s.gv, &s.tf, &s.ps, 1e-5};
-    if (insitu__reference_render(&rsc, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
-        fprintf(stderr, "reference: %s\n", m.text);
+    if (bench_reference(a, &rsc, &view, ref, px) != 0)
         return 1;
-    }
-    fprintf(stderr, "reference image: %.1f s\n", (insitu__now_ms() - t0) / 1e3);
     insitu__render_settings rs;
     memset(&rs, 0, sizeof rs);
     insitu__render_preset(INSITU__QUALITY_BALANCED, &rs);

@@ -38,20 +38,9 @@ int bench_scene_paper(const bench_args *a)
     fprintf(stderr, "GL: %s (%s platform)\n", insitu__gl_renderer(gl), insitu__gl_platform(gl));
     size_t px = (size_t)W * H;
     float *img = malloc(px * 4 * sizeof(float)), *ref = malloc(px * 4 * sizeof(float));
-    double t0 = insitu__now_ms();
     insitu__ref_scene rsc = {&s.gv, &s.tf, &s.ps, 1e-5};
-    const char *ref_cache = bench_option(a, "--ref");
-    if (!ref_cache || !bench_read_floats(ref_cache, ref, 4 * px)) {
-        if (insitu__reference_render(&rsc, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
-            fprintf(stderr, "reference: %s\n", m.text);
-            return 1;
-        }
-        if (ref_cache)
-            bench_write_floats(ref_cache, ref, 4 * px);
-    } else {
-        fprintf(stderr, "reference image read from %s\n", ref_cache);
-    }
-    fprintf(stderr, "reference image: %.1f s\n", (insitu__now_ms() - t0) / 1e3);
+    if (bench_reference(a, &rsc, &view, ref, px) != 0)
+        return 1;
     if (insitu__renderer_set_grid(ren, &s.gv, &s.tf, NULL, &m) != INSITU_OK) {
         fprintf(stderr, "grid: %s\n", m.text);
         return 1;
