@@ -83,9 +83,11 @@ if(TARGET insitu_replay)
         gadget_main_0000.exr STEPS 0 ARGS "--radius|file")
       set_tests_properties(replay.gadget_hdf5 PROPERTIES FIXTURES_REQUIRED gadget_hdf5)
       if(INSITU_SANITIZE)
-        # Under -j2 load LeakSanitizer's own exit-time tracer crashes in this program ("Tracer
-        # caught signal 11"); run alone, it passes with the leak check on
-        set_tests_properties(replay.gadget_hdf5 PROPERTIES RUN_SERIAL TRUE)
+        # LeakSanitizer's own exit-time tracer crashes in this program within the full suite
+        # ("Tracer caught signal 11", also run serially; passes when run on its own), so here
+        # it runs with ASan and UBSan but without the leak scan. The same reader's leaks are
+        # checked by replay_readers.gadget_hdf5_roundtrip, which reads this file back.
+        set_property(TEST replay.gadget_hdf5 APPEND PROPERTY ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
       endif()
     endif()
   endif()
