@@ -105,8 +105,10 @@ int bench_scene_farfield(const bench_args *a)
             gn = atoi(a->argv[++i]);
         else if (!strcmp(o, "--particles") && has)
             np = atol(a->argv[++i]);
+        else if (!strcmp(o, "--ref") && has)
+            ++i;   /* the reference cache: bench_reference reads it */
         else {
-            fprintf(stderr, "insitu_bench: farfield: unknown option '%s' (scene options: --width W --height H "
+            fprintf(stderr, "insitu_bench: farfield: unknown option '%s' (scene options: --width W --height H --ref FILE "
                             "--grid N --particles N)\n", o);
             return 2;
         }
