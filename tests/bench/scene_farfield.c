@@ -66,7 +66,7 @@ static int write_plot(const char *png, float *const *imgs, const char *const *la
         return 1;
     }
     int top = 34;
-    fprintf(f, "set terminal png small size %d,%d background '#000000'\n", W * n, H + top);
+    fprintf(f, "set terminal png truecolor small size %d,%d background '#000000'\n", W * n, H + top);
     fprintf(f, "set output '%s'\n", png);
     fprintf(f, "unset border; unset tics; unset key\n");
     fprintf(f, "set lmargin at screen 0; set rmargin at screen 1\n");
