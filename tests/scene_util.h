@@ -125,4 +125,35 @@ static void su_settings(insitu__render_settings *rs, insitu__quality q)
     insitu__render_preset(q, rs);
 }
 
+/* Particle sets for tests: arrays for n particles (at least one of each), set one by one,
+ * freed. */
+static inline void pset_alloc(insitu__particle_set *ps, size_t n, double kappa)
+{
+    memset(ps, 0, sizeof *ps);
+    ps->count = n;
+    ps->pos = calloc(3 * (n ? n : 1), sizeof(double));
+    ps->radius = calloc(n ? n : 1, sizeof(double));
+    ps->sigma = calloc(n ? n : 1, sizeof(double));
+    ps->rgb = calloc(3 * (n ? n : 1), sizeof(double));
+    ps->kappa = kappa;
+}
+
+static inline void pset_free(insitu__particle_set *ps)
+{
+    free(ps->pos);
+    free(ps->radius);
+    free(ps->sigma);
+    free(ps->rgb);
+    memset(ps, 0, sizeof *ps);
+}
+
+static inline void pset_set(insitu__particle_set *ps, size_t i, double x, double y, double z, double r,
+                            double sigma, double cr, double cg, double cb)
+{
+    ps->pos[3 * i] = x; ps->pos[3 * i + 1] = y; ps->pos[3 * i + 2] = z;
+    ps->radius[i] = r;
+    ps->sigma[i] = sigma;
+    ps->rgb[3 * i] = cr; ps->rgb[3 * i + 1] = cg; ps->rgb[3 * i + 2] = cb;
+}
+
 #endif

@@ -10,26 +10,6 @@
 
 #include <stdint.h>
 
-static void pset_alloc(insitu__particle_set *ps, size_t n, double kappa)
-{
-    memset(ps, 0, sizeof *ps);
-    ps->count = n;
-    ps->pos = calloc(3 * n, sizeof(double));
-    ps->radius = calloc(n, sizeof(double));
-    ps->sigma = calloc(n, sizeof(double));
-    ps->rgb = calloc(3 * n, sizeof(double));
-    ps->kappa = kappa;
-}
-
-static void pset_free(insitu__particle_set *ps)
-{
-    free(ps->pos);
-    free(ps->radius);
-    free(ps->sigma);
-    free(ps->rgb);
-    memset(ps, 0, sizeof *ps);
-}
-
 /* Colours on the GPU's 10-bit grid (render_gl.c packs them as unorms), so that these tests,
  * which bound the splat's and the raycast's geometry and opacity at 1e-4, see no colour
  * quantisation (tests/test_particles.c measures that on arbitrary colours). */
@@ -38,16 +18,13 @@ static double q10(double c)
     return floor(c * 1023.0 + 0.5) / 1023.0;
 }
 
-static void pset_set(insitu__particle_set *ps, size_t i, double x, double y, double z, double r, double sigma,
-                     double cr, double cg, double cb)
+static void pset_set_q10(insitu__particle_set *ps, size_t i, double x, double y, double z, double r,
+                         double sigma, double cr, double cg, double cb)
 {
     cr = q10(cr);
     cg = q10(cg);
     cb = q10(cb);
-    ps->pos[3 * i] = x; ps->pos[3 * i + 1] = y; ps->pos[3 * i + 2] = z;
-    ps->radius[i] = r;
-    ps->sigma[i] = sigma;
-    ps->rgb[3 * i] = cr; ps->rgb[3 * i + 1] = cg; ps->rgb[3 * i + 2] = cb;
+    pset_set(ps, i, x, y, z, r, sigma, cr, cg, cb);
 }
 
 static uint64_t rng = 88172645463325252ull;
@@ -120,7 +97,7 @@ static void beyond_all_equals_raycast(void)
     insitu__particle_set ps;
     pset_alloc(&ps, n, 3.0);
     for (size_t i = 0; i < n; ++i)
-        pset_set(&ps, i, 0.2 + 0.6 * urand(), 0.2 + 0.6 * urand(), 0.2 + 0.6 * urand(), 0.01 + 0.02 * urand(), 80.0,
+        pset_set_q10(&ps, i, 0.2 + 0.6 * urand(), 0.2 + 0.6 * urand(), 0.2 + 0.6 * urand(), 0.01 + 0.02 * urand(), 80.0,
                  urand(), urand(), urand());
     const int W = 64, H = 48;
     insitu__camera cam;
@@ -180,7 +157,7 @@ static void single_splat_vs_reference(void)
     for (int k = 0; k < 3; ++k) {
         insitu__particle_set ps;
         pset_alloc(&ps, 1, kappas[k]);
-        pset_set(&ps, 0, where[k][0], where[k][1], where[k][2], where[k][3], 6.0 / where[k][3], 0.9, 0.5, 0.2);
+        pset_set_q10(&ps, 0, where[k][0], where[k][1], where[k][2], where[k][3], 6.0 / where[k][3], 0.9, 0.5, 0.2);
         insitu__camera cam;
         su_camera(&cam, 0.5 + 0.3 * k, 0.6, 2.0, 0.5, 0.5, 0.5, 16.0, W, H);
         insitu__view v;
@@ -228,7 +205,7 @@ static void near_far_split(void)
     const int n = 8;
     pset_alloc(&ps, (size_t)n, 3.0);
     for (int i = 0; i < n; ++i)   /* a row along x, each one deeper than the last */
-        pset_set(&ps, (size_t)i, 0.1 + 0.8 * i / (n - 1.0), 0.5, 0.9 - 0.8 * i / (n - 1.0), 0.04, 40.0,
+        pset_set_q10(&ps, (size_t)i, 0.1 + 0.8 * i / (n - 1.0), 0.5, 0.9 - 0.8 * i / (n - 1.0), 0.04, 40.0,
                  i % 2 ? 1.0 : 0.2, 0.6, i % 2 ? 0.1 : 1.0);
     insitu__camera cam;
     su_camera(&cam, 0.5, 0.5, 2.5, 0.5, 0.5, 0.5, 14.0, W, H);
@@ -277,7 +254,7 @@ static void grazing_box_face(void)
     const int n = 4;
     pset_alloc(&ps, (size_t)n, 3.0);
     for (int i = 0; i < n; ++i)   /* the near half of near_far_split's row */
-        pset_set(&ps, (size_t)i, 0.1 + 0.8 * i / 7.0, 0.5, 0.9 - 0.8 * i / 7.0, 0.04, 40.0, i % 2 ? 1.0 : 0.2, 0.6,
+        pset_set_q10(&ps, (size_t)i, 0.1 + 0.8 * i / 7.0, 0.5, 0.9 - 0.8 * i / 7.0, 0.04, 40.0, i % 2 ? 1.0 : 0.2, 0.6,
                  i % 2 ? 0.1 : 1.0);
     insitu__camera cam;
     su_camera(&cam, 0.5, 0.5, 2.5, 0.5, 0.5, 0.5, 14.0, W, H);
@@ -332,7 +309,7 @@ static void ordering_grid_slab(void)
     for (int k = 0; k < 2; ++k) {
         insitu__particle_set ps;
         pset_alloc(&ps, 1, 2.0);
-        pset_set(&ps, 0, 0.5, 0.5, zs[k], 0.15, 30.0, 1.0, 0.8, 0.1);
+        pset_set_q10(&ps, 0, 0.5, 0.5, zs[k], 0.15, 30.0, 1.0, 0.8, 0.1);
         insitu__render_settings rs;
         su_settings(&rs, INSITU__QUALITY_HIGH);
         rs.termination = 1.0;

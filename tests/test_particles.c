@@ -8,35 +8,6 @@ typedef struct pset_store {
     insitu__particle_set ps;
 } pset_store;
 
-static void pset_alloc(insitu__particle_set *ps, size_t n, double kappa)
-{
-    memset(ps, 0, sizeof *ps);
-    ps->count = n;
-    ps->pos = calloc(3 * (n ? n : 1), sizeof(double));
-    ps->radius = calloc(n ? n : 1, sizeof(double));
-    ps->sigma = calloc(n ? n : 1, sizeof(double));
-    ps->rgb = calloc(3 * (n ? n : 1), sizeof(double));
-    ps->kappa = kappa;
-}
-
-static void pset_free(insitu__particle_set *ps)
-{
-    free(ps->pos);
-    free(ps->radius);
-    free(ps->sigma);
-    free(ps->rgb);
-    memset(ps, 0, sizeof *ps);
-}
-
-static void pset_set(insitu__particle_set *ps, size_t i, double x, double y, double z, double r, double sigma,
-                     double cr, double cg, double cb)
-{
-    ps->pos[3 * i] = x; ps->pos[3 * i + 1] = y; ps->pos[3 * i + 2] = z;
-    ps->radius[i] = r;
-    ps->sigma[i] = sigma;
-    ps->rgb[3 * i] = cr; ps->rgb[3 * i + 1] = cg; ps->rgb[3 * i + 2] = cb;
-}
-
 static uint64_t rng = 88172645463325252ull;
 static double urand(void)
 {
