@@ -55,21 +55,30 @@ uniform vec3 u_grid_dims;
 uniform float u_tf_size;
 #endif
 
+#if defined(HAS_PARTICLES) && POINT_MODE == 1
+#define CHUNKED 1
+#endif
+
 #ifdef HAS_PARTICLES
 // Octree layout: see the comment block at the top of insitu/src/octree.c.
-layout(std430, binding = 0) readonly buffer Nodes { uvec2 nodes[]; };
-layout(std430, binding = 1) readonly buffer Entries { uint entries[]; };
-layout(std430, binding = 2) readonly buffer Points { vec4 points[]; };  // centre, radius (scene)
+// Read through buffer textures over the octree's buffers (render_gl.c says why).
+uniform usamplerBuffer u_tb_nodes;    // uvec2 per child slot
+uniform usamplerBuffer u_tb_entries;  // particle index per entry
+uniform samplerBuffer u_tb_points;    // centre, radius (scene)
 // Per particle: x = linear rgb as 10-bit unorms (r in bits 0-9, g 10-19, b 20-29; a
 // quantisation of 1/1023, RMS 2.8e-4, below the presets' error budgets), y = the bits of
 // sigma as a float (per scene length). 8 bytes instead of 16: the GPU memory budget.
-layout(std430, binding = 3) readonly buffer Colors { uvec2 colors[]; };
+uniform usamplerBuffer u_tb_colors;
+#define NODE(k) texelFetch(u_tb_nodes, int(k)).xy
+#define ENTRY(k) texelFetch(u_tb_entries, int(k)).x
+#define POINT(k) texelFetch(u_tb_points, int(k))
+#define COLOR(k) texelFetch(u_tb_colors, int(k)).xy
 vec3 p_rgb(uint i)
 {
-    uint c = colors[i].x;
+    uint c = COLOR(i).x;
     return vec3(float(c & 1023u), float((c >> 10) & 1023u), float((c >> 20) & 1023u)) * (1.0 / 1023.0);
 }
-float p_sigma(uint i) { return uintBitsToFloat(colors[i].y); }
+float p_sigma(uint i) { return uintBitsToFloat(COLOR(i).y); }
 uniform vec3 u_oct_min;
 uniform float u_oct_size;
 uniform float u_kappa;
@@ -226,7 +235,7 @@ bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi
     for (int d = 1; d <= 21; ++d) {
         it++;
         uvec3 b = (ci >> uint(21 - d)) & 1u;
-        uvec2 s = nodes[8u * node + b.x + 2u * b.y + 4u * b.z];
+        uvec2 s = NODE(8u * node + b.x + 2u * b.y + 4u * b.z);
         uint type = s.x & 3u;
         if (type == 2u) {
             node = s.y;
@@ -264,7 +273,7 @@ int l_n = 0;
 // Optical depth of particle i over [a, b] on the ray (closest approach tc, impact^2 d2).
 float particle_tau(uint i, float tc, float d2, float a, float b)
 {
-    vec4 pr = points[i];
+    vec4 pr = POINT(i);
     float r = pr.w;
     float h = sqrt(max(r * r - d2, 0.0));
     a = max(a, tc - h);
@@ -281,7 +290,7 @@ float particle_tau(uint i, float tc, float d2, float a, float b)
 // charge the whole step or none of it (measured: 0.04 in alpha for kappa = 0.1).
 float particle_sample(uint i, float tc, float d2, float a, float b)
 {
-    vec4 pr = points[i];
+    vec4 pr = POINT(i);
     float r2 = pr.w * pr.w;
     float h = sqrt(max(r2 - d2, 0.0));
     a = max(a, tc - h);
@@ -295,11 +304,266 @@ float particle_sample(uint i, float tc, float d2, float a, float b)
 // Full-chord optical depth tau(d) of DESIGN.md.
 float particle_tau_full(uint i, float d2)
 {
-    vec4 pr = points[i];
+    vec4 pr = POINT(i);
     float r = pr.w;
     float q = d2 / (r * r);
     return p_sigma(i) * exp(-u_kappa * q) * r * sqrt(3.14159265 / u_kappa) *
            erf_approx(sqrt(u_kappa * max(1.0 - q, 0.0)));
+}
+#endif
+
+#ifdef CHUNKED
+// Project mode: a ray alternates two loops over stretches ("chunks") of its length. The walk
+// goes through CHUNK_LEAVES octree leaves from the chunk's start and lists the particles
+// projected in each leaf's segment (tc in [segment start, segment end): a particle in several
+// leaves is listed once), at most LOCAL_MAX of them: when more come, the list keeps those
+// projected first (a max-heap on tc) and the chunk ends at the first one left out. The list
+// is then sorted by projection, each particle's whole tau(d) evaluated once, and particles
+// projected at the same point merged. The march integrates the grid over the chunk on its
+// lattice and deposits each listed particle in the step holding its projection; off the
+// lattice (outside the grid) and with SORT, steps also end at every projection.
+// Why not one loop per leaf with the march nested in it (the layout exact and sample keep):
+// llvmpipe runs 8 rays in lock step and executes every branch of every `if` for all of them,
+// so a march nested in a per-leaf loop costs, per leaf, the most steps any of the 8 rays
+// takes in its own leaf, and neighbouring rays fall out of step at the first leaf corner one
+// of them clips; the grid's steps were also cut at every leaf face. Measured on the paper
+// scene at balanced (insitu_bench --scene paper, side by side): 1.7x faster.
+const int CHUNK_LEAVES = 4;   // 1: 1.2x slower, 2 and 4 the same, 8: 1.15x slower
+float c_t[LOCAL_MAX];    // projection: ray parameter of the closest approach
+uint c_i[LOCAL_MAX];     // particle (during the walk)
+float c_tau[LOCAL_MAX];  // whole tau(d) (after the walk)
+vec3 c_ctau[LOCAL_MAX];  // tau times linear colour (after the walk)
+int c_n = 0;
+
+void c_swap(int a, int b)
+{
+    float t = c_t[a];
+    c_t[a] = c_t[b];
+    c_t[b] = t;
+    uint i = c_i[a];
+    c_i[a] = c_i[b];
+    c_i[b] = i;
+}
+
+void c_sift_down(int j, int n)
+{
+    while (true) {
+        it++;
+        int l = 2 * j + 1;
+        if (l >= n)
+            break;
+        int m = (l + 1 < n && c_t[l + 1] > c_t[l]) ? l + 1 : l;
+        if (!(c_t[m] > c_t[j]))
+            break;
+        c_swap(j, m);
+        j = m;
+    }
+}
+
+// Closest approach of the ray to particle i: tc, and the squared impact distance d2.
+float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
+{
+    vec4 pr = POINT(i);
+    vec3 oc = pr.xyz - o;
+    float tc = dot(oc, d);
+    vec3 perp = oc - tc * d;
+    d2 = dot(perp, perp);
+    r = pr.w;
+    return tc;
+}
+
+// Lists the particles hit and projected in [t, t_end) (tc >= t; with `after`, tc > t).
+// Returns where the list stops being complete: t_end, the first projection left out
+// (overflow), or where this pass's iteration budget ran out (out_of_budget).
+float walk(vec3 o, vec3 d, float t, float t_end, bool after, out bool overflow, out bool out_of_budget)
+{
+    c_n = 0;
+    overflow = false;
+    out_of_budget = false;
+    // what the list's sort and tau and one march step take after the walk
+    const int reserve = LOCAL_MAX * LOCAL_MAX / 2 + 8 * LOCAL_MAX + 64;
+    float cut = t_end;
+    float tw = t;
+    float eps = 1e-6 * u_oct_size;
+    bool full = false;
+    int leaves = 0;
+    uint count = 0u, offset = 0u;
+    float seg_end = cut;
+    while (tw < cut) {
+        it++;
+        if (it + 32 + reserve > u_budget) {
+            out_of_budget = true;
+            return tw;
+        }
+        vec3 lo, hi;
+        count = 0u;
+        seg_end = cut;
+        if (find_leaf(o + d * (tw + eps), count, offset, lo, hi)) {
+            vec3 inv = 1.0 / d;
+            vec3 ta = (lo - o) * inv, tb = (hi - o) * inv;
+            bvec3 on_face = bvec3(uvec3(isnan(ta)) | uvec3(isnan(tb)));   // see box_hit
+            vec3 tf = mix(max(ta, tb), vec3(1e30), on_face);
+            seg_end = min(seg_end, min(min(tf.x, tf.y), tf.z));
+        } else {
+            // Outside the octree box: on to its entry, if ahead (creeping by eps at a grazing
+            // face, as in the per-leaf loop), else nothing more to list.
+            vec2 ob = box_hit(o + d * tw, d, u_oct_min, u_oct_min + u_oct_size);
+            seg_end = ob.x < ob.y ? min(seg_end, tw + max(ob.x, eps)) : cut;
+        }
+        if (!(seg_end > tw))
+            seg_end = min(tw + eps, cut);
+        // The leaf in blocks of 32 entries: first the hits' bits (the loop every entry goes
+        // through, kept short: llvmpipe runs all of an `if` for every ray), then the list
+        // work for each set bit alone.
+        int n0 = c_n;
+        for (uint b0 = 0u; b0 < count && !full; b0 += 32u) {
+            it++;
+            if (it + 32 + 32 + reserve > u_budget) {
+                // Out of budget: the list is complete up to this leaf (what it took from
+                // this leaf has tc >= tw and is dropped by c_finish).
+                out_of_budget = true;
+                return tw;
+            }
+            uint nb = min(32u, count - b0);
+            uint hits = 0u;
+            for (uint j = 0u; j < nb; ++j) {
+                float d2, r;
+                float tc = c_approach(ENTRY(offset + b0 + j), o, d, d2, r);
+                bool hit = d2 < r * r && tc >= tw && tc < seg_end && (tc > t || !after);
+                hits |= hit ? 1u << j : 0u;
+            }
+            it += int(nb);
+            while (hits != 0u) {
+                it++;
+                int j = findLSB(hits);
+                hits &= hits - 1u;
+                if (c_n == LOCAL_MAX) {
+                    full = true;
+                    break;
+                }
+                uint i = ENTRY(offset + b0 + uint(j));
+                float d2, r;
+                c_t[c_n] = c_approach(i, o, d, d2, r);
+                c_i[c_n] = i;
+                c_n++;
+            }
+        }
+        if (full) {
+            c_n = n0;
+            break;
+        }
+        tw = seg_end;
+        // A chunk is a few leaves long: the walk cannot know where the march will stop the
+        // ray (early termination), and every leaf walked past that point is wasted.
+        if (++leaves >= CHUNK_LEAVES) {
+            cut = tw;
+            break;
+        }
+    }
+    if (full) {
+        // More hits in the leaf at [tw, seg_end) than the list has room for: that leaf again,
+        // keeping the earliest projections in a max-heap over the whole list; the chunk ends
+        // at the first one left out. An earlier leaf's entries (tc < tw) never leave: this
+        // leaf's all project later.
+        overflow = true;
+        cut = seg_end;
+        for (uint e = 0u; e < count; ++e) {
+            it++;
+            if (it + 8 + reserve > u_budget) {
+                out_of_budget = true;
+                return tw;
+            }
+            uint i = ENTRY(offset + e);
+            float d2, r;
+            float tc = c_approach(i, o, d, d2, r);
+            if (!(d2 < r * r && tc >= tw && tc < cut && (tc > t || !after)))
+                continue;
+            if (c_n < LOCAL_MAX) {
+                c_t[c_n] = tc;
+                c_i[c_n] = i;
+                c_n++;
+                if (c_n == LOCAL_MAX)
+                    for (int q = c_n / 2 - 1; q >= 0; --q) {
+                        it++;
+                        c_sift_down(q, c_n);
+                    }
+            } else if (tc >= c_t[0]) {
+                cut = min(cut, tc);
+            } else {
+                // the list's last projection leaves it, and the chunk ends there
+                cut = min(cut, c_t[0]);
+                c_t[0] = tc;
+                c_i[0] = i;
+                c_sift_down(0, c_n);
+            }
+        }
+    }
+    return cut;
+}
+
+// After the walk: sorts the list by projection, drops what lies at the cut or beyond, and
+// turns each entry into its tau and tau-weighted colour, merging equal projections.
+void c_finish(vec3 o, vec3 d, float cut)
+{
+    for (int a = 1; a < c_n; ++a) {
+        it++;
+        float kt = c_t[a];
+        uint ki = c_i[a];
+        int b = a - 1;
+        while (b >= 0 && c_t[b] > kt) {
+            it++;
+            c_t[b + 1] = c_t[b];
+            c_i[b + 1] = c_i[b];
+            b--;
+        }
+        c_t[b + 1] = kt;
+        c_i[b + 1] = ki;
+    }
+    int n = 0;
+    for (int q = 0; q < c_n; ++q) {
+        it++;
+        if (!(c_t[q] < cut))
+            break;
+        float d2, r;
+        c_approach(c_i[q], o, d, d2, r);
+        float tp = particle_tau_full(c_i[q], d2);
+        if (n > 0 && c_t[n - 1] == c_t[q]) {
+            c_tau[n - 1] += tp;
+            c_ctau[n - 1] += tp * p_rgb(c_i[q]);
+        } else {
+            c_t[n] = c_t[q];
+            c_tau[n] = tp;
+            c_ctau[n] = tp * p_rgb(c_i[q]);
+            n++;
+        }
+    }
+    c_n = n;
+}
+
+// More than LOCAL_MAX particles projected at t itself (a lattice of particles seen along an
+// axis, a pile at one centre): their tau summed over the leaf holding t. False: out of budget.
+bool c_merge_at(vec3 o, vec3 d, float t, out float tau, out vec3 ctau)
+{
+    tau = 0.0;
+    ctau = vec3(0.0);
+    uint count = 0u, offset = 0u;
+    vec3 lo, hi;
+    if (!find_leaf(o + d * (t + 1e-6 * u_oct_size), count, offset, lo, hi))
+        return true;
+    if (it + int(min(count, 4096u)) + 64 > u_budget)
+        return false;
+    for (uint e = 0u; e < count; ++e) {
+        it++;
+        uint i = ENTRY(offset + e);
+        float d2, r;
+        float tc = c_approach(i, o, d, d2, r);
+        if (tc == t && d2 < r * r) {
+            float tp = particle_tau_full(i, d2);
+            tau += tp;
+            ctau += tp * p_rgb(i);
+        }
+    }
+    return true;
 }
 #endif
 
@@ -363,6 +627,101 @@ void main()
         splat_done = 1.0;
 #endif
     bool progress = false;     // has this pass done any work yet
+#ifdef CHUNKED
+    bool after = false;        // the chunk starts just past particles merged at t
+    while (t < span.y && T > stop) {
+        it++;
+        float t_end = span.y;
+#ifdef HAS_SPLATS
+        if (splat_done == 0.0) {
+            if (t >= t_splat) {
+                composite_splat(t, splat);
+                continue;
+            }
+            t_end = min(t_end, t_splat);   // chunks end at the splat layer
+        }
+#endif
+        bool overflow, out_of_budget;
+        float cut = walk(o, d, t, t_end, after, overflow, out_of_budget);
+        if (!(cut > t)) {
+            float tp;
+            vec3 ctp;
+            if (overflow && !out_of_budget && !after && c_merge_at(o, d, t, tp, ctp)) {
+                composite(t, 0.0, 0.0, vec3(0.0), tp, ctp);
+                progress = true;
+                after = true;
+                continue;
+            }
+            // Out of budget before anything fitted: go on from t in the next pass (a leaf
+            // too large for one pass at its start fails: nothing would ever fit).
+            if (!progress) {
+                save(px, t, ST_FAILED);
+                atomicCounterIncrement(u_failed);
+            } else {
+                save(px, t, ST_RUNNING);
+                atomicCounterIncrement(u_unfinished);
+            }
+            return;
+        }
+        c_finish(o, d, cut);
+        progress = true;
+        int p = 0;             // next particle to deposit; c_t[p] >= s at every step's start
+        float s = t;
+        while (s < cut && T > stop) {
+            it++;
+            if (it + 8 + c_n - p > u_budget) {
+                // Every particle projected before s is in: go on from s in the next pass.
+                save(px, s, ST_RUNNING);
+                atomicCounterIncrement(u_unfinished);
+                return;
+            }
+            n_samples += 1.0;
+            float s1 = cut;
+            bool on_lattice = false;
+#ifdef HAS_GRID
+            if (grid_hit) {
+                if (s < gspan.x)
+                    s1 = min(s1, gspan.x);
+                else if (s < gspan.y) {
+                    float k = floor((s - gspan.x) / u_step) + 1.0;
+                    s1 = min(s1, min(gspan.x + k * u_step, gspan.y));
+                    on_lattice = true;
+                }
+            }
+#endif
+#ifndef SORT
+            if (!on_lattice)
+#endif
+            if (p < c_n) {
+                // steps end at projections: the next one past s (merged ones are distinct)
+                float tn = c_t[p] > s ? c_t[p] : (p + 1 < c_n ? c_t[p + 1] : s1);
+                s1 = min(s1, tn);
+            }
+            if (!(s1 > s))
+                s1 = min(cut, s + max(1e-7, abs(s) * 4e-7));
+            float h = s1 - s;
+            float tau_g = 0.0;
+            vec3 c_g = vec3(0.0);
+#ifdef HAS_GRID
+            float mid = 0.5 * (s + s1);
+            if (grid_hit && mid > gspan.x && mid < gspan.y)
+                tau_g = grid_sample(o + d * mid, c_g) * h;
+#endif
+            float tau_p = 0.0;
+            vec3 ctau_p = vec3(0.0);
+            while (p < c_n && c_t[p] < s1) {
+                it++;
+                tau_p += c_tau[p];
+                ctau_p += c_ctau[p];
+                p++;
+            }
+            composite(s, h, tau_g, c_g, tau_p, ctau_p);
+            s = s1;
+        }
+        t = cut;
+        after = false;
+    }
+#else
     while (t < span.y && T > stop) {
         it++;
         float seg_end = span.y;
@@ -417,8 +776,8 @@ void main()
         float rmin = 1e30;
         for (uint e = 0u; e < count; ++e) {
             it++;
-            uint i = entries[offset + e];
-            vec4 pr = points[i];
+            uint i = ENTRY(offset + e);
+            vec4 pr = POINT(i);
             vec3 oc = pr.xyz - o;
             float tc = dot(oc, d);
             vec3 perp = oc - tc * d;
@@ -429,10 +788,6 @@ void main()
             float h = sqrt(r2 - d2);
             if (tc + h <= t || tc - h >= seg_end)
                 continue;
-#if POINT_MODE == 1
-            if (tc < t || tc >= seg_end)
-                continue;   // deposited in the segment that holds its projection
-#endif
             if (l_n < LOCAL_MAX) {
                 l_idx[l_n] = i;
                 l_tc[l_n] = tc;
@@ -445,24 +800,6 @@ void main()
         }
         if (overflow)
             l_n = 0;   // more hits than the local list holds: stream the leaf's list each step
-#if POINT_MODE == 1 && defined(SORT)
-        for (int a = 1; a < l_n; ++a) {       // insertion sort by projection
-            it++;
-            uint ki = l_idx[a];
-            float kt = l_tc[a], kd = l_d2[a];
-            int b = a - 1;
-            while (b >= 0 && l_tc[b] > kt) {
-                it++;
-                l_idx[b + 1] = l_idx[b];
-                l_tc[b + 1] = l_tc[b];
-                l_d2[b + 1] = l_d2[b];
-                b--;
-            }
-            l_idx[b + 1] = ki;
-            l_tc[b + 1] = kt;
-            l_d2[b + 1] = kd;
-        }
-#endif
         bool has_points = l_n > 0 || overflow;
 #else
         bool has_points = false;
@@ -480,12 +817,8 @@ void main()
         }
         // March the segment. Steps end on the grid's lattice (so the grid is sampled the
         // same way whatever the leaves), at the grid box's faces, and, for particles, at
-        // a fraction of the smallest radius (exact, sample) or at projections (project+sort).
+        // a fraction of the smallest radius (exact and sample; project takes the chunked loop).
         float s = t;
-#if defined(HAS_PARTICLES) && POINT_MODE == 1
-        int next_p = 0;
-        while (next_p < l_n && l_tc[next_p] < s) { it++; next_p++; }
-#endif
 #ifdef HAS_PARTICLES
         int step_cost = (overflow ? int(min(count, uint(1u << 30))) : l_n) * 2 + 8;
 #else
@@ -526,9 +859,6 @@ void main()
             // kappa > 4 (at kappa = 1000 steps of r/8 alias: 0.6 in alpha)
             if (has_points)
                 s1 = min(s1, s + u_particle_step * rmin * min(1.0, 2.0 * inversesqrt(u_kappa)));
-#elif defined(SORT)
-            if (next_p < l_n)
-                s1 = min(s1, max(l_tc[next_p], s));
 #endif
 #endif
             if (!(s1 > s))
@@ -562,8 +892,8 @@ void main()
             if (overflow) {
                 for (uint e = 0u; e < count; ++e) {
                     it++;
-                    uint i = entries[offset + e];
-                    vec4 pr = points[i];
+                    uint i = ENTRY(offset + e);
+                    vec4 pr = POINT(i);
                     vec3 oc = pr.xyz - o;
                     float tc = dot(oc, d);
                     vec3 perp = oc - tc * d;
@@ -574,45 +904,18 @@ void main()
                     float tp = particle_tau(i, tc, d2, s, s1);
 #elif POINT_MODE == 2
                     float tp = particle_sample(i, tc, d2, s, s1);
-#else
-                    float tp = (tc >= s && tc < s1 && tc >= t && tc < seg_end) ? particle_tau_full(i, d2) : 0.0;
 #endif
                     tau_p += tp;
                     ctau_p += tp * p_rgb(i);
                 }
             }
-#if POINT_MODE == 1
-#ifdef SORT
-            if (!overflow) {
-                // The grid up to s1, then the particles projected at s1, one by one.
-                composite(s, h, tau_g, c_g, 0.0, vec3(0.0));
-                tau_g = 0.0;
-                while (next_p < l_n && l_tc[next_p] <= s1 && T > stop) {
-                    it++;
-                    uint i = l_idx[next_p];
-                    float tp = particle_tau_full(i, l_d2[next_p]);
-                    composite(s1, 0.0, 0.0, vec3(0.0), tp, tp * p_rgb(i));
-                    next_p++;
-                }
-            } else
-#endif
-            {
-                for (int q = 0; q < l_n; ++q) {
-                    it++;
-                    if (l_tc[q] >= s && l_tc[q] < s1) {
-                        float tp = particle_tau_full(l_idx[q], l_d2[q]);
-                        tau_p += tp;
-                        ctau_p += tp * p_rgb(l_idx[q]);
-                    }
-                }
-            }
-#endif
 #endif
             composite(s, h, tau_g, c_g, tau_p, ctau_p);
             s = s1;
         }
         t = seg_end;
     }
+#endif
 #ifdef HAS_SPLATS
     if (splat_done == 0.0 && T > stop)
         composite_splat(t_splat, splat);   // the layer lies at (or, rounded, beyond) the box's end

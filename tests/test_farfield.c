@@ -69,7 +69,7 @@ static void program_has(bool *particles, bool *splats)
 {
     GLint prog = 0;
     glGetIntegerv(GL_CURRENT_PROGRAM, &prog);
-    *particles = glGetProgramResourceIndex((GLuint)prog, GL_SHADER_STORAGE_BLOCK, "Nodes") != GL_INVALID_INDEX;
+    *particles = glGetUniformLocation((GLuint)prog, "u_tb_nodes") >= 0;
     *splats = glGetUniformLocation((GLuint)prog, "u_splat_color") >= 0;
 }
 

@@ -570,8 +570,11 @@ size_t insitu__splat_near_count(const insitu__splat *s);
 insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc, const insitu__view *v,
                                  insitu__msg *m);
 /* For the raycast: binds the splat textures to the given units and, when there are near
- * particles, their octree in place of the full one (SSBO bindings 0 and 1, u_oct_min/size). */
+ * particles, sets u_oct_min/size to their octree's box (see insitu__splat_near_buffers). */
 void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit, int depth_unit);
+/* The near particles' octree buffers (nodes, entries) for the raycast to read in place of the
+ * full tree's; left as they are when there are no near particles. */
+void insitu__splat_near_buffers(const insitu__splat *s, unsigned *nodes, unsigned *entries);
 /* Far particles drawn as splats by the last draw (0 when the splat pass did not run), and the
  * time it spent classifying and building the near-field octree (0 when it kept the last). */
 size_t insitu__renderer_last_splats(const insitu__renderer *r);

@@ -50,6 +50,10 @@ struct insitu__renderer {
     insitu__octree *tree;
     GLuint ssbo[4];
     size_t ssbo_bytes[4];      /* capacity of each buffer */
+    /* Buffer textures over the same four buffers (or the far-field splats' near octree),
+     * what the raycast reads them through: on llvmpipe a texel fetch is one gather and an
+     * SSBO load a per-lane loop (measured on the paper scene at balanced: 5% faster). */
+    GLuint tbo[4];
     double root_min[3], root_size;
     double kappa;
     /* Slots (see set_particles): the uploaded particles in slot order, what the tree indexes. */
@@ -152,6 +156,12 @@ static void free_particles(insitu__renderer *r)
         }
     memset(r->ssbo, 0, sizeof r->ssbo);
     memset(r->ssbo_bytes, 0, sizeof r->ssbo_bytes);
+    for (int i = 0; i < 4; ++i)
+        if (r->tbo[i]) {
+            glDeleteTextures(1, &r->tbo[i]);
+            NAMES_GONE(r, 1);
+        }
+    memset(r->tbo, 0, sizeof r->tbo);
     insitu__octree_free(&r->tree);
     r->has_particles = false;
     r->slots_valid = false;
@@ -1220,11 +1230,27 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
         uniform1(prog, "u_oct_size", 1.0);
         uniform1(prog, "u_kappa", r->kappa);
         uniform1(prog, "u_particle_step", rs->particle_step);
-        for (int i = 0; i < 4; ++i)
-            glBindBufferBase(GL_SHADER_STORAGE_BUFFER, (GLuint)i, r->ssbo[i]);
     }
     if (key & F_SPLATS)
         insitu__splat_bind(r->splat, prog, 2, 3);
+    if (r->has_particles) {
+        /* attached every draw: the buffers are replaced when they grow, and the splats swap
+         * in their near octree */
+        static const GLenum formats[4] = {GL_RG32UI, GL_R32UI, GL_RGBA32F, GL_RG32UI};
+        static const char *const names[4] = {"u_tb_nodes", "u_tb_entries", "u_tb_points", "u_tb_colors"};
+        GLuint src[4] = {r->ssbo[0], r->ssbo[1], r->ssbo[2], r->ssbo[3]};
+        if (key & F_SPLATS)
+            insitu__splat_near_buffers(r->splat, &src[0], &src[1]);
+        for (int i = 0; i < 4; ++i) {
+            if (!r->tbo[i]) {
+                glCreateTextures(GL_TEXTURE_BUFFER, 1, &r->tbo[i]);
+                NAMES_NEW(r, 1);
+            }
+            glTextureBuffer(r->tbo[i], formats[i], src[i]);
+            glBindTextureUnit((GLuint)(4 + i), r->tbo[i]);
+            glProgramUniform1i(prog, glGetUniformLocation(prog, names[i]), 4 + i);
+        }
+    }
     int nimg = (key & F_LAYERS) ? 4 : 2;
     for (int i = 0; i < nimg; ++i)
         glBindImageTexture((GLuint)i, r->targets[i], 0, GL_FALSE, 0, GL_READ_WRITE, GL_RGBA32F);

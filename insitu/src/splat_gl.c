@@ -463,10 +463,16 @@ void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit
     glProgramUniform1i(p, glGetUniformLocation(p, "u_splat_color"), color_unit);
     glProgramUniform1i(p, glGetUniformLocation(p, "u_splat_depth"), depth_unit);
     if (s->near_count > 0) {
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, s->near_nodes);
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, s->near_entries);
         glProgramUniform3f(p, glGetUniformLocation(p, "u_oct_min"), (float)s->near_min[0], (float)s->near_min[1],
                            (float)s->near_min[2]);
         glProgramUniform1f(p, glGetUniformLocation(p, "u_oct_size"), (float)s->near_size);
+    }
+}
+
+void insitu__splat_near_buffers(const insitu__splat *s, unsigned *nodes, unsigned *entries)
+{
+    if (s->near_count > 0) {
+        *nodes = s->near_nodes;
+        *entries = s->near_entries;
     }
 }

@@ -9,7 +9,8 @@
  * ms_* over the frames after one warm-up frame; rmse and max_abs_err of RGBA against the
  * double-precision reference renderer (computed once per run; `--ref FILE` keeps it in FILE
  * and reads it from there on the next run of the same size). --quick: 208x130, 64^3,
- * 15,000 particles. */
+ * 15,000 particles. --mode NAME and --preset NAME keep only the rows of that mode or preset; --step V
+ * replaces every preset's ray step (voxels), --leaf N its leaf threshold. */
 #include "bench.h"
 
 int bench_scene_paper(const bench_args *a)
@@ -54,12 +55,20 @@ int bench_scene_paper(const bench_args *a)
     const char *modes[3] = {"exact", "project", "sample"};
     const char *presets[3] = {"draft", "balanced", "high"};
     double *ms = malloc(sizeof(double) * (size_t)frames), *cpu = malloc(sizeof(double) * (size_t)frames);
+    const char *only_mode = bench_option(a, "--mode"), *only_preset = bench_option(a, "--preset");
+    const char *only_step = bench_option(a, "--step"), *only_leaf = bench_option(a, "--leaf");
     for (int p = 0; p < 3; ++p)
         for (int mo = 0; mo < 3; ++mo) {
+            if ((only_mode && strcmp(only_mode, modes[mo])) || (only_preset && strcmp(only_preset, presets[p])))
+                continue;
             insitu__render_settings rs;
             memset(&rs, 0, sizeof rs);
             insitu__render_preset((insitu__quality)p, &rs);
             rs.point_mode = (insitu__point_mode)mo;
+            if (only_step)
+                rs.step_voxels = atof(only_step);
+            if (only_leaf)
+                rs.leaf_threshold = atoi(only_leaf);
             double b0 = insitu__now_ms();
             if (insitu__renderer_set_particles(ren, &s.ps, &rs, &m) != INSITU_OK) {
                 fprintf(stderr, "particles: %s\n", m.text);
@@ -98,9 +107,10 @@ int bench_scene_paper(const bench_args *a)
                     insitu__renderer_particle_bytes(ren), peak_rss_kb());
             fflush(csv);
             fprintf(stderr, "%-7s %-8s %8.1f ms (%.2f frames/s), build %.1f ms, duplication %.2f, particle GPU bytes %.1f "
-                            "per particle, RMSE %.3g\n",
+                            "per particle, RMSE %.3g, %d passes, %.1f samples a pixel\n",
                     modes[mo], presets[p], med, 1e3 / med, build_ms, (double)st.point_entries / (double)s.ps.count,
-                    (double)insitu__renderer_particle_bytes(ren) / (double)s.ps.count, sqrt(se / (4.0 * px)));
+                    (double)insitu__renderer_particle_bytes(ren) / (double)s.ps.count, sqrt(se / (4.0 * px)),
+                    insitu__renderer_last_passes(ren), insitu__renderer_last_samples(ren));
         }
     fclose(csv);
     fprintf(stderr, "peak host memory: %.1f MB\n", peak_rss_kb() / 1024.0);
