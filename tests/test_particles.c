@@ -513,6 +513,78 @@ static void shader_features(void)
     su_done(&ren);
 }
 
+/* More particles on a ray than the shader's per-ray list holds (LOCAL_MAX, 32), all in one
+ * leaf: a column of 150 along the view axis, and 48 sharing one centre with distinct radii
+ * (equal projections on every ray: the list fills with ties and the project loop merges
+ * them). Alpha is order-free: 1 - exp(-sum of each particle's tau(d)), pixel by pixel. */
+static void list_overflow(void)
+{
+    insitu__renderer *ren = su_renderer();
+    const int W = 48, H = 48;
+    float *img = malloc(sizeof(float) * 4 * W * H);
+    insitu__camera cam;
+    su_camera(&cam, 0.5, 0.5, 40.0, 0.5, 0.5, 0.5, 0.75, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    const size_t n1 = 150, n2 = 48, n = n1 + n2;
+    const double kappa = 2.0;
+    insitu__particle_set ps;
+    pset_alloc(&ps, n, kappa);
+    for (size_t i = 0; i < n1; ++i)
+        pset_set(&ps, i, 0.5 + 0.01 * sin((double)i), 0.5 + 0.01 * cos((double)i), 0.2 + 0.6 * (double)i / (double)n1,
+                 0.15, 0.02, 1, 0.2, 0.2);
+    for (size_t i = 0; i < n2; ++i)
+        pset_set(&ps, n1 + i, 0.5, 0.5, 0.45, 0.05 + 0.002 * (double)i, 0.05, 0.2, 0.2, 1);
+    double *want = malloc(sizeof(double) * W * H);
+    double amax = 0;
+    for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+            double d[3], tau = 0;
+            insitu__view_ray(&v, x + 0.5, y + 0.5, d);
+            for (size_t i = 0; i < n; ++i) {
+                double oc[3], tc = 0, q = 0;
+                for (int a = 0; a < 3; ++a) {
+                    oc[a] = ps.pos[3 * i + a] - v.eye[a];
+                    tc += oc[a] * d[a];
+                }
+                for (int a = 0; a < 3; ++a)
+                    q += (oc[a] - tc * d[a]) * (oc[a] - tc * d[a]);
+                tau += tau_closed(ps.sigma[i], kappa, ps.radius[i], sqrt(q));
+            }
+            want[y * W + x] = 1 - exp(-tau);
+            amax = fmax(amax, want[y * W + x]);
+        }
+    CHECK(amax > 0.3 && amax < 0.95);   /* translucent: every particle counts */
+    const char *names[3] = {"exact", "project", "sample"};
+    for (int mode = 0; mode < 2; ++mode)
+        for (int sort = 0; sort < 2; ++sort) {
+            insitu__render_settings rs;
+            su_settings(&rs, INSITU__QUALITY_HIGH);
+            rs.point_mode = (insitu__point_mode)mode;
+            rs.sort = sort;
+            rs.termination = 1.0;
+            rs.leaf_threshold = 100000;   /* one leaf holds them all */
+            upload(ren, &ps, &rs);
+            draw(ren, &v, &rs, 0, img, NULL, NULL);
+            double worst = 0;
+            int bad = 0;
+            for (int k = 0; k < W * H; ++k) {
+                worst = fmax(worst, fabs(img[4 * k + 3] - want[k]));
+                for (int c = 0; c < 4; ++c)
+                    bad += !isfinite(img[4 * k + c]);
+            }
+            printf("%d particles on a ray in one leaf, %s, sort %s: max |alpha - (1 - exp(-sum tau(d)))| = %.3g "
+                   "(peak alpha %.3f)\n", (int)n, names[mode], sort ? "on" : "off", worst, amax);
+            CHECK_EQ_INT(bad, 0);
+            CHECK_LE(worst, 1e-3);
+        }
+    pset_free(&ps);
+    free(want);
+    free(img);
+    su_done(&ren);
+}
+
 CHECK_MAIN({"shader_features", shader_features}, {"single_exact", single_exact}, {"seam", seam}, {"ordering", ordering},
            {"modes_vs_reference", modes_vs_reference}, {"edge_cases", edge_cases},
-           {"gpu_buffers_decode", gpu_buffers_decode}, {"layers_sum", layers_sum})
+           {"gpu_buffers_decode", gpu_buffers_decode}, {"layers_sum", layers_sum},
+           {"list_overflow", list_overflow})
