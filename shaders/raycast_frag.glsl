@@ -173,7 +173,10 @@ vec4 lut(float t)
     int i1 = min(i0 + 1, int(u_tf_size) - 1);
     return mix(texelFetch(u_tf, i0, 0), texelFetch(u_tf, i1, 0), x - f);
 #else
-    return texture(u_tf, (clamp(t, 0.0, 1.0) * (u_tf_size - 1.0) + 0.5) / u_tf_size);
+    // The nearest of the table's u_tf_size entries: a linear lookup costs llvmpipe a second
+    // texel per channel (measured: 9% of the paper scene's frame at balanced) and changed its
+    // RMSE by 4e-8; EXACT_FILTER interpolates.
+    return texelFetch(u_tf, int(clamp(t, 0.0, 1.0) * (u_tf_size - 1.0) + 0.5), 0);
 #endif
 }
 
