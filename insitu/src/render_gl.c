@@ -40,6 +40,11 @@ struct insitu__renderer {
     GLuint grid_tex, tf_tex;
     int64_t gdims[3];
     bool grid_invalid;         /* texture is RG: (t * valid, valid) */
+    /* R16F instead of R32F (grids without invalid values): half the texture, and on llvmpipe,
+     * whose trilinear fetches wait on memory, 8% of the paper scene's frame at balanced (its
+     * RMSE moved by 3e-8: t keeps 11 bits, the LUT itself has 4096 entries). Chosen per draw
+     * (not with exact_filter); set_grid uploads in the last draw's choice. */
+    bool grid_half, grid_want_half;
     double glo[3], ghi[3];     /* world box of the cells */
     double gorigin[3], gspacing[3];
     float *scratch;
@@ -106,6 +111,7 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
     insitu__renderer *r = calloc(1, sizeof *r);
     if (!r)
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory");
+    r->grid_want_half = true;   /* the default preset's choice (balanced: hardware filter) */
     while (glGetError() != GL_NO_ERROR)
         ;
     glCreateVertexArrays(1, &r->vao);
@@ -343,6 +349,30 @@ static double load_value(insitu_dtype t, const void *values, size_t i)
     return ((const float *)values)[i];
 }
 
+/* (Re)creates the grid texture when `realloc_tex` and fills it from r->scratch (the scaled
+ * values, `comps` per node). GL errors are for the caller to check. */
+static void grid_texture(insitu__renderer *r, const int64_t dims[3], size_t comps, bool half, bool realloc_tex)
+{
+    if (realloc_tex) {
+        if (r->grid_tex) {
+            glDeleteTextures(1, &r->grid_tex);
+            NAMES_GONE(r, 1);
+        }
+        glCreateTextures(GL_TEXTURE_3D, 1, &r->grid_tex);
+        NAMES_NEW(r, 1);
+        glTextureStorage3D(r->grid_tex, 1, comps == 1 ? (half ? GL_R16F : GL_R32F) : GL_RG32F, (GLsizei)dims[0],
+                           (GLsizei)dims[1], (GLsizei)dims[2]);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+    }
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    glTextureSubImage3D(r->grid_tex, 0, 0, 0, 0, (GLsizei)dims[0], (GLsizei)dims[1], (GLsizei)dims[2],
+                        comps == 1 ? GL_RED : GL_RG, GL_FLOAT, r->scratch);
+}
+
 insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_view *g,
                                         const insitu__transfer *tf, uint64_t *invalid_out,
                                         insitu__msg *m)
@@ -375,6 +405,9 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
     for (size_t i = 0; i < n; ++i) {
         double t;
         bool ok = insitu__transfer_scale(tf, load_value(g->dtype, g->values, i), &t);
+        /* within half float's range: beyond 65504 colormap ranges every colour is saturated
+         * (an interpolated value crosses the range's end within 1e-5 of a node) */
+        t = fmin(fmax(t, -65504.0), 65504.0);
         if (comps == 1) {
             r->scratch[i] = (float)t;
         } else {
@@ -384,26 +417,10 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
     }
     while (glGetError() != GL_NO_ERROR)
         ;
+    bool half = comps == 1 && r->grid_want_half;
     bool realloc_tex = !r->grid_tex || r->gdims[0] != g->dims[0] || r->gdims[1] != g->dims[1] ||
-                       r->gdims[2] != g->dims[2] || r->grid_invalid != (invalid > 0);
-    if (realloc_tex) {
-        if (r->grid_tex) {
-            glDeleteTextures(1, &r->grid_tex);
-            NAMES_GONE(r, 1);
-        }
-        glCreateTextures(GL_TEXTURE_3D, 1, &r->grid_tex);
-        NAMES_NEW(r, 1);
-        glTextureStorage3D(r->grid_tex, 1, comps == 1 ? GL_R32F : GL_RG32F, (GLsizei)g->dims[0],
-                           (GLsizei)g->dims[1], (GLsizei)g->dims[2]);
-        glTextureParameteri(r->grid_tex, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
-        glTextureParameteri(r->grid_tex, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-        glTextureParameteri(r->grid_tex, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
-    }
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
-    glTextureSubImage3D(r->grid_tex, 0, 0, 0, 0, (GLsizei)g->dims[0], (GLsizei)g->dims[1],
-                        (GLsizei)g->dims[2], comps == 1 ? GL_RED : GL_RG, GL_FLOAT, r->scratch);
+                       r->gdims[2] != g->dims[2] || r->grid_invalid != (invalid > 0) || r->grid_half != half;
+    grid_texture(r, g->dims, comps, half, realloc_tex);
     if (!r->tf_tex) {
         glCreateTextures(GL_TEXTURE_1D, 1, &r->tf_tex);
         NAMES_NEW(r, 1);
@@ -433,7 +450,8 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
         r->ghi[a] = g->origin[a] + ((double)g->dims[a] - 0.5) * g->spacing[a];
     }
     r->grid_invalid = invalid > 0;
-    r->grid_bytes = n * comps * sizeof(float);
+    r->grid_half = half;
+    r->grid_bytes = n * (half ? 2 : comps * sizeof(float));
     r->has_grid = true;
     if (invalid_out)
         *invalid_out = invalid;
@@ -1141,6 +1159,17 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
         if (r->grid_invalid) key |= F_GRID_INVALID;
     }
     if (rs->exact_filter) key |= F_EXACT;
+    r->grid_want_half = !rs->exact_filter;
+    if (r->has_grid && !r->grid_invalid && r->grid_half != r->grid_want_half) {
+        while (glGetError() != GL_NO_ERROR)
+            ;
+        grid_texture(r, r->gdims, 1, r->grid_want_half, true);
+        insitu_result gr = gl_check("uploading the grid", m);
+        if (gr != INSITU_OK)
+            return gr;
+        r->grid_half = r->grid_want_half;
+        r->grid_bytes = (size_t)(r->gdims[0] * r->gdims[1] * r->gdims[2]) * (r->grid_half ? 2 : 4);
+    }
     if (r->has_particles) {
         key |= F_PARTICLES | ((unsigned)rs->point_mode << F_MODE_SHIFT);
         if (rs->sort) key |= F_SORT;
