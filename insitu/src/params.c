@@ -726,8 +726,9 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
     r->reference_tolerance = 1e-5;
     switch (q) {
     case INSITU__QUALITY_DRAFT:
-        /* step 3 (was 2): with balanced at 2 voxels, draft must be the cheaper one */
-        r->step_voxels = 3.0;
+        /* step 5 (was 3, and 2 before): with balanced at 3 voxels, draft must be the cheaper
+         * one */
+        r->step_voxels = 5.0;
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
         r->termination = 0.98;
@@ -744,8 +745,12 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
          * 8e-4 on the paper scene) under which 1.5- and 2-voxel steps were as accurate as
          * 1 and faster, while 0.999 cut the RMSE fivefold for 3% more samples. With 0.999,
          * 1.5 voxels was still dominated by 2 on the Enzo scene (project mode mixes a
-         * step's particles, and coarser steps mix more: closer to the interleaved truth). */
-        r->step_voxels = 2.0;
+         * step's particles, and coarser steps mix more: closer to the interleaved truth).
+         * Step 3 (was 2) once project mode's walk stopped cutting the grid's steps at leaf
+         * faces: on the paper scene 18% less CPU a frame for an RMSE of 3.1e-4 instead of
+         * 2.6e-4 (830x520), both on the tradeoff bench's front; on the Enzo scene the step
+         * hardly matters (16^3 root grid). */
+        r->step_voxels = 3.0;
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
         r->termination = 0.999;

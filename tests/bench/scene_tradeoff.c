@@ -1,7 +1,7 @@
 /* scene_tradeoff.c -- insitu_bench --scene tradeoff: speed against accuracy.
  *
  *   insitu_bench --scene tradeoff --csv FILE [--plot FILE.png] [--quick] [--frames N] [--check]
- *                [--cpu-time]
+ *                [--cpu-time] [--scenes paper|enzo|both]
  *
  * Two scenes:
  *   paper  the paper scene of bench.h (smooth 3D field, particles in blobs), 256x160 pixels,
@@ -12,7 +12,7 @@
  *          fourth particle). Read with HDF5 directly (a minimal reader: the replay example's
  *          reader was not on main yet). Skipped, with a line on stderr, when the build has no
  *          HDF5 or the data are missing.
- * Each knob is swept alone from the balanced preset (step 0.25..2 voxels, the three point
+ * Each knob is swept alone from the balanced preset (step 0.25..6 voxels, the three point
  * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..32, particle_step,
  * filter), and each preset gets its own row `preset=NAME` (`reference` is the CPU reference
  * renderer at its default tolerance, 1e-5). CSV, one row per setting:
@@ -288,9 +288,9 @@ static void errors(const float *img, const float *ref, size_t n, row *r)
 typedef struct knob {
     const char *name;
     void (*apply)(insitu__render_settings *rs, double v);
-    double values[6];
+    double values[8];
     int count;
-    const char *labels[6];
+    const char *labels[8];
 } knob;
 
 static void k_step(insitu__render_settings *rs, double v) { rs->step_voxels = v; }
@@ -302,7 +302,7 @@ static void k_pstep(insitu__render_settings *rs, double v) { rs->particle_step =
 static void k_filter(insitu__render_settings *rs, double v) { rs->exact_filter = v != 0; }
 
 static const knob knobs[] = {
-    {"step", k_step, {0.25, 0.5, 1.0, 1.5, 2.0}, 5, {0}},
+    {"step", k_step, {0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0}, 8, {0}},
     {"point_mode", k_mode, {0, 1, 2}, 3, {"exact", "project", "sample"}},
     {"sort", k_sort, {1, 0}, 2, {"on", "off"}},
     {"termination", k_term, {0.95, 0.99, 0.999}, 3, {0}},
@@ -595,8 +595,13 @@ int bench_scene_tradeoff(const bench_args *a)
     for (int i = 0; i < a->argc; ++i) {
         if (!strcmp(a->argv[i], "--cpu-time")) {
             cpu_time = true;
+        } else if (!strcmp(a->argv[i], "--scenes") && i + 1 < a->argc &&
+                   (!strcmp(a->argv[i + 1], "paper") || !strcmp(a->argv[i + 1], "enzo") ||
+                    !strcmp(a->argv[i + 1], "both"))) {
+            ++i;
         } else {
-            fprintf(stderr, "tradeoff: unknown option '%s' (scene options: --cpu-time)\n", a->argv[i]);
+            fprintf(stderr, "tradeoff: unknown option '%s' (scene options: --cpu-time, --scenes paper|enzo|both)\n",
+                    a->argv[i]);
             return 2;
         }
     }
@@ -609,7 +614,10 @@ int bench_scene_tradeoff(const bench_args *a)
     fprintf(csv, "scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr\n");
     static result res[2];
     int nres = 0, rc = 0;
-    {
+    const char *only = bench_option(a, "--scenes");   /* paper, enzo or (default) both */
+    bool want_paper = !only || !strcmp(only, "paper") || !strcmp(only, "both");
+    bool want_enzo = !only || !strcmp(only, "enzo") || !strcmp(only, "both");
+    if (want_paper) {
         scene s;
         memset(&s, 0, sizeof s);
         bench_seed(0);
@@ -624,7 +632,7 @@ int bench_scene_tradeoff(const bench_args *a)
         insitu__colormap_free(&s.tf.cmap);
     }
 #ifdef INSITU_BENCH_HDF5
-    if (rc == 0) {
+    if (rc == 0 && want_enzo) {
         scene s;
         memset(&s, 0, sizeof s);
         if (make_enzo(&s, quick, W, H)) {
