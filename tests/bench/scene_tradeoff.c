@@ -16,7 +16,7 @@
  * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..32, particle_step,
  * filter), and each preset gets its own row `preset=NAME` (`reference` is the CPU reference
  * renderer at its default tolerance, 1e-5). CSV, one row per setting:
- *   scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr
+ *   scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr,particle_gpu_bytes
  * ms_median: median over --frames timed rounds (default 5, after a warm-up frame; each round
  * draws every setting once, so a shared machine's load falls on all alike); preset=reference:
  * one frame (--quick: the ground truth's own time and image). --cpu-time: the process's CPU
@@ -26,7 +26,8 @@
  * samples_per_pixel: mean ray-march steps per pixel (0 for the CPU reference, which does not
  * count them). rmse, max_abs_err over RGBA and psnr = 10 log10(1 / MSE) (200 when MSE = 0)
  * against the reference renderer at tolerance 1e-6 (--quick: 1e-5), the ground truth of the
- * run. Rows whose settings equal another's (a knob at its balanced value, preset=balanced)
+ * run. particle_gpu_bytes: the octree and point data on the GPU a particle (the third cost:
+ * leaf_threshold trades it for time). Rows whose settings equal another's (a knob at its balanced value, preset=balanced)
  * are one point, never said to dominate each other.
  * --plot: RMSE against time per scene, log-log, the Pareto front drawn and the presets
  * marked (gnuplot). Dominance of each preset (another row both faster and more accurate) is
@@ -46,6 +47,7 @@
 typedef struct row {
     char setting[64];
     double ms, spp, rmse, max_abs, psnr;
+    double bpp;                /* GPU bytes a particle (octree and point data) */
     bool preset;
     int same_as;               /* 1 + index of an earlier row with identical settings, or 0 */
 } row;
@@ -415,6 +417,7 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
             return 1;
         }
         r->spp = insitu__renderer_last_samples(ren[set[i].renderer]);
+        r->bpp = s->ps.count ? (double)insitu__renderer_particle_bytes(ren[set[i].renderer]) / (double)s->ps.count : 0.0;
         errors(img, ref, px * 4, r);
     }
     /* timed rounds */
@@ -463,9 +466,10 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
                 res->rows[i].same_as = j + 1;
                 break;
             }
-        fprintf(csv, "%s,%s,%.3f,%.2f,%.6g,%.6g,%.3f\n", name, r->setting, r->ms, r->spp, r->rmse, r->max_abs, r->psnr);
-        fprintf(stderr, "  %-22s %9.2f ms  %7.1f samples/px  RMSE %.3g  max %.3g  PSNR %.1f dB\n", r->setting, r->ms,
-                r->spp, r->rmse, r->max_abs, r->psnr);
+        fprintf(csv, "%s,%s,%.3f,%.2f,%.6g,%.6g,%.3f,%.1f\n", name, r->setting, r->ms, r->spp, r->rmse, r->max_abs,
+                r->psnr, r->bpp);
+        fprintf(stderr, "  %-22s %9.2f ms  %7.1f samples/px  RMSE %.3g  max %.3g  PSNR %.1f dB  %.0f B/particle\n",
+                r->setting, r->ms, r->spp, r->rmse, r->max_abs, r->psnr, r->bpp);
     }
     fflush(csv);
     free(img);
@@ -611,7 +615,7 @@ int bench_scene_tradeoff(const bench_args *a)
         fprintf(stderr, "insitu_bench: cannot write %s\n", a->csv);
         return 1;
     }
-    fprintf(csv, "scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr\n");
+    fprintf(csv, "scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr,particle_gpu_bytes\n");
     static result res[2];
     int nres = 0, rc = 0;
     const char *only = bench_option(a, "--scenes");   /* paper, enzo or (default) both */
@@ -666,9 +670,11 @@ int bench_scene_tradeoff(const bench_args *a)
             if (o2)
                 dominated++;
             if (o)
-                fprintf(stderr, "%s: %s (%.2f ms, RMSE %.3g) is dominated by %s (%.2f ms, RMSE %.3g)%s\n",
-                        res[s].scene, r->setting, r->ms, r->rmse, o->setting, o->ms, o->rmse,
-                        o2 ? " beyond the timing noise" : ", within the timing noise");
+                fprintf(stderr, "%s: %s (%.2f ms, RMSE %.3g, %.0f B/particle) is dominated by %s (%.2f ms, RMSE %.3g, "
+                                "%.0f B/particle)%s%s\n",
+                        res[s].scene, r->setting, r->ms, r->rmse, r->bpp, o->setting, o->ms, o->rmse, o->bpp,
+                        o2 ? " beyond the timing noise" : ", within the timing noise",
+                        o->bpp > r->bpp * 1.001 ? ", with more GPU memory" : "");
             else
                 fprintf(stderr, "%s: %s is on the Pareto front\n", res[s].scene, r->setting);
         }
