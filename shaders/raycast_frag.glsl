@@ -375,10 +375,10 @@ float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
     return tc;
 }
 
-// Lists the particles hit and projected in [t, t_end) (tc >= t; with `after`, tc > t).
+// Lists the particles hit and projected in [t, t_end).
 // Returns where the list stops being complete: t_end, the first projection left out
 // (overflow), or where this pass's iteration budget ran out (out_of_budget).
-float walk(vec3 o, vec3 d, float t, float t_end, bool after, out bool overflow, out bool out_of_budget)
+float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out_of_budget)
 {
     c_n = 0;
     overflow = false;
@@ -432,7 +432,7 @@ float walk(vec3 o, vec3 d, float t, float t_end, bool after, out bool overflow, 
             for (uint j = 0u; j < nb; ++j) {
                 float d2, r;
                 float tc = c_approach(ENTRY(offset + b0 + j), o, d, d2, r);
-                bool hit = d2 < r * r && tc >= tw && tc < seg_end && (tc > t || !after);
+                bool hit = d2 < r * r && tc >= tw && tc < seg_end;
                 hits |= hit ? 1u << j : 0u;
             }
             it += int(nb);
@@ -479,7 +479,7 @@ float walk(vec3 o, vec3 d, float t, float t_end, bool after, out bool overflow, 
             uint i = ENTRY(offset + e);
             float d2, r;
             float tc = c_approach(i, o, d, d2, r);
-            if (!(d2 < r * r && tc >= tw && tc < cut && (tc > t || !after)))
+            if (!(d2 < r * r && tc >= tw && tc < cut))
                 continue;
             if (c_n < LOCAL_MAX) {
                 c_t[c_n] = tc;
@@ -631,7 +631,6 @@ void main()
 #endif
     bool progress = false;     // has this pass done any work yet
 #ifdef CHUNKED
-    bool after = false;        // the chunk starts just past particles merged at t
     while (t < span.y && T > stop) {
         it++;
         float t_end = span.y;
@@ -645,14 +644,16 @@ void main()
         }
 #endif
         bool overflow, out_of_budget;
-        float cut = walk(o, d, t, t_end, after, overflow, out_of_budget);
+        float cut = walk(o, d, t, t_end, overflow, out_of_budget);
         if (!(cut > t)) {
             float tp;
             vec3 ctp;
-            if (overflow && !out_of_budget && !after && c_merge_at(o, d, t, tp, ctp)) {
+            if (overflow && !out_of_budget && c_merge_at(o, d, t, tp, ctp)) {
                 composite(t, 0.0, 0.0, vec3(0.0), tp, ctp);
                 progress = true;
-                after = true;
+                // on just past them (the next float up: the grid over that is nothing), so
+                // that the next walk, in this pass or the next, leaves them out
+                t += max(t * 1.2e-7, 1e-30);
                 continue;
             }
             // Out of budget before anything fitted: go on from t in the next pass (a leaf
@@ -722,7 +723,6 @@ void main()
             s = s1;
         }
         t = cut;
-        after = false;
     }
 #else
     while (t < span.y && T > stop) {

@@ -40,7 +40,7 @@ insitu_test_program(render test_render.c
   analytic_cube gl_vs_reference orientation nan_inf_transparent step_independence)
 insitu_test_program(particles test_particles.c
   single_exact seam ordering modes_vs_reference edge_cases gpu_buffers_decode layers_sum
-  shader_features list_overflow)
+  shader_features list_overflow multipass)
 insitu_test_program(api test_api.c
   bad_arguments step_before_grid create_errors result_strings version dims_overflow
   frame_files every_n nan_counted_in_log no_display_message)

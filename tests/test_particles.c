@@ -584,7 +584,71 @@ static void list_overflow(void)
     su_done(&ren);
 }
 
+/* Rays that need several passes (llvmpipe's loop budget; render_gl.c): fine steps through a
+ * grid and clustered particles, project and exact mode. Resuming must neither drop nor
+ * repeat a particle: the image equals the one-pass-per-ray coarse rendering's accuracy
+ * against the reference, and the pass count shows the resumption ran. */
+static void multipass(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__grid_view g;
+    double *vals = su_grid(&g, 32, 32, 32, f_smooth);
+    static const double A[3] = {0.1, 0.1, 0.4}, B[3] = {0.9, 0.9, 1.0};
+    const double t[3] = {0, 0.5, 1}, xi[3] = {0, 0.8, 3};
+    insitu__transfer tf;
+    su_transfer(&tf, A, B, 0, 1.2, 3, t, xi);
+    insitu__msg m;
+    CHECK(insitu__renderer_set_grid(ren, &g, &tf, NULL, &m) == INSITU_OK);
+    size_t n = 2000;
+    insitu__particle_set ps;
+    pset_alloc(&ps, n, 3.0);
+    for (size_t i = 0; i < n; ++i)
+        pset_set(&ps, i, 0.5 + 0.3 * (urand() - 0.5), 0.5 + 0.3 * (urand() - 0.5), 0.5 + 0.3 * (urand() - 0.5),
+                 0.01 + 0.03 * urand(), 20.0, urand(), urand(), urand());
+    const int W = 40, H = 32;
+    insitu__camera cam;
+    su_camera(&cam, 1.6, 1.1, 2.2, 0.5, 0.5, 0.5, 28.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    size_t nv = (size_t)4 * W * H;
+    float *gpu = malloc(sizeof(float) * nv), *ref = malloc(sizeof(float) * nv);
+    reference(&g, &tf, &ps, &v, ref, NULL);
+    float *one = malloc(sizeof(float) * nv);
+    for (int mode = 0; mode < 2; ++mode) {
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_HIGH);
+        rs.point_mode = mode == 0 ? INSITU__POINTS_PROJECT : INSITU__POINTS_EXACT;
+        rs.termination = 1.0;
+        upload(ren, &ps, &rs);
+        /* alpha = 1 - exp(-(all the optical depth)) whatever the order: a particle dropped or
+         * counted twice at a resumption shows against the one-pass image's */
+        rs.step_voxels = mode == 0 ? 0.05 : 0.25;
+        draw(ren, &v, &rs, 0, one, NULL, NULL);
+        int passes1 = insitu__renderer_last_passes(ren);
+        rs.step_voxels = 0.005;   /* ~10,000 grid steps a ray: several passes */
+        draw(ren, &v, &rs, 0, gpu, NULL, NULL);
+        int passes = insitu__renderer_last_passes(ren);
+        su_metrics mt = su_compare(gpu, ref, nv);
+        double da = 0;
+        for (size_t k = 3; k < nv; k += 4)
+            da = fmax(da, fabs(gpu[k] - one[k]));
+        printf("%s, 0.005-voxel steps: %d passes, RMSE %.3g, max abs %.3g; max |alpha - alpha in %d pass(es)| %.3g\n",
+               mode == 0 ? "project" : "exact", passes, mt.rmse, mt.max_abs, passes1, da);
+        CHECK(passes > passes1);
+        CHECK_EQ_INT(mt.nonfinite, 0);
+        CHECK_LE(mt.rmse, mode == 0 ? 2e-2 : 2e-3);
+        CHECK_LE(da, 1e-3);
+    }
+    free(one);
+    pset_free(&ps);
+    insitu__colormap_free(&tf.cmap);
+    free(vals);
+    free(gpu);
+    free(ref);
+    su_done(&ren);
+}
+
 CHECK_MAIN({"shader_features", shader_features}, {"single_exact", single_exact}, {"seam", seam}, {"ordering", ordering},
            {"modes_vs_reference", modes_vs_reference}, {"edge_cases", edge_cases},
            {"gpu_buffers_decode", gpu_buffers_decode}, {"layers_sum", layers_sum},
-           {"list_overflow", list_overflow})
+           {"list_overflow", list_overflow}, {"multipass", multipass})
