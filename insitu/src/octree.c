@@ -101,6 +101,9 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#include <immintrin.h>
+#endif
 #if defined(__linux__)
 #include <sys/mman.h>
 #endif
@@ -394,17 +397,138 @@ static inline void flush_counts(uint64_t *lo4, uint64_t *hi4, size_t cnt[8])
     *lo4 = *hi4 = 0;
 }
 
+/* One pass over a node's list: each particle's child_mask (mask[j]) and the children's
+ * counts. */
+static void mask_pass_scalar(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                             const double mid[3], const double hi[3], uint8_t *mask,
+                             size_t cnt[8])
+{
+    uint64_t lo4 = 0, hi4 = 0;
+    for (size_t j0 = 0; j0 < n; j0 += 65535) {
+        size_t j1 = n - j0 > 65535 ? j0 + 65535 : n;
+        for (size_t j = j0; j < j1; ++j) {
+            const prel *q = &P[list[j]];
+            unsigned mk = child_mask(q->p, q->r, lo, mid, hi);
+            mask[j] = (uint8_t)mk;
+            lo4 += nibble_spread[mk & 15u];
+            hi4 += nibble_spread[mk >> 4];
+        }
+        flush_counts(&lo4, &hi4, cnt);
+    }
+}
+
+/* The same pass with AVX2, where the CPU has it (chosen at run time), a particle at a time
+ * in one register (x, y, z, r): the per-axis distances of both halves in two vectors, the
+ * eight sums (x + y) + z as two vectors of four. Every lane computes exactly what
+ * child_mask computes (the same IEEE operations in the same order: no FMA, max_pd picks as
+ * dmax does, and(~sign) is fabs), so the masks are bit for bit the scalar ones; the tests
+ * compare trees built with both (insitu__octree_set_simd). A third of the build's time as
+ * scalar code at 1M particles. */
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#define HAVE_MASK_PASS_AVX2 1
+__attribute__((target("avx2")))
+static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                           const double mid[3], const double hi[3], uint8_t *mask,
+                           size_t cnt[8])
+{
+    const __m256d vlo = _mm256_setr_pd(lo[0], lo[1], lo[2], 0.0);
+    const __m256d vmid = _mm256_setr_pd(mid[0], mid[1], mid[2], 0.0);
+    const __m256d vhi = _mm256_setr_pd(hi[0], hi[1], hi[2], 0.0);
+    const __m256d half = _mm256_set1_pd(0.5);
+    const __m256d nosign = _mm256_castsi256_pd(_mm256_set1_epi64x(INT64_MAX));
+    __m256i c0 = _mm256_setzero_si256(), c1 = _mm256_setzero_si256();
+    for (size_t j = 0; j < n; ++j) {
+        __m256d v = _mm256_loadu_pd((const double *)&P[list[j]]);
+        __m256d al = _mm256_max_pd(_mm256_sub_pd(vlo, v), _mm256_sub_pd(v, vmid));
+        __m256d au = _mm256_max_pd(_mm256_sub_pd(vmid, v), _mm256_sub_pd(v, vhi));
+        __m256d dl = _mm256_mul_pd(_mm256_add_pd(al, _mm256_and_pd(al, nosign)), half);
+        __m256d du = _mm256_mul_pd(_mm256_add_pd(au, _mm256_and_pd(au, nosign)), half);
+        __m256d sl = _mm256_mul_pd(dl, dl), su = _mm256_mul_pd(du, du);
+        __m256d t0 = _mm256_unpacklo_pd(sl, su);             /* sl0 su0 sl2 su2 */
+        __m256d t1 = _mm256_unpackhi_pd(sl, su);             /* sl1 su1 . . */
+        __m256d x = _mm256_permute4x64_pd(t0, 0x44);         /* sl0 su0 sl0 su0 */
+        __m256d y = _mm256_permute4x64_pd(t1, 0x50);         /* sl1 sl1 su1 su1 */
+        __m256d xy = _mm256_add_pd(x, y);                    /* xy0 xy1 xy2 xy3 */
+        __m256d zl = _mm256_permute4x64_pd(t0, 0xaa), zu = _mm256_permute4x64_pd(t0, 0xff);
+        __m256d r = _mm256_permute4x64_pd(v, 0xff);
+        __m256d r2 = _mm256_mul_pd(r, r);
+        __m256d k0 = _mm256_cmp_pd(_mm256_add_pd(xy, zl), r2, _CMP_LE_OQ);
+        __m256d k1 = _mm256_cmp_pd(_mm256_add_pd(xy, zu), r2, _CMP_LE_OQ);
+        mask[j] = (uint8_t)(_mm256_movemask_pd(k0) | _mm256_movemask_pd(k1) << 4);
+        c0 = _mm256_sub_epi64(c0, _mm256_castpd_si256(k0));
+        c1 = _mm256_sub_epi64(c1, _mm256_castpd_si256(k1));
+    }
+    uint64_t w[8];
+    _mm256_storeu_si256((__m256i *)w, c0);
+    _mm256_storeu_si256((__m256i *)(w + 4), c1);
+    for (int ch = 0; ch < 8; ++ch)
+        cnt[ch] += (size_t)w[ch];
+}
+#endif
+
+/* 1: the AVX2 pass where the CPU has it (the default); 0: scalar only (tests). */
+static _Atomic int use_simd = 1;
+
+void insitu__octree_set_simd(int on)
+{
+    use_simd = on;
+}
+
+static void mask_pass(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                      const double mid[3], const double hi[3], uint8_t *mask, size_t cnt[8])
+{
+#if HAVE_MASK_PASS_AVX2
+    if (use_simd && __builtin_cpu_supports("avx2")) {
+        mask_pass_avx2(P, list, n, lo, mid, hi, mask, cnt);
+        return;
+    }
+#endif
+    mask_pass_scalar(P, list, n, lo, mid, hi, mask, cnt);
+}
+
+/* A build works on a copy of the particles (P, relative to root_min) in its own order, orig
+ * mapping that order to particle indices. With `ascending` set, orig is ascending: the lists,
+ * which start as 0 .. n-1 and are split by a stable scatter, are then ascending too, and a
+ * leaf's entries are orig[list[j]] as they stand. The top of a build runs on the particles in
+ * Morton order (the gathers of a node's particles stay close in memory) and sorts a leaf's
+ * entries; a node of at most LOCAL_MAX particles is built from a local copy of them in index
+ * order (`local`, reused): one sort of its n pairs instead of one per leaf below it, whose
+ * lists hold the duplicates of every sphere that straddles their cells (at 1M particles of
+ * the bench scene the leaves hold 20 entries per particle; the nodes where the build goes
+ * local hold 2), and every later gather in the cache. */
+#define LOCAL_MAX 4096
+
 typedef struct builder {
     insitu__octree *t;
-    const prel *P;             /* in build order: near each other in space, near in memory */
+    const prel *P;             /* in build order */
     const uint32_t *orig;      /* build order -> particle index */
+    bool ascending;            /* orig is ascending (see above) */
     uint32_t *lists;
     size_t lists_cap;
     uint8_t *mask;
     size_t mask_cap;
     uint32_t *tmp;             /* make_leaf's sort buffer */
     size_t tmp_cap;
+    struct builder *local;     /* NULL, or the builder of the local copies */
+    prel *lp;                  /* a local builder's particles and indices (its P and orig) */
+    uint32_t *lid;
+    size_t local_cap;
+    uint64_t *pairs;           /* (index, position) pairs being sorted, 2 * LOCAL_MAX */
 } builder;
+
+static void builder_free(builder *b)
+{
+    free(b->lists);
+    free(b->mask);
+    free(b->tmp);
+    free(b->lp);
+    free(b->lid);
+    free(b->pairs);
+    if (b->local) {
+        builder_free(b->local);
+        free(b->local);
+    }
+}
 
 static void insertion_sort_u32(uint32_t *e, size_t n)
 {
@@ -535,16 +659,102 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
     nd->cap = (uint32_t)n;
-    if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
-                            "octree build: out of memory for a leaf of %zu particles", n);
-    sort_entries(t->entries + t->entry_count, b->tmp, b->orig, list, n);
+    uint32_t *e = t->entries + t->entry_count;
+    if (b->ascending) {
+        for (size_t j = 0; j < n; ++j)
+            e[j] = b->orig[list[j]];
+    } else {
+        if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                "octree build: out of memory for a leaf of %zu particles", n);
+        sort_entries(e, b->tmp, b->orig, list, n);
+    }
     t->entry_count += n;
     t->entry_live += n;
     note_dirty(t, node);
     if (t->tracking && n > 0 && !note_entries(t, nd->link, n))
         t->dirty_failed = true;
     return INSITU_OK;
+}
+
+/* Sorts n (index << 32 | position) pairs by index (distinct): insertion sort for short runs,
+ * else a radix sort on the index bytes that differ; tmp holds n pairs. */
+static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
+{
+    if (n <= 48) {
+        for (size_t j = 1; j < n; ++j) {
+            uint64_t v = a[j];
+            size_t k = j;
+            for (; k > 0 && a[k - 1] > v; --k)
+                a[k] = a[k - 1];
+            a[k] = v;
+        }
+        return;
+    }
+    size_t hist[4][256];
+    memset(hist, 0, sizeof hist);
+    for (size_t j = 0; j < n; ++j) {
+        uint32_t v = (uint32_t)(a[j] >> 32);
+        for (int d = 0; d < 4; ++d)
+            hist[d][(v >> (8 * d)) & 0xffu]++;
+    }
+    uint32_t first = (uint32_t)(a[0] >> 32);
+    uint64_t *src = a, *dst = tmp;
+    for (int d = 0; d < 4; ++d) {
+        size_t *h = hist[d], sum = 0;
+        if (h[(first >> (8 * d)) & 0xffu] == n)
+            continue;
+        for (int k = 0; k < 256; ++k) {
+            size_t c = h[k];
+            h[k] = sum;
+            sum += c;
+        }
+        for (size_t j = 0; j < n; ++j)
+            dst[h[(src[j] >> (32 + 8 * d)) & 0xffu]++] = src[j];
+        uint64_t *sw = src;
+        src = dst;
+        dst = sw;
+    }
+    if (src != a)
+        memcpy(a, src, n * sizeof *a);
+}
+
+static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m);
+
+/* Builds the subtree of task tk (b->P[list[j]], not ascending) from a local copy of its
+ * particles in index order (see builder). */
+static insitu_result build_local(builder *b, const task *tk, insitu__msg *m)
+{
+    size_t n = tk->count;
+    if (!b->local && !(b->local = calloc(1, sizeof *b->local)))
+        goto oom;
+    builder *lb = b->local;
+    if (!lb->pairs) {
+        lb->lp = malloc(LOCAL_MAX * sizeof *lb->lp);
+        lb->lid = malloc(LOCAL_MAX * sizeof *lb->lid);
+        lb->pairs = malloc(2 * LOCAL_MAX * sizeof *lb->pairs);
+        if (!lb->lp || !lb->lid || !lb->pairs)
+            goto oom;
+    }
+    const uint32_t *list = b->lists + tk->off;
+    uint64_t *a = lb->pairs;
+    for (size_t j = 0; j < n; ++j)
+        a[j] = (uint64_t)b->orig[list[j]] << 32 | list[j];
+    sort_pairs(a, a + LOCAL_MAX, n);
+    for (size_t j = 0; j < n; ++j) {
+        lb->lp[j] = b->P[(uint32_t)a[j]];
+        lb->lid[j] = (uint32_t)(a[j] >> 32);
+    }
+    lb->t = b->t;
+    lb->P = lb->lp;
+    lb->orig = lb->lid;
+    lb->ascending = true;
+    task lt = *tk;
+    lt.off = 0;
+    return build_tree(lb, lt, n, m);
+oom:
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                        "octree build: out of memory for a node of %zu particles", n);
 }
 
 /* Split rule (see the top of the file): a node holding n > T particles, below max_depth, is
@@ -576,6 +786,11 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
 
     while (sp > 0) {
         task tk = stack[--sp];
+        if (!b->ascending && tk.count <= LOCAL_MAX) {
+            if ((res = build_local(b, &tk, m)) != INSITU_OK)
+                return res;
+            continue;
+        }
         int depth = t->nodes[tk.node].depth;
         size_t top = tk.off + tk.count;   /* every list above this one is dead */
 
@@ -591,18 +806,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         const uint32_t *list = b->lists + tk.off;
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
-        uint64_t lo4 = 0, hi4 = 0;
-        for (size_t j0 = 0; j0 < tk.count; j0 += 65535) {
-            size_t j1 = tk.count - j0 > 65535 ? j0 + 65535 : tk.count;
-            for (size_t j = j0; j < j1; ++j) {
-                const prel *q = &b->P[list[j]];
-                unsigned mk = child_mask(q->p, q->r, lo, mid, hi);
-                mask[j] = (uint8_t)mk;
-                lo4 += nibble_spread[mk & 15u];
-                hi4 += nibble_spread[mk >> 4];
-            }
-            flush_counts(&lo4, &hi4, cnt);
-        }
+        mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
         size_t sum = 0;
         for (int ch = 0; ch < 8; ++ch)
             sum += cnt[ch];
@@ -794,20 +998,33 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     b.t = t;
     prel *P = NULL;
     uint32_t *orig = NULL;
-    if (n > 0) {
-        if (!(P = big_malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
+    if (n > 0 && !(P = big_malloc(n * sizeof *P)))
+        goto oom;
+    if (n > LOCAL_MAX) {
+        if (!(orig = spatial_order(ps, t, P))) {
             free(P);
             goto oom;
         }
+    } else if (n > 0) {
+        /* Small enough to be built in index order from the start (see builder). */
+        if (!(orig = malloc(n * sizeof *orig))) {
+            free(P);
+            goto oom;
+        }
+        for (size_t i = 0; i < n; ++i) {
+            orig[i] = (uint32_t)i;
+            for (int k = 0; k < 3; ++k)
+                P[i].p[k] = ps->pos[3 * i + k] - t->root_min[k];
+            P[i].r = ps->radius[i];
+        }
+        b.ascending = true;
     }
     b.P = P;
     b.orig = orig;
     res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
     free(P);
     free(orig);
-    free(b.lists);
-    free(b.mask);
-    free(b.tmp);
+    builder_free(&b);
     if (res != INSITU_OK)
         goto fail;
     /* Keep a quarter for the updates' appends; shrinking a large block moves nothing. */
@@ -823,9 +1040,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     *out = t;
     return INSITU_OK;
 oom:
-    free(b.lists);
-    free(b.mask);
-    free(b.tmp);
+    builder_free(&b);
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
@@ -1205,12 +1420,11 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
     b.t = t;
     b.P = P;
     b.orig = orig;
+    b.ascending = true;        /* a leaf's list is ascending */
     insitu_result res = build_tree(&b, (task){node, {q[0], q[1], q[2]}, 0, n}, n, m);
     free(P);
     free(orig);
-    free(b.lists);
-    free(b.mask);
-    free(b.tmp);
+    builder_free(&b);
     return res;
 }
 
