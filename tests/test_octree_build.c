@@ -1,0 +1,301 @@
+/* test_octree_build.c -- the octree build against a plain reference build, word for word.
+ *
+ * octree.c's build is tuned (Morton order at the top, local index-ordered copies below 4096
+ * particles, an AVX2 child-mask pass); what it produces is fixed by the rules at the top of
+ * octree.c plus the order the blocks and lists are laid out in, which the GPU encoding
+ * carries: depth first, a node's 8 children in one block appended when it splits, the
+ * children that are leaves at once (count <= T or at max_depth) written in child order right
+ * after the split, the others built from the last child to the first. The reference here
+ * builds that with the canonical membership test written out independently, from ascending
+ * lists, and the library's encoding must equal it in every node word and entry. */
+#include "internal.h"
+
+#include "check.h"
+
+#include <stdint.h>
+
+typedef struct rng {
+    uint64_t s;
+} rng;
+
+static uint64_t rng_next(rng *r)
+{
+    r->s ^= r->s >> 12;
+    r->s ^= r->s << 25;
+    r->s ^= r->s >> 27;
+    return r->s * UINT64_C(2685821657736338717);
+}
+
+static double rng_uniform(rng *r)
+{
+    return (double)(rng_next(r) >> 11) * 0x1p-53;
+}
+
+static double rng_normal(rng *r)
+{
+    double u = rng_uniform(r), v = rng_uniform(r);
+    if (u < 1e-300)
+        u = 1e-300;
+    return sqrt(-2.0 * log(u)) * cos(2.0 * INSITU__PI * v);
+}
+
+typedef struct u32buf {
+    uint32_t *v;
+    size_t n, cap;
+} u32buf;
+
+static void buf_push(u32buf *b, uint32_t x)
+{
+    if (b->n == b->cap) {
+        b->cap = b->cap ? 2 * b->cap : 1024;
+        b->v = realloc(b->v, b->cap * sizeof *b->v);
+        if (!b->v) {
+            fprintf(stderr, "out of memory\n");
+            exit(1);
+        }
+    }
+    b->v[b->n++] = x;
+}
+
+/* The canonical membership test (octree.c's header). */
+static bool in_cell(const insitu__particle_set *ps, size_t i, const double rmin[3], double size,
+                    int depth, const uint32_t q[3])
+{
+    double cell = ldexp(size, -depth), d[3];
+    for (int k = 0; k < 3; ++k) {
+        double p = ps->pos[3 * i + k] - rmin[k];
+        double lo = (double)q[k] * cell, hi = (double)(q[k] + 1) * cell;
+        d[k] = p < lo ? lo - p : (p > hi ? p - hi : 0.0);
+    }
+    double r = ps->radius[i];
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= r * r;
+}
+
+typedef struct rtask {
+    size_t slot;               /* GPU slot of the node */
+    int depth;
+    uint32_t q[3];
+    uint32_t *list;            /* ascending particle indices in its cell, malloc'd */
+    size_t n;
+} rtask;
+
+static void child_q(const uint32_t q[3], unsigned ch, uint32_t out[3])
+{
+    for (int k = 0; k < 3; ++k)
+        out[k] = 2u * q[k] + ((ch >> k) & 1u);
+}
+
+static void ref_leaf(u32buf *nodes, u32buf *entries, size_t slot, const uint32_t *list, size_t n)
+{
+    if (n > 0) {
+        nodes->v[2 * slot] = 1u | (uint32_t)n << 2;
+        nodes->v[2 * slot + 1] = (uint32_t)entries->n;
+        for (size_t j = 0; j < n; ++j)
+            buf_push(entries, list[j]);
+    }
+}
+
+/* The reference encoding of the tree of ps (with the library's root box). */
+static void ref_build(const insitu__particle_set *ps, const double rmin[3], double size, int T,
+                      int D, u32buf *nodes, u32buf *entries)
+{
+    size_t blocks = 0;
+    rtask stack[8 * 24];
+    int sp = 0;
+    rtask root = {SIZE_MAX, 0, {0, 0, 0}, malloc((ps->count + 1) * sizeof(uint32_t)), ps->count};
+    for (size_t i = 0; i < ps->count; ++i)
+        root.list[i] = (uint32_t)i;
+    stack[sp++] = root;
+    while (sp > 0) {
+        rtask tk = stack[--sp];
+        uint32_t *cl[8];
+        size_t cn[8], sum = 0;
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            uint32_t cq[3];
+            child_q(tk.q, ch, cq);
+            cl[ch] = malloc((tk.n + 1) * sizeof(uint32_t));
+            cn[ch] = 0;
+            for (size_t j = 0; j < tk.n; ++j)
+                if (in_cell(ps, tk.list[j], rmin, size, tk.depth + 1, cq))
+                    cl[ch][cn[ch]++] = tk.list[j];
+            sum += cn[ch];
+        }
+        if (tk.depth > 0 && !(sum + 4 * (size_t)T < 4 * tk.n)) {
+            ref_leaf(nodes, entries, tk.slot, tk.list, tk.n);
+        } else {
+            size_t b = blocks++;
+            if (tk.slot != SIZE_MAX) {
+                nodes->v[2 * tk.slot] = 2u;
+                nodes->v[2 * tk.slot + 1] = (uint32_t)b;
+            }
+            for (int w = 0; w < 16; ++w)
+                buf_push(nodes, 0u);
+            for (unsigned ch = 0; ch < 8; ++ch) {
+                if (cn[ch] <= (size_t)T || tk.depth + 1 >= D) {
+                    ref_leaf(nodes, entries, 8 * b + ch, cl[ch], cn[ch]);
+                    continue;
+                }
+                rtask c = {8 * b + ch, tk.depth + 1, {0, 0, 0}, cl[ch], cn[ch]};
+                child_q(tk.q, ch, c.q);
+                cl[ch] = NULL;
+                stack[sp++] = c;
+            }
+        }
+        for (unsigned ch = 0; ch < 8; ++ch)
+            free(cl[ch]);
+        free(tk.list);
+    }
+}
+
+typedef struct bscene {
+    const char *name;
+    size_t n;
+    int T, D;
+} bscene;
+
+static insitu__particle_set make_scene(int kind, size_t n, uint64_t seed)
+{
+    insitu__particle_set ps;
+    memset(&ps, 0, sizeof ps);
+    ps.count = n;
+    ps.pos = malloc((3 * n + 3) * sizeof(double));
+    ps.radius = malloc((n + 1) * sizeof(double));
+    double *pos = (double *)ps.pos, *rad = (double *)ps.radius;
+    rng r = {seed};
+    double bc[5][3], bs[5];
+    for (int b = 0; b < 5; ++b) {
+        for (int k = 0; k < 3; ++k)
+            bc[b][k] = 0.2 + 0.6 * rng_uniform(&r);
+        bs[b] = 0.04 + 0.08 * rng_uniform(&r);
+    }
+    for (size_t i = 0; i < n; ++i) {
+        int b = (int)(rng_uniform(&r) * 5) % 5;
+        for (int k = 0; k < 3; ++k) {
+            double x;
+            switch (kind) {
+            case 0: x = fmin(fmax(bc[b][k] + bs[b] * rng_normal(&r), 0.0), 1.0); break;
+            case 1: x = rng_uniform(&r); break;
+            case 2: x = i % 3 ? 0.5 : rng_uniform(&r); break;         /* 2/3 coincident */
+            case 4: x = (double)(rng_next(&r) % 33) / 32.0; break;  /* on a dyadic lattice */
+            default: x = 1e6 + 1e-3 * rng_uniform(&r); break;          /* far from 0 */
+            }
+            pos[3 * i + k] = x;
+        }
+        switch (kind) {
+        case 0: rad[i] = 0.004 * pow(5.0, rng_uniform(&r)); break;   /* the bench scene's */
+        case 1: rad[i] = 1e-4 * pow(300.0, rng_uniform(&r)); break;
+        case 2: rad[i] = i % 3 ? 1e-4 : 0.01; break;
+        case 4: rad[i] = (double)(1 + rng_next(&r) % 8) / 64.0; break;
+        default: rad[i] = 1e-6 * pow(20.0, rng_uniform(&r)); break;
+        }
+    }
+    return ps;
+}
+
+static void free_scene(insitu__particle_set *ps)
+{
+    free((void *)ps->pos);
+    free((void *)ps->radius);
+}
+
+/* Builds ps with the library and compares its encoding with want (node words, entries). */
+static bool same_encoding(const char *what, const insitu__particle_set *ps, int T, int D,
+                          const u32buf *nodes, const u32buf *entries, insitu__octree_gpu *out)
+{
+    insitu__octree *t = NULL;
+    insitu__msg m;
+    insitu_result res = insitu__octree_build(ps, T, D, &t, &m);
+    CHECK_MSG(res == INSITU_OK, "%s: build: %s", what, m.text);
+    if (res != INSITU_OK)
+        return false;
+    res = insitu__octree_encode(t, out, &m);
+    insitu__octree_free(&t);
+    CHECK_MSG(res == INSITU_OK, "%s: encode: %s", what, m.text);
+    if (res != INSITU_OK)
+        return false;
+    bool ok = true;
+    if (out->node_words != nodes->n || out->entry_count != entries->n) {
+        CHECK_MSG(false, "%s: %zu node words and %zu entries, want %zu and %zu", what,
+                  out->node_words, out->entry_count, nodes->n, entries->n);
+        ok = false;
+    }
+    for (size_t w = 0; ok && w < nodes->n; ++w)
+        if (out->nodes[w] != nodes->v[w]) {
+            CHECK_MSG(false, "%s: node word %zu is %u, want %u", what, w, out->nodes[w],
+                      nodes->v[w]);
+            ok = false;
+        }
+    for (size_t w = 0; ok && w < entries->n; ++w)
+        if (out->entries[w] != entries->v[w]) {
+            CHECK_MSG(false, "%s: entry %zu is %u, want %u", what, w, out->entries[w],
+                      entries->v[w]);
+            ok = false;
+        }
+    return ok;
+}
+
+static const struct {
+    const char *name;
+    int kind;
+    size_t n;
+    int T, D;
+    uint64_t seed;
+} cases[] = {
+    {"bench scene, 30000, T 64", 0, 30000, 64, 16, 11},
+    {"bench scene, 12000, T 8", 0, 12000, 8, 16, 12},
+    {"bench scene, 3000, T 1, max_depth 5", 0, 3000, 1, 5, 13},
+    {"uniform, 9000, radii 1e-4 .. 0.03, T 4", 1, 9000, 4, 21, 14},
+    {"2/3 coincident, 7000 (one leaf of 4666 at max_depth), T 8", 2, 7000, 8, 12, 15},
+    {"far from the origin, 5000, T 16", 3, 5000, 16, 21, 16},
+    {"4097 (one over the local copy size), T 2", 0, 4097, 2, 16, 17},
+    {"1 particle", 0, 1, 1, 16, 18},
+    /* Dyadic centres and radii: distances and squares are exact, so spheres touching a cell's
+     * face, edge or corner tie (d^2 == r^2) and the test's <= decides. */
+    {"lattice, 6000, exact ties, T 8", 4, 6000, 8, 8, 19},
+    {"lattice, 800, exact ties, T 1", 4, 800, 1, 10, 20},
+};
+
+static void run_cases(bool scalar)
+{
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; ++c) {
+        insitu__particle_set ps = make_scene(cases[c].kind, cases[c].n, cases[c].seed);
+        insitu__octree *t = NULL;
+        insitu__msg m;
+        if (insitu__octree_build(&ps, cases[c].T, cases[c].D, &t, &m) != INSITU_OK) {
+            CHECK_MSG(false, "%s: build: %s", cases[c].name, m.text);
+            free_scene(&ps);
+            continue;
+        }
+        double rmin[3], size;
+        insitu__octree_root(t, rmin, &size);
+        insitu__octree_free(&t);
+        u32buf nodes = {0}, entries = {0};
+        ref_build(&ps, rmin, size, cases[c].T, cases[c].D, &nodes, &entries);
+        insitu__octree_gpu g;
+        insitu__octree_set_simd(!scalar);
+        bool ok = same_encoding(cases[c].name, &ps, cases[c].T, cases[c].D, &nodes, &entries, &g);
+        insitu__octree_set_simd(1);
+        printf("  %s%s: %zu node words, %zu entries (%.2f per particle): %s\n", cases[c].name,
+               scalar ? " (scalar pass)" : "", nodes.n, entries.n,
+               (double)entries.n / (double)cases[c].n, ok ? "identical" : "DIFFERENT");
+        insitu__octree_gpu_free(&g);
+        free(nodes.v);
+        free(entries.v);
+        free_scene(&ps);
+    }
+}
+
+/* The build as it runs (AVX2 pass where the CPU has it). */
+static void matches_reference(void)
+{
+    run_cases(false);
+}
+
+/* The scalar child-mask pass, which the AVX2 one must match bit for bit. */
+static void scalar_matches_reference(void)
+{
+    run_cases(true);
+}
+
+CHECK_MAIN({"matches_reference", matches_reference},
+           {"scalar_matches_reference", scalar_matches_reference})
