@@ -486,6 +486,112 @@ static void mask_pass(const prel *P, const uint32_t *list, size_t n, const doubl
     mask_pass_scalar(P, list, n, lo, mid, hi, mask, cnt);
 }
 
+/* The split's scatter: particle list[j] goes to the end of child ch's list (dst + pos[ch])
+ * for every bit ch of mask[j], in list order (stable: see builder). The branch-free scalar
+ * version stores to every child and advances the ones the bit is set for: a store past a
+ * list's end lands in its spare slots, later overwritten. The AVX2 version (run-time choice
+ * as mask_pass) goes a child at a time through chunks of the list, 8 entries per store:
+ * bit ch of 16 mask bytes by one movemask, the set lanes packed to the front by a
+ * permutation from pack_lanes (lane numbers of the set bits of the byte, 4 bits each), the
+ * stores' junk lanes again in the child's spare slots. Both need SCATTER_PAD spare slots per
+ * child list, mask[n .. n + SCATTER_PAD) zero and list[n .. n + SCATTER_PAD) readable. */
+#define SCATTER_PAD 16
+
+static void scatter_scalar(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
+                           size_t pos[8])
+{
+    for (size_t j = 0; j < n; ++j) {
+        unsigned bits = mask[j];
+        uint32_t idx = list[j];
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            dst[pos[ch]] = idx;
+            pos[ch] += (bits >> ch) & 1u;
+        }
+    }
+}
+
+#if HAVE_MASK_PASS_AVX2
+static const uint32_t pack_lanes[256] = {
+    0x00000000u, 0x00000000u, 0x00000001u, 0x00000010u, 0x00000002u, 0x00000020u, 0x00000021u, 0x00000210u,
+    0x00000003u, 0x00000030u, 0x00000031u, 0x00000310u, 0x00000032u, 0x00000320u, 0x00000321u, 0x00003210u,
+    0x00000004u, 0x00000040u, 0x00000041u, 0x00000410u, 0x00000042u, 0x00000420u, 0x00000421u, 0x00004210u,
+    0x00000043u, 0x00000430u, 0x00000431u, 0x00004310u, 0x00000432u, 0x00004320u, 0x00004321u, 0x00043210u,
+    0x00000005u, 0x00000050u, 0x00000051u, 0x00000510u, 0x00000052u, 0x00000520u, 0x00000521u, 0x00005210u,
+    0x00000053u, 0x00000530u, 0x00000531u, 0x00005310u, 0x00000532u, 0x00005320u, 0x00005321u, 0x00053210u,
+    0x00000054u, 0x00000540u, 0x00000541u, 0x00005410u, 0x00000542u, 0x00005420u, 0x00005421u, 0x00054210u,
+    0x00000543u, 0x00005430u, 0x00005431u, 0x00054310u, 0x00005432u, 0x00054320u, 0x00054321u, 0x00543210u,
+    0x00000006u, 0x00000060u, 0x00000061u, 0x00000610u, 0x00000062u, 0x00000620u, 0x00000621u, 0x00006210u,
+    0x00000063u, 0x00000630u, 0x00000631u, 0x00006310u, 0x00000632u, 0x00006320u, 0x00006321u, 0x00063210u,
+    0x00000064u, 0x00000640u, 0x00000641u, 0x00006410u, 0x00000642u, 0x00006420u, 0x00006421u, 0x00064210u,
+    0x00000643u, 0x00006430u, 0x00006431u, 0x00064310u, 0x00006432u, 0x00064320u, 0x00064321u, 0x00643210u,
+    0x00000065u, 0x00000650u, 0x00000651u, 0x00006510u, 0x00000652u, 0x00006520u, 0x00006521u, 0x00065210u,
+    0x00000653u, 0x00006530u, 0x00006531u, 0x00065310u, 0x00006532u, 0x00065320u, 0x00065321u, 0x00653210u,
+    0x00000654u, 0x00006540u, 0x00006541u, 0x00065410u, 0x00006542u, 0x00065420u, 0x00065421u, 0x00654210u,
+    0x00006543u, 0x00065430u, 0x00065431u, 0x00654310u, 0x00065432u, 0x00654320u, 0x00654321u, 0x06543210u,
+    0x00000007u, 0x00000070u, 0x00000071u, 0x00000710u, 0x00000072u, 0x00000720u, 0x00000721u, 0x00007210u,
+    0x00000073u, 0x00000730u, 0x00000731u, 0x00007310u, 0x00000732u, 0x00007320u, 0x00007321u, 0x00073210u,
+    0x00000074u, 0x00000740u, 0x00000741u, 0x00007410u, 0x00000742u, 0x00007420u, 0x00007421u, 0x00074210u,
+    0x00000743u, 0x00007430u, 0x00007431u, 0x00074310u, 0x00007432u, 0x00074320u, 0x00074321u, 0x00743210u,
+    0x00000075u, 0x00000750u, 0x00000751u, 0x00007510u, 0x00000752u, 0x00007520u, 0x00007521u, 0x00075210u,
+    0x00000753u, 0x00007530u, 0x00007531u, 0x00075310u, 0x00007532u, 0x00075320u, 0x00075321u, 0x00753210u,
+    0x00000754u, 0x00007540u, 0x00007541u, 0x00075410u, 0x00007542u, 0x00075420u, 0x00075421u, 0x00754210u,
+    0x00007543u, 0x00075430u, 0x00075431u, 0x00754310u, 0x00075432u, 0x00754320u, 0x00754321u, 0x07543210u,
+    0x00000076u, 0x00000760u, 0x00000761u, 0x00007610u, 0x00000762u, 0x00007620u, 0x00007621u, 0x00076210u,
+    0x00000763u, 0x00007630u, 0x00007631u, 0x00076310u, 0x00007632u, 0x00076320u, 0x00076321u, 0x00763210u,
+    0x00000764u, 0x00007640u, 0x00007641u, 0x00076410u, 0x00007642u, 0x00076420u, 0x00076421u, 0x00764210u,
+    0x00007643u, 0x00076430u, 0x00076431u, 0x00764310u, 0x00076432u, 0x00764320u, 0x00764321u, 0x07643210u,
+    0x00000765u, 0x00007650u, 0x00007651u, 0x00076510u, 0x00007652u, 0x00076520u, 0x00076521u, 0x00765210u,
+    0x00007653u, 0x00076530u, 0x00076531u, 0x00765310u, 0x00076532u, 0x00765320u, 0x00765321u, 0x07653210u,
+    0x00007654u, 0x00076540u, 0x00076541u, 0x00765410u, 0x00076542u, 0x00765420u, 0x00765421u, 0x07654210u,
+    0x00076543u, 0x00765430u, 0x00765431u, 0x07654310u, 0x00765432u, 0x07654320u, 0x07654321u, 0x76543210u,
+};
+
+__attribute__((target("avx2,popcnt")))
+static void scatter_avx2(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
+                         size_t pos[8], const size_t cnt[8])
+{
+    const __m256i shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
+    for (size_t j0 = 0; j0 < n; j0 += 1024) {
+        size_t j1 = n - j0 > 1024 ? j0 + 1024 : n;
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            if (cnt[ch] == 0)
+                continue;
+            const __m128i sh = _mm_cvtsi32_si128(7 - (int)ch);
+            uint32_t *d = dst + pos[ch];
+            for (size_t j = j0; j < j1; j += 16) {
+                __m128i v = _mm_loadu_si128((const __m128i *)(mask + j));
+                unsigned mm = (unsigned)_mm_movemask_epi8(_mm_sll_epi16(v, sh));
+                if (mm == 0)
+                    continue;
+                unsigned lo = mm & 0xffu, hi = mm >> 8;
+                __m256i a = _mm256_loadu_si256((const __m256i *)(list + j));
+                __m256i pa = _mm256_srlv_epi32(_mm256_set1_epi32((int)pack_lanes[lo]), shifts);
+                _mm256_storeu_si256((__m256i *)d, _mm256_permutevar8x32_epi32(a, pa));
+                d += __builtin_popcount(lo);
+                __m256i c = _mm256_loadu_si256((const __m256i *)(list + j + 8));
+                __m256i pc = _mm256_srlv_epi32(_mm256_set1_epi32((int)pack_lanes[hi]), shifts);
+                _mm256_storeu_si256((__m256i *)d, _mm256_permutevar8x32_epi32(c, pc));
+                d += __builtin_popcount(hi);
+            }
+            pos[ch] = (size_t)(d - dst);
+        }
+    }
+}
+#endif
+
+static void scatter(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
+                    size_t pos[8], const size_t cnt[8])
+{
+#if HAVE_MASK_PASS_AVX2
+    if (use_simd && __builtin_cpu_supports("avx2")) {
+        scatter_avx2(list, mask, n, dst, pos, cnt);
+        return;
+    }
+#endif
+    (void)cnt;
+    scatter_scalar(list, mask, n, dst, pos);
+}
+
 /* A build works on a copy of the particles (P, relative to root_min) in its own order, orig
  * mapping that order to particle indices. With `ascending` set, orig is ascending: the lists,
  * which start as 0 .. n-1 and are split by a stable scatter, are then ascending too, and a
@@ -794,7 +900,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         int depth = t->nodes[tk.node].depth;
         size_t top = tk.off + tk.count;   /* every list above this one is dead */
 
-        if (!grow((void **)&b->mask, &b->mask_cap, tk.count, 1))
+        if (!grow((void **)&b->mask, &b->mask_cap, tk.count + SCATTER_PAD, 1))
             goto oom;
         double h = ldexp(t->root_size, -(depth + 1));
         double lo[3], mid[3], hi[3];
@@ -824,10 +930,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         uint32_t first_child = alloc_block(t);
         if (first_child == NONE)
             goto oom;
-        /* Each child's list gets one spare slot, the target of the branch-free scatter's
-         * stores for particles not in that child. */
-        if (top > SIZE_MAX - sum - 8 ||
-            !grow((void **)&b->lists, &b->lists_cap, top + sum + 8, sizeof *b->lists))
+        /* Each child's list gets SCATTER_PAD spare slots, the target of the scatter's stores
+         * past its end (see scatter), and the list one as much room to be read past its end. */
+        if (top > SIZE_MAX - sum - 9 * SCATTER_PAD ||
+            !grow((void **)&b->lists, &b->lists_cap, top + sum + 9 * SCATTER_PAD, sizeof *b->lists))
             goto oom;
         list = b->lists + tk.off;
         t->nodes[tk.node].internal = 1;
@@ -841,17 +947,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
             t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
             note_dirty(t, first_child + ch);
             pos[ch] = o;
-            o += cnt[ch] + 1;
+            o += cnt[ch] + SCATTER_PAD;
         }
-        uint32_t *dst = b->lists;
-        for (size_t j = 0; j < tk.count; ++j) {
-            unsigned bits = mask[j];
-            uint32_t idx = list[j];
-            for (unsigned ch = 0; ch < 8; ++ch) {
-                dst[pos[ch]] = idx;
-                pos[ch] += (bits >> ch) & 1u;
-            }
-        }
+        memset(mask + tk.count, 0, SCATTER_PAD);
+        scatter(list, mask, tk.count, b->lists, pos, cnt);
         for (unsigned ch = 0; ch < 8; ++ch) {
             size_t off = pos[ch] - cnt[ch];
             if (cnt[ch] <= T || depth + 1 >= D) {
@@ -873,68 +972,62 @@ oom:
                         t->node_count, t->entry_count);
 }
 
-static uint32_t spread10(uint32_t v)
+/* The bits of a 4-bit value spread to every third bit. */
+static uint32_t spread4(uint32_t v)
 {
-    v &= 0x3ffu;
-    v = (v | (v << 16)) & 0x030000ffu;
-    v = (v | (v << 8)) & 0x0300f00fu;
-    v = (v | (v << 4)) & 0x030c30c3u;
-    v = (v | (v << 2)) & 0x09249249u;
+    v &= 0xfu;
+    v = (v | (v << 4)) & 0x0c3u;
+    v = (v | (v << 2)) & 0x249u;
     return v;
 }
 
-/* The build visits a node's particles in list order; sorted by a 30-bit Morton code of their
- * centres, the particles of one node sit close together in P instead of all over it, which
- * is what makes the gather fast (the order only affects speed, never the tree). Fills P in
- * that order and returns order -> particle index (malloc'd), or NULL when out of memory. */
+#define ORDER_BITS 4           /* per axis: 2^12 cells in the build order */
+
+/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
+ * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
+ * root box, one counting pass), the particles of one node lie in a few runs of P instead of
+ * all over it, and so do the ones a local copy gathers (the order only affects speed, never
+ * the tree). One pass reads the particles in index order and writes each to its cell's run
+ * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
+ * the particles in that order (a fifth of the build at 1M particles). Fills P in that order
+ * and returns order -> particle index (malloc'd), or NULL when out of memory. */
 static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
 {
+    enum { CELLS = 1 << (3 * ORDER_BITS) };
     size_t n = ps->count;
-    uint32_t *key = big_malloc(n * sizeof *key), *tmpk = big_malloc(n * sizeof *tmpk);
-    uint32_t *idx = big_malloc(n * sizeof *idx), *tmpi = big_malloc(n * sizeof *tmpi);
-    size_t *hist = malloc(((size_t)1 << 15) * sizeof *hist);
-    if (!key || !tmpk || !idx || !tmpi || !hist) {
-        free(key); free(tmpk); free(idx); free(tmpi); free(hist);
+    uint16_t *key = big_malloc(n * sizeof *key);
+    uint32_t *idx = big_malloc(n * sizeof *idx);
+    size_t *hist = calloc(CELLS, sizeof *hist);
+    if (!key || !idx || !hist) {
+        free(key); free(idx); free(hist);
         return NULL;
     }
-    double scale = 1024.0 / t->root_size;
+    const double scale = (double)(1 << ORDER_BITS) / t->root_size, top = (1 << ORDER_BITS) - 1;
     for (size_t i = 0; i < n; ++i) {
         uint32_t code = 0;
         for (int k = 0; k < 3; ++k) {
             double q = (ps->pos[3 * i + k] - t->root_min[k]) * scale;
-            uint32_t c = q <= 0.0 ? 0u : q >= 1023.0 ? 1023u : (uint32_t)q;
-            code |= spread10(c) << k;
+            uint32_t c = q <= 0.0 ? 0u : q >= top ? (uint32_t)top : (uint32_t)q;
+            code |= spread4(c) << k;
         }
-        key[i] = code;
-        idx[i] = (uint32_t)i;
+        key[i] = (uint16_t)code;
+        hist[code]++;
     }
-    /* Two stable counting passes of 15 bits. */
-    for (int pass = 0; pass < 2; ++pass) {
-        int shift = 15 * pass;
-        memset(hist, 0, ((size_t)1 << 15) * sizeof *hist);
-        for (size_t i = 0; i < n; ++i)
-            hist[(key[i] >> shift) & 0x7fffu]++;
-        size_t sum = 0;
-        for (size_t b = 0; b < ((size_t)1 << 15); ++b) {
-            size_t c = hist[b];
-            hist[b] = sum;
-            sum += c;
-        }
-        for (size_t i = 0; i < n; ++i) {
-            size_t o = hist[(key[i] >> shift) & 0x7fffu]++;
-            tmpk[o] = key[i];
-            tmpi[o] = idx[i];
-        }
-        uint32_t *sw = key; key = tmpk; tmpk = sw;
-        sw = idx; idx = tmpi; tmpi = sw;
+    size_t sum = 0;
+    for (size_t c = 0; c < CELLS; ++c) {
+        size_t h = hist[c];
+        hist[c] = sum;
+        sum += h;
     }
-    for (size_t j = 0; j < n; ++j) {
-        size_t i = idx[j];
+    for (size_t i = 0; i < n; ++i) {
+        size_t o = hist[key[i]]++;
         for (int k = 0; k < 3; ++k)
-            P[j].p[k] = ps->pos[3 * i + k] - t->root_min[k];
-        P[j].r = ps->radius[i];
+            P[o].p[k] = ps->pos[3 * i + k] - t->root_min[k];
+        P[o].r = ps->radius[i];
+        idx[o] = (uint32_t)i;
     }
-    free(key); free(tmpk); free(tmpi); free(hist);
+    free(key);
+    free(hist);
     return idx;
 }
 
