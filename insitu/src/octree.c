@@ -421,9 +421,10 @@ static void mask_pass_scalar(const prel *P, const uint32_t *list, size_t n, cons
  * in one register (x, y, z, r): the per-axis distances of both halves in two vectors, the
  * eight sums (x + y) + z as two vectors of four. Every lane computes exactly what
  * child_mask computes (the same IEEE operations in the same order: no FMA, max_pd picks as
- * dmax does, and(~sign) is fabs), so the masks are bit for bit the scalar ones; the tests
- * compare trees built with both (insitu__octree_set_simd). A third of the build's time as
- * scalar code at 1M particles. */
+ * dmax does; axis_dist's (a + |a|) / 2 is max(a, 0) exactly, but for the sign of a zero,
+ * which squaring drops), so the masks are bit for bit the scalar ones; the tests compare
+ * trees built with both (insitu__octree_set_simd). A third of the build's time as scalar
+ * code at 1M particles. */
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
 #define HAVE_MASK_PASS_AVX2 1
 __attribute__((target("avx2")))
@@ -434,15 +435,13 @@ static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const 
     const __m256d vlo = _mm256_setr_pd(lo[0], lo[1], lo[2], 0.0);
     const __m256d vmid = _mm256_setr_pd(mid[0], mid[1], mid[2], 0.0);
     const __m256d vhi = _mm256_setr_pd(hi[0], hi[1], hi[2], 0.0);
-    const __m256d half = _mm256_set1_pd(0.5);
-    const __m256d nosign = _mm256_castsi256_pd(_mm256_set1_epi64x(INT64_MAX));
+    const __m256d zero = _mm256_setzero_pd();
     __m256i c0 = _mm256_setzero_si256(), c1 = _mm256_setzero_si256();
     for (size_t j = 0; j < n; ++j) {
         __m256d v = _mm256_loadu_pd((const double *)&P[list[j]]);
         __m256d al = _mm256_max_pd(_mm256_sub_pd(vlo, v), _mm256_sub_pd(v, vmid));
         __m256d au = _mm256_max_pd(_mm256_sub_pd(vmid, v), _mm256_sub_pd(v, vhi));
-        __m256d dl = _mm256_mul_pd(_mm256_add_pd(al, _mm256_and_pd(al, nosign)), half);
-        __m256d du = _mm256_mul_pd(_mm256_add_pd(au, _mm256_and_pd(au, nosign)), half);
+        __m256d dl = _mm256_max_pd(al, zero), du = _mm256_max_pd(au, zero);
         __m256d sl = _mm256_mul_pd(dl, dl), su = _mm256_mul_pd(du, du);
         __m256d t0 = _mm256_unpacklo_pd(sl, su);             /* sl0 su0 sl2 su2 */
         __m256d t1 = _mm256_unpackhi_pd(sl, su);             /* sl1 su1 . . */
@@ -619,7 +618,7 @@ typedef struct builder {
     prel *lp;                  /* a local builder's particles and indices (its P and orig) */
     uint32_t *lid;
     size_t local_cap;
-    uint64_t *pairs;           /* (index, position) pairs being sorted, 2 * LOCAL_MAX */
+    uint64_t *pairs;           /* (index, list position) pairs being sorted, 2 * LOCAL_MAX */
 } builder;
 
 static void builder_free(builder *b)
@@ -783,7 +782,7 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     return INSITU_OK;
 }
 
-/* Sorts n (index << 32 | position) pairs by index (distinct): insertion sort for short runs,
+/* Sorts n (index << 32 | list position) pairs by index (distinct): insertion sort for short runs,
  * else a radix sort on the index bytes that differ; tmp holds n pairs. */
 static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
 {
@@ -842,15 +841,20 @@ static insitu_result build_local(builder *b, const task *tk, insitu__msg *m)
         if (!lb->lp || !lb->lid || !lb->pairs)
             goto oom;
     }
+    /* Sort (index, j) pairs; then the rank of list entry j is where its pair landed, and
+     * the particles are copied in list order (P read front to back, the copy in the cache). */
     const uint32_t *list = b->lists + tk->off;
     uint64_t *a = lb->pairs;
+    uint32_t *rank = (uint32_t *)(a + LOCAL_MAX);
     for (size_t j = 0; j < n; ++j)
-        a[j] = (uint64_t)b->orig[list[j]] << 32 | list[j];
+        a[j] = (uint64_t)b->orig[list[j]] << 32 | j;
     sort_pairs(a, a + LOCAL_MAX, n);
-    for (size_t j = 0; j < n; ++j) {
-        lb->lp[j] = b->P[(uint32_t)a[j]];
-        lb->lid[j] = (uint32_t)(a[j] >> 32);
+    for (size_t k = 0; k < n; ++k) {
+        lb->lid[k] = (uint32_t)(a[k] >> 32);
+        rank[(uint32_t)a[k]] = (uint32_t)k;
     }
+    for (size_t j = 0; j < n; ++j)
+        lb->lp[rank[j]] = b->P[list[j]];
     lb->t = b->t;
     lb->P = lb->lp;
     lb->orig = lb->lid;
