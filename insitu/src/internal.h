@@ -394,6 +394,10 @@ void insitu__octree_free(insitu__octree **t);
 void insitu__octree_get_stats(const insitu__octree *t, insitu__octree_stats *s);
 void insitu__octree_root(const insitu__octree *t, double min[3], double *size);
 insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m);
+/* The checks of insitu__octree_encode alone (32-bit slot indices and offsets, leaf counts
+ * below 2^30): a tree that passes can be uploaded from insitu__octree_encode_nodes and
+ * insitu__octree_entries without a copy of its entries. */
+insitu_result insitu__octree_check_encodable(const insitu__octree *t, insitu__msg *m);
 void insitu__octree_gpu_free(insitu__octree_gpu *gpu);
 
 /* ------------------------------------------------------------------ incremental update */

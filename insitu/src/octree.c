@@ -1883,11 +1883,8 @@ void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_
 
 /* ------------------------------------------------------------------ GPU encoding */
 
-insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m)
+insitu_result insitu__octree_check_encodable(const insitu__octree *t, insitu__msg *m)
 {
-    if (!gpu)
-        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: gpu is NULL");
-    memset(gpu, 0, sizeof *gpu);
     if (!t)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: tree is NULL");
     size_t slots = t->node_count - 1;   /* every node but the root has a slot */
@@ -1904,7 +1901,18 @@ insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu 
             return insitu__fail(m, INSITU_ERR_OVERFLOW,
                                 "octree encode: a leaf holds %lu particles (limit 2^30 - 1)",
                                 (unsigned long)t->nodes[i].count);
-    size_t words = 2 * slots;
+    return INSITU_OK;
+}
+
+insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m)
+{
+    if (!gpu)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: gpu is NULL");
+    memset(gpu, 0, sizeof *gpu);
+    insitu_result res = insitu__octree_check_encodable(t, m);
+    if (res != INSITU_OK)
+        return res;
+    size_t words = 2 * (t->node_count - 1);
     gpu->nodes = malloc(words * sizeof *gpu->nodes);
     gpu->entries = malloc((t->entry_count ? t->entry_count : 1) * sizeof *gpu->entries);
     if (!gpu->nodes || !gpu->entries) {

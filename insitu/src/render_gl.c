@@ -976,41 +976,42 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     insitu_result res = insitu__octree_build(ps, rs->leaf_threshold, rs->max_depth, &tree, m);
     if (res != INSITU_OK)
         return res;
-    insitu__octree_gpu gpu = {0};
-    res = insitu__octree_encode(tree, &gpu, m);
-    if (res != INSITU_OK) {
-        insitu__octree_free(&tree);
-        return res;
-    }
+    /* The node words encoded here, the entries uploaded from the tree itself (an encode
+     * would copy them: 20 entries a particle in a dense scene). */
+    size_t node_words, entry_count;
+    insitu__octree_gpu_sizes(tree, &node_words, &entry_count);
+    const uint32_t *entries = insitu__octree_entries(tree, NULL);
     size_t pbytes;   /* point data: 24 bytes a particle (point_words) */
-    if (!insitu__mul_size(ps->count, 6 * sizeof(float), &pbytes)) {
-        insitu__octree_gpu_free(&gpu);
+    if ((res = insitu__octree_check_encodable(tree, m)) != INSITU_OK ||
+        !insitu__mul_size(ps->count, 6 * sizeof(float), &pbytes)) {
         insitu__octree_free(&tree);
-        return insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles");
+        return res != INSITU_OK ? res : insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles");
     }
     float *pts = malloc(pbytes);
-    if (!pts) {
-        insitu__octree_gpu_free(&gpu);
+    uint32_t *nodes = malloc((node_words ? node_words : 1) * sizeof *nodes);
+    if (!pts || !nodes) {
+        free(pts);
+        free(nodes);
         insitu__octree_free(&tree);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particles", ps->count);
     }
+    insitu__octree_encode_nodes(tree, 0, node_words, nodes);
     uint32_t *cols = (uint32_t *)(pts + 4 * ps->count);
-    memcpy(r->root_min, gpu.root_min, sizeof r->root_min);
-    r->root_size = gpu.root_size;
+    insitu__octree_root(tree, r->root_min, &r->root_size);
     for (size_t i = 0; i < ps->count; ++i)
         point_words(r, ps, i, pts + 4 * i, cols + 2 * i);
     while (glGetError() != GL_NO_ERROR)
         ;
-    res = upload_ssbo(r, 0, gpu.nodes, gpu.node_words * sizeof(uint32_t), m);
+    res = upload_ssbo(r, 0, nodes, node_words * sizeof(uint32_t), m);
     if (res == INSITU_OK)
-        res = upload_ssbo(r, 1, gpu.entries, gpu.entry_count * sizeof(uint32_t), m);
+        res = upload_ssbo(r, 1, entries, entry_count * sizeof(uint32_t), m);
     if (res == INSITU_OK)
         res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), m);
     if (res == INSITU_OK)
         res = upload_ssbo(r, 3, cols, ps->count * 2 * sizeof(uint32_t), m);
-    r->last.bytes = (gpu.node_words + gpu.entry_count + 6 * ps->count) * sizeof(uint32_t);
+    r->last.bytes = (node_words + entry_count + 6 * ps->count) * sizeof(uint32_t);
     free(pts);
-    insitu__octree_gpu_free(&gpu);
+    free(nodes);
     insitu__octree_free(&r->tree);
     r->tree = tree;
     r->tree_threshold = rs->leaf_threshold;
