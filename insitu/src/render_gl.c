@@ -520,9 +520,22 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
     for (size_t i = 0; i < cap; ++i)
         table[i] = SIZE_MAX;
     size_t unique = 0;
+    /* The probes miss the cache (the table is 16 bytes a particle): each slot is asked for
+     * AHEAD particles before it is read. */
+    enum { AHEAD = 16 };
+    size_t ring[AHEAD];
+    for (size_t i = 0; i < n && i < AHEAD; ++i) {
+        ring[i] = (size_t)hash_particle(&ps->pos[3 * i], ps->radius[i]) & (cap - 1);
+        __builtin_prefetch(&table[ring[i]]);
+    }
     for (size_t i = 0; i < n; ++i) {
         const double *p = &ps->pos[3 * i];
-        size_t h = (size_t)hash_particle(p, ps->radius[i]) & (cap - 1);
+        size_t h = ring[i % AHEAD];
+        if (i + AHEAD < n) {
+            size_t a = (size_t)hash_particle(&ps->pos[3 * (i + AHEAD)], ps->radius[i + AHEAD]) & (cap - 1);
+            ring[i % AHEAD] = a;
+            __builtin_prefetch(&table[a]);
+        }
         for (;;) {
             size_t j = table[h];
             if (j == SIZE_MAX) {

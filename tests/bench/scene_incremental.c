@@ -9,6 +9,10 @@
  * timed over insitu__renderer_set_particles + glFinish (octree work, encoding, uploads; the
  * slot matching both share is inside too), and its bytes uploaded counted.
  *
+ * Both renderers use the balanced preset's leaf_threshold and max_depth (64 and 16; draft
+ * has the same, balanced is the default quality), so the figures are the default tree's;
+ * the threshold is printed with the build line.
+ *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
  * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
@@ -90,8 +94,9 @@ int bench_scene_incremental(const bench_args *a)
                 insitu__octree_free(&o);
             }
             fprintf(stderr, "  %zu particles: insitu__octree_build alone %.1f ms (median of %d); %zu "
-                    "leaves, %.2f entries per particle, depth %d\n", n, median(bt, (size_t)reps), reps,
-                    ost.leaves, (double)ost.point_entries / (double)n, ost.depth);
+                    "leaves, %.2f entries per particle, depth %d (leaf_threshold %d, max_depth %d)\n",
+                    n, median(bt, (size_t)reps), reps, ost.leaves,
+                    (double)ost.point_entries / (double)n, ost.depth, rs.leaf_threshold, rs.max_depth);
         }
         double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
         double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
