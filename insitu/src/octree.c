@@ -1411,23 +1411,54 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
                             (unsigned long)node);
     size_t newn = cnt - nr + na;
-    if (!grow((void **)&u->tmp.v, &u->tmp.cap, newn + 1, sizeof *u->tmp.v))
+    /* (cnt + na: what the merge may write before it finds the lists inconsistent) */
+    if (!grow((void **)&u->tmp.v, &u->tmp.cap, cnt + na + 1, sizeof *u->tmp.v))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    /* Merge: the runs of L between edits copied whole (a leaf gets a few edits per step in
+     * a list of hundreds), each run's end found by binary search. */
     const uint32_t *L = t->entries + nd->link;
+    uint32_t *out = u->tmp.v;
     size_t a = 0, b = 0, c = 0, o = 0;
-    while (a < cnt || c < na) {
-        if (b < nr && a < cnt && L[a] == (uint32_t)rem[b]) {
+    while (b < nr || c < na) {
+        uint32_t next = UINT32_MAX;
+        bool removal = false;
+        if (b < nr) {
+            next = (uint32_t)rem[b];
+            removal = true;
+        }
+        if (c < na && (uint32_t)add[c] < next) {
+            next = (uint32_t)add[c];
+            removal = false;
+        }
+        size_t lo = a, hi = cnt;   /* first L[k] >= next in [a, cnt) */
+        while (lo < hi) {
+            size_t mid = lo + (hi - lo) / 2;
+            if (L[mid] < next)
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
+        if (lo > a)
+            memcpy(out + o, L + a, (lo - a) * sizeof *out);
+        o += lo - a;
+        a = lo;
+        bool present = a < cnt && L[a] == next;
+        if (removal) {
+            if (!present)
+                break;   /* a removed particle that is not in the list */
             a++;
             b++;
-        } else if (b < nr && (a >= cnt || (uint32_t)rem[b] < L[a])) {
-            break;   /* a removed particle that is not in the list */
-        } else if (a < cnt && (c >= na || L[a] < (uint32_t)add[c])) {
-            u->tmp.v[o++] = L[a++];
-        } else if (c < na && (a >= cnt || (uint32_t)add[c] < L[a])) {
-            u->tmp.v[o++] = (uint32_t)add[c++];
         } else {
-            break;   /* an added particle already in the list */
+            if (present)
+                break;   /* an added particle already in the list */
+            out[o++] = next;
+            c++;
         }
+    }
+    if (b == nr && c == na && a < cnt) {
+        memcpy(out + o, L + a, (cnt - a) * sizeof *out);
+        o += cnt - a;
+        a = cnt;
     }
     if (b != nr || o != newn || a != cnt || c != na)
         return insitu__fail(m, INSITU_ERR_INTERNAL,
