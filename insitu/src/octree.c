@@ -101,6 +101,9 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#include <immintrin.h>
+#endif
 #if defined(__linux__)
 #include <sys/mman.h>
 #endif
@@ -394,17 +397,243 @@ static inline void flush_counts(uint64_t *lo4, uint64_t *hi4, size_t cnt[8])
     *lo4 = *hi4 = 0;
 }
 
+/* One pass over a node's list: each particle's child_mask (mask[j]) and the children's
+ * counts. */
+static void mask_pass_scalar(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                             const double mid[3], const double hi[3], uint8_t *mask,
+                             size_t cnt[8])
+{
+    uint64_t lo4 = 0, hi4 = 0;
+    for (size_t j0 = 0; j0 < n; j0 += 65535) {
+        size_t j1 = n - j0 > 65535 ? j0 + 65535 : n;
+        for (size_t j = j0; j < j1; ++j) {
+            const prel *q = &P[list[j]];
+            unsigned mk = child_mask(q->p, q->r, lo, mid, hi);
+            mask[j] = (uint8_t)mk;
+            lo4 += nibble_spread[mk & 15u];
+            hi4 += nibble_spread[mk >> 4];
+        }
+        flush_counts(&lo4, &hi4, cnt);
+    }
+}
+
+/* The same pass with AVX2, where the CPU has it (chosen at run time), a particle at a time
+ * in one register (x, y, z, r): the per-axis distances of both halves in two vectors, the
+ * eight sums (x + y) + z as two vectors of four. Every lane computes exactly what
+ * child_mask computes (the same IEEE operations in the same order: no FMA, max_pd picks as
+ * dmax does; axis_dist's (a + |a|) / 2 is max(a, 0) exactly, but for the sign of a zero,
+ * which squaring drops), so the masks are bit for bit the scalar ones; the tests compare
+ * trees built with both (insitu__octree_set_simd). A third of the build's time as scalar
+ * code at 1M particles. */
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#define HAVE_MASK_PASS_AVX2 1
+__attribute__((target("avx2")))
+static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                           const double mid[3], const double hi[3], uint8_t *mask,
+                           size_t cnt[8])
+{
+    const __m256d vlo = _mm256_setr_pd(lo[0], lo[1], lo[2], 0.0);
+    const __m256d vmid = _mm256_setr_pd(mid[0], mid[1], mid[2], 0.0);
+    const __m256d vhi = _mm256_setr_pd(hi[0], hi[1], hi[2], 0.0);
+    const __m256d zero = _mm256_setzero_pd();
+    __m256i c0 = _mm256_setzero_si256(), c1 = _mm256_setzero_si256();
+    for (size_t j = 0; j < n; ++j) {
+        __m256d v = _mm256_loadu_pd((const double *)&P[list[j]]);
+        __m256d al = _mm256_max_pd(_mm256_sub_pd(vlo, v), _mm256_sub_pd(v, vmid));
+        __m256d au = _mm256_max_pd(_mm256_sub_pd(vmid, v), _mm256_sub_pd(v, vhi));
+        __m256d dl = _mm256_max_pd(al, zero), du = _mm256_max_pd(au, zero);
+        __m256d sl = _mm256_mul_pd(dl, dl), su = _mm256_mul_pd(du, du);
+        __m256d t0 = _mm256_unpacklo_pd(sl, su);             /* sl0 su0 sl2 su2 */
+        __m256d t1 = _mm256_unpackhi_pd(sl, su);             /* sl1 su1 . . */
+        __m256d x = _mm256_permute4x64_pd(t0, 0x44);         /* sl0 su0 sl0 su0 */
+        __m256d y = _mm256_permute4x64_pd(t1, 0x50);         /* sl1 sl1 su1 su1 */
+        __m256d xy = _mm256_add_pd(x, y);                    /* xy0 xy1 xy2 xy3 */
+        __m256d zl = _mm256_permute4x64_pd(t0, 0xaa), zu = _mm256_permute4x64_pd(t0, 0xff);
+        __m256d r = _mm256_permute4x64_pd(v, 0xff);
+        __m256d r2 = _mm256_mul_pd(r, r);
+        __m256d k0 = _mm256_cmp_pd(_mm256_add_pd(xy, zl), r2, _CMP_LE_OQ);
+        __m256d k1 = _mm256_cmp_pd(_mm256_add_pd(xy, zu), r2, _CMP_LE_OQ);
+        mask[j] = (uint8_t)(_mm256_movemask_pd(k0) | _mm256_movemask_pd(k1) << 4);
+        c0 = _mm256_sub_epi64(c0, _mm256_castpd_si256(k0));
+        c1 = _mm256_sub_epi64(c1, _mm256_castpd_si256(k1));
+    }
+    uint64_t w[8];
+    _mm256_storeu_si256((__m256i *)w, c0);
+    _mm256_storeu_si256((__m256i *)(w + 4), c1);
+    for (int ch = 0; ch < 8; ++ch)
+        cnt[ch] += (size_t)w[ch];
+}
+#endif
+
+/* 1: the AVX2 pass where the CPU has it (the default); 0: scalar only (tests). */
+static _Atomic int use_simd = 1;
+
+void insitu__octree_set_simd(int on)
+{
+    use_simd = on;
+}
+
+static void mask_pass(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                      const double mid[3], const double hi[3], uint8_t *mask, size_t cnt[8])
+{
+#if HAVE_MASK_PASS_AVX2
+    if (use_simd && __builtin_cpu_supports("avx2")) {
+        mask_pass_avx2(P, list, n, lo, mid, hi, mask, cnt);
+        return;
+    }
+#endif
+    mask_pass_scalar(P, list, n, lo, mid, hi, mask, cnt);
+}
+
+/* The split's scatter: particle list[j] goes to the end of child ch's list (dst + pos[ch])
+ * for every bit ch of mask[j], in list order (stable: see builder). The branch-free scalar
+ * version stores to every child and advances the ones the bit is set for: a store past a
+ * list's end lands in its spare slots, later overwritten. The AVX2 version (run-time choice
+ * as mask_pass) goes a child at a time through chunks of the list, 8 entries per store:
+ * bit ch of 16 mask bytes by one movemask, the set lanes packed to the front by a
+ * permutation from pack_lanes (lane numbers of the set bits of the byte, 4 bits each), the
+ * stores' junk lanes again in the child's spare slots. Both need SCATTER_PAD spare slots per
+ * child list, mask[n .. n + SCATTER_PAD) zero and list[n .. n + SCATTER_PAD) readable. */
+#define SCATTER_PAD 16
+
+static void scatter_scalar(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
+                           size_t pos[8])
+{
+    for (size_t j = 0; j < n; ++j) {
+        unsigned bits = mask[j];
+        uint32_t idx = list[j];
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            dst[pos[ch]] = idx;
+            pos[ch] += (bits >> ch) & 1u;
+        }
+    }
+}
+
+#if HAVE_MASK_PASS_AVX2
+static const uint32_t pack_lanes[256] = {
+    0x00000000u, 0x00000000u, 0x00000001u, 0x00000010u, 0x00000002u, 0x00000020u, 0x00000021u, 0x00000210u,
+    0x00000003u, 0x00000030u, 0x00000031u, 0x00000310u, 0x00000032u, 0x00000320u, 0x00000321u, 0x00003210u,
+    0x00000004u, 0x00000040u, 0x00000041u, 0x00000410u, 0x00000042u, 0x00000420u, 0x00000421u, 0x00004210u,
+    0x00000043u, 0x00000430u, 0x00000431u, 0x00004310u, 0x00000432u, 0x00004320u, 0x00004321u, 0x00043210u,
+    0x00000005u, 0x00000050u, 0x00000051u, 0x00000510u, 0x00000052u, 0x00000520u, 0x00000521u, 0x00005210u,
+    0x00000053u, 0x00000530u, 0x00000531u, 0x00005310u, 0x00000532u, 0x00005320u, 0x00005321u, 0x00053210u,
+    0x00000054u, 0x00000540u, 0x00000541u, 0x00005410u, 0x00000542u, 0x00005420u, 0x00005421u, 0x00054210u,
+    0x00000543u, 0x00005430u, 0x00005431u, 0x00054310u, 0x00005432u, 0x00054320u, 0x00054321u, 0x00543210u,
+    0x00000006u, 0x00000060u, 0x00000061u, 0x00000610u, 0x00000062u, 0x00000620u, 0x00000621u, 0x00006210u,
+    0x00000063u, 0x00000630u, 0x00000631u, 0x00006310u, 0x00000632u, 0x00006320u, 0x00006321u, 0x00063210u,
+    0x00000064u, 0x00000640u, 0x00000641u, 0x00006410u, 0x00000642u, 0x00006420u, 0x00006421u, 0x00064210u,
+    0x00000643u, 0x00006430u, 0x00006431u, 0x00064310u, 0x00006432u, 0x00064320u, 0x00064321u, 0x00643210u,
+    0x00000065u, 0x00000650u, 0x00000651u, 0x00006510u, 0x00000652u, 0x00006520u, 0x00006521u, 0x00065210u,
+    0x00000653u, 0x00006530u, 0x00006531u, 0x00065310u, 0x00006532u, 0x00065320u, 0x00065321u, 0x00653210u,
+    0x00000654u, 0x00006540u, 0x00006541u, 0x00065410u, 0x00006542u, 0x00065420u, 0x00065421u, 0x00654210u,
+    0x00006543u, 0x00065430u, 0x00065431u, 0x00654310u, 0x00065432u, 0x00654320u, 0x00654321u, 0x06543210u,
+    0x00000007u, 0x00000070u, 0x00000071u, 0x00000710u, 0x00000072u, 0x00000720u, 0x00000721u, 0x00007210u,
+    0x00000073u, 0x00000730u, 0x00000731u, 0x00007310u, 0x00000732u, 0x00007320u, 0x00007321u, 0x00073210u,
+    0x00000074u, 0x00000740u, 0x00000741u, 0x00007410u, 0x00000742u, 0x00007420u, 0x00007421u, 0x00074210u,
+    0x00000743u, 0x00007430u, 0x00007431u, 0x00074310u, 0x00007432u, 0x00074320u, 0x00074321u, 0x00743210u,
+    0x00000075u, 0x00000750u, 0x00000751u, 0x00007510u, 0x00000752u, 0x00007520u, 0x00007521u, 0x00075210u,
+    0x00000753u, 0x00007530u, 0x00007531u, 0x00075310u, 0x00007532u, 0x00075320u, 0x00075321u, 0x00753210u,
+    0x00000754u, 0x00007540u, 0x00007541u, 0x00075410u, 0x00007542u, 0x00075420u, 0x00075421u, 0x00754210u,
+    0x00007543u, 0x00075430u, 0x00075431u, 0x00754310u, 0x00075432u, 0x00754320u, 0x00754321u, 0x07543210u,
+    0x00000076u, 0x00000760u, 0x00000761u, 0x00007610u, 0x00000762u, 0x00007620u, 0x00007621u, 0x00076210u,
+    0x00000763u, 0x00007630u, 0x00007631u, 0x00076310u, 0x00007632u, 0x00076320u, 0x00076321u, 0x00763210u,
+    0x00000764u, 0x00007640u, 0x00007641u, 0x00076410u, 0x00007642u, 0x00076420u, 0x00076421u, 0x00764210u,
+    0x00007643u, 0x00076430u, 0x00076431u, 0x00764310u, 0x00076432u, 0x00764320u, 0x00764321u, 0x07643210u,
+    0x00000765u, 0x00007650u, 0x00007651u, 0x00076510u, 0x00007652u, 0x00076520u, 0x00076521u, 0x00765210u,
+    0x00007653u, 0x00076530u, 0x00076531u, 0x00765310u, 0x00076532u, 0x00765320u, 0x00765321u, 0x07653210u,
+    0x00007654u, 0x00076540u, 0x00076541u, 0x00765410u, 0x00076542u, 0x00765420u, 0x00765421u, 0x07654210u,
+    0x00076543u, 0x00765430u, 0x00765431u, 0x07654310u, 0x00765432u, 0x07654320u, 0x07654321u, 0x76543210u,
+};
+
+__attribute__((target("avx2,popcnt")))
+static void scatter_avx2(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
+                         size_t pos[8], const size_t cnt[8])
+{
+    const __m256i shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
+    for (size_t j0 = 0; j0 < n; j0 += 1024) {
+        size_t j1 = n - j0 > 1024 ? j0 + 1024 : n;
+        for (unsigned ch = 0; ch < 8; ++ch) {
+            if (cnt[ch] == 0)
+                continue;
+            const __m128i sh = _mm_cvtsi32_si128(7 - (int)ch);
+            uint32_t *d = dst + pos[ch];
+            for (size_t j = j0; j < j1; j += 16) {
+                __m128i v = _mm_loadu_si128((const __m128i *)(mask + j));
+                unsigned mm = (unsigned)_mm_movemask_epi8(_mm_sll_epi16(v, sh));
+                if (mm == 0)
+                    continue;
+                unsigned lo = mm & 0xffu, hi = mm >> 8;
+                __m256i a = _mm256_loadu_si256((const __m256i *)(list + j));
+                __m256i pa = _mm256_srlv_epi32(_mm256_set1_epi32((int)pack_lanes[lo]), shifts);
+                _mm256_storeu_si256((__m256i *)d, _mm256_permutevar8x32_epi32(a, pa));
+                d += __builtin_popcount(lo);
+                __m256i c = _mm256_loadu_si256((const __m256i *)(list + j + 8));
+                __m256i pc = _mm256_srlv_epi32(_mm256_set1_epi32((int)pack_lanes[hi]), shifts);
+                _mm256_storeu_si256((__m256i *)d, _mm256_permutevar8x32_epi32(c, pc));
+                d += __builtin_popcount(hi);
+            }
+            pos[ch] = (size_t)(d - dst);
+        }
+    }
+}
+#endif
+
+static void scatter(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
+                    size_t pos[8], const size_t cnt[8])
+{
+#if HAVE_MASK_PASS_AVX2
+    if (use_simd && __builtin_cpu_supports("avx2")) {
+        scatter_avx2(list, mask, n, dst, pos, cnt);
+        return;
+    }
+#endif
+    (void)cnt;
+    scatter_scalar(list, mask, n, dst, pos);
+}
+
+/* A build works on a copy of the particles (P, relative to root_min) in its own order, orig
+ * mapping that order to particle indices. With `ascending` set, orig is ascending: the lists,
+ * which start as 0 .. n-1 and are split by a stable scatter, are then ascending too, and a
+ * leaf's entries are orig[list[j]] as they stand. The top of a build runs on the particles in
+ * Morton order (the gathers of a node's particles stay close in memory) and sorts a leaf's
+ * entries; a node of at most LOCAL_MAX particles is built from a local copy of them in index
+ * order (`local`, reused): one sort of its n pairs instead of one per leaf below it, whose
+ * lists hold the duplicates of every sphere that straddles their cells (at 1M particles of
+ * the bench scene the leaves hold 20 entries per particle; the nodes where the build goes
+ * local hold 2), and every later gather in the cache. */
+#define LOCAL_MAX 4096
+
 typedef struct builder {
     insitu__octree *t;
-    const prel *P;             /* in build order: near each other in space, near in memory */
+    const prel *P;             /* in build order */
     const uint32_t *orig;      /* build order -> particle index */
+    bool ascending;            /* orig is ascending (see above) */
     uint32_t *lists;
     size_t lists_cap;
     uint8_t *mask;
     size_t mask_cap;
     uint32_t *tmp;             /* make_leaf's sort buffer */
     size_t tmp_cap;
+    struct builder *local;     /* NULL, or the builder of the local copies */
+    prel *lp;                  /* a local builder's particles and indices (its P and orig) */
+    uint32_t *lid;
+    size_t local_cap;
+    uint64_t *pairs;           /* (index, list position) pairs being sorted, 2 * LOCAL_MAX */
 } builder;
+
+static void builder_free(builder *b)
+{
+    free(b->lists);
+    free(b->mask);
+    free(b->tmp);
+    free(b->lp);
+    free(b->lid);
+    free(b->pairs);
+    if (b->local) {
+        builder_free(b->local);
+        free(b->local);
+    }
+}
 
 static void insertion_sort_u32(uint32_t *e, size_t n)
 {
@@ -535,16 +764,107 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
     nd->cap = (uint32_t)n;
-    if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
-                            "octree build: out of memory for a leaf of %zu particles", n);
-    sort_entries(t->entries + t->entry_count, b->tmp, b->orig, list, n);
+    uint32_t *e = t->entries + t->entry_count;
+    if (b->ascending) {
+        for (size_t j = 0; j < n; ++j)
+            e[j] = b->orig[list[j]];
+    } else {
+        if (!grow((void **)&b->tmp, &b->tmp_cap, n > 0 ? n : 1, sizeof *b->tmp))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                "octree build: out of memory for a leaf of %zu particles", n);
+        sort_entries(e, b->tmp, b->orig, list, n);
+    }
     t->entry_count += n;
     t->entry_live += n;
     note_dirty(t, node);
     if (t->tracking && n > 0 && !note_entries(t, nd->link, n))
         t->dirty_failed = true;
     return INSITU_OK;
+}
+
+/* Sorts n (index << 32 | list position) pairs by index (distinct): insertion sort for short runs,
+ * else a radix sort on the index bytes that differ; tmp holds n pairs. */
+static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
+{
+    if (n <= 48) {
+        for (size_t j = 1; j < n; ++j) {
+            uint64_t v = a[j];
+            size_t k = j;
+            for (; k > 0 && a[k - 1] > v; --k)
+                a[k] = a[k - 1];
+            a[k] = v;
+        }
+        return;
+    }
+    size_t hist[4][256];
+    memset(hist, 0, sizeof hist);
+    for (size_t j = 0; j < n; ++j) {
+        uint32_t v = (uint32_t)(a[j] >> 32);
+        for (int d = 0; d < 4; ++d)
+            hist[d][(v >> (8 * d)) & 0xffu]++;
+    }
+    uint32_t first = (uint32_t)(a[0] >> 32);
+    uint64_t *src = a, *dst = tmp;
+    for (int d = 0; d < 4; ++d) {
+        size_t *h = hist[d], sum = 0;
+        if (h[(first >> (8 * d)) & 0xffu] == n)
+            continue;
+        for (int k = 0; k < 256; ++k) {
+            size_t c = h[k];
+            h[k] = sum;
+            sum += c;
+        }
+        for (size_t j = 0; j < n; ++j)
+            dst[h[(src[j] >> (32 + 8 * d)) & 0xffu]++] = src[j];
+        uint64_t *sw = src;
+        src = dst;
+        dst = sw;
+    }
+    if (src != a)
+        memcpy(a, src, n * sizeof *a);
+}
+
+static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m);
+
+/* Builds the subtree of task tk (b->P[list[j]], not ascending) from a local copy of its
+ * particles in index order (see builder). */
+static insitu_result build_local(builder *b, const task *tk, insitu__msg *m)
+{
+    size_t n = tk->count;
+    if (!b->local && !(b->local = calloc(1, sizeof *b->local)))
+        goto oom;
+    builder *lb = b->local;
+    if (!lb->pairs) {
+        lb->lp = malloc(LOCAL_MAX * sizeof *lb->lp);
+        lb->lid = malloc(LOCAL_MAX * sizeof *lb->lid);
+        lb->pairs = malloc(2 * LOCAL_MAX * sizeof *lb->pairs);
+        if (!lb->lp || !lb->lid || !lb->pairs)
+            goto oom;
+    }
+    /* Sort (index, j) pairs; then the rank of list entry j is where its pair landed, and
+     * the particles are copied in list order (P read front to back, the copy in the cache). */
+    const uint32_t *list = b->lists + tk->off;
+    uint64_t *a = lb->pairs;
+    uint32_t *rank = (uint32_t *)(a + LOCAL_MAX);
+    for (size_t j = 0; j < n; ++j)
+        a[j] = (uint64_t)b->orig[list[j]] << 32 | j;
+    sort_pairs(a, a + LOCAL_MAX, n);
+    for (size_t k = 0; k < n; ++k) {
+        lb->lid[k] = (uint32_t)(a[k] >> 32);
+        rank[(uint32_t)a[k]] = (uint32_t)k;
+    }
+    for (size_t j = 0; j < n; ++j)
+        lb->lp[rank[j]] = b->P[list[j]];
+    lb->t = b->t;
+    lb->P = lb->lp;
+    lb->orig = lb->lid;
+    lb->ascending = true;
+    task lt = *tk;
+    lt.off = 0;
+    return build_tree(lb, lt, n, m);
+oom:
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                        "octree build: out of memory for a node of %zu particles", n);
 }
 
 /* Split rule (see the top of the file): a node holding n > T particles, below max_depth, is
@@ -576,10 +896,15 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
 
     while (sp > 0) {
         task tk = stack[--sp];
+        if (!b->ascending && tk.count <= LOCAL_MAX) {
+            if ((res = build_local(b, &tk, m)) != INSITU_OK)
+                return res;
+            continue;
+        }
         int depth = t->nodes[tk.node].depth;
         size_t top = tk.off + tk.count;   /* every list above this one is dead */
 
-        if (!grow((void **)&b->mask, &b->mask_cap, tk.count, 1))
+        if (!grow((void **)&b->mask, &b->mask_cap, tk.count + SCATTER_PAD, 1))
             goto oom;
         double h = ldexp(t->root_size, -(depth + 1));
         double lo[3], mid[3], hi[3];
@@ -591,18 +916,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         const uint32_t *list = b->lists + tk.off;
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
-        uint64_t lo4 = 0, hi4 = 0;
-        for (size_t j0 = 0; j0 < tk.count; j0 += 65535) {
-            size_t j1 = tk.count - j0 > 65535 ? j0 + 65535 : tk.count;
-            for (size_t j = j0; j < j1; ++j) {
-                const prel *q = &b->P[list[j]];
-                unsigned mk = child_mask(q->p, q->r, lo, mid, hi);
-                mask[j] = (uint8_t)mk;
-                lo4 += nibble_spread[mk & 15u];
-                hi4 += nibble_spread[mk >> 4];
-            }
-            flush_counts(&lo4, &hi4, cnt);
-        }
+        mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
         size_t sum = 0;
         for (int ch = 0; ch < 8; ++ch)
             sum += cnt[ch];
@@ -620,10 +934,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         uint32_t first_child = alloc_block(t);
         if (first_child == NONE)
             goto oom;
-        /* Each child's list gets one spare slot, the target of the branch-free scatter's
-         * stores for particles not in that child. */
-        if (top > SIZE_MAX - sum - 8 ||
-            !grow((void **)&b->lists, &b->lists_cap, top + sum + 8, sizeof *b->lists))
+        /* Each child's list gets SCATTER_PAD spare slots, the target of the scatter's stores
+         * past its end (see scatter), and the list one as much room to be read past its end. */
+        if (top > SIZE_MAX - sum - 9 * SCATTER_PAD ||
+            !grow((void **)&b->lists, &b->lists_cap, top + sum + 9 * SCATTER_PAD, sizeof *b->lists))
             goto oom;
         list = b->lists + tk.off;
         t->nodes[tk.node].internal = 1;
@@ -637,17 +951,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
             t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
             note_dirty(t, first_child + ch);
             pos[ch] = o;
-            o += cnt[ch] + 1;
+            o += cnt[ch] + SCATTER_PAD;
         }
-        uint32_t *dst = b->lists;
-        for (size_t j = 0; j < tk.count; ++j) {
-            unsigned bits = mask[j];
-            uint32_t idx = list[j];
-            for (unsigned ch = 0; ch < 8; ++ch) {
-                dst[pos[ch]] = idx;
-                pos[ch] += (bits >> ch) & 1u;
-            }
-        }
+        memset(mask + tk.count, 0, SCATTER_PAD);
+        scatter(list, mask, tk.count, b->lists, pos, cnt);
         for (unsigned ch = 0; ch < 8; ++ch) {
             size_t off = pos[ch] - cnt[ch];
             if (cnt[ch] <= T || depth + 1 >= D) {
@@ -669,68 +976,62 @@ oom:
                         t->node_count, t->entry_count);
 }
 
-static uint32_t spread10(uint32_t v)
+/* The bits of a 4-bit value spread to every third bit. */
+static uint32_t spread4(uint32_t v)
 {
-    v &= 0x3ffu;
-    v = (v | (v << 16)) & 0x030000ffu;
-    v = (v | (v << 8)) & 0x0300f00fu;
-    v = (v | (v << 4)) & 0x030c30c3u;
-    v = (v | (v << 2)) & 0x09249249u;
+    v &= 0xfu;
+    v = (v | (v << 4)) & 0x0c3u;
+    v = (v | (v << 2)) & 0x249u;
     return v;
 }
 
-/* The build visits a node's particles in list order; sorted by a 30-bit Morton code of their
- * centres, the particles of one node sit close together in P instead of all over it, which
- * is what makes the gather fast (the order only affects speed, never the tree). Fills P in
- * that order and returns order -> particle index (malloc'd), or NULL when out of memory. */
+#define ORDER_BITS 4           /* per axis: 2^12 cells in the build order */
+
+/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
+ * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
+ * root box, one counting pass), the particles of one node lie in a few runs of P instead of
+ * all over it, and so do the ones a local copy gathers (the order only affects speed, never
+ * the tree). One pass reads the particles in index order and writes each to its cell's run
+ * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
+ * the particles in that order (a fifth of the build at 1M particles). Fills P in that order
+ * and returns order -> particle index (malloc'd), or NULL when out of memory. */
 static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
 {
+    enum { CELLS = 1 << (3 * ORDER_BITS) };
     size_t n = ps->count;
-    uint32_t *key = big_malloc(n * sizeof *key), *tmpk = big_malloc(n * sizeof *tmpk);
-    uint32_t *idx = big_malloc(n * sizeof *idx), *tmpi = big_malloc(n * sizeof *tmpi);
-    size_t *hist = malloc(((size_t)1 << 15) * sizeof *hist);
-    if (!key || !tmpk || !idx || !tmpi || !hist) {
-        free(key); free(tmpk); free(idx); free(tmpi); free(hist);
+    uint16_t *key = big_malloc(n * sizeof *key);
+    uint32_t *idx = big_malloc(n * sizeof *idx);
+    size_t *hist = calloc(CELLS, sizeof *hist);
+    if (!key || !idx || !hist) {
+        free(key); free(idx); free(hist);
         return NULL;
     }
-    double scale = 1024.0 / t->root_size;
+    const double scale = (double)(1 << ORDER_BITS) / t->root_size, top = (1 << ORDER_BITS) - 1;
     for (size_t i = 0; i < n; ++i) {
         uint32_t code = 0;
         for (int k = 0; k < 3; ++k) {
             double q = (ps->pos[3 * i + k] - t->root_min[k]) * scale;
-            uint32_t c = q <= 0.0 ? 0u : q >= 1023.0 ? 1023u : (uint32_t)q;
-            code |= spread10(c) << k;
+            uint32_t c = q <= 0.0 ? 0u : q >= top ? (uint32_t)top : (uint32_t)q;
+            code |= spread4(c) << k;
         }
-        key[i] = code;
-        idx[i] = (uint32_t)i;
+        key[i] = (uint16_t)code;
+        hist[code]++;
     }
-    /* Two stable counting passes of 15 bits. */
-    for (int pass = 0; pass < 2; ++pass) {
-        int shift = 15 * pass;
-        memset(hist, 0, ((size_t)1 << 15) * sizeof *hist);
-        for (size_t i = 0; i < n; ++i)
-            hist[(key[i] >> shift) & 0x7fffu]++;
-        size_t sum = 0;
-        for (size_t b = 0; b < ((size_t)1 << 15); ++b) {
-            size_t c = hist[b];
-            hist[b] = sum;
-            sum += c;
-        }
-        for (size_t i = 0; i < n; ++i) {
-            size_t o = hist[(key[i] >> shift) & 0x7fffu]++;
-            tmpk[o] = key[i];
-            tmpi[o] = idx[i];
-        }
-        uint32_t *sw = key; key = tmpk; tmpk = sw;
-        sw = idx; idx = tmpi; tmpi = sw;
+    size_t sum = 0;
+    for (size_t c = 0; c < CELLS; ++c) {
+        size_t h = hist[c];
+        hist[c] = sum;
+        sum += h;
     }
-    for (size_t j = 0; j < n; ++j) {
-        size_t i = idx[j];
+    for (size_t i = 0; i < n; ++i) {
+        size_t o = hist[key[i]]++;
         for (int k = 0; k < 3; ++k)
-            P[j].p[k] = ps->pos[3 * i + k] - t->root_min[k];
-        P[j].r = ps->radius[i];
+            P[o].p[k] = ps->pos[3 * i + k] - t->root_min[k];
+        P[o].r = ps->radius[i];
+        idx[o] = (uint32_t)i;
     }
-    free(key); free(tmpk); free(tmpi); free(hist);
+    free(key);
+    free(hist);
     return idx;
 }
 
@@ -794,20 +1095,33 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     b.t = t;
     prel *P = NULL;
     uint32_t *orig = NULL;
-    if (n > 0) {
-        if (!(P = big_malloc(n * sizeof *P)) || !(orig = spatial_order(ps, t, P))) {
+    if (n > 0 && !(P = big_malloc(n * sizeof *P)))
+        goto oom;
+    if (n > LOCAL_MAX) {
+        if (!(orig = spatial_order(ps, t, P))) {
             free(P);
             goto oom;
         }
+    } else if (n > 0) {
+        /* Small enough to be built in index order from the start (see builder). */
+        if (!(orig = malloc(n * sizeof *orig))) {
+            free(P);
+            goto oom;
+        }
+        for (size_t i = 0; i < n; ++i) {
+            orig[i] = (uint32_t)i;
+            for (int k = 0; k < 3; ++k)
+                P[i].p[k] = ps->pos[3 * i + k] - t->root_min[k];
+            P[i].r = ps->radius[i];
+        }
+        b.ascending = true;
     }
     b.P = P;
     b.orig = orig;
     res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
     free(P);
     free(orig);
-    free(b.lists);
-    free(b.mask);
-    free(b.tmp);
+    builder_free(&b);
     if (res != INSITU_OK)
         goto fail;
     /* Keep a quarter for the updates' appends; shrinking a large block moves nothing. */
@@ -823,9 +1137,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     *out = t;
     return INSITU_OK;
 oom:
-    free(b.lists);
-    free(b.mask);
-    free(b.tmp);
+    builder_free(&b);
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
@@ -1099,23 +1411,54 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
                             (unsigned long)node);
     size_t newn = cnt - nr + na;
-    if (!grow((void **)&u->tmp.v, &u->tmp.cap, newn + 1, sizeof *u->tmp.v))
+    /* (cnt + na: what the merge may write before it finds the lists inconsistent) */
+    if (!grow((void **)&u->tmp.v, &u->tmp.cap, cnt + na + 1, sizeof *u->tmp.v))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    /* Merge: the runs of L between edits copied whole (a leaf gets a few edits per step in
+     * a list of hundreds), each run's end found by binary search. */
     const uint32_t *L = t->entries + nd->link;
+    uint32_t *out = u->tmp.v;
     size_t a = 0, b = 0, c = 0, o = 0;
-    while (a < cnt || c < na) {
-        if (b < nr && a < cnt && L[a] == (uint32_t)rem[b]) {
+    while (b < nr || c < na) {
+        uint32_t next = UINT32_MAX;
+        bool removal = false;
+        if (b < nr) {
+            next = (uint32_t)rem[b];
+            removal = true;
+        }
+        if (c < na && (uint32_t)add[c] < next) {
+            next = (uint32_t)add[c];
+            removal = false;
+        }
+        size_t lo = a, hi = cnt;   /* first L[k] >= next in [a, cnt) */
+        while (lo < hi) {
+            size_t mid = lo + (hi - lo) / 2;
+            if (L[mid] < next)
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
+        if (lo > a)
+            memcpy(out + o, L + a, (lo - a) * sizeof *out);
+        o += lo - a;
+        a = lo;
+        bool present = a < cnt && L[a] == next;
+        if (removal) {
+            if (!present)
+                break;   /* a removed particle that is not in the list */
             a++;
             b++;
-        } else if (b < nr && (a >= cnt || (uint32_t)rem[b] < L[a])) {
-            break;   /* a removed particle that is not in the list */
-        } else if (a < cnt && (c >= na || L[a] < (uint32_t)add[c])) {
-            u->tmp.v[o++] = L[a++];
-        } else if (c < na && (a >= cnt || (uint32_t)add[c] < L[a])) {
-            u->tmp.v[o++] = (uint32_t)add[c++];
         } else {
-            break;   /* an added particle already in the list */
+            if (present)
+                break;   /* an added particle already in the list */
+            out[o++] = next;
+            c++;
         }
+    }
+    if (b == nr && c == na && a < cnt) {
+        memcpy(out + o, L + a, (cnt - a) * sizeof *out);
+        o += cnt - a;
+        a = cnt;
     }
     if (b != nr || o != newn || a != cnt || c != na)
         return insitu__fail(m, INSITU_ERR_INTERNAL,
@@ -1205,12 +1548,11 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
     b.t = t;
     b.P = P;
     b.orig = orig;
+    b.ascending = true;        /* a leaf's list is ascending */
     insitu_result res = build_tree(&b, (task){node, {q[0], q[1], q[2]}, 0, n}, n, m);
     free(P);
     free(orig);
-    free(b.lists);
-    free(b.mask);
-    free(b.tmp);
+    builder_free(&b);
     return res;
 }
 
@@ -1572,11 +1914,8 @@ void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_
 
 /* ------------------------------------------------------------------ GPU encoding */
 
-insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m)
+insitu_result insitu__octree_check_encodable(const insitu__octree *t, insitu__msg *m)
 {
-    if (!gpu)
-        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: gpu is NULL");
-    memset(gpu, 0, sizeof *gpu);
     if (!t)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: tree is NULL");
     size_t slots = t->node_count - 1;   /* every node but the root has a slot */
@@ -1593,7 +1932,18 @@ insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu 
             return insitu__fail(m, INSITU_ERR_OVERFLOW,
                                 "octree encode: a leaf holds %lu particles (limit 2^30 - 1)",
                                 (unsigned long)t->nodes[i].count);
-    size_t words = 2 * slots;
+    return INSITU_OK;
+}
+
+insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m)
+{
+    if (!gpu)
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree encode: gpu is NULL");
+    memset(gpu, 0, sizeof *gpu);
+    insitu_result res = insitu__octree_check_encodable(t, m);
+    if (res != INSITU_OK)
+        return res;
+    size_t words = 2 * (t->node_count - 1);
     gpu->nodes = malloc(words * sizeof *gpu->nodes);
     gpu->entries = malloc((t->entry_count ? t->entry_count : 1) * sizeof *gpu->entries);
     if (!gpu->nodes || !gpu->entries) {
