@@ -667,8 +667,10 @@ int bench_scene_tradeoff(const bench_args *a)
             if (!r->preset)
                 continue;
             const row *o = dominated_by(&res[s], r, 0.0), *o2 = dominated_by(&res[s], r, nz);
-            if (o2)
+            if (o2) {
                 dominated++;
+                o = o2;   /* name the row that dominates beyond the noise */
+            }
             if (o)
                 fprintf(stderr, "%s: %s (%.2f ms, RMSE %.3g, %.0f B/particle) is dominated by %s (%.2f ms, RMSE %.3g, "
                                 "%.0f B/particle)%s%s\n",
