@@ -570,6 +570,22 @@ bool c_merge_at(vec3 o, vec3 d, float t, out float tau, out vec3 ctau)
 }
 #endif
 
+#ifdef HAS_SPLATS
+// At the start of each stretch of the ray (a chunk, a leaf segment): composites the splat
+// layer once t has reached it (true: go round again), else ends the stretch at the layer.
+bool at_splat(float t, vec4 splat, float t_splat, inout float end)
+{
+    if (splat_done != 0.0)
+        return false;
+    if (t >= t_splat) {
+        composite_splat(t, splat);
+        return true;
+    }
+    end = min(end, t_splat);
+    return false;
+}
+#endif
+
 void save(ivec2 px, float t, float status)
 {
     imageStore(u_state0, px, vec4(C, T));
@@ -635,13 +651,8 @@ void main()
         it++;
         float t_end = span.y;
 #ifdef HAS_SPLATS
-        if (splat_done == 0.0) {
-            if (t >= t_splat) {
-                composite_splat(t, splat);
-                continue;
-            }
-            t_end = min(t_end, t_splat);   // chunks end at the splat layer
-        }
+        if (at_splat(t, splat, t_splat, t_end))
+            continue;
 #endif
         bool overflow, out_of_budget;
         float cut = walk(o, d, t, t_end, overflow, out_of_budget);
@@ -729,13 +740,8 @@ void main()
         it++;
         float seg_end = span.y;
 #ifdef HAS_SPLATS
-        if (splat_done == 0.0) {
-            if (t >= t_splat) {
-                composite_splat(t, splat);
-                continue;
-            }
-            seg_end = min(seg_end, t_splat);   // segments end at the splat layer
-        }
+        if (at_splat(t, splat, t_splat, seg_end))
+            continue;
 #endif
         uint count = 0u;
 #ifdef HAS_PARTICLES

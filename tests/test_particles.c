@@ -208,17 +208,24 @@ static double f_smooth(double x, double y, double z)
 }
 
 /* A mixed scene: each mode's error against the reference, printed; exact within 2e-3. */
+/* The mixed scenes' grid: a smooth 32^3 field, a blue-to-white map, handed to `ren`. */
+static double *mixed_grid(insitu__renderer *ren, insitu__grid_view *g, insitu__transfer *tf)
+{
+    double *vals = su_grid(g, 32, 32, 32, f_smooth);
+    static const double A[3] = {0.1, 0.1, 0.4}, B[3] = {0.9, 0.9, 1.0};
+    const double t[3] = {0, 0.5, 1}, xi[3] = {0, 0.8, 3};
+    su_transfer(tf, A, B, 0, 1.2, 3, t, xi);
+    insitu__msg m;
+    CHECK(insitu__renderer_set_grid(ren, g, tf, NULL, &m) == INSITU_OK);
+    return vals;
+}
+
 static void modes_vs_reference(void)
 {
     insitu__renderer *ren = su_renderer();
     insitu__grid_view g;
-    double *vals = su_grid(&g, 32, 32, 32, f_smooth);
-    static const double A[3] = {0.1, 0.1, 0.4}, B[3] = {0.9, 0.9, 1.0};
-    const double t[3] = {0, 0.5, 1}, xi[3] = {0, 0.8, 3};
     insitu__transfer tf;
-    su_transfer(&tf, A, B, 0, 1.2, 3, t, xi);
-    insitu__msg m;
-    CHECK(insitu__renderer_set_grid(ren, &g, &tf, NULL, &m) == INSITU_OK);
+    double *vals = mixed_grid(ren, &g, &tf);
     size_t n = 3000;
     insitu__particle_set ps;
     pset_alloc(&ps, n, 3.0);
@@ -592,13 +599,8 @@ static void multipass(void)
 {
     insitu__renderer *ren = su_renderer();
     insitu__grid_view g;
-    double *vals = su_grid(&g, 32, 32, 32, f_smooth);
-    static const double A[3] = {0.1, 0.1, 0.4}, B[3] = {0.9, 0.9, 1.0};
-    const double t[3] = {0, 0.5, 1}, xi[3] = {0, 0.8, 3};
     insitu__transfer tf;
-    su_transfer(&tf, A, B, 0, 1.2, 3, t, xi);
-    insitu__msg m;
-    CHECK(insitu__renderer_set_grid(ren, &g, &tf, NULL, &m) == INSITU_OK);
+    double *vals = mixed_grid(ren, &g, &tf);
     size_t n = 2000;
     insitu__particle_set ps;
     pset_alloc(&ps, n, 3.0);
