@@ -766,7 +766,9 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->point_mode = INSITU__POINTS_EXACT;
         r->sort = true;
         r->termination = 0.9999;
-        r->leaf_threshold = 8;
+        /* 64 (was 8): the same RMSE on the paper scene (7.6e-5) at 58 GPU bytes a particle
+         * instead of 117 (issue 3's budget is 64), for ~15% more time */
+        r->leaf_threshold = 64;
         r->particle_step = 0.125;
         r->exact_filter = true;
         break;
