@@ -218,6 +218,31 @@ float grid_sample(vec3 p, out vec3 c)
     c = tf.rgb;
     return tf.a * W * u_world_scale;
 }
+
+// The end of the grid's step from s, at most `end`: the box's entry face before the box, the
+// next point of its lattice (counted from where the ray enters the box) inside it. on_lattice:
+// s is inside the box.
+float grid_step_end(float s, float end, vec2 gspan, out bool on_lattice)
+{
+    on_lattice = false;
+    if (s < gspan.x)
+        return min(end, gspan.x);
+    if (s < gspan.y) {
+        on_lattice = true;
+        float k = floor((s - gspan.x) / u_step) + 1.0;
+        return min(end, min(gspan.x + k * u_step, gspan.y));
+    }
+    return end;
+}
+
+// The grid's optical depth over the step [s, s1] (midpoint rule) and its colour there; none
+// outside the box.
+float grid_step_tau(vec3 o, vec3 d, float s, float s1, vec2 gspan, out vec3 c_g)
+{
+    c_g = vec3(0.0);
+    float mid = 0.5 * (s + s1);
+    return mid > gspan.x && mid < gspan.y ? grid_sample(o + d * mid, c_g) * (s1 - s) : 0.0;
+}
 #endif
 
 #ifdef HAS_PARTICLES
@@ -694,15 +719,8 @@ void main()
             float s1 = cut;
             bool on_lattice = false;
 #ifdef HAS_GRID
-            if (grid_hit) {
-                if (s < gspan.x)
-                    s1 = min(s1, gspan.x);
-                else if (s < gspan.y) {
-                    float k = floor((s - gspan.x) / u_step) + 1.0;
-                    s1 = min(s1, min(gspan.x + k * u_step, gspan.y));
-                    on_lattice = true;
-                }
-            }
+            if (grid_hit)
+                s1 = grid_step_end(s, s1, gspan, on_lattice);
 #endif
 #ifndef SORT
             if (!on_lattice)
@@ -718,9 +736,8 @@ void main()
             float tau_g = 0.0;
             vec3 c_g = vec3(0.0);
 #ifdef HAS_GRID
-            float mid = 0.5 * (s + s1);
-            if (grid_hit && mid > gspan.x && mid < gspan.y)
-                tau_g = grid_sample(o + d * mid, c_g) * h;
+            if (grid_hit)
+                tau_g = grid_step_tau(o, d, s, s1, gspan, c_g);
 #endif
             float tau_p = 0.0;
             vec3 ctau_p = vec3(0.0);
@@ -850,14 +867,9 @@ void main()
             n_samples += 1.0;
             float s1 = seg_end;
 #ifdef HAS_GRID
-            if (grid_here) {
-                if (s < gspan.x)
-                    s1 = min(s1, gspan.x);
-                else if (s < gspan.y) {
-                    float k = floor((s - gspan.x) / u_step) + 1.0;
-                    s1 = min(s1, min(gspan.x + k * u_step, gspan.y));
-                }
-            }
+            bool on_lattice;
+            if (grid_here)
+                s1 = grid_step_end(s, s1, gspan, on_lattice);
 #endif
 #ifdef HAS_PARTICLES
 #if POINT_MODE == 0
@@ -876,9 +888,8 @@ void main()
             float tau_g = 0.0;
             vec3 c_g = vec3(0.0);
 #ifdef HAS_GRID
-            float mid = 0.5 * (s + s1);
-            if (grid_here && mid > gspan.x && mid < gspan.y)
-                tau_g = grid_sample(o + d * mid, c_g) * h;
+            if (grid_here)
+                tau_g = grid_step_tau(o, d, s, s1, gspan, c_g);
 #endif
             float tau_p = 0.0;
             vec3 ctau_p = vec3(0.0);
