@@ -35,7 +35,7 @@ insitu_test_program(reference test_reference.c
   tolerance_converges)
 insitu_test_program(octree test_octree.c
   invariants_random coincident_max_depth root_box_fits encode_decode far_from_origin
-  empty_and_single)
+  empty_and_single auto_threshold)
 insitu_test_program(render test_render.c
   analytic_cube gl_vs_reference orientation nan_inf_transparent step_independence)
 insitu_test_program(particles test_particles.c

@@ -1032,6 +1032,76 @@ static void empty_and_single(void)
     }
 }
 
+
+/* leaf_threshold = auto: the sizes at a coarser threshold computed from a fine tree equal a
+ * real build's at that threshold, and the pick is the smallest threshold that fits. */
+static void auto_threshold(void)
+{
+    static const int fine[2] = {1, 8}, coarse[6] = {8, 12, 16, 32, 64, 1000};
+    for (int kind = 0; kind < 2; ++kind)
+        for (int sc = 0; sc < 3; ++sc) {
+            scene s;
+            size_t n = sc == 0 ? 300 : sc == 1 ? 5000 : 40000;
+            scene_random(&s, n, kind, 0.002, sc == 2 ? 0.01 : 0.08, 0x5A17u + 31u * (uint64_t)sc + (uint64_t)kind);
+            for (int f = 0; f < 2; ++f) {
+                insitu__octree *tf = build_or_fail("fine", &s.ps, fine[f], 12);
+                if (!tf)
+                    continue;
+                for (int c = 0; c < 6; ++c) {
+                    if (coarse[c] < fine[f])
+                        continue;
+                    insitu__octree *tc = build_or_fail("coarse", &s.ps, coarse[c], 12);
+                    if (!tc)
+                        continue;
+                    size_t nw, ew, nw2, ew2;
+                    insitu__octree_gpu_sizes(tc, &nw, &ew);
+                    insitu__octree_sizes_at(tf, coarse[c], &nw2, &ew2);
+                    if (nw != nw2 || ew != ew2)
+                        fprintf(stderr, "kind %d n %zu: fine %d -> %d: sizes_at %zu/%zu words, a "
+                                "build %zu/%zu\n", kind, n, fine[f], coarse[c], nw2, ew2, nw, ew);
+                    CHECK(nw == nw2 && ew == ew2);
+                    insitu__octree_free(&tc);
+                }
+                /* below the tree's own threshold: nothing */
+                size_t nw = 1, ew = 1;
+                insitu__octree_sizes_at(tf, fine[f] - 1, &nw, &ew);
+                CHECK(nw == 0 && ew == 0);
+                insitu__octree_free(&tf);
+            }
+            /* The pick: the smallest of 8, 16, 32, 64 within the budget (64 if none). */
+            size_t bytes[4];
+            static const int cand[4] = {8, 16, 32, 64};
+            for (int c = 0; c < 4; ++c) {
+                insitu__octree *t = build_or_fail("candidate", &s.ps, cand[c], 16);
+                size_t nw = 0, ew = 0;
+                insitu__octree_gpu_sizes(t, &nw, &ew);
+                bytes[c] = 4 * (nw + ew);
+                insitu__octree_free(&t);
+            }
+            for (int want = 0; want < 5; ++want) {
+                /* a budget just fitting candidate `want` (none for want == 4) */
+                size_t budget = want < 4 ? bytes[want] : 0;
+                int expect = 64;
+                for (int c = 0; c < 4; ++c)
+                    if (bytes[c] <= budget) {
+                        expect = cand[c];
+                        break;
+                    }
+                insitu__octree *t = NULL;
+                insitu__msg m = {{0}};
+                size_t tb = 0;
+                CHECK(insitu__octree_build_auto(&s.ps, 16, budget, &t, &tb, &m) == INSITU_OK);
+                CHECK_EQ_INT(insitu__octree_threshold(t), expect);
+                size_t nw = 0, ew = 0;
+                insitu__octree_gpu_sizes(t, &nw, &ew);
+                CHECK(tb == 4 * (nw + ew));
+                insitu__octree_free(&t);
+            }
+            scene_free(&s);
+        }
+}
+
 CHECK_MAIN({"invariants_random", invariants_random}, {"coincident_max_depth", coincident_max_depth},
            {"root_box_fits", root_box_fits}, {"encode_decode", encode_decode},
-           {"far_from_origin", far_from_origin}, {"empty_and_single", empty_and_single})
+           {"far_from_origin", far_from_origin}, {"empty_and_single", empty_and_single},
+           {"auto_threshold", auto_threshold})

@@ -609,6 +609,98 @@ static void render_after_updates(void)
     su_done(&ren);
 }
 
+
+/* ------------------------------------------------------------------ leaf_threshold = auto */
+
+/* The bytes a fresh build at threshold T takes on the GPU (tree and 24 bytes of points a
+ * particle), from the octree alone. */
+static size_t bytes_at(const insitu__particle_set *ps, int T)
+{
+    insitu__octree *t = NULL;
+    insitu__msg m = {{0}};
+    CHECK_MSG(insitu__octree_build(ps, T, 16, &t, &m) == INSITU_OK, "%s", m.text);
+    size_t nw = 0, ew = 0;
+    insitu__octree_gpu_sizes(t, &nw, &ew);
+    insitu__octree_free(&t);
+    return 4 * (nw + ew) + 24 * ps->count;
+}
+
+/* The presets' leaf_threshold = auto through the renderer: the pick is the smallest of 8,
+ * 16, 32, 64 within max(particle_memory * n, 4 MiB) (64 if none), it is kept while the steps
+ * update the tree, and picked again when the count has changed 2x. */
+static void auto_threshold(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    CHECK_EQ_INT(rs.leaf_threshold, 0);
+    static const int cand[4] = {8, 16, 32, 64};
+    rng_s = 0xA070ULL;
+    for (int sc = 0; sc < 2; ++sc) {
+        /* few particles (a small tree: 8 fits the 4 MiB floor), then many in dense blobs
+         * (where 8 and 16 take more than 64 bytes a particle and 32 fits) */
+        plist p;
+        pl_init(&p, sc == 0 ? 3000 : 90000);
+        insitu__particle_set ps;
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, 0);
+        insitu__particle_update u;
+        insitu__renderer_last_update(ren, &u);
+        double budget = fmax(64.0 * (double)p.n, 4194304.0);
+        CHECK(u.threshold_picked);
+        CHECK_EQ_INT(u.memory_budget, (size_t)budget);
+        int k = 0;
+        while (k < 3 && cand[k] != u.leaf_threshold)
+            k++;
+        size_t mine = bytes_at(&ps, u.leaf_threshold), below = k > 0 ? bytes_at(&ps, cand[k - 1]) : 0;
+        printf("%zu particles: auto picked %d: %zu bytes (%.1f a particle), %s %zu; budget %.0f\n",
+               p.n, u.leaf_threshold, mine, (double)mine / (double)p.n,
+               k > 0 ? "the next smaller threshold" : "smallest candidate", below, budget);
+        CHECK(u.leaf_threshold == cand[k]);
+        CHECK(mine == insitu__renderer_particle_bytes(ren));
+        CHECK(mine <= budget || u.leaf_threshold == 64);
+        CHECK(k == 0 || below > budget);
+        CHECK_EQ_INT(u.leaf_threshold, sc == 0 ? 8 : 32);   /* the scenes were made for it */
+        /* steps of small moves: updated, the pick kept */
+        int incremental = 0;
+        for (int step = 1; step <= 3; ++step) {
+            for (size_t j = 0; j < p.n / 100; ++j) {
+                size_t i = ui(p.n);
+                p.pos[3 * i] = fmin(fmax(p.pos[3 * i] + 0.002 * nr(), 0.0), 1.0);
+            }
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__renderer_last_update(ren, &u);
+            CHECK(!u.threshold_picked);
+            CHECK_EQ_INT(u.leaf_threshold, sc == 0 ? 8 : 32);
+            incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+        }
+        CHECK(incremental >= 2);
+        /* 2.2x the count: picked again (the first scene at 6,600 still picks 8) */
+        size_t n0 = p.n;
+        while (p.n < n0 * 22 / 10)
+            pl_add(&p);
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, 4);
+        insitu__renderer_last_update(ren, &u);
+        CHECK(u.threshold_picked);
+        CHECK_EQ_INT(u.kind, INSITU__UPDATE_REBUILD);
+        pl_free(&p);
+    }
+    /* an explicit threshold is used as it is */
+    plist p;
+    pl_init(&p, 2000);
+    insitu__particle_set ps;
+    pl_set(&p, &ps, false);
+    rs.leaf_threshold = 24;
+    set_particles_ok(ren, &ps, &rs, 0);
+    insitu__particle_update u;
+    insitu__renderer_last_update(ren, &u);
+    CHECK(!u.threshold_picked);
+    CHECK_EQ_INT(u.leaf_threshold, 24);
+    pl_free(&p);
+    su_done(&ren);
+}
+
 /* ------------------------------------------------------------------ the step's log line */
 
 typedef struct logs {
@@ -684,6 +776,6 @@ static void step_log_line(void)
     pl_free(&p);
 }
 
-CHECK_MAIN({"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
+CHECK_MAIN({"auto_threshold", auto_threshold}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})

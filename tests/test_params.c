@@ -258,7 +258,21 @@ static void presets(void)
     CHECK(insitu__config_parse(CAM "[grid]\n[render]\nstep = 0.3\nquality = draft\n", "p.ini", "", &c, &m) == INSITU_OK);
     CHECK_NEAR(c.render.step_voxels, 0.3, 0);
     CHECK_EQ_INT(c.render.point_mode, INSITU__POINTS_PROJECT);
+    CHECK_EQ_INT(c.render.leaf_threshold, 0);        /* every preset: auto */
+    CHECK_NEAR(c.render.particle_memory, 64, 0);
     insitu__config_free(&c);
+    CHECK(insitu__config_parse(CAM "[grid]\n[render]\nleaf_threshold = 16\nquality = high\n"
+                               "particle_memory = 120.5\n", "p.ini", "", &c, &m) == INSITU_OK);
+    CHECK_EQ_INT(c.render.leaf_threshold, 16);
+    CHECK_NEAR(c.render.particle_memory, 120.5, 0);
+    insitu__config_free(&c);
+    CHECK(insitu__config_parse(CAM "[grid]\n[render]\nleaf_threshold = auto\n", "p.ini", "", &c, &m) == INSITU_OK);
+    CHECK_EQ_INT(c.render.leaf_threshold, 0);
+    insitu__config_free(&c);
+    expect_error(CAM "[grid]\n[render]\nleaf_threshold = automatic\n", INSITU_ERR_PARAMS, "sim.ini:6:",
+                 "auto or an integer", NULL);
+    expect_error(CAM "[grid]\n[render]\nparticle_memory = -4\n", INSITU_ERR_PARAMS, "sim.ini:6:",
+                 "particle_memory", "bytes a particle");
 }
 
 static void pattern_safety(void)

@@ -751,14 +751,18 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
             snprintf(moved, sizeof moved, "%zu changed", u.changed);
         else
             snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed)", u.moved, u.changed);
+        char picked[128] = "";
+        if (u.threshold_picked)
+            snprintf(picked, sizeof picked, "; leaf_threshold auto picked %d (within %zu bytes)",
+                     u.leaf_threshold, u.memory_budget);
         log_msg(ctx, INSITU_LOG_INFO,
                 "step %lld: %d frame(s), %zu particles, octree %s (%s): %s, %.1f ms, %zu bytes "
                 "uploaded (estimates: update %.1f ms, rebuild %.1f ms); upload %.1f ms, render "
-                "%.1f ms, write %.1f ms",
+                "%.1f ms, write %.1f ms%s",
                 (long long)step, ctx->stats.frames_written, ctx->pset.count,
                 kinds[u.kind <= INSITU__UPDATE_REBUILD ? u.kind : 0], u.why ? u.why : "", moved,
                 u.ms, u.bytes, u.est_update_ms, u.est_rebuild_ms, ctx->stats.upload_ms,
-                ctx->stats.render_ms, ctx->stats.write_ms);
+                ctx->stats.render_ms, ctx->stats.write_ms, picked);
     } else {
         log_msg(ctx, INSITU_LOG_INFO,
                 "step %lld: %d frame(s), %zu particles, upload %.1f ms, render %.1f ms, write %.1f ms",

@@ -185,7 +185,8 @@ typedef struct insitu__render_settings {
     insitu__point_mode point_mode;
     bool sort;                 /* composite particles within a leaf in ray order */
     double termination;        /* stop a ray once its opacity exceeds this */
-    int leaf_threshold;
+    int leaf_threshold;        /* 0: auto (insitu__octree_build_auto, within particle_memory) */
+    double particle_memory;    /* auto's budget: GPU bytes a particle (at least 4 MiB in all) */
     int max_depth;
     double far_field_distance; /* INFINITY: off */
     double particle_step;      /* sample-mode step as a fraction of the leaf's smallest radius */
@@ -391,6 +392,19 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m);
 void insitu__octree_free(insitu__octree **t);
+/* leaf_threshold = auto: the smallest of 8, 16, 32, 64 whose tree (node and entry words,
+ * 4 bytes each) fits tree_budget bytes, else 64. Built once at 8, the sizes at the others
+ * computed from that tree (insitu__octree_sizes_at), then built again at the pick unless it
+ * is 8. *tree_bytes: the picked tree's bytes. The pick is insitu__octree_threshold(*out). */
+insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_depth,
+                                        size_t tree_budget, insitu__octree **out,
+                                        size_t *tree_bytes, insitu__msg *m);
+/* What a fresh build at leaf_threshold (>= t's own; t a fresh build) would have: node words
+ * and entry words (insitu__octree_gpu_sizes of that build); zeros if the threshold is below
+ * t's. */
+void insitu__octree_sizes_at(const insitu__octree *t, int leaf_threshold, size_t *node_words,
+                             size_t *entry_words);
+int insitu__octree_threshold(const insitu__octree *t);
 void insitu__octree_get_stats(const insitu__octree *t, insitu__octree_stats *s);
 void insitu__octree_root(const insitu__octree *t, double min[3], double *size);
 insitu_result insitu__octree_encode(const insitu__octree *t, insitu__octree_gpu *gpu, insitu__msg *m);
@@ -535,6 +549,9 @@ typedef struct insitu__particle_update {
     double ms;                 /* slot matching + octree update or build + upload */
     size_t bytes;              /* bytes sent to the GPU buffers */
     double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
+    int leaf_threshold;        /* the tree's */
+    bool threshold_picked;     /* leaf_threshold = auto picked it at this step */
+    size_t memory_budget;      /* then: the budget it was picked within (bytes) */
 } insitu__particle_update;
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);
 /* How set_particles chooses (benchmark and tests pin it; the library uses AUTO). */

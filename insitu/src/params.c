@@ -48,7 +48,7 @@ typedef struct parser {
 enum { /* render knobs set explicitly */
     RK_STEP = 1u << 0, RK_STEP_WORLD = 1u << 1, RK_MODE = 1u << 2, RK_SORT = 1u << 3,
     RK_TERM = 1u << 4, RK_LEAF = 1u << 5, RK_DEPTH = 1u << 6, RK_FAR = 1u << 7,
-    RK_PSTEP = 1u << 8, RK_TOL = 1u << 9, RK_FILTER = 1u << 10
+    RK_PSTEP = 1u << 8, RK_TOL = 1u << 9, RK_FILTER = 1u << 10, RK_MEM = 1u << 11
 };
 
 static void errorf(parser *p, const char *section, const char *key, const char *expected,
@@ -515,9 +515,16 @@ static void key_render(parser *p, const char *key, const char *v)
         r->termination = d;
         p->render_set |= RK_TERM;
     } else if (!strcmp(key, "leaf_threshold")) {
-        if (!parse_int(v, 1, 1 << 20, &r->leaf_threshold))
-            errorf(p, "render", key, "an integer >= 1", v);
+        if (!strcmp(v, "auto"))
+            r->leaf_threshold = 0;
+        else if (!parse_int(v, 1, 1 << 20, &r->leaf_threshold))
+            errorf(p, "render", key, "auto or an integer >= 1", v);
         p->render_set |= RK_LEAF;
+    } else if (!strcmp(key, "particle_memory")) {
+        if (!parse_double(v, &d) || !(d > 0 && d < 1e9))
+            errorf(p, "render", key, "GPU bytes a particle > 0", v);
+        r->particle_memory = d;
+        p->render_set |= RK_MEM;
     } else if (!strcmp(key, "max_depth")) {
         if (!parse_int(v, 1, 21, &r->max_depth))
             errorf(p, "render", key, "an integer from 1 to 21", v);
@@ -545,7 +552,7 @@ static void key_render(parser *p, const char *key, const char *v)
     } else {
         errorf(p, "render", key,
                "a known key (quality step step_world point_mode sort termination leaf_threshold "
-               "max_depth far_field_distance particle_step reference_tolerance filter)", v);
+               "particle_memory max_depth far_field_distance particle_step reference_tolerance filter)", v);
     }
 }
 
@@ -724,6 +731,15 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
     r->far_field_distance = INFINITY;
     r->max_depth = 16;
     r->reference_tolerance = 1e-5;
+    /* Every preset: leaf_threshold = auto within 64 GPU bytes a particle (issue 3's budget).
+     * The leaf threshold trades memory for time, and where particles are few or large the
+     * memory is small however the leaves are cut: the tradeoff bench's Enzo scene (9,233
+     * particles, radii up to a quarter of the box) took 80 bytes a particle at 64 and was
+     * 1.27x faster at 8 (158 bytes, 1.5 MB in all), while the paper scene (150,000) takes 58
+     * at 64 and 117 at 8. Auto picks 8 there and 64 here (issue 5: balanced was dominated on
+     * the Enzo scene by leaf_threshold 8). */
+    r->leaf_threshold = 0;
+    r->particle_memory = 64.0;
     switch (q) {
     case INSITU__QUALITY_DRAFT:
         /* step 5 (was 3, and 2 before): with balanced at 3 voxels, draft must be the cheaper
@@ -732,7 +748,6 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
         r->termination = 0.98;
-        r->leaf_threshold = 64;
         r->particle_step = 0.5;
         r->exact_filter = false;
         break;
@@ -754,7 +769,6 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
         r->termination = 0.999;
-        r->leaf_threshold = 64;
         r->particle_step = 0.25;
         r->exact_filter = false;
         break;
@@ -766,9 +780,8 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->point_mode = INSITU__POINTS_EXACT;
         r->sort = true;
         r->termination = 0.9999;
-        /* 64 (was 8): the same RMSE on the paper scene (7.6e-5) at 58 GPU bytes a particle
-         * instead of 117 (issue 3's budget is 64), for ~15% more time */
-        r->leaf_threshold = 64;
+        /* leaf_threshold: auto (was 64, and 8 before: the same RMSE on the paper scene,
+         * 7.6e-5, at 58 GPU bytes a particle instead of 117, for ~15% more time) */
         r->particle_step = 0.125;
         r->exact_filter = true;
         break;
@@ -785,6 +798,7 @@ static void apply_render(parser *p)
     if (p->render_set & RK_SORT) r->sort = e->sort;
     if (p->render_set & RK_TERM) r->termination = e->termination;
     if (p->render_set & RK_LEAF) r->leaf_threshold = e->leaf_threshold;
+    if (p->render_set & RK_MEM) r->particle_memory = e->particle_memory;
     if (p->render_set & RK_DEPTH) r->max_depth = e->max_depth;
     if (p->render_set & RK_FAR) r->far_field_distance = e->far_field_distance;
     if (p->render_set & RK_PSTEP) r->particle_step = e->particle_step;

@@ -69,6 +69,8 @@ struct insitu__renderer {
     bool slots_valid, slots_by_id;
     insitu__update_policy policy;
     int tree_threshold, tree_depth;
+    int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
+    size_t auto_count;         /* auto: the particle count it picked tree_threshold at */
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
     insitu__particle_update last;
     /* ray state images (see raycast_frag.glsl), an attachment-less framebuffer, counters */
@@ -941,9 +943,12 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             if (s >= n || s >= nold || memcmp(r->slots.pos + 3 * s, next->pos + 3 * s, 3 * sizeof(double)) ||
                 r->slots.radius[s] != next->radius[s])
                 changed++;
-        if (rs->leaf_threshold != r->tree_threshold || rs->max_depth != r->tree_depth) {
+        if (rs->leaf_threshold != r->tree_asked || rs->max_depth != r->tree_depth) {
             try_update = false;
             why = "leaf_threshold or max_depth changed";
+        } else if (rs->leaf_threshold == 0 && (n > 2 * r->auto_count || 2 * n < r->auto_count)) {
+            try_update = false;
+            why = "leaf_threshold auto: the particle count changed 2x since its pick";
         } else {
             double per = r->ms_per_moved > 0 ? r->ms_per_moved : 4.0 * r->ms_per_particle;
             double est_update = per * (double)changed;
@@ -1000,11 +1005,45 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     return res;
 }
 
+/* leaf_threshold = auto's budget for the octree and the point data (POINT_BYTES a particle):
+ * particle_memory bytes a particle, and at least AUTO_MIN_BYTES in all: below a few MiB the
+ * tree is small next to what every frame holds anyway (four RGBA32F ray-state images, 13 MB
+ * at 1280x720), so a few or large particles get the faster small leaves. */
+#define POINT_BYTES 24
+#define AUTO_MIN_BYTES ((size_t)4 << 20)
+static size_t auto_budget(const insitu__render_settings *rs, size_t n)
+{
+    double b = rs->particle_memory * (double)n;
+    if (!(b > (double)AUTO_MIN_BYTES))
+        return AUTO_MIN_BYTES;
+    return b < 1e18 ? (size_t)b : (size_t)1e18;
+}
+
 static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
                                        const insitu__render_settings *rs, insitu__msg *m)
 {
     insitu__octree *tree = NULL;
-    insitu_result res = insitu__octree_build(ps, rs->leaf_threshold, rs->max_depth, &tree, m);
+    insitu_result res;
+    int threshold = rs->leaf_threshold;
+    bool pick = false;
+    if (threshold == 0) {
+        /* auto: picked at the first build and again when the count has changed 2x (or the
+         * settings changed), else kept, so that steps between picks can update the tree */
+        pick = !(r->tree && r->tree_asked == 0 && r->tree_depth == rs->max_depth &&
+                 ps->count <= 2 * r->auto_count && 2 * ps->count >= r->auto_count);
+        threshold = r->tree_threshold;
+    }
+    if (pick) {
+        size_t budget = auto_budget(rs, ps->count), tree_bytes = 0;
+        size_t points = POINT_BYTES * ps->count;   /* nothing fits when the points do not: 64 */
+        res = insitu__octree_build_auto(ps, rs->max_depth, budget > points ? budget - points : 0,
+                                        &tree, &tree_bytes, m);
+        r->last.threshold_picked = true;
+        r->last.memory_budget = budget;
+        r->auto_count = ps->count;
+    } else {
+        res = insitu__octree_build(ps, threshold, rs->max_depth, &tree, m);
+    }
     if (res != INSITU_OK)
         return res;
     /* The node words encoded here, the entries uploaded from the tree itself (an encode
@@ -1045,7 +1084,8 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     free(nodes);
     insitu__octree_free(&r->tree);
     r->tree = tree;
-    r->tree_threshold = rs->leaf_threshold;
+    r->tree_threshold = insitu__octree_threshold(tree);
+    r->tree_asked = rs->leaf_threshold;
     r->tree_depth = rs->max_depth;
     r->kappa = ps->kappa;
     r->has_particles = res == INSITU_OK;
@@ -1113,7 +1153,7 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
     sc.scale = r->root_size;
     sc.kappa = r->kappa;
     sc.far_distance = rs->far_field_distance;
-    sc.leaf_threshold = rs->leaf_threshold;
+    sc.leaf_threshold = r->tree_threshold;   /* the near octree's: auto's pick too */
     sc.max_depth = rs->max_depth;
     if ((res = insitu__splat_prepare(r->splat, &sc, m)) != INSITU_OK)
         return res;
@@ -1419,8 +1459,10 @@ const uint32_t *insitu__renderer_slots(const insitu__renderer *r, size_t *count)
 
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out)
 {
-    if (out)
+    if (out) {
         *out = r->last;
+        out->leaf_threshold = r->tree ? r->tree_threshold : 0;
+    }
 }
 
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p)

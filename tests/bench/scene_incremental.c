@@ -9,9 +9,9 @@
  * timed over insitu__renderer_set_particles + glFinish (octree work, encoding, uploads; the
  * slot matching both share is inside too), and its bytes uploaded counted.
  *
- * Both renderers use the balanced preset's leaf_threshold and max_depth (64 and 16; draft
- * has the same, balanced is the default quality), so the figures are the default tree's;
- * the threshold is printed with the build line.
+ * Both renderers use the balanced preset's leaf_threshold and max_depth (auto and 16; draft
+ * has the same, balanced is the default quality): the threshold auto picks for the scene,
+ * pinned, so the figures are the default tree's; it is printed with the build line.
  *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
@@ -77,6 +77,20 @@ int bench_scene_incremental(const bench_args *a)
         scene s;
         make_particles(&s, ns[ni]);
         size_t n = s.ps.count;
+        if (rs.leaf_threshold == 0) {
+            /* leaf_threshold = auto (the presets'): what a renderer picks for this scene
+             * (64 at 150,000 and 1,000,000), then pinned, so the build line and both
+             * renderers use the same tree */
+            insitu__renderer *rp = NULL;
+            insitu__particle_update up;
+            if (insitu__renderer_create(&rp, &m) != INSITU_OK) {
+                fprintf(stderr, "insitu_bench: renderer: %s\n", m.text);
+                exit(1);
+            }
+            timed_set(rp, &s.ps, &rs, &up);
+            rs.leaf_threshold = up.leaf_threshold;
+            insitu__renderer_destroy(&rp);
+        }
         {
             /* The octree build alone (no encoding, no upload), for the build-speed figures. */
             double bt[5];
