@@ -13,7 +13,7 @@
  *          reader was not on main yet). Skipped, with a line on stderr, when the build has no
  *          HDF5 or the data are missing.
  * Each knob is swept alone from the balanced preset (step 0.25..6 voxels, the three point
- * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..32, particle_step,
+ * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..64, particle_step,
  * filter), and each preset gets its own row `preset=NAME` (`reference` is the CPU reference
  * renderer at its default tolerance, 1e-5). CSV, one row per setting:
  *   scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr,particle_gpu_bytes
@@ -308,7 +308,7 @@ static const knob knobs[] = {
     {"point_mode", k_mode, {0, 1, 2}, 3, {"exact", "project", "sample"}},
     {"sort", k_sort, {1, 0}, 2, {"on", "off"}},
     {"termination", k_term, {0.95, 0.99, 0.999}, 3, {0}},
-    {"leaf_threshold", k_leaf, {4, 8, 16, 32}, 4, {0}},
+    {"leaf_threshold", k_leaf, {4, 8, 16, 32, 64}, 5, {0}},
     {"particle_step", k_pstep, {0.125, 0.25, 0.5}, 3, {0}},
     {"filter", k_filter, {0, 1}, 2, {"hardware", "exact"}},
 };
@@ -387,6 +387,33 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
     if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
         fprintf(stderr, "insitu_bench: %s\n", m.text);
         return 1;
+    }
+    /* leaf_threshold = auto (the presets'): resolved to what a renderer picks for this
+     * scene, so that a preset and the sweep row of the same threshold share a renderer and
+     * count as one point */
+    int picked = 0, picked_depth = -1;
+    double picked_mem = -1;
+    for (int i = 0; i < ns; ++i) {
+        insitu__render_settings *rs = &set[i].rs;
+        if (rs->leaf_threshold != 0 || (rs->quality == INSITU__QUALITY_REFERENCE && res->rows[i].preset))
+            continue;
+        if (rs->max_depth != picked_depth || rs->particle_memory != picked_mem) {
+            insitu__renderer *probe = NULL;
+            insitu__particle_update u;
+            if (insitu__renderer_create(&probe, &m) != INSITU_OK ||
+                insitu__renderer_set_particles(probe, &s->ps, rs, &m) != INSITU_OK) {
+                fprintf(stderr, "renderer: %s\n", m.text);
+                return 1;
+            }
+            insitu__renderer_last_update(probe, &u);
+            insitu__renderer_destroy(&probe);
+            picked = u.leaf_threshold;
+            picked_depth = rs->max_depth;
+            picked_mem = rs->particle_memory;
+            fprintf(stderr, "%s: leaf_threshold auto picks %d (within %zu bytes)\n", name, picked,
+                    u.memory_budget);
+        }
+        rs->leaf_threshold = picked;
     }
     for (int i = 0; i < ns; ++i) {
         if (set[i].rs.quality == INSITU__QUALITY_REFERENCE && res->rows[i].preset)
