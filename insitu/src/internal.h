@@ -419,6 +419,10 @@ typedef struct insitu__octree_delta {
     size_t node_range_count;
     const insitu__word_range *entry_ranges;  /* words of the entry buffer that changed */
     size_t entry_range_count;
+    /* Edit scripts (insitu__octree_set_scripts; layout at the top of octree.c): the leaves
+     * whose new lists the GPU makes from their old ones; NULL / 0 when none. */
+    const uint32_t *script;
+    size_t script_words, script_leaves;
 } insitu__octree_delta;
 
 /* Brings t, built from (or last updated to) `prev`, to `next`, in place. Particle i of next
@@ -435,6 +439,9 @@ typedef struct insitu__octree_delta {
 insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
                                     const insitu__particle_set *next, insitu__octree_delta *delta,
                                     insitu__msg *m);
+/* on: later updates describe the lists they edit as edit scripts (delta->script) instead of
+ * entry ranges, for a GPU merge (render_gl.c); off (the default): entry ranges only. */
+void insitu__octree_set_scripts(insitu__octree *t, bool on);
 /* Writes `count` words of the GPU node encoding starting at word `first` (as
  * insitu__octree_encode would) into out. The range must lie inside the node words. */
 void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);
@@ -592,5 +599,6 @@ extern const char insitu__shader_raycast_vert[];
 extern const char insitu__shader_raycast_frag[];
 extern const char insitu__shader_splat_vert[];
 extern const char insitu__shader_splat_frag[];
+extern const char insitu__shader_octree_merge_comp[];
 
 #endif /* INSITU_INTERNAL_H */

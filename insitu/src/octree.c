@@ -155,6 +155,10 @@ struct insitu__octree {
     insitu__word_range *ranges;/* node ranges, then entry ranges, of the last update */
     size_t range_cap;
     insitu__octree_delta delta;
+    /* Edit scripts (see EDIT SCRIPTS at the top): wanted by the caller; per scripted leaf of
+     * the current update its node and 4 header words, its edits, and the packed result. */
+    bool scripts;
+    u32vec script_node, script_head, script_edits, script;
 };
 
 /* A particle relative to root_min (the canonical p), packed: one half cache line. */
@@ -1155,6 +1159,10 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
     free((*t)->eranges);
+    free((*t)->script_node.v);
+    free((*t)->script_head.v);
+    free((*t)->script_edits.v);
+    free((*t)->script.v);
     free(*t);
     *t = NULL;
 }
@@ -1352,8 +1360,10 @@ static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
 }
 
 /* Gives leaf `node` the list tmp[0 .. n): in place when it fits its reservation, else in a new
- * one with room to grow (the old one becomes a hole). */
-static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n)
+ * one with room to grow (the old one becomes a hole). `scripted`: the GPU gets this list from
+ * an edit script (apply_leaf), so no entry range is recorded. */
+static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n,
+                          bool scripted)
 {
     onode *nd = &t->nodes[node];
     bool moved = false;
@@ -1372,7 +1382,7 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     /* In place, only the words from the first difference to the last one (the GPU copy of
      * the words before and after is already right; words past the new count are unused). */
     size_t first = 0, end = n;
-    if (!moved) {
+    if (!moved && !scripted) {
         size_t common = n < nd->count ? n : nd->count;
         const uint32_t *old = t->entries + nd->link;
         while (first < common && old[first] == tmp[first])
@@ -1386,12 +1396,22 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     nd->count = (uint32_t)n;
     if (end > first) {
         memcpy(t->entries + nd->link + first, tmp + first, (end - first) * sizeof *tmp);
-        if (!note_entries(t, nd->link + first, end - first))
+        if (!scripted && !note_entries(t, nd->link + first, end - first))
             t->dirty_failed = true;
     }
     if (slot_changed)
         note_dirty(t, node);
     return true;
+}
+
+#define SCRIPT_REMOVE UINT32_C(0x80000000)   /* an edit that removes that slot */
+#define SCRIPT_MAX_WORDS 12000   /* longest list (before or after) a script may edit */
+#define SCRIPT_MAX_EDITS 768     /* most edits of one script */
+
+void insitu__octree_set_scripts(insitu__octree *t, bool on)
+{
+    if (t)
+        t->scripts = on;
 }
 
 typedef struct updater {
@@ -1400,73 +1420,181 @@ typedef struct updater {
     u32vec tmp, stack;
 } updater;
 
-/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits). */
+/* The merge of a leaf's edits, in place or into a new reservation: the list old[0 .. n) loses
+ * the removals and gains the additions of ed[0 .. nr + na) (removals first, flagged with
+ * SCRIPT_REMOVE, then additions, each ascending), written to dst (== old: in place), given
+ * each edit's position in the old list, pos[] (a removal: its index; an addition: the index it
+ * goes before). The edits cut the old list into runs, each of which moves by the additions
+ * minus the removals before it; in place, the runs that move down go first, front to back,
+ * then the runs that move up, back to front, so no run overwrites one that has yet to move,
+ * and the runs that do not move are not touched (a leaf with as many removals as additions
+ * keeps its tail). Then the additions go into the gaps. shaders/octree_merge_comp.glsl does
+ * exactly this, word by word, from the same edits (EDIT SCRIPTS at the top). */
+static void merge_runs(const uint32_t *old, uint32_t *dst, size_t n, const uint32_t *ed, size_t nr,
+                       size_t na, const uint32_t *pos)
+{
+    bool reloc = dst != old;
+    size_t x = 0, y = nr, ke = nr + na, cur = 0;
+    ptrdiff_t sh = 0;
+    for (;;) {   /* the runs that move down (relocated: all), front to back */
+        bool add_first = y < ke && (x >= nr || pos[y] <= pos[x]);
+        size_t end = add_first ? pos[y] : x < nr ? pos[x] : n;
+        if (end > cur && (reloc || sh < 0))
+            memmove(dst + (ptrdiff_t)cur + sh, old + cur, (end - cur) * sizeof *dst);
+        cur = end;
+        if (x >= nr && y >= ke)
+            break;
+        if (add_first) {
+            sh++;
+            y++;
+        } else {
+            sh--;
+            cur = pos[x] + 1;
+            x++;
+        }
+    }
+    if (!reloc) {   /* the runs that move up, back to front */
+        x = nr;
+        y = ke;
+        cur = n;
+        sh = (ptrdiff_t)na - (ptrdiff_t)nr;
+        for (;;) {
+            bool any = x > 0 || y > nr;
+            /* the latest event: a removal unless the last addition comes after it */
+            bool rem_last = x > 0 && (y <= nr || pos[x - 1] >= pos[y - 1]);
+            size_t start = !any ? 0 : rem_last ? pos[x - 1] + 1 : pos[y - 1];
+            if (cur > start && sh > 0)
+                memmove(dst + (ptrdiff_t)start + sh, old + start, (cur - start) * sizeof *dst);
+            cur = start;
+            if (!any)
+                break;
+            if (rem_last) {
+                sh++;
+                cur = pos[x - 1];
+                x--;
+            } else {
+                sh--;
+                y--;
+            }
+        }
+    }
+    sh = 0;   /* the additions, at their places */
+    for (x = 0, y = nr; y < ke;) {
+        if (x < nr && pos[x] < pos[y]) {
+            sh--;
+            x++;
+        } else {
+            dst[(ptrdiff_t)pos[y] + sh] = ed[y];
+            sh++;
+            y++;
+        }
+    }
+}
+
+/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits):
+ * merged in place when the new list fits its reservation, else into a new one with room to
+ * grow (the old one becomes a hole). The edits are recorded as the leaf's edit script when the
+ * tree makes scripts and the lists are within the kernel's loop budget, else the changed words
+ * as an entry range. */
 static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, size_t nr,
                                 const uint64_t *add, size_t na, insitu__msg *m)
 {
     insitu__octree *t = u->t;
-    const onode *nd = &t->nodes[node];
+    onode *nd = &t->nodes[node];
     size_t cnt = nd->count;
     if (nd->internal || nr > cnt)
         return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
                             (unsigned long)node);
-    size_t newn = cnt - nr + na;
-    /* (cnt + na: what the merge may write before it finds the lists inconsistent) */
-    if (!grow((void **)&u->tmp.v, &u->tmp.cap, cnt + na + 1, sizeof *u->tmp.v))
+    size_t newn = cnt - nr + na, ne = nr + na;
+    u32vec *ev = &t->script_edits;
+    size_t e0 = ev->n;
+    if (!grow((void **)&ev->v, &ev->cap, e0 + ne, sizeof *ev->v) ||
+        !grow((void **)&u->tmp.v, &u->tmp.cap, ne + 1, sizeof *u->tmp.v))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
-    /* Merge: the runs of L between edits copied whole (a leaf gets a few edits per step in
-     * a list of hundreds), each run's end found by binary search. */
+    uint32_t *ed = ev->v + e0, *pos = u->tmp.v;
+    for (size_t i = 0; i < nr; ++i)
+        ed[i] = (uint32_t)rem[i];
+    for (size_t i = 0; i < na; ++i)
+        ed[nr + i] = (uint32_t)add[i];
+    /* Each edit's place in the old list (the search starts where the last one of its kind
+     * ended: both are ascending); a removal must be there, an addition must not. */
     const uint32_t *L = t->entries + nd->link;
-    uint32_t *out = u->tmp.v;
-    size_t a = 0, b = 0, c = 0, o = 0;
-    while (b < nr || c < na) {
-        uint32_t next = UINT32_MAX;
-        bool removal = false;
-        if (b < nr) {
-            next = (uint32_t)rem[b];
-            removal = true;
-        }
-        if (c < na && (uint32_t)add[c] < next) {
-            next = (uint32_t)add[c];
-            removal = false;
-        }
-        size_t lo = a, hi = cnt;   /* first L[k] >= next in [a, cnt) */
+    for (size_t i = 0, from = 0; i < ne; ++i) {
+        if (i == nr)
+            from = 0;
+        size_t lo = from, hi = cnt;
+        uint32_t v = ed[i];
         while (lo < hi) {
             size_t mid = lo + (hi - lo) / 2;
-            if (L[mid] < next)
+            if (L[mid] < v)
                 lo = mid + 1;
             else
                 hi = mid;
         }
-        if (lo > a)
-            memcpy(out + o, L + a, (lo - a) * sizeof *out);
-        o += lo - a;
-        a = lo;
-        bool present = a < cnt && L[a] == next;
-        if (removal) {
-            if (!present)
-                break;   /* a removed particle that is not in the list */
-            a++;
-            b++;
-        } else {
-            if (present)
-                break;   /* an added particle already in the list */
-            out[o++] = next;
-            c++;
+        bool present = lo < cnt && L[lo] == v;
+        if (present && i >= nr) {
+            /* an addition already in the list is right only if it is removed too (a particle
+             * that moved but still overlaps this leaf) */
+            size_t a = 0, b = nr;
+            while (a < b) {
+                size_t mid = a + (b - a) / 2;
+                if (ed[mid] < v)
+                    a = mid + 1;
+                else
+                    b = mid;
+            }
+            present = !(a < nr && ed[a] == v);
         }
+        if (present != (i < nr))
+            return insitu__fail(m, INSITU_ERR_INTERNAL,
+                                "octree update: leaf %lu: the list disagrees with the walks (slot "
+                                "%lu is %s)", (unsigned long)node, (unsigned long)v,
+                                present ? "already in it" : "not in it");
+        pos[i] = (uint32_t)lo;
+        from = lo;
     }
-    if (b == nr && c == na && a < cnt) {
-        memcpy(out + o, L + a, (cnt - a) * sizeof *out);
-        o += cnt - a;
-        a = cnt;
+    bool scripted = t->scripts && cnt <= SCRIPT_MAX_WORDS && newn <= SCRIPT_MAX_WORDS &&
+                    ne <= SCRIPT_MAX_EDITS;
+    uint32_t old_off = nd->link;
+    bool moved = newn > nd->cap;
+    if (moved) {
+        size_t cap = newn + newn / 4 + 4;
+        uint32_t off;
+        if (!alloc_entries(t, cap, &off))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        nd = &t->nodes[node];
+        t->entry_live -= nd->cap;
+        nd->link = off;
+        nd->cap = (uint32_t)cap;
     }
-    if (b != nr || o != newn || a != cnt || c != na)
-        return insitu__fail(m, INSITU_ERR_INTERNAL,
-                            "octree update: leaf %lu: the lists disagree with the walks "
-                            "(%zu of %zu removals, %zu of %zu additions)", (unsigned long)node,
-                            b, nr, c, na);
-    if (!set_leaf_list(t, node, u->tmp.v, newn))
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, nr, na, pos);
+    nd->count = (uint32_t)newn;
+    if (moved || cnt != newn)
+        note_dirty(t, node);
+    if (scripted) {
+        /* The header: old offset, new offset, old count, first edit; removals flagged. */
+        u32vec *h = &t->script_head;
+        if (!grow((void **)&h->v, &h->cap, h->n + 4, sizeof *h->v) ||
+            !vec_push(&t->script_node, node))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        h->v[h->n++] = old_off;
+        h->v[h->n++] = nd->link;
+        h->v[h->n++] = (uint32_t)cnt;
+        h->v[h->n++] = (uint32_t)e0;
+        for (size_t i = 0; i < nr; ++i)
+            ed[i] |= SCRIPT_REMOVE;
+        ev->n = e0 + ne;
+    } else {
+        /* The words from the first edit on (all of a moved list). */
+        size_t first = 0;
+        if (!moved && ne > 0) {
+            first = nr > 0 ? pos[0] : pos[nr];
+            if (nr > 0 && na > 0 && pos[nr] < first)
+                first = pos[nr];
+        }
+        if (newn > first && !note_entries(t, nd->link + first, newn - first))
+            t->dirty_failed = true;
+    }
     return INSITU_OK;
 }
 
@@ -1515,7 +1643,7 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
                             "says %lu", (unsigned long)node, n,
                             (unsigned long)t->nodes[node].count);
     t->nodes[node].cap = 0;
-    if (!set_leaf_list(t, node, u->tmp.v, n))
+    if (!set_leaf_list(t, node, u->tmp.v, n, false))
         goto oom;
     return INSITU_OK;
 oom:
@@ -1666,8 +1794,58 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
 
 #define RANGE_GAP 2   /* words: a gap this small is uploaded rather than split into two calls */
 
+/* The scripts of the leaves that are still the lists apply_leaf made (a leaf split or freed by
+ * restructure afterwards lost its list: its script would only write into a hole, so it is
+ * dropped), packed as EDIT SCRIPTS at the top describes. None when the whole buffers are
+ * uploaded anyway (dirty_failed): a script run on top of the new words would apply its edits
+ * twice. */
+static bool pack_scripts(insitu__octree *t, size_t *out_leaves)
+{
+    u32vec *h = &t->script_head, *e = &t->script_edits, *o = &t->script;
+    size_t leaves = t->script_node.n;
+    o->n = 0;
+    *out_leaves = 0;
+    if (t->dirty_failed || leaves == 0)
+        return true;
+    if (!grow((void **)&o->v, &o->cap, 4 * leaves + 1 + e->n, sizeof *o->v))
+        return false;
+    size_t kept = 0;
+    for (size_t i = 0; i < leaves; ++i) {
+        const onode *nd = &t->nodes[t->script_node.v[i]];
+        if (nd->internal || (nd->flags & NODE_FREE) || nd->link != h->v[4 * i + 1])
+            continue;
+        memcpy(o->v + 4 * kept, h->v + 4 * i, 4 * sizeof *o->v);
+        kept++;
+    }
+    /* The edits after the headers and the total; the first-edit words made relative to it. */
+    uint32_t *edits = o->v + 4 * kept + 1;
+    size_t ne = 0;
+    for (size_t i = 0, k = 0; i < leaves; ++i) {
+        const onode *nd = &t->nodes[t->script_node.v[i]];
+        if (nd->internal || (nd->flags & NODE_FREE) || nd->link != h->v[4 * i + 1])
+            continue;
+        size_t e0 = h->v[4 * i + 3], e1 = i + 1 < leaves ? h->v[4 * i + 7] : e->n;
+        memcpy(edits + ne, e->v + e0, (e1 - e0) * sizeof *edits);
+        o->v[4 * k + 3] = (uint32_t)ne;
+        ne += e1 - e0;
+        k++;
+    }
+    o->v[4 * kept] = (uint32_t)ne;
+    o->n = 4 * kept + 1 + ne;
+    *out_leaves = kept;
+    return true;
+}
+
 static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta, insitu__msg *m)
 {
+    size_t script_leaves = 0;
+    if (!pack_scripts(t, &script_leaves))
+        t->dirty_failed = true;   /* (then no scripts: everything is uploaded) */
+    if (t->dirty_failed)
+        t->script.n = script_leaves = 0;
+    delta->script = t->script.n ? t->script.v : NULL;
+    delta->script_words = t->script.n;
+    delta->script_leaves = script_leaves;
     size_t node_words = 2 * (t->node_count - 1);
     size_t nn = t->dirty_nodes.n, ne = t->erange_count;
     if (!grow((void **)&t->ranges, &t->range_cap, nn + ne + 2, sizeof *t->ranges))
@@ -1768,6 +1946,11 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
     t->dirty_failed = false;
     t->dirty_nodes.n = 0;
     t->erange_count = 0;
+    t->script_node.n = t->script_head.n = t->script_edits.n = t->script.n = 0;
+    /* Scripts flag removals in the top bit of a slot. */
+    bool scripts_wanted = t->scripts;
+    if (prev->count >= SCRIPT_REMOVE || next->count >= SCRIPT_REMOVE)
+        t->scripts = false;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
     for (size_t s = 0; s < nmax; ++s) {
         bool has_old = s < nold, has_new = s < nnew;
@@ -1868,6 +2051,7 @@ fail:
     memset(delta, 0, sizeof *delta);
 done:
     t->tracking = false;
+    t->scripts = scripts_wanted;
     free(inner_old.v); free(leaves_old.v); free(inner_new.v); free(leaves_new.v);
     free(rem.v); free(add.v); free(sort_tmp);
     free(u.tmp.v); free(u.stack.v);

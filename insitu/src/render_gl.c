@@ -59,6 +59,12 @@ struct insitu__renderer {
      * what the raycast reads them through: on llvmpipe a texel fetch is one gather and an
      * SSBO load a per-lane loop (measured on the paper scene at balanced: 5% faster). */
     GLuint tbo[4];
+    /* The incremental update's merge kernel (shaders/octree_merge_comp.glsl) and the buffer
+     * its edit scripts are uploaded to; merge_state 0: not tried yet, 1: ready, -1: it did
+     * not compile here (updates then upload entry ranges). */
+    GLuint merge_prog, script_buf, places_buf;
+    size_t script_bytes, places_bytes;
+    int merge_state;
     double root_min[3], root_size;
     double kappa;
     /* Slots (see set_particles): the uploaded particles in slot order, what the tree indexes. */
@@ -168,6 +174,18 @@ static void free_particles(insitu__renderer *r)
             NAMES_GONE(r, 1);
         }
     memset(r->tbo, 0, sizeof r->tbo);
+    if (r->script_buf) {
+        glDeleteBuffers(1, &r->script_buf);
+        NAMES_GONE(r, 1);
+    }
+    r->script_buf = 0;
+    r->script_bytes = 0;
+    if (r->places_buf) {
+        glDeleteBuffers(1, &r->places_buf);
+        NAMES_GONE(r, 1);
+    }
+    r->places_buf = 0;
+    r->places_bytes = 0;
     insitu__octree_free(&r->tree);
     r->has_particles = false;
     r->slots_valid = false;
@@ -203,6 +221,8 @@ void insitu__renderer_destroy(insitu__renderer **rp)
     insitu__renderer *r = *rp;
     for (int i = 0; i < r->program_count; ++i)
         glDeleteProgram(r->programs[i].id);
+    if (r->merge_prog)
+        glDeleteProgram(r->merge_prog);
     if (r->grid_tex)
         glDeleteTextures(1, &r->grid_tex);
     if (r->tf_tex)
@@ -243,7 +263,8 @@ static insitu_result compile(insitu__renderer *r, GLenum type, const char *src, 
         glDeleteShader(sh);
         NAMES_GONE(r, 1);
         return insitu__fail(m, INSITU_ERR_GL, "%s shader does not compile: %s",
-                            type == GL_VERTEX_SHADER ? "vertex" : "fragment", log);
+                            type == GL_VERTEX_SHADER ? "vertex"
+                            : type == GL_COMPUTE_SHADER ? "compute" : "fragment", log);
     }
     *out = sh;
     return INSITU_OK;
@@ -338,6 +359,43 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
     r->program_count++;
     *out = p;
     return INSITU_OK;
+}
+
+/* The merge kernel's program, compiled on first use; false when it cannot be had here (the
+ * updates then upload the edited lists as entry ranges, as before). */
+static bool merge_program(insitu__renderer *r)
+{
+    if (r->merge_state != 0)
+        return r->merge_state > 0;
+    r->merge_state = -1;
+    insitu__msg m;
+    GLuint sh;
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    if (compile(r, GL_COMPUTE_SHADER, insitu__shader_octree_merge_comp, "#line 2\n", &sh, &m) != INSITU_OK)
+        return false;
+    GLuint p = glCreateProgram();
+    if (!p) {
+        glDeleteShader(sh);
+        NAMES_GONE(r, 1);
+        return false;
+    }
+    NAMES_NEW(r, 1);
+    glAttachShader(p, sh);
+    glLinkProgram(p);
+    glDetachShader(p, sh);
+    glDeleteShader(sh);
+    NAMES_GONE(r, 1);
+    GLint ok = 0;
+    glGetProgramiv(p, GL_LINK_STATUS, &ok);
+    if (!ok || gl_check("linking the merge kernel", &m) != INSITU_OK) {
+        glDeleteProgram(p);
+        NAMES_GONE(r, 1);
+        return false;
+    }
+    r->merge_prog = p;
+    r->merge_state = 1;
+    return true;
 }
 
 /* ------------------------------------------------------------------ grid */
@@ -852,6 +910,57 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
                              entries + rg->first);
         bytes += rg->count * 4;
     }
+    /* The edited lists: their edit scripts, merged into the entry buffer by the kernel (the
+     * ranges above are fresh lists in words no script reads or writes). */
+    if (d.script_leaves > 0) {
+        size_t sb = d.script_words * 4;
+        if (!r->script_buf || r->script_bytes < sb) {
+            if (r->script_buf) {
+                glDeleteBuffers(1, &r->script_buf);
+                NAMES_GONE(r, 1);
+            }
+            size_t cap = sb + sb / 2 + 4096;
+            glCreateBuffers(1, &r->script_buf);
+            NAMES_NEW(r, 1);
+            glNamedBufferData(r->script_buf, (GLsizeiptr)cap, NULL, GL_STREAM_DRAW);
+            r->script_bytes = cap;
+        }
+        glNamedBufferSubData(r->script_buf, 0, (GLsizeiptr)sb, d.script);
+        bytes += sb;
+        /* The kernel's own scratch (each edit's place in its old list): never uploaded. */
+        size_t pb = (d.script_words - 4 * d.script_leaves) * 4;
+        if (!r->places_buf || r->places_bytes < pb) {
+            if (r->places_buf) {
+                glDeleteBuffers(1, &r->places_buf);
+                NAMES_GONE(r, 1);
+            }
+            size_t cap = pb + pb / 2 + 4096;
+            glCreateBuffers(1, &r->places_buf);
+            NAMES_NEW(r, 1);
+            glNamedBufferData(r->places_buf, (GLsizeiptr)cap, NULL, GL_DYNAMIC_COPY);
+            r->places_bytes = cap;
+        }
+        glUseProgram(r->merge_prog);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, r->script_buf);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, r->ssbo[1]);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, r->places_buf);
+        glUniform1ui(glGetUniformLocation(r->merge_prog, "u_leaves"), (GLuint)d.script_leaves);
+        GLint base_loc = glGetUniformLocation(r->merge_prog, "u_base");
+        const size_t per = (size_t)65535 * 8;   /* workgroups of 8, at most 65535 a dispatch */
+        for (size_t base = 0; base < d.script_leaves; base += per) {
+            size_t left = d.script_leaves - base, n = left < per ? left : per;
+            glUniform1ui(base_loc, (GLuint)base);
+            glDispatchCompute((GLuint)((n + 7) / 8), 1, 1);
+        }
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, 0);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, 0);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, 0);
+        glUseProgram(0);
+        /* The raycast reads the entries through a buffer texture; the next step's kernel, a
+         * read back or a buffer copy through the buffer API. */
+        glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT |
+                        GL_BUFFER_UPDATE_BARRIER_BIT);
+    }
     /* Point data: runs of slots whose centre, radius, colour or sigma changed. */
     enum { RUN = 1024 };
     float pts[4 * RUN];
@@ -1045,6 +1154,7 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     free(nodes);
     insitu__octree_free(&r->tree);
     r->tree = tree;
+    insitu__octree_set_scripts(tree, merge_program(r));
     r->tree_threshold = rs->leaf_threshold;
     r->tree_depth = rs->max_depth;
     r->kappa = ps->kappa;
