@@ -494,6 +494,88 @@ static void gpu_matches_rebuild(void)
     su_done(&ren);
 }
 
+/* Leaves as they are stored, lists in their stored order (collect sorts them). */
+static void collect_raw(void *user, const insitu__octree_leaf *l)
+{
+    leafset *ls = user;
+    collect(user, l);
+    memcpy(ls->v[ls->n - 1].list, l->particles, l->count * sizeof *l->particles);
+}
+
+/* The GPU merge of the edit scripts (shaders/octree_merge_comp.glsl): after every step the
+ * entry words of every leaf read back from GL equal the CPU tree's list word for word, in
+ * order (gpu_matches_rebuild compares sets). Births grow lists past their reservation (a
+ * relocated list), deaths and jumps shrink them, counts crossing the threshold split and
+ * collapse nodes; a second run has leaves of thousands of particles (the kernel's loop
+ * budget). Also the sets against a fresh build. */
+static void gpu_lists_exact(void)
+{
+    const int Ts[2] = {6, 6000}, Ds[2] = {9, 2};
+    const size_t Ns[2] = {3000, 16000};
+    const int steps[2] = {200, 40};
+    for (int c = 0; c < 2; ++c) {
+        insitu__renderer *ren = su_renderer();
+        insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = Ts[c];
+        rs.max_depth = Ds[c];
+        rng_s = 0x11E57ULL + (uint64_t)c;
+        plist p;
+        pl_init(&p, Ns[c]);
+        insitu__particle_set ps;
+        size_t acts[ACT_COUNT] = {0}, merged = 0, incremental = 0, words = 0, biggest = 0;
+        for (int step = 0; step < steps[c]; ++step) {
+            if (step > 0)
+                pl_step(&p, false, acts);
+            pl_set(&p, &ps, false);
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__particle_update u;
+            insitu__renderer_last_update(ren, &u);
+            incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+            merged += u.gpu_merged;
+            leafset cpu = {0}, gpu = {0}, fresh = {0};
+            insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect_raw, &cpu);
+            uint32_t *nodes = NULL, *entries = NULL;
+            size_t nw = 0, ne = 0;
+            insitu__msg m = {{0}};
+            CHECK_MSG(insitu__renderer_read_octree(ren, &nodes, &nw, &entries, &ne, &m) == INSITU_OK,
+                      "%s", m.text);
+            CHECK_MSG(insitu__octree_gpu_for_each_leaf(nodes, nw, entries, ne, collect_raw, &gpu,
+                                                       &m) == INSITU_OK, "step %d: %s", step, m.text);
+            CHECK_EQ_INT(leafsets_diff(&gpu, &cpu, "GL lists vs CPU lists", step), 0);
+            for (size_t i = 0; i < cpu.n; ++i) {
+                words += cpu.v[i].count;
+                if (cpu.v[i].count > biggest)
+                    biggest = cpu.v[i].count;
+            }
+            insitu__octree *f = NULL;
+            CHECK(insitu__octree_build(&ps, rs.leaf_threshold, rs.max_depth, &f, &m) == INSITU_OK);
+            insitu__octree_for_each_leaf(f, collect, &fresh);
+            cpu.map = NULL;
+            leafset sorted = {0};
+            insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect, &sorted);
+            CHECK_EQ_INT(leafsets_diff(&sorted, &fresh, "renderer tree vs fresh", step), 0);
+            insitu__octree_free(&f);
+            free(nodes);
+            free(entries);
+            leafset_free(&cpu);
+            leafset_free(&gpu);
+            leafset_free(&fresh);
+            leafset_free(&sorted);
+            if (check_failures > 20)
+                break;
+        }
+        printf("T %d, max_depth %d, %zu particles: %d steps, %zu incremental, %zu leaves merged on "
+               "the GPU, largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c], steps[c],
+               incremental, merged, biggest, (double)words / steps[c]);
+        CHECK(incremental >= (size_t)steps[c] / 2);
+        CHECK(merged > 0);
+        pl_free(&p);
+        su_done(&ren);
+    }
+}
+
 /* Ids given twice: a clear error naming the id, nothing uploaded half. */
 static void duplicate_ids(void)
 {
@@ -685,5 +767,6 @@ static void step_log_line(void)
 }
 
 CHECK_MAIN({"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
-           {"gpu_matches_rebuild", gpu_matches_rebuild}, {"duplicate_ids", duplicate_ids},
+           {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
+           {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})

@@ -541,6 +541,7 @@ typedef struct insitu__particle_update {
     size_t particles, changed, moved;
     double ms;                 /* slot matching + octree update or build + upload */
     size_t bytes;              /* bytes sent to the GPU buffers */
+    size_t gpu_merged;         /* leaves whose new lists the GPU merged from edit scripts */
     double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
 } insitu__particle_update;
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);

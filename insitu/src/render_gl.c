@@ -927,6 +927,7 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         }
         glNamedBufferSubData(r->script_buf, 0, (GLsizeiptr)sb, d.script);
         bytes += sb;
+        r->last.gpu_merged = d.script_leaves;
         /* The kernel's own scratch (each edit's place in its old list): never uploaded. */
         size_t pb = (d.script_words - 4 * d.script_leaves) * 4;
         if (!r->places_buf || r->places_bytes < pb) {
