@@ -37,13 +37,15 @@ void main()
     uint kr = k0;
     while (kr < ke && (s[eb + kr] & REMOVE) != 0u)
         kr++;
-    // Places: one step of one binary search per iteration; each kind is ascending, so a
-    // search starts where the last one of its kind ended.
-    uint k = k0, lo = 0u, hi = n;
+    // Places: a removal's is given; an addition's is found by binary search, one step per
+    // iteration (the additions are ascending: each search starts where the last one ended).
+    for (uint k = k0; k < kr; ++k)
+        P[k] = s[eb + k] & ~REMOVE;
+    uint k = kr, lo = 0u, hi = n;
     while (k < ke) {
         if (lo < hi) {
             uint mid = (lo + hi) / 2u;
-            if (e[old_off + mid] < (s[eb + k] & ~REMOVE))
+            if (e[old_off + mid] < s[eb + k])
                 lo = mid + 1u;
             else
                 hi = mid;
@@ -51,8 +53,6 @@ void main()
         }
         P[k] = lo;
         k++;
-        if (k == kr)
-            lo = 0u;
         hi = n;
     }
     bool reloc = old_off != new_off;
@@ -64,8 +64,13 @@ void main()
         bool add_first = y < ke && (x >= kr || py <= px);
         uint end = add_first ? py : px;
         if (cur < end && (reloc || sh < 0)) {
-            e[uint(int(new_off + cur) + sh)] = e[old_off + cur];
-            cur++;
+            // up to 4 words an iteration (front to back: safe when moving down)
+            uint d = uint(int(new_off + cur) + sh), src = old_off + cur, m = min(end - cur, 4u);
+            e[d] = e[src];
+            if (m > 1u) e[d + 1u] = e[src + 1u];
+            if (m > 2u) e[d + 2u] = e[src + 2u];
+            if (m > 3u) e[d + 3u] = e[src + 3u];
+            cur += m;
             continue;
         }
         cur = max(cur, end);
@@ -95,8 +100,13 @@ void main()
             bool rem_last = x > k0 && (y <= kr || px >= py);
             uint start = !any ? 0u : rem_last ? px + 1u : py;
             if (cur > start && sh > 0) {
-                cur--;
-                e[uint(int(old_off + cur) + sh)] = e[old_off + cur];
+                // up to 4 words an iteration, back to front
+                uint m = min(cur - start, 4u), src = old_off + cur - 1u, d = uint(int(src) + sh);
+                e[d] = e[src];
+                if (m > 1u) e[d - 1u] = e[src - 1u];
+                if (m > 2u) e[d - 2u] = e[src - 2u];
+                if (m > 3u) e[d - 3u] = e[src - 3u];
+                cur -= m;
                 continue;
             }
             cur = start;

@@ -513,9 +513,13 @@ static void gpu_lists_exact(void)
     const int Ts[2] = {6, 6000}, Ds[2] = {9, 2};
     const size_t Ns[2] = {3000, 16000};
     const int steps[2] = {200, 40};
-    for (int c = 0; c < 2; ++c) {
+    for (int run = 0; run < 3; ++run) {
+        /* (the third run: the first one's steps with the lists sent as ranges) */
+        int c = run == 1;
+        bool merging = run < 2;
         insitu__renderer *ren = su_renderer();
         insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__renderer_set_merge_policy(ren, merging ? INSITU__MERGE_ON : INSITU__MERGE_OFF);
         insitu__render_settings rs;
         su_settings(&rs, INSITU__QUALITY_BALANCED);
         rs.leaf_threshold = Ts[c];
@@ -566,11 +570,12 @@ static void gpu_lists_exact(void)
             if (check_failures > 20)
                 break;
         }
-        printf("T %d, max_depth %d, %zu particles: %d steps, %zu incremental, %zu leaves merged on "
-               "the GPU, largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c], steps[c],
+        printf("T %d, max_depth %d, %zu particles, %s: %d steps, %zu incremental, %zu leaves merged "
+               "on the GPU, largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c],
+               merging ? "GPU merge" : "entry ranges", steps[c],
                incremental, merged, biggest, (double)words / steps[c]);
         CHECK(incremental >= (size_t)steps[c] / 2);
-        CHECK(merged > 0);
+        CHECK(merging ? merged > 0 : merged == 0);
         pl_free(&p);
         su_done(&ren);
     }

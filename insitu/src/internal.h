@@ -552,6 +552,15 @@ typedef enum insitu__update_policy {
     INSITU__POLICY_REBUILD = 2      /* always rebuild */
 } insitu__update_policy;
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p);
+/* How an update sends the edited leaf lists: edit scripts merged on the GPU, or the rewritten
+ * words as ranges (tests and the benchmark pin it; the library uses AUTO: the measured
+ * cheaper). Either gives the same buffers. */
+typedef enum insitu__merge_policy {
+    INSITU__MERGE_AUTO = 0,
+    INSITU__MERGE_ON = 1,
+    INSITU__MERGE_OFF = 2
+} insitu__merge_policy;
+void insitu__renderer_set_merge_policy(insitu__renderer *r, insitu__merge_policy p);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);

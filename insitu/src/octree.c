@@ -62,19 +62,43 @@
  *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
  *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
  *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
- *  2. Each leaf's list is rewritten once, sorted, from its removals and additions (in place
- *     if it fits its reservation, else at the end of the entries with 25% room to grow,
- *     leaving a hole). A removal that is not in the list or an addition that already is fails
- *     with INSITU_ERR_INTERNAL: the caller rebuilds.
+ *  2. Each leaf's list is merged once with its removals and additions, staying sorted (in
+ *     place if it fits its reservation, else at the end of the entries with 25% room to grow,
+ *     leaving a hole; in place only the runs between edits that shift move, see merge_runs).
+ *     A removal that is not in the list or an addition that already is (and is not also
+ *     removed) fails with INSITU_ERR_INTERNAL: the caller rebuilds.
  *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
  *     becomes one holding the union of its subtree's lists (a sphere overlaps a cell iff it
  *     overlaps one of its children, exactly, since the children's bounds are the parent's
  *     halves in exact arithmetic; the union's size must equal the node's count), its blocks
  *     freed; a leaf that the rule now splits is split by build_tree from its own list.
- * The edited node slots and entry ranges are collected, sorted and merged (gaps under 16
- * words uploaded rather than split) into the delta's word ranges. The root box must be the
+ * The edited node slots and entry ranges are collected, sorted and merged (gaps of up to
+ * RANGE_GAP words uploaded rather than split) into the delta's word ranges, the edit scripts
+ * packed (EDIT SCRIPTS). The root box must be the
  * one the new set fits (else no update, see ROOT BOX); when holes outnumber live entries the
  * update declines too (a rebuild compacts).
+ *
+ * EDIT SCRIPTS (insitu__octree_set_scripts). A list is kept strictly ascending (the shader
+ * sums a leaf's particles in list order and frames must equal a fresh build's), so one
+ * insertion shifts the rest of its leaf, and at 1% moved most leaves get a few edits: as
+ * rewritten words the update uploads a third of a rebuild's bytes. With scripts on, a leaf
+ * edited in step 2 (lists of at most SCRIPT_MAX_WORDS words before and after, at most
+ * SCRIPT_MAX_EDITS edits: the kernel's loop budget; longer ones stay entry ranges) is sent as
+ * its edits instead, and shaders/octree_merge_comp.glsl repeats merge_runs on the GPU's copy,
+ * word for word. delta->script, uint32:
+ *   [4 * i .. 4 * i + 3]  leaf i: old offset, new offset (equal: in place), old count, first
+ *                         edit (relative to the edits); i < script_leaves = L
+ *   [4 L]                 the number of edits E
+ *   [4 L + 1 ..]          E edits; leaf i's are from its first edit to leaf i + 1's (or E):
+ *                         its removals, each as its index in the old list | 0x80000000,
+ *                         ascending, then its additions, as slots, ascending.
+ * Why it is safe on the GPU: a relocated list's new words are fresh (alloc_entries only
+ * appends; holes are never reused), an in-place one stays in its reservation, and the entry
+ * ranges of the same update (lists made by restructure) are fresh words too; so no two writes
+ * meet and every script reads its leaf's old words as the last step left them. A leaf split or
+ * freed by restructure after its edits has no script (it would only write into a hole). When
+ * an update falls back to uploading everything (out of memory for its records) it has no
+ * scripts either (they would apply their edits twice).
  *
  * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
  *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
@@ -1572,7 +1596,9 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     if (moved || cnt != newn)
         note_dirty(t, node);
     if (scripted) {
-        /* The header: old offset, new offset, old count, first edit; removals flagged. */
+        /* The header: old offset, new offset, old count, first edit; then the removals, as
+         * their places in the old list, flagged, and the additions (their places are the
+         * kernel's to find). */
         u32vec *h = &t->script_head;
         if (!grow((void **)&h->v, &h->cap, h->n + 4, sizeof *h->v) ||
             !vec_push(&t->script_node, node))
@@ -1582,17 +1608,22 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         h->v[h->n++] = (uint32_t)cnt;
         h->v[h->n++] = (uint32_t)e0;
         for (size_t i = 0; i < nr; ++i)
-            ed[i] |= SCRIPT_REMOVE;
+            ed[i] = pos[i] | SCRIPT_REMOVE;
         ev->n = e0 + ne;
     } else {
-        /* The words from the first edit on (all of a moved list). */
-        size_t first = 0;
+        /* The words from the first edit on (all of a moved list); with as many removals as
+         * additions, up to the run after the last edit (which stayed where it was). */
+        size_t first = 0, end = newn;
         if (!moved && ne > 0) {
             first = nr > 0 ? pos[0] : pos[nr];
             if (nr > 0 && na > 0 && pos[nr] < first)
                 first = pos[nr];
+            if (nr == na) {
+                size_t lr = pos[nr - 1] + 1, la = pos[ne - 1];
+                end = lr > la ? lr : la;   /* where the last run starts, unshifted */
+            }
         }
-        if (newn > first && !note_entries(t, nd->link + first, newn - first))
+        if (end > first && !note_entries(t, nd->link + first, end - first))
             t->dirty_failed = true;
     }
     return INSITU_OK;

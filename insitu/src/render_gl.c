@@ -76,6 +76,15 @@ struct insitu__renderer {
     insitu__update_policy policy;
     int tree_threshold, tree_depth;
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
+    /* How an update sends the edited lists (see update_particles): its policy, the running
+     * estimates of the update's ms per changed particle each way (GPU merge of edit scripts,
+     * entry ranges), the way the last update went, updates since the other way was tried. */
+    insitu__merge_policy merge_policy;
+    double ms_merge, ms_ranges;
+    bool used_merge;
+    int since_probe;
+    uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
+    size_t pt_changed_n, pt_changed_cap;
     insitu__particle_update last;
     /* ray state images (see raycast_frag.glsl), an attachment-less framebuffer, counters */
     GLuint fbo, targets[4], counters;
@@ -200,8 +209,24 @@ static void free_set(insitu__particle_set *ps)
     memset(ps, 0, sizeof *ps);
 }
 
+static bool grow_u32(uint32_t **v, size_t *cap, size_t n)
+{
+    if (n <= *cap && *v)
+        return true;
+    size_t c = n + n / 4 + 16;
+    uint32_t *nv = realloc(*v, c * sizeof *nv);
+    if (!nv)
+        return false;
+    *v = nv;
+    *cap = c;
+    return true;
+}
+
 static void free_slots(insitu__renderer *r)
 {
+    free(r->pt_changed);
+    r->pt_changed = NULL;
+    r->pt_changed_n = r->pt_changed_cap = 0;
     free_set(&r->slots);
     free_set(&r->scratch_set);
     free(r->slot_src);
@@ -848,19 +873,34 @@ static void point_words(const insitu__renderer *r, const insitu__particle_set *p
     memcpy(&col[1], &sg, sizeof sg);
 }
 
-static bool same_point(const insitu__particle_set *a, const insitu__particle_set *b, size_t s)
-{
-    return !memcmp(a->pos + 3 * s, b->pos + 3 * s, 3 * sizeof(double)) &&
-           a->radius[s] == b->radius[s] && a->sigma[s] == b->sigma[s] &&
-           !memcmp(a->rgb + 3 * s, b->rgb + 3 * s, 3 * sizeof(double));
-}
-
 /* The incremental path: the tree updated in place, only the changed ranges uploaded.
  * *done false: the tree wants a rebuild (delta's reason in r->last.why). */
 static insitu_result update_particles(insitu__renderer *r, const insitu__particle_set *next, bool *done,
                                       insitu__msg *m)
 {
     *done = false;
+    /* Edit scripts merged on the GPU upload a small fraction of the bytes of the rewritten
+     * lists (EDIT SCRIPTS in octree.c), but the merge itself is the GPU's work: free on a GPU,
+     * the host's on a software rasteriser (llvmpipe runs it on the calling thread, and there
+     * it costs more than copying the lists up). So under AUTO the way is chosen from the
+     * measured ms of each (host time of the whole update, per changed particle), each tried
+     * once at the start and the other one again every 16 updates so that both stay current. */
+    bool merge = false;
+    if (r->merge_policy != INSITU__MERGE_OFF && merge_program(r)) {
+        if (r->merge_policy == INSITU__MERGE_ON || !(r->ms_merge > 0))
+            merge = true;
+        else if (!(r->ms_ranges > 0))
+            merge = false;
+        else {
+            merge = r->ms_merge <= r->ms_ranges;
+            if (++r->since_probe >= 16) {
+                merge = !merge;
+                r->since_probe = 0;
+            }
+        }
+    }
+    r->used_merge = merge;
+    insitu__octree_set_scripts(r->tree, merge);
     insitu__octree_delta d;
     insitu_result res = insitu__octree_update(r->tree, &r->slots, next, &d, m);
     if (res != INSITU_OK) {
@@ -962,20 +1002,16 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT |
                         GL_BUFFER_UPDATE_BARRIER_BIT);
     }
-    /* Point data: runs of slots whose centre, radius, colour or sigma changed. */
+    /* Point data: runs of the slots whose centre, radius, colour or sigma changed (found by
+     * set_particles, ascending). */
     enum { RUN = 1024 };
     float pts[4 * RUN];
     uint32_t cols[2 * RUN];
-    size_t nold = r->slots.count;
-    for (size_t s = 0; s < next->count;) {
-        if (s < nold && same_point(&r->slots, next, s)) {
-            ++s;
-            continue;
-        }
-        size_t first = s, k = 0;
-        while (s < next->count && k < RUN && !(s < nold && same_point(&r->slots, next, s))) {
-            point_words(r, next, s, pts + 4 * k, cols + 2 * k);
-            ++s;
+    for (size_t i = 0; i < r->pt_changed_n;) {
+        size_t first = r->pt_changed[i], k = 0;
+        while (i < r->pt_changed_n && k < RUN && r->pt_changed[i] == first + k) {
+            point_words(r, next, first + k, pts + 4 * k, cols + 2 * k);
+            ++i;
             ++k;
         }
         glNamedBufferSubData(r->ssbo[2], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), pts);
@@ -1045,12 +1081,30 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     const char *why = !matched ? (r->slots_valid ? "ids appeared or vanished" : "first set")
                       : r->policy == INSITU__POLICY_REBUILD ? "rebuild asked for" : "no tree";
     if (try_update) {
-        /* Changed centres or radii: what the update's cost grows with. */
-        size_t nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold;
-        for (size_t s = 0; s < nmax; ++s)
-            if (s >= n || s >= nold || memcmp(r->slots.pos + 3 * s, next->pos + 3 * s, 3 * sizeof(double)) ||
-                r->slots.radius[s] != next->radius[s])
+        /* Changed centres or radii: what the update's cost grows with; and, in the same pass,
+         * the slots whose point data changed (centre, radius, colour or sigma), which are
+         * all that update_particles uploads of the point buffers. */
+        size_t nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold, np = 0;
+        if (!grow_u32(&r->pt_changed, &r->pt_changed_cap, n)) {
+            try_update = false;
+            why = "out of memory";
+        }
+        const insitu__particle_set *o = &r->slots;
+        for (size_t s = 0; s < nmax && try_update; ++s) {
+            if (s >= n || s >= nold) {
                 changed++;
+                if (s < n)
+                    r->pt_changed[np++] = (uint32_t)s;
+                continue;
+            }
+            const double *a = o->pos + 3 * s, *b = next->pos + 3 * s;
+            bool moved = (a[0] != b[0]) | (a[1] != b[1]) | (a[2] != b[2]) | (o->radius[s] != next->radius[s]);
+            changed += moved;
+            if (moved || o->sigma[s] != next->sigma[s] || o->rgb[3 * s] != next->rgb[3 * s] ||
+                o->rgb[3 * s + 1] != next->rgb[3 * s + 1] || o->rgb[3 * s + 2] != next->rgb[3 * s + 2])
+                r->pt_changed[np++] = (uint32_t)s;
+        }
+        r->pt_changed_n = np;
         if (rs->leaf_threshold != r->tree_threshold || rs->max_depth != r->tree_depth) {
             try_update = false;
             why = "leaf_threshold or max_depth changed";
@@ -1077,8 +1131,14 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         }
         if (done) {
             double ms = insitu__now_ms() - t1;
-            if (r->last.changed > 0)
-                r->ms_per_moved = running_estimate(r->ms_per_moved, ms / (double)r->last.changed);
+            if (r->last.changed > 0) {
+                double per = ms / (double)r->last.changed;
+                r->ms_per_moved = running_estimate(r->ms_per_moved, per);
+                if (r->used_merge)
+                    r->ms_merge = running_estimate(r->ms_merge, per);
+                else
+                    r->ms_ranges = running_estimate(r->ms_ranges, per);
+            }
             r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
                                                                     : INSITU__UPDATE_NONE;
             r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
@@ -1155,7 +1215,7 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     free(nodes);
     insitu__octree_free(&r->tree);
     r->tree = tree;
-    insitu__octree_set_scripts(tree, merge_program(r));
+
     r->tree_threshold = rs->leaf_threshold;
     r->tree_depth = rs->max_depth;
     r->kappa = ps->kappa;
@@ -1532,6 +1592,12 @@ void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_up
 {
     if (out)
         *out = r->last;
+}
+
+void insitu__renderer_set_merge_policy(insitu__renderer *r, insitu__merge_policy p)
+{
+    if (r)
+        r->merge_policy = p;
 }
 
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p)
