@@ -581,6 +581,69 @@ static void gpu_lists_exact(void)
     }
 }
 
+/* Matched by index, the coincidence check only looks at the changed particles (render_gl.c,
+ * COINCIDENCE, STEP TO STEP): a particle moved exactly onto another (centre and radius) must
+ * still be merged (a rebuild of the merged set), and the steps after it go back to updating.
+ * Deaths and births around it keep the kept table honest. */
+static void coincident_by_index(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 8;
+    rng_s = 0xC011DEULL;
+    plist p;
+    pl_init(&p, 2000);
+    insitu__particle_set ps;
+    size_t acts[ACT_COUNT] = {0}, merged_steps = 0, incremental = 0;
+    for (int step = 0; step < 60; ++step) {
+        if (step > 0)
+            pl_step(&p, false, acts);
+        bool make = step % 10 == 5;
+        if (make) {   /* particle a onto particle b, exactly */
+            size_t a = ui(p.n), b = (a + 1 + ui(p.n - 1)) % p.n;
+            memcpy(p.pos + 3 * a, p.pos + 3 * b, 3 * sizeof(double));
+            p.radius[a] = p.radius[b];
+        }
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, step);
+        insitu__particle_update u;
+        insitu__renderer_last_update(ren, &u);
+        bool was_merged = u.kind == INSITU__UPDATE_REBUILD && u.why && strstr(u.why, "coincident");
+        CHECK_MSG(was_merged == make, "step %d: kind %d (%s)", step, u.kind, u.why ? u.why : "");
+        merged_steps += was_merged;
+        incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+        if (make) {   /* and apart again (the merged set has no slots: a rebuild, then updates) */
+            size_t a = 0;
+            for (size_t i = 0; i < p.n; ++i)
+                for (size_t j = i + 1; j < p.n && !a; ++j)
+                    if (!memcmp(p.pos + 3 * i, p.pos + 3 * j, 3 * sizeof(double)) &&
+                        p.radius[i] == p.radius[j])
+                        a = j;
+            CHECK(a > 0);
+            p.pos[3 * a] = fmin(p.pos[3 * a] + 1e-3, 1.0);
+        } else if (step > 0) {
+            /* The tree equals a fresh build's (slots = indices when nothing was merged). */
+            insitu__octree *f = NULL;
+            insitu__msg m = {{0}};
+            CHECK(insitu__octree_build(&ps, rs.leaf_threshold, rs.max_depth, &f, &m) == INSITU_OK);
+            leafset a = {0}, b = {0};
+            insitu__octree_for_each_leaf(f, collect, &b);
+            renderer_leaves(ren, &a, true, step);
+            CHECK_EQ_INT(leafsets_diff(&a, &b, "GL buffers vs fresh", step), 0);
+            leafset_free(&a);
+            leafset_free(&b);
+            insitu__octree_free(&f);
+        }
+    }
+    printf("60 steps by index: %zu merged (coincident), %zu incremental\n", merged_steps, incremental);
+    CHECK_EQ_INT(merged_steps, 6);
+    CHECK(incremental >= 30);
+    pl_free(&p);
+    su_done(&ren);
+}
+
 /* Ids given twice: a clear error naming the id, nothing uploaded half. */
 static void duplicate_ids(void)
 {
@@ -773,5 +836,5 @@ static void step_log_line(void)
 
 CHECK_MAIN({"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
-           {"duplicate_ids", duplicate_ids},
+           {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})

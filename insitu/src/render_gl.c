@@ -85,6 +85,12 @@ struct insitu__renderer {
     int since_probe;
     uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
     size_t pt_changed_n, pt_changed_cap;
+    uint32_t *moved_slots;     /* slots whose centre or radius changed (or born, died) */
+    size_t moved_cap;
+    /* merge_coincident's table of the slots (see COINCIDENCE, STEP TO STEP) */
+    uint32_t *coin_table;
+    size_t coin_cap;
+    bool coin_valid;
     insitu__particle_update last;
     /* ray state images (see raycast_frag.glsl), an attachment-less framebuffer, counters */
     GLuint fbo, targets[4], counters;
@@ -227,6 +233,13 @@ static void free_slots(insitu__renderer *r)
     free(r->pt_changed);
     r->pt_changed = NULL;
     r->pt_changed_n = r->pt_changed_cap = 0;
+    free(r->moved_slots);
+    r->moved_slots = NULL;
+    r->moved_cap = 0;
+    free(r->coin_table);
+    r->coin_table = NULL;
+    r->coin_cap = 0;
+    r->coin_valid = false;
     free_set(&r->slots);
     free_set(&r->scratch_set);
     free(r->slot_src);
@@ -604,22 +617,26 @@ static uint64_t hash_particle(const double *p, double r)
     return h;
 }
 
+#define COIN_EMPTY UINT32_MAX
+
+/* keep (may be NULL): when nothing was merged, *keep takes the table (cap entries, particle
+ * index or COIN_EMPTY, linear probing from hash_particle), for coin_update. */
 static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__particle_set *out, bool *merged,
-                                      insitu__msg *m)
+                                      uint32_t **keep, size_t *keep_cap, insitu__msg *m)
 {
     *merged = false;
     memset(out, 0, sizeof *out);
     size_t n = ps->count, cap = 16;
     while (cap < 2 * n)
         cap *= 2;
-    size_t *table = malloc(cap * sizeof *table), *rep = malloc(n * sizeof *rep);
+    uint32_t *table = malloc(cap * sizeof *table);
+    size_t *rep = malloc(n * sizeof *rep);
     if (!table || !rep) {
         free(table);
         free(rep);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
     }
-    for (size_t i = 0; i < cap; ++i)
-        table[i] = SIZE_MAX;
+    memset(table, 0xff, cap * sizeof *table);   /* COIN_EMPTY */
     size_t unique = 0;
     /* The probes miss the cache (the table is 16 bytes a particle): each slot is asked for
      * AHEAD particles before it is read. */
@@ -638,9 +655,9 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
             __builtin_prefetch(&table[a]);
         }
         for (;;) {
-            size_t j = table[h];
-            if (j == SIZE_MAX) {
-                table[h] = i;
+            uint32_t j = table[h];
+            if (j == COIN_EMPTY) {
+                table[h] = (uint32_t)i;
                 rep[i] = unique++;
                 break;
             }
@@ -652,11 +669,18 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
             h = (h + 1) & (cap - 1);
         }
     }
-    free(table);
     if (unique == n) {
         free(rep);
+        if (keep) {
+            free(*keep);
+            *keep = table;
+            *keep_cap = cap;
+        } else {
+            free(table);
+        }
         return INSITU_OK;
     }
+    free(table);
     out->count = unique;
     out->kappa = ps->kappa;
     out->pos = calloc(3 * unique, sizeof(double));
@@ -683,6 +707,83 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
     free(rep);
     *merged = true;
     return INSITU_OK;
+}
+
+/* COINCIDENCE, STEP TO STEP. Matched by index, a step can only make two particles coincide
+ * through a particle whose centre or radius changed (the others did not coincide last step).
+ * So the table merge_coincident made for the slots is kept (coin_valid) and brought to the
+ * new step by taking out the changed slots (their old keys, from prev; backward-shift
+ * deletion, so no tombstones) and putting them back with their new keys (from next): a
+ * collision there is a coincidence. Returns false when the table cannot answer (grown past
+ * half full, or a key missing, which cannot happen); the caller then runs merge_coincident. */
+static bool coin_find(const uint32_t *tab, size_t mask, const insitu__particle_set *ps, uint32_t s,
+                      size_t *at)
+{
+    size_t h = (size_t)hash_particle(&ps->pos[3 * (size_t)s], ps->radius[s]) & mask;
+    for (size_t probes = 0; probes <= mask; ++probes) {
+        if (tab[h] == s) {
+            *at = h;
+            return true;
+        }
+        if (tab[h] == COIN_EMPTY)
+            return false;
+        h = (h + 1) & mask;
+    }
+    return false;
+}
+
+static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, const insitu__particle_set *next,
+                        const uint32_t *changed, size_t nchanged, bool *coincident)
+{
+    *coincident = false;
+    uint32_t *tab = r->coin_table;
+    size_t mask = r->coin_cap - 1;
+    if (!tab || 2 * next->count > r->coin_cap)
+        return false;
+    for (size_t i = 0; i < nchanged; ++i) {
+        uint32_t s = changed[i];
+        if (s >= prev->count)
+            continue;   /* born */
+        size_t h;
+        if (!coin_find(tab, mask, prev, s, &h))
+            return false;
+        size_t j = h;
+        for (;;) {   /* backward shift: entries after h whose home is not in (h, j] move up */
+            j = (j + 1) & mask;
+            uint32_t e = tab[j];
+            if (e == COIN_EMPTY)
+                break;
+            size_t k = (size_t)hash_particle(&prev->pos[3 * (size_t)e], prev->radius[e]) & mask;
+            bool stays = h <= j ? (h < k && k <= j) : (h < k || k <= j);
+            if (!stays) {
+                tab[h] = e;
+                h = j;
+            }
+        }
+        tab[h] = COIN_EMPTY;
+    }
+    for (size_t i = 0; i < nchanged; ++i) {
+        uint32_t s = changed[i];
+        if (s >= next->count)
+            continue;   /* died */
+        const double *p = &next->pos[3 * (size_t)s];
+        double rad = next->radius[s];
+        size_t h = (size_t)hash_particle(p, rad) & mask;
+        for (;;) {
+            uint32_t e = tab[h];
+            if (e == COIN_EMPTY) {
+                tab[h] = s;
+                break;
+            }
+            const double *q = &next->pos[3 * (size_t)e];
+            if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && next->radius[e] == rad) {
+                *coincident = true;
+                return true;
+            }
+            h = (h + 1) & mask;
+        }
+    }
+    return true;
 }
 
 /* SLOTS. The particle buffers and the tree's entries are indexed by slot, not by the order the
@@ -1039,6 +1140,119 @@ static double running_estimate(double est, double sample)
     return 0.75 * est + 0.25 * sample;
 }
 
+/* Changed centres or radii (what the update's cost grows with; moved_slots, when given, gets
+ * them, deaths included) and the slots whose point data changed (pt_changed: centre, radius,
+ * colour or sigma, births included; all that update_particles uploads of the point buffers),
+ * in one pass. False when out of memory. */
+static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, bool want_moved, size_t *changed_out,
+                         size_t *nmoved_out)
+{
+    size_t n = next->count, nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold, np = 0;
+    if (!grow_u32(&r->pt_changed, &r->pt_changed_cap, n) ||
+        (want_moved && !grow_u32(&r->moved_slots, &r->moved_cap, nmax)))
+        return false;
+    const insitu__particle_set *o = &r->slots;
+    uint32_t *mv = want_moved ? r->moved_slots : NULL;
+    for (size_t s = 0; s < nmax; ++s) {
+        if (s >= n || s >= nold) {
+            if (mv)
+                mv[changed] = (uint32_t)s;
+            changed++;
+            if (s < n)
+                r->pt_changed[np++] = (uint32_t)s;
+            continue;
+        }
+        const double *a = o->pos + 3 * s, *b = next->pos + 3 * s;
+        bool moved = (a[0] != b[0]) | (a[1] != b[1]) | (a[2] != b[2]) | (o->radius[s] != next->radius[s]);
+        if (mv)
+            mv[changed] = (uint32_t)s;   /* (kept only when moved: the count advances) */
+        changed += moved;
+        if (moved || o->sigma[s] != next->sigma[s] || o->rgb[3 * s] != next->rgb[3 * s] ||
+            o->rgb[3 * s + 1] != next->rgb[3 * s + 1] || o->rgb[3 * s + 2] != next->rgb[3 * s + 2])
+            r->pt_changed[np++] = (uint32_t)s;
+    }
+    r->pt_changed_n = np;
+    *changed_out = changed;
+    if (nmoved_out)
+        *nmoved_out = changed;
+    return true;
+}
+
+/* The update's bookkeeping once update_particles has done it (ms: its time). */
+static void updated(insitu__renderer *r, const insitu__particle_set *next, double ms)
+{
+    if (r->last.changed > 0) {
+        double per = ms / (double)r->last.changed;
+        r->ms_per_moved = running_estimate(r->ms_per_moved, per);
+        if (r->used_merge)
+            r->ms_merge = running_estimate(r->ms_merge, per);
+        else
+            r->ms_ranges = running_estimate(r->ms_ranges, per);
+    }
+    r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
+                                                            : INSITU__UPDATE_NONE;
+    r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
+                  : r->policy == INSITU__POLICY_UPDATE ? "update asked for"
+                                                       : "estimated cheaper to update";
+    r->kappa = next->kappa;
+    r->particle_count = next->count;
+}
+
+/* The update of particles matched by index when the coincidence table is current (see
+ * set_particles): `in` is used as it is (slot = index), and afterwards only the changed slots
+ * are copied into r->slots. Returns 0 when it updated, -1 when the caller must go the usual
+ * way (*skip_merge: the coincidence table is already current for `in` and found none). */
+static int update_by_index(insitu__renderer *r, const insitu__particle_set *in, bool *skip_merge,
+                           insitu__msg *m)
+{
+    size_t n = in->count, nold = r->slots.count, changed = 0, nmoved = 0;
+    if (!find_changes(r, in, true, &changed, &nmoved))
+        return -1;
+    bool coincident = false;
+    if (!coin_update(r, &r->slots, in, r->moved_slots, nmoved, &coincident) || coincident) {
+        r->coin_valid = false;   /* merge_coincident makes it anew */
+        return -1;
+    }
+    *skip_merge = true;
+    double est_rebuild = r->ms_per_particle > 0 ? r->ms_per_particle * (double)n : 0.0;
+    double per = r->ms_per_moved > 0 ? r->ms_per_moved : 4.0 * r->ms_per_particle;
+    r->last.est_update_ms = per * (double)changed;
+    r->last.est_rebuild_ms = est_rebuild;
+    r->last.changed = changed;
+    if (r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 && r->last.est_update_ms > est_rebuild)
+        return -1;
+    /* Room for the births first: once the GPU holds the new step the slots must follow. */
+    if (!grow_set(&r->slots, &r->slots_cap, &r->slot_src, &r->slot_id, n))
+        return -1;
+    r->particle_generation++;      /* far-field splats re-read the point buffer */
+    double t1 = insitu__now_ms();
+    bool done = false;
+    insitu_result res = update_particles(r, in, &done, m);
+    if (res != INSITU_OK) {
+        free_particles(r);
+        r->last.why = "upload failed";
+        return -1;
+    }
+    if (!done)
+        return -1;
+    updated(r, in, insitu__now_ms() - t1);
+    insitu__particle_set *o = &r->slots;
+    for (size_t i = 0; i < r->pt_changed_n; ++i) {
+        size_t s = r->pt_changed[i];
+        memcpy(o->pos + 3 * s, in->pos + 3 * s, 3 * sizeof(double));
+        o->radius[s] = in->radius[s];
+        o->sigma[s] = in->sigma[s];
+        memcpy(o->rgb + 3 * s, in->rgb + 3 * s, 3 * sizeof(double));
+        if (s >= nold) {
+            r->slot_src[s] = (uint32_t)s;
+            r->slot_id[s] = (int64_t)s;
+        }
+    }
+    o->count = n;
+    o->kappa = in->kappa;
+    return 0;
+}
+
 insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *in,
                                              const insitu__render_settings *rs, insitu__msg *m)
 {
@@ -1055,9 +1269,25 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     }
     insitu__particle_set merged_set;
     bool merged = false;
-    insitu_result res = merge_coincident(in, &merged_set, &merged, m);
-    if (res != INSITU_OK)
-        return res;
+    insitu_result res;
+    /* Matched by index against slots whose coincidence table is current: the O(changed) path
+     * (no merge_coincident over all particles, no copy of them into slot order). */
+    bool skip_merge = false;
+    if (!in->ids && r->slots_valid && !r->slots_by_id && r->coin_valid && r->has_particles &&
+        r->tree && r->policy != INSITU__POLICY_REBUILD && rs->leaf_threshold == r->tree_threshold &&
+        rs->max_depth == r->tree_depth) {
+        if (update_by_index(r, in, &skip_merge, m) == 0) {
+            r->last.ms = insitu__now_ms() - t0;
+            return INSITU_OK;
+        }
+    }
+    if (!skip_merge) {
+        res = merge_coincident(in, &merged_set, &merged, in->ids ? NULL : &r->coin_table,
+                               &r->coin_cap, m);
+        if (res != INSITU_OK)
+            return res;
+        r->coin_valid = !merged && !in->ids;
+    }
     r->particle_generation++;      /* far-field splats re-read the point buffer */
     if (merged) {
         /* Merged kernels have no ids to follow: a plain rebuild, and no slots to match next time. */
@@ -1081,30 +1311,11 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     const char *why = !matched ? (r->slots_valid ? "ids appeared or vanished" : "first set")
                       : r->policy == INSITU__POLICY_REBUILD ? "rebuild asked for" : "no tree";
     if (try_update) {
-        /* Changed centres or radii: what the update's cost grows with; and, in the same pass,
-         * the slots whose point data changed (centre, radius, colour or sigma), which are
-         * all that update_particles uploads of the point buffers. */
-        size_t nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold, np = 0;
-        if (!grow_u32(&r->pt_changed, &r->pt_changed_cap, n)) {
+        size_t changed = 0;
+        if (!find_changes(r, next, false, &changed, NULL)) {
             try_update = false;
             why = "out of memory";
         }
-        const insitu__particle_set *o = &r->slots;
-        for (size_t s = 0; s < nmax && try_update; ++s) {
-            if (s >= n || s >= nold) {
-                changed++;
-                if (s < n)
-                    r->pt_changed[np++] = (uint32_t)s;
-                continue;
-            }
-            const double *a = o->pos + 3 * s, *b = next->pos + 3 * s;
-            bool moved = (a[0] != b[0]) | (a[1] != b[1]) | (a[2] != b[2]) | (o->radius[s] != next->radius[s]);
-            changed += moved;
-            if (moved || o->sigma[s] != next->sigma[s] || o->rgb[3 * s] != next->rgb[3 * s] ||
-                o->rgb[3 * s + 1] != next->rgb[3 * s + 1] || o->rgb[3 * s + 2] != next->rgb[3 * s + 2])
-                r->pt_changed[np++] = (uint32_t)s;
-        }
-        r->pt_changed_n = np;
         if (rs->leaf_threshold != r->tree_threshold || rs->max_depth != r->tree_depth) {
             try_update = false;
             why = "leaf_threshold or max_depth changed";
@@ -1130,22 +1341,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             done = false;
         }
         if (done) {
-            double ms = insitu__now_ms() - t1;
-            if (r->last.changed > 0) {
-                double per = ms / (double)r->last.changed;
-                r->ms_per_moved = running_estimate(r->ms_per_moved, per);
-                if (r->used_merge)
-                    r->ms_merge = running_estimate(r->ms_merge, per);
-                else
-                    r->ms_ranges = running_estimate(r->ms_ranges, per);
-            }
-            r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
-                                                                    : INSITU__UPDATE_NONE;
-            r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
-                          : r->policy == INSITU__POLICY_UPDATE ? "update asked for"
-                                                               : "estimated cheaper to update";
-            r->kappa = next->kappa;
-            r->particle_count = next->count;
+            updated(r, next, insitu__now_ms() - t1);
             swap_slots(r, by_id);
             r->last.ms = insitu__now_ms() - t0;
             return INSITU_OK;

@@ -1,6 +1,7 @@
 # The incremental octree (issue 4): update against a fresh build, GL buffers, frames.
 insitu_test_program(octree_update test_octree_update.c
-  matches_rebuild update_bad_input gpu_matches_rebuild gpu_lists_exact duplicate_ids render_after_updates
+  matches_rebuild update_bad_input gpu_matches_rebuild gpu_lists_exact coincident_by_index
+  duplicate_ids render_after_updates
   step_log_line)
 add_test(NAME bench.incremental_quick COMMAND insitu_bench --scene incremental --quick
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_incremental_quick.csv)
