@@ -439,6 +439,13 @@ typedef struct insitu__octree_delta {
 insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
                                     const insitu__particle_set *next, insitu__octree_delta *delta,
                                     insitu__msg *m);
+/* insitu__octree_update given the slots whose centre or radius may differ between prev and
+ * next (ascending, births and deaths included); every other slot below both counts must be
+ * the same in both (then it is not looked at, nor validated again). list NULL: all. */
+insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__particle_set *prev,
+                                           const insitu__particle_set *next, const uint32_t *list,
+                                           size_t listed, insitu__octree_delta *delta,
+                                           insitu__msg *m);
 /* on: later updates describe the lists they edit as edit scripts (delta->script) instead of
  * entry ranges, for a GPU merge (render_gl.c); off (the default): entry ranges only. */
 void insitu__octree_set_scripts(insitu__octree *t, bool on);

@@ -179,6 +179,7 @@ struct insitu__octree {
     insitu__word_range *ranges;/* node ranges, then entry ranges, of the last update */
     size_t range_cap;
     insitu__octree_delta delta;
+    double cell[MAX_DEPTH_LIMIT + 3];   /* ldexp(root_size, -d): the update's walks */
     /* Edit scripts (see EDIT SCRIPTS at the top): wanted by the caller; per scripted leaf of
      * the current update its node and 4 header words, its edits, and the packed result. */
     bool scripts;
@@ -1321,7 +1322,7 @@ static bool walk_particle(const insitu__octree *t, const double c[3], double r, 
         const onode *nd = &t->nodes[node];
         if (!vec_push(inner, node))
             return false;
-        double h = ldexp(t->root_size, -(nd->depth + 1));
+        double h = t->cell[nd->depth + 1];
         double lo[3], mid[3], hi[3];
         for (int k = 0; k < 3; ++k) {
             lo[k] = (double)(2u * q[k]) * h;
@@ -1546,14 +1547,18 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     for (size_t i = 0, from = 0; i < ne; ++i) {
         if (i == nr)
             from = 0;
-        size_t lo = from, hi = cnt;
+        /* lower bound in L[from .. cnt), without branches on the data (a mispredicted branch
+         * per halving was half the time of this function) */
         uint32_t v = ed[i];
-        while (lo < hi) {
-            size_t mid = lo + (hi - lo) / 2;
-            if (L[mid] < v)
-                lo = mid + 1;
-            else
-                hi = mid;
+        size_t lo = from, len = cnt - from;
+        if (len > 0) {
+            const uint32_t *b = L + from;
+            while (len > 1) {
+                size_t half = len / 2;
+                b = b[half] < v ? b + half : b;
+                len -= half;
+            }
+            lo = (size_t)(b - L) + (*b < v);
         }
         bool present = lo < cnt && L[lo] == v;
         if (present && i >= nr) {
@@ -1823,7 +1828,11 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
     return o + 1;
 }
 
-#define RANGE_GAP 2   /* words: a gap this small is uploaded rather than split into two calls */
+/* Words: a gap this small between two changed ranges is uploaded rather than split into two
+ * calls (a call costs about as much as copying a few hundred words, on llvmpipe and over
+ * PCIe alike). */
+#define NODE_RANGE_GAP 8
+#define ENTRY_RANGE_GAP 32
 
 /* The scripts of the leaves that are still the lists apply_leaf made (a leaf split or freed by
  * restructure afterwards lost its list: its script would only write into a hole, so it is
@@ -1897,10 +1906,10 @@ static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta
                 continue;   /* the root has no slot */
             t->ranges[rn++] = (insitu__word_range){2 * ((size_t)node - 1), 2};
         }
-        rn = coalesce(t->ranges, rn, RANGE_GAP);
+        rn = coalesce(t->ranges, rn, NODE_RANGE_GAP);
         if (ne > 0)   /* eranges may be NULL when empty */
             memcpy(t->ranges + rn, t->eranges, ne * sizeof *t->eranges);
-        re = coalesce(t->ranges + rn, ne, RANGE_GAP);
+        re = coalesce(t->ranges + rn, ne, ENTRY_RANGE_GAP);
     }
     t->dirty_nodes.n = 0;
     t->erange_count = 0;
@@ -1935,9 +1944,60 @@ static int cmp_u64(const void *a, const void *b)
     return x < y ? -1 : x > y;
 }
 
+/* A sphere's leaves (a handful; qsort's calls cost more than the sorting): insertion sort,
+ * qsort for long lists. */
+static void sort_small_u64(uint64_t *a, size_t n)
+{
+    if (n > 32) {
+        qsort(a, n, sizeof *a, cmp_u64);
+        return;
+    }
+    for (size_t j = 1; j < n; ++j) {
+        uint64_t v = a[j];
+        size_t k = j;
+        for (; k > 0 && a[k - 1] > v; --k)
+            a[k] = a[k - 1];
+        a[k] = v;
+    }
+}
+
+/* validate_particles for the listed slots below ps->count alone. */
+static insitu_result validate_listed(const insitu__particle_set *ps, const uint32_t *list, size_t n,
+                                     insitu__msg *m)
+{
+    if (ps->count > UINT32_MAX)
+        return validate_particles(ps, m);
+    if (ps->count > 0 && (!ps->pos || !ps->radius))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: %zu particles but pos or radius is NULL", ps->count);
+    for (size_t k = 0; k < n; ++k) {
+        size_t i = list[k];
+        if (i >= ps->count)
+            continue;
+        const double *c = ps->pos + 3 * i;
+        double r = ps->radius[i];
+        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particle %zu: position (%g, %g, %g) is not finite", i, c[0],
+                                c[1], c[2]);
+        if (!(r > 0.0) || !isfinite(r))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particle %zu: radius %g must be finite and > 0", i, r);
+    }
+    return INSITU_OK;
+}
+
 insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
                                     const insitu__particle_set *next, insitu__octree_delta *delta,
                                     insitu__msg *m)
+{
+    return insitu__octree_update_listed(t, prev, next, NULL, 0, delta, m);
+}
+
+insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__particle_set *prev,
+                                           const insitu__particle_set *next, const uint32_t *list,
+                                           size_t listed, insitu__octree_delta *delta,
+                                           insitu__msg *m)
 {
     if (!delta)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree update: delta is NULL");
@@ -1949,7 +2009,7 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree update: prev holds %zu particles, the tree was made from %zu",
                             prev->count, t->particle_count);
-    insitu_result res = validate_particles(next, m);
+    insitu_result res = list ? validate_listed(next, list, listed, m) : validate_particles(next, m);
     if (res != INSITU_OK)
         return res;
     insitu__octree probe;
@@ -1966,6 +2026,8 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
         return INSITU_OK;
     }
 
+    for (int d = 0; d < MAX_DEPTH_LIMIT + 3; ++d)
+        t->cell[d] = ldexp(t->root_size, -d);
     updater u = {0};
     u.t = t;
     u.next = next;
@@ -1983,7 +2045,11 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
     if (prev->count >= SCRIPT_REMOVE || next->count >= SCRIPT_REMOVE)
         t->scripts = false;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
-    for (size_t s = 0; s < nmax; ++s) {
+    size_t steps = list ? listed : nmax;
+    for (size_t k = 0; k < steps; ++k) {
+        size_t s = list ? list[k] : k;
+        if (s >= nmax)
+            continue;
         bool has_old = s < nold, has_new = s < nnew;
         if (has_old && has_new && same_particle(prev, next, s))
             continue;
@@ -1994,10 +2060,8 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             (has_new && !walk_particle(t, next->pos + 3 * s, next->radius[s], &inner_new,
                                        &leaves_new)))
             goto oom;
-        if (leaves_old.n > 1)   /* empty lists may have no array: qsort must not see NULL */
-            qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u64);
-        if (leaves_new.n > 1)
-            qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u64);
+        sort_small_u64(leaves_old.v, leaves_old.n);
+        sort_small_u64(leaves_new.v, leaves_new.n);
         if (has_old && has_new && same_leaves(&leaves_old, &leaves_new)) {
             /* Same leaves: only the split rule of a leaf it is in may see a change (its
              * would-be children's counts). A leaf that keeps that sum gets the difference
@@ -2062,6 +2126,20 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             i2++;
         while (j2 < add.n && (uint32_t)(add.v[j2] >> 32) == leaf)
             j2++;
+        /* The leaves' lists are scattered over the entries and each is read where its edits
+         * fall: ask for the next leaf's list while this one is merged. */
+        {
+            uint32_t nl = i2 < rem.n ? (uint32_t)(rem.v[i2] >> 32) : UINT32_MAX;
+            if (j2 < add.n && (uint32_t)(add.v[j2] >> 32) < nl)
+                nl = (uint32_t)(add.v[j2] >> 32);
+            if (nl != UINT32_MAX) {
+                const onode *pn = &t->nodes[nl];
+                const char *pe = (const char *)(t->entries + pn->link);
+                size_t bytes = (size_t)pn->count * sizeof *t->entries;
+                for (size_t o = 0; o < bytes && o < 1024; o += 64)
+                    __builtin_prefetch(pe + o);
+            }
+        }
         if ((res = apply_leaf(&u, leaf, rem.v + i, i2 - i, add.v + j, j2 - j, m)) != INSITU_OK)
             goto fail;
         i = i2;

@@ -86,7 +86,7 @@ struct insitu__renderer {
     uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
     size_t pt_changed_n, pt_changed_cap;
     uint32_t *moved_slots;     /* slots whose centre or radius changed (or born, died) */
-    size_t moved_cap;
+    size_t moved_n, moved_cap;
     /* merge_coincident's table of the slots (see COINCIDENCE, STEP TO STEP) */
     uint32_t *coin_table;
     size_t coin_cap;
@@ -1003,7 +1003,8 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
     r->used_merge = merge;
     insitu__octree_set_scripts(r->tree, merge);
     insitu__octree_delta d;
-    insitu_result res = insitu__octree_update(r->tree, &r->slots, next, &d, m);
+    insitu_result res = insitu__octree_update_listed(r->tree, &r->slots, next, r->moved_slots,
+                                                     r->moved_n, &d, m);
     if (res != INSITU_OK) {
         insitu__octree_free(&r->tree);   /* unusable after a failed update */
         r->has_particles = false;
@@ -1144,9 +1145,9 @@ static double running_estimate(double est, double sample)
  * them, deaths included) and the slots whose point data changed (pt_changed: centre, radius,
  * colour or sigma, births included; all that update_particles uploads of the point buffers),
  * in one pass. False when out of memory. */
-static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, bool want_moved, size_t *changed_out,
-                         size_t *nmoved_out)
+static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, size_t *changed_out)
 {
+    const bool want_moved = true;
     size_t n = next->count, nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold, np = 0;
     if (!grow_u32(&r->pt_changed, &r->pt_changed_cap, n) ||
         (want_moved && !grow_u32(&r->moved_slots, &r->moved_cap, nmax)))
@@ -1172,9 +1173,8 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
             r->pt_changed[np++] = (uint32_t)s;
     }
     r->pt_changed_n = np;
+    r->moved_n = changed;
     *changed_out = changed;
-    if (nmoved_out)
-        *nmoved_out = changed;
     return true;
 }
 
@@ -1205,11 +1205,11 @@ static void updated(insitu__renderer *r, const insitu__particle_set *next, doubl
 static int update_by_index(insitu__renderer *r, const insitu__particle_set *in, bool *skip_merge,
                            insitu__msg *m)
 {
-    size_t n = in->count, nold = r->slots.count, changed = 0, nmoved = 0;
-    if (!find_changes(r, in, true, &changed, &nmoved))
+    size_t n = in->count, nold = r->slots.count, changed = 0;
+    if (!find_changes(r, in, &changed))
         return -1;
     bool coincident = false;
-    if (!coin_update(r, &r->slots, in, r->moved_slots, nmoved, &coincident) || coincident) {
+    if (!coin_update(r, &r->slots, in, r->moved_slots, r->moved_n, &coincident) || coincident) {
         r->coin_valid = false;   /* merge_coincident makes it anew */
         return -1;
     }
@@ -1312,7 +1312,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
                       : r->policy == INSITU__POLICY_REBUILD ? "rebuild asked for" : "no tree";
     if (try_update) {
         size_t changed = 0;
-        if (!find_changes(r, next, false, &changed, NULL)) {
+        if (!find_changes(r, next, &changed)) {
             try_update = false;
             why = "out of memory";
         }
