@@ -746,9 +746,12 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
         insitu__renderer_last_update(ctx->renderer, &u);
         static const char *const kinds[3] = {"none", "incremental", "rebuild"};
         /* A rebuild does not find out which particles crossed leaves: it says how many changed. */
-        char moved[96];
+        char moved[160];
         if (u.kind == INSITU__UPDATE_REBUILD)
             snprintf(moved, sizeof moved, "%zu changed", u.changed);
+        else if (u.gpu_merged > 0)   /* the edited lists went as edit scripts */
+            snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed; %zu lists merged "
+                     "on the GPU)", u.moved, u.changed, u.gpu_merged);
         else
             snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed)", u.moved, u.changed);
         log_msg(ctx, INSITU_LOG_INFO,

@@ -73,9 +73,9 @@
  *     halves in exact arithmetic; the union's size must equal the node's count), its blocks
  *     freed; a leaf that the rule now splits is split by build_tree from its own list.
  * The edited node slots and entry ranges are collected, sorted and merged (gaps of up to
- * RANGE_GAP words uploaded rather than split) into the delta's word ranges, the edit scripts
- * packed (EDIT SCRIPTS). The root box must be the
- * one the new set fits (else no update, see ROOT BOX); when holes outnumber live entries the
+ * NODE_RANGE_GAP / ENTRY_RANGE_GAP words uploaded rather than split) into the delta's word
+ * ranges, and the edit scripts packed (EDIT SCRIPTS). The root box must be the one the new
+ * set fits (else no update, see ROOT BOX); when holes outnumber live entries the
  * update declines too (a rebuild compacts).
  *
  * EDIT SCRIPTS (insitu__octree_set_scripts). A list is kept strictly ascending (the shader
@@ -1828,11 +1828,10 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
     return o + 1;
 }
 
-/* Words: a gap this small between two changed ranges is uploaded rather than split into two
- * calls (a call costs about as much as copying a few hundred words, on llvmpipe and over
- * PCIe alike). */
-#define NODE_RANGE_GAP 8
-#define ENTRY_RANGE_GAP 32
+/* Words: a gap this small between two changed ranges is uploaded rather than split in two
+ * (each range is a flush of a mapped span, render_gl.c's upload_ranges). */
+#define NODE_RANGE_GAP 4
+#define ENTRY_RANGE_GAP 4
 
 /* The scripts of the leaves that are still the lists apply_leaf made (a leaf split or freed by
  * restructure afterwards lost its list: its script would only write into a hole, so it is

@@ -974,6 +974,45 @@ static void point_words(const insitu__renderer *r, const insitu__particle_set *p
     memcpy(&col[1], &sg, sizeof sg);
 }
 
+/* Uploads the word ranges (ascending, disjoint) of the node buffer (encoded from the tree) or
+ * the entry buffer (the tree's own words) into buf; returns the bytes. One mapping of the span
+ * they cover, each range written and flushed on its own (so only they are transferred): a
+ * glNamedBufferSubData per range cost more in its call than in its copy (on llvmpipe each maps
+ * and unmaps the buffer), thousands of them a step. */
+static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu__word_range *rg, size_t n,
+                            bool nodes)
+{
+    if (n == 0)
+        return 0;
+    size_t lo = rg[0].first, hi = rg[n - 1].first + rg[n - 1].count, bytes = 0;
+    const uint32_t *entries = insitu__octree_entries(tree, NULL);
+    uint32_t *p = glMapNamedBufferRange(buf, (GLintptr)(lo * 4), (GLsizeiptr)((hi - lo) * 4),
+                                        GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+    for (size_t i = 0; i < n; ++i) {
+        size_t first = rg[i].first, count = rg[i].count;
+        if (p) {
+            if (nodes)
+                insitu__octree_encode_nodes(tree, first, count, p + (first - lo));
+            else
+                memcpy(p + (first - lo), entries + first, count * 4);
+            glFlushMappedNamedBufferRange(buf, (GLintptr)((first - lo) * 4), (GLsizeiptr)(count * 4));
+        } else if (nodes) {   /* no mapping: a range at a time, through a small buffer */
+            uint32_t tmp[256];
+            for (size_t w = 0; w < count; w += 256) {
+                size_t k = count - w < 256 ? count - w : 256;
+                insitu__octree_encode_nodes(tree, first + w, k, tmp);
+                glNamedBufferSubData(buf, (GLintptr)((first + w) * 4), (GLsizeiptr)(k * 4), tmp);
+            }
+        } else {
+            glNamedBufferSubData(buf, (GLintptr)(first * 4), (GLsizeiptr)(count * 4), entries + first);
+        }
+        bytes += count * 4;
+    }
+    if (p)
+        glUnmapNamedBuffer(buf);
+    return bytes;
+}
+
 /* The incremental path: the tree updated in place, only the changed ranges uploaded.
  * *done false: the tree wants a rebuild (delta's reason in r->last.why). */
 static insitu_result update_particles(insitu__renderer *r, const insitu__particle_set *next, bool *done,
@@ -1031,27 +1070,8 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         (res = reserve_ssbo(r, 2, next->count * 16, r->ssbo_bytes[2], m)) != INSITU_OK ||
         (res = reserve_ssbo(r, 3, next->count * 8, r->ssbo_bytes[3], m)) != INSITU_OK)
         return res;
-    size_t maxw = 0;
-    for (size_t i = 0; i < d.node_range_count; ++i)
-        if (d.node_ranges[i].count > maxw)
-            maxw = d.node_ranges[i].count;
-    uint32_t *tmp = malloc((maxw ? maxw : 1) * sizeof *tmp);
-    if (!tmp)
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory uploading octree nodes");
-    for (size_t i = 0; i < d.node_range_count; ++i) {
-        const insitu__word_range *rg = &d.node_ranges[i];
-        insitu__octree_encode_nodes(r->tree, rg->first, rg->count, tmp);
-        glNamedBufferSubData(r->ssbo[0], (GLintptr)(rg->first * 4), (GLsizeiptr)(rg->count * 4), tmp);
-        bytes += rg->count * 4;
-    }
-    free(tmp);
-    const uint32_t *entries = insitu__octree_entries(r->tree, NULL);
-    for (size_t i = 0; i < d.entry_range_count; ++i) {
-        const insitu__word_range *rg = &d.entry_ranges[i];
-        glNamedBufferSubData(r->ssbo[1], (GLintptr)(rg->first * 4), (GLsizeiptr)(rg->count * 4),
-                             entries + rg->first);
-        bytes += rg->count * 4;
-    }
+    bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true);
+    bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false);
     /* The edited lists: their edit scripts, merged into the entry buffer by the kernel (the
      * ranges above are fresh lists in words no script reads or writes). */
     if (d.script_leaves > 0) {
