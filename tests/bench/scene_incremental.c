@@ -9,6 +9,10 @@
  * timed over insitu__renderer_set_particles + glFinish (octree work, encoding, uploads; the
  * slot matching both share is inside too), and its bytes uploaded counted.
  *
+ * The update renderer chooses how the edited leaf lists go up (GPU merge of edit scripts or
+ * the rewritten words, from measured cost: insitu__renderer_set_merge_policy AUTO); two more
+ * renderers pinned to each way give the stderr line "lists pinned: ..." (not in the CSV).
+ *
  * Both renderers use the balanced preset's leaf_threshold and max_depth (64 and 16; draft
  * has the same, balanced is the default quality), so the figures are the default tree's;
  * the threshold is printed with the build line.
