@@ -1808,12 +1808,42 @@ static insitu_result restructure(updater *u, insitu__msg *m)
 }
 
 /* Sorts and merges ranges that touch or lie within `gap` words of each other. */
+/* Sorts ranges by first word with radix_sort_u64 on (first << 32 | index) (qsort's calls
+ * were most of finish_delta: thousands of ranges a step); false when the keys do not fit or
+ * out of memory (then the caller uses qsort). */
+static bool radix_sort_ranges(insitu__word_range *r, size_t n)
+{
+    if (n >= ((size_t)1 << 32))
+        return false;
+    uint64_t *k = malloc(2 * n * sizeof *k);
+    insitu__word_range *c = malloc(n * sizeof *c);
+    bool ok = k && c;
+    for (size_t i = 0; ok && i < n; ++i) {
+        if (r[i].first >= ((size_t)1 << 32))
+            ok = false;
+        else
+            k[i] = (uint64_t)r[i].first << 32 | i;
+    }
+    if (ok) {
+        radix_sort_u64(k, k + n, n);
+        memcpy(c, r, n * sizeof *c);
+        for (size_t i = 0; i < n; ++i)
+            r[i] = c[k[i] & 0xffffffffu];
+    }
+    free(k);
+    free(c);
+    return ok;
+}
+
 static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
 {
     if (n == 0)
         return 0;
-    if (n > 1)
+    if (n > 64 && radix_sort_ranges(r, n)) {
+        /* sorted */
+    } else if (n > 1) {
         qsort(r, n, sizeof *r, cmp_range);
+    }
     size_t o = 0;
     for (size_t i = 1; i < n; ++i) {
         size_t end = r[o].first + r[o].count;
