@@ -494,6 +494,156 @@ static void gpu_matches_rebuild(void)
     su_done(&ren);
 }
 
+/* Leaves as they are stored, lists in their stored order (collect sorts them). */
+static void collect_raw(void *user, const insitu__octree_leaf *l)
+{
+    leafset *ls = user;
+    collect(user, l);
+    memcpy(ls->v[ls->n - 1].list, l->particles, l->count * sizeof *l->particles);
+}
+
+/* The GPU merge of the edit scripts (shaders/octree_merge_comp.glsl): after every step the
+ * entry words of every leaf read back from GL equal the CPU tree's list word for word, in
+ * order (gpu_matches_rebuild compares sets). Births grow lists past their reservation (a
+ * relocated list), deaths and jumps shrink them, counts crossing the threshold split and
+ * collapse nodes; a second run has leaves of thousands of particles (the kernel's loop
+ * budget). Also the sets against a fresh build. */
+static void gpu_lists_exact(void)
+{
+    const int Ts[2] = {6, 6000}, Ds[2] = {9, 2};
+    const size_t Ns[2] = {3000, 16000};
+    const int steps[2] = {200, 40};
+    for (int run = 0; run < 3; ++run) {
+        /* (the third run: the first one's steps with the lists sent as ranges) */
+        int c = run == 1;
+        bool merging = run < 2;
+        insitu__renderer *ren = su_renderer();
+        insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__renderer_set_merge_policy(ren, merging ? INSITU__MERGE_ON : INSITU__MERGE_OFF);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = Ts[c];
+        rs.max_depth = Ds[c];
+        rng_s = 0x11E57ULL + (uint64_t)c;
+        plist p;
+        pl_init(&p, Ns[c]);
+        insitu__particle_set ps;
+        size_t acts[ACT_COUNT] = {0}, merged = 0, incremental = 0, words = 0, biggest = 0;
+        for (int step = 0; step < steps[c]; ++step) {
+            if (step > 0)
+                pl_step(&p, false, acts);
+            pl_set(&p, &ps, false);
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__particle_update u;
+            insitu__renderer_last_update(ren, &u);
+            incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+            merged += u.gpu_merged;
+            leafset cpu = {0}, gpu = {0}, fresh = {0};
+            insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect_raw, &cpu);
+            uint32_t *nodes = NULL, *entries = NULL;
+            size_t nw = 0, ne = 0;
+            insitu__msg m = {{0}};
+            CHECK_MSG(insitu__renderer_read_octree(ren, &nodes, &nw, &entries, &ne, &m) == INSITU_OK,
+                      "%s", m.text);
+            CHECK_MSG(insitu__octree_gpu_for_each_leaf(nodes, nw, entries, ne, collect_raw, &gpu,
+                                                       &m) == INSITU_OK, "step %d: %s", step, m.text);
+            CHECK_EQ_INT(leafsets_diff(&gpu, &cpu, "GL lists vs CPU lists", step), 0);
+            for (size_t i = 0; i < cpu.n; ++i) {
+                words += cpu.v[i].count;
+                if (cpu.v[i].count > biggest)
+                    biggest = cpu.v[i].count;
+            }
+            insitu__octree *f = NULL;
+            CHECK(insitu__octree_build(&ps, rs.leaf_threshold, rs.max_depth, &f, &m) == INSITU_OK);
+            insitu__octree_for_each_leaf(f, collect, &fresh);
+            cpu.map = NULL;
+            leafset sorted = {0};
+            insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect, &sorted);
+            CHECK_EQ_INT(leafsets_diff(&sorted, &fresh, "renderer tree vs fresh", step), 0);
+            insitu__octree_free(&f);
+            free(nodes);
+            free(entries);
+            leafset_free(&cpu);
+            leafset_free(&gpu);
+            leafset_free(&fresh);
+            leafset_free(&sorted);
+            if (check_failures > 20)
+                break;
+        }
+        printf("T %d, max_depth %d, %zu particles, %s: %d steps, %zu incremental, %zu leaves merged "
+               "on the GPU, largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c],
+               merging ? "GPU merge" : "entry ranges", steps[c],
+               incremental, merged, biggest, (double)words / steps[c]);
+        CHECK(incremental >= (size_t)steps[c] / 2);
+        CHECK(merging ? merged > 0 : merged == 0);
+        pl_free(&p);
+        su_done(&ren);
+    }
+}
+
+/* Matched by index, the coincidence check only looks at the changed particles (render_gl.c,
+ * COINCIDENCE, STEP TO STEP): a particle moved exactly onto another (centre and radius) must
+ * still be merged (a rebuild of the merged set), and the steps after it go back to updating.
+ * Deaths and births around it keep the kept table honest. */
+static void coincident_by_index(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 8;
+    rng_s = 0xC011DEULL;
+    plist p;
+    pl_init(&p, 2000);
+    insitu__particle_set ps;
+    size_t acts[ACT_COUNT] = {0}, merged_steps = 0, incremental = 0;
+    for (int step = 0; step < 60; ++step) {
+        if (step > 0)
+            pl_step(&p, false, acts);
+        bool make = step % 10 == 5;
+        if (make) {   /* particle a onto particle b, exactly */
+            size_t a = ui(p.n), b = (a + 1 + ui(p.n - 1)) % p.n;
+            memcpy(p.pos + 3 * a, p.pos + 3 * b, 3 * sizeof(double));
+            p.radius[a] = p.radius[b];
+        }
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, step);
+        insitu__particle_update u;
+        insitu__renderer_last_update(ren, &u);
+        bool was_merged = u.kind == INSITU__UPDATE_REBUILD && u.why && strstr(u.why, "coincident");
+        CHECK_MSG(was_merged == make, "step %d: kind %d (%s)", step, u.kind, u.why ? u.why : "");
+        merged_steps += was_merged;
+        incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+        if (make) {   /* and apart again (the merged set has no slots: a rebuild, then updates) */
+            size_t a = 0;
+            for (size_t i = 0; i < p.n; ++i)
+                for (size_t j = i + 1; j < p.n && !a; ++j)
+                    if (!memcmp(p.pos + 3 * i, p.pos + 3 * j, 3 * sizeof(double)) &&
+                        p.radius[i] == p.radius[j])
+                        a = j;
+            CHECK(a > 0);
+            p.pos[3 * a] = fmin(p.pos[3 * a] + 1e-3, 1.0);
+        } else if (step > 0) {
+            /* The tree equals a fresh build's (slots = indices when nothing was merged). */
+            insitu__octree *f = NULL;
+            insitu__msg m = {{0}};
+            CHECK(insitu__octree_build(&ps, rs.leaf_threshold, rs.max_depth, &f, &m) == INSITU_OK);
+            leafset a = {0}, b = {0};
+            insitu__octree_for_each_leaf(f, collect, &b);
+            renderer_leaves(ren, &a, true, step);
+            CHECK_EQ_INT(leafsets_diff(&a, &b, "GL buffers vs fresh", step), 0);
+            leafset_free(&a);
+            leafset_free(&b);
+            insitu__octree_free(&f);
+        }
+    }
+    printf("60 steps by index: %zu merged (coincident), %zu incremental\n", merged_steps, incremental);
+    CHECK_EQ_INT(merged_steps, 6);
+    CHECK(incremental >= 30);
+    pl_free(&p);
+    su_done(&ren);
+}
+
 /* Ids given twice: a clear error naming the id, nothing uploaded half. */
 static void duplicate_ids(void)
 {
@@ -631,6 +781,8 @@ static size_t bytes_at(const insitu__particle_set *ps, int T)
 static void auto_threshold(void)
 {
     insitu__renderer *ren = su_renderer();
+    /* the pick kept over updates is the point here, not the update/rebuild choice */
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
     insitu__render_settings rs;
     su_settings(&rs, INSITU__QUALITY_BALANCED);
     CHECK_EQ_INT(rs.leaf_threshold, 0);
@@ -672,9 +824,12 @@ static void auto_threshold(void)
             insitu__renderer_last_update(ren, &u);
             CHECK(!u.threshold_picked);
             CHECK_EQ_INT(u.leaf_threshold, sc == 0 ? 8 : 32);
+            if (u.kind != INSITU__UPDATE_INCREMENTAL)
+                printf("  step %d: %s (%s)\n", step,
+                       u.kind == INSITU__UPDATE_REBUILD ? "rebuilt" : "not updated", u.why);
             incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
         }
-        CHECK(incremental >= 2);
+        CHECK_EQ_INT(incremental, 3);
         /* 2.2x the count: picked again (the first scene at 6,600 still picks 8) */
         size_t n0 = p.n;
         while (p.n < n0 * 22 / 10)
@@ -697,6 +852,43 @@ static void auto_threshold(void)
     insitu__renderer_last_update(ren, &u);
     CHECK(!u.threshold_picked);
     CHECK_EQ_INT(u.leaf_threshold, 24);
+    pl_free(&p);
+    su_done(&ren);
+}
+
+
+/* The update/rebuild choice cannot get stuck on a stale estimate: it is refreshed only by
+ * updates, so after 15 steps in a row rebuilt because the estimate said so, the 16th
+ * updates and measures again. Every particle moves each step (an update estimated dearer
+ * than a rebuild); whatever the timings, no run of such rebuilds is longer than 15. */
+static void estimate_reprobe(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rng_s = 0xE57ULL;
+    plist p;
+    pl_init(&p, 3000);
+    insitu__particle_set ps;
+    pl_set(&p, &ps, false);
+    int run = 0, longest = 0, remeasured = 0, by_estimate = 0;
+    for (int step = 0; step <= 60; ++step) {
+        for (size_t i = 0; step > 0 && i < p.n; ++i)
+            p.pos[3 * i + 1] = fmin(fmax(p.pos[3 * i + 1] + 0.001 * nr(), 0.0), 1.0);
+        set_particles_ok(ren, &ps, &rs, step);
+        insitu__particle_update u;
+        insitu__renderer_last_update(ren, &u);
+        bool est = u.kind == INSITU__UPDATE_REBUILD && u.why && strstr(u.why, "estimated cheaper to rebuild");
+        remeasured += u.why && strstr(u.why, "re-measured") != NULL;
+        by_estimate += est;
+        run = est ? run + 1 : 0;
+        if (run > longest)
+            longest = run;
+    }
+    printf("61 steps, every particle moved: %d rebuilt by the estimate, longest run %d, %d "
+           "re-measured by an update\n", by_estimate, longest, remeasured);
+    CHECK(longest <= 15);
+    CHECK(by_estimate < 15 || remeasured >= 1);
     pl_free(&p);
     su_done(&ren);
 }
@@ -776,6 +968,7 @@ static void step_log_line(void)
     pl_free(&p);
 }
 
-CHECK_MAIN({"auto_threshold", auto_threshold}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
-           {"gpu_matches_rebuild", gpu_matches_rebuild}, {"duplicate_ids", duplicate_ids},
+CHECK_MAIN({"auto_threshold", auto_threshold}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
+           {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
+           {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})

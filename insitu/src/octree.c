@@ -62,19 +62,43 @@
  *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
  *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
  *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
- *  2. Each leaf's list is rewritten once, sorted, from its removals and additions (in place
- *     if it fits its reservation, else at the end of the entries with 25% room to grow,
- *     leaving a hole). A removal that is not in the list or an addition that already is fails
- *     with INSITU_ERR_INTERNAL: the caller rebuilds.
+ *  2. Each leaf's list is merged once with its removals and additions, staying sorted (in
+ *     place if it fits its reservation, else at the end of the entries with 25% room to grow,
+ *     leaving a hole; in place only the runs between edits that shift move, see merge_runs).
+ *     A removal that is not in the list or an addition that already is (and is not also
+ *     removed) fails with INSITU_ERR_INTERNAL: the caller rebuilds.
  *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
  *     becomes one holding the union of its subtree's lists (a sphere overlaps a cell iff it
  *     overlaps one of its children, exactly, since the children's bounds are the parent's
  *     halves in exact arithmetic; the union's size must equal the node's count), its blocks
  *     freed; a leaf that the rule now splits is split by build_tree from its own list.
- * The edited node slots and entry ranges are collected, sorted and merged (gaps under 16
- * words uploaded rather than split) into the delta's word ranges. The root box must be the
- * one the new set fits (else no update, see ROOT BOX); when holes outnumber live entries the
+ * The edited node slots and entry ranges are collected, sorted and merged (gaps of up to
+ * NODE_RANGE_GAP / ENTRY_RANGE_GAP words uploaded rather than split) into the delta's word
+ * ranges, and the edit scripts packed (EDIT SCRIPTS). The root box must be the one the new
+ * set fits (else no update, see ROOT BOX); when holes outnumber live entries the
  * update declines too (a rebuild compacts).
+ *
+ * EDIT SCRIPTS (insitu__octree_set_scripts). A list is kept strictly ascending (the shader
+ * sums a leaf's particles in list order and frames must equal a fresh build's), so one
+ * insertion shifts the rest of its leaf, and at 1% moved most leaves get a few edits: as
+ * rewritten words the update uploads a third of a rebuild's bytes. With scripts on, a leaf
+ * edited in step 2 (lists of at most SCRIPT_MAX_WORDS words before and after, at most
+ * SCRIPT_MAX_EDITS edits: the kernel's loop budget; longer ones stay entry ranges) is sent as
+ * its edits instead, and shaders/octree_merge_comp.glsl repeats merge_runs on the GPU's copy,
+ * word for word. delta->script, uint32:
+ *   [4 * i .. 4 * i + 3]  leaf i: old offset, new offset (equal: in place), old count, first
+ *                         edit (relative to the edits); i < script_leaves = L
+ *   [4 L]                 the number of edits E
+ *   [4 L + 1 ..]          E edits; leaf i's are from its first edit to leaf i + 1's (or E):
+ *                         its removals, each as its index in the old list | 0x80000000,
+ *                         ascending, then its additions, as slots, ascending.
+ * Why it is safe on the GPU: a relocated list's new words are fresh (alloc_entries only
+ * appends; holes are never reused), an in-place one stays in its reservation, and the entry
+ * ranges of the same update (lists made by restructure) are fresh words too; so no two writes
+ * meet and every script reads its leaf's old words as the last step left them. A leaf split or
+ * freed by restructure after its edits has no script (it would only write into a hole). When
+ * an update falls back to uploading everything (out of memory for its records) it has no
+ * scripts either (they would apply their edits twice).
  *
  * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
  *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
@@ -155,6 +179,11 @@ struct insitu__octree {
     insitu__word_range *ranges;/* node ranges, then entry ranges, of the last update */
     size_t range_cap;
     insitu__octree_delta delta;
+    double cell[MAX_DEPTH_LIMIT + 3];   /* ldexp(root_size, -d): the update's walks */
+    /* Edit scripts (see EDIT SCRIPTS at the top): wanted by the caller; per scripted leaf of
+     * the current update its node and 4 header words, its edits, and the packed result. */
+    bool scripts;
+    u32vec script_node, script_head, script_edits, script;
 };
 
 /* A particle relative to root_min (the canonical p), packed: one half cache line. */
@@ -1155,6 +1184,10 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
     free((*t)->eranges);
+    free((*t)->script_node.v);
+    free((*t)->script_head.v);
+    free((*t)->script_edits.v);
+    free((*t)->script.v);
     free(*t);
     *t = NULL;
 }
@@ -1289,7 +1322,7 @@ static bool walk_particle(const insitu__octree *t, const double c[3], double r, 
         const onode *nd = &t->nodes[node];
         if (!vec_push(inner, node))
             return false;
-        double h = ldexp(t->root_size, -(nd->depth + 1));
+        double h = t->cell[nd->depth + 1];
         double lo[3], mid[3], hi[3];
         for (int k = 0; k < 3; ++k) {
             lo[k] = (double)(2u * q[k]) * h;
@@ -1352,8 +1385,10 @@ static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
 }
 
 /* Gives leaf `node` the list tmp[0 .. n): in place when it fits its reservation, else in a new
- * one with room to grow (the old one becomes a hole). */
-static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n)
+ * one with room to grow (the old one becomes a hole). `scripted`: the GPU gets this list from
+ * an edit script (apply_leaf), so no entry range is recorded. */
+static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n,
+                          bool scripted)
 {
     onode *nd = &t->nodes[node];
     bool moved = false;
@@ -1372,7 +1407,7 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     /* In place, only the words from the first difference to the last one (the GPU copy of
      * the words before and after is already right; words past the new count are unused). */
     size_t first = 0, end = n;
-    if (!moved) {
+    if (!moved && !scripted) {
         size_t common = n < nd->count ? n : nd->count;
         const uint32_t *old = t->entries + nd->link;
         while (first < common && old[first] == tmp[first])
@@ -1386,12 +1421,22 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     nd->count = (uint32_t)n;
     if (end > first) {
         memcpy(t->entries + nd->link + first, tmp + first, (end - first) * sizeof *tmp);
-        if (!note_entries(t, nd->link + first, end - first))
+        if (!scripted && !note_entries(t, nd->link + first, end - first))
             t->dirty_failed = true;
     }
     if (slot_changed)
         note_dirty(t, node);
     return true;
+}
+
+#define SCRIPT_REMOVE UINT32_C(0x80000000)   /* an edit that removes that slot */
+#define SCRIPT_MAX_WORDS 12000   /* longest list (before or after) a script may edit */
+#define SCRIPT_MAX_EDITS 768     /* most edits of one script */
+
+void insitu__octree_set_scripts(insitu__octree *t, bool on)
+{
+    if (t)
+        t->scripts = on;
 }
 
 typedef struct updater {
@@ -1400,73 +1445,192 @@ typedef struct updater {
     u32vec tmp, stack;
 } updater;
 
-/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits). */
+/* The merge of a leaf's edits, in place or into a new reservation: the list old[0 .. n) loses
+ * the removals and gains the additions of ed[0 .. nr + na) (removals first, flagged with
+ * SCRIPT_REMOVE, then additions, each ascending), written to dst (== old: in place), given
+ * each edit's position in the old list, pos[] (a removal: its index; an addition: the index it
+ * goes before). The edits cut the old list into runs, each of which moves by the additions
+ * minus the removals before it; in place, the runs that move down go first, front to back,
+ * then the runs that move up, back to front, so no run overwrites one that has yet to move,
+ * and the runs that do not move are not touched (a leaf with as many removals as additions
+ * keeps its tail). Then the additions go into the gaps. shaders/octree_merge_comp.glsl does
+ * exactly this, word by word, from the same edits (EDIT SCRIPTS at the top). */
+static void merge_runs(const uint32_t *old, uint32_t *dst, size_t n, const uint32_t *ed, size_t nr,
+                       size_t na, const uint32_t *pos)
+{
+    bool reloc = dst != old;
+    size_t x = 0, y = nr, ke = nr + na, cur = 0;
+    ptrdiff_t sh = 0;
+    for (;;) {   /* the runs that move down (relocated: all), front to back */
+        bool add_first = y < ke && (x >= nr || pos[y] <= pos[x]);
+        size_t end = add_first ? pos[y] : x < nr ? pos[x] : n;
+        if (end > cur && (reloc || sh < 0))
+            memmove(dst + (ptrdiff_t)cur + sh, old + cur, (end - cur) * sizeof *dst);
+        cur = end;
+        if (x >= nr && y >= ke)
+            break;
+        if (add_first) {
+            sh++;
+            y++;
+        } else {
+            sh--;
+            cur = pos[x] + 1;
+            x++;
+        }
+    }
+    if (!reloc) {   /* the runs that move up, back to front */
+        x = nr;
+        y = ke;
+        cur = n;
+        sh = (ptrdiff_t)na - (ptrdiff_t)nr;
+        for (;;) {
+            bool any = x > 0 || y > nr;
+            /* the latest event: a removal unless the last addition comes after it */
+            bool rem_last = x > 0 && (y <= nr || pos[x - 1] >= pos[y - 1]);
+            size_t start = !any ? 0 : rem_last ? pos[x - 1] + 1 : pos[y - 1];
+            if (cur > start && sh > 0)
+                memmove(dst + (ptrdiff_t)start + sh, old + start, (cur - start) * sizeof *dst);
+            cur = start;
+            if (!any)
+                break;
+            if (rem_last) {
+                sh++;
+                cur = pos[x - 1];
+                x--;
+            } else {
+                sh--;
+                y--;
+            }
+        }
+    }
+    sh = 0;   /* the additions, at their places */
+    for (x = 0, y = nr; y < ke;) {
+        if (x < nr && pos[x] < pos[y]) {
+            sh--;
+            x++;
+        } else {
+            dst[(ptrdiff_t)pos[y] + sh] = ed[y];
+            sh++;
+            y++;
+        }
+    }
+}
+
+/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits):
+ * merged in place when the new list fits its reservation, else into a new one with room to
+ * grow (the old one becomes a hole). The edits are recorded as the leaf's edit script when the
+ * tree makes scripts and the lists are within the kernel's loop budget, else the changed words
+ * as an entry range. */
 static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, size_t nr,
                                 const uint64_t *add, size_t na, insitu__msg *m)
 {
     insitu__octree *t = u->t;
-    const onode *nd = &t->nodes[node];
+    onode *nd = &t->nodes[node];
     size_t cnt = nd->count;
     if (nd->internal || nr > cnt)
         return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
                             (unsigned long)node);
-    size_t newn = cnt - nr + na;
-    /* (cnt + na: what the merge may write before it finds the lists inconsistent) */
-    if (!grow((void **)&u->tmp.v, &u->tmp.cap, cnt + na + 1, sizeof *u->tmp.v))
+    size_t newn = cnt - nr + na, ne = nr + na;
+    u32vec *ev = &t->script_edits;
+    size_t e0 = ev->n;
+    if (!grow((void **)&ev->v, &ev->cap, e0 + ne, sizeof *ev->v) ||
+        !grow((void **)&u->tmp.v, &u->tmp.cap, ne + 1, sizeof *u->tmp.v))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
-    /* Merge: the runs of L between edits copied whole (a leaf gets a few edits per step in
-     * a list of hundreds), each run's end found by binary search. */
+    uint32_t *ed = ev->v + e0, *pos = u->tmp.v;
+    for (size_t i = 0; i < nr; ++i)
+        ed[i] = (uint32_t)rem[i];
+    for (size_t i = 0; i < na; ++i)
+        ed[nr + i] = (uint32_t)add[i];
+    /* Each edit's place in the old list (the search starts where the last one of its kind
+     * ended: both are ascending); a removal must be there, an addition must not. */
     const uint32_t *L = t->entries + nd->link;
-    uint32_t *out = u->tmp.v;
-    size_t a = 0, b = 0, c = 0, o = 0;
-    while (b < nr || c < na) {
-        uint32_t next = UINT32_MAX;
-        bool removal = false;
-        if (b < nr) {
-            next = (uint32_t)rem[b];
-            removal = true;
+    for (size_t i = 0, from = 0; i < ne; ++i) {
+        if (i == nr)
+            from = 0;
+        /* lower bound in L[from .. cnt), without branches on the data (a mispredicted branch
+         * per halving was half the time of this function) */
+        uint32_t v = ed[i];
+        size_t lo = from, len = cnt - from;
+        if (len > 0) {
+            const uint32_t *b = L + from;
+            while (len > 1) {
+                size_t half = len / 2;
+                b = b[half] < v ? b + half : b;
+                len -= half;
+            }
+            lo = (size_t)(b - L) + (*b < v);
         }
-        if (c < na && (uint32_t)add[c] < next) {
-            next = (uint32_t)add[c];
-            removal = false;
+        bool present = lo < cnt && L[lo] == v;
+        if (present && i >= nr) {
+            /* an addition already in the list is right only if it is removed too (a particle
+             * that moved but still overlaps this leaf) */
+            size_t a = 0, b = nr;
+            while (a < b) {
+                size_t mid = a + (b - a) / 2;
+                if (ed[mid] < v)
+                    a = mid + 1;
+                else
+                    b = mid;
+            }
+            present = !(a < nr && ed[a] == v);
         }
-        size_t lo = a, hi = cnt;   /* first L[k] >= next in [a, cnt) */
-        while (lo < hi) {
-            size_t mid = lo + (hi - lo) / 2;
-            if (L[mid] < next)
-                lo = mid + 1;
-            else
-                hi = mid;
-        }
-        if (lo > a)
-            memcpy(out + o, L + a, (lo - a) * sizeof *out);
-        o += lo - a;
-        a = lo;
-        bool present = a < cnt && L[a] == next;
-        if (removal) {
-            if (!present)
-                break;   /* a removed particle that is not in the list */
-            a++;
-            b++;
-        } else {
-            if (present)
-                break;   /* an added particle already in the list */
-            out[o++] = next;
-            c++;
-        }
+        if (present != (i < nr))
+            return insitu__fail(m, INSITU_ERR_INTERNAL,
+                                "octree update: leaf %lu: the list disagrees with the walks (slot "
+                                "%lu is %s)", (unsigned long)node, (unsigned long)v,
+                                present ? "already in it" : "not in it");
+        pos[i] = (uint32_t)lo;
+        from = lo;
     }
-    if (b == nr && c == na && a < cnt) {
-        memcpy(out + o, L + a, (cnt - a) * sizeof *out);
-        o += cnt - a;
-        a = cnt;
+    bool scripted = t->scripts && cnt <= SCRIPT_MAX_WORDS && newn <= SCRIPT_MAX_WORDS &&
+                    ne <= SCRIPT_MAX_EDITS;
+    uint32_t old_off = nd->link;
+    bool moved = newn > nd->cap;
+    if (moved) {
+        size_t cap = newn + newn / 4 + 4;
+        uint32_t off;
+        if (!alloc_entries(t, cap, &off))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        nd = &t->nodes[node];
+        t->entry_live -= nd->cap;
+        nd->link = off;
+        nd->cap = (uint32_t)cap;
     }
-    if (b != nr || o != newn || a != cnt || c != na)
-        return insitu__fail(m, INSITU_ERR_INTERNAL,
-                            "octree update: leaf %lu: the lists disagree with the walks "
-                            "(%zu of %zu removals, %zu of %zu additions)", (unsigned long)node,
-                            b, nr, c, na);
-    if (!set_leaf_list(t, node, u->tmp.v, newn))
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, nr, na, pos);
+    nd->count = (uint32_t)newn;
+    if (moved || cnt != newn)
+        note_dirty(t, node);
+    if (scripted) {
+        /* The header: old offset, new offset, old count, first edit; then the removals, as
+         * their places in the old list, flagged, and the additions (their places are the
+         * kernel's to find). */
+        u32vec *h = &t->script_head;
+        if (!grow((void **)&h->v, &h->cap, h->n + 4, sizeof *h->v) ||
+            !vec_push(&t->script_node, node))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        h->v[h->n++] = old_off;
+        h->v[h->n++] = nd->link;
+        h->v[h->n++] = (uint32_t)cnt;
+        h->v[h->n++] = (uint32_t)e0;
+        for (size_t i = 0; i < nr; ++i)
+            ed[i] = pos[i] | SCRIPT_REMOVE;
+        ev->n = e0 + ne;
+    } else {
+        /* The words from the first edit on (all of a moved list); with as many removals as
+         * additions, up to the run after the last edit (which stayed where it was). */
+        size_t first = 0, end = newn;
+        if (!moved && ne > 0) {
+            first = nr > 0 ? pos[0] : pos[nr];
+            if (nr > 0 && na > 0 && pos[nr] < first)
+                first = pos[nr];
+            if (nr == na) {
+                size_t lr = pos[nr - 1] + 1, la = pos[ne - 1];
+                end = lr > la ? lr : la;   /* where the last run starts, unshifted */
+            }
+        }
+        if (end > first && !note_entries(t, nd->link + first, end - first))
+            t->dirty_failed = true;
+    }
     return INSITU_OK;
 }
 
@@ -1515,7 +1679,7 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
                             "says %lu", (unsigned long)node, n,
                             (unsigned long)t->nodes[node].count);
     t->nodes[node].cap = 0;
-    if (!set_leaf_list(t, node, u->tmp.v, n))
+    if (!set_leaf_list(t, node, u->tmp.v, n, false))
         goto oom;
     return INSITU_OK;
 oom:
@@ -1644,12 +1808,42 @@ static insitu_result restructure(updater *u, insitu__msg *m)
 }
 
 /* Sorts and merges ranges that touch or lie within `gap` words of each other. */
+/* Sorts ranges by first word with radix_sort_u64 on (first << 32 | index) (qsort's calls
+ * were most of finish_delta: thousands of ranges a step); false when the keys do not fit or
+ * out of memory (then the caller uses qsort). */
+static bool radix_sort_ranges(insitu__word_range *r, size_t n)
+{
+    if (n >= ((size_t)1 << 32))
+        return false;
+    uint64_t *k = malloc(2 * n * sizeof *k);
+    insitu__word_range *c = malloc(n * sizeof *c);
+    bool ok = k && c;
+    for (size_t i = 0; ok && i < n; ++i) {
+        if (r[i].first >= ((size_t)1 << 32))
+            ok = false;
+        else
+            k[i] = (uint64_t)r[i].first << 32 | i;
+    }
+    if (ok) {
+        radix_sort_u64(k, k + n, n);
+        memcpy(c, r, n * sizeof *c);
+        for (size_t i = 0; i < n; ++i)
+            r[i] = c[k[i] & 0xffffffffu];
+    }
+    free(k);
+    free(c);
+    return ok;
+}
+
 static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
 {
     if (n == 0)
         return 0;
-    if (n > 1)
+    if (n > 64 && radix_sort_ranges(r, n)) {
+        /* sorted */
+    } else if (n > 1) {
         qsort(r, n, sizeof *r, cmp_range);
+    }
     size_t o = 0;
     for (size_t i = 1; i < n; ++i) {
         size_t end = r[o].first + r[o].count;
@@ -1664,10 +1858,63 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
     return o + 1;
 }
 
-#define RANGE_GAP 2   /* words: a gap this small is uploaded rather than split into two calls */
+/* Words: a gap this small between two changed ranges is uploaded rather than split in two
+ * (each range is a flush of a mapped span, render_gl.c's upload_ranges). */
+#define NODE_RANGE_GAP 4
+#define ENTRY_RANGE_GAP 4
+
+/* The scripts of the leaves that are still the lists apply_leaf made (a leaf split or freed by
+ * restructure afterwards lost its list: its script would only write into a hole, so it is
+ * dropped), packed as EDIT SCRIPTS at the top describes. None when the whole buffers are
+ * uploaded anyway (dirty_failed): a script run on top of the new words would apply its edits
+ * twice. */
+static bool pack_scripts(insitu__octree *t, size_t *out_leaves)
+{
+    u32vec *h = &t->script_head, *e = &t->script_edits, *o = &t->script;
+    size_t leaves = t->script_node.n;
+    o->n = 0;
+    *out_leaves = 0;
+    if (t->dirty_failed || leaves == 0)
+        return true;
+    if (!grow((void **)&o->v, &o->cap, 4 * leaves + 1 + e->n, sizeof *o->v))
+        return false;
+    size_t kept = 0;
+    for (size_t i = 0; i < leaves; ++i) {
+        const onode *nd = &t->nodes[t->script_node.v[i]];
+        if (nd->internal || (nd->flags & NODE_FREE) || nd->link != h->v[4 * i + 1])
+            continue;
+        memcpy(o->v + 4 * kept, h->v + 4 * i, 4 * sizeof *o->v);
+        kept++;
+    }
+    /* The edits after the headers and the total; the first-edit words made relative to it. */
+    uint32_t *edits = o->v + 4 * kept + 1;
+    size_t ne = 0;
+    for (size_t i = 0, k = 0; i < leaves; ++i) {
+        const onode *nd = &t->nodes[t->script_node.v[i]];
+        if (nd->internal || (nd->flags & NODE_FREE) || nd->link != h->v[4 * i + 1])
+            continue;
+        size_t e0 = h->v[4 * i + 3], e1 = i + 1 < leaves ? h->v[4 * i + 7] : e->n;
+        memcpy(edits + ne, e->v + e0, (e1 - e0) * sizeof *edits);
+        o->v[4 * k + 3] = (uint32_t)ne;
+        ne += e1 - e0;
+        k++;
+    }
+    o->v[4 * kept] = (uint32_t)ne;
+    o->n = 4 * kept + 1 + ne;
+    *out_leaves = kept;
+    return true;
+}
 
 static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta, insitu__msg *m)
 {
+    size_t script_leaves = 0;
+    if (!pack_scripts(t, &script_leaves))
+        t->dirty_failed = true;   /* (then no scripts: everything is uploaded) */
+    if (t->dirty_failed)
+        t->script.n = script_leaves = 0;
+    delta->script = t->script.n ? t->script.v : NULL;
+    delta->script_words = t->script.n;
+    delta->script_leaves = script_leaves;
     size_t node_words = 2 * (t->node_count - 1);
     size_t nn = t->dirty_nodes.n, ne = t->erange_count;
     if (!grow((void **)&t->ranges, &t->range_cap, nn + ne + 2, sizeof *t->ranges))
@@ -1688,10 +1935,10 @@ static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta
                 continue;   /* the root has no slot */
             t->ranges[rn++] = (insitu__word_range){2 * ((size_t)node - 1), 2};
         }
-        rn = coalesce(t->ranges, rn, RANGE_GAP);
+        rn = coalesce(t->ranges, rn, NODE_RANGE_GAP);
         if (ne > 0)   /* eranges may be NULL when empty */
             memcpy(t->ranges + rn, t->eranges, ne * sizeof *t->eranges);
-        re = coalesce(t->ranges + rn, ne, RANGE_GAP);
+        re = coalesce(t->ranges + rn, ne, ENTRY_RANGE_GAP);
     }
     t->dirty_nodes.n = 0;
     t->erange_count = 0;
@@ -1726,9 +1973,60 @@ static int cmp_u64(const void *a, const void *b)
     return x < y ? -1 : x > y;
 }
 
+/* A sphere's leaves (a handful; qsort's calls cost more than the sorting): insertion sort,
+ * qsort for long lists. */
+static void sort_small_u64(uint64_t *a, size_t n)
+{
+    if (n > 32) {
+        qsort(a, n, sizeof *a, cmp_u64);
+        return;
+    }
+    for (size_t j = 1; j < n; ++j) {
+        uint64_t v = a[j];
+        size_t k = j;
+        for (; k > 0 && a[k - 1] > v; --k)
+            a[k] = a[k - 1];
+        a[k] = v;
+    }
+}
+
+/* validate_particles for the listed slots below ps->count alone. */
+static insitu_result validate_listed(const insitu__particle_set *ps, const uint32_t *list, size_t n,
+                                     insitu__msg *m)
+{
+    if (ps->count > UINT32_MAX)
+        return validate_particles(ps, m);
+    if (ps->count > 0 && (!ps->pos || !ps->radius))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "octree build: %zu particles but pos or radius is NULL", ps->count);
+    for (size_t k = 0; k < n; ++k) {
+        size_t i = list[k];
+        if (i >= ps->count)
+            continue;
+        const double *c = ps->pos + 3 * i;
+        double r = ps->radius[i];
+        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particle %zu: position (%g, %g, %g) is not finite", i, c[0],
+                                c[1], c[2]);
+        if (!(r > 0.0) || !isfinite(r))
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "particle %zu: radius %g must be finite and > 0", i, r);
+    }
+    return INSITU_OK;
+}
+
 insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,
                                     const insitu__particle_set *next, insitu__octree_delta *delta,
                                     insitu__msg *m)
+{
+    return insitu__octree_update_listed(t, prev, next, NULL, 0, delta, m);
+}
+
+insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__particle_set *prev,
+                                           const insitu__particle_set *next, const uint32_t *list,
+                                           size_t listed, insitu__octree_delta *delta,
+                                           insitu__msg *m)
 {
     if (!delta)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree update: delta is NULL");
@@ -1740,7 +2038,7 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree update: prev holds %zu particles, the tree was made from %zu",
                             prev->count, t->particle_count);
-    insitu_result res = validate_particles(next, m);
+    insitu_result res = list ? validate_listed(next, list, listed, m) : validate_particles(next, m);
     if (res != INSITU_OK)
         return res;
     insitu__octree probe;
@@ -1757,6 +2055,8 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
         return INSITU_OK;
     }
 
+    for (int d = 0; d < MAX_DEPTH_LIMIT + 3; ++d)
+        t->cell[d] = ldexp(t->root_size, -d);
     updater u = {0};
     u.t = t;
     u.next = next;
@@ -1768,8 +2068,17 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
     t->dirty_failed = false;
     t->dirty_nodes.n = 0;
     t->erange_count = 0;
+    t->script_node.n = t->script_head.n = t->script_edits.n = t->script.n = 0;
+    /* Scripts flag removals in the top bit of a slot. */
+    bool scripts_wanted = t->scripts;
+    if (prev->count >= SCRIPT_REMOVE || next->count >= SCRIPT_REMOVE)
+        t->scripts = false;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
-    for (size_t s = 0; s < nmax; ++s) {
+    size_t steps = list ? listed : nmax;
+    for (size_t k = 0; k < steps; ++k) {
+        size_t s = list ? list[k] : k;
+        if (s >= nmax)
+            continue;
         bool has_old = s < nold, has_new = s < nnew;
         if (has_old && has_new && same_particle(prev, next, s))
             continue;
@@ -1780,10 +2089,8 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             (has_new && !walk_particle(t, next->pos + 3 * s, next->radius[s], &inner_new,
                                        &leaves_new)))
             goto oom;
-        if (leaves_old.n > 1)   /* empty lists may have no array: qsort must not see NULL */
-            qsort(leaves_old.v, leaves_old.n, sizeof *leaves_old.v, cmp_u64);
-        if (leaves_new.n > 1)
-            qsort(leaves_new.v, leaves_new.n, sizeof *leaves_new.v, cmp_u64);
+        sort_small_u64(leaves_old.v, leaves_old.n);
+        sort_small_u64(leaves_new.v, leaves_new.n);
         if (has_old && has_new && same_leaves(&leaves_old, &leaves_new)) {
             /* Same leaves: only the split rule of a leaf it is in may see a change (its
              * would-be children's counts). A leaf that keeps that sum gets the difference
@@ -1848,6 +2155,20 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
             i2++;
         while (j2 < add.n && (uint32_t)(add.v[j2] >> 32) == leaf)
             j2++;
+        /* The leaves' lists are scattered over the entries and each is read where its edits
+         * fall: ask for the next leaf's list while this one is merged. */
+        {
+            uint32_t nl = i2 < rem.n ? (uint32_t)(rem.v[i2] >> 32) : UINT32_MAX;
+            if (j2 < add.n && (uint32_t)(add.v[j2] >> 32) < nl)
+                nl = (uint32_t)(add.v[j2] >> 32);
+            if (nl != UINT32_MAX) {
+                const onode *pn = &t->nodes[nl];
+                const char *pe = (const char *)(t->entries + pn->link);
+                size_t bytes = (size_t)pn->count * sizeof *t->entries;
+                for (size_t o = 0; o < bytes && o < 1024; o += 64)
+                    __builtin_prefetch(pe + o);
+            }
+        }
         if ((res = apply_leaf(&u, leaf, rem.v + i, i2 - i, add.v + j, j2 - j, m)) != INSITU_OK)
             goto fail;
         i = i2;
@@ -1868,6 +2189,7 @@ fail:
     memset(delta, 0, sizeof *delta);
 done:
     t->tracking = false;
+    t->scripts = scripts_wanted;
     free(inner_old.v); free(leaves_old.v); free(inner_new.v); free(leaves_new.v);
     free(rem.v); free(add.v); free(sort_tmp);
     free(u.tmp.v); free(u.stack.v);

@@ -59,6 +59,12 @@ struct insitu__renderer {
      * what the raycast reads them through: on llvmpipe a texel fetch is one gather and an
      * SSBO load a per-lane loop (measured on the paper scene at balanced: 5% faster). */
     GLuint tbo[4];
+    /* The incremental update's merge kernel (shaders/octree_merge_comp.glsl) and the buffer
+     * its edit scripts are uploaded to; merge_state 0: not tried yet, 1: ready, -1: it did
+     * not compile here (updates then upload entry ranges). */
+    GLuint merge_prog, script_buf, places_buf;
+    size_t script_bytes, places_bytes;
+    int merge_state;
     double root_min[3], root_size;
     double kappa;
     /* Slots (see set_particles): the uploaded particles in slot order, what the tree indexes. */
@@ -72,6 +78,22 @@ struct insitu__renderer {
     int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
     size_t auto_count;         /* auto: the particle count it picked tree_threshold at */
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
+    /* How an update sends the edited lists (see update_particles): its policy, the running
+     * estimates of the update's ms per changed particle each way (GPU merge of edit scripts,
+     * entry ranges), the way the last update went, updates since the other way was tried. */
+    insitu__merge_policy merge_policy;
+    double ms_merge, ms_ranges;
+    bool used_merge;
+    int since_probe;
+    int rebuilds_by_estimate;  /* steps in a row rebuilt because the estimate said so */
+    uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
+    size_t pt_changed_n, pt_changed_cap;
+    uint32_t *moved_slots;     /* slots whose centre or radius changed (or born, died) */
+    size_t moved_n, moved_cap;
+    /* merge_coincident's table of the slots (see COINCIDENCE, STEP TO STEP) */
+    uint32_t *coin_table;
+    size_t coin_cap;
+    bool coin_valid;
     insitu__particle_update last;
     /* ray state images (see raycast_frag.glsl), an attachment-less framebuffer, counters */
     GLuint fbo, targets[4], counters;
@@ -170,6 +192,18 @@ static void free_particles(insitu__renderer *r)
             NAMES_GONE(r, 1);
         }
     memset(r->tbo, 0, sizeof r->tbo);
+    if (r->script_buf) {
+        glDeleteBuffers(1, &r->script_buf);
+        NAMES_GONE(r, 1);
+    }
+    r->script_buf = 0;
+    r->script_bytes = 0;
+    if (r->places_buf) {
+        glDeleteBuffers(1, &r->places_buf);
+        NAMES_GONE(r, 1);
+    }
+    r->places_buf = 0;
+    r->places_bytes = 0;
     insitu__octree_free(&r->tree);
     r->has_particles = false;
     r->slots_valid = false;
@@ -184,8 +218,31 @@ static void free_set(insitu__particle_set *ps)
     memset(ps, 0, sizeof *ps);
 }
 
+static bool grow_u32(uint32_t **v, size_t *cap, size_t n)
+{
+    if (n <= *cap && *v)
+        return true;
+    size_t c = n + n / 4 + 16;
+    uint32_t *nv = realloc(*v, c * sizeof *nv);
+    if (!nv)
+        return false;
+    *v = nv;
+    *cap = c;
+    return true;
+}
+
 static void free_slots(insitu__renderer *r)
 {
+    free(r->pt_changed);
+    r->pt_changed = NULL;
+    r->pt_changed_n = r->pt_changed_cap = 0;
+    free(r->moved_slots);
+    r->moved_slots = NULL;
+    r->moved_cap = 0;
+    free(r->coin_table);
+    r->coin_table = NULL;
+    r->coin_cap = 0;
+    r->coin_valid = false;
     free_set(&r->slots);
     free_set(&r->scratch_set);
     free(r->slot_src);
@@ -205,6 +262,8 @@ void insitu__renderer_destroy(insitu__renderer **rp)
     insitu__renderer *r = *rp;
     for (int i = 0; i < r->program_count; ++i)
         glDeleteProgram(r->programs[i].id);
+    if (r->merge_prog)
+        glDeleteProgram(r->merge_prog);
     if (r->grid_tex)
         glDeleteTextures(1, &r->grid_tex);
     if (r->tf_tex)
@@ -245,7 +304,8 @@ static insitu_result compile(insitu__renderer *r, GLenum type, const char *src, 
         glDeleteShader(sh);
         NAMES_GONE(r, 1);
         return insitu__fail(m, INSITU_ERR_GL, "%s shader does not compile: %s",
-                            type == GL_VERTEX_SHADER ? "vertex" : "fragment", log);
+                            type == GL_VERTEX_SHADER ? "vertex"
+                            : type == GL_COMPUTE_SHADER ? "compute" : "fragment", log);
     }
     *out = sh;
     return INSITU_OK;
@@ -340,6 +400,53 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
     r->program_count++;
     *out = p;
     return INSITU_OK;
+}
+
+/* The merge kernel's program, compiled on first use; false when it cannot be had here (the
+ * updates then upload the edited lists as entry ranges, as before). */
+static bool merge_program(insitu__renderer *r)
+{
+    if (r->merge_state != 0)
+        return r->merge_state > 0;
+    r->merge_state = -1;
+    insitu__msg m;
+    GLuint sh;
+    while (glGetError() != GL_NO_ERROR)
+        ;
+    if (compile(r, GL_COMPUTE_SHADER, insitu__shader_octree_merge_comp, "#line 2\n", &sh, &m) != INSITU_OK)
+        return false;
+    GLuint p = glCreateProgram();
+    if (!p) {
+        glDeleteShader(sh);
+        NAMES_GONE(r, 1);
+        return false;
+    }
+    NAMES_NEW(r, 1);
+    glAttachShader(p, sh);
+    glLinkProgram(p);
+    glDetachShader(p, sh);
+    glDeleteShader(sh);
+    NAMES_GONE(r, 1);
+    GLint ok = 0;
+    glGetProgramiv(p, GL_LINK_STATUS, &ok);
+    if (!ok || gl_check("linking the merge kernel", &m) != INSITU_OK) {
+        glDeleteProgram(p);
+        NAMES_GONE(r, 1);
+        return false;
+    }
+    r->merge_prog = p;
+    r->merge_state = 1;
+    /* its two buffers too, small (the first scripts grow them): every object the kernel
+     * needs exists from the first step on, however late the first update comes (the soak
+     * bench counts objects made after its first 100 steps as a leak) */
+    glCreateBuffers(1, &r->script_buf);
+    glNamedBufferData(r->script_buf, 4096, NULL, GL_STREAM_DRAW);
+    r->script_bytes = 4096;
+    glCreateBuffers(1, &r->places_buf);
+    glNamedBufferData(r->places_buf, 4096, NULL, GL_DYNAMIC_COPY);
+    r->places_bytes = 4096;
+    NAMES_NEW(r, 2);
+    return true;
 }
 
 /* ------------------------------------------------------------------ grid */
@@ -523,22 +630,26 @@ static uint64_t hash_particle(const double *p, double r)
     return h;
 }
 
+#define COIN_EMPTY UINT32_MAX
+
+/* keep (may be NULL): when nothing was merged, *keep takes the table (cap entries, particle
+ * index or COIN_EMPTY, linear probing from hash_particle), for coin_update. */
 static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__particle_set *out, bool *merged,
-                                      insitu__msg *m)
+                                      uint32_t **keep, size_t *keep_cap, insitu__msg *m)
 {
     *merged = false;
     memset(out, 0, sizeof *out);
     size_t n = ps->count, cap = 16;
     while (cap < 2 * n)
         cap *= 2;
-    size_t *table = malloc(cap * sizeof *table), *rep = malloc(n * sizeof *rep);
+    uint32_t *table = malloc(cap * sizeof *table);
+    size_t *rep = malloc(n * sizeof *rep);
     if (!table || !rep) {
         free(table);
         free(rep);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
     }
-    for (size_t i = 0; i < cap; ++i)
-        table[i] = SIZE_MAX;
+    memset(table, 0xff, cap * sizeof *table);   /* COIN_EMPTY */
     size_t unique = 0;
     /* The probes miss the cache (the table is 16 bytes a particle): each slot is asked for
      * AHEAD particles before it is read. */
@@ -557,9 +668,9 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
             __builtin_prefetch(&table[a]);
         }
         for (;;) {
-            size_t j = table[h];
-            if (j == SIZE_MAX) {
-                table[h] = i;
+            uint32_t j = table[h];
+            if (j == COIN_EMPTY) {
+                table[h] = (uint32_t)i;
                 rep[i] = unique++;
                 break;
             }
@@ -571,11 +682,18 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
             h = (h + 1) & (cap - 1);
         }
     }
-    free(table);
     if (unique == n) {
         free(rep);
+        if (keep) {
+            free(*keep);
+            *keep = table;
+            *keep_cap = cap;
+        } else {
+            free(table);
+        }
         return INSITU_OK;
     }
+    free(table);
     out->count = unique;
     out->kappa = ps->kappa;
     out->pos = calloc(3 * unique, sizeof(double));
@@ -602,6 +720,83 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
     free(rep);
     *merged = true;
     return INSITU_OK;
+}
+
+/* COINCIDENCE, STEP TO STEP. Matched by index, a step can only make two particles coincide
+ * through a particle whose centre or radius changed (the others did not coincide last step).
+ * So the table merge_coincident made for the slots is kept (coin_valid) and brought to the
+ * new step by taking out the changed slots (their old keys, from prev; backward-shift
+ * deletion, so no tombstones) and putting them back with their new keys (from next): a
+ * collision there is a coincidence. Returns false when the table cannot answer (grown past
+ * half full, or a key missing, which cannot happen); the caller then runs merge_coincident. */
+static bool coin_find(const uint32_t *tab, size_t mask, const insitu__particle_set *ps, uint32_t s,
+                      size_t *at)
+{
+    size_t h = (size_t)hash_particle(&ps->pos[3 * (size_t)s], ps->radius[s]) & mask;
+    for (size_t probes = 0; probes <= mask; ++probes) {
+        if (tab[h] == s) {
+            *at = h;
+            return true;
+        }
+        if (tab[h] == COIN_EMPTY)
+            return false;
+        h = (h + 1) & mask;
+    }
+    return false;
+}
+
+static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, const insitu__particle_set *next,
+                        const uint32_t *changed, size_t nchanged, bool *coincident)
+{
+    *coincident = false;
+    uint32_t *tab = r->coin_table;
+    size_t mask = r->coin_cap - 1;
+    if (!tab || 2 * next->count > r->coin_cap)
+        return false;
+    for (size_t i = 0; i < nchanged; ++i) {
+        uint32_t s = changed[i];
+        if (s >= prev->count)
+            continue;   /* born */
+        size_t h;
+        if (!coin_find(tab, mask, prev, s, &h))
+            return false;
+        size_t j = h;
+        for (;;) {   /* backward shift: entries after h whose home is not in (h, j] move up */
+            j = (j + 1) & mask;
+            uint32_t e = tab[j];
+            if (e == COIN_EMPTY)
+                break;
+            size_t k = (size_t)hash_particle(&prev->pos[3 * (size_t)e], prev->radius[e]) & mask;
+            bool stays = h <= j ? (h < k && k <= j) : (h < k || k <= j);
+            if (!stays) {
+                tab[h] = e;
+                h = j;
+            }
+        }
+        tab[h] = COIN_EMPTY;
+    }
+    for (size_t i = 0; i < nchanged; ++i) {
+        uint32_t s = changed[i];
+        if (s >= next->count)
+            continue;   /* died */
+        const double *p = &next->pos[3 * (size_t)s];
+        double rad = next->radius[s];
+        size_t h = (size_t)hash_particle(p, rad) & mask;
+        for (;;) {
+            uint32_t e = tab[h];
+            if (e == COIN_EMPTY) {
+                tab[h] = s;
+                break;
+            }
+            const double *q = &next->pos[3 * (size_t)e];
+            if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && next->radius[e] == rad) {
+                *coincident = true;
+                return true;
+            }
+            h = (h + 1) & mask;
+        }
+    }
+    return true;
 }
 
 /* SLOTS. The particle buffers and the tree's entries are indexed by slot, not by the order the
@@ -792,11 +987,43 @@ static void point_words(const insitu__renderer *r, const insitu__particle_set *p
     memcpy(&col[1], &sg, sizeof sg);
 }
 
-static bool same_point(const insitu__particle_set *a, const insitu__particle_set *b, size_t s)
+/* Uploads the word ranges (ascending, disjoint) of the node buffer (encoded from the tree) or
+ * the entry buffer (the tree's own words) into buf; returns the bytes. One mapping of the span
+ * they cover, each range written and flushed on its own (so only they are transferred): a
+ * glNamedBufferSubData per range cost more in its call than in its copy (on llvmpipe each maps
+ * and unmaps the buffer), thousands of them a step. */
+static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu__word_range *rg, size_t n,
+                            bool nodes)
 {
-    return !memcmp(a->pos + 3 * s, b->pos + 3 * s, 3 * sizeof(double)) &&
-           a->radius[s] == b->radius[s] && a->sigma[s] == b->sigma[s] &&
-           !memcmp(a->rgb + 3 * s, b->rgb + 3 * s, 3 * sizeof(double));
+    if (n == 0)
+        return 0;
+    size_t lo = rg[0].first, hi = rg[n - 1].first + rg[n - 1].count, bytes = 0;
+    const uint32_t *entries = insitu__octree_entries(tree, NULL);
+    uint32_t *p = glMapNamedBufferRange(buf, (GLintptr)(lo * 4), (GLsizeiptr)((hi - lo) * 4),
+                                        GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+    for (size_t i = 0; i < n; ++i) {
+        size_t first = rg[i].first, count = rg[i].count;
+        if (p) {
+            if (nodes)
+                insitu__octree_encode_nodes(tree, first, count, p + (first - lo));
+            else
+                memcpy(p + (first - lo), entries + first, count * 4);
+            glFlushMappedNamedBufferRange(buf, (GLintptr)((first - lo) * 4), (GLsizeiptr)(count * 4));
+        } else if (nodes) {   /* no mapping: a range at a time, through a small buffer */
+            uint32_t tmp[256];
+            for (size_t w = 0; w < count; w += 256) {
+                size_t k = count - w < 256 ? count - w : 256;
+                insitu__octree_encode_nodes(tree, first + w, k, tmp);
+                glNamedBufferSubData(buf, (GLintptr)((first + w) * 4), (GLsizeiptr)(k * 4), tmp);
+            }
+        } else {
+            glNamedBufferSubData(buf, (GLintptr)(first * 4), (GLsizeiptr)(count * 4), entries + first);
+        }
+        bytes += count * 4;
+    }
+    if (p)
+        glUnmapNamedBuffer(buf);
+    return bytes;
 }
 
 /* The incremental path: the tree updated in place, only the changed ranges uploaded.
@@ -805,8 +1032,31 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
                                       insitu__msg *m)
 {
     *done = false;
+    /* Edit scripts merged on the GPU upload a small fraction of the bytes of the rewritten
+     * lists (EDIT SCRIPTS in octree.c), but the merge itself is the GPU's work: free on a GPU,
+     * the host's on a software rasteriser (llvmpipe runs it on the calling thread, and there
+     * it costs more than copying the lists up). So under AUTO the way is chosen from the
+     * measured ms of each (host time of the whole update, per changed particle), each tried
+     * once at the start and the other one again every 16 updates so that both stay current. */
+    bool merge = false;
+    if (r->merge_policy != INSITU__MERGE_OFF && merge_program(r)) {
+        if (r->merge_policy == INSITU__MERGE_ON || !(r->ms_merge > 0))
+            merge = true;
+        else if (!(r->ms_ranges > 0))
+            merge = false;
+        else {
+            merge = r->ms_merge <= r->ms_ranges;
+            if (++r->since_probe >= 16) {
+                merge = !merge;
+                r->since_probe = 0;
+            }
+        }
+    }
+    r->used_merge = merge;
+    insitu__octree_set_scripts(r->tree, merge);
     insitu__octree_delta d;
-    insitu_result res = insitu__octree_update(r->tree, &r->slots, next, &d, m);
+    insitu_result res = insitu__octree_update_listed(r->tree, &r->slots, next, r->moved_slots,
+                                                     r->moved_n, &d, m);
     if (res != INSITU_OK) {
         insitu__octree_free(&r->tree);   /* unusable after a failed update */
         r->has_particles = false;
@@ -833,41 +1083,70 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         (res = reserve_ssbo(r, 2, next->count * 16, r->ssbo_bytes[2], m)) != INSITU_OK ||
         (res = reserve_ssbo(r, 3, next->count * 8, r->ssbo_bytes[3], m)) != INSITU_OK)
         return res;
-    size_t maxw = 0;
-    for (size_t i = 0; i < d.node_range_count; ++i)
-        if (d.node_ranges[i].count > maxw)
-            maxw = d.node_ranges[i].count;
-    uint32_t *tmp = malloc((maxw ? maxw : 1) * sizeof *tmp);
-    if (!tmp)
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory uploading octree nodes");
-    for (size_t i = 0; i < d.node_range_count; ++i) {
-        const insitu__word_range *rg = &d.node_ranges[i];
-        insitu__octree_encode_nodes(r->tree, rg->first, rg->count, tmp);
-        glNamedBufferSubData(r->ssbo[0], (GLintptr)(rg->first * 4), (GLsizeiptr)(rg->count * 4), tmp);
-        bytes += rg->count * 4;
+    bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true);
+    bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false);
+    /* The edited lists: their edit scripts, merged into the entry buffer by the kernel (the
+     * ranges above are fresh lists in words no script reads or writes). */
+    if (d.script_leaves > 0) {
+        size_t sb = d.script_words * 4;
+        if (!r->script_buf || r->script_bytes < sb) {
+            if (r->script_buf) {
+                glDeleteBuffers(1, &r->script_buf);
+                NAMES_GONE(r, 1);
+            }
+            size_t cap = sb + sb / 2 + 4096;
+            glCreateBuffers(1, &r->script_buf);
+            NAMES_NEW(r, 1);
+            glNamedBufferData(r->script_buf, (GLsizeiptr)cap, NULL, GL_STREAM_DRAW);
+            r->script_bytes = cap;
+        }
+        glNamedBufferSubData(r->script_buf, 0, (GLsizeiptr)sb, d.script);
+        bytes += sb;
+        r->last.gpu_merged = d.script_leaves;
+        /* The kernel's own scratch (each edit's place in its old list): never uploaded. */
+        size_t pb = (d.script_words - 4 * d.script_leaves) * 4;
+        if (!r->places_buf || r->places_bytes < pb) {
+            if (r->places_buf) {
+                glDeleteBuffers(1, &r->places_buf);
+                NAMES_GONE(r, 1);
+            }
+            size_t cap = pb + pb / 2 + 4096;
+            glCreateBuffers(1, &r->places_buf);
+            NAMES_NEW(r, 1);
+            glNamedBufferData(r->places_buf, (GLsizeiptr)cap, NULL, GL_DYNAMIC_COPY);
+            r->places_bytes = cap;
+        }
+        glUseProgram(r->merge_prog);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, r->script_buf);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, r->ssbo[1]);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, r->places_buf);
+        glUniform1ui(glGetUniformLocation(r->merge_prog, "u_leaves"), (GLuint)d.script_leaves);
+        GLint base_loc = glGetUniformLocation(r->merge_prog, "u_base");
+        const size_t per = (size_t)65535 * 8;   /* workgroups of 8, at most 65535 a dispatch */
+        for (size_t base = 0; base < d.script_leaves; base += per) {
+            size_t left = d.script_leaves - base, n = left < per ? left : per;
+            glUniform1ui(base_loc, (GLuint)base);
+            glDispatchCompute((GLuint)((n + 7) / 8), 1, 1);
+        }
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, 0);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, 0);
+        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, 0);
+        glUseProgram(0);
+        /* The raycast reads the entries through a buffer texture; the next step's kernel, a
+         * read back or a buffer copy through the buffer API. */
+        glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT |
+                        GL_BUFFER_UPDATE_BARRIER_BIT);
     }
-    free(tmp);
-    const uint32_t *entries = insitu__octree_entries(r->tree, NULL);
-    for (size_t i = 0; i < d.entry_range_count; ++i) {
-        const insitu__word_range *rg = &d.entry_ranges[i];
-        glNamedBufferSubData(r->ssbo[1], (GLintptr)(rg->first * 4), (GLsizeiptr)(rg->count * 4),
-                             entries + rg->first);
-        bytes += rg->count * 4;
-    }
-    /* Point data: runs of slots whose centre, radius, colour or sigma changed. */
+    /* Point data: runs of the slots whose centre, radius, colour or sigma changed (found by
+     * set_particles, ascending). */
     enum { RUN = 1024 };
     float pts[4 * RUN];
     uint32_t cols[2 * RUN];
-    size_t nold = r->slots.count;
-    for (size_t s = 0; s < next->count;) {
-        if (s < nold && same_point(&r->slots, next, s)) {
-            ++s;
-            continue;
-        }
-        size_t first = s, k = 0;
-        while (s < next->count && k < RUN && !(s < nold && same_point(&r->slots, next, s))) {
-            point_words(r, next, s, pts + 4 * k, cols + 2 * k);
-            ++s;
+    for (size_t i = 0; i < r->pt_changed_n;) {
+        size_t first = r->pt_changed[i], k = 0;
+        while (i < r->pt_changed_n && k < RUN && r->pt_changed[i] == first + k) {
+            point_words(r, next, first + k, pts + 4 * k, cols + 2 * k);
+            ++i;
             ++k;
         }
         glNamedBufferSubData(r->ssbo[2], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), pts);
@@ -895,6 +1174,122 @@ static double running_estimate(double est, double sample)
     return 0.75 * est + 0.25 * sample;
 }
 
+/* Changed centres or radii (what the update's cost grows with; moved_slots, when given, gets
+ * them, deaths included) and the slots whose point data changed (pt_changed: centre, radius,
+ * colour or sigma, births included; all that update_particles uploads of the point buffers),
+ * in one pass. False when out of memory. */
+static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, size_t *changed_out)
+{
+    const bool want_moved = true;
+    size_t n = next->count, nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold, np = 0;
+    if (!grow_u32(&r->pt_changed, &r->pt_changed_cap, n) ||
+        (want_moved && !grow_u32(&r->moved_slots, &r->moved_cap, nmax)))
+        return false;
+    const insitu__particle_set *o = &r->slots;
+    uint32_t *mv = want_moved ? r->moved_slots : NULL;
+    for (size_t s = 0; s < nmax; ++s) {
+        if (s >= n || s >= nold) {
+            if (mv)
+                mv[changed] = (uint32_t)s;
+            changed++;
+            if (s < n)
+                r->pt_changed[np++] = (uint32_t)s;
+            continue;
+        }
+        const double *a = o->pos + 3 * s, *b = next->pos + 3 * s;
+        bool moved = (a[0] != b[0]) | (a[1] != b[1]) | (a[2] != b[2]) | (o->radius[s] != next->radius[s]);
+        if (mv)
+            mv[changed] = (uint32_t)s;   /* (kept only when moved: the count advances) */
+        changed += moved;
+        if (moved || o->sigma[s] != next->sigma[s] || o->rgb[3 * s] != next->rgb[3 * s] ||
+            o->rgb[3 * s + 1] != next->rgb[3 * s + 1] || o->rgb[3 * s + 2] != next->rgb[3 * s + 2])
+            r->pt_changed[np++] = (uint32_t)s;
+    }
+    r->pt_changed_n = np;
+    r->moved_n = changed;
+    *changed_out = changed;
+    return true;
+}
+
+/* The update's bookkeeping once update_particles has done it (ms: its time). */
+static void updated(insitu__renderer *r, const insitu__particle_set *next, double ms, bool probe)
+{
+    if (r->last.changed > 0) {
+        double per = ms / (double)r->last.changed;
+        /* a re-measuring step (see set_particles) replaces the estimate it was made to check */
+        r->ms_per_moved = probe ? per : running_estimate(r->ms_per_moved, per);
+        if (r->used_merge)
+            r->ms_merge = running_estimate(r->ms_merge, per);
+        else
+            r->ms_ranges = running_estimate(r->ms_ranges, per);
+    }
+    r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
+                                                            : INSITU__UPDATE_NONE;
+    r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
+                  : r->policy == INSITU__POLICY_UPDATE ? "update asked for"
+                                                       : "estimated cheaper to update";
+    r->kappa = next->kappa;
+    r->particle_count = next->count;
+}
+
+/* The update of particles matched by index when the coincidence table is current (see
+ * set_particles): `in` is used as it is (slot = index), and afterwards only the changed slots
+ * are copied into r->slots. Returns 0 when it updated, -1 when the caller must go the usual
+ * way (*skip_merge: the coincidence table is already current for `in` and found none). */
+static int update_by_index(insitu__renderer *r, const insitu__particle_set *in, bool *skip_merge,
+                           insitu__msg *m)
+{
+    size_t n = in->count, nold = r->slots.count, changed = 0;
+    if (!find_changes(r, in, &changed))
+        return -1;
+    bool coincident = false;
+    if (!coin_update(r, &r->slots, in, r->moved_slots, r->moved_n, &coincident) || coincident) {
+        r->coin_valid = false;   /* merge_coincident makes it anew */
+        return -1;
+    }
+    *skip_merge = true;
+    double est_rebuild = r->ms_per_particle > 0 ? r->ms_per_particle * (double)n : 0.0;
+    double per = r->ms_per_moved > 0 ? r->ms_per_moved : 4.0 * r->ms_per_particle;
+    r->last.est_update_ms = per * (double)changed;
+    r->last.est_rebuild_ms = est_rebuild;
+    r->last.changed = changed;
+    if (r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 && r->last.est_update_ms > est_rebuild)
+        return -1;
+    /* Room for the births first: once the GPU holds the new step the slots must follow. */
+    if (!grow_set(&r->slots, &r->slots_cap, &r->slot_src, &r->slot_id, n))
+        return -1;
+    r->particle_generation++;      /* far-field splats re-read the point buffer */
+    if (r->merge_policy != INSITU__MERGE_OFF)
+        (void)merge_program(r);   /* compiled before the clock starts (see set_particles) */
+    double t1 = insitu__now_ms();
+    bool done = false;
+    insitu_result res = update_particles(r, in, &done, m);
+    if (res != INSITU_OK) {
+        free_particles(r);
+        r->last.why = "upload failed";
+        return -1;
+    }
+    if (!done)
+        return -1;
+    updated(r, in, insitu__now_ms() - t1, false);
+    r->rebuilds_by_estimate = 0;
+    insitu__particle_set *o = &r->slots;
+    for (size_t i = 0; i < r->pt_changed_n; ++i) {
+        size_t s = r->pt_changed[i];
+        memcpy(o->pos + 3 * s, in->pos + 3 * s, 3 * sizeof(double));
+        o->radius[s] = in->radius[s];
+        o->sigma[s] = in->sigma[s];
+        memcpy(o->rgb + 3 * s, in->rgb + 3 * s, 3 * sizeof(double));
+        if (s >= nold) {
+            r->slot_src[s] = (uint32_t)s;
+            r->slot_id[s] = (int64_t)s;
+        }
+    }
+    o->count = n;
+    o->kappa = in->kappa;
+    return 0;
+}
+
 insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *in,
                                              const insitu__render_settings *rs, insitu__msg *m)
 {
@@ -909,11 +1304,32 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         r->last.why = "no particles";
         return INSITU_OK;
     }
+    /* The merge kernel at the first particles (23 ms to compile on llvmpipe, once), not at
+     * the first update: that one is timed for the update's cost estimate, and may come late. */
+    if (r->merge_policy != INSITU__MERGE_OFF)
+        (void)merge_program(r);
     insitu__particle_set merged_set;
     bool merged = false;
-    insitu_result res = merge_coincident(in, &merged_set, &merged, m);
-    if (res != INSITU_OK)
-        return res;
+    insitu_result res;
+    /* Matched by index against slots whose coincidence table is current: the O(changed) path
+     * (no merge_coincident over all particles, no copy of them into slot order). */
+    bool skip_merge = false;
+    if (!in->ids && r->slots_valid && !r->slots_by_id && r->coin_valid && r->has_particles &&
+        r->tree && r->policy != INSITU__POLICY_REBUILD && rs->leaf_threshold == r->tree_asked &&
+        rs->max_depth == r->tree_depth &&
+        (rs->leaf_threshold != 0 || (in->count <= 2 * r->auto_count && 2 * in->count >= r->auto_count))) {
+        if (update_by_index(r, in, &skip_merge, m) == 0) {
+            r->last.ms = insitu__now_ms() - t0;
+            return INSITU_OK;
+        }
+    }
+    if (!skip_merge) {
+        res = merge_coincident(in, &merged_set, &merged, in->ids ? NULL : &r->coin_table,
+                               &r->coin_cap, m);
+        if (res != INSITU_OK)
+            return res;
+        r->coin_valid = !merged && !in->ids;
+    }
     r->particle_generation++;      /* far-field splats re-read the point buffer */
     if (merged) {
         /* Merged kernels have no ids to follow: a plain rebuild, and no slots to match next time. */
@@ -937,12 +1353,11 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     const char *why = !matched ? (r->slots_valid ? "ids appeared or vanished" : "first set")
                       : r->policy == INSITU__POLICY_REBUILD ? "rebuild asked for" : "no tree";
     if (try_update) {
-        /* Changed centres or radii: what the update's cost grows with. */
-        size_t nold = r->slots.count, changed = 0, nmax = n > nold ? n : nold;
-        for (size_t s = 0; s < nmax; ++s)
-            if (s >= n || s >= nold || memcmp(r->slots.pos + 3 * s, next->pos + 3 * s, 3 * sizeof(double)) ||
-                r->slots.radius[s] != next->radius[s])
-                changed++;
+        size_t changed = 0;
+        if (!find_changes(r, next, &changed)) {
+            try_update = false;
+            why = "out of memory";
+        }
         if (rs->leaf_threshold != r->tree_asked || rs->max_depth != r->tree_depth) {
             try_update = false;
             why = "leaf_threshold or max_depth changed";
@@ -954,14 +1369,27 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             double est_update = per * (double)changed;
             r->last.est_update_ms = est_update;
             if (r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 && est_update > est_rebuild) {
-                try_update = false;
-                why = "estimated cheaper to rebuild";
+                /* Every 16th such step the update is measured again: the estimate is only
+                 * refreshed by updates, and one slow update (a busy machine, a small set's
+                 * fixed costs spread over few particles) would otherwise rule them out for
+                 * good. */
+                if (++r->rebuilds_by_estimate >= 16) {
+                    r->rebuilds_by_estimate = 0;
+                    why = "update re-measured (every 16th step estimated cheaper to rebuild)";
+                } else {
+                    try_update = false;
+                    why = "estimated cheaper to rebuild";
+                }
             }
         }
         r->last.changed = changed;
     }
     r->last.est_rebuild_ms = est_rebuild;
     if (try_update) {
+        /* the merge kernel compiled before the clock starts: a one-time cost is not the
+         * update's (it made the first update look 30 ms slower here) */
+        if (r->merge_policy != INSITU__MERGE_OFF)
+            (void)merge_program(r);
         double t1 = insitu__now_ms();
         bool done;
         if ((res = update_particles(r, next, &done, m)) != INSITU_OK) {
@@ -971,16 +1399,12 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             done = false;
         }
         if (done) {
-            double ms = insitu__now_ms() - t1;
-            if (r->last.changed > 0)
-                r->ms_per_moved = running_estimate(r->ms_per_moved, ms / (double)r->last.changed);
-            r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
-                                                                    : INSITU__UPDATE_NONE;
-            r->last.why = r->last.kind == INSITU__UPDATE_NONE ? "nothing changed"
-                          : r->policy == INSITU__POLICY_UPDATE ? "update asked for"
-                                                               : "estimated cheaper to update";
-            r->kappa = next->kappa;
-            r->particle_count = next->count;
+            bool probe = r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 &&
+                         r->last.est_update_ms > est_rebuild;
+            updated(r, next, insitu__now_ms() - t1, probe);
+            if (probe)
+                r->last.why = why;   /* the re-measuring step says so */
+            r->rebuilds_by_estimate = 0;
             swap_slots(r, by_id);
             r->last.ms = insitu__now_ms() - t0;
             return INSITU_OK;
@@ -1463,6 +1887,12 @@ void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_up
         *out = r->last;
         out->leaf_threshold = r->tree ? r->tree_threshold : 0;
     }
+}
+
+void insitu__renderer_set_merge_policy(insitu__renderer *r, insitu__merge_policy p)
+{
+    if (r)
+        r->merge_policy = p;
 }
 
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p)
