@@ -36,7 +36,7 @@ target_compile_definitions(insitu_objects PRIVATE INSITU_BUILDING
   INSITU_VERSION_MINOR=${PROJECT_VERSION_MINOR}
   INSITU_VERSION_PATCH=${PROJECT_VERSION_PATCH})
 target_compile_options(insitu_objects PRIVATE -Wall -Wextra -Wpedantic -Wno-overlength-strings)
-target_link_libraries(insitu_objects PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
+target_link_libraries(insitu_objects PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH Threads::Threads m)
 
 add_library(insitu SHARED)
 add_library(insitu_static STATIC)
@@ -50,8 +50,8 @@ foreach(t insitu insitu_static)
     $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
     $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 endforeach()
-target_link_libraries(insitu PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
-target_link_libraries(insitu_static PUBLIC OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH m)
+target_link_libraries(insitu PRIVATE OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH Threads::Threads m)
+target_link_libraries(insitu_static PUBLIC OpenGL::OpenGL OpenGL::EGL OpenEXR::OpenEXRCore cjson PkgConfig::INIH Threads::Threads m)
 if(INSITU_SANITIZE_LINK)
   target_link_options(insitu INTERFACE ${INSITU_SANITIZE_LINK})
   target_link_options(insitu_static INTERFACE ${INSITU_SANITIZE_LINK})

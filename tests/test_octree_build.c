@@ -8,10 +8,12 @@
  * after the split, the others built from the last child to the first. The reference here
  * builds that with the canonical membership test written out independently, from ascending
  * lists, and the library's encoding must equal it in every node word and entry. */
+#define _GNU_SOURCE 1          /* sched_setaffinity, CPU_SET */
 #include "internal.h"
 
 #include "check.h"
 
+#include <sched.h>
 #include <stdint.h>
 
 typedef struct rng {
@@ -297,5 +299,177 @@ static void scalar_matches_reference(void)
     run_cases(true);
 }
 
+/* ------------------------------------------------------------------ threaded builds
+ * insitu__octree_build_threads must give the same tree for every thread count: the
+ * encoding word for word the reference's, and the CPU tree node for node (every field,
+ * the ones the incremental update reads included) the 1-thread build's. Sets of at least
+ * 60,000 particles, so that 3 threads run (a build gives a thread ~20,000 particles), with
+ * several jobs per thread of every size (clustered, uniform, coincident, ties). */
+static const struct {
+    const char *name;
+    int kind;
+    size_t n;
+    int T, D;
+    uint64_t seed;
+} tcases[] = {
+    {"bench scene, 150000, T 64", 0, 150000, 64, 16, 31},
+    {"bench scene, 61000, T 8", 0, 61000, 8, 16, 32},
+    {"uniform, 80000, radii 1e-4 .. 0.03, T 4", 1, 80000, 4, 21, 33},
+    {"2/3 coincident, 66000, T 8", 2, 66000, 8, 12, 34},
+    {"far from the origin, 64000, T 16", 3, 64000, 16, 21, 35},
+    {"lattice, 70000, exact ties, T 8", 4, 70000, 8, 8, 36},
+};
+
+static bool same_as(const char *what, int threads, const insitu__particle_set *ps, int T, int D,
+                    const insitu__octree *want, const u32buf *nodes, const u32buf *entries)
+{
+    insitu__octree *t = NULL;
+    insitu__msg m;
+    insitu_result res = insitu__octree_build_threads(ps, T, D, threads, &t, &m);
+    CHECK_MSG(res == INSITU_OK, "%s, %d threads: build: %s", what, threads, m.text);
+    if (res != INSITU_OK)
+        return false;
+    bool ok = insitu__octree_same(t, want);
+    CHECK_MSG(ok, "%s: the %d-thread CPU tree differs from the 1-thread one", what, threads);
+    insitu__octree_gpu g;
+    res = insitu__octree_encode(t, &g, &m);
+    insitu__octree_free(&t);
+    CHECK_MSG(res == INSITU_OK, "%s: encode: %s", what, m.text);
+    if (res != INSITU_OK)
+        return false;
+    if (g.node_words != nodes->n || g.entry_count != entries->n) {
+        CHECK_MSG(false, "%s, %d threads: %zu node words and %zu entries, want %zu and %zu",
+                  what, threads, g.node_words, g.entry_count, nodes->n, entries->n);
+        ok = false;
+    }
+    for (size_t w = 0; ok && w < nodes->n; ++w)
+        if (g.nodes[w] != nodes->v[w]) {
+            CHECK_MSG(false, "%s, %d threads: node word %zu is %u, want %u", what, threads, w,
+                      g.nodes[w], nodes->v[w]);
+            ok = false;
+        }
+    for (size_t w = 0; ok && w < entries->n; ++w)
+        if (g.entries[w] != entries->v[w]) {
+            CHECK_MSG(false, "%s, %d threads: entry %zu is %u, want %u", what, threads, w,
+                      g.entries[w], entries->v[w]);
+            ok = false;
+        }
+    insitu__octree_gpu_free(&g);
+    return ok;
+}
+
+/* Every case with 1, 2 and 3 threads; limit >= 0: builds may start only that many threads
+ * of their own (as if pthread_create failed for the others). */
+static void run_thread_cases(int limit, size_t first, size_t last)
+{
+    if (limit >= 0)
+        insitu__octree_set_thread_limit(limit);
+    for (size_t c = first; c <= last && c < sizeof tcases / sizeof tcases[0]; ++c) {
+        insitu__particle_set ps = make_scene(tcases[c].kind, tcases[c].n, tcases[c].seed);
+        insitu__octree *one = NULL;
+        insitu__msg m;
+        if (insitu__octree_build_threads(&ps, tcases[c].T, tcases[c].D, 1, &one, &m) != INSITU_OK) {
+            CHECK_MSG(false, "%s: build: %s", tcases[c].name, m.text);
+            free_scene(&ps);
+            continue;
+        }
+        double rmin[3], size;
+        insitu__octree_root(one, rmin, &size);
+        u32buf nodes = {0}, entries = {0};
+        ref_build(&ps, rmin, size, tcases[c].T, tcases[c].D, &nodes, &entries);
+        bool ok = true;
+        for (int th = 1; th <= 3; ++th)
+            ok &= same_as(tcases[c].name, th, &ps, tcases[c].T, tcases[c].D, one, &nodes,
+                          &entries);
+        printf("  %s%s: %zu node words, %zu entries, 1 2 3 threads: %s\n", tcases[c].name,
+               limit >= 0 ? " (threads fail to start)" : "", nodes.n, entries.n,
+               ok ? "identical" : "DIFFERENT");
+        insitu__octree_free(&one);
+        free(nodes.v);
+        free(entries.v);
+        free_scene(&ps);
+    }
+    insitu__octree_set_thread_limit(64);
+}
+
+static void threads_match_reference(void)
+{
+    run_thread_cases(-1, 0, SIZE_MAX);
+}
+
+/* No thread starts, or one of two: the calling thread does the rest, same tree. */
+static void thread_start_fails(void)
+{
+    run_thread_cases(0, 0, 1);
+    run_thread_cases(1, 0, 0);
+}
+
+/* auto: the CPUs of the affinity mask, at most 8; pinned to one CPU, one thread. */
+static void auto_threads_affinity(void)
+{
+    int a = insitu__octree_auto_threads();
+    CHECK_MSG(a >= 1 && a <= 8, "auto threads %d, want 1 .. 8", a);
+    cpu_set_t old, one;
+    if (sched_getaffinity(0, sizeof old, &old) != 0) {
+        printf("  sched_getaffinity failed: skipped the pinned case\n");
+        return;
+    }
+    int cpu = 0;
+    while (cpu < CPU_SETSIZE && !CPU_ISSET(cpu, &old))
+        ++cpu;
+    CPU_ZERO(&one);
+    CPU_SET(cpu, &one);
+    CHECK(sched_setaffinity(0, sizeof one, &one) == 0);
+    int pinned = insitu__octree_auto_threads();
+    CHECK_MSG(pinned == 1, "pinned to CPU %d: auto threads %d, want 1", cpu, pinned);
+    CHECK(sched_setaffinity(0, sizeof old, &old) == 0);
+    printf("  auto: %d threads (%d CPUs in the mask), pinned: %d\n", a, CPU_COUNT(&old), pinned);
+}
+
+/* [render] build_threads: auto or 1 .. 64; anything else an error naming the key. */
+static void build_threads_param(void)
+{
+    static const char *base = "[camera c]\nposition = 0, 0, 3\nlook_at = 0, 0, 0\n[grid]\n[render]\n";
+    static const struct {
+        const char *value;
+        int want;              /* -1: an error */
+    } v[] = {{"auto", 0}, {"AUTO", 0}, {"1", 1}, {"3", 3}, {"64", 64}, {"0", -1}, {"65", -1},
+             {"-2", -1}, {"two", -1}, {"2.5", -1}, {"", -1}};
+    for (size_t i = 0; i < sizeof v / sizeof v[0]; ++i) {
+        char text[512];
+        snprintf(text, sizeof text, "%sbuild_threads = %s\n", base, v[i].value);
+        insitu__config cfg;
+        insitu__msg m;
+        insitu_result res = insitu__config_parse(text, "sim.ini", ".", &cfg, &m);
+        if (v[i].want >= 0) {
+            CHECK_MSG(res == INSITU_OK, "build_threads = '%s': %s", v[i].value, m.text);
+            if (res == INSITU_OK)
+                CHECK_MSG(cfg.render.build_threads == v[i].want, "build_threads = '%s': got %d, want %d",
+                          v[i].value, cfg.render.build_threads, v[i].want);
+        } else {
+            CHECK_MSG(res == INSITU_ERR_PARAMS, "build_threads = '%s': result %d, want a params error",
+                      v[i].value, (int)res);
+            CHECK_MSG(strstr(m.text, "sim.ini:6:") && strstr(m.text, "build_threads") &&
+                      strstr(m.text, "auto or an integer from 1 to 64"),
+                      "build_threads = '%s': message '%s'", v[i].value, m.text);
+        }
+        if (res == INSITU_OK)
+            insitu__config_free(&cfg);
+    }
+    /* Unset: auto, whatever the preset. */
+    char text[512];
+    snprintf(text, sizeof text, "%squality = high\n", base);
+    insitu__config cfg;
+    insitu__msg m;
+    CHECK_MSG(insitu__config_parse(text, "sim.ini", ".", &cfg, &m) == INSITU_OK, "%s", m.text);
+    CHECK_MSG(cfg.render.build_threads == 0, "unset: build_threads %d, want 0 (auto)",
+              cfg.render.build_threads);
+    insitu__config_free(&cfg);
+}
+
 CHECK_MAIN({"matches_reference", matches_reference},
-           {"scalar_matches_reference", scalar_matches_reference})
+           {"scalar_matches_reference", scalar_matches_reference},
+           {"threads_match_reference", threads_match_reference},
+           {"thread_start_fails", thread_start_fails},
+           {"auto_threads_affinity", auto_threads_affinity},
+           {"build_threads_param", build_threads_param})

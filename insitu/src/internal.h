@@ -191,6 +191,7 @@ typedef struct insitu__render_settings {
     double particle_step;      /* sample-mode step as a fraction of the leaf's smallest radius */
     double reference_tolerance;/* quality = reference: CPU renderer's tolerance */
     bool exact_filter;         /* trilinear in the shader from texelFetch (no 8-bit weights) */
+    int build_threads;         /* octree build threads; 0: auto (no preset sets it) */
 } insitu__render_settings;
 
 typedef struct insitu__config {
@@ -390,6 +391,16 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
 
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m);
+/* The same build on up to `threads` threads (0: insitu__octree_auto_threads()), started and
+ * joined inside the call; the tree is identical for every thread count. Fewer threads run
+ * where the particles are few (about 20,000 a thread) or a thread cannot be started; out of
+ * memory in a thread leaves its work to the calling thread. */
+insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int leaf_threshold,
+                                           int max_depth, int threads, insitu__octree **out,
+                                           insitu__msg *m);
+/* The CPUs in the calling thread's affinity mask (sched_getaffinity), at most 8; 1 where
+ * that cannot be found. */
+int insitu__octree_auto_threads(void);
 void insitu__octree_free(insitu__octree **t);
 void insitu__octree_get_stats(const insitu__octree *t, insitu__octree_stats *s);
 void insitu__octree_root(const insitu__octree *t, double min[3], double *size);
@@ -445,6 +456,12 @@ void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_
 /* Tests: 0 makes every later build use the scalar child-mask pass only, 1 (the default) the
  * AVX2 one where the CPU has it; the trees must be identical. Process-wide. */
 void insitu__octree_set_simd(int on);
+/* Tests: builds start at most k threads of their own (as if pthread_create failed for the
+ * rest); process-wide. */
+void insitu__octree_set_thread_limit(int k);
+/* Tests: whether two trees are the same node for node (every field an update reads) and
+ * entry for entry. */
+bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b);
 
 /* ------------------------------------------------------------------ EGL + GL */
 
@@ -561,6 +578,7 @@ typedef struct insitu__splat_scene {
     double kappa;
     double far_distance;       /* world units; INFINITY: off */
     int leaf_threshold, max_depth; /* for the near particles' octree */
+    int build_threads;         /* its build's threads (0: auto) */
 } insitu__splat_scene;
 insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m);
 void insitu__splat_destroy(insitu__splat **s);

@@ -94,11 +94,16 @@
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
  *   entry_count * 4.
  */
-#define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE) */
+#define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE), pthread_sigmask */
+#define _GNU_SOURCE 1          /* sched_getaffinity, CPU_COUNT */
 #include "internal.h"
 
 #include <float.h>
 #include <math.h>
+#include <pthread.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
@@ -619,6 +624,9 @@ typedef struct builder {
     uint32_t *lid;
     size_t local_cap;
     uint64_t *pairs;           /* (index, list position) pairs being sorted, 2 * LOCAL_MAX */
+    const uint32_t *init;      /* build_tree's first list; NULL: 0 .. n - 1 */
+    struct deferral *defer;    /* the top of a threaded build (see there), or NULL */
+    size_t lists_top;          /* with defer: end of the lists used so far (none is reused) */
 } builder;
 
 static void builder_free(builder *b)
@@ -748,6 +756,31 @@ static bool note_entries(insitu__octree *t, size_t first, size_t count)
     return true;
 }
 
+/* A threaded build (see insitu__octree_build_threads) runs the top of the tree on one thread
+ * and leaves every node of at most `cut` particles, with its whole subtree, to the workers: a
+ * job. The sequential build makes such a subtree's node blocks and entries in one run, right
+ * when it pops the node; so the job's output goes back in at the node and entry counts the
+ * top had when it deferred the job, and everything the top made after it moves up by the
+ * job's size. jobs_before of a top block (blk_jobs) or leaf (leaf_jobs: for its entries) is
+ * the number of jobs deferred before it was made; that and the jobs' sizes place it. */
+typedef struct job {
+    task tk;                   /* tk.off: in the top builder's lists, which stay put */
+    size_t nodes_at, entries_at;   /* the top's node and entry counts when it was deferred */
+    int arena;                 /* -1 until done: the worker whose arena holds its output */
+    size_t root, node_end;     /* arena nodes: its root, then its blocks up to node_end */
+    size_t e0, e1;             /* arena entries */
+} job;
+
+#define JOB_ROOT UINT32_MAX    /* leaf_jobs of a job's root */
+
+typedef struct deferral {
+    size_t cut;
+    job *jobs;
+    size_t njobs, jobs_cap;
+    u32vec blk_jobs;           /* per top block */
+    u32vec leaf_jobs;          /* per top node; JOB_ROOT for a job's root */
+} deferral;
+
 static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
                                insitu__msg *m)
 {
@@ -776,6 +809,8 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     }
     t->entry_count += n;
     t->entry_live += n;
+    if (b->defer)
+        b->defer->leaf_jobs.v[node] = (uint32_t)b->defer->njobs;
     note_dirty(t, node);
     if (t->tracking && n > 0 && !note_entries(t, nd->link, n))
         t->dirty_failed = true;
@@ -890,19 +925,34 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
     if (n > (SIZE_MAX - 64) / 4 ||
         !grow((void **)&b->lists, &b->lists_cap, 4 * n + 64, sizeof *b->lists))
         goto oom;
-    for (size_t i = 0; i < n; ++i)
-        b->lists[i] = (uint32_t)i;
+    if (b->init) {
+        memcpy(b->lists, b->init, n * sizeof *b->lists);
+    } else {
+        for (size_t i = 0; i < n; ++i)
+            b->lists[i] = (uint32_t)i;
+    }
+    b->lists_top = n;
     stack[sp++] = start;
 
     while (sp > 0) {
         task tk = stack[--sp];
+        if (b->defer && tk.count <= b->defer->cut && tk.node != start.node) {
+            deferral *d = b->defer;
+            if (d->njobs == d->jobs_cap &&
+                !grow((void **)&d->jobs, &d->jobs_cap, d->njobs + 1, sizeof *d->jobs))
+                goto oom;
+            d->jobs[d->njobs++] = (job){tk, t->node_count, t->entry_count, -1, 0, 0, 0, 0};
+            d->leaf_jobs.v[tk.node] = JOB_ROOT;
+            continue;
+        }
         if (!b->ascending && tk.count <= LOCAL_MAX) {
             if ((res = build_local(b, &tk, m)) != INSITU_OK)
                 return res;
             continue;
         }
         int depth = t->nodes[tk.node].depth;
-        size_t top = tk.off + tk.count;   /* every list above this one is dead */
+        /* Every list above this one is dead, but for a deferred job's. */
+        size_t top = b->defer ? b->lists_top : tk.off + tk.count;
 
         if (!grow((void **)&b->mask, &b->mask_cap, tk.count + SCATTER_PAD, 1))
             goto oom;
@@ -934,6 +984,14 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         uint32_t first_child = alloc_block(t);
         if (first_child == NONE)
             goto oom;
+        if (b->defer) {
+            deferral *d = b->defer;
+            if (!vec_push(&d->blk_jobs, (uint32_t)d->njobs))
+                goto oom;
+            for (int ch = 0; ch < 8; ++ch)
+                if (!vec_push(&d->leaf_jobs, 0))
+                    goto oom;
+        }
         /* Each child's list gets SCATTER_PAD spare slots, the target of the scatter's stores
          * past its end (see scatter), and the list one as much room to be read past its end. */
         if (top > SIZE_MAX - sum - 9 * SCATTER_PAD ||
@@ -953,6 +1011,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
             pos[ch] = o;
             o += cnt[ch] + SCATTER_PAD;
         }
+        b->lists_top = o;
         memset(mask + tk.count, 0, SCATTER_PAD);
         scatter(list, mask, tk.count, b->lists, pos, cnt);
         for (unsigned ch = 0; ch < 8; ++ch) {
@@ -1061,15 +1120,337 @@ static void compute_stats(insitu__octree *t)
     }
 }
 
+/* ------------------------------------------------------------------ threaded build */
+
+#define MAX_BUILD_THREADS 64
+#define AUTO_THREADS_CAP 8     /* `auto`: the CPUs the process may run on, at most this */
+#define MIN_PER_THREAD 20000   /* particles per extra thread, below which it costs more */
+
+/* Tests: at most this many threads are started by a build (the rest "fail to start"). */
+static _Atomic int thread_start_limit = MAX_BUILD_THREADS;
+
+void insitu__octree_set_thread_limit(int k)
+{
+    thread_start_limit = k < 0 ? 0 : k;
+}
+
+int insitu__octree_auto_threads(void)
+{
+#if defined(__linux__) && defined(CPU_COUNT)
+    cpu_set_t set;
+    if (sched_getaffinity(0, sizeof set, &set) == 0) {
+        int c = CPU_COUNT(&set);
+        return c < 1 ? 1 : c > AUTO_THREADS_CAP ? AUTO_THREADS_CAP : c;
+    }
+#endif
+    return 1;
+}
+
+typedef void (*par_fn)(void *ctx, int id);
+typedef struct par_arg {
+    par_fn fn;
+    void *ctx;
+    int id;
+} par_arg;
+
+static void *par_main(void *p)
+{
+    par_arg *a = p;
+    a->fn(a->ctx, a->id);
+    return NULL;
+}
+
+/* Runs fn(ctx, id) for id = 0 .. k-1 at once, 0 on the calling thread, and returns k when
+ * all have returned: want, or fewer when a thread could not be started (fn takes its work in
+ * pieces from a shared counter, so any k does all of it). The threads block every signal:
+ * the simulation's handlers run on its own threads. None outlives the call. */
+static int run_parallel(int want, par_fn fn, void *ctx)
+{
+    pthread_t th[MAX_BUILD_THREADS];
+    par_arg args[MAX_BUILD_THREADS];
+    int started = 0, limit = thread_start_limit;
+    if (want > MAX_BUILD_THREADS)
+        want = MAX_BUILD_THREADS;
+    if (want > 1) {
+        sigset_t all, old;
+        sigfillset(&all);
+        bool masked = pthread_sigmask(SIG_SETMASK, &all, &old) == 0;
+        for (int i = 1; i < want && started < limit; ++i) {
+            args[i] = (par_arg){fn, ctx, i};
+            if (pthread_create(&th[i], NULL, par_main, &args[i]) != 0)
+                break;
+            started++;
+        }
+        if (masked)
+            pthread_sigmask(SIG_SETMASK, &old, NULL);
+    }
+    fn(ctx, 0);
+    for (int i = 1; i <= started; ++i)
+        pthread_join(th[i], NULL);
+    return started + 1;
+}
+
+/* One worker of a threaded build: the subtrees it built, one after another, in its arena (a
+ * tree of its own: a job's root, then its blocks; its entries). */
+typedef struct worker {
+    insitu__octree arena;
+    builder b;
+    bool failed;               /* a job failed here (out of memory): it takes no more */
+    insitu__msg m;
+} worker;
+
+typedef struct pbuild {
+    insitu__octree *t;         /* the top */
+    const uint32_t *lists;     /* the top builder's lists (the jobs' first lists) */
+    deferral *d;
+    size_t *order;             /* jobs by count, largest first */
+    worker *w;
+    int nw;
+    _Atomic size_t next;
+    /* assembly */
+    const size_t *pn, *pe;     /* node blocks' and entries' sizes of the jobs before job j */
+    onode *nodes;              /* the final arrays */
+    uint32_t *entries;
+} pbuild;
+
+static void worker_free(worker *w)
+{
+    free(w->arena.nodes);
+    free(w->arena.entries);
+    builder_free(&w->b);
+}
+
+/* Builds job j in w's arena. */
+static insitu_result run_job(pbuild *pb, worker *w, int id, job *j)
+{
+    insitu__octree *a = &w->arena;
+    if (!grow((void **)&a->nodes, &a->node_cap, a->node_count + 1, sizeof *a->nodes))
+        return insitu__fail(&w->m, INSITU_ERR_OUT_OF_MEMORY,
+                            "octree build: out of memory for a subtree's nodes");
+    size_t r = a->node_count++, e0 = a->entry_count;
+    a->nodes[r] = pb->t->nodes[j->tk.node];
+    task s = j->tk;
+    s.node = (uint32_t)r;
+    s.off = 0;
+    w->b.init = pb->lists + j->tk.off;
+    insitu_result res = build_tree(&w->b, s, s.count, &w->m);
+    w->b.init = NULL;
+    if (res == INSITU_OK) {
+        j->root = r;
+        j->node_end = a->node_count;
+        j->e0 = e0;
+        j->e1 = a->entry_count;
+        j->arena = id;
+    }
+    return res;
+}
+
+static void jobs_fn(void *ctx, int id)
+{
+    pbuild *pb = ctx;
+    worker *w = &pb->w[id];
+    while (!w->failed) {
+        size_t k = atomic_fetch_add(&pb->next, 1);
+        if (k >= pb->d->njobs)
+            return;
+        if (run_job(pb, w, id, &pb->d->jobs[pb->order[k]]) != INSITU_OK)
+            w->failed = true;  /* the job is left undone: the caller builds it */
+    }
+}
+
+/* Final index of top node i. */
+static inline uint32_t top_final(const pbuild *pb, uint32_t i)
+{
+    if (i == 0 || i == NONE)
+        return i;
+    return (uint32_t)(i + pb->pn[pb->d->blk_jobs.v[(i - 1) / 8]]);
+}
+
+/* Copies job j's nodes (relocated) and entries into the final arrays. */
+static void place_job(const pbuild *pb, size_t jx)
+{
+    const job *j = &pb->d->jobs[jx];
+    const insitu__octree *a = &pb->w[j->arena].arena;
+    size_t base_n = j->nodes_at + pb->pn[jx], base_e = j->entries_at + pb->pe[jx];
+    uint32_t root = top_final(pb, j->tk.node);
+    uint32_t parent = top_final(pb, pb->t->nodes[j->tk.node].parent);
+    for (size_t i = j->root; i < j->node_end; ++i) {
+        onode nd = a->nodes[i];
+        uint32_t at = i == j->root ? root : (uint32_t)(base_n + (i - j->root - 1));
+        if (i == j->root)
+            nd.parent = parent;
+        else
+            nd.parent = nd.parent == j->root ? root
+                                             : (uint32_t)(base_n + (nd.parent - j->root - 1));
+        if (nd.internal)
+            nd.link = (uint32_t)(base_n + (nd.link - j->root - 1));
+        else
+            nd.link = (uint32_t)(base_e + (nd.link - j->e0));
+        pb->nodes[at] = nd;
+    }
+    memcpy(pb->entries + base_e, a->entries + j->e0, (j->e1 - j->e0) * sizeof *pb->entries);
+}
+
+static void place_fn(void *ctx, int id)
+{
+    (void)id;
+    pbuild *pb = ctx;
+    for (;;) {
+        size_t k = atomic_fetch_add(&pb->next, 1);
+        if (k >= pb->d->njobs)
+            return;
+        place_job(pb, k);
+    }
+}
+
+/* The rest of a threaded build, after the top: the jobs on `threads` workers, then the
+ * final arrays put together (in parallel too) in the sequential build's order. */
+static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, int threads,
+                                insitu__msg *m)
+{
+    insitu_result res = INSITU_OK;
+    size_t J = d->njobs;
+    pbuild pb = {0};
+    pb.t = t;
+    pb.lists = top->lists;
+    pb.d = d;
+    size_t *pn = malloc((J + 1) * sizeof *pn), *pe = malloc((J + 1) * sizeof *pe);
+    pb.order = malloc((J + 1) * sizeof *pb.order);
+    pb.w = calloc((size_t)threads, sizeof *pb.w);
+    if (!pn || !pe || !pb.order || !pb.w) {
+        res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory");
+        goto done;
+    }
+    pb.nw = threads;
+    for (int i = 0; i < threads; ++i) {
+        worker *w = &pb.w[i];
+        w->arena.root_size = t->root_size;
+        memcpy(w->arena.root_min, t->root_min, sizeof t->root_min);
+        w->arena.leaf_threshold = t->leaf_threshold;
+        w->arena.max_depth = t->max_depth;
+        w->b.t = &w->arena;
+        w->b.P = top->P;
+        w->b.orig = top->orig;
+        /* As the sequential build reserves its entries (address space). */
+        size_t n = t->particle_count;
+        if (n > SIZE_MAX / sizeof(uint32_t) / ENTRY_RESERVE - 64 ||
+            !grow((void **)&w->arena.entries, &w->arena.entry_cap, ENTRY_RESERVE * n + 64,
+                  sizeof(uint32_t)))
+            (void)grow((void **)&w->arena.entries, &w->arena.entry_cap, 2 * n + 64,
+                       sizeof(uint32_t));
+    }
+    /* Largest first, so that no big job starts last. */
+    for (size_t k = 0; k < J; ++k)
+        pb.order[k] = k;
+    for (size_t k = 1; k < J; ++k) {   /* insertion sort: a few hundred jobs */
+        size_t v = pb.order[k], q = k;
+        for (; q > 0 && d->jobs[pb.order[q - 1]].tk.count < d->jobs[v].tk.count; --q)
+            pb.order[q] = pb.order[q - 1];
+        pb.order[q] = v;
+    }
+    atomic_store(&pb.next, 0);
+    run_parallel(threads, jobs_fn, &pb);
+    /* Whatever a worker left undone (it could not start, or ran out of memory), here. */
+    for (size_t k = 0; k < J; ++k) {
+        if (d->jobs[k].arena >= 0)
+            continue;
+        pb.w[0].failed = false;
+        if ((res = run_job(&pb, &pb.w[0], 0, &d->jobs[k])) != INSITU_OK) {
+            if (m)
+                memcpy(m->text, pb.w[0].m.text, sizeof m->text);
+            goto done;
+        }
+    }
+    /* Sizes, as the sequential build would have checked them. */
+    pn[0] = pe[0] = 0;
+    for (size_t k = 0; k < J; ++k) {
+        pn[k + 1] = pn[k] + (d->jobs[k].node_end - d->jobs[k].root - 1);
+        pe[k + 1] = pe[k] + (d->jobs[k].e1 - d->jobs[k].e0);
+    }
+    size_t nodes = t->node_count + pn[J], entries = t->entry_count + pe[J];
+    if (nodes > (size_t)NONE) {
+        res = insitu__fail(m, INSITU_ERR_OVERFLOW, "octree build: more than 2^32 nodes");
+        goto done;
+    }
+    if (entries > UINT32_MAX) {
+        res = insitu__fail(m, INSITU_ERR_OVERFLOW,
+                           "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
+        goto done;
+    }
+    pb.pn = pn;
+    pb.pe = pe;
+    size_t ecap = entries + entries / 4 + 64;
+    pb.nodes = big_malloc(nodes * sizeof *pb.nodes);
+    pb.entries = big_malloc(ecap * sizeof *pb.entries);
+    if (!pb.nodes || !pb.entries) {
+        free(pb.nodes);
+        free(pb.entries);
+        res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                           "octree build: out of memory for %zu nodes and %zu point entries",
+                           nodes, entries);
+        goto done;
+    }
+    /* The top's own nodes and entries (few), then the jobs'. */
+    for (uint32_t i = 0; i < t->node_count; ++i) {
+        uint32_t lj = d->leaf_jobs.v[i];
+        if (lj == JOB_ROOT)
+            continue;
+        onode nd = t->nodes[i];
+        nd.parent = top_final(&pb, nd.parent);
+        nd.link = nd.internal ? top_final(&pb, nd.link) : (uint32_t)(nd.link + pe[lj]);
+        pb.nodes[top_final(&pb, i)] = nd;
+    }
+    for (size_t s = 0; s <= J; ++s) {
+        size_t from = s == 0 ? 0 : d->jobs[s - 1].entries_at;
+        size_t to = s < J ? d->jobs[s].entries_at : t->entry_count;
+        if (to > from)
+            memcpy(pb.entries + from + pe[s], t->entries + from, (to - from) * sizeof *pb.entries);
+    }
+    atomic_store(&pb.next, 0);
+    run_parallel(threads, place_fn, &pb);
+    free(t->nodes);
+    free(t->entries);
+    t->nodes = pb.nodes;
+    t->node_count = t->node_cap = nodes;
+    t->entries = pb.entries;
+    t->entry_count = t->entry_live = entries;
+    t->entry_cap = ecap;
+done:
+    if (pb.w)
+        for (int i = 0; i < threads; ++i)
+            worker_free(&pb.w[i]);
+    free(pb.w);
+    free(pb.order);
+    free(pn);
+    free(pe);
+    return res;
+}
+
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m)
+{
+    return insitu__octree_build_threads(ps, leaf_threshold, max_depth, 1, out, m);
+}
+
+insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int leaf_threshold,
+                                           int max_depth, int threads, insitu__octree **out,
+                                           insitu__msg *m)
 {
     insitu_result res = validate(ps, leaf_threshold, max_depth, out, m);
     if (res != INSITU_OK)
         return res;
     size_t n = ps->count;
+    if (threads <= 0)
+        threads = insitu__octree_auto_threads();
+    if (threads > MAX_BUILD_THREADS)
+        threads = MAX_BUILD_THREADS;
+    if ((size_t)threads > n / MIN_PER_THREAD)
+        threads = (int)(n / MIN_PER_THREAD);
+    if (threads < 1 || n <= LOCAL_MAX)
+        threads = 1;
     insitu__octree *t = calloc(1, sizeof *t);
     builder b = {0};
+    deferral d = {0};
     if (!t)
         goto oom;
     t->leaf_threshold = leaf_threshold;
@@ -1082,13 +1463,18 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     /* The entries: clustered scenes put 5 to 20 entries per particle, and growing by realloc
      * copied them (a tenth of the build). So reserve ENTRY_RESERVE per particle (address
      * space: only the pages written are backed), falling back to 2 per particle when that is
-     * refused, and give back what is left over at the end. */
-    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes))
+     * refused, and give back what is left over at the end. A threaded build's top makes few
+     * entries (its workers reserve theirs). */
+    if (!grow((void **)&t->nodes, &t->node_cap, threads > 1 ? 1024 : n / 4 + 64, sizeof *t->nodes))
         goto oom;
-    if (n > SIZE_MAX / sizeof *t->entries / ENTRY_RESERVE - 64 ||
-        !grow((void **)&t->entries, &t->entry_cap, ENTRY_RESERVE * n + 64, sizeof *t->entries))
+    if (threads > 1) {
+        if (!grow((void **)&t->entries, &t->entry_cap, 4096, sizeof *t->entries))
+            goto oom;
+    } else if (n > SIZE_MAX / sizeof *t->entries / ENTRY_RESERVE - 64 ||
+               !grow((void **)&t->entries, &t->entry_cap, ENTRY_RESERVE * n + 64, sizeof *t->entries)) {
         if (!grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
             goto oom;
+    }
     t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
@@ -1118,10 +1504,26 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     }
     b.P = P;
     b.orig = orig;
+    if (threads > 1) {
+        size_t cut = n / (8 * (size_t)threads);
+        d.cut = cut > LOCAL_MAX ? cut : LOCAL_MAX;
+        if (!vec_push(&d.leaf_jobs, 0)) {
+            free(P);
+            free(orig);
+            goto oom;
+        }
+        b.defer = &d;
+    }
     res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
+    b.defer = NULL;
+    if (res == INSITU_OK && threads > 1)
+        res = build_jobs(t, &b, &d, threads, m);
     free(P);
     free(orig);
     builder_free(&b);
+    free(d.jobs);
+    free(d.blk_jobs.v);
+    free(d.leaf_jobs.v);
     if (res != INSITU_OK)
         goto fail;
     /* Keep a quarter for the updates' appends; shrinking a large block moves nothing. */
@@ -1138,11 +1540,32 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     return INSITU_OK;
 oom:
     builder_free(&b);
+    free(d.jobs);
+    free(d.blk_jobs.v);
+    free(d.leaf_jobs.v);
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
     insitu__octree_free(&t);
     return res;
+}
+
+bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b)
+{
+    if (!a || !b || a->node_count != b->node_count || a->entry_count != b->entry_count ||
+        a->entry_live != b->entry_live || a->particle_count != b->particle_count ||
+        memcmp(a->root_min, b->root_min, sizeof a->root_min) != 0 ||
+        a->root_size != b->root_size)
+        return false;
+    for (size_t i = 0; i < a->node_count; ++i) {
+        const onode *x = &a->nodes[i], *y = &b->nodes[i];
+        if (x->parent != y->parent || x->link != y->link || x->count != y->count ||
+            x->cap != y->cap || x->csum != y->csum || x->depth != y->depth ||
+            x->internal != y->internal || x->flags != y->flags)
+            return false;
+    }
+    return a->entry_count == 0 ||
+           memcmp(a->entries, b->entries, a->entry_count * sizeof *a->entries) == 0;
 }
 
 void insitu__octree_free(insitu__octree **t)

@@ -48,7 +48,7 @@ typedef struct parser {
 enum { /* render knobs set explicitly */
     RK_STEP = 1u << 0, RK_STEP_WORLD = 1u << 1, RK_MODE = 1u << 2, RK_SORT = 1u << 3,
     RK_TERM = 1u << 4, RK_LEAF = 1u << 5, RK_DEPTH = 1u << 6, RK_FAR = 1u << 7,
-    RK_PSTEP = 1u << 8, RK_TOL = 1u << 9, RK_FILTER = 1u << 10
+    RK_PSTEP = 1u << 8, RK_TOL = 1u << 9, RK_FILTER = 1u << 10, RK_THREADS = 1u << 11
 };
 
 static void errorf(parser *p, const char *section, const char *key, const char *expected,
@@ -542,10 +542,17 @@ static void key_render(parser *p, const char *key, const char *v)
             errorf(p, "render", key, "hardware or exact", v);
         r->exact_filter = i == 1;
         p->render_set |= RK_FILTER;
+    } else if (!strcmp(key, "build_threads")) {
+        if (!strcasecmp(skip_ws(v), "auto"))
+            r->build_threads = 0;
+        else if (!parse_int(v, 1, 64, &r->build_threads))
+            errorf(p, "render", key, "auto or an integer from 1 to 64", v);
+        p->render_set |= RK_THREADS;
     } else {
         errorf(p, "render", key,
                "a known key (quality step step_world point_mode sort termination leaf_threshold "
-               "max_depth far_field_distance particle_step reference_tolerance filter)", v);
+               "max_depth far_field_distance particle_step reference_tolerance filter "
+               "build_threads)", v);
     }
 }
 
@@ -790,6 +797,7 @@ static void apply_render(parser *p)
     if (p->render_set & RK_PSTEP) r->particle_step = e->particle_step;
     if (p->render_set & RK_TOL) r->reference_tolerance = e->reference_tolerance;
     if (p->render_set & RK_FILTER) r->exact_filter = e->exact_filter;
+    if (p->render_set & RK_THREADS) r->build_threads = e->build_threads;
 }
 
 static void transfer_defaults(insitu__transfer *tf)

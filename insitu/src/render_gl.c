@@ -1004,7 +1004,8 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
                                        const insitu__render_settings *rs, insitu__msg *m)
 {
     insitu__octree *tree = NULL;
-    insitu_result res = insitu__octree_build(ps, rs->leaf_threshold, rs->max_depth, &tree, m);
+    insitu_result res = insitu__octree_build_threads(ps, rs->leaf_threshold, rs->max_depth,
+                                                     rs->build_threads, &tree, m);
     if (res != INSITU_OK)
         return res;
     /* The node words encoded here, the entries uploaded from the tree itself (an encode
@@ -1115,6 +1116,7 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
     sc.far_distance = rs->far_field_distance;
     sc.leaf_threshold = rs->leaf_threshold;
     sc.max_depth = rs->max_depth;
+    sc.build_threads = rs->build_threads;
     if ((res = insitu__splat_prepare(r->splat, &sc, m)) != INSITU_OK)
         return res;
     size_t nfar = insitu__splat_far_count(r->splat);

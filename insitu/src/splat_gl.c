@@ -277,7 +277,8 @@ static insitu_result build_near_tree(insitu__splat *s, const insitu__splat_scene
     }
     insitu__octree *tree = NULL;
     insitu__octree_gpu gpu = {0};
-    insitu_result res = insitu__octree_build(&ps, sc->leaf_threshold, sc->max_depth, &tree, m);
+    insitu_result res = insitu__octree_build_threads(&ps, sc->leaf_threshold, sc->max_depth,
+                                                     sc->build_threads, &tree, m);
     free(ps.pos);
     free(ps.radius);
     if (res == INSITU_OK)
