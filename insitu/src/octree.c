@@ -921,9 +921,11 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
     int sp = 0;
 
     /* Room for the lists stacked above the first one from the start (the children's lists
-     * of the top levels add up to ~3n here): growing by realloc copies them. */
-    if (n > (SIZE_MAX - 64) / 4 ||
-        !grow((void **)&b->lists, &b->lists_cap, 4 * n + 64, sizeof *b->lists))
+     * of the top levels add up to ~3n here; a threaded build's top keeps all of its lists,
+     * ~5n): growing by realloc copies them. Address space: only the pages used are backed. */
+    size_t room = b->defer ? 8 : 4;
+    if (n > (SIZE_MAX - 64) / room ||
+        !grow((void **)&b->lists, &b->lists_cap, room * n + 64, sizeof *b->lists))
         goto oom;
     if (b->init) {
         memcpy(b->lists, b->init, n * sizeof *b->lists);
@@ -1035,65 +1037,6 @@ oom:
                         t->node_count, t->entry_count);
 }
 
-/* The bits of a 4-bit value spread to every third bit. */
-static uint32_t spread4(uint32_t v)
-{
-    v &= 0xfu;
-    v = (v | (v << 4)) & 0x0c3u;
-    v = (v | (v << 2)) & 0x249u;
-    return v;
-}
-
-#define ORDER_BITS 4           /* per axis: 2^12 cells in the build order */
-
-/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
- * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
- * root box, one counting pass), the particles of one node lie in a few runs of P instead of
- * all over it, and so do the ones a local copy gathers (the order only affects speed, never
- * the tree). One pass reads the particles in index order and writes each to its cell's run
- * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
- * the particles in that order (a fifth of the build at 1M particles). Fills P in that order
- * and returns order -> particle index (malloc'd), or NULL when out of memory. */
-static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
-{
-    enum { CELLS = 1 << (3 * ORDER_BITS) };
-    size_t n = ps->count;
-    uint16_t *key = big_malloc(n * sizeof *key);
-    uint32_t *idx = big_malloc(n * sizeof *idx);
-    size_t *hist = calloc(CELLS, sizeof *hist);
-    if (!key || !idx || !hist) {
-        free(key); free(idx); free(hist);
-        return NULL;
-    }
-    const double scale = (double)(1 << ORDER_BITS) / t->root_size, top = (1 << ORDER_BITS) - 1;
-    for (size_t i = 0; i < n; ++i) {
-        uint32_t code = 0;
-        for (int k = 0; k < 3; ++k) {
-            double q = (ps->pos[3 * i + k] - t->root_min[k]) * scale;
-            uint32_t c = q <= 0.0 ? 0u : q >= top ? (uint32_t)top : (uint32_t)q;
-            code |= spread4(c) << k;
-        }
-        key[i] = (uint16_t)code;
-        hist[code]++;
-    }
-    size_t sum = 0;
-    for (size_t c = 0; c < CELLS; ++c) {
-        size_t h = hist[c];
-        hist[c] = sum;
-        sum += h;
-    }
-    for (size_t i = 0; i < n; ++i) {
-        size_t o = hist[key[i]]++;
-        for (int k = 0; k < 3; ++k)
-            P[o].p[k] = ps->pos[3 * i + k] - t->root_min[k];
-        P[o].r = ps->radius[i];
-        idx[o] = (uint32_t)i;
-    }
-    free(key);
-    free(hist);
-    return idx;
-}
-
 static void compute_stats(insitu__octree *t)
 {
     insitu__octree_stats *s = &t->stats;
@@ -1188,6 +1131,119 @@ static int run_parallel(int want, par_fn fn, void *ctx)
     for (int i = 1; i <= started; ++i)
         pthread_join(th[i], NULL);
     return started + 1;
+}
+
+/* The bits of a 4-bit value spread to every third bit. */
+static uint32_t spread4(uint32_t v)
+{
+    v &= 0xfu;
+    v = (v | (v << 4)) & 0x0c3u;
+    v = (v | (v << 2)) & 0x249u;
+    return v;
+}
+
+#define ORDER_BITS 4           /* per axis: 2^12 cells in the build order */
+
+/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
+ * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
+ * root box, one counting pass), the particles of one node lie in a few runs of P instead of
+ * all over it, and so do the ones a local copy gathers (the order only affects speed, never
+ * the tree). One pass reads the particles in index order and writes each to its cell's run
+ * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
+ * the particles in that order (a fifth of the build at 1M particles). Fills P in that order
+ * and returns order -> particle index (malloc'd), or NULL when out of memory. */
+#define ORDER_CHUNKS 16        /* pieces of the particle range a threaded order runs in */
+
+typedef struct order_pass {
+    const insitu__particle_set *ps;
+    const insitu__octree *t;
+    prel *P;
+    uint32_t *idx;
+    uint16_t *key;
+    size_t *hist;              /* per piece: CELLS counts, then (after the sums) offsets */
+    size_t pieces;
+    _Atomic size_t next;
+    int stage;                 /* 0: keys and counts, 1: scatter */
+} order_pass;
+
+static void order_fn(void *ctx, int id)
+{
+    (void)id;
+    enum { CELLS = 1 << (3 * ORDER_BITS) };
+    order_pass *o = ctx;
+    const insitu__particle_set *ps = o->ps;
+    const size_t n = ps->count;
+    const double scale = (double)(1 << ORDER_BITS) / o->t->root_size, top = (1 << ORDER_BITS) - 1;
+    for (;;) {
+        size_t k = atomic_fetch_add(&o->next, 1);
+        if (k >= o->pieces)
+            return;
+        size_t i0 = n * k / o->pieces, i1 = n * (k + 1) / o->pieces;
+        size_t *hist = o->hist + k * CELLS;
+        if (o->stage == 0) {
+            for (size_t i = i0; i < i1; ++i) {
+                uint32_t code = 0;
+                for (int a = 0; a < 3; ++a) {
+                    double q = (ps->pos[3 * i + a] - o->t->root_min[a]) * scale;
+                    uint32_t c = q <= 0.0 ? 0u : q >= top ? (uint32_t)top : (uint32_t)q;
+                    code |= spread4(c) << a;
+                }
+                o->key[i] = (uint16_t)code;
+                hist[code]++;
+            }
+        } else {
+            for (size_t i = i0; i < i1; ++i) {
+                size_t at = hist[o->key[i]]++;
+                for (int a = 0; a < 3; ++a)
+                    o->P[at].p[a] = ps->pos[3 * i + a] - o->t->root_min[a];
+                o->P[at].r = ps->radius[i];
+                o->idx[at] = (uint32_t)i;
+            }
+        }
+    }
+}
+
+/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
+ * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
+ * root box, one counting pass), the particles of one node lie in a few runs of P instead of
+ * all over it, and so do the ones a local copy gathers (the order only affects speed, never
+ * the tree). One pass reads the particles in index order and writes each to its cell's run
+ * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
+ * the particles in that order (a fifth of the build at 1M particles). With threads, the
+ * particle range is cut in pieces, counted and scattered on every thread, a cell's run
+ * holding its particles piece by piece: in index order, as one pass would. Fills P in that
+ * order and returns order -> particle index (malloc'd), or NULL when out of memory. */
+static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P,
+                               int threads)
+{
+    enum { CELLS = 1 << (3 * ORDER_BITS) };
+    size_t n = ps->count;
+    order_pass o = {0};
+    o.ps = ps;
+    o.t = t;
+    o.P = P;
+    o.pieces = threads > 1 ? ORDER_CHUNKS : 1;
+    o.key = big_malloc(n * sizeof *o.key);
+    o.idx = big_malloc(n * sizeof *o.idx);
+    o.hist = calloc(o.pieces * CELLS, sizeof *o.hist);
+    if (!o.key || !o.idx || !o.hist) {
+        free(o.key); free(o.idx); free(o.hist);
+        return NULL;
+    }
+    run_parallel(threads, order_fn, &o);
+    size_t sum = 0;
+    for (size_t c = 0; c < CELLS; ++c)
+        for (size_t k = 0; k < o.pieces; ++k) {
+            size_t h = o.hist[k * CELLS + c];
+            o.hist[k * CELLS + c] = sum;
+            sum += h;
+        }
+    o.stage = 1;
+    atomic_store(&o.next, 0);
+    run_parallel(threads, order_fn, &o);
+    free(o.key);
+    free(o.hist);
+    return o.idx;
 }
 
 /* One worker of a threaded build: the subtrees it built, one after another, in its arena (a
@@ -1484,7 +1540,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
     if (n > 0 && !(P = big_malloc(n * sizeof *P)))
         goto oom;
     if (n > LOCAL_MAX) {
-        if (!(orig = spatial_order(ps, t, P))) {
+        if (!(orig = spatial_order(ps, t, P, threads))) {
             free(P);
             goto oom;
         }
