@@ -470,6 +470,86 @@ static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const 
 }
 #endif
 
+#if HAVE_MASK_PASS_AVX2
+/* Four particles at a time: their (x, y, z, r) loaded and transposed to one vector per
+ * coordinate, so that each lane does one particle's child_mask with no shuffles in between
+ * (the pass above spends most of its time in the permutations that line up one particle's
+ * eight sums). The same IEEE operations in the same order as child_mask, lane by lane. A
+ * child's 4 result bits (one per particle) become bit ch of 4 mask bytes by a table
+ * (spread_ch); the counts come after, from the mask bytes, 32 at a time (a movemask and a
+ * popcount per child). The last n % 4 by mask_pass_avx2. */
+static const uint32_t spread_nibble[16] = {
+#define SN(v) ((uint32_t)((v) & 1) | (uint32_t)(((v) >> 1) & 1) << 8 | \
+               (uint32_t)(((v) >> 2) & 1) << 16 | (uint32_t)(((v) >> 3) & 1) << 24)
+    SN(0), SN(1), SN(2), SN(3), SN(4), SN(5), SN(6), SN(7),
+    SN(8), SN(9), SN(10), SN(11), SN(12), SN(13), SN(14), SN(15)
+#undef SN
+};
+
+__attribute__((target("avx2,popcnt")))
+static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                             const double mid[3], const double hi[3], uint8_t *mask,
+                             size_t cnt[8])
+{
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d lo0 = _mm256_set1_pd(lo[0]), lo1 = _mm256_set1_pd(lo[1]), lo2 = _mm256_set1_pd(lo[2]);
+    const __m256d mi0 = _mm256_set1_pd(mid[0]), mi1 = _mm256_set1_pd(mid[1]), mi2 = _mm256_set1_pd(mid[2]);
+    const __m256d hi0 = _mm256_set1_pd(hi[0]), hi1 = _mm256_set1_pd(hi[1]), hi2 = _mm256_set1_pd(hi[2]);
+    size_t n4 = n & ~(size_t)3;
+    for (size_t j = 0; j < n4; j += 4) {
+        __m256d v0 = _mm256_loadu_pd((const double *)&P[list[j]]);
+        __m256d v1 = _mm256_loadu_pd((const double *)&P[list[j + 1]]);
+        __m256d v2 = _mm256_loadu_pd((const double *)&P[list[j + 2]]);
+        __m256d v3 = _mm256_loadu_pd((const double *)&P[list[j + 3]]);
+        __m256d t0 = _mm256_unpacklo_pd(v0, v1);              /* x0 x1 z0 z1 */
+        __m256d t1 = _mm256_unpackhi_pd(v0, v1);              /* y0 y1 r0 r1 */
+        __m256d t2 = _mm256_unpacklo_pd(v2, v3);
+        __m256d t3 = _mm256_unpackhi_pd(v2, v3);
+        __m256d cx = _mm256_permute2f128_pd(t0, t2, 0x20);
+        __m256d cz = _mm256_permute2f128_pd(t0, t2, 0x31);
+        __m256d cy = _mm256_permute2f128_pd(t1, t3, 0x20);
+        __m256d r = _mm256_permute2f128_pd(t1, t3, 0x31);
+        /* per axis: squared distances to the lower (sl) and upper (su) half */
+#define AXIS(c, vl, vm, vh, sl, su)                                                        \
+        __m256d sl, su;                                                                    \
+        {                                                                                  \
+            __m256d dl = _mm256_max_pd(_mm256_max_pd(_mm256_sub_pd(vl, c),                 \
+                                                     _mm256_sub_pd(c, vm)), zero);         \
+            __m256d du = _mm256_max_pd(_mm256_max_pd(_mm256_sub_pd(vm, c),                 \
+                                                     _mm256_sub_pd(c, vh)), zero);         \
+            sl = _mm256_mul_pd(dl, dl);                                                    \
+            su = _mm256_mul_pd(du, du);                                                    \
+        }
+        AXIS(cx, lo0, mi0, hi0, sl0, su0)
+        AXIS(cy, lo1, mi1, hi1, sl1, su1)
+        AXIS(cz, lo2, mi2, hi2, sl2, su2)
+#undef AXIS
+        __m256d r2 = _mm256_mul_pd(r, r);
+        __m256d xy0 = _mm256_add_pd(sl0, sl1), xy1 = _mm256_add_pd(su0, sl1);
+        __m256d xy2 = _mm256_add_pd(sl0, su1), xy3 = _mm256_add_pd(su0, su1);
+#define BITS(xy, z, ch) (spread_nibble[_mm256_movemask_pd(_mm256_cmp_pd(_mm256_add_pd(xy, z), r2, _CMP_LE_OQ))] << (ch))
+        uint32_t w = BITS(xy0, sl2, 0) | BITS(xy1, sl2, 1) | BITS(xy2, sl2, 2) |
+                     BITS(xy3, sl2, 3) | BITS(xy0, su2, 4) | BITS(xy1, su2, 5) |
+                     BITS(xy2, su2, 6) | BITS(xy3, su2, 7);
+#undef BITS
+        memcpy(mask + j, &w, sizeof w);
+    }
+    size_t j = 0;
+    for (; j + 32 <= n4; j += 32) {
+        __m256i v = _mm256_loadu_si256((const __m256i *)(mask + j));
+        for (int ch = 0; ch < 8; ++ch) {
+            unsigned mm = (unsigned)_mm256_movemask_epi8(_mm256_slli_epi16(v, 7 - ch));
+            cnt[ch] += (size_t)__builtin_popcount(mm);
+        }
+    }
+    for (; j < n4; ++j)
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += (mask[j] >> ch) & 1u;
+    if (n4 < n)
+        mask_pass_avx2(P, list + n4, n - n4, lo, mid, hi, mask + n4, cnt);
+}
+#endif
+
 /* 1: the AVX2 pass where the CPU has it (the default); 0: scalar only (tests). */
 static _Atomic int use_simd = 1;
 
@@ -483,7 +563,7 @@ static void mask_pass(const prel *P, const uint32_t *list, size_t n, const doubl
 {
 #if HAVE_MASK_PASS_AVX2
     if (use_simd && __builtin_cpu_supports("avx2")) {
-        mask_pass_avx2(P, list, n, lo, mid, hi, mask, cnt);
+        mask_pass_avx2x4(P, list, n, lo, mid, hi, mask, cnt);
         return;
     }
 #endif
