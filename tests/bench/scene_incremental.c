@@ -16,7 +16,8 @@
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
  * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
- * --fraction F: that count, that fraction only. */
+ * --fraction F: that count, that fraction only; --build-threads N: the threads of the
+ * threaded build line (default: build_threads = auto's). */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -97,6 +98,29 @@ int bench_scene_incremental(const bench_args *a)
                     "leaves, %.2f entries per particle, depth %d (leaf_threshold %d, max_depth %d)\n",
                     n, median(bt, (size_t)reps), reps, ost.leaves,
                     (double)ost.point_entries / (double)n, ost.depth, rs.leaf_threshold, rs.max_depth);
+            /* The same build on the renderer's threads (build_threads = auto, or
+             * --build-threads N), interleaved with a 1-thread one so both see the same load. */
+            int bthreads = insitu__octree_auto_threads();
+            for (int i = 0; i + 1 < a->argc; ++i)
+                if (!strcmp(a->argv[i], "--build-threads"))
+                    bthreads = atoi(a->argv[i + 1]);
+            double bt1[5], btn[5];
+            for (int r = 0; r < reps; ++r) {
+                for (int k = 0; k < 2; ++k) {
+                    insitu__octree *o = NULL;
+                    double t0 = insitu__now_ms();
+                    if (insitu__octree_build_threads(&s.ps, rs.leaf_threshold, rs.max_depth,
+                                                     k ? bthreads : 1, &o, &m) != INSITU_OK) {
+                        fprintf(stderr, "insitu_bench: build: %s\n", m.text);
+                        exit(1);
+                    }
+                    (k ? btn : bt1)[r] = insitu__now_ms() - t0;
+                    insitu__octree_free(&o);
+                }
+            }
+            fprintf(stderr, "  %zu particles: insitu__octree_build_threads alone, interleaved: 1 thread "
+                    "%.1f ms, %d threads %.1f ms (median of %d)\n", n, median(bt1, (size_t)reps),
+                    bthreads, median(btn, (size_t)reps), reps);
         }
         double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
         double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
