@@ -404,6 +404,32 @@ static void thread_start_fails(void)
     run_thread_cases(1, 0, 0);
 }
 
+/* Bad particles found by the threads' checks: the error of a 1-thread build, word for word
+ * (the first bad particle is named), for a NaN centre and a zero radius late in the set. */
+static void threads_bad_particle(void)
+{
+    for (int what = 0; what < 2; ++what) {
+        insitu__particle_set ps = make_scene(0, 90000, 41);
+        if (what == 0)
+            ((double *)ps.pos)[3 * 70001 + 1] = NAN;
+        else
+            ((double *)ps.radius)[88888] = 0.0;
+        ((double *)ps.radius)[89999] = -1.0;    /* a later one, not the one named */
+        insitu__msg m1, m3;
+        insitu__octree *t = NULL;
+        insitu_result r1 = insitu__octree_build_threads(&ps, 64, 16, 1, &t, &m1);
+        insitu_result r3 = insitu__octree_build_threads(&ps, 64, 16, 3, &t, &m3);
+        CHECK_MSG(r1 == INSITU_ERR_INVALID_ARGUMENT && r3 == r1, "results %d and %d, want %d",
+                  (int)r1, (int)r3, (int)INSITU_ERR_INVALID_ARGUMENT);
+        CHECK_MSG(!strcmp(m1.text, m3.text), "1 thread: '%s', 3 threads: '%s'", m1.text, m3.text);
+        CHECK_MSG(strstr(m3.text, what == 0 ? "particle 70001" : "particle 88888"),
+                  "message '%s'", m3.text);
+        CHECK(t == NULL);
+        printf("  %s\n", m3.text);
+        free_scene(&ps);
+    }
+}
+
 /* auto: the CPUs of the affinity mask, at most 8; pinned to one CPU, one thread. */
 static void auto_threads_affinity(void)
 {
@@ -471,5 +497,6 @@ CHECK_MAIN({"matches_reference", matches_reference},
            {"scalar_matches_reference", scalar_matches_reference},
            {"threads_match_reference", threads_match_reference},
            {"thread_start_fails", thread_start_fails},
+           {"threads_bad_particle", threads_bad_particle},
            {"auto_threads_affinity", auto_threads_affinity},
            {"build_threads_param", build_threads_param})

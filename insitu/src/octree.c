@@ -232,17 +232,13 @@ static inline double axis_dist(double p, double lo, double hi)
 
 /* ------------------------------------------------------------------ root box */
 
-static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
+/* The spheres' box (lo, hi per axis) and smallest radius of particles [i0, i1), into
+ * box[0..2], box[3..5], box[6]. */
+static void sphere_box(const insitu__particle_set *ps, size_t i0, size_t i1, double box[7])
 {
-    size_t n = ps->count;
-    if (n == 0) {
-        t->root_min[0] = t->root_min[1] = t->root_min[2] = 0.0;
-        t->root_size = 1.0;
-        return INSITU_OK;
-    }
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     double rmin = INFINITY;
-    for (size_t i = 0; i < n; ++i) {
+    for (size_t i = i0; i < i1; ++i) {
         const double *c = ps->pos + 3 * i;
         double r = ps->radius[i];
         for (int k = 0; k < 3; ++k) {
@@ -252,6 +248,30 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
         }
         if (r < rmin) rmin = r;
     }
+    for (int k = 0; k < 3; ++k) {
+        box[k] = lo[k];
+        box[3 + k] = hi[k];
+    }
+    box[6] = rmin;
+}
+
+/* box: sphere_box of all particles, or NULL (found here). */
+static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree *t,
+                                  const double *box, insitu__msg *m)
+{
+    size_t n = ps->count;
+    if (n == 0) {
+        t->root_min[0] = t->root_min[1] = t->root_min[2] = 0.0;
+        t->root_size = 1.0;
+        return INSITU_OK;
+    }
+    double all[7];
+    if (!box) {
+        sphere_box(ps, 0, n, all);
+        box = all;
+    }
+    double lo[3] = {box[0], box[1], box[2]}, hi[3] = {box[3], box[4], box[5]};
+    double rmin = box[6];
     double ext = 0.0, mag = 0.0;
     for (int k = 0; k < 3; ++k) {
         double e = hi[k] - lo[k];
@@ -315,9 +335,27 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
                         "[%g, %g] x [%g, %g] in double", lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]);
 }
 
+static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
+{
+    return fit_root_box(ps, t, NULL, m);
+}
+
 /* ------------------------------------------------------------------ build */
 
-static insitu_result validate_particles(const insitu__particle_set *ps, insitu__msg *m)
+/* The first particle of [i0, i1) that is not finite or has a radius not > 0, or i1. */
+static size_t first_bad(const insitu__particle_set *ps, size_t i0, size_t i1)
+{
+    for (size_t i = i0; i < i1; ++i) {
+        const double *c = ps->pos + 3 * i;
+        double r = ps->radius[i];
+        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]) || !(r > 0.0) || !isfinite(r))
+            return i;
+    }
+    return i1;
+}
+
+/* each: false: only the count and the pointers (the caller scans the particles). */
+static insitu_result check_particles(const insitu__particle_set *ps, bool each, insitu__msg *m)
 {
     if (ps->count > UINT32_MAX)
         return insitu__fail(m, INSITU_ERR_OVERFLOW,
@@ -326,7 +364,7 @@ static insitu_result validate_particles(const insitu__particle_set *ps, insitu__
     if (ps->count > 0 && (!ps->pos || !ps->radius))
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree build: %zu particles but pos or radius is NULL", ps->count);
-    for (size_t i = 0; i < ps->count; ++i) {
+    for (size_t i = each ? 0 : ps->count; i < ps->count; ++i) {
         const double *c = ps->pos + 3 * i;
         double r = ps->radius[i];
         if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
@@ -340,8 +378,13 @@ static insitu_result validate_particles(const insitu__particle_set *ps, insitu__
     return INSITU_OK;
 }
 
+static insitu_result validate_particles(const insitu__particle_set *ps, insitu__msg *m)
+{
+    return check_particles(ps, true, m);
+}
+
 static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
-                              insitu__octree **out, insitu__msg *m)
+                              bool each, insitu__octree **out, insitu__msg *m)
 {
     if (!out)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: out is NULL");
@@ -355,7 +398,7 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree build: max_depth %d: must be in 1..%d", max_depth,
                             MAX_DEPTH_LIMIT);
-    return validate_particles(ps, m);
+    return check_particles(ps, each, m);
 }
 
 /* The children of a node (box [lo, hi], split at mid) that a particle overlaps, as a bit
@@ -1326,6 +1369,57 @@ static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__oct
     return o.idx;
 }
 
+/* A threaded build's first pass: validate_particles' checks and sphere_box, in pieces. */
+typedef struct scan_pass {
+    const insitu__particle_set *ps;
+    size_t pieces;
+    _Atomic size_t next;
+    size_t bad[ORDER_CHUNKS];  /* first bad particle of the piece, or its end */
+    double box[ORDER_CHUNKS][7];
+} scan_pass;
+
+static void scan_fn(void *ctx, int id)
+{
+    (void)id;
+    scan_pass *sp = ctx;
+    size_t n = sp->ps->count;
+    for (;;) {
+        size_t k = atomic_fetch_add(&sp->next, 1);
+        if (k >= sp->pieces)
+            return;
+        size_t i0 = n * k / sp->pieces, i1 = n * (k + 1) / sp->pieces;
+        sp->bad[k] = first_bad(sp->ps, i0, i1);
+        if (sp->bad[k] == i1)
+            sphere_box(sp->ps, i0, i1, sp->box[k]);
+    }
+}
+
+/* Checks the particles and finds their box (sphere_box) on `threads` threads; on bad input
+ * the sequential check's message. Min and max are exact, so the box is the same. */
+static insitu_result scan_particles(const insitu__particle_set *ps, int threads, double box[7],
+                                    insitu__msg *m)
+{
+    scan_pass sp = {0};
+    sp.ps = ps;
+    sp.pieces = ORDER_CHUNKS;
+    run_parallel(threads, scan_fn, &sp);
+    size_t n = ps->count;
+    for (size_t k = 0; k < sp.pieces; ++k)
+        if (sp.bad[k] != n * (k + 1) / sp.pieces)
+            return validate_particles(ps, m);
+    memcpy(box, sp.box[0], 7 * sizeof *box);
+    for (size_t k = 1; k < sp.pieces; ++k) {
+        if (n * (k + 1) / sp.pieces == n * k / sp.pieces)
+            continue;                      /* an empty piece */
+        for (int a = 0; a < 3; ++a) {
+            if (sp.box[k][a] < box[a]) box[a] = sp.box[k][a];
+            if (sp.box[k][3 + a] > box[3 + a]) box[3 + a] = sp.box[k][3 + a];
+        }
+        if (sp.box[k][6] < box[6]) box[6] = sp.box[k][6];
+    }
+    return INSITU_OK;
+}
+
 /* One worker of a threaded build: the subtrees it built, one after another, in its arena (a
  * tree of its own: a job's root, then its blocks; its entries). */
 typedef struct worker {
@@ -1572,7 +1666,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
                                            int max_depth, int threads, insitu__octree **out,
                                            insitu__msg *m)
 {
-    insitu_result res = validate(ps, leaf_threshold, max_depth, out, m);
+    insitu_result res = validate(ps, leaf_threshold, max_depth, false, out, m);
     if (res != INSITU_OK)
         return res;
     size_t n = ps->count;
@@ -1584,6 +1678,13 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
         threads = (int)(n / MIN_PER_THREAD);
     if (threads < 1 || n <= LOCAL_MAX)
         threads = 1;
+    double box[7];
+    if (threads > 1)
+        res = scan_particles(ps, threads, box, m);
+    else
+        res = validate_particles(ps, m);
+    if (res != INSITU_OK)
+        return res;
     insitu__octree *t = calloc(1, sizeof *t);
     builder b = {0};
     deferral d = {0};
@@ -1592,7 +1693,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
     t->leaf_threshold = leaf_threshold;
     t->max_depth = max_depth;
     t->particle_count = n;
-    res = fit_root(ps, t, m);
+    res = fit_root_box(ps, t, threads > 1 ? box : NULL, m);
     if (res != INSITU_OK)
         goto fail;
 
