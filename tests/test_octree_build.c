@@ -395,6 +395,10 @@ static void run_thread_cases(int limit, size_t first, size_t last)
 static void threads_match_reference(void)
 {
     run_thread_cases(-1, 0, SIZE_MAX);
+    insitu__octree_set_simd(0);        /* the scalar pass in pieces, one scatter */
+    printf("  scalar pass:\n");
+    run_thread_cases(-1, 0, 0);
+    insitu__octree_set_simd(1);
 }
 
 /* No thread starts, or one of two: the calling thread does the rest, same tree. */
