@@ -28,7 +28,10 @@
  * EGL/OpenGL context and bound API), so a code that renders with OpenGL itself keeps its
  * state. insitu_result_string(), insitu_version*() and insitu_last_error(NULL) (per thread)
  * are thread safe. The library installs no signal handlers and changes no process-wide
- * setting (locale, umask, rlimits, signal dispositions).
+ * setting (locale, umask, rlimits, signal dispositions). A step that rebuilds the particle
+ * octree may run the build on threads of its own (`[render] build_threads`, default `auto`:
+ * the CPUs of the process's affinity mask, at most 8); they block every signal and are
+ * joined before the call returns, so none outlives it (nor insitu_destroy).
  */
 #ifndef INSITU_H
 #define INSITU_H
