@@ -401,11 +401,16 @@ static void threads_match_reference(void)
     insitu__octree_set_simd(1);
 }
 
-/* No thread starts, or one of two: the calling thread does the rest, same tree. */
+/* No thread starts, or one of two: the calling thread does the rest, same tree. Then the
+ * threads run out of memory in every job they take: the calling thread redoes them. */
 static void thread_start_fails(void)
 {
     run_thread_cases(0, 0, 1);
     run_thread_cases(1, 0, 0);
+    insitu__octree_set_worker_oom(1);
+    printf("  threads out of memory:\n");
+    run_thread_cases(-1, 0, 1);
+    insitu__octree_set_worker_oom(0);
 }
 
 /* Bad particles found by the threads' checks: the error of a 1-thread build, word for word

@@ -459,6 +459,9 @@ void insitu__octree_set_simd(int on);
 /* Tests: builds start at most k threads of their own (as if pthread_create failed for the
  * rest); process-wide. */
 void insitu__octree_set_thread_limit(int k);
+/* Tests: 1 makes every job of a build's own threads fail as out of memory (the calling
+ * thread redoes them); process-wide. */
+void insitu__octree_set_worker_oom(int on);
 /* Tests: whether two trees are the same node for node (every field an update reads) and
  * entry for entry. */
 bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b);

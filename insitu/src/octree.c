@@ -1307,6 +1307,14 @@ void insitu__octree_set_thread_limit(int k)
     thread_start_limit = k < 0 ? 0 : k;
 }
 
+/* Tests: every job a started thread takes fails as out of memory (after building half). */
+static _Atomic int worker_oom = 0;
+
+void insitu__octree_set_worker_oom(int on)
+{
+    worker_oom = on;
+}
+
 int insitu__octree_auto_threads(void)
 {
 #if defined(__linux__) && defined(CPU_COUNT)
@@ -1571,6 +1579,8 @@ static insitu_result run_job(pbuild *pb, worker *w, int id, job *j)
     w->b.init = pb->lists + j->tk.off;
     insitu_result res = build_tree(&w->b, s, s.count, &w->m);
     w->b.init = NULL;
+    if (res == INSITU_OK && id != 0 && worker_oom)   /* its output left in the arena, unused */
+        res = insitu__fail(&w->m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (test)");
     if (res == INSITU_OK) {
         j->root = r;
         j->node_end = a->node_count;
