@@ -255,9 +255,29 @@ static void sphere_box(const insitu__particle_set *ps, size_t i0, size_t i1, dou
     box[6] = rmin;
 }
 
-/* box: sphere_box of all particles, or NULL (found here). */
+/* Whether centres [i0, i1) pass the root's test (relative to t's root_min, in [0, size]). */
+static bool centres_fit(const insitu__particle_set *ps, const insitu__octree *t, size_t i0,
+                        size_t i1)
+{
+    const double size = t->root_size;
+    for (size_t i = i0; i < i1; ++i) {
+        const double *c = ps->pos + 3 * i;
+        for (int k = 0; k < 3; ++k) {
+            double p = c[k] - t->root_min[k];
+            if (!(p >= 0.0 && p <= size))
+                return false;
+        }
+    }
+    return true;
+}
+
+static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__octree *t,
+                                int threads);
+
+/* box: sphere_box of all particles, or NULL (found here); threads: for the check that every
+ * centre fits. */
 static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree *t,
-                                  const double *box, insitu__msg *m)
+                                  const double *box, int threads, insitu__msg *m)
 {
     size_t n = ps->count;
     if (n == 0) {
@@ -316,16 +336,8 @@ static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree
                 ok = false;
         }
         t->root_size = size;
-        for (size_t i = 0; i < n && ok; ++i) {
-            const double *c = ps->pos + 3 * i;
-            for (int k = 0; k < 3; ++k) {
-                double p = c[k] - t->root_min[k];
-                if (!(p >= 0.0 && p <= size)) {
-                    ok = false;
-                    break;
-                }
-            }
-        }
+        if (ok)
+            ok = threads > 1 ? centres_fit_threads(ps, t, threads) : centres_fit(ps, t, 0, n);
         if (ok)
             return INSITU_OK;
         size += fmax(fmax(size * 0x1p-20, mag * DBL_EPSILON * 4.0), DBL_TRUE_MIN);
@@ -337,7 +349,7 @@ static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree
 
 static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
 {
-    return fit_root_box(ps, t, NULL, m);
+    return fit_root_box(ps, t, NULL, 1, m);
 }
 
 /* ------------------------------------------------------------------ build */
@@ -1534,6 +1546,37 @@ static insitu_result scan_particles(const insitu__particle_set *ps, int threads,
     return INSITU_OK;
 }
 
+typedef struct fit_pass {
+    const insitu__particle_set *ps;
+    const insitu__octree *t;
+    _Atomic size_t next;
+    _Atomic bool bad;
+} fit_pass;
+
+static void fit_fn(void *ctx, int id)
+{
+    (void)id;
+    fit_pass *f = ctx;
+    size_t n = f->ps->count;
+    for (;;) {
+        size_t k = atomic_fetch_add(&f->next, 1);
+        if (k >= ORDER_CHUNKS || atomic_load(&f->bad))
+            return;
+        if (!centres_fit(f->ps, f->t, n * k / ORDER_CHUNKS, n * (k + 1) / ORDER_CHUNKS))
+            atomic_store(&f->bad, true);
+    }
+}
+
+static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__octree *t,
+                                int threads)
+{
+    fit_pass f = {0};
+    f.ps = ps;
+    f.t = t;
+    run_parallel(threads, fit_fn, &f);
+    return !atomic_load(&f.bad);
+}
+
 /* One worker of a threaded build: the subtrees it built, one after another, in its arena (a
  * tree of its own: a job's root, then its blocks; its entries). */
 typedef struct worker {
@@ -1809,7 +1852,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
     t->leaf_threshold = leaf_threshold;
     t->max_depth = max_depth;
     t->particle_count = n;
-    res = fit_root_box(ps, t, threads > 1 ? box : NULL, m);
+    res = fit_root_box(ps, t, threads > 1 ? box : NULL, threads, m);
     if (res != INSITU_OK)
         goto fail;
 
