@@ -908,12 +908,8 @@ typedef struct job {
 
 #define JOB_ROOT UINT32_MAX    /* leaf_jobs of a job's root */
 
-typedef void (*par_fn)(void *ctx, int id);
-static int run_parallel(int want, par_fn fn, void *ctx);
-
 typedef struct deferral {
     size_t cut;
-    int threads;
     job *jobs;
     size_t njobs, jobs_cap;
     u32vec blk_jobs;           /* per top block */
@@ -999,84 +995,6 @@ static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
 }
 
 static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m);
-
-/* A threaded build's top: the mask pass and the scatter of a node of PAR_SPLIT_MIN particles
- * and more (the root, the first levels) on every thread. The pass in pieces of the list, the
- * counts summed after; the scatter a child per thread at a time (scatter_avx2 skips the
- * children whose count it is given as 0), each child's list written by one thread in list
- * order, as one scatter writes it. */
-#define PAR_SPLIT_MIN 131072
-#define PAR_PIECE 32768
-
-typedef struct par_split {
-    const prel *P;
-    const uint32_t *list;
-    size_t n;
-    const double *lo, *mid, *hi;
-    uint8_t *mask;
-    size_t (*cnt)[8];          /* per piece */
-    size_t pieces;
-    uint32_t *dst;
-    size_t pos[8];
-    const size_t *total;       /* the children's counts */
-    _Atomic size_t next;
-    int stage;                 /* 0: mask pass, 1: scatter */
-} par_split;
-
-static void par_split_fn(void *ctx, int id)
-{
-    (void)id;
-    par_split *ps = ctx;
-    for (;;) {
-        size_t k = atomic_fetch_add(&ps->next, 1);
-        if (ps->stage == 0) {
-            if (k >= ps->pieces)
-                return;
-            size_t j0 = k * PAR_PIECE, j1 = ps->n - j0 > PAR_PIECE ? j0 + PAR_PIECE : ps->n;
-            mask_pass(ps->P, ps->list + j0, j1 - j0, ps->lo, ps->mid, ps->hi, ps->mask + j0,
-                      ps->cnt[k]);
-        } else {
-#if HAVE_MASK_PASS_AVX2
-            if (k >= 8)
-                return;
-            size_t pos[8], one[8] = {0};
-            memcpy(pos, ps->pos, sizeof pos);
-            one[k] = ps->total[k];
-            if (one[k] > 0)
-                scatter_avx2(ps->list, ps->mask, ps->n, ps->dst, pos, one);
-#else
-            return;
-#endif
-        }
-    }
-}
-
-static bool simd_scatter(void)
-{
-#if HAVE_MASK_PASS_AVX2
-    return use_simd && __builtin_cpu_supports("avx2");
-#else
-    return false;
-#endif
-}
-
-/* The mask pass of a big node on the threads; false (nothing done) when out of memory. */
-static bool par_mask_pass(par_split *sp, int threads, size_t cnt[8])
-{
-    sp->pieces = (sp->n + PAR_PIECE - 1) / PAR_PIECE;
-    sp->cnt = calloc(sp->pieces, sizeof *sp->cnt);
-    if (!sp->cnt)
-        return false;
-    sp->stage = 0;
-    atomic_store(&sp->next, 0);
-    run_parallel(threads, par_split_fn, sp);
-    for (size_t k = 0; k < sp->pieces; ++k)
-        for (int ch = 0; ch < 8; ++ch)
-            cnt[ch] += sp->cnt[k][ch];
-    free(sp->cnt);
-    sp->cnt = NULL;
-    return true;
-}
 
 /* Builds the subtree of task tk (b->P[list[j]], not ascending) from a local copy of its
  * particles in index order (see builder). */
@@ -1185,20 +1103,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         const uint32_t *list = b->lists + tk.off;
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
-        bool par = b->defer && b->defer->threads > 1 && tk.count >= PAR_SPLIT_MIN;
-        par_split psp = {0};
-        if (par) {
-            psp.P = b->P;
-            psp.list = list;
-            psp.n = tk.count;
-            psp.lo = lo;
-            psp.mid = mid;
-            psp.hi = hi;
-            psp.mask = mask;
-            par = par_mask_pass(&psp, b->defer->threads, cnt);
-        }
-        if (!par)
-            mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
+        mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
         size_t sum = 0;
         for (int ch = 0; ch < 8; ++ch)
             sum += cnt[ch];
@@ -1245,19 +1150,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         }
         b->lists_top = o;
         memset(mask + tk.count, 0, SCATTER_PAD);
-        if (par && simd_scatter()) {
-            psp.list = list;    /* the lists may have moved (grown) */
-            psp.dst = b->lists;
-            memcpy(psp.pos, pos, sizeof pos);
-            psp.total = cnt;
-            psp.stage = 1;
-            atomic_store(&psp.next, 0);
-            run_parallel(b->defer->threads, par_split_fn, &psp);
-            for (unsigned ch = 0; ch < 8; ++ch)
-                pos[ch] += cnt[ch];
-        } else {
-            scatter(list, mask, tk.count, b->lists, pos, cnt);
-        }
+        scatter(list, mask, tk.count, b->lists, pos, cnt);
         for (unsigned ch = 0; ch < 8; ++ch) {
             size_t off = pos[ch] - cnt[ch];
             if (cnt[ch] <= T || depth + 1 >= D) {
@@ -1339,6 +1232,7 @@ int insitu__octree_auto_threads(void)
     return 1;
 }
 
+typedef void (*par_fn)(void *ctx, int id);
 typedef struct par_arg {
     par_fn fn;
     void *ctx;
@@ -1908,7 +1802,6 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
             free(orig);
             goto oom;
         }
-        d.threads = threads;
         b.defer = &d;
     }
     res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
