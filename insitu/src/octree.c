@@ -904,6 +904,8 @@ typedef struct job {
     int arena;                 /* -1 until done: the worker whose arena holds its output */
     size_t root, node_end;     /* arena nodes: its root, then its blocks up to node_end */
     size_t e0, e1;             /* arena entries */
+    bool direct;               /* built in place in the final arrays (see build_jobs) */
+    onode root_state;          /* direct: its root as built (links final) */
 } job;
 
 #define JOB_ROOT UINT32_MAX    /* leaf_jobs of a job's root */
@@ -1078,7 +1080,8 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
             if (d->njobs == d->jobs_cap &&
                 !grow((void **)&d->jobs, &d->jobs_cap, d->njobs + 1, sizeof *d->jobs))
                 goto oom;
-            d->jobs[d->njobs++] = (job){tk, t->node_count, t->entry_count, -1, 0, 0, 0, 0};
+            d->jobs[d->njobs++] = (job){tk, t->node_count, t->entry_count, -1, 0, 0, 0, 0, false,
+                                (onode){0, 0, 0, 0, 0, 0, 0, 0, 0}};
             d->leaf_jobs.v[tk.node] = JOB_ROOT;
             continue;
         }
@@ -1484,10 +1487,13 @@ typedef struct pbuild {
     insitu__octree *t;         /* the top */
     const uint32_t *lists;     /* the top builder's lists (the jobs' first lists) */
     deferral *d;
-    size_t *order;             /* jobs by count, largest first */
     worker *w;
     int nw;
     _Atomic size_t next;
+    _Atomic unsigned char *claimed;    /* per job: taken by a thread */
+    _Atomic long back;         /* the next job from the back is back - 1 */
+    insitu__octree direct;     /* the final arrays, while the calling thread builds in them */
+    insitu__msg dm;
     /* assembly */
     const size_t *pn, *pe;     /* node blocks' and entries' sizes of the jobs before job j */
     onode *nodes;              /* the final arrays */
@@ -1528,16 +1534,65 @@ static insitu_result run_job(pbuild *pb, worker *w, int id, job *j)
     return res;
 }
 
+/* The calling thread takes the jobs from the front, in order, and builds each in place in
+ * the final arrays: all the jobs before it are its own, so it knows where it goes (see
+ * build_jobs). It stops at the first job another thread took, or that failed. */
+static void front_jobs(pbuild *pb)
+{
+    worker *w = &pb->w[0];
+    insitu__octree *dt = &pb->direct;
+    size_t spn = 0, spe = 0;
+    for (size_t k = 0; k < pb->d->njobs; ++k) {
+        if (atomic_exchange(&pb->claimed[k], 1))
+            return;
+        job *j = &pb->d->jobs[k];
+        size_t base_n = j->nodes_at + spn, base_e = j->entries_at + spe;
+        if (!grow((void **)&dt->nodes, &dt->node_cap, base_n, sizeof *dt->nodes))
+            return;            /* left undone: built again after */
+        /* The root in the slot before its blocks for the build (it belongs to the top, put
+         * in place after), what was there kept. */
+        onode saved = dt->nodes[base_n - 1];
+        dt->nodes[base_n - 1] = pb->t->nodes[j->tk.node];
+        dt->node_count = base_n;
+        dt->entry_count = base_e;
+        task s = j->tk;
+        s.node = (uint32_t)(base_n - 1);
+        s.off = 0;
+        w->b.t = dt;
+        w->b.init = pb->lists + j->tk.off;
+        insitu_result res = build_tree(&w->b, s, s.count, &pb->dm);
+        w->b.init = NULL;
+        w->b.t = &w->arena;
+        j->root_state = dt->nodes[base_n - 1];
+        dt->nodes[base_n - 1] = saved;
+        if (res != INSITU_OK)
+            return;
+        j->direct = true;
+        j->arena = 0;
+        j->root = base_n - 1;
+        j->node_end = dt->node_count;
+        j->e0 = base_e;
+        j->e1 = dt->entry_count;
+        spn += dt->node_count - base_n;
+        spe += dt->entry_count - base_e;
+    }
+}
+
+/* The other threads take the jobs from the back, each into its own arena. */
 static void jobs_fn(void *ctx, int id)
 {
     pbuild *pb = ctx;
+    if (id == 0) {
+        front_jobs(pb);
+        return;
+    }
     worker *w = &pb->w[id];
-    while (!w->failed) {
-        size_t k = atomic_fetch_add(&pb->next, 1);
-        if (k >= pb->d->njobs)
+    for (;;) {
+        long k = atomic_fetch_sub(&pb->back, 1) - 1;
+        if (k < 0 || atomic_exchange(&pb->claimed[k], 1))
             return;
-        if (run_job(pb, w, id, &pb->d->jobs[pb->order[k]]) != INSITU_OK)
-            w->failed = true;  /* the job is left undone: the caller builds it */
+        if (run_job(pb, w, id, &pb->d->jobs[k]) != INSITU_OK)
+            return;            /* the job is left undone: the caller builds it */
     }
 }
 
@@ -1553,6 +1608,8 @@ static inline uint32_t top_final(const pbuild *pb, uint32_t i)
 static void place_job(const pbuild *pb, size_t jx)
 {
     const job *j = &pb->d->jobs[jx];
+    if (j->direct)
+        return;
     const insitu__octree *a = &pb->w[j->arena].arena;
     size_t base_n = j->nodes_at + pb->pn[jx], base_e = j->entries_at + pb->pe[jx];
     uint32_t root = top_final(pb, j->tk.node);
@@ -1592,18 +1649,28 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
                                 insitu__msg *m)
 {
     insitu_result res = INSITU_OK;
-    size_t J = d->njobs;
+    size_t J = d->njobs, n = t->particle_count;
     pbuild pb = {0};
     pb.t = t;
     pb.lists = top->lists;
     pb.d = d;
     size_t *pn = malloc((J + 1) * sizeof *pn), *pe = malloc((J + 1) * sizeof *pe);
-    pb.order = malloc((J + 1) * sizeof *pb.order);
+    pb.claimed = calloc(J + 1, sizeof *pb.claimed);
     pb.w = calloc((size_t)threads, sizeof *pb.w);
-    if (!pn || !pe || !pb.order || !pb.w) {
-        res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory");
-        goto done;
-    }
+    insitu__octree *dt = &pb.direct;
+    if (!pn || !pe || !pb.claimed || !pb.w)
+        goto oom;
+    /* The final arrays, reserved as the sequential build reserves its own. */
+    if (!grow((void **)&dt->nodes, &dt->node_cap, t->node_count + n / 4 + 64, sizeof *dt->nodes))
+        goto oom;
+    if (n > SIZE_MAX / sizeof *dt->entries / ENTRY_RESERVE - 64 ||
+        !grow((void **)&dt->entries, &dt->entry_cap, ENTRY_RESERVE * n + 64, sizeof *dt->entries))
+        if (!grow((void **)&dt->entries, &dt->entry_cap, 2 * n + 64, sizeof *dt->entries))
+            goto oom;
+    dt->root_size = t->root_size;
+    memcpy(dt->root_min, t->root_min, sizeof t->root_min);
+    dt->leaf_threshold = t->leaf_threshold;
+    dt->max_depth = t->max_depth;
     pb.nw = threads;
     for (int i = 0; i < threads; ++i) {
         worker *w = &pb.w[i];
@@ -1614,30 +1681,20 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
         w->b.t = &w->arena;
         w->b.P = top->P;
         w->b.orig = top->orig;
-        /* As the sequential build reserves its entries (address space). */
-        size_t n = t->particle_count;
-        if (n > SIZE_MAX / sizeof(uint32_t) / ENTRY_RESERVE - 64 ||
-            !grow((void **)&w->arena.entries, &w->arena.entry_cap, ENTRY_RESERVE * n + 64,
-                  sizeof(uint32_t)))
+        /* Address space, as for the final entries (the calling thread's arena is only for
+         * the jobs left over, if any). */
+        if (i > 0 && (n > SIZE_MAX / sizeof(uint32_t) / ENTRY_RESERVE - 64 ||
+                      !grow((void **)&w->arena.entries, &w->arena.entry_cap,
+                            ENTRY_RESERVE * n + 64, sizeof(uint32_t))))
             (void)grow((void **)&w->arena.entries, &w->arena.entry_cap, 2 * n + 64,
                        sizeof(uint32_t));
     }
-    /* Largest first, so that no big job starts last. */
-    for (size_t k = 0; k < J; ++k)
-        pb.order[k] = k;
-    for (size_t k = 1; k < J; ++k) {   /* insertion sort: a few hundred jobs */
-        size_t v = pb.order[k], q = k;
-        for (; q > 0 && d->jobs[pb.order[q - 1]].tk.count < d->jobs[v].tk.count; --q)
-            pb.order[q] = pb.order[q - 1];
-        pb.order[q] = v;
-    }
-    atomic_store(&pb.next, 0);
+    atomic_store(&pb.back, (long)J);
     run_parallel(threads, jobs_fn, &pb);
-    /* Whatever a worker left undone (it could not start, or ran out of memory), here. */
+    /* Whatever was left undone (a thread ran out of memory), here. */
     for (size_t k = 0; k < J; ++k) {
         if (d->jobs[k].arena >= 0)
             continue;
-        pb.w[0].failed = false;
         if ((res = run_job(&pb, &pb.w[0], 0, &d->jobs[k])) != INSITU_OK) {
             if (m)
                 memcpy(m->text, pb.w[0].m.text, sizeof m->text);
@@ -1660,20 +1717,19 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
                            "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
         goto done;
     }
-    pb.pn = pn;
-    pb.pe = pe;
-    size_t ecap = entries + entries / 4 + 64;
-    pb.nodes = big_malloc(nodes * sizeof *pb.nodes);
-    pb.entries = big_malloc(ecap * sizeof *pb.entries);
-    if (!pb.nodes || !pb.entries) {
-        free(pb.nodes);
-        free(pb.entries);
+    if (!grow((void **)&dt->nodes, &dt->node_cap, nodes, sizeof *dt->nodes) ||
+        !grow((void **)&dt->entries, &dt->entry_cap, entries, sizeof *dt->entries)) {
         res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                            "octree build: out of memory for %zu nodes and %zu point entries",
                            nodes, entries);
         goto done;
     }
-    /* The top's own nodes and entries (few), then the jobs'. */
+    pb.pn = pn;
+    pb.pe = pe;
+    pb.nodes = dt->nodes;
+    pb.entries = dt->entries;
+    /* The top's own nodes and entries (few), the roots of the jobs built in place, then
+     * the other jobs. */
     for (uint32_t i = 0; i < t->node_count; ++i) {
         uint32_t lj = d->leaf_jobs.v[i];
         if (lj == JOB_ROOT)
@@ -1689,21 +1745,41 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
         if (to > from)
             memcpy(pb.entries + from + pe[s], t->entries + from, (to - from) * sizeof *pb.entries);
     }
+    for (size_t k = 0; k < J; ++k) {
+        const job *j = &d->jobs[k];
+        if (!j->direct)
+            continue;
+        uint32_t root = top_final(&pb, j->tk.node);
+        onode nd = j->root_state;
+        nd.parent = top_final(&pb, t->nodes[j->tk.node].parent);
+        pb.nodes[root] = nd;
+        if (nd.internal)
+            for (unsigned ch = 0; ch < 8; ++ch)
+                pb.nodes[nd.link + ch].parent = root;
+    }
     atomic_store(&pb.next, 0);
     run_parallel(threads, place_fn, &pb);
     free(t->nodes);
     free(t->entries);
-    t->nodes = pb.nodes;
-    t->node_count = t->node_cap = nodes;
-    t->entries = pb.entries;
+    t->nodes = dt->nodes;
+    t->node_count = nodes;
+    t->node_cap = dt->node_cap;
+    t->entries = dt->entries;
     t->entry_count = t->entry_live = entries;
-    t->entry_cap = ecap;
+    t->entry_cap = dt->entry_cap;
+    dt->nodes = NULL;
+    dt->entries = NULL;
+    goto done;
+oom:
+    res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory");
 done:
+    free(dt->nodes);
+    free(dt->entries);
     if (pb.w)
         for (int i = 0; i < threads; ++i)
             worker_free(&pb.w[i]);
     free(pb.w);
-    free(pb.order);
+    free((void *)pb.claimed);
     free(pn);
     free(pe);
     return res;
