@@ -1643,8 +1643,11 @@ static void place_fn(void *ctx, int id)
     }
 }
 
-/* The rest of a threaded build, after the top: the jobs on `threads` workers, then the
- * final arrays put together (in parallel too) in the sequential build's order. */
+/* The rest of a threaded build, after the top: the jobs on `threads` threads, the calling
+ * one from the front in place in the final arrays, the others from the back each into an
+ * arena; then the top's nodes and entries and the arenas' jobs copied into the final arrays
+ * (the copies in parallel too), everything where the sequential build puts it. A job left
+ * undone (a thread that ran out of memory) is built on the calling thread after. */
 static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, int threads,
                                 insitu__msg *m)
 {
