@@ -192,6 +192,7 @@ typedef struct insitu__render_settings {
     double particle_step;      /* sample-mode step as a fraction of the leaf's smallest radius */
     double reference_tolerance;/* quality = reference: CPU renderer's tolerance */
     bool exact_filter;         /* trilinear in the shader from texelFetch (no 8-bit weights) */
+    int build_threads;         /* octree build threads; 0: auto (no preset sets it) */
 } insitu__render_settings;
 
 typedef struct insitu__config {
@@ -391,13 +392,23 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
 
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m);
+/* The same build on up to `threads` threads (0: insitu__octree_auto_threads()), started and
+ * joined inside the call; the tree is identical for every thread count. Fewer threads run
+ * where the particles are few (about 20,000 a thread) or a thread cannot be started; out of
+ * memory in a thread leaves its work to the calling thread. */
+insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int leaf_threshold,
+                                           int max_depth, int threads, insitu__octree **out,
+                                           insitu__msg *m);
+/* The CPUs in the calling thread's affinity mask (sched_getaffinity), at most 8; 1 where
+ * that cannot be found. */
+int insitu__octree_auto_threads(void);
 void insitu__octree_free(insitu__octree **t);
 /* leaf_threshold = auto: the smallest of 8, 16, 32, 64 whose tree (node and entry words,
  * 4 bytes each) fits tree_budget bytes, else 64. Built once at 8, the sizes at the others
  * computed from that tree (insitu__octree_sizes_at), then built again at the pick unless it
- * is 8. *tree_bytes: the picked tree's bytes. The pick is insitu__octree_threshold(*out). */
+ * is 8, on `threads` (insitu__octree_build_threads). *tree_bytes: the picked tree's bytes. The pick is insitu__octree_threshold(*out). */
 insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_depth,
-                                        size_t tree_budget, insitu__octree **out,
+                                        size_t tree_budget, int threads, insitu__octree **out,
                                         size_t *tree_bytes, insitu__msg *m);
 /* What a fresh build at leaf_threshold (>= t's own; t a fresh build) would have: node words
  * and entry words (insitu__octree_gpu_sizes of that build); zeros if the threshold is below
@@ -473,6 +484,15 @@ void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_
 /* Tests: 0 makes every later build use the scalar child-mask pass only, 1 (the default) the
  * AVX2 one where the CPU has it; the trees must be identical. Process-wide. */
 void insitu__octree_set_simd(int on);
+/* Tests: builds start at most k threads of their own (as if pthread_create failed for the
+ * rest); process-wide. */
+void insitu__octree_set_thread_limit(int k);
+/* Tests: 1 makes every job of a build's own threads fail as out of memory (the calling
+ * thread redoes them); process-wide. */
+void insitu__octree_set_worker_oom(int on);
+/* Tests: whether two trees are the same node for node (every field an update reads) and
+ * entry for entry. */
+bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b);
 
 /* ------------------------------------------------------------------ EGL + GL */
 
@@ -602,6 +622,7 @@ typedef struct insitu__splat_scene {
     double kappa;
     double far_distance;       /* world units; INFINITY: off */
     int leaf_threshold, max_depth; /* for the near particles' octree */
+    int build_threads;         /* its build's threads (0: auto) */
 } insitu__splat_scene;
 insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m);
 void insitu__splat_destroy(insitu__splat **s);

@@ -118,11 +118,16 @@
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
  *   entry_count * 4.
  */
-#define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE) */
+#define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE), pthread_sigmask */
+#define _GNU_SOURCE 1          /* sched_getaffinity, CPU_COUNT */
 #include "internal.h"
 
 #include <float.h>
 #include <math.h>
+#include <pthread.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
@@ -256,17 +261,13 @@ static inline double axis_dist(double p, double lo, double hi)
 
 /* ------------------------------------------------------------------ root box */
 
-static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
+/* The spheres' box (lo, hi per axis) and smallest radius of particles [i0, i1), into
+ * box[0..2], box[3..5], box[6]. */
+static void sphere_box(const insitu__particle_set *ps, size_t i0, size_t i1, double box[7])
 {
-    size_t n = ps->count;
-    if (n == 0) {
-        t->root_min[0] = t->root_min[1] = t->root_min[2] = 0.0;
-        t->root_size = 1.0;
-        return INSITU_OK;
-    }
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     double rmin = INFINITY;
-    for (size_t i = 0; i < n; ++i) {
+    for (size_t i = i0; i < i1; ++i) {
         const double *c = ps->pos + 3 * i;
         double r = ps->radius[i];
         for (int k = 0; k < 3; ++k) {
@@ -276,6 +277,50 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
         }
         if (r < rmin) rmin = r;
     }
+    for (int k = 0; k < 3; ++k) {
+        box[k] = lo[k];
+        box[3 + k] = hi[k];
+    }
+    box[6] = rmin;
+}
+
+/* Whether centres [i0, i1) pass the root's test (relative to t's root_min, in [0, size]). */
+static bool centres_fit(const insitu__particle_set *ps, const insitu__octree *t, size_t i0,
+                        size_t i1)
+{
+    const double size = t->root_size;
+    for (size_t i = i0; i < i1; ++i) {
+        const double *c = ps->pos + 3 * i;
+        for (int k = 0; k < 3; ++k) {
+            double p = c[k] - t->root_min[k];
+            if (!(p >= 0.0 && p <= size))
+                return false;
+        }
+    }
+    return true;
+}
+
+static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__octree *t,
+                                int threads);
+
+/* box: sphere_box of all particles, or NULL (found here); threads: for the check that every
+ * centre fits. */
+static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree *t,
+                                  const double *box, int threads, insitu__msg *m)
+{
+    size_t n = ps->count;
+    if (n == 0) {
+        t->root_min[0] = t->root_min[1] = t->root_min[2] = 0.0;
+        t->root_size = 1.0;
+        return INSITU_OK;
+    }
+    double all[7];
+    if (!box) {
+        sphere_box(ps, 0, n, all);
+        box = all;
+    }
+    double lo[3] = {box[0], box[1], box[2]}, hi[3] = {box[3], box[4], box[5]};
+    double rmin = box[6];
     double ext = 0.0, mag = 0.0;
     for (int k = 0; k < 3; ++k) {
         double e = hi[k] - lo[k];
@@ -320,16 +365,8 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
                 ok = false;
         }
         t->root_size = size;
-        for (size_t i = 0; i < n && ok; ++i) {
-            const double *c = ps->pos + 3 * i;
-            for (int k = 0; k < 3; ++k) {
-                double p = c[k] - t->root_min[k];
-                if (!(p >= 0.0 && p <= size)) {
-                    ok = false;
-                    break;
-                }
-            }
-        }
+        if (ok)
+            ok = threads > 1 ? centres_fit_threads(ps, t, threads) : centres_fit(ps, t, 0, n);
         if (ok)
             return INSITU_OK;
         size += fmax(fmax(size * 0x1p-20, mag * DBL_EPSILON * 4.0), DBL_TRUE_MIN);
@@ -339,9 +376,27 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
                         "[%g, %g] x [%g, %g] in double", lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]);
 }
 
+static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
+{
+    return fit_root_box(ps, t, NULL, 1, m);
+}
+
 /* ------------------------------------------------------------------ build */
 
-static insitu_result validate_particles(const insitu__particle_set *ps, insitu__msg *m)
+/* The first particle of [i0, i1) that is not finite or has a radius not > 0, or i1. */
+static size_t first_bad(const insitu__particle_set *ps, size_t i0, size_t i1)
+{
+    for (size_t i = i0; i < i1; ++i) {
+        const double *c = ps->pos + 3 * i;
+        double r = ps->radius[i];
+        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]) || !(r > 0.0) || !isfinite(r))
+            return i;
+    }
+    return i1;
+}
+
+/* each: false: only the count and the pointers (the caller scans the particles). */
+static insitu_result check_particles(const insitu__particle_set *ps, bool each, insitu__msg *m)
 {
     if (ps->count > UINT32_MAX)
         return insitu__fail(m, INSITU_ERR_OVERFLOW,
@@ -350,7 +405,7 @@ static insitu_result validate_particles(const insitu__particle_set *ps, insitu__
     if (ps->count > 0 && (!ps->pos || !ps->radius))
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree build: %zu particles but pos or radius is NULL", ps->count);
-    for (size_t i = 0; i < ps->count; ++i) {
+    for (size_t i = each ? 0 : ps->count; i < ps->count; ++i) {
         const double *c = ps->pos + 3 * i;
         double r = ps->radius[i];
         if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
@@ -364,8 +419,13 @@ static insitu_result validate_particles(const insitu__particle_set *ps, insitu__
     return INSITU_OK;
 }
 
+static insitu_result validate_particles(const insitu__particle_set *ps, insitu__msg *m)
+{
+    return check_particles(ps, true, m);
+}
+
 static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
-                              insitu__octree **out, insitu__msg *m)
+                              bool each, insitu__octree **out, insitu__msg *m)
 {
     if (!out)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: out is NULL");
@@ -379,7 +439,7 @@ static insitu_result validate(const insitu__particle_set *ps, int leaf_threshold
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree build: max_depth %d: must be in 1..%d", max_depth,
                             MAX_DEPTH_LIMIT);
-    return validate_particles(ps, m);
+    return check_particles(ps, each, m);
 }
 
 /* The children of a node (box [lo, hi], split at mid) that a particle overlaps, as a bit
@@ -494,6 +554,86 @@ static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const 
 }
 #endif
 
+#if HAVE_MASK_PASS_AVX2
+/* Four particles at a time: their (x, y, z, r) loaded and transposed to one vector per
+ * coordinate, so that each lane does one particle's child_mask with no shuffles in between
+ * (the pass above spends most of its time in the permutations that line up one particle's
+ * eight sums). The same IEEE operations in the same order as child_mask, lane by lane. A
+ * child's 4 result bits (one per particle) become bit ch of 4 mask bytes by a table
+ * (spread_ch); the counts come after, from the mask bytes, 32 at a time (a movemask and a
+ * popcount per child). The last n % 4 by mask_pass_avx2. */
+static const uint32_t spread_nibble[16] = {
+#define SN(v) ((uint32_t)((v) & 1) | (uint32_t)(((v) >> 1) & 1) << 8 | \
+               (uint32_t)(((v) >> 2) & 1) << 16 | (uint32_t)(((v) >> 3) & 1) << 24)
+    SN(0), SN(1), SN(2), SN(3), SN(4), SN(5), SN(6), SN(7),
+    SN(8), SN(9), SN(10), SN(11), SN(12), SN(13), SN(14), SN(15)
+#undef SN
+};
+
+__attribute__((target("avx2,popcnt")))
+static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                             const double mid[3], const double hi[3], uint8_t *mask,
+                             size_t cnt[8])
+{
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d lo0 = _mm256_set1_pd(lo[0]), lo1 = _mm256_set1_pd(lo[1]), lo2 = _mm256_set1_pd(lo[2]);
+    const __m256d mi0 = _mm256_set1_pd(mid[0]), mi1 = _mm256_set1_pd(mid[1]), mi2 = _mm256_set1_pd(mid[2]);
+    const __m256d hi0 = _mm256_set1_pd(hi[0]), hi1 = _mm256_set1_pd(hi[1]), hi2 = _mm256_set1_pd(hi[2]);
+    size_t n4 = n & ~(size_t)3;
+    for (size_t j = 0; j < n4; j += 4) {
+        __m256d v0 = _mm256_loadu_pd((const double *)&P[list[j]]);
+        __m256d v1 = _mm256_loadu_pd((const double *)&P[list[j + 1]]);
+        __m256d v2 = _mm256_loadu_pd((const double *)&P[list[j + 2]]);
+        __m256d v3 = _mm256_loadu_pd((const double *)&P[list[j + 3]]);
+        __m256d t0 = _mm256_unpacklo_pd(v0, v1);              /* x0 x1 z0 z1 */
+        __m256d t1 = _mm256_unpackhi_pd(v0, v1);              /* y0 y1 r0 r1 */
+        __m256d t2 = _mm256_unpacklo_pd(v2, v3);
+        __m256d t3 = _mm256_unpackhi_pd(v2, v3);
+        __m256d cx = _mm256_permute2f128_pd(t0, t2, 0x20);
+        __m256d cz = _mm256_permute2f128_pd(t0, t2, 0x31);
+        __m256d cy = _mm256_permute2f128_pd(t1, t3, 0x20);
+        __m256d r = _mm256_permute2f128_pd(t1, t3, 0x31);
+        /* per axis: squared distances to the lower (sl) and upper (su) half */
+#define AXIS(c, vl, vm, vh, sl, su)                                                        \
+        __m256d sl, su;                                                                    \
+        {                                                                                  \
+            __m256d dl = _mm256_max_pd(_mm256_max_pd(_mm256_sub_pd(vl, c),                 \
+                                                     _mm256_sub_pd(c, vm)), zero);         \
+            __m256d du = _mm256_max_pd(_mm256_max_pd(_mm256_sub_pd(vm, c),                 \
+                                                     _mm256_sub_pd(c, vh)), zero);         \
+            sl = _mm256_mul_pd(dl, dl);                                                    \
+            su = _mm256_mul_pd(du, du);                                                    \
+        }
+        AXIS(cx, lo0, mi0, hi0, sl0, su0)
+        AXIS(cy, lo1, mi1, hi1, sl1, su1)
+        AXIS(cz, lo2, mi2, hi2, sl2, su2)
+#undef AXIS
+        __m256d r2 = _mm256_mul_pd(r, r);
+        __m256d xy0 = _mm256_add_pd(sl0, sl1), xy1 = _mm256_add_pd(su0, sl1);
+        __m256d xy2 = _mm256_add_pd(sl0, su1), xy3 = _mm256_add_pd(su0, su1);
+#define BITS(xy, z, ch) (spread_nibble[_mm256_movemask_pd(_mm256_cmp_pd(_mm256_add_pd(xy, z), r2, _CMP_LE_OQ))] << (ch))
+        uint32_t w = BITS(xy0, sl2, 0) | BITS(xy1, sl2, 1) | BITS(xy2, sl2, 2) |
+                     BITS(xy3, sl2, 3) | BITS(xy0, su2, 4) | BITS(xy1, su2, 5) |
+                     BITS(xy2, su2, 6) | BITS(xy3, su2, 7);
+#undef BITS
+        memcpy(mask + j, &w, sizeof w);
+    }
+    size_t j = 0;
+    for (; j + 32 <= n4; j += 32) {
+        __m256i v = _mm256_loadu_si256((const __m256i *)(mask + j));
+        for (int ch = 0; ch < 8; ++ch) {
+            unsigned mm = (unsigned)_mm256_movemask_epi8(_mm256_slli_epi16(v, 7 - ch));
+            cnt[ch] += (size_t)__builtin_popcount(mm);
+        }
+    }
+    for (; j < n4; ++j)
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += (mask[j] >> ch) & 1u;
+    if (n4 < n)
+        mask_pass_avx2(P, list + n4, n - n4, lo, mid, hi, mask + n4, cnt);
+}
+#endif
+
 /* 1: the AVX2 pass where the CPU has it (the default); 0: scalar only (tests). */
 static _Atomic int use_simd = 1;
 
@@ -507,7 +647,7 @@ static void mask_pass(const prel *P, const uint32_t *list, size_t n, const doubl
 {
 #if HAVE_MASK_PASS_AVX2
     if (use_simd && __builtin_cpu_supports("avx2")) {
-        mask_pass_avx2(P, list, n, lo, mid, hi, mask, cnt);
+        mask_pass_avx2x4(P, list, n, lo, mid, hi, mask, cnt);
         return;
     }
 #endif
@@ -648,6 +788,9 @@ typedef struct builder {
     uint32_t *lid;
     size_t local_cap;
     uint64_t *pairs;           /* (index, list position) pairs being sorted, 2 * LOCAL_MAX */
+    const uint32_t *init;      /* build_tree's first list; NULL: 0 .. n - 1 */
+    struct deferral *defer;    /* the top of a threaded build (see there), or NULL */
+    size_t lists_top;          /* with defer: end of the lists used so far (none is reused) */
 } builder;
 
 static void builder_free(builder *b)
@@ -777,6 +920,33 @@ static bool note_entries(insitu__octree *t, size_t first, size_t count)
     return true;
 }
 
+/* A threaded build (see insitu__octree_build_threads) runs the top of the tree on one thread
+ * and leaves every node of at most `cut` particles, with its whole subtree, to the workers: a
+ * job. The sequential build makes such a subtree's node blocks and entries in one run, right
+ * when it pops the node; so the job's output goes back in at the node and entry counts the
+ * top had when it deferred the job, and everything the top made after it moves up by the
+ * job's size. jobs_before of a top block (blk_jobs) or leaf (leaf_jobs: for its entries) is
+ * the number of jobs deferred before it was made; that and the jobs' sizes place it. */
+typedef struct job {
+    task tk;                   /* tk.off: in the top builder's lists, which stay put */
+    size_t nodes_at, entries_at;   /* the top's node and entry counts when it was deferred */
+    int arena;                 /* -1 until done: the worker whose arena holds its output */
+    size_t root, node_end;     /* arena nodes: its root, then its blocks up to node_end */
+    size_t e0, e1;             /* arena entries */
+    bool direct;               /* built in place in the final arrays (see build_jobs) */
+    onode root_state;          /* direct: its root as built (links final) */
+} job;
+
+#define JOB_ROOT UINT32_MAX    /* leaf_jobs of a job's root */
+
+typedef struct deferral {
+    size_t cut;
+    job *jobs;
+    size_t njobs, jobs_cap;
+    u32vec blk_jobs;           /* per top block */
+    u32vec leaf_jobs;          /* per top node; JOB_ROOT for a job's root */
+} deferral;
+
 static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
                                insitu__msg *m)
 {
@@ -805,6 +975,8 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     }
     t->entry_count += n;
     t->entry_live += n;
+    if (b->defer)
+        b->defer->leaf_jobs.v[node] = (uint32_t)b->defer->njobs;
     note_dirty(t, node);
     if (t->tracking && n > 0 && !note_entries(t, nd->link, n))
         t->dirty_failed = true;
@@ -915,23 +1087,41 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
     int sp = 0;
 
     /* Room for the lists stacked above the first one from the start (the children's lists
-     * of the top levels add up to ~3n here): growing by realloc copies them. */
-    if (n > (SIZE_MAX - 64) / 4 ||
-        !grow((void **)&b->lists, &b->lists_cap, 4 * n + 64, sizeof *b->lists))
+     * of the top levels add up to ~3n here; a threaded build's top keeps all of its lists,
+     * ~5n): growing by realloc copies them. Address space: only the pages used are backed. */
+    size_t room = b->defer ? 8 : 4;
+    if (n > (SIZE_MAX - 64) / room ||
+        !grow((void **)&b->lists, &b->lists_cap, room * n + 64, sizeof *b->lists))
         goto oom;
-    for (size_t i = 0; i < n; ++i)
-        b->lists[i] = (uint32_t)i;
+    if (b->init) {
+        memcpy(b->lists, b->init, n * sizeof *b->lists);
+    } else {
+        for (size_t i = 0; i < n; ++i)
+            b->lists[i] = (uint32_t)i;
+    }
+    b->lists_top = n;
     stack[sp++] = start;
 
     while (sp > 0) {
         task tk = stack[--sp];
+        if (b->defer && tk.count <= b->defer->cut && tk.node != start.node) {
+            deferral *d = b->defer;
+            if (d->njobs == d->jobs_cap &&
+                !grow((void **)&d->jobs, &d->jobs_cap, d->njobs + 1, sizeof *d->jobs))
+                goto oom;
+            d->jobs[d->njobs++] = (job){tk, t->node_count, t->entry_count, -1, 0, 0, 0, 0, false,
+                                (onode){0, 0, 0, 0, 0, 0, 0, 0, 0}};
+            d->leaf_jobs.v[tk.node] = JOB_ROOT;
+            continue;
+        }
         if (!b->ascending && tk.count <= LOCAL_MAX) {
             if ((res = build_local(b, &tk, m)) != INSITU_OK)
                 return res;
             continue;
         }
         int depth = t->nodes[tk.node].depth;
-        size_t top = tk.off + tk.count;   /* every list above this one is dead */
+        /* Every list above this one is dead, but for a deferred job's. */
+        size_t top = b->defer ? b->lists_top : tk.off + tk.count;
 
         if (!grow((void **)&b->mask, &b->mask_cap, tk.count + SCATTER_PAD, 1))
             goto oom;
@@ -963,6 +1153,14 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         uint32_t first_child = alloc_block(t);
         if (first_child == NONE)
             goto oom;
+        if (b->defer) {
+            deferral *d = b->defer;
+            if (!vec_push(&d->blk_jobs, (uint32_t)d->njobs))
+                goto oom;
+            for (int ch = 0; ch < 8; ++ch)
+                if (!vec_push(&d->leaf_jobs, 0))
+                    goto oom;
+        }
         /* Each child's list gets SCATTER_PAD spare slots, the target of the scatter's stores
          * past its end (see scatter), and the list one as much room to be read past its end. */
         if (top > SIZE_MAX - sum - 9 * SCATTER_PAD ||
@@ -982,6 +1180,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
             pos[ch] = o;
             o += cnt[ch] + SCATTER_PAD;
         }
+        b->lists_top = o;
         memset(mask + tk.count, 0, SCATTER_PAD);
         scatter(list, mask, tk.count, b->lists, pos, cnt);
         for (unsigned ch = 0; ch < 8; ++ch) {
@@ -1003,65 +1202,6 @@ oom:
     return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                         "octree build: out of memory (%zu nodes, %zu point entries so far)",
                         t->node_count, t->entry_count);
-}
-
-/* The bits of a 4-bit value spread to every third bit. */
-static uint32_t spread4(uint32_t v)
-{
-    v &= 0xfu;
-    v = (v | (v << 4)) & 0x0c3u;
-    v = (v | (v << 2)) & 0x249u;
-    return v;
-}
-
-#define ORDER_BITS 4           /* per axis: 2^12 cells in the build order */
-
-/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
- * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
- * root box, one counting pass), the particles of one node lie in a few runs of P instead of
- * all over it, and so do the ones a local copy gathers (the order only affects speed, never
- * the tree). One pass reads the particles in index order and writes each to its cell's run
- * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
- * the particles in that order (a fifth of the build at 1M particles). Fills P in that order
- * and returns order -> particle index (malloc'd), or NULL when out of memory. */
-static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P)
-{
-    enum { CELLS = 1 << (3 * ORDER_BITS) };
-    size_t n = ps->count;
-    uint16_t *key = big_malloc(n * sizeof *key);
-    uint32_t *idx = big_malloc(n * sizeof *idx);
-    size_t *hist = calloc(CELLS, sizeof *hist);
-    if (!key || !idx || !hist) {
-        free(key); free(idx); free(hist);
-        return NULL;
-    }
-    const double scale = (double)(1 << ORDER_BITS) / t->root_size, top = (1 << ORDER_BITS) - 1;
-    for (size_t i = 0; i < n; ++i) {
-        uint32_t code = 0;
-        for (int k = 0; k < 3; ++k) {
-            double q = (ps->pos[3 * i + k] - t->root_min[k]) * scale;
-            uint32_t c = q <= 0.0 ? 0u : q >= top ? (uint32_t)top : (uint32_t)q;
-            code |= spread4(c) << k;
-        }
-        key[i] = (uint16_t)code;
-        hist[code]++;
-    }
-    size_t sum = 0;
-    for (size_t c = 0; c < CELLS; ++c) {
-        size_t h = hist[c];
-        hist[c] = sum;
-        sum += h;
-    }
-    for (size_t i = 0; i < n; ++i) {
-        size_t o = hist[key[i]]++;
-        for (int k = 0; k < 3; ++k)
-            P[o].p[k] = ps->pos[3 * i + k] - t->root_min[k];
-        P[o].r = ps->radius[i];
-        idx[o] = (uint32_t)i;
-    }
-    free(key);
-    free(hist);
-    return idx;
 }
 
 static void compute_stats(insitu__octree *t)
@@ -1090,34 +1230,649 @@ static void compute_stats(insitu__octree *t)
     }
 }
 
+/* ------------------------------------------------------------------ threaded build */
+
+#define MAX_BUILD_THREADS 64
+#define AUTO_THREADS_CAP 8     /* `auto`: the CPUs the process may run on, at most this */
+#define MIN_PER_THREAD 20000   /* particles per extra thread, below which it costs more */
+
+/* Tests: at most this many threads are started by a build (the rest "fail to start"). */
+static _Atomic int thread_start_limit = MAX_BUILD_THREADS;
+
+void insitu__octree_set_thread_limit(int k)
+{
+    thread_start_limit = k < 0 ? 0 : k;
+}
+
+/* Tests: every job a started thread takes fails as out of memory (after building half). */
+static _Atomic int worker_oom = 0;
+
+void insitu__octree_set_worker_oom(int on)
+{
+    worker_oom = on;
+}
+
+int insitu__octree_auto_threads(void)
+{
+#if defined(__linux__) && defined(CPU_COUNT)
+    cpu_set_t set;
+    if (sched_getaffinity(0, sizeof set, &set) == 0) {
+        int c = CPU_COUNT(&set);
+        return c < 1 ? 1 : c > AUTO_THREADS_CAP ? AUTO_THREADS_CAP : c;
+    }
+#endif
+    return 1;
+}
+
+typedef void (*par_fn)(void *ctx, int id);
+typedef struct par_arg {
+    par_fn fn;
+    void *ctx;
+    int id;
+} par_arg;
+
+static void *par_main(void *p)
+{
+    par_arg *a = p;
+    a->fn(a->ctx, a->id);
+    return NULL;
+}
+
+/* Runs fn(ctx, id) for id = 0 .. k-1 at once, 0 on the calling thread, and returns k when
+ * all have returned: want, or fewer when a thread could not be started (fn takes its work in
+ * pieces from a shared counter, so any k does all of it). The threads block every signal:
+ * the simulation's handlers run on its own threads. None outlives the call. */
+static int run_parallel(int want, par_fn fn, void *ctx)
+{
+    pthread_t th[MAX_BUILD_THREADS];
+    par_arg args[MAX_BUILD_THREADS];
+    int started = 0, limit = thread_start_limit;
+    if (want > MAX_BUILD_THREADS)
+        want = MAX_BUILD_THREADS;
+    if (want > 1) {
+        sigset_t all, old;
+        sigfillset(&all);
+        bool masked = pthread_sigmask(SIG_SETMASK, &all, &old) == 0;
+        for (int i = 1; i < want && started < limit; ++i) {
+            args[i] = (par_arg){fn, ctx, i};
+            if (pthread_create(&th[i], NULL, par_main, &args[i]) != 0)
+                break;
+            started++;
+        }
+        if (masked)
+            pthread_sigmask(SIG_SETMASK, &old, NULL);
+    }
+    fn(ctx, 0);
+    for (int i = 1; i <= started; ++i)
+        pthread_join(th[i], NULL);
+    return started + 1;
+}
+
+/* The bits of a 4-bit value spread to every third bit. */
+static uint32_t spread4(uint32_t v)
+{
+    v &= 0xfu;
+    v = (v | (v << 4)) & 0x0c3u;
+    v = (v | (v << 2)) & 0x249u;
+    return v;
+}
+
+#define ORDER_BITS 4           /* per axis: 2^12 cells in the build order */
+
+/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
+ * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
+ * root box, one counting pass), the particles of one node lie in a few runs of P instead of
+ * all over it, and so do the ones a local copy gathers (the order only affects speed, never
+ * the tree). One pass reads the particles in index order and writes each to its cell's run
+ * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
+ * the particles in that order (a fifth of the build at 1M particles). Fills P in that order
+ * and returns order -> particle index (malloc'd), or NULL when out of memory. */
+#define ORDER_CHUNKS 16        /* pieces of the particle range a threaded order runs in */
+
+typedef struct order_pass {
+    const insitu__particle_set *ps;
+    const insitu__octree *t;
+    prel *P;
+    uint32_t *idx;
+    uint16_t *key;
+    size_t *hist;              /* per piece: CELLS counts, then (after the sums) offsets */
+    size_t pieces;
+    _Atomic size_t next;
+    int stage;                 /* 0: keys and counts, 1: scatter */
+} order_pass;
+
+static void order_fn(void *ctx, int id)
+{
+    (void)id;
+    enum { CELLS = 1 << (3 * ORDER_BITS) };
+    order_pass *o = ctx;
+    const insitu__particle_set *ps = o->ps;
+    const size_t n = ps->count;
+    const double scale = (double)(1 << ORDER_BITS) / o->t->root_size, top = (1 << ORDER_BITS) - 1;
+    for (;;) {
+        size_t k = atomic_fetch_add(&o->next, 1);
+        if (k >= o->pieces)
+            return;
+        size_t i0 = n * k / o->pieces, i1 = n * (k + 1) / o->pieces;
+        size_t *hist = o->hist + k * CELLS;
+        if (o->stage == 0) {
+            for (size_t i = i0; i < i1; ++i) {
+                uint32_t code = 0;
+                for (int a = 0; a < 3; ++a) {
+                    double q = (ps->pos[3 * i + a] - o->t->root_min[a]) * scale;
+                    uint32_t c = q <= 0.0 ? 0u : q >= top ? (uint32_t)top : (uint32_t)q;
+                    code |= spread4(c) << a;
+                }
+                o->key[i] = (uint16_t)code;
+                hist[code]++;
+            }
+        } else {
+            for (size_t i = i0; i < i1; ++i) {
+                size_t at = hist[o->key[i]]++;
+                for (int a = 0; a < 3; ++a)
+                    o->P[at].p[a] = ps->pos[3 * i + a] - o->t->root_min[a];
+                o->P[at].r = ps->radius[i];
+                o->idx[at] = (uint32_t)i;
+            }
+        }
+    }
+}
+
+/* The top of the build (nodes of more than LOCAL_MAX particles) visits a node's particles in
+ * list order; in the order of a coarse Morton code of their centres (a 16^3 grid over the
+ * root box, one counting pass), the particles of one node lie in a few runs of P instead of
+ * all over it, and so do the ones a local copy gathers (the order only affects speed, never
+ * the tree). One pass reads the particles in index order and writes each to its cell's run
+ * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
+ * the particles in that order (a fifth of the build at 1M particles). With threads, the
+ * particle range is cut in pieces, counted and scattered on every thread, a cell's run
+ * holding its particles piece by piece: in index order, as one pass would. Fills P in that
+ * order and returns order -> particle index (malloc'd), or NULL when out of memory. */
+static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P,
+                               int threads)
+{
+    enum { CELLS = 1 << (3 * ORDER_BITS) };
+    size_t n = ps->count;
+    order_pass o = {0};
+    o.ps = ps;
+    o.t = t;
+    o.P = P;
+    o.pieces = threads > 1 ? ORDER_CHUNKS : 1;
+    o.key = big_malloc(n * sizeof *o.key);
+    o.idx = big_malloc(n * sizeof *o.idx);
+    o.hist = calloc(o.pieces * CELLS, sizeof *o.hist);
+    if (!o.key || !o.idx || !o.hist) {
+        free(o.key); free(o.idx); free(o.hist);
+        return NULL;
+    }
+    run_parallel(threads, order_fn, &o);
+    size_t sum = 0;
+    for (size_t c = 0; c < CELLS; ++c)
+        for (size_t k = 0; k < o.pieces; ++k) {
+            size_t h = o.hist[k * CELLS + c];
+            o.hist[k * CELLS + c] = sum;
+            sum += h;
+        }
+    o.stage = 1;
+    atomic_store(&o.next, 0);
+    run_parallel(threads, order_fn, &o);
+    free(o.key);
+    free(o.hist);
+    return o.idx;
+}
+
+/* A threaded build's first pass: validate_particles' checks and sphere_box, in pieces. */
+typedef struct scan_pass {
+    const insitu__particle_set *ps;
+    size_t pieces;
+    _Atomic size_t next;
+    size_t bad[ORDER_CHUNKS];  /* first bad particle of the piece, or its end */
+    double box[ORDER_CHUNKS][7];
+} scan_pass;
+
+static void scan_fn(void *ctx, int id)
+{
+    (void)id;
+    scan_pass *sp = ctx;
+    size_t n = sp->ps->count;
+    for (;;) {
+        size_t k = atomic_fetch_add(&sp->next, 1);
+        if (k >= sp->pieces)
+            return;
+        size_t i0 = n * k / sp->pieces, i1 = n * (k + 1) / sp->pieces;
+        sp->bad[k] = first_bad(sp->ps, i0, i1);
+        if (sp->bad[k] == i1)
+            sphere_box(sp->ps, i0, i1, sp->box[k]);
+    }
+}
+
+/* Checks the particles and finds their box (sphere_box) on `threads` threads; on bad input
+ * the sequential check's message. Min and max are exact, so the box is the same. */
+static insitu_result scan_particles(const insitu__particle_set *ps, int threads, double box[7],
+                                    insitu__msg *m)
+{
+    scan_pass sp = {0};
+    sp.ps = ps;
+    sp.pieces = ORDER_CHUNKS;
+    run_parallel(threads, scan_fn, &sp);
+    size_t n = ps->count;
+    for (size_t k = 0; k < sp.pieces; ++k)
+        if (sp.bad[k] != n * (k + 1) / sp.pieces)
+            return validate_particles(ps, m);
+    memcpy(box, sp.box[0], 7 * sizeof *box);
+    for (size_t k = 1; k < sp.pieces; ++k) {
+        if (n * (k + 1) / sp.pieces == n * k / sp.pieces)
+            continue;                      /* an empty piece */
+        for (int a = 0; a < 3; ++a) {
+            if (sp.box[k][a] < box[a]) box[a] = sp.box[k][a];
+            if (sp.box[k][3 + a] > box[3 + a]) box[3 + a] = sp.box[k][3 + a];
+        }
+        if (sp.box[k][6] < box[6]) box[6] = sp.box[k][6];
+    }
+    return INSITU_OK;
+}
+
+typedef struct fit_pass {
+    const insitu__particle_set *ps;
+    const insitu__octree *t;
+    _Atomic size_t next;
+    _Atomic bool bad;
+} fit_pass;
+
+static void fit_fn(void *ctx, int id)
+{
+    (void)id;
+    fit_pass *f = ctx;
+    size_t n = f->ps->count;
+    for (;;) {
+        size_t k = atomic_fetch_add(&f->next, 1);
+        if (k >= ORDER_CHUNKS || atomic_load(&f->bad))
+            return;
+        if (!centres_fit(f->ps, f->t, n * k / ORDER_CHUNKS, n * (k + 1) / ORDER_CHUNKS))
+            atomic_store(&f->bad, true);
+    }
+}
+
+static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__octree *t,
+                                int threads)
+{
+    fit_pass f = {0};
+    f.ps = ps;
+    f.t = t;
+    run_parallel(threads, fit_fn, &f);
+    return !atomic_load(&f.bad);
+}
+
+/* One worker of a threaded build: the subtrees it built, one after another, in its arena (a
+ * tree of its own: a job's root, then its blocks; its entries). */
+typedef struct worker {
+    insitu__octree arena;
+    builder b;
+    bool failed;               /* a job failed here (out of memory): it takes no more */
+    insitu__msg m;
+} worker;
+
+typedef struct pbuild {
+    insitu__octree *t;         /* the top */
+    const uint32_t *lists;     /* the top builder's lists (the jobs' first lists) */
+    deferral *d;
+    worker *w;
+    int nw;
+    _Atomic size_t next;
+    _Atomic unsigned char *claimed;    /* per job: taken by a thread */
+    _Atomic long back;         /* the next job from the back is back - 1 */
+    insitu__octree direct;     /* the final arrays, while the calling thread builds in them */
+    insitu__msg dm;
+    /* assembly */
+    const size_t *pn, *pe;     /* node blocks' and entries' sizes of the jobs before job j */
+    onode *nodes;              /* the final arrays */
+    uint32_t *entries;
+} pbuild;
+
+static void worker_free(worker *w)
+{
+    free(w->arena.nodes);
+    free(w->arena.entries);
+    builder_free(&w->b);
+}
+
+/* Builds job j in w's arena. */
+static insitu_result run_job(pbuild *pb, worker *w, int id, job *j)
+{
+    insitu__octree *a = &w->arena;
+    if (!grow((void **)&a->nodes, &a->node_cap, a->node_count + 1, sizeof *a->nodes))
+        return insitu__fail(&w->m, INSITU_ERR_OUT_OF_MEMORY,
+                            "octree build: out of memory for a subtree's nodes");
+    size_t r = a->node_count++, e0 = a->entry_count;
+    a->nodes[r] = pb->t->nodes[j->tk.node];
+    task s = j->tk;
+    s.node = (uint32_t)r;
+    s.off = 0;
+    w->b.init = pb->lists + j->tk.off;
+    insitu_result res = build_tree(&w->b, s, s.count, &w->m);
+    w->b.init = NULL;
+    if (res == INSITU_OK && id != 0 && worker_oom)   /* its output left in the arena, unused */
+        res = insitu__fail(&w->m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (test)");
+    if (res == INSITU_OK) {
+        j->root = r;
+        j->node_end = a->node_count;
+        j->e0 = e0;
+        j->e1 = a->entry_count;
+        j->arena = id;
+    }
+    return res;
+}
+
+/* The calling thread takes the jobs from the front, in order, and builds each in place in
+ * the final arrays: all the jobs before it are its own, so it knows where it goes (see
+ * build_jobs). It stops at the first job another thread took, or that failed. */
+static void front_jobs(pbuild *pb)
+{
+    worker *w = &pb->w[0];
+    insitu__octree *dt = &pb->direct;
+    size_t spn = 0, spe = 0;
+    for (size_t k = 0; k < pb->d->njobs; ++k) {
+        if (atomic_exchange(&pb->claimed[k], 1))
+            return;
+        job *j = &pb->d->jobs[k];
+        size_t base_n = j->nodes_at + spn, base_e = j->entries_at + spe;
+        if (!grow((void **)&dt->nodes, &dt->node_cap, base_n, sizeof *dt->nodes))
+            return;            /* left undone: built again after */
+        /* The root in the slot before its blocks for the build (it belongs to the top, put
+         * in place after), what was there kept. */
+        onode saved = dt->nodes[base_n - 1];
+        dt->nodes[base_n - 1] = pb->t->nodes[j->tk.node];
+        dt->node_count = base_n;
+        dt->entry_count = base_e;
+        task s = j->tk;
+        s.node = (uint32_t)(base_n - 1);
+        s.off = 0;
+        w->b.t = dt;
+        w->b.init = pb->lists + j->tk.off;
+        insitu_result res = build_tree(&w->b, s, s.count, &pb->dm);
+        w->b.init = NULL;
+        w->b.t = &w->arena;
+        j->root_state = dt->nodes[base_n - 1];
+        dt->nodes[base_n - 1] = saved;
+        if (res != INSITU_OK)
+            return;
+        j->direct = true;
+        j->arena = 0;
+        j->root = base_n - 1;
+        j->node_end = dt->node_count;
+        j->e0 = base_e;
+        j->e1 = dt->entry_count;
+        spn += dt->node_count - base_n;
+        spe += dt->entry_count - base_e;
+    }
+}
+
+/* The other threads take the jobs from the back, each into its own arena. */
+static void jobs_fn(void *ctx, int id)
+{
+    pbuild *pb = ctx;
+    if (id == 0) {
+        front_jobs(pb);
+        return;
+    }
+    worker *w = &pb->w[id];
+    for (;;) {
+        long k = atomic_fetch_sub(&pb->back, 1) - 1;
+        if (k < 0 || atomic_exchange(&pb->claimed[k], 1))
+            return;
+        if (run_job(pb, w, id, &pb->d->jobs[k]) != INSITU_OK)
+            return;            /* the job is left undone: the caller builds it */
+    }
+}
+
+/* Final index of top node i. */
+static inline uint32_t top_final(const pbuild *pb, uint32_t i)
+{
+    if (i == 0 || i == NONE)
+        return i;
+    return (uint32_t)(i + pb->pn[pb->d->blk_jobs.v[(i - 1) / 8]]);
+}
+
+/* Copies job j's nodes (relocated) and entries into the final arrays. */
+static void place_job(const pbuild *pb, size_t jx)
+{
+    const job *j = &pb->d->jobs[jx];
+    if (j->direct)
+        return;
+    const insitu__octree *a = &pb->w[j->arena].arena;
+    size_t base_n = j->nodes_at + pb->pn[jx], base_e = j->entries_at + pb->pe[jx];
+    uint32_t root = top_final(pb, j->tk.node);
+    uint32_t parent = top_final(pb, pb->t->nodes[j->tk.node].parent);
+    for (size_t i = j->root; i < j->node_end; ++i) {
+        onode nd = a->nodes[i];
+        uint32_t at = i == j->root ? root : (uint32_t)(base_n + (i - j->root - 1));
+        if (i == j->root)
+            nd.parent = parent;
+        else
+            nd.parent = nd.parent == j->root ? root
+                                             : (uint32_t)(base_n + (nd.parent - j->root - 1));
+        if (nd.internal)
+            nd.link = (uint32_t)(base_n + (nd.link - j->root - 1));
+        else
+            nd.link = (uint32_t)(base_e + (nd.link - j->e0));
+        pb->nodes[at] = nd;
+    }
+    memcpy(pb->entries + base_e, a->entries + j->e0, (j->e1 - j->e0) * sizeof *pb->entries);
+}
+
+static void place_fn(void *ctx, int id)
+{
+    (void)id;
+    pbuild *pb = ctx;
+    for (;;) {
+        size_t k = atomic_fetch_add(&pb->next, 1);
+        if (k >= pb->d->njobs)
+            return;
+        place_job(pb, k);
+    }
+}
+
+/* The rest of a threaded build, after the top: the jobs on `threads` threads, the calling
+ * one from the front in place in the final arrays, the others from the back each into an
+ * arena; then the top's nodes and entries and the arenas' jobs copied into the final arrays
+ * (the copies in parallel too), everything where the sequential build puts it. A job left
+ * undone (a thread that ran out of memory) is built on the calling thread after. */
+static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, int threads,
+                                insitu__msg *m)
+{
+    insitu_result res = INSITU_OK;
+    size_t J = d->njobs, n = t->particle_count;
+    pbuild pb = {0};
+    pb.t = t;
+    pb.lists = top->lists;
+    pb.d = d;
+    size_t *pn = malloc((J + 1) * sizeof *pn), *pe = malloc((J + 1) * sizeof *pe);
+    pb.claimed = calloc(J + 1, sizeof *pb.claimed);
+    pb.w = calloc((size_t)threads, sizeof *pb.w);
+    insitu__octree *dt = &pb.direct;
+    if (!pn || !pe || !pb.claimed || !pb.w)
+        goto oom;
+    /* The final arrays, reserved as the sequential build reserves its own. */
+    if (!grow((void **)&dt->nodes, &dt->node_cap, t->node_count + n / 4 + 64, sizeof *dt->nodes))
+        goto oom;
+    if (n > SIZE_MAX / sizeof *dt->entries / ENTRY_RESERVE - 64 ||
+        !grow((void **)&dt->entries, &dt->entry_cap, ENTRY_RESERVE * n + 64, sizeof *dt->entries))
+        if (!grow((void **)&dt->entries, &dt->entry_cap, 2 * n + 64, sizeof *dt->entries))
+            goto oom;
+    dt->root_size = t->root_size;
+    memcpy(dt->root_min, t->root_min, sizeof t->root_min);
+    dt->leaf_threshold = t->leaf_threshold;
+    dt->max_depth = t->max_depth;
+    pb.nw = threads;
+    for (int i = 0; i < threads; ++i) {
+        worker *w = &pb.w[i];
+        w->arena.root_size = t->root_size;
+        memcpy(w->arena.root_min, t->root_min, sizeof t->root_min);
+        w->arena.leaf_threshold = t->leaf_threshold;
+        w->arena.max_depth = t->max_depth;
+        w->b.t = &w->arena;
+        w->b.P = top->P;
+        w->b.orig = top->orig;
+        /* Address space, as for the final entries (the calling thread's arena is only for
+         * the jobs left over, if any). */
+        if (i > 0 && (n > SIZE_MAX / sizeof(uint32_t) / ENTRY_RESERVE - 64 ||
+                      !grow((void **)&w->arena.entries, &w->arena.entry_cap,
+                            ENTRY_RESERVE * n + 64, sizeof(uint32_t))))
+            (void)grow((void **)&w->arena.entries, &w->arena.entry_cap, 2 * n + 64,
+                       sizeof(uint32_t));
+    }
+    atomic_store(&pb.back, (long)J);
+    run_parallel(threads, jobs_fn, &pb);
+    /* Whatever was left undone (a thread ran out of memory), here. */
+    for (size_t k = 0; k < J; ++k) {
+        if (d->jobs[k].arena >= 0)
+            continue;
+        if ((res = run_job(&pb, &pb.w[0], 0, &d->jobs[k])) != INSITU_OK) {
+            if (m)
+                memcpy(m->text, pb.w[0].m.text, sizeof m->text);
+            goto done;
+        }
+    }
+    /* Sizes, as the sequential build would have checked them. */
+    pn[0] = pe[0] = 0;
+    for (size_t k = 0; k < J; ++k) {
+        pn[k + 1] = pn[k] + (d->jobs[k].node_end - d->jobs[k].root - 1);
+        pe[k + 1] = pe[k] + (d->jobs[k].e1 - d->jobs[k].e0);
+    }
+    size_t nodes = t->node_count + pn[J], entries = t->entry_count + pe[J];
+    if (nodes > (size_t)NONE) {
+        res = insitu__fail(m, INSITU_ERR_OVERFLOW, "octree build: more than 2^32 nodes");
+        goto done;
+    }
+    if (entries > UINT32_MAX) {
+        res = insitu__fail(m, INSITU_ERR_OVERFLOW,
+                           "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
+        goto done;
+    }
+    if (!grow((void **)&dt->nodes, &dt->node_cap, nodes, sizeof *dt->nodes) ||
+        !grow((void **)&dt->entries, &dt->entry_cap, entries, sizeof *dt->entries)) {
+        res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                           "octree build: out of memory for %zu nodes and %zu point entries",
+                           nodes, entries);
+        goto done;
+    }
+    pb.pn = pn;
+    pb.pe = pe;
+    pb.nodes = dt->nodes;
+    pb.entries = dt->entries;
+    /* The top's own nodes and entries (few), the roots of the jobs built in place, then
+     * the other jobs. */
+    for (uint32_t i = 0; i < t->node_count; ++i) {
+        uint32_t lj = d->leaf_jobs.v[i];
+        if (lj == JOB_ROOT)
+            continue;
+        onode nd = t->nodes[i];
+        nd.parent = top_final(&pb, nd.parent);
+        nd.link = nd.internal ? top_final(&pb, nd.link) : (uint32_t)(nd.link + pe[lj]);
+        pb.nodes[top_final(&pb, i)] = nd;
+    }
+    for (size_t s = 0; s <= J; ++s) {
+        size_t from = s == 0 ? 0 : d->jobs[s - 1].entries_at;
+        size_t to = s < J ? d->jobs[s].entries_at : t->entry_count;
+        if (to > from)
+            memcpy(pb.entries + from + pe[s], t->entries + from, (to - from) * sizeof *pb.entries);
+    }
+    for (size_t k = 0; k < J; ++k) {
+        const job *j = &d->jobs[k];
+        if (!j->direct)
+            continue;
+        uint32_t root = top_final(&pb, j->tk.node);
+        onode nd = j->root_state;
+        nd.parent = top_final(&pb, t->nodes[j->tk.node].parent);
+        pb.nodes[root] = nd;
+        if (nd.internal)
+            for (unsigned ch = 0; ch < 8; ++ch)
+                pb.nodes[nd.link + ch].parent = root;
+    }
+    atomic_store(&pb.next, 0);
+    run_parallel(threads, place_fn, &pb);
+    free(t->nodes);
+    free(t->entries);
+    t->nodes = dt->nodes;
+    t->node_count = nodes;
+    t->node_cap = dt->node_cap;
+    t->entries = dt->entries;
+    t->entry_count = t->entry_live = entries;
+    t->entry_cap = dt->entry_cap;
+    dt->nodes = NULL;
+    dt->entries = NULL;
+    goto done;
+oom:
+    res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory");
+done:
+    free(dt->nodes);
+    free(dt->entries);
+    if (pb.w)
+        for (int i = 0; i < threads; ++i)
+            worker_free(&pb.w[i]);
+    free(pb.w);
+    free((void *)pb.claimed);
+    free(pn);
+    free(pe);
+    return res;
+}
+
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m)
 {
-    insitu_result res = validate(ps, leaf_threshold, max_depth, out, m);
+    return insitu__octree_build_threads(ps, leaf_threshold, max_depth, 1, out, m);
+}
+
+insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int leaf_threshold,
+                                           int max_depth, int threads, insitu__octree **out,
+                                           insitu__msg *m)
+{
+    insitu_result res = validate(ps, leaf_threshold, max_depth, false, out, m);
     if (res != INSITU_OK)
         return res;
     size_t n = ps->count;
+    if (threads <= 0)
+        threads = insitu__octree_auto_threads();
+    if (threads > MAX_BUILD_THREADS)
+        threads = MAX_BUILD_THREADS;
+    if ((size_t)threads > n / MIN_PER_THREAD)
+        threads = (int)(n / MIN_PER_THREAD);
+    if (threads < 1 || n <= LOCAL_MAX)
+        threads = 1;
+    double box[7];
+    if (threads > 1)
+        res = scan_particles(ps, threads, box, m);
+    else
+        res = validate_particles(ps, m);
+    if (res != INSITU_OK)
+        return res;
     insitu__octree *t = calloc(1, sizeof *t);
     builder b = {0};
+    deferral d = {0};
     if (!t)
         goto oom;
     t->leaf_threshold = leaf_threshold;
     t->max_depth = max_depth;
     t->particle_count = n;
-    res = fit_root(ps, t, m);
+    res = fit_root_box(ps, t, threads > 1 ? box : NULL, threads, m);
     if (res != INSITU_OK)
         goto fail;
 
     /* The entries: clustered scenes put 5 to 20 entries per particle, and growing by realloc
      * copied them (a tenth of the build). So reserve ENTRY_RESERVE per particle (address
      * space: only the pages written are backed), falling back to 2 per particle when that is
-     * refused, and give back what is left over at the end. */
-    if (!grow((void **)&t->nodes, &t->node_cap, n / 4 + 64, sizeof *t->nodes))
+     * refused, and give back what is left over at the end. A threaded build's top makes few
+     * entries (its workers reserve theirs). */
+    if (!grow((void **)&t->nodes, &t->node_cap, threads > 1 ? 1024 : n / 4 + 64, sizeof *t->nodes))
         goto oom;
-    if (n > SIZE_MAX / sizeof *t->entries / ENTRY_RESERVE - 64 ||
-        !grow((void **)&t->entries, &t->entry_cap, ENTRY_RESERVE * n + 64, sizeof *t->entries))
+    if (threads > 1) {
+        if (!grow((void **)&t->entries, &t->entry_cap, 4096, sizeof *t->entries))
+            goto oom;
+    } else if (n > SIZE_MAX / sizeof *t->entries / ENTRY_RESERVE - 64 ||
+               !grow((void **)&t->entries, &t->entry_cap, ENTRY_RESERVE * n + 64, sizeof *t->entries)) {
         if (!grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
             goto oom;
+    }
     t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
@@ -1127,7 +1882,7 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     if (n > 0 && !(P = big_malloc(n * sizeof *P)))
         goto oom;
     if (n > LOCAL_MAX) {
-        if (!(orig = spatial_order(ps, t, P))) {
+        if (!(orig = spatial_order(ps, t, P, threads))) {
             free(P);
             goto oom;
         }
@@ -1147,10 +1902,26 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     }
     b.P = P;
     b.orig = orig;
+    if (threads > 1) {
+        size_t cut = n / (8 * (size_t)threads);
+        d.cut = cut > LOCAL_MAX ? cut : LOCAL_MAX;
+        if (!vec_push(&d.leaf_jobs, 0)) {
+            free(P);
+            free(orig);
+            goto oom;
+        }
+        b.defer = &d;
+    }
     res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
+    b.defer = NULL;
+    if (res == INSITU_OK && threads > 1)
+        res = build_jobs(t, &b, &d, threads, m);
     free(P);
     free(orig);
     builder_free(&b);
+    free(d.jobs);
+    free(d.blk_jobs.v);
+    free(d.leaf_jobs.v);
     if (res != INSITU_OK)
         goto fail;
     /* Keep a quarter for the updates' appends; shrinking a large block moves nothing. */
@@ -1167,11 +1938,32 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
     return INSITU_OK;
 oom:
     builder_free(&b);
+    free(d.jobs);
+    free(d.blk_jobs.v);
+    free(d.leaf_jobs.v);
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
     insitu__octree_free(&t);
     return res;
+}
+
+bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b)
+{
+    if (!a || !b || a->node_count != b->node_count || a->entry_count != b->entry_count ||
+        a->entry_live != b->entry_live || a->particle_count != b->particle_count ||
+        memcmp(a->root_min, b->root_min, sizeof a->root_min) != 0 ||
+        a->root_size != b->root_size)
+        return false;
+    for (size_t i = 0; i < a->node_count; ++i) {
+        const onode *x = &a->nodes[i], *y = &b->nodes[i];
+        if (x->parent != y->parent || x->link != y->link || x->count != y->count ||
+            x->cap != y->cap || x->csum != y->csum || x->depth != y->depth ||
+            x->internal != y->internal || x->flags != y->flags)
+            return false;
+    }
+    return a->entry_count == 0 ||
+           memcmp(a->entries, b->entries, a->entry_count * sizeof *a->entries) == 0;
 }
 
 void insitu__octree_free(insitu__octree **t)
@@ -2432,12 +3224,13 @@ static void sizes_at(const insitu__octree *t, size_t T2, size_t *node_words, siz
 static const int auto_thresholds[] = {8, 16, 32, 64};
 
 insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_depth,
-                                        size_t tree_budget, insitu__octree **out,
+                                        size_t tree_budget, int threads, insitu__octree **out,
                                         size_t *tree_bytes, insitu__msg *m)
 {
     const int nt = (int)(sizeof auto_thresholds / sizeof auto_thresholds[0]);
     insitu__octree *fine = NULL;
-    insitu_result res = insitu__octree_build(ps, auto_thresholds[0], max_depth, &fine, m);
+    insitu_result res = insitu__octree_build_threads(ps, auto_thresholds[0], max_depth, threads,
+                                                     &fine, m);
     if (res != INSITU_OK)
         return res;
     int pick = nt - 1;
@@ -2458,7 +3251,7 @@ insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_
         return INSITU_OK;
     }
     insitu__octree_free(&fine);
-    return insitu__octree_build(ps, auto_thresholds[pick], max_depth, out, m);
+    return insitu__octree_build_threads(ps, auto_thresholds[pick], max_depth, threads, out, m);
 }
 
 void insitu__octree_sizes_at(const insitu__octree *t, int leaf_threshold, size_t *node_words,

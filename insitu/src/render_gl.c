@@ -1461,12 +1461,13 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
         size_t budget = auto_budget(rs, ps->count), tree_bytes = 0;
         size_t points = POINT_BYTES * ps->count;   /* nothing fits when the points do not: 64 */
         res = insitu__octree_build_auto(ps, rs->max_depth, budget > points ? budget - points : 0,
-                                        &tree, &tree_bytes, m);
+                                        rs->build_threads, &tree, &tree_bytes, m);
         r->last.threshold_picked = true;
         r->last.memory_budget = budget;
         r->auto_count = ps->count;
     } else {
-        res = insitu__octree_build(ps, threshold, rs->max_depth, &tree, m);
+        res = insitu__octree_build_threads(ps, threshold, rs->max_depth, rs->build_threads,
+                                           &tree, m);
     }
     if (res != INSITU_OK)
         return res;
@@ -1579,6 +1580,7 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
     sc.far_distance = rs->far_field_distance;
     sc.leaf_threshold = r->tree_threshold;   /* the near octree's: auto's pick too */
     sc.max_depth = rs->max_depth;
+    sc.build_threads = rs->build_threads;
     if ((res = insitu__splat_prepare(r->splat, &sc, m)) != INSITU_OK)
         return res;
     size_t nfar = insitu__splat_far_count(r->splat);
