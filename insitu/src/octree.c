@@ -395,6 +395,26 @@ static size_t first_bad(const insitu__particle_set *ps, size_t i0, size_t i1)
     return i1;
 }
 
+/* One particle's centre finite and radius finite and > 0; particle_error names what is not. */
+static inline bool particle_ok(const insitu__particle_set *ps, size_t i)
+{
+    const double *c = ps->pos + 3 * i;
+    double r = ps->radius[i];
+    return isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2]) && r > 0.0 && isfinite(r);
+}
+
+static insitu_result particle_error(const insitu__particle_set *ps, size_t i, insitu__msg *m)
+{
+    const double *c = ps->pos + 3 * i;
+    double r = ps->radius[i];
+    if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
+        return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                            "particle %zu: position (%g, %g, %g) is not finite", i, c[0], c[1],
+                            c[2]);
+    return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                        "particle %zu: radius %g must be finite and > 0", i, r);
+}
+
 /* each: false: only the count and the pointers (the caller scans the particles). */
 static insitu_result check_particles(const insitu__particle_set *ps, bool each, insitu__msg *m)
 {
@@ -405,17 +425,9 @@ static insitu_result check_particles(const insitu__particle_set *ps, bool each, 
     if (ps->count > 0 && (!ps->pos || !ps->radius))
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree build: %zu particles but pos or radius is NULL", ps->count);
-    for (size_t i = each ? 0 : ps->count; i < ps->count; ++i) {
-        const double *c = ps->pos + 3 * i;
-        double r = ps->radius[i];
-        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
-            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                "particle %zu: position (%g, %g, %g) is not finite", i, c[0],
-                                c[1], c[2]);
-        if (!(r > 0.0) || !isfinite(r))
-            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                "particle %zu: radius %g must be finite and > 0", i, r);
-    }
+    for (size_t i = each ? 0 : ps->count; i < ps->count; ++i)
+        if (!particle_ok(ps, i))
+            return particle_error(ps, i, m);
     return INSITU_OK;
 }
 
@@ -2795,15 +2807,8 @@ static insitu_result validate_listed(const insitu__particle_set *ps, const uint3
         size_t i = list[k];
         if (i >= ps->count)
             continue;
-        const double *c = ps->pos + 3 * i;
-        double r = ps->radius[i];
-        if (!isfinite(c[0]) || !isfinite(c[1]) || !isfinite(c[2]))
-            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                "particle %zu: position (%g, %g, %g) is not finite", i, c[0],
-                                c[1], c[2]);
-        if (!(r > 0.0) || !isfinite(r))
-            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                "particle %zu: radius %g must be finite and > 0", i, r);
+        if (!particle_ok(ps, i))
+            return particle_error(ps, i, m);
     }
     return INSITU_OK;
 }

@@ -402,6 +402,23 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
     return INSITU_OK;
 }
 
+/* The merge kernel's buffers: made (or remade, contents dropped) with room for `need` bytes
+ * and half as much again, 4 KiB at least. */
+static void grow_buffer(insitu__renderer *r, GLuint *buf, size_t *bytes, size_t need, GLenum usage)
+{
+    if (*buf && *bytes >= need)
+        return;
+    if (*buf) {
+        glDeleteBuffers(1, buf);
+        NAMES_GONE(r, 1);
+    }
+    size_t cap = need + need / 2 + 4096;
+    glCreateBuffers(1, buf);
+    NAMES_NEW(r, 1);
+    glNamedBufferData(*buf, (GLsizeiptr)cap, NULL, usage);
+    *bytes = cap;
+}
+
 /* The merge kernel's program, compiled on first use; false when it cannot be had here (the
  * updates then upload the edited lists as entry ranges, as before). */
 static bool merge_program(insitu__renderer *r)
@@ -439,13 +456,8 @@ static bool merge_program(insitu__renderer *r)
     /* its two buffers too, small (the first scripts grow them): every object the kernel
      * needs exists from the first step on, however late the first update comes (the soak
      * bench counts objects made after its first 100 steps as a leak) */
-    glCreateBuffers(1, &r->script_buf);
-    glNamedBufferData(r->script_buf, 4096, NULL, GL_STREAM_DRAW);
-    r->script_bytes = 4096;
-    glCreateBuffers(1, &r->places_buf);
-    glNamedBufferData(r->places_buf, 4096, NULL, GL_DYNAMIC_COPY);
-    r->places_bytes = 4096;
-    NAMES_NEW(r, 2);
+    grow_buffer(r, &r->script_buf, &r->script_bytes, 0, GL_STREAM_DRAW);
+    grow_buffer(r, &r->places_buf, &r->places_bytes, 0, GL_DYNAMIC_COPY);
     return true;
 }
 
@@ -1089,33 +1101,13 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
      * ranges above are fresh lists in words no script reads or writes). */
     if (d.script_leaves > 0) {
         size_t sb = d.script_words * 4;
-        if (!r->script_buf || r->script_bytes < sb) {
-            if (r->script_buf) {
-                glDeleteBuffers(1, &r->script_buf);
-                NAMES_GONE(r, 1);
-            }
-            size_t cap = sb + sb / 2 + 4096;
-            glCreateBuffers(1, &r->script_buf);
-            NAMES_NEW(r, 1);
-            glNamedBufferData(r->script_buf, (GLsizeiptr)cap, NULL, GL_STREAM_DRAW);
-            r->script_bytes = cap;
-        }
+        grow_buffer(r, &r->script_buf, &r->script_bytes, sb, GL_STREAM_DRAW);
         glNamedBufferSubData(r->script_buf, 0, (GLsizeiptr)sb, d.script);
         bytes += sb;
         r->last.gpu_merged = d.script_leaves;
         /* The kernel's own scratch (each edit's place in its old list): never uploaded. */
         size_t pb = (d.script_words - 4 * d.script_leaves) * 4;
-        if (!r->places_buf || r->places_bytes < pb) {
-            if (r->places_buf) {
-                glDeleteBuffers(1, &r->places_buf);
-                NAMES_GONE(r, 1);
-            }
-            size_t cap = pb + pb / 2 + 4096;
-            glCreateBuffers(1, &r->places_buf);
-            NAMES_NEW(r, 1);
-            glNamedBufferData(r->places_buf, (GLsizeiptr)cap, NULL, GL_DYNAMIC_COPY);
-            r->places_bytes = cap;
-        }
+        grow_buffer(r, &r->places_buf, &r->places_bytes, pb, GL_DYNAMIC_COPY);
         glUseProgram(r->merge_prog);
         glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, r->script_buf);
         glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, r->ssbo[1]);
