@@ -445,10 +445,9 @@ static void auto_threads_affinity(void)
     int a = insitu__octree_auto_threads();
     CHECK_MSG(a >= 1 && a <= 8, "auto threads %d, want 1 .. 8", a);
     cpu_set_t old, one;
-    if (sched_getaffinity(0, sizeof old, &old) != 0) {
-        printf("  sched_getaffinity failed: skipped the pinned case\n");
-        return;
-    }
+    /* Linux, where this test is built: the call must work (a failure is a failure, not a
+     * case left out) */
+    CHECK(sched_getaffinity(0, sizeof old, &old) == 0);
     int cpu = 0;
     while (cpu < CPU_SETSIZE && !CPU_ISSET(cpu, &old))
         ++cpu;

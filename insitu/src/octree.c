@@ -1320,6 +1320,30 @@ static int run_parallel(int want, par_fn fn, void *ctx)
     return started + 1;
 }
 
+/* fn(ctx, k) for the pieces k = 0 .. count-1, each taken once, by whichever of `threads`
+ * threads (run_parallel) asks for it next. */
+typedef void (*piece_fn)(void *ctx, size_t k);
+typedef struct pieces_pass {
+    piece_fn fn;
+    void *ctx;
+    size_t count;
+    _Atomic size_t next;
+} pieces_pass;
+
+static void pieces_worker(void *ctx, int id)
+{
+    (void)id;
+    pieces_pass *pp = ctx;
+    for (size_t k; (k = atomic_fetch_add(&pp->next, 1)) < pp->count;)
+        pp->fn(pp->ctx, k);
+}
+
+static void run_pieces(int threads, size_t count, piece_fn fn, void *ctx)
+{
+    pieces_pass pp = {fn, ctx, count, 0};
+    run_parallel(threads, pieces_worker, &pp);
+}
+
 /* The bits of a 4-bit value spread to every third bit. */
 static uint32_t spread4(uint32_t v)
 {
@@ -1349,22 +1373,17 @@ typedef struct order_pass {
     uint16_t *key;
     size_t *hist;              /* per piece: CELLS counts, then (after the sums) offsets */
     size_t pieces;
-    _Atomic size_t next;
     int stage;                 /* 0: keys and counts, 1: scatter */
 } order_pass;
 
-static void order_fn(void *ctx, int id)
+static void order_fn(void *ctx, size_t k)
 {
-    (void)id;
     enum { CELLS = 1 << (3 * ORDER_BITS) };
     order_pass *o = ctx;
     const insitu__particle_set *ps = o->ps;
     const size_t n = ps->count;
     const double scale = (double)(1 << ORDER_BITS) / o->t->root_size, top = (1 << ORDER_BITS) - 1;
-    for (;;) {
-        size_t k = atomic_fetch_add(&o->next, 1);
-        if (k >= o->pieces)
-            return;
+    {
         size_t i0 = n * k / o->pieces, i1 = n * (k + 1) / o->pieces;
         size_t *hist = o->hist + k * CELLS;
         if (o->stage == 0) {
@@ -1417,7 +1436,7 @@ static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__oct
         free(o.key); free(o.idx); free(o.hist);
         return NULL;
     }
-    run_parallel(threads, order_fn, &o);
+    run_pieces(threads, o.pieces, order_fn, &o);
     size_t sum = 0;
     for (size_t c = 0; c < CELLS; ++c)
         for (size_t k = 0; k < o.pieces; ++k) {
@@ -1426,8 +1445,7 @@ static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__oct
             sum += h;
         }
     o.stage = 1;
-    atomic_store(&o.next, 0);
-    run_parallel(threads, order_fn, &o);
+    run_pieces(threads, o.pieces, order_fn, &o);
     free(o.key);
     free(o.hist);
     return o.idx;
@@ -1437,25 +1455,18 @@ static uint32_t *spatial_order(const insitu__particle_set *ps, const insitu__oct
 typedef struct scan_pass {
     const insitu__particle_set *ps;
     size_t pieces;
-    _Atomic size_t next;
     size_t bad[ORDER_CHUNKS];  /* first bad particle of the piece, or its end */
     double box[ORDER_CHUNKS][7];
 } scan_pass;
 
-static void scan_fn(void *ctx, int id)
+static void scan_fn(void *ctx, size_t k)
 {
-    (void)id;
     scan_pass *sp = ctx;
     size_t n = sp->ps->count;
-    for (;;) {
-        size_t k = atomic_fetch_add(&sp->next, 1);
-        if (k >= sp->pieces)
-            return;
-        size_t i0 = n * k / sp->pieces, i1 = n * (k + 1) / sp->pieces;
-        sp->bad[k] = first_bad(sp->ps, i0, i1);
-        if (sp->bad[k] == i1)
-            sphere_box(sp->ps, i0, i1, sp->box[k]);
-    }
+    size_t i0 = n * k / sp->pieces, i1 = n * (k + 1) / sp->pieces;
+    sp->bad[k] = first_bad(sp->ps, i0, i1);
+    if (sp->bad[k] == i1)
+        sphere_box(sp->ps, i0, i1, sp->box[k]);
 }
 
 /* Checks the particles and finds their box (sphere_box) on `threads` threads; on bad input
@@ -1466,7 +1477,7 @@ static insitu_result scan_particles(const insitu__particle_set *ps, int threads,
     scan_pass sp = {0};
     sp.ps = ps;
     sp.pieces = ORDER_CHUNKS;
-    run_parallel(threads, scan_fn, &sp);
+    run_pieces(threads, sp.pieces, scan_fn, &sp);
     size_t n = ps->count;
     for (size_t k = 0; k < sp.pieces; ++k)
         if (sp.bad[k] != n * (k + 1) / sp.pieces)
@@ -1487,22 +1498,16 @@ static insitu_result scan_particles(const insitu__particle_set *ps, int threads,
 typedef struct fit_pass {
     const insitu__particle_set *ps;
     const insitu__octree *t;
-    _Atomic size_t next;
     _Atomic bool bad;
 } fit_pass;
 
-static void fit_fn(void *ctx, int id)
+static void fit_fn(void *ctx, size_t k)
 {
-    (void)id;
     fit_pass *f = ctx;
     size_t n = f->ps->count;
-    for (;;) {
-        size_t k = atomic_fetch_add(&f->next, 1);
-        if (k >= ORDER_CHUNKS || atomic_load(&f->bad))
-            return;
-        if (!centres_fit(f->ps, f->t, n * k / ORDER_CHUNKS, n * (k + 1) / ORDER_CHUNKS))
-            atomic_store(&f->bad, true);
-    }
+    if (!atomic_load(&f->bad) &&
+        !centres_fit(f->ps, f->t, n * k / ORDER_CHUNKS, n * (k + 1) / ORDER_CHUNKS))
+        atomic_store(&f->bad, true);
 }
 
 static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__octree *t,
@@ -1511,7 +1516,7 @@ static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__oc
     fit_pass f = {0};
     f.ps = ps;
     f.t = t;
-    run_parallel(threads, fit_fn, &f);
+    run_pieces(threads, ORDER_CHUNKS, fit_fn, &f);
     return !atomic_load(&f.bad);
 }
 
@@ -1530,7 +1535,6 @@ typedef struct pbuild {
     deferral *d;
     worker *w;
     int nw;
-    _Atomic size_t next;
     _Atomic unsigned char *claimed;    /* per job: taken by a thread */
     _Atomic long back;         /* the next job from the back is back - 1 */
     insitu__octree direct;     /* the final arrays, while the calling thread builds in them */
@@ -1672,16 +1676,9 @@ static void place_job(const pbuild *pb, size_t jx)
     memcpy(pb->entries + base_e, a->entries + j->e0, (j->e1 - j->e0) * sizeof *pb->entries);
 }
 
-static void place_fn(void *ctx, int id)
+static void place_fn(void *ctx, size_t k)
 {
-    (void)id;
-    pbuild *pb = ctx;
-    for (;;) {
-        size_t k = atomic_fetch_add(&pb->next, 1);
-        if (k >= pb->d->njobs)
-            return;
-        place_job(pb, k);
-    }
+    place_job(ctx, k);
 }
 
 /* The rest of a threaded build, after the top: the jobs on `threads` threads, the calling
@@ -1801,8 +1798,7 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
             for (unsigned ch = 0; ch < 8; ++ch)
                 pb.nodes[nd.link + ch].parent = root;
     }
-    atomic_store(&pb.next, 0);
-    run_parallel(threads, place_fn, &pb);
+    run_pieces(threads, J, place_fn, &pb);
     free(t->nodes);
     free(t->entries);
     t->nodes = dt->nodes;
