@@ -246,15 +246,24 @@ float grid_step_tau(vec3 o, vec3 d, float s, float s1, vec2 gspan, out vec3 c_g)
 #endif
 
 #ifdef HAS_PARTICLES
-// Leaf of the octree at scene point p: its particle count, offset into entries, its box.
+// A hole in a leaf's list (an incremental update's; HOLES in octree.c): flagged, skipped, and
+// not counted in `it`, so that a list with holes costs the budget what it would without them
+// and every pass ends where it would after a fresh build (render_gl.c's budget leaves room).
+const uint GAP = 0x80000000u;
+
+// Leaf of the octree at scene point p: its particle count, the offset into entries and word
+// count (holes included) of its list, its box.
 // The root box is closed, like box_hit's boxes and the octree's membership test: a point on
 // an upper face (q == 1) is in the last cell along that axis. Were that face open, a ray
 // lying in it (axis-parallel, in the plane x = root_min + root_size) would be outside the
 // tree at every t yet inside the box by box_hit, and so creep through the whole box by eps
 // steps: ~10^6 composites in float, whose rounded 1 - a moved alpha by 4e-3 (and a cost of
 // many passes). Every sphere lies in the root box, so such a ray only touches them.
-bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi)
+bool find_leaf(vec3 p, out uint count, out uint offset, out uint span, out vec3 lo, out vec3 hi)
 {
+    count = 0u;
+    offset = 0u;
+    span = 0u;
     vec3 q = (p - u_oct_min) / u_oct_size;
     if (any(lessThan(q, vec3(0.0))) || any(greaterThan(q, vec3(1.0))))
         return false;
@@ -269,8 +278,13 @@ bool find_leaf(vec3 p, out uint count, out uint offset, out vec3 lo, out vec3 hi
             node = s.y;
             continue;
         }
-        count = type == 1u ? (s.x >> 2) : 0u;
+        count = type != 0u ? (s.x >> 2) : 0u;
         offset = s.y;
+        span = count;
+        if (type == 3u) {   // a list with holes: its word count first
+            span = ENTRY(offset);
+            offset++;
+        }
         float cell = u_oct_size / float(1u << uint(d));
         lo = u_oct_min + vec3(ci >> uint(21 - d)) * cell;
         hi = lo + cell;
@@ -359,6 +373,7 @@ float particle_tau_full(uint i, float d2)
 const int CHUNK_LEAVES = 4;   // 1: 1.2x slower, 2 and 4 the same, 8: 1.15x slower
 float c_t[LOCAL_MAX];    // projection: ray parameter of the closest approach
 uint c_i[LOCAL_MAX];     // particle (during the walk)
+uint h_i[32];            // the walk's block of a leaf's list: its particles' words
 float c_tau[LOCAL_MAX];  // whole tau(d) (after the walk)
 vec3 c_ctau[LOCAL_MAX];  // tau times linear colour (after the walk)
 int c_n = 0;
@@ -415,7 +430,7 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
     float eps = 1e-6 * u_oct_size;
     bool full = false;
     int leaves = 0;
-    uint count = 0u, offset = 0u;
+    uint count = 0u, offset = 0u, span = 0u;
     float seg_end = cut;
     while (tw < cut) {
         it++;
@@ -426,7 +441,7 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
         vec3 lo, hi;
         count = 0u;
         seg_end = cut;
-        if (find_leaf(o + d * (tw + eps), count, offset, lo, hi)) {
+        if (find_leaf(o + d * (tw + eps), count, offset, span, lo, hi)) {
             vec3 inv = 1.0 / d;
             vec3 ta = (lo - o) * inv, tb = (hi - o) * inv;
             bvec3 on_face = bvec3(uvec3(isnan(ta)) | uvec3(isnan(tb)));   // see box_hit
@@ -443,7 +458,9 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
         // The leaf in blocks of 32 entries: first the hits' bits (the loop every entry goes
         // through, kept short: llvmpipe runs all of an `if` for every ray), then the list
         // work for each set bit alone.
+        // A block is 32 particles, the holes between them left out (h_i: its particles).
         int n0 = c_n;
+        uint w = 0u;   // the list's next word
         for (uint b0 = 0u; b0 < count && !full; b0 += 32u) {
             it++;
             if (it + 32 + 32 + reserve > u_budget) {
@@ -454,11 +471,15 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
             }
             uint nb = min(32u, count - b0);
             uint hits = 0u;
-            for (uint j = 0u; j < nb; ++j) {
+            for (uint j = 0u; j < nb && w < span; ++w) {
+                uint e = ENTRY(offset + w);
                 float d2, r;
-                float tc = c_approach(ENTRY(offset + b0 + j), o, d, d2, r);
-                bool hit = d2 < r * r && tc >= tw && tc < seg_end;
+                float tc = c_approach(e & ~GAP, o, d, d2, r);
+                bool live = e < GAP;
+                bool hit = live && d2 < r * r && tc >= tw && tc < seg_end;
+                h_i[j] = e;
                 hits |= hit ? 1u << j : 0u;
+                j += live ? 1u : 0u;
             }
             it += int(nb);
             while (hits != 0u) {
@@ -469,7 +490,7 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
                     full = true;
                     break;
                 }
-                uint i = ENTRY(offset + b0 + uint(j));
+                uint i = h_i[j];
                 float d2, r;
                 c_t[c_n] = c_approach(i, o, d, d2, r);
                 c_i[c_n] = i;
@@ -495,13 +516,15 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
         // leaf's all project later.
         overflow = true;
         cut = seg_end;
-        for (uint e = 0u; e < count; ++e) {
+        for (uint e = 0u; e < span; ++e) {
+            uint i = ENTRY(offset + e);
+            if (i >= GAP)
+                continue;
             it++;
             if (it + 8 + reserve > u_budget) {
                 out_of_budget = true;
                 return tw;
             }
-            uint i = ENTRY(offset + e);
             float d2, r;
             float tc = c_approach(i, o, d, d2, r);
             if (!(d2 < r * r && tc >= tw && tc < cut))
@@ -574,15 +597,17 @@ bool c_merge_at(vec3 o, vec3 d, float t, out float tau, out vec3 ctau)
 {
     tau = 0.0;
     ctau = vec3(0.0);
-    uint count = 0u, offset = 0u;
+    uint count = 0u, offset = 0u, span = 0u;
     vec3 lo, hi;
-    if (!find_leaf(o + d * (t + 1e-6 * u_oct_size), count, offset, lo, hi))
+    if (!find_leaf(o + d * (t + 1e-6 * u_oct_size), count, offset, span, lo, hi))
         return true;
     if (it + int(min(count, 4096u)) + 64 > u_budget)
         return false;
-    for (uint e = 0u; e < count; ++e) {
-        it++;
+    for (uint e = 0u; e < span; ++e) {
         uint i = ENTRY(offset + e);
+        if (i >= GAP)
+            continue;
+        it++;
         float d2, r;
         float tc = c_approach(i, o, d, d2, r);
         if (tc == t && d2 < r * r) {
@@ -762,11 +787,11 @@ void main()
 #endif
         uint count = 0u;
 #ifdef HAS_PARTICLES
-        uint offset = 0u;
+        uint offset = 0u, span = 0u;
         vec3 lo, hi;
         // Look the leaf up a hair past t so that a ray on a face picks the cell ahead.
         float eps = 1e-6 * u_oct_size;
-        bool in_tree = find_leaf(o + d * (t + eps), count, offset, lo, hi);
+        bool in_tree = find_leaf(o + d * (t + eps), count, offset, span, lo, hi);
         if (in_tree) {
             vec3 inv = 1.0 / d;
             vec3 ta = (lo - o) * inv, tb = (hi - o) * inv;
@@ -800,9 +825,11 @@ void main()
         l_n = 0;
         bool overflow = false;
         float rmin = 1e30;
-        for (uint e = 0u; e < count; ++e) {
-            it++;
+        for (uint e = 0u; e < span; ++e) {
             uint i = ENTRY(offset + e);
+            if (i >= GAP)
+                continue;
+            it++;
             vec4 pr = POINT(i);
             vec3 oc = pr.xyz - o;
             float tc = dot(oc, d);
@@ -910,9 +937,11 @@ void main()
             }
 #endif
             if (overflow) {
-                for (uint e = 0u; e < count; ++e) {
-                    it++;
+                for (uint e = 0u; e < span; ++e) {
                     uint i = ENTRY(offset + e);
+                    if (i >= GAP)
+                        continue;
+                    it++;
                     vec4 pr = POINT(i);
                     vec3 oc = pr.xyz - o;
                     float tc = dot(oc, d);

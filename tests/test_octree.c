@@ -748,7 +748,11 @@ static void encode_decode(void)
                    (uint32_t)g.entry_count, "outside");
     corrupt_expect("leaf count past the entries", &g, 2 * leaf_slot,
                    1u | ((uint32_t)(g.entry_count + 1) << 2), "outside");
-    corrupt_expect("type 3", &g, 2 * leaf_slot, 3u, "type 3");
+    /* type 3 is a leaf whose list has holes (an incremental update's): a count of 0, or a
+     * list whose first word (read as its word count) does not fit, is rejected */
+    corrupt_expect("type 3 with count 0", &g, 2 * leaf_slot, 3u, "with holes");
+    corrupt_expect("type 3 over a list without holes", &g, 2 * big_leaf_slot,
+                   3u | ((g.nodes[2 * big_leaf_slot] >> 2) << 2), "with holes");
     corrupt_expect("empty slot with payload", &g, 2 * offset_leaf_slot, 0u, "payload");
     corrupt_expect("leaf with count 0", &g, 2 * leaf_slot, 1u, "outside");
     {   /* a leaf list out of order */

@@ -502,24 +502,20 @@ static void collect_raw(void *user, const insitu__octree_leaf *l)
     memcpy(ls->v[ls->n - 1].list, l->particles, l->count * sizeof *l->particles);
 }
 
-/* The GPU merge of the edit scripts (shaders/octree_merge_comp.glsl): after every step the
- * entry words of every leaf read back from GL equal the CPU tree's list word for word, in
- * order (gpu_matches_rebuild compares sets). Births grow lists past their reservation (a
- * relocated list), deaths and jumps shrink them, counts crossing the threshold split and
- * collapse nodes; a second run has leaves of thousands of particles (the kernel's loop
- * budget). Also the sets against a fresh build. */
+/* The lists edited in place (holes, octree.c's HOLES) uploaded as changed words: after every
+ * step every leaf read back from GL (its holes checked by the decoder: slots in order, the
+ * last word a particle, the count right) holds the CPU tree's list, in order, and the sets
+ * equal a fresh build's. Births grow lists past their reservation (a relocated list), deaths
+ * and jumps shrink them, counts crossing the threshold split and collapse nodes; a second run
+ * has leaves of thousands of particles (long shifts and rewrites). */
 static void gpu_lists_exact(void)
 {
     const int Ts[2] = {6, 6000}, Ds[2] = {9, 2};
     const size_t Ns[2] = {3000, 16000};
     const int steps[2] = {200, 40};
-    for (int run = 0; run < 3; ++run) {
-        /* (the third run: the first one's steps with the lists sent as ranges) */
-        int c = run == 1;
-        bool merging = run < 2;
+    for (int c = 0; c < 2; ++c) {
         insitu__renderer *ren = su_renderer();
         insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
-        insitu__renderer_set_merge_policy(ren, merging ? INSITU__MERGE_ON : INSITU__MERGE_OFF);
         insitu__render_settings rs;
         su_settings(&rs, INSITU__QUALITY_BALANCED);
         rs.leaf_threshold = Ts[c];
@@ -528,7 +524,7 @@ static void gpu_lists_exact(void)
         plist p;
         pl_init(&p, Ns[c]);
         insitu__particle_set ps;
-        size_t acts[ACT_COUNT] = {0}, merged = 0, incremental = 0, words = 0, biggest = 0;
+        size_t acts[ACT_COUNT] = {0}, incremental = 0, words = 0, biggest = 0, bytes = 0;
         for (int step = 0; step < steps[c]; ++step) {
             if (step > 0)
                 pl_step(&p, false, acts);
@@ -537,7 +533,8 @@ static void gpu_lists_exact(void)
             insitu__particle_update u;
             insitu__renderer_last_update(ren, &u);
             incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
-            merged += u.gpu_merged;
+            if (u.kind == INSITU__UPDATE_INCREMENTAL)
+                bytes += u.bytes;
             leafset cpu = {0}, gpu = {0}, fresh = {0};
             insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect_raw, &cpu);
             uint32_t *nodes = NULL, *entries = NULL;
@@ -570,12 +567,11 @@ static void gpu_lists_exact(void)
             if (check_failures > 20)
                 break;
         }
-        printf("T %d, max_depth %d, %zu particles, %s: %d steps, %zu incremental, %zu leaves merged "
-               "on the GPU, largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c],
-               merging ? "GPU merge" : "entry ranges", steps[c],
-               incremental, merged, biggest, (double)words / steps[c]);
+        printf("T %d, max_depth %d, %zu particles: %d steps, %zu incremental (%.0f bytes each), "
+               "largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c], steps[c],
+               incremental, incremental ? (double)bytes / (double)incremental : 0.0, biggest,
+               (double)words / steps[c]);
         CHECK(incremental >= (size_t)steps[c] / 2);
-        CHECK(merging ? merged > 0 : merged == 0);
         pl_free(&p);
         su_done(&ren);
     }
@@ -671,28 +667,34 @@ static void duplicate_ids(void)
     su_done(&ren);
 }
 
-/* 50 incremental steps, then one frame; a second renderer given the same particles in the
- * same buffer order builds from scratch and draws the same frame: every float equal. Run
- * matched by index and by id (then the fresh renderer gets the particles in the first one's
- * slot order, which is the order its buffers hold). */
+/* 50 incremental steps, then frames; a second renderer given the same particles in the same
+ * buffer order builds from scratch and draws the same frames: every float equal. Run matched
+ * by index and by id (then the fresh renderer gets the particles in the first one's slot
+ * order, which is the order its buffers hold), at leaf thresholds 8 and 64 (leaves with more
+ * than the shader's 32-particle local lists: its overflow paths), each frame in every point
+ * mode (project, exact with sort, sample) at the default loop budget and at a small one that
+ * cuts rays into many passes: the updated lists' holes must not move where a pass ends. */
 static void render_after_updates(void)
 {
-    insitu__renderer *ren = su_renderer();
-    insitu__renderer *fresh = NULL;
     insitu__msg m = {{0}};
-    CHECK(insitu__renderer_create(&fresh, &m) == INSITU_OK);
-    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
-    insitu__render_settings rs;
-    su_settings(&rs, INSITU__QUALITY_BALANCED);
-    rs.leaf_threshold = 8;
     const int W = 64, H = 48;
     insitu__camera cam;
     su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
     insitu__view v;
     insitu__camera_view(&cam, 0, &v);
     float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
+    const int thresholds[2] = {8, 64};
+    int multi_pass = 0, frames = 0;
+    for (int ti = 0; ti < 2; ++ti)
     for (int by_id = 0; by_id < 2; ++by_id) {
-        rng_s = 0x50ULL + (uint64_t)by_id;
+        insitu__renderer *ren = su_renderer();
+        insitu__renderer *fresh = NULL;
+        CHECK(insitu__renderer_create(&fresh, &m) == INSITU_OK);
+        insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = thresholds[ti];
+        rng_s = 0x50ULL + (uint64_t)by_id + 2 * (uint64_t)ti;
         plist p;
         pl_init(&p, 4000);
         insitu__particle_set ps;
@@ -705,10 +707,7 @@ static void render_after_updates(void)
             insitu__particle_update u;
             insitu__renderer_last_update(ren, &u);
             incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
-            if (getenv("VERBOSE")) printf("step %d kind %d why %s changed %zu moved %zu est %g %g ms %g bytes %zu\n", step, u.kind, u.why, u.changed, u.moved, u.est_update_ms, u.est_rebuild_ms, u.ms, u.bytes);
         }
-        insitu__frame fa = {W, H, a, NULL, NULL, NULL};
-        CHECK_MSG(insitu__renderer_draw(ren, &v, &rs, 0, &fa, &m) == INSITU_OK, "%s", m.text);
         /* The same particles in slot order, for the fresh renderer. */
         size_t ns = 0;
         const uint32_t *slots = insitu__renderer_slots(ren, &ns);
@@ -730,33 +729,56 @@ static void render_after_updates(void)
         insitu__particle_update u;
         insitu__renderer_last_update(fresh, &u);
         CHECK_EQ_INT(u.kind, INSITU__UPDATE_REBUILD);
-        insitu__frame fb = {W, H, b, NULL, NULL, NULL};
-        CHECK_MSG(insitu__renderer_draw(fresh, &v, &rs, 0, &fb, &m) == INSITU_OK, "%s", m.text);
-        size_t differ = 0, lit = 0;
-        double maxd = 0;
-        for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
-            if (memcmp(&a[i], &b[i], sizeof(float)) != 0)
-                differ++;
-            maxd = fmax(maxd, fabs((double)a[i] - (double)b[i]));
-            lit += i % 4 == 3 && a[i] > 0.01f;
+        static const char *const modes[3] = {"project", "exact+sort", "sample"};
+        for (int mode = 0; mode < 3; ++mode)
+        for (int small = 0; small < 2; ++small) {
+            insitu__render_settings ds;
+            su_settings(&ds, mode == 1 ? INSITU__QUALITY_HIGH : INSITU__QUALITY_BALANCED);
+            ds.leaf_threshold = rs.leaf_threshold;
+            if (mode == 2)
+                ds.point_mode = INSITU__POINTS_SAMPLE;
+            /* the small budget: above the project walk's reserve (~900) and a leaf's gather */
+            int budget = small ? 1100 : 0;
+            if (small) {
+                insitu__renderer_set_budget(ren, budget);
+                insitu__renderer_set_budget(fresh, budget);
+            }
+            insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
+            CHECK_MSG(insitu__renderer_draw(ren, &v, &ds, 0, &fa, &m) == INSITU_OK, "%s", m.text);
+            int passes = insitu__renderer_last_passes(ren);
+            CHECK_MSG(insitu__renderer_draw(fresh, &v, &ds, 0, &fb, &m) == INSITU_OK, "%s", m.text);
+            CHECK_EQ_INT(insitu__renderer_last_passes(fresh), passes);
+            size_t differ = 0, lit = 0;
+            double maxd = 0;
+            for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
+                if (memcmp(&a[i], &b[i], sizeof(float)) != 0)
+                    differ++;
+                maxd = fmax(maxd, fabs((double)a[i] - (double)b[i]));
+                lit += i % 4 == 3 && a[i] > 0.01f;
+            }
+            printf("T %d, %s, %s: 50 steps (%zu incremental); %s, budget %s: %d passes, %zu of "
+                   "%d pixels lit; %zu of %d floats differ from the fresh build's frame (max "
+                   "|diff| %g); want 0\n", rs.leaf_threshold,
+                   by_id ? "matched by id" : "matched by index", modes[mode], incremental,
+                   modes[mode], small ? "1100" : "default", passes, lit, W * H, differ,
+                   W * H * 4, maxd);
+            CHECK_EQ_INT(differ, 0);
+            CHECK(lit > (size_t)(W * H) / 10);
+            multi_pass += passes > 1;
+            frames++;
         }
-        printf("%s: 50 steps (%zu incremental), %zu of %d pixels lit; %zu of %d floats differ "
-               "from the fresh build's frame (max |diff| %g); want 0\n",
-               by_id ? "matched by id" : "matched by index", incremental, lit, W * H, differ,
-               W * H * 4, maxd);
-        CHECK_EQ_INT(differ, 0);
-        CHECK(lit > (size_t)(W * H) / 10);
         CHECK(incremental >= 25);
         pl_free(&p);
         pl_free(&q);
+        insitu__renderer_destroy(&fresh);
+        su_done(&ren);
     }
+    CHECK(multi_pass >= frames / 2);   /* the small budget did cut the rays */
     (void)su_grid;   /* scene_util.h helpers this program does not need */
     (void)su_transfer;
     (void)su_compare;
     free(a);
     free(b);
-    insitu__renderer_destroy(&fresh);
-    su_done(&ren);
 }
 
 

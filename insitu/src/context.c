@@ -749,9 +749,6 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
         char moved[160];
         if (u.kind == INSITU__UPDATE_REBUILD)
             snprintf(moved, sizeof moved, "%zu changed", u.changed);
-        else if (u.gpu_merged > 0)   /* the edited lists went as edit scripts */
-            snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed; %zu lists merged "
-                     "on the GPU)", u.moved, u.changed, u.gpu_merged);
         else
             snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed)", u.moved, u.changed);
         char picked[128] = "";

@@ -444,10 +444,6 @@ typedef struct insitu__octree_delta {
     size_t node_range_count;
     const insitu__word_range *entry_ranges;  /* words of the entry buffer that changed */
     size_t entry_range_count;
-    /* Edit scripts (insitu__octree_set_scripts; layout at the top of octree.c): the leaves
-     * whose new lists the GPU makes from their old ones; NULL / 0 when none. */
-    const uint32_t *script;
-    size_t script_words, script_leaves;
 } insitu__octree_delta;
 
 /* Brings t, built from (or last updated to) `prev`, to `next`, in place. Particle i of next
@@ -471,9 +467,6 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
                                            const insitu__particle_set *next, const uint32_t *list,
                                            size_t listed, insitu__octree_delta *delta,
                                            insitu__msg *m);
-/* on: later updates describe the lists they edit as edit scripts (delta->script) instead of
- * entry ranges, for a GPU merge (render_gl.c); off (the default): entry ranges only. */
-void insitu__octree_set_scripts(insitu__octree *t, bool on);
 /* Writes `count` words of the GPU node encoding starting at word `first` (as
  * insitu__octree_encode would) into out. The range must lie inside the node words. */
 void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);
@@ -558,6 +551,8 @@ const insitu__renderer *insitu__context_renderer(const insitu_context *ctx);
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
 /* Passes the last draw needed (rays are cut into passes of a bounded loop budget). */
 int insitu__renderer_last_passes(const insitu__renderer *r);
+/* Tests: the loop budget of a ray per pass (iterations; at least 1024, else unchanged). */
+void insitu__renderer_set_budget(insitu__renderer *r, int budget);
 /* Mean ray-march steps per pixel of the last draw (one step: a grid sample and/or the
  * particles' contributions over it; empty-space skips are not steps). */
 double insitu__renderer_last_samples(const insitu__renderer *r);
@@ -582,7 +577,6 @@ typedef struct insitu__particle_update {
     size_t particles, changed, moved;
     double ms;                 /* slot matching + octree update or build + upload */
     size_t bytes;              /* bytes sent to the GPU buffers */
-    size_t gpu_merged;         /* leaves whose new lists the GPU merged from edit scripts */
     double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
     int leaf_threshold;        /* the tree's */
     bool threshold_picked;     /* leaf_threshold = auto picked it at this step */
@@ -596,15 +590,6 @@ typedef enum insitu__update_policy {
     INSITU__POLICY_REBUILD = 2      /* always rebuild */
 } insitu__update_policy;
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p);
-/* How an update sends the edited leaf lists: edit scripts merged on the GPU, or the rewritten
- * words as ranges (tests and the benchmark pin it; the library uses AUTO: the measured
- * cheaper). Either gives the same buffers. */
-typedef enum insitu__merge_policy {
-    INSITU__MERGE_AUTO = 0,
-    INSITU__MERGE_ON = 1,
-    INSITU__MERGE_OFF = 2
-} insitu__merge_policy;
-void insitu__renderer_set_merge_policy(insitu__renderer *r, insitu__merge_policy p);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);
@@ -654,6 +639,5 @@ extern const char insitu__shader_raycast_vert[];
 extern const char insitu__shader_raycast_frag[];
 extern const char insitu__shader_splat_vert[];
 extern const char insitu__shader_splat_frag[];
-extern const char insitu__shader_octree_merge_comp[];
 
 #endif /* INSITU_INTERNAL_H */

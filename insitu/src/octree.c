@@ -12,7 +12,11 @@
  * grown box between steps: then the tree would depend on history, and a fresh build (a
  * restart, a second renderer) would give a different tree and different pixels. When G is
  * below the coordinates' resolution (|coordinate| / G >= 2^52) the box is not snapped. If a
- * sphere still pokes out, the cube is grown until all fit.
+ * sphere still pokes out, the cube is grown until all fit. An update given the changed slots
+ * (insitu__octree_update_listed) keeps the root without a pass over all particles when no
+ * changed sphere made a face of the spheres' box or its smallest radius before, none reaches
+ * past them now, and the first cube tried fitted every centre (listed_root_same); otherwise
+ * the box is found again from all of them.
  * Zero particles: root_min = 0, size = 1, and the root's 8 children are empty leaves.
  *
  * MEMBERSHIP (the one overlap test, used everywhere, relative to root_min in double):
@@ -42,7 +46,8 @@
  * block b is nodes[1 + 8b .. 8 + 8b] (child slot = (index - 1) % 8) and a node's GPU slot is
  * its index - 1. Each node keeps its parent and depth; integer coordinates follow from the
  * path (the build and the leaf walks carry them). A leaf's particles are
- * entries[link .. link + count), ascending. An incremental update can edit this in place:
+ * entries[link .. link + count), ascending (a list with holes: HOLES). An incremental update
+ * can edit this in place:
  * re-point a leaf's (link, count) at a new range appended to entries (leaving a hole), turn a
  * leaf into an internal node by appending a block, or free a block (a free list); each edit
  * touches the GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
@@ -62,9 +67,7 @@
  *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
  *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
  *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
- *  2. Each leaf's list is merged once with its removals and additions, staying sorted (in
- *     place if it fits its reservation, else at the end of the entries with 25% room to grow,
- *     leaving a hole; in place only the runs between edits that shift move, see merge_runs).
+ *  2. Each leaf's list gets its removals and additions once, staying sorted, as HOLES says.
  *     A removal that is not in the list or an addition that already is (and is not also
  *     removed) fails with INSITU_ERR_INTERNAL: the caller rebuilds.
  *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
@@ -74,31 +77,26 @@
  *     freed; a leaf that the rule now splits is split by build_tree from its own list.
  * The edited node slots and entry ranges are collected, sorted and merged (gaps of up to
  * NODE_RANGE_GAP / ENTRY_RANGE_GAP words uploaded rather than split) into the delta's word
- * ranges, and the edit scripts packed (EDIT SCRIPTS). The root box must be the one the new
- * set fits (else no update, see ROOT BOX); when holes outnumber live entries the
- * update declines too (a rebuild compacts).
+ * ranges. The root box must be the one the new set fits (else no update, see ROOT BOX); when
+ * holes outnumber live entries the update declines too (a rebuild compacts).
  *
- * EDIT SCRIPTS (insitu__octree_set_scripts). A list is kept strictly ascending (the shader
- * sums a leaf's particles in list order and frames must equal a fresh build's), so one
- * insertion shifts the rest of its leaf, and at 1% moved most leaves get a few edits: as
- * rewritten words the update uploads a third of a rebuild's bytes. With scripts on, a leaf
- * edited in step 2 (lists of at most SCRIPT_MAX_WORDS words before and after, at most
- * SCRIPT_MAX_EDITS edits: the kernel's loop budget; longer ones stay entry ranges) is sent as
- * its edits instead, and shaders/octree_merge_comp.glsl repeats merge_runs on the GPU's copy,
- * word for word. delta->script, uint32:
- *   [4 * i .. 4 * i + 3]  leaf i: old offset, new offset (equal: in place), old count, first
- *                         edit (relative to the edits); i < script_leaves = L
- *   [4 L]                 the number of edits E
- *   [4 L + 1 ..]          E edits; leaf i's are from its first edit to leaf i + 1's (or E):
- *                         its removals, each as its index in the old list | 0x80000000,
- *                         ascending, then its additions, as slots, ascending.
- * Why it is safe on the GPU: a relocated list's new words are fresh (alloc_entries only
- * appends; holes are never reused), an in-place one stays in its reservation, and the entry
- * ranges of the same update (lists made by restructure) are fresh words too; so no two writes
- * meet and every script reads its leaf's old words as the last step left them. A leaf split or
- * freed by restructure after its edits has no script (it would only write into a hole). When
- * an update falls back to uploading everything (out of memory for its records) it has no
- * scripts either (they would apply their edits twice).
+ * HOLES. The shader sums a leaf's particles in list order and frames must equal a fresh
+ * build's, so a list stays ascending; kept dense, one insertion would shift the rest of its
+ * leaf, and at 1% moved most leaves get a few edits (an update rewrote a third of a rebuild's
+ * words). So a list the update edits gets holes: a hole is a word holding the slot it keeps
+ * the order for (a removed particle's, or its left neighbour's) with ENTRY_GAP (the top bit)
+ * set, so slot values, flag cleared, never decrease along the list and a binary search finds
+ * places. A removal sets the flag (one word); an addition takes the hole at its place, or
+ * moves the words between its place and the nearest hole (at most SHIFT_MAX, the room after
+ * the list counting as one) by one. A list without holes (a build's), one with no hole near
+ * enough, or one left with more holes than a quarter of its particles is rewritten with a
+ * hole after every GAP_EVERY particles (in place if it fits its reservation, else at the end
+ * of the entries with 25% room to grow, leaving a hole). Its last word is always a particle.
+ * A list with holes has one more word first, its word count ("span"); it is a type-3 slot
+ * (GPU ENCODING). Slots must be below 2^31 (else the update declines). The shader goes
+ * through holes without counting them against its loop budget, so a ray's passes end where
+ * they would on the fresh build's tree and frames stay equal bit for bit; the holes' quarter
+ * is the room that budget leaves (render_gl.c).
  *
  * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
  *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
@@ -106,13 +104,16 @@
  *            slot c = xbit | (ybit << 1) | (zbit << 2), a bit being 1 for the upper half of
  *            its parent on that axis.
  *            slot.x & 3  = type: 0 empty leaf (no particles, not refined),
- *                                1 leaf with particles, 2 internal node (3 is never used).
- *            slot.x >> 2 = type 1: the leaf's particle count (>= 1, < 2^30); else 0.
+ *                                1 leaf with particles, 2 internal node,
+ *                                3 leaf with particles whose list has holes (HOLES).
+ *            slot.x >> 2 = types 1, 3: the leaf's particle count (>= 1, < 2^30); else 0.
  *            slot.y      = type 2: the child node index n' (its slots are 8n' .. 8n' + 7);
  *                          type 1: offset into entries of the leaf's first particle index;
+ *                          type 3: offset of its word count w (count <= w < 2^30), the w
+ *                          words of its list after it (holes: the top bit set);
  *                          type 0: 0.
  *   entries: uint32 particle indices into the particle arrays, each leaf's list contiguous and
- *            strictly ascending. entry_count = the point entries of a fresh build; after
+ *            strictly ascending (holes aside). A fresh build has no holes. entry_count = the point entries of a fresh build; after
  *            updates it also counts the holes (words no slot refers to).
  *   A slot's box: depth l and integer coordinates q (0 .. 2^l - 1 per axis) found on the way
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
@@ -150,13 +151,17 @@ typedef struct onode {
     uint32_t count;            /* particles overlapping the node's cell (a leaf: its list) */
     uint32_t cap;              /* leaf: entries reserved at link (>= count) */
     uint32_t csum;             /* leaf with NODE_CSUM: its would-be children's counts, summed */
+    uint32_t span;             /* leaf with NODE_GAPS: the words of its list, holes included */
     uint8_t depth;
     uint8_t internal;
     uint8_t flags;             /* NODE_FREE, NODE_TOUCHED, NODE_DIRTY */
     uint8_t unused;
 } onode;
 
-enum { NODE_FREE = 1, NODE_TOUCHED = 2, NODE_DIRTY = 4, NODE_CSUM = 8 };
+enum { NODE_FREE = 1, NODE_TOUCHED = 2, NODE_DIRTY = 4, NODE_CSUM = 8, NODE_GAPS = 16 };
+
+/* A hole in a list with holes (HOLES at the top): the slot it keeps for order, flagged. */
+#define ENTRY_GAP UINT32_C(0x80000000)
 
 typedef struct u32vec {
     uint32_t *v;
@@ -185,11 +190,44 @@ struct insitu__octree {
     size_t range_cap;
     insitu__octree_delta delta;
     double cell[MAX_DEPTH_LIMIT + 3];   /* ldexp(root_size, -d): the update's walks */
-    /* Edit scripts (see EDIT SCRIPTS at the top): wanted by the caller; per scripted leaf of
-     * the current update its node and 4 header words, its edits, and the packed result. */
-    bool scripts;
-    u32vec script_node, script_head, script_edits, script;
+    /* The spheres' box the root was fitted to (sphere_box's 7 values) and whether the first
+     * cube tried fitted every centre: then a listed update whose changed spheres neither made
+     * nor reach past that box keeps the root without a pass over all particles (ROOT BOX). */
+    double sbox[7];
+    bool sbox_first;
 };
+
+/* A leaf's list (HOLES at the top): its words and their count, holes included. */
+static inline bool leaf_gapped(const onode *nd)
+{
+    return (nd->flags & NODE_GAPS) != 0;
+}
+
+static inline size_t leaf_span(const onode *nd)
+{
+    return leaf_gapped(nd) ? nd->span : nd->count;
+}
+
+static inline uint32_t *leaf_words(const insitu__octree *t, const onode *nd)
+{
+    return t->entries + nd->link + (leaf_gapped(nd) ? 1 : 0);
+}
+
+/* A leaf's particles, ascending, into out (room for its count); returns how many. */
+static size_t leaf_live(const insitu__octree *t, const onode *nd, uint32_t *out)
+{
+    const uint32_t *w = leaf_words(t, nd);
+    size_t span = leaf_span(nd), n = 0;
+    if (!leaf_gapped(nd)) {
+        if (span > 0)
+            memcpy(out, w, span * sizeof *out);
+        return span;
+    }
+    for (size_t j = 0; j < span; ++j)
+        if (!(w[j] & ENTRY_GAP))
+            out[n++] = w[j];
+    return n;
+}
 
 /* A particle relative to root_min (the canonical p), packed: one half cache line. */
 typedef struct prel {
@@ -319,6 +357,8 @@ static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree
         sphere_box(ps, 0, n, all);
         box = all;
     }
+    memcpy(t->sbox, box, sizeof t->sbox);
+    t->sbox_first = false;
     double lo[3] = {box[0], box[1], box[2]}, hi[3] = {box[3], box[4], box[5]};
     double rmin = box[6];
     double ext = 0.0, mag = 0.0;
@@ -367,8 +407,10 @@ static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree
         t->root_size = size;
         if (ok)
             ok = threads > 1 ? centres_fit_threads(ps, t, threads) : centres_fit(ps, t, 0, n);
-        if (ok)
+        if (ok) {
+            t->sbox_first = attempt == 0;
             return INSITU_OK;
+        }
         size += fmax(fmax(size * 0x1p-20, mag * DBL_EPSILON * 4.0), DBL_TRUE_MIN);
     }
     return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
@@ -379,6 +421,45 @@ static insitu_result fit_root_box(const insitu__particle_set *ps, insitu__octree
 static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t, insitu__msg *m)
 {
     return fit_root_box(ps, t, NULL, 1, m);
+}
+
+/* Whether the root fitted to the particles after a listed update (slots list[0 .. n), the only
+ * ones that differ between prev and next) is t's, found from those slots alone: when t's
+ * root came from the first cube tried, no old sphere of a listed slot touched the spheres'
+ * box (so the others still make every face of it and its smallest radius), and every new
+ * one lies in that box with its centre passing the root's test, then next's spheres have
+ * the same box and the same first cube fits every centre: the same root. False: unknown
+ * (fit_root over all particles decides). */
+static bool listed_root_same(const insitu__octree *t, const insitu__particle_set *prev,
+                             const insitu__particle_set *next, const uint32_t *list, size_t n)
+{
+    if (!t->sbox_first)
+        return false;
+    const double *b = t->sbox;
+    for (size_t k = 0; k < n; ++k) {
+        size_t s = list[k];
+        if (s < prev->count) {
+            const double *c = prev->pos + 3 * s;
+            double r = prev->radius[s];
+            if (!(r > b[6]))
+                return false;
+            for (int a = 0; a < 3; ++a)
+                if (!(c[a] - r > b[a] && c[a] + r < b[3 + a]))
+                    return false;
+        }
+        if (s < next->count) {
+            const double *c = next->pos + 3 * s;
+            double r = next->radius[s];
+            if (!(r >= b[6]))
+                return false;
+            for (int a = 0; a < 3; ++a) {
+                double p = c[a] - t->root_min[a];
+                if (!(c[a] - r >= b[a] && c[a] + r <= b[3 + a] && p >= 0.0 && p <= t->root_size))
+                    return false;
+            }
+        }
+    }
+    return true;
 }
 
 /* ------------------------------------------------------------------ build */
@@ -1122,7 +1203,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
                 !grow((void **)&d->jobs, &d->jobs_cap, d->njobs + 1, sizeof *d->jobs))
                 goto oom;
             d->jobs[d->njobs++] = (job){tk, t->node_count, t->entry_count, -1, 0, 0, 0, 0, false,
-                                (onode){0, 0, 0, 0, 0, 0, 0, 0, 0}};
+                                (onode){0, 0, 0, 0, 0, 0, 0, 0, 0, 0}};
             d->leaf_jobs.v[tk.node] = JOB_ROOT;
             continue;
         }
@@ -1187,7 +1268,7 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         note_dirty(t, tk.node);
         size_t pos[8], o = top;
         for (unsigned ch = 0; ch < 8; ++ch) {
-            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
+            t->nodes[first_child + ch] = (onode){tk.node, 0, 0, 0, 0, 0, (uint8_t)(depth + 1), 0, 0, 0};
             note_dirty(t, first_child + ch);
             pos[ch] = o;
             o += cnt[ch] + SCATTER_PAD;
@@ -1881,7 +1962,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
         if (!grow((void **)&t->entries, &t->entry_cap, 2 * n + 64, sizeof *t->entries))
             goto oom;
     }
-    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0};
+    t->nodes[0] = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, 0, 0};
     t->node_count = 1;
 
     b.t = t;
@@ -1967,6 +2048,7 @@ bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b)
         const onode *x = &a->nodes[i], *y = &b->nodes[i];
         if (x->parent != y->parent || x->link != y->link || x->count != y->count ||
             x->cap != y->cap || x->csum != y->csum || x->depth != y->depth ||
+            (leaf_gapped(x) && x->span != y->span) ||
             x->internal != y->internal || x->flags != y->flags)
             return false;
     }
@@ -1984,10 +2066,6 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
     free((*t)->eranges);
-    free((*t)->script_node.v);
-    free((*t)->script_head.v);
-    free((*t)->script_edits.v);
-    free((*t)->script.v);
     free(*t);
     *t = NULL;
 }
@@ -2019,6 +2097,8 @@ void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, v
         return;
     struct { uint32_t node, coord[3]; } stack[8 * (MAX_DEPTH_LIMIT + 2)];
     int sp = 0;
+    uint32_t *live = NULL;    /* a list with holes, without them */
+    size_t live_cap = 0;
     stack[sp].node = 0;
     stack[sp].coord[0] = stack[sp].coord[1] = stack[sp].coord[2] = 0;
     sp++;
@@ -2036,11 +2116,18 @@ void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, v
                 sp++;
             }
         } else if (nd->count > 0) {
-            insitu__octree_leaf leaf = {nd->depth, {q[0], q[1], q[2]}, nd->count,
-                                        t->entries + nd->link};
+            const uint32_t *list = t->entries + nd->link;
+            if (leaf_gapped(nd)) {
+                if (!grow((void **)&live, &live_cap, nd->count, sizeof *live))
+                    break;   /* out of memory: the leaves so far (a tests' function) */
+                leaf_live(t, nd, live);
+                list = live;
+            }
+            insitu__octree_leaf leaf = {nd->depth, {q[0], q[1], q[2]}, nd->count, list};
             fn(user, &leaf);
         }
     }
+    free(live);
 }
 
 /* ------------------------------------------------------------------ incremental update */
@@ -2184,11 +2271,10 @@ static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
     return true;
 }
 
-/* Gives leaf `node` the list tmp[0 .. n): in place when it fits its reservation, else in a new
- * one with room to grow (the old one becomes a hole). `scripted`: the GPU gets this list from
- * an edit script (apply_leaf), so no entry range is recorded. */
-static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n,
-                          bool scripted)
+/* Gives leaf `node` (an internal node being collapsed, or a leaf) the list tmp[0 .. n) without
+ * holes: in place when it fits its reservation, else in a new one with room to grow (the old
+ * one becomes a hole). */
+static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp, size_t n)
 {
     onode *nd = &t->nodes[node];
     bool moved = false;
@@ -2207,7 +2293,7 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     /* In place, only the words from the first difference to the last one (the GPU copy of
      * the words before and after is already right; words past the new count are unused). */
     size_t first = 0, end = n;
-    if (!moved && !scripted) {
+    if (!moved && !leaf_gapped(nd)) {
         size_t common = n < nd->count ? n : nd->count;
         const uint32_t *old = t->entries + nd->link;
         while (first < common && old[first] == tmp[first])
@@ -2216,12 +2302,14 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
             while (end > first && old[end - 1] == tmp[end - 1])
                 end--;
     }
-    bool slot_changed = moved || nd->internal || nd->count != n;
+    bool slot_changed = moved || nd->internal || nd->count != n || leaf_gapped(nd);
     nd->internal = 0;
     nd->count = (uint32_t)n;
+    nd->flags &= (uint8_t)~NODE_GAPS;
+    nd->span = 0;
     if (end > first) {
         memcpy(t->entries + nd->link + first, tmp + first, (end - first) * sizeof *tmp);
-        if (!scripted && !note_entries(t, nd->link + first, end - first))
+        if (!note_entries(t, nd->link + first, end - first))
             t->dirty_failed = true;
     }
     if (slot_changed)
@@ -2229,98 +2317,126 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     return true;
 }
 
-#define SCRIPT_REMOVE UINT32_C(0x80000000)   /* an edit that removes that slot */
-#define SCRIPT_MAX_WORDS 12000   /* longest list (before or after) a script may edit */
-#define SCRIPT_MAX_EDITS 768     /* most edits of one script */
-
-void insitu__octree_set_scripts(insitu__octree *t, bool on)
-{
-    if (t)
-        t->scripts = on;
-}
-
 typedef struct updater {
     insitu__octree *t;
     const insitu__particle_set *next;
-    u32vec tmp, stack;
+    u32vec tmp, stack, list;
 } updater;
 
-/* The merge of a leaf's edits, in place or into a new reservation: the list old[0 .. n) loses
- * the removals and gains the additions of ed[0 .. nr + na) (removals first, flagged with
- * SCRIPT_REMOVE, then additions, each ascending), written to dst (== old: in place), given
- * each edit's position in the old list, pos[] (a removal: its index; an addition: the index it
- * goes before). The edits cut the old list into runs, each of which moves by the additions
- * minus the removals before it; in place, the runs that move down go first, front to back,
- * then the runs that move up, back to front, so no run overwrites one that has yet to move,
- * and the runs that do not move are not touched (a leaf with as many removals as additions
- * keeps its tail). Then the additions go into the gaps. shaders/octree_merge_comp.glsl does
- * exactly this, word by word, from the same edits (EDIT SCRIPTS at the top). */
-static void merge_runs(const uint32_t *old, uint32_t *dst, size_t n, const uint32_t *ed, size_t nr,
-                       size_t na, const uint32_t *pos)
+/* A rewritten list with holes: a hole after every GAP_EVERY particles, so that an addition
+ * finds one within GAP_EVERY / 2 words on average; an addition moves at most SHIFT_MAX words
+ * to reach one (else the list is rewritten). A list keeps at most a quarter as many holes as
+ * particles (removals make holes): the shader's loops go through them uncounted, and its
+ * iteration budget (render_gl.c) leaves that quarter spare. */
+#define GAP_EVERY 8
+#define SHIFT_MAX 16
+
+static inline size_t gapped_span(size_t n)
 {
-    bool reloc = dst != old;
-    size_t x = 0, y = nr, ke = nr + na, cur = 0;
-    ptrdiff_t sh = 0;
-    for (;;) {   /* the runs that move down (relocated: all), front to back */
-        bool add_first = y < ke && (x >= nr || pos[y] <= pos[x]);
-        size_t end = add_first ? pos[y] : x < nr ? pos[x] : n;
-        if (end > cur && (reloc || sh < 0))
-            memmove(dst + (ptrdiff_t)cur + sh, old + cur, (end - cur) * sizeof *dst);
-        cur = end;
-        if (x >= nr && y >= ke)
-            break;
-        if (add_first) {
-            sh++;
-            y++;
-        } else {
-            sh--;
-            cur = pos[x] + 1;
-            x++;
-        }
-    }
-    if (!reloc) {   /* the runs that move up, back to front */
-        x = nr;
-        y = ke;
-        cur = n;
-        sh = (ptrdiff_t)na - (ptrdiff_t)nr;
-        for (;;) {
-            bool any = x > 0 || y > nr;
-            /* the latest event: a removal unless the last addition comes after it */
-            bool rem_last = x > 0 && (y <= nr || pos[x - 1] >= pos[y - 1]);
-            size_t start = !any ? 0 : rem_last ? pos[x - 1] + 1 : pos[y - 1];
-            if (cur > start && sh > 0)
-                memmove(dst + (ptrdiff_t)start + sh, old + start, (cur - start) * sizeof *dst);
-            cur = start;
-            if (!any)
-                break;
-            if (rem_last) {
-                sh++;
-                cur = pos[x - 1];
-                x--;
-            } else {
-                sh--;
-                y--;
-            }
-        }
-    }
-    sh = 0;   /* the additions, at their places */
-    for (x = 0, y = nr; y < ke;) {
-        if (x < nr && pos[x] < pos[y]) {
-            sh--;
-            x++;
-        } else {
-            dst[(ptrdiff_t)pos[y] + sh] = ed[y];
-            sh++;
-            y++;
-        }
-    }
+    return n + (n - 1) / GAP_EVERY;
 }
 
-/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits):
- * merged in place when the new list fits its reservation, else into a new one with room to
- * grow (the old one becomes a hole). The edits are recorded as the leaf's edit script when the
- * tree makes scripts and the lists are within the kernel's loop budget, else the changed words
- * as an entry range. */
+/* First j in w[0 .. n) whose slot (the flag cleared) is >= v; n if none. */
+static inline size_t lower_bound_slot(const uint32_t *w, size_t n, uint32_t v)
+{
+    size_t lo = 0;
+    while (n > 0) {
+        size_t half = n / 2;
+        if ((w[lo + half] & ~ENTRY_GAP) < v) {
+            lo += half + 1;
+            n -= half + 1;
+        } else {
+            n = half;
+        }
+    }
+    return lo;
+}
+
+/* out = old[0 .. n) (ascending) less rem[0 .. nr), plus add[0 .. na) (both ascending);
+ * SIZE_MAX when a removal is not in old or an addition is: *bad gets that slot, *in_it
+ * whether it was an addition. */
+static size_t merge_edits(const uint32_t *old, size_t n, const uint32_t *rem, size_t nr,
+                          const uint32_t *add, size_t na, uint32_t *out, uint32_t *bad,
+                          bool *in_it)
+{
+    *in_it = true;
+    size_t i = 0, x = 0, y = 0, o = 0;
+    while (i < n || y < na) {
+        if (y < na && (i >= n || add[y] < old[i])) {
+            out[o++] = add[y++];
+            continue;
+        }
+        if (y < na && add[y] == old[i]) {
+            *bad = add[y];
+            return SIZE_MAX;
+        }
+        if (x < nr && rem[x] < old[i]) {
+            *bad = rem[x];
+            *in_it = false;
+            return SIZE_MAX;
+        }
+        if (x < nr && rem[x] == old[i]) {
+            x++;
+            i++;
+            continue;
+        }
+        out[o++] = old[i++];
+    }
+    if (x < nr) {
+        *bad = rem[x];
+        *in_it = false;
+        return SIZE_MAX;
+    }
+    return o;
+}
+
+/* Leaf `node`'s list rewritten with holes (GAP_EVERY) from list[0 .. n), n >= 1: in place
+ * when it fits its reservation, else in a new one with room to grow (the old one becomes a
+ * hole). The whole list is one entry range. */
+static bool lay_out_gapped(insitu__octree *t, uint32_t node, const uint32_t *list, size_t n)
+{
+    onode *nd = &t->nodes[node];
+    size_t span = gapped_span(n), words = 1 + span;
+    if (words > nd->cap) {
+        size_t cap = words + words / 4 + 4;
+        uint32_t off;
+        if (!alloc_entries(t, cap, &off))
+            return false;
+        nd = &t->nodes[node];
+        t->entry_live -= nd->cap;
+        nd->link = off;
+        nd->cap = (uint32_t)cap;
+    }
+    uint32_t *w = t->entries + nd->link;
+    size_t k = 1;
+    for (size_t i = 0; i < n; ++i) {
+        if (i > 0 && i % GAP_EVERY == 0)
+            w[k++] = list[i - 1] | ENTRY_GAP;
+        w[k++] = list[i];
+    }
+    w[0] = (uint32_t)span;
+    nd->flags |= NODE_GAPS;
+    nd->span = (uint32_t)span;
+    nd->count = (uint32_t)n;
+    note_dirty(t, node);
+    if (!note_entries(t, nd->link, words))
+        t->dirty_failed = true;
+    return true;
+}
+
+static insitu_result disagree(uint32_t node, uint32_t slot, bool in_it, insitu__msg *m)
+{
+    return insitu__fail(m, INSITU_ERR_INTERNAL,
+                        "octree update: leaf %lu: the list disagrees with the walks (slot %lu "
+                        "is %s)", (unsigned long)node, (unsigned long)slot,
+                        in_it ? "already in it" : "not in it");
+}
+
+/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits;
+ * a slot in both stays). A list with holes is edited in place: a removal becomes a hole, an
+ * addition goes into the hole next to its place or moves the few words up to the nearest one
+ * (HOLES at the top); each changed word is an entry range. A list without holes (from a build),
+ * one with no hole near enough, or one left with too many is rewritten with holes. */
 static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, size_t nr,
                                 const uint64_t *add, size_t na, insitu__msg *m)
 {
@@ -2330,107 +2446,134 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     if (nd->internal || nr > cnt)
         return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
                             (unsigned long)node);
-    size_t newn = cnt - nr + na, ne = nr + na;
-    u32vec *ev = &t->script_edits;
-    size_t e0 = ev->n;
-    if (!grow((void **)&ev->v, &ev->cap, e0 + ne, sizeof *ev->v) ||
-        !grow((void **)&u->tmp.v, &u->tmp.cap, ne + 1, sizeof *u->tmp.v))
+    if (!grow((void **)&u->tmp.v, &u->tmp.cap, nr + na + 1, sizeof *u->tmp.v))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
-    uint32_t *ed = ev->v + e0, *pos = u->tmp.v;
-    for (size_t i = 0; i < nr; ++i)
-        ed[i] = (uint32_t)rem[i];
-    for (size_t i = 0; i < na; ++i)
-        ed[nr + i] = (uint32_t)add[i];
-    /* Each edit's place in the old list (the search starts where the last one of its kind
-     * ended: both are ascending); a removal must be there, an addition must not. */
-    const uint32_t *L = t->entries + nd->link;
-    for (size_t i = 0, from = 0; i < ne; ++i) {
-        if (i == nr)
-            from = 0;
-        /* lower bound in L[from .. cnt), without branches on the data (a mispredicted branch
-         * per halving was half the time of this function) */
-        uint32_t v = ed[i];
-        size_t lo = from, len = cnt - from;
-        if (len > 0) {
-            const uint32_t *b = L + from;
-            while (len > 1) {
-                size_t half = len / 2;
-                b = b[half] < v ? b + half : b;
-                len -= half;
+    /* The slots in both lists stay: R and A are the real edits. */
+    uint32_t *R = u->tmp.v, *A;
+    size_t kr = 0, ka = 0;
+    {
+        size_t x = 0, y = 0;
+        uint32_t *a_tmp = u->tmp.v + nr;
+        while (x < nr || y < na) {
+            uint32_t vr = x < nr ? (uint32_t)rem[x] : UINT32_MAX;
+            uint32_t va = y < na ? (uint32_t)add[y] : UINT32_MAX;
+            if (x < nr && y < na && vr == va) {
+                x++;
+                y++;
+            } else if (x < nr && vr < va) {
+                R[kr++] = vr;
+                x++;
+            } else {
+                a_tmp[ka++] = va;
+                y++;
             }
-            lo = (size_t)(b - L) + (*b < v);
         }
-        bool present = lo < cnt && L[lo] == v;
-        if (present && i >= nr) {
-            /* an addition already in the list is right only if it is removed too (a particle
-             * that moved but still overlaps this leaf) */
-            size_t a = 0, b = nr;
-            while (a < b) {
-                size_t mid = a + (b - a) / 2;
-                if (ed[mid] < v)
-                    a = mid + 1;
-                else
-                    b = mid;
+        A = a_tmp;
+    }
+    if (kr == 0 && ka == 0)
+        return INSITU_OK;
+    size_t newn = cnt - kr + ka;
+    size_t from = 0;           /* additions placed in place */
+    if (leaf_gapped(nd)) {
+        uint32_t *W = leaf_words(t, nd);
+        size_t S = nd->span, room = nd->cap - 1, base = nd->link + 1;
+        for (size_t i = 0; i < kr; ++i) {
+            size_t p = lower_bound_slot(W, S, R[i]);
+            while (p < S && (W[p] & ~ENTRY_GAP) == R[i] && (W[p] & ENTRY_GAP))
+                p++;
+            if (p >= S || W[p] != R[i])
+                return disagree(node, R[i], false, m);
+            W[p] |= ENTRY_GAP;
+            if (!note_entries(t, base + p, 1))
+                t->dirty_failed = true;
+        }
+        for (; from < ka; ++from) {
+            uint32_t a = A[from];
+            size_t p = lower_bound_slot(W, S, a), hole = SIZE_MAX;
+            for (size_t q = p; q < S && (W[q] & ~ENTRY_GAP) == a; ++q) {
+                if (W[q] == a)
+                    return disagree(node, a, true, m);
+                hole = q;   /* a hole keeping this very slot: between smaller and larger */
             }
-            present = !(a < nr && ed[a] == v);
+            if (hole == SIZE_MAX && p > 0 && (W[p - 1] & ENTRY_GAP))
+                hole = p - 1;
+            if (hole == SIZE_MAX && p < S && (W[p] & ENTRY_GAP))
+                hole = p;
+            if (hole != SIZE_MAX) {
+                W[hole] = a;
+                if (!note_entries(t, base + hole, 1))
+                    t->dirty_failed = true;
+                continue;
+            }
+            /* the nearest hole on either side, the room after the list counting as one */
+            size_t left = SIZE_MAX, right = SIZE_MAX;
+            for (size_t d = 1; d <= SHIFT_MAX && d <= p; ++d)
+                if (W[p - d] & ENTRY_GAP) {
+                    left = p - d;
+                    break;
+                }
+            for (size_t q = p; q < S + 1 && q <= p + SHIFT_MAX; ++q)
+                if (q == S ? S < room : (W[q] & ENTRY_GAP) != 0) {
+                    right = q;
+                    break;
+                }
+            if (left == SIZE_MAX && right == SIZE_MAX)
+                break;   /* rewritten below */
+            if (right == SIZE_MAX || (left != SIZE_MAX && p - left <= right - p)) {
+                memmove(W + left, W + left + 1, (p - 1 - left) * sizeof *W);
+                W[p - 1] = a;
+                if (!note_entries(t, base + left, p - left))
+                    t->dirty_failed = true;
+            } else {
+                memmove(W + p + 1, W + p, (right - p) * sizeof *W);
+                W[p] = a;
+                if (right == S)
+                    S++;
+                if (!note_entries(t, base + p, right - p + 1))
+                    t->dirty_failed = true;
+            }
         }
-        if (present != (i < nr))
-            return insitu__fail(m, INSITU_ERR_INTERNAL,
-                                "octree update: leaf %lu: the list disagrees with the walks (slot "
-                                "%lu is %s)", (unsigned long)node, (unsigned long)v,
-                                present ? "already in it" : "not in it");
-        pos[i] = (uint32_t)lo;
-        from = lo;
+        while (S > 0 && (W[S - 1] & ENTRY_GAP))
+            S--;   /* the last word is a particle's */
+        if (from == ka && newn > 0 && 4 * (S - newn) <= newn) {
+            if (S != nd->span) {
+                nd->span = (uint32_t)S;
+                W[-1] = (uint32_t)S;
+                if (!note_entries(t, base - 1, 1))
+                    t->dirty_failed = true;
+            }
+            nd->count = (uint32_t)newn;
+            if (cnt != newn)
+                note_dirty(t, node);
+            return INSITU_OK;
+        }
+        nd->span = (uint32_t)S;
     }
-    bool scripted = t->scripts && cnt <= SCRIPT_MAX_WORDS && newn <= SCRIPT_MAX_WORDS &&
-                    ne <= SCRIPT_MAX_EDITS;
-    uint32_t old_off = nd->link;
-    bool moved = newn > nd->cap;
-    if (moved) {
-        size_t cap = newn + newn / 4 + 4;
-        uint32_t off;
-        if (!alloc_entries(t, cap, &off))
-            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
-        nd = &t->nodes[node];
-        t->entry_live -= nd->cap;
-        nd->link = off;
-        nd->cap = (uint32_t)cap;
-    }
-    merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, nr, na, pos);
-    nd->count = (uint32_t)newn;
-    if (moved || cnt != newn)
+    /* Rewritten: the particles it holds now with the additions not yet placed. */
+    if (!grow((void **)&u->list.v, &u->list.cap, 2 * (cnt + ka) + 1, sizeof *u->list.v))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    uint32_t *now = u->list.v, *out = u->list.v + cnt + ka;
+    size_t have = leaf_live(t, nd, now), n;
+    uint32_t bad = 0;
+    bool in_it = false;
+    if (leaf_gapped(nd))
+        n = merge_edits(now, have, NULL, 0, A + from, ka - from, out, &bad, &in_it);
+    else
+        n = merge_edits(now, have, R, kr, A, ka, out, &bad, &in_it);
+    if (n == SIZE_MAX)
+        return disagree(node, bad, in_it, m);
+    if (n != newn)
+        return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
+                            (unsigned long)node);
+    if (n == 0) {   /* emptied: an empty leaf that keeps its reservation */
+        nd->count = 0;
+        nd->span = 0;
+        nd->flags &= (uint8_t)~NODE_GAPS;
         note_dirty(t, node);
-    if (scripted) {
-        /* The header: old offset, new offset, old count, first edit; then the removals, as
-         * their places in the old list, flagged, and the additions (their places are the
-         * kernel's to find). */
-        u32vec *h = &t->script_head;
-        if (!grow((void **)&h->v, &h->cap, h->n + 4, sizeof *h->v) ||
-            !vec_push(&t->script_node, node))
-            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
-        h->v[h->n++] = old_off;
-        h->v[h->n++] = nd->link;
-        h->v[h->n++] = (uint32_t)cnt;
-        h->v[h->n++] = (uint32_t)e0;
-        for (size_t i = 0; i < nr; ++i)
-            ed[i] = pos[i] | SCRIPT_REMOVE;
-        ev->n = e0 + ne;
-    } else {
-        /* The words from the first edit on (all of a moved list); with as many removals as
-         * additions, up to the run after the last edit (which stayed where it was). */
-        size_t first = 0, end = newn;
-        if (!moved && ne > 0) {
-            first = nr > 0 ? pos[0] : pos[nr];
-            if (nr > 0 && na > 0 && pos[nr] < first)
-                first = pos[nr];
-            if (nr == na) {
-                size_t lr = pos[nr - 1] + 1, la = pos[ne - 1];
-                end = lr > la ? lr : la;   /* where the last run starts, unshifted */
-            }
-        }
-        if (end > first && !note_entries(t, nd->link + first, end - first))
-            t->dirty_failed = true;
+        return INSITU_OK;
     }
+    if (!lay_out_gapped(t, node, out, n))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
     return INSITU_OK;
 }
 
@@ -2457,14 +2600,12 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
         } else {
             if (!grow((void **)&u->tmp.v, &u->tmp.cap, u->tmp.n + nd->count + 1, sizeof *u->tmp.v))
                 goto oom;
-            if (nd->count > 0)
-                memcpy(u->tmp.v + u->tmp.n, t->entries + nd->link, nd->count * sizeof *u->tmp.v);
-            u->tmp.n += nd->count;
+            u->tmp.n += leaf_live(t, nd, u->tmp.v + u->tmp.n);
             t->entry_live -= nd->cap;
         }
         if (x != node) {
             uint8_t dirty = nd->flags & NODE_DIRTY;
-            *nd = (onode){NONE, 0, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
+            *nd = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
         }
     }
     if (u->tmp.n > 1)
@@ -2479,7 +2620,7 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
                             "says %lu", (unsigned long)node, n,
                             (unsigned long)t->nodes[node].count);
     t->nodes[node].cap = 0;
-    if (!set_leaf_list(t, node, u->tmp.v, n, false))
+    if (!set_leaf_list(t, node, u->tmp.v, n))
         goto oom;
     return INSITU_OK;
 oom:
@@ -2499,15 +2640,16 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
         free(orig);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
     }
+    leaf_live(t, nd, orig);
     for (size_t j = 0; j < n; ++j) {
-        uint32_t s = t->entries[nd->link + j];
-        orig[j] = s;
+        uint32_t s = orig[j];
         for (int k = 0; k < 3; ++k)
             P[j].p[k] = u->next->pos[3 * (size_t)s + k] - t->root_min[k];
         P[j].r = u->next->radius[s];
     }
     t->entry_live -= nd->cap;
     nd->cap = 0;
+    nd->flags &= (uint8_t)~NODE_GAPS;
     builder b = {0};
     b.t = t;
     b.P = P;
@@ -2533,8 +2675,11 @@ static size_t leaf_children_sum(const updater *u, uint32_t node, const uint32_t 
         hi[k] = (double)(2u * q[k] + 2u) * h;
     }
     size_t sum = 0;
-    for (size_t j = 0; j < nd->count; ++j) {
-        uint32_t s = t->entries[nd->link + j];
+    const uint32_t *w = leaf_words(t, nd);
+    for (size_t j = 0, span = leaf_span(nd); j < span; ++j) {
+        uint32_t s = w[j];
+        if (s & ENTRY_GAP)
+            continue;
         double p[3];
         for (int k = 0; k < 3; ++k)
             p[k] = u->next->pos[3 * (size_t)s + k] - t->root_min[k];
@@ -2663,58 +2808,8 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
 #define NODE_RANGE_GAP 4
 #define ENTRY_RANGE_GAP 4
 
-/* The scripts of the leaves that are still the lists apply_leaf made (a leaf split or freed by
- * restructure afterwards lost its list: its script would only write into a hole, so it is
- * dropped), packed as EDIT SCRIPTS at the top describes. None when the whole buffers are
- * uploaded anyway (dirty_failed): a script run on top of the new words would apply its edits
- * twice. */
-static bool pack_scripts(insitu__octree *t, size_t *out_leaves)
-{
-    u32vec *h = &t->script_head, *e = &t->script_edits, *o = &t->script;
-    size_t leaves = t->script_node.n;
-    o->n = 0;
-    *out_leaves = 0;
-    if (t->dirty_failed || leaves == 0)
-        return true;
-    if (!grow((void **)&o->v, &o->cap, 4 * leaves + 1 + e->n, sizeof *o->v))
-        return false;
-    size_t kept = 0;
-    for (size_t i = 0; i < leaves; ++i) {
-        const onode *nd = &t->nodes[t->script_node.v[i]];
-        if (nd->internal || (nd->flags & NODE_FREE) || nd->link != h->v[4 * i + 1])
-            continue;
-        memcpy(o->v + 4 * kept, h->v + 4 * i, 4 * sizeof *o->v);
-        kept++;
-    }
-    /* The edits after the headers and the total; the first-edit words made relative to it. */
-    uint32_t *edits = o->v + 4 * kept + 1;
-    size_t ne = 0;
-    for (size_t i = 0, k = 0; i < leaves; ++i) {
-        const onode *nd = &t->nodes[t->script_node.v[i]];
-        if (nd->internal || (nd->flags & NODE_FREE) || nd->link != h->v[4 * i + 1])
-            continue;
-        size_t e0 = h->v[4 * i + 3], e1 = i + 1 < leaves ? h->v[4 * i + 7] : e->n;
-        memcpy(edits + ne, e->v + e0, (e1 - e0) * sizeof *edits);
-        o->v[4 * k + 3] = (uint32_t)ne;
-        ne += e1 - e0;
-        k++;
-    }
-    o->v[4 * kept] = (uint32_t)ne;
-    o->n = 4 * kept + 1 + ne;
-    *out_leaves = kept;
-    return true;
-}
-
 static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta, insitu__msg *m)
 {
-    size_t script_leaves = 0;
-    if (!pack_scripts(t, &script_leaves))
-        t->dirty_failed = true;   /* (then no scripts: everything is uploaded) */
-    if (t->dirty_failed)
-        t->script.n = script_leaves = 0;
-    delta->script = t->script.n ? t->script.v : NULL;
-    delta->script_words = t->script.n;
-    delta->script_leaves = script_leaves;
     size_t node_words = 2 * (t->node_count - 1);
     size_t nn = t->dirty_nodes.n, ne = t->erange_count;
     if (!grow((void **)&t->ranges, &t->range_cap, nn + ne + 2, sizeof *t->ranges))
@@ -2834,17 +2929,25 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     insitu_result res = list ? validate_listed(next, list, listed, m) : validate_particles(next, m);
     if (res != INSITU_OK)
         return res;
-    insitu__octree probe;
-    memset(&probe, 0, sizeof probe);
-    if ((res = fit_root(next, &probe, m)) != INSITU_OK)
-        return res;
-    if (memcmp(probe.root_min, t->root_min, sizeof probe.root_min) != 0 ||
-        probe.root_size != t->root_size) {
-        delta->reason = "the root box changed";
-        return INSITU_OK;
+    if (!list || !listed_root_same(t, prev, next, list, listed)) {
+        insitu__octree probe;
+        memset(&probe, 0, sizeof probe);
+        if ((res = fit_root(next, &probe, m)) != INSITU_OK)
+            return res;
+        if (memcmp(probe.root_min, t->root_min, sizeof probe.root_min) != 0 ||
+            probe.root_size != t->root_size) {
+            delta->reason = "the root box changed";
+            return INSITU_OK;
+        }
+        memcpy(t->sbox, probe.sbox, sizeof t->sbox);
+        t->sbox_first = probe.sbox_first;
     }
     if (t->entry_count - t->entry_live > t->entry_live + 4096) {
         delta->reason = "the entry buffer is more holes than entries";
+        return INSITU_OK;
+    }
+    if (prev->count >= ENTRY_GAP || next->count >= ENTRY_GAP) {
+        delta->reason = "2^31 particles or more: a list's holes are flagged in a slot's top bit";
         return INSITU_OK;
     }
 
@@ -2861,11 +2964,6 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     t->dirty_failed = false;
     t->dirty_nodes.n = 0;
     t->erange_count = 0;
-    t->script_node.n = t->script_head.n = t->script_edits.n = t->script.n = 0;
-    /* Scripts flag removals in the top bit of a slot. */
-    bool scripts_wanted = t->scripts;
-    if (prev->count >= SCRIPT_REMOVE || next->count >= SCRIPT_REMOVE)
-        t->scripts = false;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
     size_t steps = list ? listed : nmax;
     for (size_t k = 0; k < steps; ++k) {
@@ -2982,10 +3080,9 @@ fail:
     memset(delta, 0, sizeof *delta);
 done:
     t->tracking = false;
-    t->scripts = scripts_wanted;
     free(inner_old.v); free(leaves_old.v); free(inner_new.v); free(leaves_new.v);
     free(rem.v); free(add.v); free(sort_tmp);
-    free(u.tmp.v); free(u.stack.v);
+    free(u.tmp.v); free(u.stack.v); free(u.list.v);
     return res;
 }
 
@@ -2995,7 +3092,7 @@ static void encode_node(const onode *nd, uint32_t s[2])
         s[0] = 2u;
         s[1] = (nd->link - 1u) / 8u;
     } else if (nd->count > 0) {
-        s[0] = 1u | (nd->count << 2);
+        s[0] = (leaf_gapped(nd) ? 3u : 1u) | (nd->count << 2);
         s[1] = nd->link;
     } else {
         s[0] = 0u;
@@ -3043,10 +3140,10 @@ insitu_result insitu__octree_check_encodable(const insitu__octree *t, insitu__ms
                             "octree encode: %zu point entries: offsets exceed 32 bits",
                             t->entry_count);
     for (size_t i = 1; i < t->node_count; ++i)
-        if (!t->nodes[i].internal && t->nodes[i].count >= GPU_COUNT_LIMIT)
+        if (!t->nodes[i].internal && leaf_span(&t->nodes[i]) >= GPU_COUNT_LIMIT)
             return insitu__fail(m, INSITU_ERR_OVERFLOW,
-                                "octree encode: a leaf holds %lu particles (limit 2^30 - 1)",
-                                (unsigned long)t->nodes[i].count);
+                                "octree encode: a leaf's list is %lu words (limit 2^30 - 1)",
+                                (unsigned long)leaf_span(&t->nodes[i]));
     return INSITU_OK;
 }
 
@@ -3106,6 +3203,8 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
                             "(8 slots of 2 words per internal node)", node_words);
     size_t internal = node_words / 16;
     unsigned char *seen = calloc(internal / 8 + 1, 1);
+    uint32_t *live = NULL;     /* a list with holes, without them */
+    size_t live_cap = 0;
     if (!seen)
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree decode: out of memory");
     gtask stack[8 * (MAX_DEPTH_LIMIT + 2)];
@@ -3150,6 +3249,53 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
                     break;
                 insitu__octree_leaf leaf = {g.depth, {q[0], q[1], q[2]}, val, list};
                 fn(user, &leaf);
+            } else if (type == 3) {
+                /* a list with holes: its word count, then its words */
+                uint32_t span = y < entry_count ? entries[y] : 0;
+                if (val == 0 || y >= entry_count || span < val ||
+                    (uint64_t)y + 1 + span > entry_count) {
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): leaf of %lu particles "
+                                       "with holes: its %lu words at %lu + 1 do not fit the %zu "
+                                       "entries or its count", slot, g.depth, (unsigned long)val,
+                                       (unsigned long)span, (unsigned long)y, entry_count);
+                    break;
+                }
+                const uint32_t *w = entries + y + 1;
+                if (!grow((void **)&live, &live_cap, val, sizeof *live)) {
+                    res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree decode: out of memory");
+                    break;
+                }
+                size_t n = 0;
+                for (uint32_t j = 0; j < span && res == INSITU_OK; ++j) {
+                    bool hole = (w[j] & ENTRY_GAP) != 0;
+                    uint32_t v = w[j] & ~ENTRY_GAP;
+                    const char *why = NULL;
+                    if (j > 0 && v < (w[j - 1] & ~ENTRY_GAP))
+                        why = "slots not in order";
+                    else if (!hole && n > 0 && v <= live[n - 1])
+                        why = "particles not strictly ascending";
+                    else if (hole && j + 1 == span)
+                        why = "a hole as its last word";
+                    else if (!hole && n == val)
+                        why = "more particles than its count";
+                    if (why)
+                        res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                           "octree decode: slot %zu (depth %d): leaf list with "
+                                           "holes: %s at entry %lu", slot, g.depth, why,
+                                           (unsigned long)(y + 1 + j));
+                    else if (!hole)
+                        live[n++] = v;
+                }
+                if (res == INSITU_OK && n != val)
+                    res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                       "octree decode: slot %zu (depth %d): leaf list with holes "
+                                       "holds %zu particles, its count says %lu", slot, g.depth,
+                                       n, (unsigned long)val);
+                if (res != INSITU_OK)
+                    break;
+                insitu__octree_leaf leaf = {g.depth, {q[0], q[1], q[2]}, val, live};
+                fn(user, &leaf);
             } else if (type == 2) {
                 if (val != 0)
                     res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
@@ -3175,13 +3321,10 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
                     seen[y / 8] |= (unsigned char)(1u << (y % 8));
                     stack[sp++] = (gtask){y, g.depth + 1, {q[0], q[1], q[2]}};
                 }
-            } else {
-                res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                   "octree decode: slot %zu (depth %d): type 3 is not a node "
-                                   "type (x = %lu)", slot, g.depth, (unsigned long)x);
             }
         }
     }
+    free(live);
     free(seen);
     return res;
 }

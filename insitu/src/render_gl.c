@@ -59,12 +59,6 @@ struct insitu__renderer {
      * what the raycast reads them through: on llvmpipe a texel fetch is one gather and an
      * SSBO load a per-lane loop (measured on the paper scene at balanced: 5% faster). */
     GLuint tbo[4];
-    /* The incremental update's merge kernel (shaders/octree_merge_comp.glsl) and the buffer
-     * its edit scripts are uploaded to; merge_state 0: not tried yet, 1: ready, -1: it did
-     * not compile here (updates then upload entry ranges). */
-    GLuint merge_prog, script_buf, places_buf;
-    size_t script_bytes, places_bytes;
-    int merge_state;
     double root_min[3], root_size;
     double kappa;
     /* Slots (see set_particles): the uploaded particles in slot order, what the tree indexes. */
@@ -78,13 +72,6 @@ struct insitu__renderer {
     int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
     size_t auto_count;         /* auto: the particle count it picked tree_threshold at */
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
-    /* How an update sends the edited lists (see update_particles): its policy, the running
-     * estimates of the update's ms per changed particle each way (GPU merge of edit scripts,
-     * entry ranges), the way the last update went, updates since the other way was tried. */
-    insitu__merge_policy merge_policy;
-    double ms_merge, ms_ranges;
-    bool used_merge;
-    int since_probe;
     int rebuilds_by_estimate;  /* steps in a row rebuilt because the estimate said so */
     uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
     size_t pt_changed_n, pt_changed_cap;
@@ -143,10 +130,13 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
     /* llvmpipe (and softpipe) end a shader invocation's loops after 65535 iterations in all,
      * silently, and an invocation is a 4x4 block whose lanes' divergent loops add up (measured:
      * two branches of 40000 iterations each come to 65535). So each ray gets 65535 / 16
-     * iterations per pass and goes on in the next. GPUs get a generous budget that still keeps
-     * one pass short enough for display watchdogs. */
+     * iterations per pass and goes on in the next, less a fifth: the holes of the lists an
+     * incremental update edits (at most a quarter of their particles, octree.c's HOLES) are
+     * gone through but not counted, so that a pass ends where it would on a fresh build's
+     * tree. GPUs get a generous budget that still keeps one pass short enough for display
+     * watchdogs. */
     const char *ren = (const char *)glGetString(GL_RENDERER);
-    r->budget = ren && (strstr(ren, "llvmpipe") || strstr(ren, "softpipe")) ? 65535 / 16 - 64 : 4000000;
+    r->budget = ren && (strstr(ren, "llvmpipe") || strstr(ren, "softpipe")) ? 65535 / 20 - 64 : 4000000;
     insitu_result res = gl_check("creating the vertex array", m);
     if (res != INSITU_OK) {
         free(r);
@@ -192,18 +182,6 @@ static void free_particles(insitu__renderer *r)
             NAMES_GONE(r, 1);
         }
     memset(r->tbo, 0, sizeof r->tbo);
-    if (r->script_buf) {
-        glDeleteBuffers(1, &r->script_buf);
-        NAMES_GONE(r, 1);
-    }
-    r->script_buf = 0;
-    r->script_bytes = 0;
-    if (r->places_buf) {
-        glDeleteBuffers(1, &r->places_buf);
-        NAMES_GONE(r, 1);
-    }
-    r->places_buf = 0;
-    r->places_bytes = 0;
     insitu__octree_free(&r->tree);
     r->has_particles = false;
     r->slots_valid = false;
@@ -262,8 +240,6 @@ void insitu__renderer_destroy(insitu__renderer **rp)
     insitu__renderer *r = *rp;
     for (int i = 0; i < r->program_count; ++i)
         glDeleteProgram(r->programs[i].id);
-    if (r->merge_prog)
-        glDeleteProgram(r->merge_prog);
     if (r->grid_tex)
         glDeleteTextures(1, &r->grid_tex);
     if (r->tf_tex)
@@ -400,65 +376,6 @@ static insitu_result get_program(insitu__renderer *r, unsigned key, GLuint *out,
     r->program_count++;
     *out = p;
     return INSITU_OK;
-}
-
-/* The merge kernel's buffers: made (or remade, contents dropped) with room for `need` bytes
- * and half as much again, 4 KiB at least. */
-static void grow_buffer(insitu__renderer *r, GLuint *buf, size_t *bytes, size_t need, GLenum usage)
-{
-    if (*buf && *bytes >= need)
-        return;
-    if (*buf) {
-        glDeleteBuffers(1, buf);
-        NAMES_GONE(r, 1);
-    }
-    size_t cap = need + need / 2 + 4096;
-    glCreateBuffers(1, buf);
-    NAMES_NEW(r, 1);
-    glNamedBufferData(*buf, (GLsizeiptr)cap, NULL, usage);
-    *bytes = cap;
-}
-
-/* The merge kernel's program, compiled on first use; false when it cannot be had here (the
- * updates then upload the edited lists as entry ranges, as before). */
-static bool merge_program(insitu__renderer *r)
-{
-    if (r->merge_state != 0)
-        return r->merge_state > 0;
-    r->merge_state = -1;
-    insitu__msg m;
-    GLuint sh;
-    while (glGetError() != GL_NO_ERROR)
-        ;
-    if (compile(r, GL_COMPUTE_SHADER, insitu__shader_octree_merge_comp, "#line 2\n", &sh, &m) != INSITU_OK)
-        return false;
-    GLuint p = glCreateProgram();
-    if (!p) {
-        glDeleteShader(sh);
-        NAMES_GONE(r, 1);
-        return false;
-    }
-    NAMES_NEW(r, 1);
-    glAttachShader(p, sh);
-    glLinkProgram(p);
-    glDetachShader(p, sh);
-    glDeleteShader(sh);
-    NAMES_GONE(r, 1);
-    GLint ok = 0;
-    glGetProgramiv(p, GL_LINK_STATUS, &ok);
-    if (!ok || gl_check("linking the merge kernel", &m) != INSITU_OK) {
-        glDeleteProgram(p);
-        NAMES_GONE(r, 1);
-        return false;
-    }
-    r->merge_prog = p;
-    r->merge_state = 1;
-    /* its two buffers too, small (the first scripts grow them): every object the kernel
-     * needs exists from the first step on, however late the first update comes (the soak
-     * bench counts objects made after its first 100 steps as a leak) */
-    grow_buffer(r, &r->script_buf, &r->script_bytes, 0, GL_STREAM_DRAW);
-    grow_buffer(r, &r->places_buf, &r->places_bytes, 0, GL_DYNAMIC_COPY);
-    return true;
 }
 
 /* ------------------------------------------------------------------ grid */
@@ -1044,28 +961,6 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
                                       insitu__msg *m)
 {
     *done = false;
-    /* Edit scripts merged on the GPU upload a small fraction of the bytes of the rewritten
-     * lists (EDIT SCRIPTS in octree.c), but the merge itself is the GPU's work: free on a GPU,
-     * the host's on a software rasteriser (llvmpipe runs it on the calling thread, and there
-     * it costs more than copying the lists up). So under AUTO the way is chosen from the
-     * measured ms of each (host time of the whole update, per changed particle), each tried
-     * once at the start and the other one again every 16 updates so that both stay current. */
-    bool merge = false;
-    if (r->merge_policy != INSITU__MERGE_OFF && merge_program(r)) {
-        if (r->merge_policy == INSITU__MERGE_ON || !(r->ms_merge > 0))
-            merge = true;
-        else if (!(r->ms_ranges > 0))
-            merge = false;
-        else {
-            merge = r->ms_merge <= r->ms_ranges;
-            if (++r->since_probe >= 16) {
-                merge = !merge;
-                r->since_probe = 0;
-            }
-        }
-    }
-    r->used_merge = merge;
-    insitu__octree_set_scripts(r->tree, merge);
     insitu__octree_delta d;
     insitu_result res = insitu__octree_update_listed(r->tree, &r->slots, next, r->moved_slots,
                                                      r->moved_n, &d, m);
@@ -1097,53 +992,47 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         return res;
     bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true);
     bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false);
-    /* The edited lists: their edit scripts, merged into the entry buffer by the kernel (the
-     * ranges above are fresh lists in words no script reads or writes). */
-    if (d.script_leaves > 0) {
-        size_t sb = d.script_words * 4;
-        grow_buffer(r, &r->script_buf, &r->script_bytes, sb, GL_STREAM_DRAW);
-        glNamedBufferSubData(r->script_buf, 0, (GLsizeiptr)sb, d.script);
-        bytes += sb;
-        r->last.gpu_merged = d.script_leaves;
-        /* The kernel's own scratch (each edit's place in its old list): never uploaded. */
-        size_t pb = (d.script_words - 4 * d.script_leaves) * 4;
-        grow_buffer(r, &r->places_buf, &r->places_bytes, pb, GL_DYNAMIC_COPY);
-        glUseProgram(r->merge_prog);
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, r->script_buf);
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, r->ssbo[1]);
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, r->places_buf);
-        glUniform1ui(glGetUniformLocation(r->merge_prog, "u_leaves"), (GLuint)d.script_leaves);
-        GLint base_loc = glGetUniformLocation(r->merge_prog, "u_base");
-        const size_t per = (size_t)65535 * 8;   /* workgroups of 8, at most 65535 a dispatch */
-        for (size_t base = 0; base < d.script_leaves; base += per) {
-            size_t left = d.script_leaves - base, n = left < per ? left : per;
-            glUniform1ui(base_loc, (GLuint)base);
-            glDispatchCompute((GLuint)((n + 7) / 8), 1, 1);
+    /* Point data: the slots whose centre, radius, colour or sigma changed (found by
+     * set_particles, ascending), in runs of consecutive slots. Scattered slots are thousands
+     * of runs a step: written into one mapping of the span they cover per buffer, each run
+     * flushed on its own (as upload_ranges, and for the same reason); unmappable: a
+     * glNamedBufferSubData per run. */
+    if (r->pt_changed_n > 0) {
+        size_t lo = r->pt_changed[0], hi = r->pt_changed[r->pt_changed_n - 1] + 1;
+        float *pm = glMapNamedBufferRange(r->ssbo[2], (GLintptr)(lo * 16), (GLsizeiptr)((hi - lo) * 16),
+                                          GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+        uint32_t *cm = pm ? glMapNamedBufferRange(r->ssbo[3], (GLintptr)(lo * 8), (GLsizeiptr)((hi - lo) * 8),
+                                                  GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT)
+                          : NULL;
+        if (pm && !cm) {
+            glUnmapNamedBuffer(r->ssbo[2]);
+            pm = NULL;
         }
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 0, 0);
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, 0);
-        glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, 0);
-        glUseProgram(0);
-        /* The raycast reads the entries through a buffer texture; the next step's kernel, a
-         * read back or a buffer copy through the buffer API. */
-        glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT |
-                        GL_BUFFER_UPDATE_BARRIER_BIT);
-    }
-    /* Point data: runs of the slots whose centre, radius, colour or sigma changed (found by
-     * set_particles, ascending). */
-    enum { RUN = 1024 };
-    float pts[4 * RUN];
-    uint32_t cols[2 * RUN];
-    for (size_t i = 0; i < r->pt_changed_n;) {
-        size_t first = r->pt_changed[i], k = 0;
-        while (i < r->pt_changed_n && k < RUN && r->pt_changed[i] == first + k) {
-            point_words(r, next, first + k, pts + 4 * k, cols + 2 * k);
-            ++i;
-            ++k;
+        enum { RUN = 1024 };
+        float pts[4 * RUN];
+        uint32_t cols[2 * RUN];
+        for (size_t i = 0; i < r->pt_changed_n;) {
+            size_t first = r->pt_changed[i], k = 0;
+            float *pd = pm ? pm + 4 * (first - lo) : pts;
+            uint32_t *cd = cm ? cm + 2 * (first - lo) : cols;
+            while (i < r->pt_changed_n && (pm || k < RUN) && r->pt_changed[i] == first + k) {
+                point_words(r, next, first + k, pd + 4 * k, cd + 2 * k);
+                ++i;
+                ++k;
+            }
+            if (pm) {
+                glFlushMappedNamedBufferRange(r->ssbo[2], (GLintptr)((first - lo) * 16), (GLsizeiptr)(k * 16));
+                glFlushMappedNamedBufferRange(r->ssbo[3], (GLintptr)((first - lo) * 8), (GLsizeiptr)(k * 8));
+            } else {
+                glNamedBufferSubData(r->ssbo[2], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), pts);
+                glNamedBufferSubData(r->ssbo[3], (GLintptr)(first * 8), (GLsizeiptr)(k * 8), cols);
+            }
+            bytes += 24 * k;
         }
-        glNamedBufferSubData(r->ssbo[2], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), pts);
-        glNamedBufferSubData(r->ssbo[3], (GLintptr)(first * 8), (GLsizeiptr)(k * 8), cols);
-        bytes += 24 * k;
+        if (pm) {
+            glUnmapNamedBuffer(r->ssbo[2]);
+            glUnmapNamedBuffer(r->ssbo[3]);
+        }
     }
     r->last.bytes = bytes;
     return gl_check("uploading the changed particle ranges", m);
@@ -1210,10 +1099,6 @@ static void updated(insitu__renderer *r, const insitu__particle_set *next, doubl
         double per = ms / (double)r->last.changed;
         /* a re-measuring step (see set_particles) replaces the estimate it was made to check */
         r->ms_per_moved = probe ? per : running_estimate(r->ms_per_moved, per);
-        if (r->used_merge)
-            r->ms_merge = running_estimate(r->ms_merge, per);
-        else
-            r->ms_ranges = running_estimate(r->ms_ranges, per);
     }
     r->last.kind = r->last.changed > 0 || r->last.bytes > 0 ? INSITU__UPDATE_INCREMENTAL
                                                             : INSITU__UPDATE_NONE;
@@ -1251,8 +1136,6 @@ static int update_by_index(insitu__renderer *r, const insitu__particle_set *in, 
     if (!grow_set(&r->slots, &r->slots_cap, &r->slot_src, &r->slot_id, n))
         return -1;
     r->particle_generation++;      /* far-field splats re-read the point buffer */
-    if (r->merge_policy != INSITU__MERGE_OFF)
-        (void)merge_program(r);   /* compiled before the clock starts (see set_particles) */
     double t1 = insitu__now_ms();
     bool done = false;
     insitu_result res = update_particles(r, in, &done, m);
@@ -1296,10 +1179,6 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         r->last.why = "no particles";
         return INSITU_OK;
     }
-    /* The merge kernel at the first particles (23 ms to compile on llvmpipe, once), not at
-     * the first update: that one is timed for the update's cost estimate, and may come late. */
-    if (r->merge_policy != INSITU__MERGE_OFF)
-        (void)merge_program(r);
     insitu__particle_set merged_set;
     bool merged = false;
     insitu_result res;
@@ -1378,10 +1257,6 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     }
     r->last.est_rebuild_ms = est_rebuild;
     if (try_update) {
-        /* the merge kernel compiled before the clock starts: a one-time cost is not the
-         * update's (it made the first update look 30 ms slower here) */
-        if (r->merge_policy != INSITU__MERGE_OFF)
-            (void)merge_program(r);
         double t1 = insitu__now_ms();
         bool done;
         if ((res = update_particles(r, next, &done, m)) != INSITU_OK) {
@@ -1835,6 +1710,12 @@ int insitu__renderer_last_passes(const insitu__renderer *r)
     return r->last_passes;
 }
 
+void insitu__renderer_set_budget(insitu__renderer *r, int budget)
+{
+    if (r && budget >= 1024)
+        r->budget = budget;
+}
+
 long insitu__renderer_gl_objects(const insitu__renderer *r)
 {
     return r ? r->gl_names : 0;
@@ -1881,12 +1762,6 @@ void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_up
         *out = r->last;
         out->leaf_threshold = r->tree ? r->tree_threshold : 0;
     }
-}
-
-void insitu__renderer_set_merge_policy(insitu__renderer *r, insitu__merge_policy p)
-{
-    if (r)
-        r->merge_policy = p;
 }
 
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p)

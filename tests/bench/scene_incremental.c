@@ -9,10 +9,6 @@
  * timed over insitu__renderer_set_particles + glFinish (octree work, encoding, uploads; the
  * slot matching both share is inside too), and its bytes uploaded counted.
  *
- * The update renderer chooses how the edited leaf lists go up (GPU merge of edit scripts or
- * the rewritten words, from measured cost: insitu__renderer_set_merge_policy AUTO); two more
- * renderers pinned to each way give the stderr line "lists pinned: ..." (not in the CSV).
- *
  * Both renderers use the balanced preset's leaf_threshold and max_depth (auto and 16; draft
  * has the same, balanced is the default quality): the threshold auto picks for the scene,
  * pinned, so the figures are the default tree's; it is printed with the build line.
@@ -143,28 +139,17 @@ int bench_scene_incremental(const bench_args *a)
         double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
         double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
         for (int fi = 0; fi < nf; ++fi) {
-            insitu__renderer *ru = NULL, *rr = NULL, *rw[2] = {NULL, NULL};
+            insitu__renderer *ru = NULL, *rr = NULL;
             if (insitu__renderer_create(&ru, &m) != INSITU_OK ||
-                insitu__renderer_create(&rr, &m) != INSITU_OK ||
-                insitu__renderer_create(&rw[0], &m) != INSITU_OK ||
-                insitu__renderer_create(&rw[1], &m) != INSITU_OK) {
+                insitu__renderer_create(&rr, &m) != INSITU_OK) {
                 fprintf(stderr, "insitu_bench: renderer: %s\n", m.text);
                 exit(1);
             }
             insitu__renderer_set_update_policy(ru, INSITU__POLICY_UPDATE);
             insitu__renderer_set_update_policy(rr, INSITU__POLICY_REBUILD);
-            /* Side figures (stderr only): the update with the edited lists pinned to the GPU
-             * merge and to entry ranges; the CSV's update lets the renderer choose (AUTO). */
-            for (int w = 0; w < 2; ++w) {
-                insitu__renderer_set_update_policy(rw[w], INSITU__POLICY_UPDATE);
-                insitu__renderer_set_merge_policy(rw[w], w == 0 ? INSITU__MERGE_ON : INSITU__MERGE_OFF);
-            }
-            insitu__particle_update uu, ur, uw;
+            insitu__particle_update uu, ur;
             timed_set(ru, &s.ps, &rs, &uu);
             timed_set(rr, &s.ps, &rs, &ur);
-            for (int w = 0; w < 2; ++w)
-                timed_set(rw[w], &s.ps, &rs, &uw);
-            double *ms_w = malloc(2 * (size_t)steps * sizeof *ms_w), *b_w = malloc(2 * (size_t)steps * sizeof *b_w);
             size_t k = (size_t)llround(fs[fi] * (double)n), moved = 0, rebuilt = 0;
             double est_u = 0, est_r = 0;
             for (int st = 0; st < steps; ++st) {
@@ -178,10 +163,6 @@ int bench_scene_incremental(const bench_args *a)
                 }
                 ms_u[st] = timed_set(ru, &s.ps, &rs, &uu);
                 ms_r[st] = timed_set(rr, &s.ps, &rs, &ur);
-                for (int w = 0; w < 2; ++w) {
-                    ms_w[w * steps + st] = timed_set(rw[w], &s.ps, &rs, &uw);
-                    b_w[w * steps + st] = (double)uw.bytes;
-                }
                 b_u[st] = (double)uu.bytes;
                 b_r[st] = (double)ur.bytes;
                 moved += uu.moved;
@@ -201,16 +182,8 @@ int bench_scene_incremental(const bench_args *a)
                     n, fs[fi], mu, bu, mr, br, mr / mu, 100.0 * bu / br,
                     k ? 100.0 * (double)moved / ((double)k * steps) : 0.0, rebuilt, steps, est_u,
                     est_r);
-            fprintf(stderr, "    lists pinned: GPU merge %.2f ms %.0f B (%.2f%%), entry ranges %.2f ms %.0f B "
-                    "(%.2f%%)\n", median(ms_w, (size_t)steps), median(b_w, (size_t)steps),
-                    100.0 * median(b_w, (size_t)steps) / br, median(ms_w + steps, (size_t)steps),
-                    median(b_w + steps, (size_t)steps), 100.0 * median(b_w + steps, (size_t)steps) / br);
-            free(ms_w);
-            free(b_w);
             insitu__renderer_destroy(&ru);
             insitu__renderer_destroy(&rr);
-            insitu__renderer_destroy(&rw[0]);
-            insitu__renderer_destroy(&rw[1]);
         }
         free(ms_u); free(ms_r); free(b_u); free(b_r);
         free(s.ps.pos); free(s.ps.radius); free(s.ps.sigma); free(s.ps.rgb);
