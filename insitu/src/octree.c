@@ -2329,27 +2329,26 @@ typedef struct updater {
  * particles (removals make holes): the shader's loops go through them uncounted, and its
  * iteration budget (render_gl.c) leaves that quarter spare. */
 #define GAP_EVERY 8
-#define SHIFT_MAX 16
+#define SHIFT_MAX 64
 
 static inline size_t gapped_span(size_t n)
 {
     return n + (n - 1) / GAP_EVERY;
 }
 
-/* First j in w[0 .. n) whose slot (the flag cleared) is >= v; n if none. */
+/* First j in w[0 .. n) whose slot (the flag cleared) is >= v; n if none. Without branches on
+ * the data (a mispredicted branch per halving was half the time of the old sorted merge). */
 static inline size_t lower_bound_slot(const uint32_t *w, size_t n, uint32_t v)
 {
-    size_t lo = 0;
-    while (n > 0) {
+    if (n == 0)
+        return 0;
+    const uint32_t *b = w;
+    while (n > 1) {
         size_t half = n / 2;
-        if ((w[lo + half] & ~ENTRY_GAP) < v) {
-            lo += half + 1;
-            n -= half + 1;
-        } else {
-            n = half;
-        }
+        b = (b[half] & ~ENTRY_GAP) < v ? b + half : b;
+        n -= half;
     }
-    return lo;
+    return (size_t)(b - w) + ((*b & ~ENTRY_GAP) < v);
 }
 
 /* out = old[0 .. n) (ascending) less rem[0 .. nr), plus add[0 .. na) (both ascending);

@@ -39,6 +39,48 @@ static double timed_set(insitu__renderer *r, const insitu__particle_set *ps,
     return ms;
 }
 
+/* What the holes of the updated lists cost a frame (stderr only): the updated renderer's
+ * frame against the rebuilt one's (the same particles, trees equal but for the holes), and the
+ * rebuilt one at the loop budget llvmpipe had before holes (65535 / 16 - 64) against today's
+ * (65535 / 20 - 64: the holes' room); 416x260 pixels from the paper camera at balanced,
+ * wall ms, medians of 5 interleaved rounds. On a GPU the budget is not llvmpipe's. */
+static void render_cost(insitu__renderer *ru, insitu__renderer *rr, const insitu__render_settings *rs,
+                        size_t n)
+{
+    const int W = 416, H = 260;
+    insitu__camera cam;
+    paper_camera(&cam, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    float *img = malloc((size_t)W * H * 4 * sizeof *img);
+    insitu__frame fr = {W, H, img, NULL, NULL, NULL};
+    insitu__msg m;
+    double t[3][5];
+    int passes[3] = {0, 0, 0};
+    for (int k = -1; k < 5; ++k)
+        for (int w = 0; w < 3; ++w) {
+            insitu__renderer *r = w == 0 ? ru : rr;
+            if (w == 1)
+                insitu__renderer_set_budget(rr, 65535 / 20 - 64);
+            if (w == 2)
+                insitu__renderer_set_budget(rr, 65535 / 16 - 64);
+            double t0 = insitu__now_ms();
+            if (insitu__renderer_draw(r, &v, rs, 0, &fr, &m) != INSITU_OK) {
+                fprintf(stderr, "insitu_bench incremental: draw: %s\n", m.text);
+                exit(1);
+            }
+            if (k >= 0)
+                t[w][k] = insitu__now_ms() - t0;
+            passes[w] = insitu__renderer_last_passes(r);
+        }
+    insitu__renderer_set_budget(rr, 65535 / 20 - 64);
+    fprintf(stderr, "    a frame after the updates (%zu particles, %dx%d, balanced; llvmpipe budgets): "
+            "updated tree %.1f ms (%d passes), rebuilt %.1f ms (%d passes); rebuilt at the budget "
+            "before holes %.1f ms (%d passes)\n", n, W, H, median(t[0], 5), passes[0],
+            median(t[1], 5), passes[1], median(t[2], 5), passes[2]);
+    free(img);
+}
+
 int bench_scene_incremental(const bench_args *a)
 {
     FILE *csv = fopen(a->csv, "w");
@@ -182,6 +224,8 @@ int bench_scene_incremental(const bench_args *a)
                     n, fs[fi], mu, bu, mr, br, mr / mu, 100.0 * bu / br,
                     k ? 100.0 * (double)moved / ((double)k * steps) : 0.0, rebuilt, steps, est_u,
                     est_r);
+            if (fs[fi] == 0.01 && !a->quick)
+                render_cost(ru, rr, &rs, n);
             insitu__renderer_destroy(&ru);
             insitu__renderer_destroy(&rr);
         }
