@@ -880,9 +880,11 @@ static void auto_threshold(void)
 
 
 /* The update/rebuild choice cannot get stuck on a stale estimate: it is refreshed only by
- * updates, so after 15 steps in a row rebuilt because the estimate said so, the 16th
- * updates and measures again. Every particle moves each step (an update estimated dearer
- * than a rebuild); whatever the timings, no run of such rebuilds is longer than 15. */
+ * updates, so after 16 steps in a row rebuilt because the estimate said so the next one
+ * updates and measures again; a re-measured update that loses doubles the wait. Every
+ * particle moves each step (an update estimated dearer than a rebuild); whatever the timings,
+ * in 61 steps no run of such rebuilds is longer than 31 (16, then 32 if the first probe
+ * lost), and some step re-measured. */
 static void estimate_reprobe(void)
 {
     insitu__renderer *ren = su_renderer();
@@ -909,7 +911,8 @@ static void estimate_reprobe(void)
     }
     printf("61 steps, every particle moved: %d rebuilt by the estimate, longest run %d, %d "
            "re-measured by an update\n", by_estimate, longest, remeasured);
-    CHECK(longest <= 15);
+    /* re-measured after 16 steps in a row, then 32 (each losing probe doubles the wait) */
+    CHECK(longest <= 31);
     CHECK(by_estimate < 15 || remeasured >= 1);
     pl_free(&p);
     su_done(&ren);

@@ -89,7 +89,8 @@
  * places. A removal sets the flag (one word); an addition takes the hole at its place, or
  * moves the words between its place and the nearest hole (at most SHIFT_MAX, the room after
  * the list counting as one) by one. A list without holes (a build's), one with no hole near
- * enough, or one left with more holes than a quarter of its particles is rewritten with a
+ * enough, one with edits for more than an eighth of its particles (then the edits cost more
+ * than the rewrite), or one left with more holes than a quarter of its particles is rewritten with a
  * hole after every GAP_EVERY particles (in place if it fits its reservation, else at the end
  * of the entries with 25% room to grow, leaving a hole). Its last word is always a particle.
  * A list with holes has one more word first, its word count ("span"); it is a type-3 slot
@@ -2473,7 +2474,10 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         return INSITU_OK;
     size_t newn = cnt - kr + ka;
     size_t from = 0;           /* additions placed in place */
-    if (leaf_gapped(nd)) {
+    bool removed = false;      /* the removals made holes in place */
+    /* Edits of more than an eighth of the list: one rewrite (linear in the list) costs less
+     * than the searches and shifts (and at 100% moved every leaf would end rewritten anyway). */
+    if (leaf_gapped(nd) && 8 * (kr + ka) <= cnt + 8) {
         uint32_t *W = leaf_words(t, nd);
         size_t S = nd->span, room = nd->cap - 1, base = nd->link + 1;
         for (size_t i = 0; i < kr; ++i) {
@@ -2486,6 +2490,7 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
             if (!note_entries(t, base + p, 1))
                 t->dirty_failed = true;
         }
+        removed = true;
         for (; from < ka; ++from) {
             uint32_t a = A[from];
             size_t p = lower_bound_slot(W, S, a), hole = SIZE_MAX;
@@ -2555,7 +2560,7 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     size_t have = leaf_live(t, nd, now), n;
     uint32_t bad = 0;
     bool in_it = false;
-    if (leaf_gapped(nd))
+    if (removed)
         n = merge_edits(now, have, NULL, 0, A + from, ka - from, out, &bad, &in_it);
     else
         n = merge_edits(now, have, R, kr, A, ka, out, &bad, &in_it);

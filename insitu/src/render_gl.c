@@ -73,6 +73,7 @@ struct insitu__renderer {
     size_t auto_count;         /* auto: the particle count it picked tree_threshold at */
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
     int rebuilds_by_estimate;  /* steps in a row rebuilt because the estimate said so */
+    int reprobe_after;         /* ... after which the update is measured again (0: 16) */
     uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
     size_t pt_changed_n, pt_changed_cap;
     uint32_t *moved_slots;     /* slots whose centre or radius changed (or born, died) */
@@ -1148,6 +1149,7 @@ static int update_by_index(insitu__renderer *r, const insitu__particle_set *in, 
         return -1;
     updated(r, in, insitu__now_ms() - t1, false);
     r->rebuilds_by_estimate = 0;
+    r->reprobe_after = 16;
     insitu__particle_set *o = &r->slots;
     for (size_t i = 0; i < r->pt_changed_n; ++i) {
         size_t s = r->pt_changed[i];
@@ -1240,13 +1242,19 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             double est_update = per * (double)changed;
             r->last.est_update_ms = est_update;
             if (r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 && est_update > est_rebuild) {
-                /* Every 16th such step the update is measured again: the estimate is only
-                 * refreshed by updates, and one slow update (a busy machine, a small set's
-                 * fixed costs spread over few particles) would otherwise rule them out for
-                 * good. */
-                if (++r->rebuilds_by_estimate >= 16) {
+                /* After 16 such steps in a row the update is measured again: the estimate is
+                 * only refreshed by updates, and one slow update (a busy machine, a small
+                 * set's fixed costs spread over few particles) would otherwise rule them out
+                 * for good. A re-measured update that loses doubles the wait (up to 1024
+                 * steps): where everything moves every step an update costs ~15 rebuilds,
+                 * and one every 16 steps doubled the average step. */
+                if (r->reprobe_after < 16)
+                    r->reprobe_after = 16;
+                if (++r->rebuilds_by_estimate >= r->reprobe_after) {
                     r->rebuilds_by_estimate = 0;
-                    why = "update re-measured (every 16th step estimated cheaper to rebuild)";
+                    if (r->reprobe_after < 1024)
+                        r->reprobe_after *= 2;
+                    why = "update re-measured (after steps in a row estimated cheaper to rebuild)";
                 } else {
                     try_update = false;
                     why = "estimated cheaper to rebuild";
@@ -1268,7 +1276,10 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         if (done) {
             bool probe = r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 &&
                          r->last.est_update_ms > est_rebuild;
-            updated(r, next, insitu__now_ms() - t1, probe);
+            double ums = insitu__now_ms() - t1;
+            updated(r, next, ums, probe);
+            if (!probe || ums <= est_rebuild)
+                r->reprobe_after = 16;   /* the update is (again) the cheaper one */
             if (probe)
                 r->last.why = why;   /* the re-measuring step says so */
             r->rebuilds_by_estimate = 0;
