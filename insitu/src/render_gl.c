@@ -1246,11 +1246,14 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
                  * only refreshed by updates, and one slow update (a busy machine, a small
                  * set's fixed costs spread over few particles) would otherwise rule them out
                  * for good. A re-measured update that loses doubles the wait (up to 1024
-                 * steps): where everything moves every step an update costs ~15 rebuilds,
-                 * and one every 16 steps doubled the average step. */
+                 * steps): one every 16 steps that loses by 4x costs a fifth more a step. */
                 if (r->reprobe_after < 16)
                     r->reprobe_after = 16;
-                if (++r->rebuilds_by_estimate >= r->reprobe_after) {
+                /* Not when the estimate is 8 times a rebuild: no stale estimate is that far
+                 * off (each sample is held within 2x of it), and with every particle moving
+                 * an update can cost 30 rebuilds (6 s at 1,000,000): a stall to measure what
+                 * is known. Fewer moved particles lower the estimate with them. */
+                if (++r->rebuilds_by_estimate >= r->reprobe_after && est_update <= 8.0 * est_rebuild) {
                     r->rebuilds_by_estimate = 0;
                     if (r->reprobe_after < 1024)
                         r->reprobe_after *= 2;
