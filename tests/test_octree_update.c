@@ -269,11 +269,15 @@ static size_t leafsets_diff(leafset *a, leafset *b, const char *what, int step)
 /* ------------------------------------------------------------------ the octree alone */
 
 /* The update called directly, slot i = particle i (deaths swap the last particle in, births
- * append), for 300 steps at two settings of threshold and depth. */
+ * append), for 300 steps at two settings of threshold and depth, with lists with holes and
+ * dense. */
 static void matches_rebuild(void)
 {
     const int Ts[2] = {4, 12}, Ds[2] = {7, 10};
-    for (int c = 0; c < 2; ++c) {
+    for (int run = 0; run < 4; ++run) {
+        /* runs 0, 1: lists with holes (a build's default); 2, 3: the same steps, dense */
+        int c = run % 2;
+        bool holes = run < 2;
         rng_s = 0xABCDEFULL + (uint64_t)c;
         plist p;
         pl_init(&p, 2500);
@@ -287,6 +291,7 @@ static void matches_rebuild(void)
         CHECK_MSG(insitu__octree_build(&ps, Ts[c], Ds[c], &t, &m) == INSITU_OK, "%s", m.text);
         if (!t)
             return;
+        insitu__octree_set_holes(t, holes);
         size_t acts[ACT_COUNT] = {0}, updated = 0, rebuilt = 0, moved = 0, bad_steps = 0;
         size_t node_words_up = 0, entry_words_up = 0;
         for (int step = 0; step < 300; ++step) {
@@ -320,6 +325,7 @@ static void matches_rebuild(void)
                 CHECK(insitu__octree_build(&ps, Ts[c], Ds[c], &t, &m) == INSITU_OK);
                 if (!t)
                     break;
+                insitu__octree_set_holes(t, holes);
             }
             insitu__octree *fresh = NULL;
             CHECK(insitu__octree_build(&ps, Ts[c], Ds[c], &fresh, &m) == INSITU_OK);
@@ -354,10 +360,11 @@ static void matches_rebuild(void)
             if (check_failures > 20)
                 break;
         }
-        printf("T %d, max_depth %d: 300 steps, %zu updated in place, %zu rebuilt (root box "
-               "changed or fragmented), %zu particles moved across leaves, %zu node words and "
+        printf("T %d, max_depth %d, lists %s: 300 steps, %zu updated in place, %zu rebuilt (root "
+               "box changed or fragmented), %zu particles moved across leaves, %zu node words and "
                "%zu entry words rewritten; %zu steps differ from a fresh build\n  actions:",
-               Ts[c], Ds[c], updated, rebuilt, moved, node_words_up, entry_words_up, bad_steps);
+               Ts[c], Ds[c], holes ? "with holes" : "dense", updated, rebuilt, moved,
+               node_words_up, entry_words_up, bad_steps);
         for (int a = 0; a < ACT_COUNT; ++a)
             printf(" %s %zu%s", act_names[a], acts[a], a + 1 < ACT_COUNT ? "," : "\n");
         /* The sequence must exercise the update, not only rebuilds. */
@@ -513,9 +520,11 @@ static void gpu_lists_exact(void)
     const int Ts[2] = {6, 6000}, Ds[2] = {9, 2};
     const size_t Ns[2] = {3000, 16000};
     const int steps[2] = {200, 40};
-    for (int c = 0; c < 2; ++c) {
+    for (int run = 0; run < 4; ++run) {
+        int c = run % 2, holes = run < 2;   /* lists with holes, then dense */
         insitu__renderer *ren = su_renderer();
         insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__renderer_set_list_holes(ren, holes);
         insitu__render_settings rs;
         su_settings(&rs, INSITU__QUALITY_BALANCED);
         rs.leaf_threshold = Ts[c];
@@ -567,8 +576,9 @@ static void gpu_lists_exact(void)
             if (check_failures > 20)
                 break;
         }
-        printf("T %d, max_depth %d, %zu particles: %d steps, %zu incremental (%.0f bytes each), "
-               "largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c], steps[c],
+        printf("T %d, max_depth %d, %zu particles, lists %s: %d steps, %zu incremental (%.0f bytes "
+               "each), largest leaf %zu, %.0f entries a step\n", Ts[c], Ds[c], Ns[c],
+               holes ? "with holes" : "dense", steps[c],
                incremental, incremental ? (double)bytes / (double)incremental : 0.0, biggest,
                (double)words / steps[c]);
         CHECK(incremental >= (size_t)steps[c] / 2);
@@ -671,9 +681,10 @@ static void duplicate_ids(void)
  * buffer order builds from scratch and draws the same frames: every float equal. Run matched
  * by index and by id (then the fresh renderer gets the particles in the first one's slot
  * order, which is the order its buffers hold), at leaf thresholds 8 and 64 (leaves with more
- * than the shader's 32-particle local lists: its overflow paths), each frame in every point
- * mode (project, exact with sort, sample) at the default loop budget and at a small one that
- * cuts rays into many passes: the updated lists' holes must not move where a pass ends. */
+ * than the shader's 32-particle local lists: its overflow paths), with dense lists and with
+ * holes, each frame in every point mode (project, exact with sort, sample) at the default loop
+ * budget and at a small one that cuts rays into many passes: the updated lists' holes must not
+ * move where a pass ends. */
 static void render_after_updates(void)
 {
     insitu__msg m = {{0}};
@@ -685,12 +696,16 @@ static void render_after_updates(void)
     float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
     const int thresholds[2] = {8, 64};
     int multi_pass = 0, frames = 0;
+    for (int holes = 0; holes < 2; ++holes)
     for (int ti = 0; ti < 2; ++ti)
     for (int by_id = 0; by_id < 2; ++by_id) {
         insitu__renderer *ren = su_renderer();
         insitu__renderer *fresh = NULL;
         CHECK(insitu__renderer_create(&fresh, &m) == INSITU_OK);
         insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        /* both renderers alike: the setting also sets the loop budget */
+        insitu__renderer_set_list_holes(ren, holes);
+        insitu__renderer_set_list_holes(fresh, holes);
         insitu__render_settings rs;
         su_settings(&rs, INSITU__QUALITY_BALANCED);
         rs.leaf_threshold = thresholds[ti];
@@ -742,6 +757,9 @@ static void render_after_updates(void)
             if (small) {
                 insitu__renderer_set_budget(ren, budget);
                 insitu__renderer_set_budget(fresh, budget);
+            } else {   /* the default budget of the list setting */
+                insitu__renderer_set_list_holes(ren, holes);
+                insitu__renderer_set_list_holes(fresh, holes);
             }
             insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
             CHECK_MSG(insitu__renderer_draw(ren, &v, &ds, 0, &fa, &m) == INSITU_OK, "%s", m.text);
@@ -756,10 +774,10 @@ static void render_after_updates(void)
                 maxd = fmax(maxd, fabs((double)a[i] - (double)b[i]));
                 lit += i % 4 == 3 && a[i] > 0.01f;
             }
-            printf("T %d, %s, %s: 50 steps (%zu incremental); %s, budget %s: %d passes, %zu of "
-                   "%d pixels lit; %zu of %d floats differ from the fresh build's frame (max "
-                   "|diff| %g); want 0\n", rs.leaf_threshold,
-                   by_id ? "matched by id" : "matched by index", modes[mode], incremental,
+            printf("lists %s, T %d, %s: 50 steps (%zu incremental); %s, budget %s: %d passes, "
+                   "%zu of %d pixels lit; %zu of %d floats differ from the fresh build's frame "
+                   "(max |diff| %g); want 0\n", holes ? "with holes" : "dense", rs.leaf_threshold,
+                   by_id ? "matched by id" : "matched by index", incremental,
                    modes[mode], small ? "1100" : "default", passes, lit, W * H, differ,
                    W * H * 4, maxd);
             CHECK_EQ_INT(differ, 0);

@@ -467,6 +467,10 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
                                            const insitu__particle_set *next, const uint32_t *list,
                                            size_t listed, insitu__octree_delta *delta,
                                            insitu__msg *m);
+/* on (a build's default): later updates edit leaf lists with holes (octree.c, HOLES: a few
+ * words an edit, the shader reads the holes); off: they keep lists dense (an edit rewrites the
+ * rest of its list; DENSE LISTS). Either gives the same leaves and particle sets. */
+void insitu__octree_set_holes(insitu__octree *t, bool on);
 /* Writes `count` words of the GPU node encoding starting at word `first` (as
  * insitu__octree_encode would) into out. The range must lie inside the node words. */
 void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);
@@ -551,6 +555,12 @@ const insitu__renderer *insitu__context_renderer(const insitu_context *ctx);
 size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
 /* Passes the last draw needed (rays are cut into passes of a bounded loop budget). */
 int insitu__renderer_last_passes(const insitu__renderer *r);
+/* How this renderer's updates edit leaf lists: 1 with holes, 0 dense, -1 (the default) holes
+ * on a GPU, dense on a software rasteriser (render_gl.c says why); also sets the loop budget
+ * that goes with it. Frames equal a fresh build's either way (at the same setting). */
+void insitu__renderer_set_list_holes(insitu__renderer *r, int on);
+/* Whether this renderer's updates edit lists with holes now. */
+bool insitu__renderer_list_holes(const insitu__renderer *r);
 /* Tests: the loop budget of a ray per pass (iterations; at least 1024, else unchanged). */
 void insitu__renderer_set_budget(insitu__renderer *r, int budget);
 /* Mean ray-march steps per pixel of the last draw (one step: a grid sample and/or the

@@ -67,7 +67,8 @@
  *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
  *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
  *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
- *  2. Each leaf's list gets its removals and additions once, staying sorted, as HOLES says.
+ *  2. Each leaf's list gets its removals and additions once, staying sorted, as HOLES says
+ *     (or, with holes off, DENSE LISTS).
  *     A removal that is not in the list or an addition that already is (and is not also
  *     removed) fails with INSITU_ERR_INTERNAL: the caller rebuilds.
  *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
@@ -80,10 +81,14 @@
  * ranges. The root box must be the one the new set fits (else no update, see ROOT BOX); when
  * holes outnumber live entries the update declines too (a rebuild compacts).
  *
- * HOLES. The shader sums a leaf's particles in list order and frames must equal a fresh
- * build's, so a list stays ascending; kept dense, one insertion would shift the rest of its
- * leaf, and at 1% moved most leaves get a few edits (an update rewrote a third of a rebuild's
- * words). So a list the update edits gets holes: a hole is a word holding the slot it keeps
+ * DENSE LISTS (insitu__octree_set_holes off). The shader sums a leaf's particles in list order
+ * and frames must equal a fresh build's, so a list stays ascending. Kept dense, a leaf's edits
+ * are merged in one pass (merge_runs: in place if the list fits its reservation, else at the
+ * end of the entries with 25% room to grow, leaving a hole; in place only the runs between
+ * edits that shift move), and the words from the first edit on are uploaded: at 1% moved most
+ * leaves get a few edits, and an update uploads a third of a rebuild's words.
+ *
+ * HOLES (insitu__octree_set_holes on, a build's default). A list the update edits gets holes: a hole is a word holding the slot it keeps
  * the order for (a removed particle's, or its left neighbour's) with ENTRY_GAP (the top bit)
  * set, so slot values, flag cleared, never decrease along the list and a binary search finds
  * places. A removal sets the flag (one word); an addition takes the hole at its place, or
@@ -196,6 +201,7 @@ struct insitu__octree {
      * nor reach past that box keeps the root without a pass over all particles (ROOT BOX). */
     double sbox[7];
     bool sbox_first;
+    bool holes;                /* updates edit lists with holes (HOLES), else dense */
 };
 
 /* A leaf's list (HOLES at the top): its words and their count, holes included. */
@@ -1942,6 +1948,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
     if (!t)
         goto oom;
     t->leaf_threshold = leaf_threshold;
+    t->holes = true;
     t->max_depth = max_depth;
     t->particle_count = n;
     res = fit_root_box(ps, t, threads > 1 ? box : NULL, threads, m);
@@ -2432,8 +2439,148 @@ static insitu_result disagree(uint32_t node, uint32_t slot, bool in_it, insitu__
                         in_it ? "already in it" : "not in it");
 }
 
+static void merge_runs(const uint32_t *old, uint32_t *dst, size_t n, const uint32_t *ed, size_t nr,
+                       size_t na, const uint32_t *pos)
+{
+    bool reloc = dst != old;
+    size_t x = 0, y = nr, ke = nr + na, cur = 0;
+    ptrdiff_t sh = 0;
+    for (;;) {   /* the runs that move down (relocated: all), front to back */
+        bool add_first = y < ke && (x >= nr || pos[y] <= pos[x]);
+        size_t end = add_first ? pos[y] : x < nr ? pos[x] : n;
+        if (end > cur && (reloc || sh < 0))
+            memmove(dst + (ptrdiff_t)cur + sh, old + cur, (end - cur) * sizeof *dst);
+        cur = end;
+        if (x >= nr && y >= ke)
+            break;
+        if (add_first) {
+            sh++;
+            y++;
+        } else {
+            sh--;
+            cur = pos[x] + 1;
+            x++;
+        }
+    }
+    if (!reloc) {   /* the runs that move up, back to front */
+        x = nr;
+        y = ke;
+        cur = n;
+        sh = (ptrdiff_t)na - (ptrdiff_t)nr;
+        for (;;) {
+            bool any = x > 0 || y > nr;
+            /* the latest event: a removal unless the last addition comes after it */
+            bool rem_last = x > 0 && (y <= nr || pos[x - 1] >= pos[y - 1]);
+            size_t start = !any ? 0 : rem_last ? pos[x - 1] + 1 : pos[y - 1];
+            if (cur > start && sh > 0)
+                memmove(dst + (ptrdiff_t)start + sh, old + start, (cur - start) * sizeof *dst);
+            cur = start;
+            if (!any)
+                break;
+            if (rem_last) {
+                sh++;
+                cur = pos[x - 1];
+                x--;
+            } else {
+                sh--;
+                y--;
+            }
+        }
+    }
+    sh = 0;   /* the additions, at their places */
+    for (x = 0, y = nr; y < ke;) {
+        if (x < nr && pos[x] < pos[y]) {
+            sh--;
+            x++;
+        } else {
+            dst[(ptrdiff_t)pos[y] + sh] = ed[y];
+            sh++;
+            y++;
+        }
+    }
+}
+
+/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits):
+ * merged in place when the new list fits its reservation, else into a new one with room to
+ * grow (the old one becomes a hole). The edits are recorded as the leaf's edit script when the
+ * tree makes scripts and the lists are within the kernel's loop budget, else the changed words
+ * as an entry range. */
+
+/* A dense list's edits (lists without holes: DENSE LISTS at the top): the removals R and
+ * additions A (ascending, none in both) merged into the list in place when it fits its
+ * reservation, else into a new one with room to grow; the words from the first edit on are
+ * an entry range. A list with holes (made while holes were on) is rewritten dense. */
+static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, size_t kr,
+                                const uint32_t *A, size_t ka, insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    onode *nd = &t->nodes[node];
+    size_t cnt = nd->count, newn = cnt - kr + ka, ne = kr + ka;
+    if (!grow((void **)&u->list.v, &u->list.cap, 2 * (cnt + ne) + 1, sizeof *u->list.v))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    if (leaf_gapped(nd)) {
+        uint32_t *now = u->list.v, *out = u->list.v + cnt + ne, bad = 0;
+        bool in_it = false;
+        size_t have = leaf_live(t, nd, now);
+        size_t n = merge_edits(now, have, R, kr, A, ka, out, &bad, &in_it);
+        if (n == SIZE_MAX)
+            return disagree(node, bad, in_it, m);
+        if (!set_leaf_list(t, node, out, n))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        return INSITU_OK;
+    }
+    uint32_t *ed = u->list.v, *pos = u->list.v + ne;
+    memcpy(ed, R, kr * sizeof *ed);
+    memcpy(ed + kr, A, ka * sizeof *ed);
+    /* Each edit's place in the old list (the search starts where the last one of its kind
+     * ended: both are ascending); a removal must be there, an addition must not. */
+    const uint32_t *L = t->entries + nd->link;
+    for (size_t i = 0, from = 0; i < ne; ++i) {
+        if (i == kr)
+            from = 0;
+        uint32_t v = ed[i];
+        size_t lo = from + lower_bound_slot(L + from, cnt - from, v);
+        bool present = lo < cnt && L[lo] == v;
+        if (present != (i < kr))
+            return disagree(node, v, present, m);
+        pos[i] = (uint32_t)lo;
+        from = lo;
+    }
+    uint32_t old_off = nd->link;
+    bool moved = newn > nd->cap;
+    if (moved) {
+        size_t cap = newn + newn / 4 + 4;
+        uint32_t off;
+        if (!alloc_entries(t, cap, &off))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        nd = &t->nodes[node];
+        t->entry_live -= nd->cap;
+        nd->link = off;
+        nd->cap = (uint32_t)cap;
+    }
+    merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, kr, ka, pos);
+    nd->count = (uint32_t)newn;
+    if (moved || cnt != newn)
+        note_dirty(t, node);
+    /* The words from the first edit on (all of a moved list); with as many removals as
+     * additions, up to the run after the last edit (which stayed where it was). */
+    size_t first = 0, end = newn;
+    if (!moved && ne > 0) {
+        first = kr > 0 ? pos[0] : pos[kr];
+        if (kr > 0 && ka > 0 && pos[kr] < first)
+            first = pos[kr];
+        if (kr == ka) {
+            size_t lr = pos[kr - 1] + 1, la = pos[ne - 1];
+            end = lr > la ? lr : la;   /* where the last run starts, unshifted */
+        }
+    }
+    if (end > first && !note_entries(t, nd->link + first, end - first))
+        t->dirty_failed = true;
+    return INSITU_OK;
+}
+
 /* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits;
- * a slot in both stays). A list with holes is edited in place: a removal becomes a hole, an
+ * a slot in both stays). With holes off, edit_dense. A list with holes is edited in place: a removal becomes a hole, an
  * addition goes into the hole next to its place or moves the few words up to the nearest one
  * (HOLES at the top); each changed word is an entry range. A list without holes (from a build),
  * one with no hole near enough, or one left with too many is rewritten with holes. */
@@ -2472,6 +2619,8 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     }
     if (kr == 0 && ka == 0)
         return INSITU_OK;
+    if (!t->holes)
+        return edit_dense(u, node, R, kr, A, ka, m);
     size_t newn = cnt - kr + ka;
     size_t from = 0;           /* additions placed in place */
     bool removed = false;      /* the removals made holes in place */
@@ -2906,6 +3055,12 @@ static insitu_result validate_listed(const insitu__particle_set *ps, const uint3
             return particle_error(ps, i, m);
     }
     return INSITU_OK;
+}
+
+void insitu__octree_set_holes(insitu__octree *t, bool on)
+{
+    if (t)
+        t->holes = on;
 }
 
 insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_set *prev,

@@ -88,6 +88,8 @@ struct insitu__renderer {
     int fb_w, fb_h;
     unsigned fb_layers;
     int budget;                /* loop iterations per shader invocation and pass */
+    bool software;             /* llvmpipe or softpipe: the GPU is the host's cores */
+    bool holes;                /* updates edit lists with holes (see set_list_holes) */
     int last_passes;
     long gl_names;             /* live GL objects created here (NAMES_NEW / NAMES_GONE) */
     /* far-field splats (splat_gl.c), created on first use */
@@ -128,16 +130,9 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
         ;
     glCreateVertexArrays(1, &r->vao);
     NAMES_NEW(r, 1);
-    /* llvmpipe (and softpipe) end a shader invocation's loops after 65535 iterations in all,
-     * silently, and an invocation is a 4x4 block whose lanes' divergent loops add up (measured:
-     * two branches of 40000 iterations each come to 65535). So each ray gets 65535 / 16
-     * iterations per pass and goes on in the next, less a fifth: the holes of the lists an
-     * incremental update edits (at most a quarter of their particles, octree.c's HOLES) are
-     * gone through but not counted, so that a pass ends where it would on a fresh build's
-     * tree. GPUs get a generous budget that still keeps one pass short enough for display
-     * watchdogs. */
     const char *ren = (const char *)glGetString(GL_RENDERER);
-    r->budget = ren && (strstr(ren, "llvmpipe") || strstr(ren, "softpipe")) ? 65535 / 20 - 64 : 4000000;
+    r->software = ren && (strstr(ren, "llvmpipe") || strstr(ren, "softpipe"));
+    insitu__renderer_set_list_holes(r, -1);
     insitu_result res = gl_check("creating the vertex array", m);
     if (res != INSITU_OK) {
         free(r);
@@ -962,6 +957,7 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
                                       insitu__msg *m)
 {
     *done = false;
+    insitu__octree_set_holes(r->tree, r->holes);
     insitu__octree_delta d;
     insitu_result res = insitu__octree_update_listed(r->tree, &r->slots, next, r->moved_slots,
                                                      r->moved_n, &d, m);
@@ -1722,6 +1718,31 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
 int insitu__renderer_last_passes(const insitu__renderer *r)
 {
     return r->last_passes;
+}
+
+/* How updates edit the leaf lists (octree.c, HOLES and DENSE LISTS). Holes upload a few words
+ * an edit (at 1% of 150,000 particles moved ~6% of a rebuild's bytes, dense lists ~38%) for
+ * the same host time, but a frame reads them: measured on llvmpipe side by side, 5-7% slower
+ * frames, and there a step's frame costs ten times its update, so software rasterisers keep
+ * lists dense (auto) and GPUs, whose frames are cheap and whose uploads cross a bus, get holes.
+ * The loop budget follows: llvmpipe (and softpipe) end a shader invocation's loops after 65535
+ * iterations in all, silently, and an invocation is a 4x4 block whose lanes' divergent loops
+ * add up (measured: two branches of 40000 iterations each come to 65535). So each ray gets
+ * 65535 / 16 iterations per pass and goes on in the next; with holes a fifth less, since the
+ * shader goes through holes (at most a quarter of a list's particles) without counting them,
+ * so that a pass ends where it would on a fresh build's tree. GPUs get a generous budget that
+ * still keeps one pass short enough for display watchdogs. */
+void insitu__renderer_set_list_holes(insitu__renderer *r, int on)
+{
+    if (!r)
+        return;
+    r->holes = on < 0 ? !r->software : on > 0;
+    r->budget = !r->software ? 4000000 : r->holes ? 65535 / 20 - 64 : 65535 / 16 - 64;
+}
+
+bool insitu__renderer_list_holes(const insitu__renderer *r)
+{
+    return r && r->holes;
 }
 
 void insitu__renderer_set_budget(insitu__renderer *r, int budget)

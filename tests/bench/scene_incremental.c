@@ -14,7 +14,11 @@
  * pinned, so the figures are the default tree's; it is printed with the build line.
  *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
- *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes
+ *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,
+ *   other_update_ms,other_update_bytes
+ * update_*: the renderer's own kind of lists (`lists`: dense on a software rasteriser, holes
+ * on a GPU: insitu__renderer_set_list_holes); other_update_*: a third renderer pinned to the
+ * other kind, timed in the same steps.
  * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
  * --fraction F: that count, that fraction only; --build-threads N: the threads of the
  * threaded build line (default: build_threads = auto's). */
@@ -39,13 +43,12 @@ static double timed_set(insitu__renderer *r, const insitu__particle_set *ps,
     return ms;
 }
 
-/* What the holes of the updated lists cost a frame (stderr only): the updated renderer's
- * frame against the rebuilt one's (the same particles, trees equal but for the holes), and the
- * rebuilt one at the loop budget llvmpipe had before holes (65535 / 16 - 64) against today's
- * (65535 / 20 - 64: the holes' room); 416x260 pixels from the paper camera at balanced,
- * wall ms, medians of 5 interleaved rounds. On a GPU the budget is not llvmpipe's. */
-static void render_cost(insitu__renderer *ru, insitu__renderer *rr, const insitu__render_settings *rs,
-                        size_t n)
+/* What the list kind costs a frame (stderr only): a frame from the updated tree of each kind
+ * (ru: the renderer's own kind, ro: the other) and from the rebuilt one (rr, no holes) at the
+ * loop budget of each kind (on llvmpipe holes take a fifth off it: render_gl.c); 416x260
+ * pixels from the paper camera at balanced, wall ms, medians of 5 interleaved rounds. */
+static void render_cost(insitu__renderer *ru, insitu__renderer *ro, insitu__renderer *rr,
+                        const insitu__render_settings *rs, size_t n)
 {
     const int W = 416, H = 260;
     insitu__camera cam;
@@ -55,15 +58,14 @@ static void render_cost(insitu__renderer *ru, insitu__renderer *rr, const insitu
     float *img = malloc((size_t)W * H * 4 * sizeof *img);
     insitu__frame fr = {W, H, img, NULL, NULL, NULL};
     insitu__msg m;
-    double t[3][5];
-    int passes[3] = {0, 0, 0};
+    double t[4][5];
+    int passes[4] = {0, 0, 0, 0};
+    bool own = insitu__renderer_list_holes(ru);
     for (int k = -1; k < 5; ++k)
-        for (int w = 0; w < 3; ++w) {
-            insitu__renderer *r = w == 0 ? ru : rr;
-            if (w == 1)
-                insitu__renderer_set_budget(rr, 65535 / 20 - 64);
-            if (w == 2)
-                insitu__renderer_set_budget(rr, 65535 / 16 - 64);
+        for (int w = 0; w < 4; ++w) {
+            insitu__renderer *r = w == 0 ? ru : w == 1 ? ro : rr;
+            if (w >= 2)   /* the rebuilt tree at the budget of ru's kind, then of ro's */
+                insitu__renderer_set_list_holes(rr, w == 2 ? own : !own);
             double t0 = insitu__now_ms();
             if (insitu__renderer_draw(r, &v, rs, 0, &fr, &m) != INSITU_OK) {
                 fprintf(stderr, "insitu_bench incremental: draw: %s\n", m.text);
@@ -73,11 +75,13 @@ static void render_cost(insitu__renderer *ru, insitu__renderer *rr, const insitu
                 t[w][k] = insitu__now_ms() - t0;
             passes[w] = insitu__renderer_last_passes(r);
         }
-    insitu__renderer_set_budget(rr, 65535 / 20 - 64);
-    fprintf(stderr, "    a frame after the updates (%zu particles, %dx%d, balanced; llvmpipe budgets): "
-            "updated tree %.1f ms (%d passes), rebuilt %.1f ms (%d passes); rebuilt at the budget "
-            "before holes %.1f ms (%d passes)\n", n, W, H, median(t[0], 5), passes[0],
-            median(t[1], 5), passes[1], median(t[2], 5), passes[2]);
+    insitu__renderer_set_list_holes(rr, -1);
+    const char *kind[2] = {"dense", "with holes"};
+    fprintf(stderr, "    a frame after the updates (%zu particles, %dx%d, balanced): updated, lists "
+            "%s %.1f ms (%d passes), lists %s %.1f ms (%d passes); rebuilt %.1f ms (%d passes), "
+            "at the other kind's budget %.1f ms (%d passes)\n", n, W, H, kind[own],
+            median(t[0], 5), passes[0], kind[!own], median(t[1], 5), passes[1], median(t[2], 5),
+            passes[2], median(t[3], 5), passes[3]);
     free(img);
 }
 
@@ -88,7 +92,8 @@ int bench_scene_incremental(const bench_args *a)
         fprintf(stderr, "insitu_bench: cannot write %s\n", a->csv);
         return 1;
     }
-    fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes\n");
+    fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,"
+            "other_update_ms,other_update_bytes\n");
     insitu__gl *gl = NULL;
     insitu__msg m;
     if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
@@ -180,18 +185,26 @@ int bench_scene_incremental(const bench_args *a)
         }
         double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
         double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
+        double *ms_o = malloc((size_t)steps * sizeof *ms_o), *b_o = malloc((size_t)steps * sizeof *b_o);
         for (int fi = 0; fi < nf; ++fi) {
-            insitu__renderer *ru = NULL, *rr = NULL;
+            insitu__renderer *ru = NULL, *rr = NULL, *ro = NULL;
             if (insitu__renderer_create(&ru, &m) != INSITU_OK ||
-                insitu__renderer_create(&rr, &m) != INSITU_OK) {
+                insitu__renderer_create(&rr, &m) != INSITU_OK ||
+                insitu__renderer_create(&ro, &m) != INSITU_OK) {
                 fprintf(stderr, "insitu_bench: renderer: %s\n", m.text);
                 exit(1);
             }
             insitu__renderer_set_update_policy(ru, INSITU__POLICY_UPDATE);
             insitu__renderer_set_update_policy(rr, INSITU__POLICY_REBUILD);
-            insitu__particle_update uu, ur;
+            /* ro: the update with the other kind of lists (holes on a software rasteriser,
+             * dense on a GPU), for the extra columns */
+            bool holes = insitu__renderer_list_holes(ru);
+            insitu__renderer_set_update_policy(ro, INSITU__POLICY_UPDATE);
+            insitu__renderer_set_list_holes(ro, !holes);
+            insitu__particle_update uu, ur, uo;
             timed_set(ru, &s.ps, &rs, &uu);
             timed_set(rr, &s.ps, &rs, &ur);
+            timed_set(ro, &s.ps, &rs, &uo);
             size_t k = (size_t)llround(fs[fi] * (double)n), moved = 0, rebuilt = 0;
             double est_u = 0, est_r = 0;
             for (int st = 0; st < steps; ++st) {
@@ -205,6 +218,8 @@ int bench_scene_incremental(const bench_args *a)
                 }
                 ms_u[st] = timed_set(ru, &s.ps, &rs, &uu);
                 ms_r[st] = timed_set(rr, &s.ps, &rs, &ur);
+                ms_o[st] = timed_set(ro, &s.ps, &rs, &uo);
+                b_o[st] = (double)uo.bytes;
                 b_u[st] = (double)uu.bytes;
                 b_r[st] = (double)ur.bytes;
                 moved += uu.moved;
@@ -214,7 +229,9 @@ int bench_scene_incremental(const bench_args *a)
             }
             double mu = median(ms_u, (size_t)steps), mr = median(ms_r, (size_t)steps);
             double bu = median(b_u, (size_t)steps), br = median(b_r, (size_t)steps);
-            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f\n", n, fs[fi], mu, mr, bu, br);
+            double mo = median(ms_o, (size_t)steps), bo = median(b_o, (size_t)steps);
+            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f\n", n, fs[fi], mu, mr, bu, br,
+                    holes ? "holes" : "dense", mo, bo);
             fflush(csv);
             fprintf(stderr,
                     "  %zu particles, %g moved: update %.2f ms %.0f B, rebuild %.2f ms %.0f B "
@@ -224,12 +241,16 @@ int bench_scene_incremental(const bench_args *a)
                     n, fs[fi], mu, bu, mr, br, mr / mu, 100.0 * bu / br,
                     k ? 100.0 * (double)moved / ((double)k * steps) : 0.0, rebuilt, steps, est_u,
                     est_r);
+            fprintf(stderr, "    lists %s (the other kind): update %.2f ms %.0f B (x%.1f faster, "
+                    "%.2f%% of the bytes)\n", holes ? "dense" : "with holes", mo, bo, mr / mo,
+                    100.0 * bo / br);
             if (fs[fi] == 0.01 && !a->quick)
-                render_cost(ru, rr, &rs, n);
+                render_cost(ru, ro, rr, &rs, n);
             insitu__renderer_destroy(&ru);
             insitu__renderer_destroy(&rr);
+            insitu__renderer_destroy(&ro);
         }
-        free(ms_u); free(ms_r); free(b_u); free(b_r);
+        free(ms_u); free(ms_r); free(b_u); free(b_r); free(ms_o); free(b_o);
         free(s.ps.pos); free(s.ps.radius); free(s.ps.sigma); free(s.ps.rgb);
     }
     insitu__gl_close(&gl);
