@@ -899,10 +899,11 @@ static void auto_threshold(void)
 
 /* The update/rebuild choice cannot get stuck on a stale estimate: it is refreshed only by
  * updates, so after 16 steps in a row rebuilt because the estimate said so the next one
- * updates and measures again; a re-measured update that loses doubles the wait. Every
- * particle moves each step (an update estimated dearer than a rebuild); whatever the timings,
- * in 61 steps no run of such rebuilds is longer than 31 (16, then 32 if the first probe
- * lost), and some step re-measured. */
+ * updates and measures again; a re-measured update that loses doubles the wait, and none is
+ * made while the estimate is over 8 rebuilds. Every particle moves each step (an update
+ * estimated dearer than a rebuild); whatever the timings, in 61 steps a run of such rebuilds
+ * goes past 31 (16, then 32 if the first probe lost) only while the estimate is over 8
+ * rebuilds, and some step re-measured unless it always was. */
 static void estimate_reprobe(void)
 {
     insitu__renderer *ren = su_renderer();
@@ -913,7 +914,7 @@ static void estimate_reprobe(void)
     pl_init(&p, 3000);
     insitu__particle_set ps;
     pl_set(&p, &ps, false);
-    int run = 0, longest = 0, remeasured = 0, by_estimate = 0;
+    int run = 0, longest = 0, remeasured = 0, by_estimate = 0, unjustified = 0, over8 = 0;
     for (int step = 0; step <= 60; ++step) {
         for (size_t i = 0; step > 0 && i < p.n; ++i)
             p.pos[3 * i + 1] = fmin(fmax(p.pos[3 * i + 1] + 0.001 * nr(), 0.0), 1.0);
@@ -926,12 +927,15 @@ static void estimate_reprobe(void)
         run = est ? run + 1 : 0;
         if (run > longest)
             longest = run;
+        bool far = u.est_update_ms > 8.0 * u.est_rebuild_ms;
+        over8 += est && far;
+        unjustified += est && run > 31 && !far;
     }
-    printf("61 steps, every particle moved: %d rebuilt by the estimate, longest run %d, %d "
-           "re-measured by an update\n", by_estimate, longest, remeasured);
-    /* re-measured after 16 steps in a row, then 32 (each losing probe doubles the wait) */
-    CHECK(longest <= 31);
-    CHECK(by_estimate < 15 || remeasured >= 1);
+    printf("61 steps, every particle moved: %d rebuilt by the estimate (%d of them estimated at "
+           "over 8 rebuilds), longest run %d, %d re-measured by an update\n", by_estimate, over8,
+           longest, remeasured);
+    CHECK_EQ_INT(unjustified, 0);
+    CHECK(by_estimate < 15 || remeasured >= 1 || over8 == by_estimate);
     pl_free(&p);
     su_done(&ren);
 }

@@ -174,6 +174,53 @@ typedef struct u32vec {
     size_t n, cap;
 } u32vec;
 
+typedef struct u64vec {
+    uint64_t *v;
+    size_t n, cap;
+} u64vec;
+
+/* (scratch_free, scratch_trim below) */
+/* An update's working buffers, kept from one update to the next: allocated afresh each step,
+ * their pages were faulted in again each step (at 1,000,000 particles, 1% moved, ~16 MB). */
+typedef struct scratch {
+    u32vec inner[2], tmp, stack, list;
+    u64vec leaves[2], rem, add, sort;
+    u64vec keys;               /* radix_sort_ranges: keys, then the ranges' copy */
+} scratch;
+
+#define SCRATCH_KEEP ((size_t)32 << 20)   /* bytes: a larger buffer (a big step's) is freed */
+
+static void scratch_free(scratch *sc)
+{
+    u32vec *a[5] = {&sc->inner[0], &sc->inner[1], &sc->tmp, &sc->stack, &sc->list};
+    u64vec *b[6] = {&sc->leaves[0], &sc->leaves[1], &sc->rem, &sc->add, &sc->sort, &sc->keys};
+    for (int i = 0; i < 5; ++i) {
+        free(a[i]->v);
+        *a[i] = (u32vec){0};
+    }
+    for (int i = 0; i < 6; ++i) {
+        free(b[i]->v);
+        *b[i] = (u64vec){0};
+    }
+}
+
+/* Frees the buffers over SCRATCH_KEEP (after a step that moved most particles). */
+static void scratch_trim(scratch *sc)
+{
+    u32vec *a[5] = {&sc->inner[0], &sc->inner[1], &sc->tmp, &sc->stack, &sc->list};
+    u64vec *b[6] = {&sc->leaves[0], &sc->leaves[1], &sc->rem, &sc->add, &sc->sort, &sc->keys};
+    for (int i = 0; i < 5; ++i)
+        if (a[i]->cap * sizeof *a[i]->v > SCRATCH_KEEP) {
+            free(a[i]->v);
+            *a[i] = (u32vec){0};
+        }
+    for (int i = 0; i < 6; ++i)
+        if (b[i]->cap * sizeof *b[i]->v > SCRATCH_KEEP) {
+            free(b[i]->v);
+            *b[i] = (u64vec){0};
+        }
+}
+
 struct insitu__octree {
     double root_min[3];
     double root_size;
@@ -202,6 +249,7 @@ struct insitu__octree {
     double sbox[7];
     bool sbox_first;
     bool holes;                /* updates edit lists with holes (HOLES), else dense */
+    scratch sc;
 };
 
 /* A leaf's list (HOLES at the top): its words and their count, holes included. */
@@ -2074,6 +2122,7 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
     free((*t)->eranges);
+    scratch_free(&(*t)->sc);
     free(*t);
     *t = NULL;
 }
@@ -2139,11 +2188,6 @@ void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, v
 }
 
 /* ------------------------------------------------------------------ incremental update */
-
-typedef struct u64vec {
-    uint64_t *v;
-    size_t n, cap;
-} u64vec;
 
 static bool vec64_push(u64vec *v, uint64_t x)
 {
@@ -2909,13 +2953,17 @@ static insitu_result restructure(updater *u, insitu__msg *m)
 /* Sorts ranges by first word with radix_sort_u64 on (first << 32 | index) (qsort's calls
  * were most of finish_delta: thousands of ranges a step); false when the keys do not fit or
  * out of memory (then the caller uses qsort). */
-static bool radix_sort_ranges(insitu__word_range *r, size_t n)
+static bool radix_sort_ranges(insitu__word_range *r, size_t n, u64vec *keys)
 {
     if (n >= ((size_t)1 << 32))
         return false;
-    uint64_t *k = malloc(2 * n * sizeof *k);
-    insitu__word_range *c = malloc(n * sizeof *c);
-    bool ok = k && c;
+    /* keys: 2n keys (and the sort's other half), then a copy of the n ranges */
+    size_t words = 2 * n + (n * sizeof *r + sizeof(uint64_t) - 1) / sizeof(uint64_t);
+    if (!grow((void **)&keys->v, &keys->cap, words, sizeof *keys->v))
+        return false;
+    uint64_t *k = keys->v;
+    insitu__word_range *c = (insitu__word_range *)(void *)(keys->v + 2 * n);
+    bool ok = true;
     for (size_t i = 0; ok && i < n; ++i) {
         if (r[i].first >= ((size_t)1 << 32))
             ok = false;
@@ -2928,16 +2976,14 @@ static bool radix_sort_ranges(insitu__word_range *r, size_t n)
         for (size_t i = 0; i < n; ++i)
             r[i] = c[k[i] & 0xffffffffu];
     }
-    free(k);
-    free(c);
     return ok;
 }
 
-static size_t coalesce(insitu__word_range *r, size_t n, size_t gap)
+static size_t coalesce(insitu__word_range *r, size_t n, size_t gap, u64vec *keys)
 {
     if (n == 0)
         return 0;
-    if (n > 64 && radix_sort_ranges(r, n)) {
+    if (n > 64 && radix_sort_ranges(r, n, keys)) {
         /* sorted */
     } else if (n > 1) {
         qsort(r, n, sizeof *r, cmp_range);
@@ -2983,10 +3029,10 @@ static insitu_result finish_delta(insitu__octree *t, insitu__octree_delta *delta
                 continue;   /* the root has no slot */
             t->ranges[rn++] = (insitu__word_range){2 * ((size_t)node - 1), 2};
         }
-        rn = coalesce(t->ranges, rn, NODE_RANGE_GAP);
+        rn = coalesce(t->ranges, rn, NODE_RANGE_GAP, &t->sc.keys);
         if (ne > 0)   /* eranges may be NULL when empty */
             memcpy(t->ranges + rn, t->eranges, ne * sizeof *t->eranges);
-        re = coalesce(t->ranges + rn, ne, ENTRY_RANGE_GAP);
+        re = coalesce(t->ranges + rn, ne, ENTRY_RANGE_GAP, &t->sc.keys);
     }
     t->dirty_nodes.n = 0;
     t->erange_count = 0;
@@ -3115,9 +3161,16 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     updater u = {0};
     u.t = t;
     u.next = next;
-    u32vec inner_old = {0}, inner_new = {0};
-    u64vec leaves_old = {0}, leaves_new = {0};
-    u64vec rem = {0}, add = {0};
+    /* the working buffers of the last update, emptied (given back at the end) */
+    scratch *sc = &t->sc;
+    u32vec inner_old = sc->inner[0], inner_new = sc->inner[1];
+    u64vec leaves_old = sc->leaves[0], leaves_new = sc->leaves[1];
+    u64vec rem = sc->rem, add = sc->add, sortv = sc->sort;
+    u.tmp = sc->tmp;
+    u.stack = sc->stack;
+    u.list = sc->list;
+    memset(sc, 0, offsetof(scratch, keys));
+    rem.n = add.n = 0;
     uint64_t *sort_tmp = NULL;
     t->tracking = true;
     t->dirty_failed = false;
@@ -3190,8 +3243,9 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
         }
     }
     size_t big = rem.n > add.n ? rem.n : add.n;
-    if (big > 0 && !(sort_tmp = malloc(big * sizeof *sort_tmp)))
+    if (big > 0 && !grow((void **)&sortv.v, &sortv.cap, big, sizeof *sortv.v))
         goto oom;
+    sort_tmp = sortv.v;
     radix_sort_u64(rem.v, sort_tmp, rem.n);
     radix_sort_u64(add.v, sort_tmp, add.n);
     for (size_t i = 0, j = 0; i < rem.n || j < add.n;) {
@@ -3239,9 +3293,17 @@ fail:
     memset(delta, 0, sizeof *delta);
 done:
     t->tracking = false;
-    free(inner_old.v); free(leaves_old.v); free(inner_new.v); free(leaves_new.v);
-    free(rem.v); free(add.v); free(sort_tmp);
-    free(u.tmp.v); free(u.stack.v); free(u.list.v);
+    sc->inner[0] = inner_old;
+    sc->inner[1] = inner_new;
+    sc->leaves[0] = leaves_old;
+    sc->leaves[1] = leaves_new;
+    sc->rem = rem;
+    sc->add = add;
+    sc->sort = sortv;
+    sc->tmp = u.tmp;
+    sc->stack = u.stack;
+    sc->list = u.list;
+    scratch_trim(sc);
     return res;
 }
 
