@@ -587,6 +587,48 @@ static void gpu_lists_exact(void)
     }
 }
 
+/* [render] update_lists: holes and dense pick the kind whatever the device, auto (0) gives
+ * the device's own back (dense on a software rasteriser), and a change applies from the next
+ * step on with the tree kept: the lists edited then are of the new kind, the sets right. */
+static void update_lists_setting(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+    bool own = insitu__renderer_list_holes(ren);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 8;
+    rng_s = 0x1157ULL;
+    plist p;
+    pl_init(&p, 3000);
+    insitu__particle_set ps;
+    size_t acts[ACT_COUNT] = {0};
+    const int want[6] = {2, 2, 1, 1, 0, 2};
+    for (int step = 0; step < 6; ++step) {
+        if (step > 0)
+            pl_step(&p, false, acts);
+        pl_set(&p, &ps, false);
+        rs.update_lists = want[step];
+        set_particles_ok(ren, &ps, &rs, step);
+        bool holes = insitu__renderer_list_holes(ren);
+        CHECK_MSG(holes == (want[step] == 0 ? own : want[step] == 2), "step %d: update_lists %d, "
+                  "holes %d", step, want[step], (int)holes);
+        insitu__octree *f = NULL;
+        insitu__msg m = {{0}};
+        CHECK(insitu__octree_build(&ps, rs.leaf_threshold, rs.max_depth, &f, &m) == INSITU_OK);
+        leafset a = {0}, b = {0};
+        insitu__octree_for_each_leaf(insitu__renderer_octree(ren), collect, &a);
+        insitu__octree_for_each_leaf(f, collect, &b);
+        CHECK_EQ_INT(leafsets_diff(&a, &b, "renderer tree vs fresh", step), 0);
+        leafset_free(&a);
+        leafset_free(&b);
+        insitu__octree_free(&f);
+    }
+    printf("update_lists auto on this device: %s\n", own ? "holes" : "dense");
+    pl_free(&p);
+    su_done(&ren);
+}
+
 /* Matched by index, the coincidence check only looks at the changed particles (render_gl.c,
  * COINCIDENCE, STEP TO STEP): a particle moved exactly onto another (centre and radius) must
  * still be merged (a rebuild of the merged set), and the steps after it go back to updating.
@@ -1017,5 +1059,6 @@ static void step_log_line(void)
 
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
+           {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})

@@ -59,7 +59,8 @@ static const char *COMPLETE =
     "far_field_distance = 4.5\n"
     "particle_step = 0.2\n"
     "reference_tolerance = 1e-6\n"
-    "filter = exact\n";
+    "filter = exact\n"
+    "update_lists = holes\n";
 
 static void roundtrip(void)
 {
@@ -127,6 +128,7 @@ static void roundtrip(void)
     CHECK_NEAR(c.render.particle_step, 0.2, 0);
     CHECK_NEAR(c.render.reference_tolerance, 1e-6, 0);
     CHECK(c.render.exact_filter);
+    CHECK_EQ_INT(c.render.update_lists, 2);
     /* the text is kept byte for byte: it goes into every frame's header */
     CHECK(c.params_text && !strcmp(c.params_text, COMPLETE));
     insitu__config_free(&c);
@@ -167,6 +169,8 @@ static void unknown_key(void)
 static void bad_value(void)
 {
     expect_error(CAM "[grid]\nscale = loggy\n", INSITU_ERR_PARAMS, "sim.ini:5:", "[grid] scale", "linear or log");
+    expect_error(CAM "[grid]\n[render]\nupdate_lists = sparse\n", INSITU_ERR_PARAMS, "sim.ini:6:",
+                 "[render] update_lists", "auto, dense or holes");
     expect_error(CAM "[grid]\n[output]\nevery = 0\n", INSITU_ERR_PARAMS, "sim.ini:6:", "every", "'0'");
     expect_error(CAM "[grid]\n[output]\nevery = 3x\n", INSITU_ERR_PARAMS, "sim.ini:6:", "every", "'3x'");
     expect_error(CAM "width = -5\n[grid]\n", INSITU_ERR_PARAMS, "sim.ini:4:", "width", "1 to 16384");

@@ -193,6 +193,7 @@ typedef struct insitu__render_settings {
     double reference_tolerance;/* quality = reference: CPU renderer's tolerance */
     bool exact_filter;         /* trilinear in the shader from texelFetch (no 8-bit weights) */
     int build_threads;         /* octree build threads; 0: auto (no preset sets it) */
+    int update_lists;          /* how updates edit leaf lists: 0 auto, 1 dense, 2 holes */
 } insitu__render_settings;
 
 typedef struct insitu__config {

@@ -49,7 +49,7 @@ enum { /* render knobs set explicitly */
     RK_STEP = 1u << 0, RK_STEP_WORLD = 1u << 1, RK_MODE = 1u << 2, RK_SORT = 1u << 3,
     RK_TERM = 1u << 4, RK_LEAF = 1u << 5, RK_DEPTH = 1u << 6, RK_FAR = 1u << 7,
     RK_PSTEP = 1u << 8, RK_TOL = 1u << 9, RK_FILTER = 1u << 10, RK_MEM = 1u << 11,
-    RK_THREADS = 1u << 12
+    RK_THREADS = 1u << 12, RK_LISTS = 1u << 13
 };
 
 static void errorf(parser *p, const char *section, const char *key, const char *expected,
@@ -231,6 +231,7 @@ static const char *const scales[] = {"linear", "log", NULL};
 static const char *const qualities[] = {"draft", "balanced", "high", "reference", NULL};
 static const char *const point_modes[] = {"exact", "project", "sample", NULL};
 static const char *const filters[] = {"hardware", "exact", NULL};
+static const char *const list_kinds[] = {"auto", "dense", "holes", NULL};
 
 static bool pattern_ok(parser *p, const char *v)
 {
@@ -556,11 +557,16 @@ static void key_render(parser *p, const char *key, const char *v)
         else if (!parse_int(v, 1, 64, &r->build_threads))
             errorf(p, "render", key, "auto or an integer from 1 to 64", v);
         p->render_set |= RK_THREADS;
+    } else if (!strcmp(key, "update_lists")) {
+        if ((i = parse_enum(v, list_kinds)) < 0)
+            errorf(p, "render", key, "auto, dense or holes", v);
+        r->update_lists = i;
+        p->render_set |= RK_LISTS;
     } else {
         errorf(p, "render", key,
                "a known key (quality step step_world point_mode sort termination leaf_threshold "
                "particle_memory max_depth far_field_distance particle_step reference_tolerance "
-               "filter build_threads)", v);
+               "filter build_threads update_lists)", v);
     }
 }
 
@@ -813,6 +819,7 @@ static void apply_render(parser *p)
     if (p->render_set & RK_TOL) r->reference_tolerance = e->reference_tolerance;
     if (p->render_set & RK_FILTER) r->exact_filter = e->exact_filter;
     if (p->render_set & RK_THREADS) r->build_threads = e->build_threads;
+    if (p->render_set & RK_LISTS) r->update_lists = e->update_lists;
 }
 
 static void transfer_defaults(insitu__transfer *tf)

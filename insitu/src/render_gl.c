@@ -90,6 +90,7 @@ struct insitu__renderer {
     int budget;                /* loop iterations per shader invocation and pass */
     bool software;             /* llvmpipe or softpipe: the GPU is the host's cores */
     bool holes;                /* updates edit lists with holes (see set_list_holes) */
+    int lists_asked;           /* the settings' update_lists last applied */
     int last_passes;
     long gl_names;             /* live GL objects created here (NAMES_NEW / NAMES_GONE) */
     /* far-field splats (splat_gl.c), created on first use */
@@ -1180,6 +1181,12 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     insitu__particle_set merged_set;
     bool merged = false;
     insitu_result res;
+    /* [render] update_lists (0 auto: by the device; a change applies from this step on, the
+     * lists then edited are made of the new kind) */
+    if (rs->update_lists != r->lists_asked) {
+        r->lists_asked = rs->update_lists;
+        insitu__renderer_set_list_holes(r, rs->update_lists == 0 ? -1 : rs->update_lists == 2);
+    }
     /* Matched by index against slots whose coincidence table is current: the O(changed) path
      * (no merge_coincident over all particles, no copy of them into slot order). */
     bool skip_merge = false;
