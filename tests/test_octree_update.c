@@ -1000,14 +1000,24 @@ static void log_fn(void *user, insitu_log_level level, const char *msg)
  * bytes, and the render and write ms. First step: a rebuild; a step moving a few particles:
  * incremental; the same particles again: none; all of them nudged: a rebuild, chosen from
  * the running cost estimates. */
+static void step_log_line_with(int holes);
+
 static void step_log_line(void)
+{
+    /* dense lists, then holes: the incremental step's line says which */
+    for (int holes = 0; holes < 2; ++holes)
+        step_log_line_with(holes);
+}
+
+static void step_log_line_with(int holes)
 {
     char dir[600], text[2048];
     snprintf(dir, sizeof dir, "%s/octree_update_log", INSITU_TEST_TMP);
     snprintf(text, sizeof text,
              "[output]\ndirectory = %s\npattern = {camera}_{step}.exr\n"
              "[camera main]\nposition = 1.5, 1.2, 2.5\nlook_at = 0.5, 0.5, 0.5\nwidth = 24\nheight = 16\n"
-             "[particles]\nsigma = 30\n", dir);
+             "[particles]\nsigma = 30\n[render]\nupdate_lists = %s\n", dir,
+             holes ? "holes" : "dense");
     logs l;
     memset(&l, 0, sizeof l);
     /* (the root box cannot change in step 3: the nudge is far below its 1/32 snap) */
@@ -1045,6 +1055,7 @@ static void step_log_line(void)
     CHECK(strstr(l.lines[0], "octree rebuild (first set)") != NULL);
     CHECK(strstr(l.lines[1], "octree incremental") != NULL);
     CHECK(strstr(l.lines[1], "moved across leaves") != NULL);
+    CHECK((strstr(l.lines[1], "; lists with holes)") != NULL) == (holes != 0));
     CHECK(strstr(l.lines[2], "octree none") != NULL && strstr(l.lines[2], " 0 bytes uploaded"));
     /* The measured costs (an update walks each changed particle twice; a rebuild visits each
      * once per level) make the choice for the step that changed all of them. */

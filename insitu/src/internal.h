@@ -591,6 +591,7 @@ typedef struct insitu__particle_update {
     double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
     int leaf_threshold;        /* the tree's */
     bool threshold_picked;     /* leaf_threshold = auto picked it at this step */
+    bool holes;                /* incremental: the lists were edited with holes (update_lists) */
     size_t memory_budget;      /* then: the budget it was picked within (bytes) */
 } insitu__particle_update;
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);

@@ -1033,6 +1033,7 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         }
     }
     r->last.bytes = bytes;
+    r->last.holes = r->holes;
     return gl_check("uploading the changed particle ranges", m);
 }
 
