@@ -88,21 +88,21 @@
  * edits that shift move), and the words from the first edit on are uploaded: at 1% moved most
  * leaves get a few edits, and an update uploads a third of a rebuild's words.
  *
- * HOLES (insitu__octree_set_holes on, a build's default). A list the update edits gets holes: a hole is a word holding the slot it keeps
- * the order for (a removed particle's, or its left neighbour's) with ENTRY_GAP (the top bit)
- * set, so slot values, flag cleared, never decrease along the list and a binary search finds
- * places. A removal sets the flag (one word); an addition takes the hole at its place, or
- * moves the words between its place and the nearest hole (at most SHIFT_MAX, the room after
- * the list counting as one) by one. A list without holes (a build's), one with no hole near
- * enough, one with edits for more than an eighth of its particles (then the edits cost more
- * than the rewrite), or one left with more holes than a quarter of its particles is rewritten with a
- * hole after every GAP_EVERY particles (in place if it fits its reservation, else at the end
- * of the entries with 25% room to grow, leaving a hole). Its last word is always a particle.
- * A list with holes has one more word first, its word count ("span"); it is a type-3 slot
- * (GPU ENCODING). Slots must be below 2^31 (else the update declines). The shader goes
- * through holes without counting them against its loop budget, so a ray's passes end where
- * they would on the fresh build's tree and frames stay equal bit for bit; the holes' quarter
- * is the room that budget leaves (render_gl.c).
+ * HOLES (insitu__octree_set_holes on, a build's default). A list the update edits gets holes: a
+ * hole is a word holding the slot it keeps the order for (a removed particle's, or its left
+ * neighbour's) with ENTRY_GAP (the top bit) set, so slot values, flag cleared, never decrease
+ * along the list and a binary search finds places. A removal sets the flag (one word); an addition
+ * takes the hole at its place, or moves the words between its place and the nearest hole (at most
+ * SHIFT_MAX, the room after the list counting as one) by one. A list without holes (a build's),
+ * one with no hole near enough, one with edits for more than an eighth of its particles (then the
+ * edits cost more than the rewrite), or one left with more holes than a quarter of its particles
+ * is rewritten with a hole after every GAP_EVERY particles (in place if it fits its reservation,
+ * else at the end of the entries with 25% room to grow, leaving a hole). Its last word is always a
+ * particle. A list with holes has one more word first, its word count ("span"); it is a type-3
+ * slot (GPU ENCODING). Slots must be below 2^31 (else the update declines). The shader goes
+ * through holes without counting them against its loop budget, so a ray's passes end where they
+ * would on the fresh build's tree and frames stay equal bit for bit; the holes' quarter is the
+ * room that budget leaves (render_gl.c).
  *
  * GPU ENCODING (insitu__octree_encode; the fragment shader reads exactly this):
  *   nodes:   uint32 pairs, one "slot" (a GLSL uvec2) each; node_words = 2 * slots.
@@ -119,8 +119,9 @@
  *                          words of its list after it (holes: the top bit set);
  *                          type 0: 0.
  *   entries: uint32 particle indices into the particle arrays, each leaf's list contiguous and
- *            strictly ascending (holes aside). A fresh build has no holes. entry_count = the point entries of a fresh build; after
- *            updates it also counts the holes (words no slot refers to).
+ *            strictly ascending (holes aside). A fresh build has no holes. entry_count = the
+ *            point entries of a fresh build; after updates it also counts the holes (words no
+ *            slot refers to, and the holes in lists).
  *   A slot's box: depth l and integer coordinates q (0 .. 2^l - 1 per axis) found on the way
  *   down; box = root_min + [q, q + 1] * root_size * 2^-l. Byte sizes: node_words * 4 and
  *   entry_count * 4.
@@ -2544,11 +2545,6 @@ static void merge_runs(const uint32_t *old, uint32_t *dst, size_t n, const uint3
     }
 }
 
-/* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits):
- * merged in place when the new list fits its reservation, else into a new one with room to
- * grow (the old one becomes a hole). The edits are recorded as the leaf's edit script when the
- * tree makes scripts and the lists are within the kernel's loop budget, else the changed words
- * as an entry range. */
 
 /* A dense list's edits (lists without holes: DENSE LISTS at the top): the removals R and
  * additions A (ascending, none in both) merged into the list in place when it fits its
