@@ -777,7 +777,14 @@ static insitu_result assign_slots(insitu__renderer *r, const insitu__particle_se
         for (size_t i = 0; i < n; ++i)
             src[i] = (uint32_t)i;
     }
-    if (by_id) {
+    /* The ids in the slots' order, none born (a simulation that keeps its arrays' order):
+     * every particle keeps its slot, and the ids are unique since the slots' were. */
+    bool same_order = by_id && *matched && n <= r->slots.count &&
+                      (n == 0 || memcmp(in->ids, r->slot_id, n * sizeof *in->ids) == 0);
+    if (same_order)
+        for (size_t i = 0; i < n; ++i)
+            src[i] = (uint32_t)i;
+    if (by_id && !same_order) {
         size_t nold = *matched ? r->slots.count : 0, cap = 16;
         while (cap < 2 * (n + nold))
             cap *= 2;

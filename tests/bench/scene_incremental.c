@@ -19,7 +19,8 @@
  * update_*: the renderer's own kind of lists (`lists`: dense on a software rasteriser, holes
  * on a GPU: insitu__renderer_set_list_holes); other_update_*: a third renderer pinned to the
  * other kind, timed in the same steps.
- * --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
+ * --ids: the particles carry ids (their index; the order never changes), so every step is
+ * matched by id. --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
  * --fraction F: that count, that fraction only; --build-threads N: the threads of the
  * threaded build line (default: build_threads = auto's). */
 #include "bench.h"
@@ -125,6 +126,16 @@ int bench_scene_incremental(const bench_args *a)
         scene s;
         make_particles(&s, ns[ni]);
         size_t n = s.ps.count;
+        int64_t *ids = NULL;
+        bool with_ids = false;
+        for (int i = 0; i < a->argc; ++i)
+            with_ids |= !strcmp(a->argv[i], "--ids");
+        if (with_ids) {
+            ids = malloc(n * sizeof *ids);
+            for (size_t i = 0; i < n; ++i)
+                ids[i] = (int64_t)i;
+            s.ps.ids = ids;
+        }
         if (rs.leaf_threshold == 0) {
             /* leaf_threshold = auto (the presets'): what a renderer picks for this scene
              * (64 at 150,000 and 1,000,000), then pinned, so the build line and both
@@ -251,7 +262,7 @@ int bench_scene_incremental(const bench_args *a)
             insitu__renderer_destroy(&ro);
         }
         free(ms_u); free(ms_r); free(b_u); free(b_r); free(ms_o); free(b_o);
-        free(s.ps.pos); free(s.ps.radius); free(s.ps.sigma); free(s.ps.rgb);
+        free(s.ps.pos); free(s.ps.radius); free(s.ps.sigma); free(s.ps.rgb); free(ids);
     }
     insitu__gl_close(&gl);
     fclose(csv);
