@@ -180,7 +180,6 @@ typedef struct u64vec {
     size_t n, cap;
 } u64vec;
 
-/* (scratch_free, scratch_trim below) */
 /* An update's working buffers, kept from one update to the next: allocated afresh each step,
  * their pages were faulted in again each step (at 1,000,000 particles, 1% moved, ~16 MB). */
 typedef struct scratch {
@@ -191,32 +190,18 @@ typedef struct scratch {
 
 #define SCRATCH_KEEP ((size_t)32 << 20)   /* bytes: a larger buffer (a big step's) is freed */
 
-static void scratch_free(scratch *sc)
-{
-    u32vec *a[5] = {&sc->inner[0], &sc->inner[1], &sc->tmp, &sc->stack, &sc->list};
-    u64vec *b[6] = {&sc->leaves[0], &sc->leaves[1], &sc->rem, &sc->add, &sc->sort, &sc->keys};
-    for (int i = 0; i < 5; ++i) {
-        free(a[i]->v);
-        *a[i] = (u32vec){0};
-    }
-    for (int i = 0; i < 6; ++i) {
-        free(b[i]->v);
-        *b[i] = (u64vec){0};
-    }
-}
-
-/* Frees the buffers over SCRATCH_KEEP (after a step that moved most particles). */
-static void scratch_trim(scratch *sc)
+/* Frees the buffers of more than `keep` bytes (0: all). */
+static void scratch_release(scratch *sc, size_t keep)
 {
     u32vec *a[5] = {&sc->inner[0], &sc->inner[1], &sc->tmp, &sc->stack, &sc->list};
     u64vec *b[6] = {&sc->leaves[0], &sc->leaves[1], &sc->rem, &sc->add, &sc->sort, &sc->keys};
     for (int i = 0; i < 5; ++i)
-        if (a[i]->cap * sizeof *a[i]->v > SCRATCH_KEEP) {
+        if (!keep || a[i]->cap * sizeof *a[i]->v > keep) {
             free(a[i]->v);
             *a[i] = (u32vec){0};
         }
     for (int i = 0; i < 6; ++i)
-        if (b[i]->cap * sizeof *b[i]->v > SCRATCH_KEEP) {
+        if (!keep || b[i]->cap * sizeof *b[i]->v > keep) {
             free(b[i]->v);
             *b[i] = (u64vec){0};
         }
@@ -2123,7 +2108,7 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
     free((*t)->eranges);
-    scratch_free(&(*t)->sc);
+    scratch_release(&(*t)->sc, 0);
     free(*t);
     *t = NULL;
 }
@@ -2324,6 +2309,22 @@ static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
     return true;
 }
 
+/* Gives `node` a new reservation of `words` and a quarter more at the end of the entries (its
+ * old one, if a leaf's, becomes a hole); false when out of memory. */
+static bool relocate(insitu__octree *t, uint32_t node, size_t words)
+{
+    size_t cap = words + words / 4 + 4;
+    uint32_t off;
+    if (!alloc_entries(t, cap, &off))
+        return false;
+    onode *nd = &t->nodes[node];
+    if (!nd->internal)
+        t->entry_live -= nd->cap;
+    nd->link = off;
+    nd->cap = (uint32_t)cap;
+    return true;
+}
+
 /* Gives leaf `node` (an internal node being collapsed, or a leaf) the list tmp[0 .. n) without
  * holes: in place when it fits its reservation, else in a new one with room to grow (the old
  * one becomes a hole). */
@@ -2333,15 +2334,9 @@ static bool set_leaf_list(insitu__octree *t, uint32_t node, const uint32_t *tmp,
     bool moved = false;
     if (n > nd->cap || nd->internal) {
         moved = true;
-        size_t cap = n + n / 4 + 4;
-        uint32_t off;
-        if (!alloc_entries(t, cap, &off))
+        if (!relocate(t, node, n))
             return false;
         nd = &t->nodes[node];
-        if (!nd->internal)
-            t->entry_live -= nd->cap;
-        nd->link = off;
-        nd->cap = (uint32_t)cap;
     }
     /* In place, only the words from the first difference to the last one (the GPU copy of
      * the words before and after is already right; words past the new count are unused). */
@@ -2450,14 +2445,9 @@ static bool lay_out_gapped(insitu__octree *t, uint32_t node, const uint32_t *lis
     onode *nd = &t->nodes[node];
     size_t span = gapped_span(n), words = 1 + span;
     if (words > nd->cap) {
-        size_t cap = words + words / 4 + 4;
-        uint32_t off;
-        if (!alloc_entries(t, cap, &off))
+        if (!relocate(t, node, words))
             return false;
         nd = &t->nodes[node];
-        t->entry_live -= nd->cap;
-        nd->link = off;
-        nd->cap = (uint32_t)cap;
     }
     uint32_t *w = t->entries + nd->link;
     size_t k = 1;
@@ -2589,14 +2579,9 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
     uint32_t old_off = nd->link;
     bool moved = newn > nd->cap;
     if (moved) {
-        size_t cap = newn + newn / 4 + 4;
-        uint32_t off;
-        if (!alloc_entries(t, cap, &off))
+        if (!relocate(t, node, newn))
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
         nd = &t->nodes[node];
-        t->entry_live -= nd->cap;
-        nd->link = off;
-        nd->cap = (uint32_t)cap;
     }
     merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, kr, ka, pos);
     nd->count = (uint32_t)newn;
@@ -3299,7 +3284,7 @@ done:
     sc->tmp = u.tmp;
     sc->stack = u.stack;
     sc->list = u.list;
-    scratch_trim(sc);
+    scratch_release(sc, SCRATCH_KEEP);   /* a step that moved most particles: not kept */
     return res;
 }
 
