@@ -1094,7 +1094,7 @@ static void auto_threshold(void)
                 insitu__octree *t = NULL;
                 insitu__msg m = {{0}};
                 size_t tb = 0;
-                CHECK(insitu__octree_build_auto(&s.ps, 16, budget, 1 + want % 2, &t, &tb, &m) == INSITU_OK);
+                CHECK(insitu__octree_build_auto(&s.ps, 16, budget, 1 + want % 2, 0, &t, &tb, &m) == INSITU_OK);
                 CHECK_EQ_INT(insitu__octree_threshold(t), expect);
                 size_t nw = 0, ew = 0;
                 insitu__octree_gpu_sizes(t, &nw, &ew);

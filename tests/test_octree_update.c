@@ -270,7 +270,7 @@ static size_t leafsets_diff(leafset *a, leafset *b, const char *what, int step)
 
 /* The update called directly, slot i = particle i (deaths swap the last particle in, births
  * append), for 300 steps at two settings of threshold and depth, with lists with holes and
- * dense. */
+ * dense, each kind once from trees built with the slack (LEAF SLACK) and once without. */
 static void matches_rebuild(void)
 {
     const int Ts[2] = {4, 12}, Ds[2] = {7, 10};
@@ -278,6 +278,7 @@ static void matches_rebuild(void)
         /* runs 0, 1: lists with holes (a build's default); 2, 3: the same steps, dense */
         int c = run % 2;
         bool holes = run < 2;
+        unsigned flags = run == 1 || run == 2 ? INSITU__BUILD_SLACK : 0;
         rng_s = 0xABCDEFULL + (uint64_t)c;
         plist p;
         pl_init(&p, 2500);
@@ -288,9 +289,11 @@ static void matches_rebuild(void)
         pl_set(&p, &ps, false);
         insitu__octree *t = NULL;
         insitu__msg m = {{0}};
-        CHECK_MSG(insitu__octree_build(&ps, Ts[c], Ds[c], &t, &m) == INSITU_OK, "%s", m.text);
+        CHECK_MSG(insitu__octree_build_flags(&ps, Ts[c], Ds[c], 1, flags, &t, &m) == INSITU_OK,
+                  "%s", m.text);
         if (!t)
             return;
+        CHECK_EQ_INT(insitu__octree_slack(t), flags != 0);
         insitu__octree_set_holes(t, holes);
         size_t acts[ACT_COUNT] = {0}, updated = 0, rebuilt = 0, moved = 0, bad_steps = 0;
         size_t node_words_up = 0, entry_words_up = 0;
@@ -322,7 +325,7 @@ static void matches_rebuild(void)
             } else {
                 rebuilt++;
                 insitu__octree_free(&t);
-                CHECK(insitu__octree_build(&ps, Ts[c], Ds[c], &t, &m) == INSITU_OK);
+                CHECK(insitu__octree_build_flags(&ps, Ts[c], Ds[c], 1, flags, &t, &m) == INSITU_OK);
                 if (!t)
                     break;
                 insitu__octree_set_holes(t, holes);
@@ -846,15 +849,23 @@ static void render_after_updates(void)
 
 /* The bytes a fresh build at threshold T takes on the GPU (tree and 24 bytes of points a
  * particle), from the octree alone. */
-static size_t bytes_at(const insitu__particle_set *ps, int T)
+/* A renderer's particle buffers for a fresh build at T: with the slack (flags), the node and
+ * entry buffers get their room too. */
+static size_t bytes_at_flags(const insitu__particle_set *ps, int T, unsigned flags)
 {
     insitu__octree *t = NULL;
     insitu__msg m = {{0}};
-    CHECK_MSG(insitu__octree_build(ps, T, 16, &t, &m) == INSITU_OK, "%s", m.text);
+    CHECK_MSG(insitu__octree_build_flags(ps, T, 16, 1, flags, &t, &m) == INSITU_OK, "%s", m.text);
     size_t nw = 0, ew = 0;
     insitu__octree_gpu_sizes(t, &nw, &ew);
     insitu__octree_free(&t);
-    return 4 * (nw + ew) + 24 * ps->count;
+    size_t room = flags ? insitu__update_room(4 * nw) + insitu__update_room(4 * ew) : 0;
+    return 4 * (nw + ew) + room + 24 * ps->count;
+}
+
+static size_t bytes_at(const insitu__particle_set *ps, int T)
+{
+    return bytes_at_flags(ps, T, 0);
 }
 
 /* The presets' leaf_threshold = auto through the renderer: the pick is the smallest of 8,
@@ -891,7 +902,14 @@ static void auto_threshold(void)
                p.n, u.leaf_threshold, mine, (double)mine / (double)p.n,
                k > 0 ? "the next smaller threshold" : "smallest candidate", below, budget);
         CHECK(u.leaf_threshold == cand[k]);
-        CHECK(mine == insitu__renderer_particle_bytes(ren));
+        /* the pick is made without the slack; a renderer that updates gives the tree the
+         * slack (and its buffers their room) only where that fits the budget too: in the
+         * first scene, not in the second */
+        size_t with = bytes_at_flags(&ps, u.leaf_threshold, INSITU__BUILD_SLACK);
+        bool slack = insitu__octree_slack(insitu__renderer_octree(ren));
+        CHECK_EQ_INT(slack, with <= budget);
+        CHECK_EQ_INT(slack, sc == 0);
+        CHECK(insitu__renderer_particle_bytes(ren) == (slack ? with : mine));
         CHECK(mine <= budget || u.leaf_threshold == 64);
         CHECK(k == 0 || below > budget);
         CHECK_EQ_INT(u.leaf_threshold, sc == 0 ? 8 : 32);   /* the scenes were made for it */
@@ -1068,7 +1086,119 @@ static void step_log_line_with(int holes)
     pl_free(&p);
 }
 
-CHECK_MAIN({"auto_threshold", auto_threshold}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
+/* LEAF SLACK: the first update after a build, 1% of the particles moved to where others are
+ * (the bench's steps), edits the lists in place. Directly on the octree, with holes and
+ * dense: from a build with the slack the entry words grow by under 3% (measured 1.7 and 1.8:
+ * the few lists that outgrew their room, moved, and 3 splits), and the lists are a fresh
+ * build's; from one without they
+ * grow by over a quarter (most lists moved to the end: what the slack is for, and what shows
+ * this scene exercises it). Then through a renderer pinned to updates: its particle buffers
+ * keep their size over the first updates (no buffer regrown). */
+static void first_update_in_place(void)
+{
+    for (int run = 0; run < 4; ++run) {
+        bool holes = run < 2, slack = run % 2 == 0;
+        rng_s = 0x51ACCULL;
+        plist p;
+        pl_init(&p, 20000);
+        plist prev;
+        memset(&prev, 0, sizeof prev);
+        insitu__particle_set ps, pp;
+        pl_set(&p, &ps, false);
+        insitu__octree *t = NULL;
+        insitu__msg m = {{0}};
+        CHECK_MSG(insitu__octree_build_flags(&ps, 16, 16, 1, slack ? INSITU__BUILD_SLACK : 0, &t,
+                                             &m) == INSITU_OK, "%s", m.text);
+        if (!t)
+            return;
+        insitu__octree_set_holes(t, holes);
+        size_t nw0, ew0;
+        insitu__octree_gpu_sizes(t, &nw0, &ew0);
+        pl_reserve(&prev, p.n);
+        prev.n = p.n;
+        memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
+        memcpy(prev.radius, p.radius, p.n * sizeof(double));
+        for (size_t j = 0; j < p.n / 100; ++j) {
+            size_t i = ui(p.n), o = ui(p.n);
+            for (int k = 0; k < 3; ++k)
+                p.pos[3 * i + k] = fmin(fmax(p.pos[3 * o + k] + 0.01 * (ur() - 0.5), 0.0), 1.0);
+        }
+        pl_set(&prev, &pp, false);
+        pl_set(&p, &ps, false);
+        insitu__octree_delta d;
+        CHECK_MSG(insitu__octree_update(t, &pp, &ps, &d, &m) == INSITU_OK, "%s", m.text);
+        CHECK(d.updated);
+        size_t nw1, ew1;
+        insitu__octree_gpu_sizes(t, &nw1, &ew1);
+        double growth = (double)ew1 / (double)ew0 - 1.0;
+        printf("%s, %s: entry words %zu -> %zu (%+.2f%%), node words %zu -> %zu after the "
+               "first update\n", holes ? "holes" : "dense", slack ? "slack" : "no slack", ew0,
+               ew1, 100.0 * growth, nw0, nw1);
+        if (slack)
+            CHECK_MSG(growth < 0.03, "grew %.4f", growth);
+        else
+            CHECK_MSG(growth > 0.25, "grew %.4f", growth);
+        insitu__octree *fresh = NULL;
+        CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
+        leafset a = {0}, b = {0};
+        insitu__octree_for_each_leaf(t, collect, &a);
+        insitu__octree_for_each_leaf(fresh, collect, &b);
+        CHECK_EQ_INT(leafsets_diff(&a, &b, "updated vs fresh", 1), 0);
+        leafset_free(&a);
+        leafset_free(&b);
+        insitu__octree_free(&fresh);
+        insitu__octree_free(&t);
+        pl_free(&p);
+        pl_free(&prev);
+    }
+    for (int holes = 0; holes < 2; ++holes) {
+        insitu__renderer *ren = su_renderer();
+        insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__renderer_set_list_holes(ren, holes);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = 16;
+        rng_s = 0x51ACDULL;
+        plist p;
+        pl_init(&p, 20000);
+        insitu__particle_set ps;
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, 0);
+        CHECK(insitu__octree_slack(insitu__renderer_octree(ren)));
+        size_t bytes0 = insitu__renderer_particle_bytes(ren);
+        for (int step = 1; step <= 3; ++step) {
+            for (size_t j = 0; j < p.n / 100; ++j) {
+                size_t i = ui(p.n), o = ui(p.n);
+                for (int k = 0; k < 3; ++k)
+                    p.pos[3 * i + k] = fmin(fmax(p.pos[3 * o + k] + 0.01 * (ur() - 0.5), 0.0), 1.0);
+            }
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__particle_update u;
+            insitu__renderer_last_update(ren, &u);
+            CHECK_EQ_INT(u.kind, INSITU__UPDATE_INCREMENTAL);
+            CHECK_EQ_INT(insitu__renderer_particle_bytes(ren), bytes0);
+        }
+        pl_free(&p);
+        su_done(&ren);
+    }
+    /* pinned to rebuilds: no slack, no room */
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_REBUILD);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 16;
+    plist p;
+    pl_init(&p, 5000);
+    insitu__particle_set ps;
+    pl_set(&p, &ps, false);
+    set_particles_ok(ren, &ps, &rs, 0);
+    CHECK(!insitu__octree_slack(insitu__renderer_octree(ren)));
+    CHECK_EQ_INT(insitu__renderer_particle_bytes(ren), bytes_at(&ps, 16));
+    pl_free(&p);
+    su_done(&ren);
+}
+
+CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},

@@ -400,17 +400,35 @@ insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_thre
 insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int leaf_threshold,
                                            int max_depth, int threads, insitu__octree **out,
                                            insitu__msg *m);
+/* The same with flags: INSITU__BUILD_SLACK reserves each leaf the room of its list rewritten
+ * with holes (octree.c, LEAF SLACK; an eighth more entry words), so that the first update
+ * after the build edits its lists in place. For a tree that will be updated. */
+enum { INSITU__BUILD_SLACK = 1u };
+insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int leaf_threshold,
+                                         int max_depth, int threads, unsigned flags,
+                                         insitu__octree **out, insitu__msg *m);
 /* The CPUs in the calling thread's affinity mask (sched_getaffinity), at most 8; 1 where
  * that cannot be found. */
 int insitu__octree_auto_threads(void);
 void insitu__octree_free(insitu__octree **t);
+/* Whether t was built with INSITU__BUILD_SLACK. */
+bool insitu__octree_slack(const insitu__octree *t);
+/* The room a renderer gives its node or entry buffer of `bytes` beyond them when the tree has
+ * the slack (render_gl.c: growing a buffer copies it into one twice its size). */
+static inline size_t insitu__update_room(size_t bytes)
+{
+    return bytes / 16 + 65536;
+}
 /* leaf_threshold = auto: the smallest of 8, 16, 32, 64 whose tree (node and entry words,
- * 4 bytes each) fits tree_budget bytes, else 64. Built once at 8, the sizes at the others
+ * 4 bytes each) fits tree_budget bytes, else 64. With INSITU__BUILD_SLACK in flags, the tree
+ * gets the slack only when it and its room (insitu__update_room of the node and of the entry
+ * bytes) still fit; *tree_bytes counts them then. Built once at 8, the sizes at the others
  * computed from that tree (insitu__octree_sizes_at), then built again at the pick unless it
- * is 8, on `threads` (insitu__octree_build_threads). *tree_bytes: the picked tree's bytes. The pick is insitu__octree_threshold(*out). */
+ * is 8, on `threads` (insitu__octree_build_flags, with `flags`). *tree_bytes: the picked
+ * tree's bytes. The pick is insitu__octree_threshold(*out). */
 insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_depth,
-                                        size_t tree_budget, int threads, insitu__octree **out,
-                                        size_t *tree_bytes, insitu__msg *m);
+                                        size_t tree_budget, int threads, unsigned flags,
+                                        insitu__octree **out, size_t *tree_bytes, insitu__msg *m);
 /* What a fresh build at leaf_threshold (>= t's own; t a fresh build) would have: node words
  * and entry words (insitu__octree_gpu_sizes of that build); zeros if the threshold is below
  * t's. */

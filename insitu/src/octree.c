@@ -235,6 +235,7 @@ struct insitu__octree {
     double sbox[7];
     bool sbox_first;
     bool holes;                /* updates edit lists with holes (HOLES), else dense */
+    bool slack;                /* leaves made with room for an update (LEAF SLACK) */
     scratch sc;
 };
 
@@ -1081,22 +1082,50 @@ typedef struct deferral {
     u32vec leaf_jobs;          /* per top node; JOB_ROOT for a job's root */
 } deferral;
 
+/* LEAF SLACK. A fresh build packs its lists end to end, so the first update after it found
+ * no room in any list it edited: each moved to the end of the entries (a copy of most of them,
+ * the entries and their GPU buffer grown, their new pages faulted in), and that first update
+ * cost 5 to 7 rebuilds at 1M particles. The automatic choice (render_gl.c) measured that
+ * cost, rebuilt from then on and re-measured the same cost at every probe. A build for a
+ * renderer that updates (INSITU__BUILD_SLACK) reserves each leaf of n particles
+ * n + 2 + n / GAP_EVERY words, zeros after the list: the list rewritten with holes (a header
+ * word and a hole every GAP_EVERY, HOLES) with one more particle, or dense with 2 + n / 8
+ * more, fits in place; a list that grew past that keeps fewer holes (lay_out_gapped). An
+ * eighth more entry words (the auto threshold's budget counts them: insitu__octree_build_auto). */
+#define GAP_EVERY 8
+
+static inline size_t gapped_span(size_t n)
+{
+    return n + (n - 1) / GAP_EVERY;
+}
+
+static inline size_t leaf_slack_words(size_t n)
+{
+    return n > 0 ? n + 2 + n / GAP_EVERY : 0;
+}
+
+static inline size_t leaf_reserve(const insitu__octree *t, size_t n)
+{
+    return t->slack ? leaf_slack_words(n) : n;
+}
+
 static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
                                insitu__msg *m)
 {
     insitu__octree *t = b->t;
-    if (t->entry_count + n > UINT32_MAX)
+    size_t cap = leaf_reserve(t, n);
+    if (t->entry_count + cap > UINT32_MAX)
         return insitu__fail(m, INSITU_ERR_OVERFLOW,
                             "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
-    if (!grow((void **)&t->entries, &t->entry_cap, t->entry_count + n, sizeof *t->entries))
+    if (!grow((void **)&t->entries, &t->entry_cap, t->entry_count + cap, sizeof *t->entries))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                             "octree build: out of memory for %zu point entries",
-                            t->entry_count + n);
+                            t->entry_count + cap);
     onode *nd = &t->nodes[node];
     nd->internal = 0;
     nd->link = (uint32_t)t->entry_count;
     nd->count = (uint32_t)n;
-    nd->cap = (uint32_t)n;
+    nd->cap = (uint32_t)cap;
     uint32_t *e = t->entries + t->entry_count;
     if (b->ascending) {
         for (size_t j = 0; j < n; ++j)
@@ -1107,8 +1136,10 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
                                 "octree build: out of memory for a leaf of %zu particles", n);
         sort_entries(e, b->tmp, b->orig, list, n);
     }
-    t->entry_count += n;
-    t->entry_live += n;
+    if (cap > n)
+        memset(e + n, 0, (cap - n) * sizeof *e);
+    t->entry_count += cap;
+    t->entry_live += cap;
     if (b->defer)
         b->defer->leaf_jobs.v[node] = (uint32_t)b->defer->njobs;
     note_dirty(t, node);
@@ -1834,6 +1865,7 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
     memcpy(dt->root_min, t->root_min, sizeof t->root_min);
     dt->leaf_threshold = t->leaf_threshold;
     dt->max_depth = t->max_depth;
+    dt->slack = t->slack;
     pb.nw = threads;
     for (int i = 0; i < threads; ++i) {
         worker *w = &pb.w[i];
@@ -1841,6 +1873,7 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
         memcpy(w->arena.root_min, t->root_min, sizeof t->root_min);
         w->arena.leaf_threshold = t->leaf_threshold;
         w->arena.max_depth = t->max_depth;
+        w->arena.slack = t->slack;
         w->b.t = &w->arena;
         w->b.P = top->P;
         w->b.orig = top->orig;
@@ -1957,6 +1990,13 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
                                            int max_depth, int threads, insitu__octree **out,
                                            insitu__msg *m)
 {
+    return insitu__octree_build_flags(ps, leaf_threshold, max_depth, threads, 0, out, m);
+}
+
+insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int leaf_threshold,
+                                         int max_depth, int threads, unsigned flags,
+                                         insitu__octree **out, insitu__msg *m)
+{
     insitu_result res = validate(ps, leaf_threshold, max_depth, false, out, m);
     if (res != INSITU_OK)
         return res;
@@ -1983,6 +2023,7 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
         goto oom;
     t->leaf_threshold = leaf_threshold;
     t->holes = true;
+    t->slack = (flags & INSITU__BUILD_SLACK) != 0;
     t->max_depth = max_depth;
     t->particle_count = n;
     res = fit_root_box(ps, t, threads > 1 ? box : NULL, threads, m);
@@ -2376,13 +2417,7 @@ typedef struct updater {
  * to reach one (else the list is rewritten). A list keeps at most a quarter as many holes as
  * particles (removals make holes): the shader's loops go through them uncounted, and its
  * iteration budget (render_gl.c) leaves that quarter spare. */
-#define GAP_EVERY 8
 #define SHIFT_MAX 64
-
-static inline size_t gapped_span(size_t n)
-{
-    return n + (n - 1) / GAP_EVERY;
-}
 
 /* First j in w[0 .. n) whose slot (the flag cleared) is >= v; n if none. Without branches on
  * the data (a mispredicted branch per halving was half the time of the old sorted merge). */
@@ -2439,20 +2474,29 @@ static size_t merge_edits(const uint32_t *old, size_t n, const uint32_t *rem, si
 
 /* Leaf `node`'s list rewritten with holes (GAP_EVERY) from list[0 .. n), n >= 1: in place
  * when it fits its reservation, else in a new one with room to grow (the old one becomes a
- * hole). The whole list is one entry range. */
+ * hole). A reservation too small for a hole every GAP_EVERY but with room for the list and
+ * one hole or more (a fresh build's, LEAF SLACK, after its list grew) takes the list with as
+ * many holes as it holds, evenly apart. The whole list is one entry range. */
 static bool lay_out_gapped(insitu__octree *t, uint32_t node, const uint32_t *list, size_t n)
 {
     onode *nd = &t->nodes[node];
-    size_t span = gapped_span(n), words = 1 + span;
+    size_t every = GAP_EVERY, span = gapped_span(n), words = 1 + span;
     if (words > nd->cap) {
-        if (!relocate(t, node, words))
-            return false;
-        nd = &t->nodes[node];
+        size_t holes = nd->cap > n + 1 ? nd->cap - 1 - n : 0;
+        if (holes > 0 && n > 1) {
+            every = (n - 1 + holes - 1) / holes;   /* (n - 1) / every <= holes */
+            span = n + (n - 1) / every;
+            words = 1 + span;
+        } else {
+            if (!relocate(t, node, words))
+                return false;
+            nd = &t->nodes[node];
+        }
     }
     uint32_t *w = t->entries + nd->link;
     size_t k = 1;
     for (size_t i = 0; i < n; ++i) {
-        if (i > 0 && i % GAP_EVERY == 0)
+        if (i > 0 && i % every == 0)
             w[k++] = list[i - 1] | ENTRY_GAP;
         w[k++] = list[i];
     }
@@ -3539,7 +3583,8 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
  * and a node's count and its children's are functions of their cells alone. A node at depth
  * >= 1 stays a leaf at T2 when count <= T2, depth == max_depth, or the split would not pay
  * (worth_splitting), exactly build_tree's tests. */
-static void sizes_at(const insitu__octree *t, size_t T2, size_t *node_words, size_t *entries)
+static void sizes_at(const insitu__octree *t, size_t T2, bool slack, size_t *node_words,
+                     size_t *entries)
 {
     uint32_t stack[8 * (MAX_DEPTH_LIMIT + 2)];
     int sp = 0;
@@ -3556,7 +3601,7 @@ static void sizes_at(const insitu__octree *t, size_t T2, size_t *node_words, siz
                    !worth_splitting(nd->count, sum, T2);
         }
         if (leaf) {
-            ent += nd->count;
+            ent += slack ? leaf_slack_words(nd->count) : nd->count;
             continue;
         }
         internal++;
@@ -3570,34 +3615,47 @@ static void sizes_at(const insitu__octree *t, size_t T2, size_t *node_words, siz
 static const int auto_thresholds[] = {8, 16, 32, 64};
 
 insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_depth,
-                                        size_t tree_budget, int threads, insitu__octree **out,
-                                        size_t *tree_bytes, insitu__msg *m)
+                                        size_t tree_budget, int threads, unsigned flags,
+                                        insitu__octree **out, size_t *tree_bytes, insitu__msg *m)
 {
     const int nt = (int)(sizeof auto_thresholds / sizeof auto_thresholds[0]);
     insitu__octree *fine = NULL;
-    insitu_result res = insitu__octree_build_threads(ps, auto_thresholds[0], max_depth, threads,
-                                                     &fine, m);
+    insitu_result res = insitu__octree_build_flags(ps, auto_thresholds[0], max_depth, threads,
+                                                   flags, &fine, m);
     if (res != INSITU_OK)
         return res;
     int pick = nt - 1;
     size_t bytes[sizeof auto_thresholds / sizeof auto_thresholds[0]];
     for (int i = 0; i < nt; ++i) {
         size_t nw, ew;
-        sizes_at(fine, (size_t)auto_thresholds[i], &nw, &ew);
+        sizes_at(fine, (size_t)auto_thresholds[i], false, &nw, &ew);
         bytes[i] = 4 * (nw + ew);
         if (bytes[i] <= tree_budget) {
             pick = i;
             break;
         }
     }
+    /* The pick is made without the slack (the same tree either way); the slack, and the
+     * room the renderer gives the buffers of a tree with it, only where they fit too. */
+    size_t tb = bytes[pick];
+    if (flags & INSITU__BUILD_SLACK) {
+        size_t nw, ew;
+        sizes_at(fine, (size_t)auto_thresholds[pick], true, &nw, &ew);
+        size_t with = 4 * (nw + ew), room = insitu__update_room(4 * nw) + insitu__update_room(4 * ew);
+        if (with + room <= tree_budget)
+            tb = with + room;
+        else
+            flags &= ~(unsigned)INSITU__BUILD_SLACK;
+    }
     if (tree_bytes)
-        *tree_bytes = bytes[pick];
-    if (pick == 0) {
+        *tree_bytes = tb;
+    if (pick == 0 && fine->slack == ((flags & INSITU__BUILD_SLACK) != 0)) {
         *out = fine;
         return INSITU_OK;
     }
     insitu__octree_free(&fine);
-    return insitu__octree_build_threads(ps, auto_thresholds[pick], max_depth, threads, out, m);
+    return insitu__octree_build_flags(ps, auto_thresholds[pick], max_depth, threads, flags, out,
+                                      m);
 }
 
 void insitu__octree_sizes_at(const insitu__octree *t, int leaf_threshold, size_t *node_words,
@@ -3605,7 +3663,7 @@ void insitu__octree_sizes_at(const insitu__octree *t, int leaf_threshold, size_t
 {
     size_t nw = 0, ew = 0;
     if (t && leaf_threshold >= t->leaf_threshold)
-        sizes_at(t, (size_t)leaf_threshold, &nw, &ew);
+        sizes_at(t, (size_t)leaf_threshold, t->slack, &nw, &ew);
     if (node_words)
         *node_words = nw;
     if (entry_words)
@@ -3615,4 +3673,9 @@ void insitu__octree_sizes_at(const insitu__octree *t, int leaf_threshold, size_t
 int insitu__octree_threshold(const insitu__octree *t)
 {
     return t ? t->leaf_threshold : 0;
+}
+
+bool insitu__octree_slack(const insitu__octree *t)
+{
+    return t && t->slack;
 }

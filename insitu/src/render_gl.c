@@ -68,6 +68,7 @@ struct insitu__renderer {
     int64_t *slot_id, *scratch_id;            /* slot -> id, when matched by id */
     bool slots_valid, slots_by_id;
     insitu__update_policy policy;
+    bool auto_slack;           /* the last auto pick of leaf_threshold gave its tree the slack */
     int tree_threshold, tree_depth;
     int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
     size_t auto_count;         /* auto: the particle count it picked tree_threshold at */
@@ -501,8 +502,9 @@ insitu_result insitu__renderer_clear_grid(insitu__renderer *r)
 
 /* ------------------------------------------------------------------ particles */
 
+/* Buffer i holds data[0 .. bytes); a buffer made here gets `room` bytes more. */
 static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, size_t bytes,
-                                 insitu__msg *m)
+                                 size_t room, insitu__msg *m)
 {
     /* An empty SSBO cannot be bound: keep at least 16 bytes. */
     static const uint32_t zero[4] = {0, 0, 0, 0};
@@ -517,8 +519,12 @@ static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, s
         }
         glCreateBuffers(1, &r->ssbo[i]);
         NAMES_NEW(r, 1);
-        glNamedBufferData(r->ssbo[i], (GLsizeiptr)bytes, data, GL_DYNAMIC_DRAW);
-        r->ssbo_bytes[i] = bytes;
+        if (room > PTRDIFF_MAX - bytes)
+            room = 0;
+        glNamedBufferData(r->ssbo[i], (GLsizeiptr)(bytes + room), room ? NULL : data, GL_DYNAMIC_DRAW);
+        if (room)
+            glNamedBufferSubData(r->ssbo[i], 0, (GLsizeiptr)bytes, data);
+        r->ssbo_bytes[i] = bytes + room;
     } else {
         glNamedBufferSubData(r->ssbo[i], 0, (GLsizeiptr)bytes, data);
     }
@@ -1349,17 +1355,22 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
                  ps->count <= 2 * r->auto_count && 2 * ps->count >= r->auto_count);
         threshold = r->tree_threshold;
     }
+    /* A tree that may be updated gets room in its leaves (octree.c, LEAF SLACK). */
+    unsigned flags = r->policy != INSITU__POLICY_REBUILD ? INSITU__BUILD_SLACK : 0;
     if (pick) {
         size_t budget = auto_budget(rs, ps->count), tree_bytes = 0;
         size_t points = POINT_BYTES * ps->count;   /* nothing fits when the points do not: 64 */
         res = insitu__octree_build_auto(ps, rs->max_depth, budget > points ? budget - points : 0,
-                                        rs->build_threads, &tree, &tree_bytes, m);
+                                        rs->build_threads, flags, &tree, &tree_bytes, m);
         r->last.threshold_picked = true;
         r->last.memory_budget = budget;
         r->auto_count = ps->count;
+        r->auto_slack = res == INSITU_OK && insitu__octree_slack(tree);
     } else {
-        res = insitu__octree_build_threads(ps, threshold, rs->max_depth, rs->build_threads,
-                                           &tree, m);
+        if (rs->leaf_threshold == 0 && !r->auto_slack)
+            flags = 0;         /* the pick's budget had no room for the slack */
+        res = insitu__octree_build_flags(ps, threshold, rs->max_depth, rs->build_threads, flags,
+                                         &tree, m);
     }
     if (res != INSITU_OK)
         return res;
@@ -1389,13 +1400,18 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
         point_words(r, ps, i, pts + 4 * i, cols + 2 * i);
     while (glGetError() != GL_NO_ERROR)
         ;
-    res = upload_ssbo(r, 0, nodes, node_words * sizeof(uint32_t), m);
+    /* A tree that may be updated: room in the node and entry buffers for the updates to grow
+     * into (splits, lists that outgrow their reservation), where growing one copied it into a
+     * buffer twice its size (reserve_ssbo). */
+    size_t nb = node_words * sizeof(uint32_t), eb = entry_count * sizeof(uint32_t);
+    bool room = insitu__octree_slack(tree);
+    res = upload_ssbo(r, 0, nodes, nb, room ? insitu__update_room(nb) : 0, m);
     if (res == INSITU_OK)
-        res = upload_ssbo(r, 1, entries, entry_count * sizeof(uint32_t), m);
+        res = upload_ssbo(r, 1, entries, eb, room ? insitu__update_room(eb) : 0, m);
     if (res == INSITU_OK)
-        res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), m);
+        res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), 0, m);
     if (res == INSITU_OK)
-        res = upload_ssbo(r, 3, cols, ps->count * 2 * sizeof(uint32_t), m);
+        res = upload_ssbo(r, 3, cols, ps->count * 2 * sizeof(uint32_t), 0, m);
     r->last.bytes = (node_words + entry_count + 6 * ps->count) * sizeof(uint32_t);
     free(pts);
     free(nodes);

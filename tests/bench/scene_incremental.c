@@ -15,10 +15,11 @@
  *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,
- *   other_update_ms,other_update_bytes
+ *   other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms
  * update_*: the renderer's own kind of lists (`lists`: dense on a software rasteriser, holes
  * on a GPU: insitu__renderer_set_list_holes); other_update_*: a third renderer pinned to the
- * other kind, timed in the same steps.
+ * other kind, timed in the same steps. first_*: the first timed step alone, the first update
+ * after the renderers' build (the slack of octree.c's LEAF SLACK is for it).
  * --ids: the particles carry ids (their index; the order never changes), so every step is
  * matched by id. --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
  * --fraction F: that count, that fraction only; --build-threads N: the threads of the
@@ -94,7 +95,7 @@ int bench_scene_incremental(const bench_args *a)
         return 1;
     }
     fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,"
-            "other_update_ms,other_update_bytes\n");
+            "other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms\n");
     insitu__gl *gl = NULL;
     insitu__msg m;
     if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
@@ -238,11 +239,12 @@ int bench_scene_incremental(const bench_args *a)
                 est_u = uu.est_update_ms;
                 est_r = uu.est_rebuild_ms;
             }
+            double fu = ms_u[0], fo = ms_o[0], fr = ms_r[0];   /* median() sorts them */
             double mu = median(ms_u, (size_t)steps), mr = median(ms_r, (size_t)steps);
             double bu = median(b_u, (size_t)steps), br = median(b_r, (size_t)steps);
             double mo = median(ms_o, (size_t)steps), bo = median(b_o, (size_t)steps);
-            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f\n", n, fs[fi], mu, mr, bu, br,
-                    holes ? "holes" : "dense", mo, bo);
+            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f\n", n, fs[fi], mu, mr,
+                    bu, br, holes ? "holes" : "dense", mo, bo, fu, fo);
             fflush(csv);
             fprintf(stderr,
                     "  %zu particles, %g moved: update %.2f ms %.0f B, rebuild %.2f ms %.0f B "
@@ -255,6 +257,8 @@ int bench_scene_incremental(const bench_args *a)
             fprintf(stderr, "    lists %s (the other kind): update %.2f ms %.0f B (x%.1f faster, "
                     "%.2f%% of the bytes)\n", holes ? "dense" : "with holes", mo, bo, mr / mo,
                     100.0 * bo / br);
+            fprintf(stderr, "    the first step after the build: update %.1f ms, the other kind "
+                    "%.1f ms, rebuild %.1f ms\n", fu, fo, fr);
             if (fs[fi] == 0.01 && !a->quick)
                 render_cost(ru, ro, rr, &rs, n);
             insitu__renderer_destroy(&ru);
