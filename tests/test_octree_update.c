@@ -902,14 +902,12 @@ static void auto_threshold(void)
                p.n, u.leaf_threshold, mine, (double)mine / (double)p.n,
                k > 0 ? "the next smaller threshold" : "smallest candidate", below, budget);
         CHECK(u.leaf_threshold == cand[k]);
-        /* the pick is made without the slack; a renderer that updates gives the tree the
-         * slack (and its buffers their room) only where that fits the budget too: in the
-         * first scene, not in the second */
+        /* the pick is made on the packed tree; a renderer that updates gives it the slack
+         * (and its buffers their room) on top */
         size_t with = bytes_at_flags(&ps, u.leaf_threshold, INSITU__BUILD_SLACK);
-        bool slack = insitu__octree_slack(insitu__renderer_octree(ren));
-        CHECK_EQ_INT(slack, with <= budget);
-        CHECK_EQ_INT(slack, sc == 0);
-        CHECK(insitu__renderer_particle_bytes(ren) == (slack ? with : mine));
+        CHECK(insitu__octree_slack(insitu__renderer_octree(ren)));
+        CHECK(insitu__renderer_particle_bytes(ren) == with);
+        CHECK(with > mine && with < mine + mine / 5 + 2 * insitu__update_room(0));
         CHECK(mine <= budget || u.leaf_threshold == 64);
         CHECK(k == 0 || below > budget);
         CHECK_EQ_INT(u.leaf_threshold, sc == 0 ? 8 : 32);   /* the scenes were made for it */

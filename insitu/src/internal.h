@@ -414,15 +414,15 @@ void insitu__octree_free(insitu__octree **t);
 /* Whether t was built with INSITU__BUILD_SLACK. */
 bool insitu__octree_slack(const insitu__octree *t);
 /* The room a renderer gives its node or entry buffer of `bytes` beyond them when the tree has
- * the slack (render_gl.c: growing a buffer copies it into one twice its size). */
+ * the slack (render_gl.c: growing a buffer copies it into one twice its size). Neither is
+ * counted in insitu__octree_build_auto's budget. */
 static inline size_t insitu__update_room(size_t bytes)
 {
     return bytes / 16 + 65536;
 }
 /* leaf_threshold = auto: the smallest of 8, 16, 32, 64 whose tree (node and entry words,
- * 4 bytes each) fits tree_budget bytes, else 64. With INSITU__BUILD_SLACK in flags, the tree
- * gets the slack only when it and its room (insitu__update_room of the node and of the entry
- * bytes) still fit; *tree_bytes counts them then. Built once at 8, the sizes at the others
+ * 4 bytes each, the packed tree's: without the slack of INSITU__BUILD_SLACK) fits tree_budget
+ * bytes, else 64. Built once at 8, the sizes at the others
  * computed from that tree (insitu__octree_sizes_at), then built again at the pick unless it
  * is 8, on `threads` (insitu__octree_build_flags, with `flags`). *tree_bytes: the picked
  * tree's bytes. The pick is insitu__octree_threshold(*out). */

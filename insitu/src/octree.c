@@ -1091,7 +1091,9 @@ typedef struct deferral {
  * n + 2 + n / GAP_EVERY words, zeros after the list: the list rewritten with holes (a header
  * word and a hole every GAP_EVERY, HOLES) with one more particle, or dense with 2 + n / 8
  * more, fits in place; a list that grew past that keeps fewer holes (lay_out_gapped). An
- * eighth more entry words (the auto threshold's budget counts them: insitu__octree_build_auto). */
+ * eighth more entry words, beyond what the auto threshold's budget counts (the packed tree:
+ * insitu__octree_build_auto; without the slack at 150,000 and 1,000,000 bench particles it
+ * was the default settings that went without it). */
 #define GAP_EVERY 8
 
 static inline size_t gapped_span(size_t n)
@@ -3635,21 +3637,10 @@ insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_
             break;
         }
     }
-    /* The pick is made without the slack (the same tree either way); the slack, and the
-     * room the renderer gives the buffers of a tree with it, only where they fit too. */
-    size_t tb = bytes[pick];
-    if (flags & INSITU__BUILD_SLACK) {
-        size_t nw, ew;
-        sizes_at(fine, (size_t)auto_thresholds[pick], true, &nw, &ew);
-        size_t with = 4 * (nw + ew), room = insitu__update_room(4 * nw) + insitu__update_room(4 * ew);
-        if (with + room <= tree_budget)
-            tb = with + room;
-        else
-            flags &= ~(unsigned)INSITU__BUILD_SLACK;
-    }
+    /* The pick is made on the packed tree's size (the slack is the same tree with room). */
     if (tree_bytes)
-        *tree_bytes = tb;
-    if (pick == 0 && fine->slack == ((flags & INSITU__BUILD_SLACK) != 0)) {
+        *tree_bytes = bytes[pick];
+    if (pick == 0) {
         *out = fine;
         return INSITU_OK;
     }

@@ -68,7 +68,6 @@ struct insitu__renderer {
     int64_t *slot_id, *scratch_id;            /* slot -> id, when matched by id */
     bool slots_valid, slots_by_id;
     insitu__update_policy policy;
-    bool auto_slack;           /* the last auto pick of leaf_threshold gave its tree the slack */
     int tree_threshold, tree_depth;
     int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
     size_t auto_count;         /* auto: the particle count it picked tree_threshold at */
@@ -1365,10 +1364,7 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
         r->last.threshold_picked = true;
         r->last.memory_budget = budget;
         r->auto_count = ps->count;
-        r->auto_slack = res == INSITU_OK && insitu__octree_slack(tree);
     } else {
-        if (rs->leaf_threshold == 0 && !r->auto_slack)
-            flags = 0;         /* the pick's budget had no room for the slack */
         res = insitu__octree_build_flags(ps, threshold, rs->max_depth, rs->build_threads, flags,
                                          &tree, m);
     }
