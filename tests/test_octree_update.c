@@ -1086,11 +1086,10 @@ static void step_log_line_with(int holes)
 
 /* LEAF SLACK: the first update after a build, 1% of the particles moved to where others are
  * (the bench's steps), edits the lists in place. Directly on the octree, with holes and
- * dense: from a build with the slack the entry words grow by under 3% (measured 1.7 and 1.8:
- * the few lists that outgrew their room, moved, and 3 splits), and the lists are a fresh
- * build's; from one without they
- * grow by over a quarter (most lists moved to the end: what the slack is for, and what shows
- * this scene exercises it). Then through a renderer pinned to updates: its particle buffers
+ * dense: from a build with the slack the entry words grow by under 3% (measured 0.6: the few
+ * lists that outgrew their room, moved, and 3 splits), and the lists are a fresh build's; from
+ * one without they grow by over a tenth (measured 18 and 40%: most lists moved, what the
+ * slack is for, and what shows this scene exercises it). Then through a renderer pinned to updates: its particle buffers
  * keep their size over the first updates (no buffer regrown). */
 static void first_update_in_place(void)
 {
@@ -1135,7 +1134,7 @@ static void first_update_in_place(void)
         if (slack)
             CHECK_MSG(growth < 0.03, "grew %.4f", growth);
         else
-            CHECK_MSG(growth > 0.25, "grew %.4f", growth);
+            CHECK_MSG(growth > 0.10, "grew %.4f", growth);
         insitu__octree *fresh = NULL;
         CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
         leafset a = {0}, b = {0};
@@ -1196,7 +1195,99 @@ static void first_update_in_place(void)
     su_done(&ren);
 }
 
-CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
+/* REUSE: 10,000 particles at leaf_threshold 16, 120 steps of 1% of them moved to where others
+ * are (the bench's steps; 8 big particles at the corners keep the root box). The reservations
+ * lists give up (moved, split, merged) are taken again, so the words no leaf holds stay under
+ * a third of those the leaves hold (measured 0.21 at step 120: pieces too small for what is
+ * asked, it grows slowly) and no step is refused for "more holes than entries" (a rebuild);
+ * appending every new one instead (insitu__octree_set_reuse off) such a step comes before the
+ * 120th (measured: the 67th and 70th). The lists stay a fresh build's (every 20th step here;
+ * matches_rebuild checks every step, reuse on, under births, deaths and the rest). */
+static void reuse_bounds_growth(void)
+{
+    for (int run = 0; run < 4; ++run) {
+        bool holes = run % 2 == 0, reuse = run < 2;
+        rng_s = 0x2E05EULL;
+        plist p;
+        pl_init(&p, 10000);
+        /* 8 particles at the corners, never moved, bigger than any other: the spheres' box,
+         * and so the root box, stays */
+        for (int c = 0; c < 8; ++c) {
+            pl_add(&p);
+            for (int k = 0; k < 3; ++k)
+                p.pos[3 * (p.n - 1) + k] = (c >> k) & 1;
+            p.radius[p.n - 1] = 0.03;
+        }
+        plist prev;
+        memset(&prev, 0, sizeof prev);
+        insitu__particle_set ps, pp;
+        pl_set(&p, &ps, false);
+        insitu__octree *t = NULL;
+        insitu__msg m = {{0}};
+        CHECK_MSG(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t, &m) ==
+                  INSITU_OK, "%s", m.text);
+        if (!t)
+            return;
+        insitu__octree_set_holes(t, holes);
+        insitu__octree_set_reuse(t, reuse);
+        size_t first = 0, last = 0, updated = 0;
+        for (int step = 0; step < 120; ++step) {
+            pl_reserve(&prev, p.n);
+            prev.n = p.n;
+            memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
+            memcpy(prev.radius, p.radius, p.n * sizeof(double));
+            for (size_t j = 0; j < p.n / 100; ++j) {
+                size_t i = ui(p.n - 8), o = ui(p.n - 8);
+                for (int k = 0; k < 3; ++k)
+                    p.pos[3 * i + k] = fmin(fmax(p.pos[3 * o + k] + 0.01 * (ur() - 0.5), 0.0), 1.0);
+            }
+            pl_set(&prev, &pp, false);
+            pl_set(&p, &ps, false);
+            insitu__octree_delta d;
+            CHECK_MSG(insitu__octree_update(t, &pp, &ps, &d, &m) == INSITU_OK, "%s", m.text);
+            updated += d.updated;
+            if (!d.updated) {
+                printf("step %d not updated: %s\n", step, d.reason);
+                CHECK(strstr(d.reason, "more holes than entries") != NULL);
+                break;
+            }
+            size_t nw, ew;
+            insitu__octree_gpu_sizes(t, &nw, &ew);
+            if (step == 0)
+                first = ew;
+            last = ew;
+            if (step % 20 == 19) {
+                insitu__octree *fresh = NULL;
+                CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
+                leafset a = {0}, b = {0};
+                insitu__octree_for_each_leaf(t, collect, &a);
+                insitu__octree_for_each_leaf(fresh, collect, &b);
+                CHECK_EQ_INT(leafsets_diff(&a, &b, "updated vs fresh", step), 0);
+                leafset_free(&a);
+                leafset_free(&b);
+                insitu__octree_free(&fresh);
+            }
+        }
+        insitu__octree_stats st;
+        insitu__octree_get_stats(t, &st);
+        double spare = (double)(st.entry_words - st.reserved_words) / (double)st.reserved_words;
+        printf("%s, reuse %s: %zu of 120 steps updated; entry words %zu after the first, %zu "
+               "after the last, %.2f of the reserved words not held by a leaf\n",
+               holes ? "holes" : "dense", reuse ? "on" : "off", updated, first, last, spare);
+        if (reuse) {
+            CHECK_EQ_INT(updated, 120);
+            CHECK_MSG(spare < 1.0 / 3.0, "spare %.3f", spare);
+        } else {
+            CHECK_MSG(updated < 120, "%zu", updated);
+        }
+        insitu__octree_free(&t);
+        pl_free(&p);
+        pl_free(&prev);
+    }
+}
+
+CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
+           {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},

@@ -364,6 +364,9 @@ typedef struct insitu__octree_stats {
     size_t point_entries;      /* sum over leaves of their particle counts */
     int depth;                 /* deepest leaf */
     size_t max_leaf_count;
+    /* The entry words (GPU entry buffer) and those the leaves hold reserved: the rest are
+     * reservations given up and not yet taken again (octree.c, REUSE). */
+    size_t entry_words, reserved_words;
 } insitu__octree_stats;
 
 /* GPU encoding (filled by insitu__octree_encode); the layout is documented in octree.c. */
@@ -490,6 +493,9 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
  * words an edit, the shader reads the holes); off: they keep lists dense (an edit rewrites the
  * rest of its list; DENSE LISTS). Either gives the same leaves and particle sets. */
 void insitu__octree_set_holes(insitu__octree *t, bool on);
+/* on (the default): updates cut new list reservations from the ones lists gave up (octree.c,
+ * REUSE); off (tests): always at the end of the entries. */
+void insitu__octree_set_reuse(insitu__octree *t, bool on);
 /* Writes `count` words of the GPU node encoding starting at word `first` (as
  * insitu__octree_encode would) into out. The range must lie inside the node words. */
 void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);

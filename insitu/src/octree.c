@@ -236,6 +236,10 @@ struct insitu__octree {
     bool sbox_first;
     bool holes;                /* updates edit lists with holes (HOLES), else dense */
     bool slack;                /* leaves made with room for an update (LEAF SLACK) */
+    /* The reservations lists left (moved, split, merged), by size class (floor(log2 words)):
+     * off << 32 | words, taken again by alloc_entries (REUSE). */
+    u64vec free_ents[33];
+    bool no_reuse;             /* tests: every new reservation at the end, as before REUSE */
     scratch sc;
 };
 
@@ -1111,24 +1115,38 @@ static inline size_t leaf_reserve(const insitu__octree *t, size_t n)
     return t->slack ? leaf_slack_words(n) : n;
 }
 
+static bool alloc_entries_least(insitu__octree *t, size_t least, size_t *cap, uint32_t *off);
+
 static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, size_t n,
                                insitu__msg *m)
 {
     insitu__octree *t = b->t;
     size_t cap = leaf_reserve(t, n);
-    if (t->entry_count + cap > UINT32_MAX)
-        return insitu__fail(m, INSITU_ERR_OVERFLOW,
-                            "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
-    if (!grow((void **)&t->entries, &t->entry_cap, t->entry_count + cap, sizeof *t->entries))
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
-                            "octree build: out of memory for %zu point entries",
-                            t->entry_count + cap);
+    uint32_t off;
+    if (t->tracking && n > 0) {
+        /* an update's split: a reservation another list gave up first (REUSE) */
+        if (!alloc_entries_least(t, n + 2 + n / 32, &cap, &off))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                "octree update: no room for %zu more point entries (out of "
+                                "memory, or past 2^32 - 1)", cap);
+    } else {
+        if (t->entry_count + cap > UINT32_MAX)
+            return insitu__fail(m, INSITU_ERR_OVERFLOW,
+                                "octree build: more than 2^32 - 1 point entries (32-bit offsets)");
+        if (!grow((void **)&t->entries, &t->entry_cap, t->entry_count + cap, sizeof *t->entries))
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                "octree build: out of memory for %zu point entries",
+                                t->entry_count + cap);
+        off = (uint32_t)t->entry_count;
+        t->entry_count += cap;
+        t->entry_live += cap;
+    }
     onode *nd = &t->nodes[node];
     nd->internal = 0;
-    nd->link = (uint32_t)t->entry_count;
+    nd->link = off;
     nd->count = (uint32_t)n;
     nd->cap = (uint32_t)cap;
-    uint32_t *e = t->entries + t->entry_count;
+    uint32_t *e = t->entries + off;
     if (b->ascending) {
         for (size_t j = 0; j < n; ++j)
             e[j] = b->orig[list[j]];
@@ -1140,8 +1158,6 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     }
     if (cap > n)
         memset(e + n, 0, (cap - n) * sizeof *e);
-    t->entry_count += cap;
-    t->entry_live += cap;
     if (b->defer)
         b->defer->leaf_jobs.v[node] = (uint32_t)b->defer->njobs;
     note_dirty(t, node);
@@ -1376,6 +1392,8 @@ static void compute_stats(insitu__octree *t)
     insitu__octree_stats *s = &t->stats;
     memset(s, 0, sizeof *s);
     s->nodes = t->node_count;
+    s->entry_words = t->entry_count;
+    s->reserved_words = t->entry_live;
     for (size_t i = 0; i < t->node_count; ++i) {
         const onode *nd = &t->nodes[i];
         if (nd->flags & NODE_FREE) {
@@ -2148,6 +2166,8 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->nodes);
     free((*t)->entries);
     free((*t)->free_blocks.v);
+    for (int b = 0; b < 33; ++b)
+        free((*t)->free_ents[b].v);
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
     free((*t)->eranges);
@@ -2340,15 +2360,100 @@ static void touch_path(insitu__octree *t, uint32_t node)
 }
 
 /* Reserves cap entries at the end of the entry array (zeroed), returning their offset. */
-static bool alloc_entries(insitu__octree *t, size_t cap, uint32_t *off)
+/* REUSE. A list that outgrows its reservation moves (relocate), and a leaf that splits or
+ * merges away leaves its own; those words were holes for good, new reservations were appended
+ * at the end of the entries, so the entries and their GPU buffer kept growing (at 1% of
+ * 1,000,000 particles moved, 150,000 words a step: the GPU buffer regrown, a copy twice its
+ * size, every 10 steps) until the update refused ("more holes than entries") and a rebuild
+ * compacted them. Now a reservation given up goes to a free list by size class (floor(log2
+ * words)), and a new one (a moved list, a split's children) is cut from the smallest class
+ * whose every piece fits, or taken from a piece that holds at least what the list needs now
+ * (`least`), else appended. A piece less than half again as big as asked is taken whole (the
+ * list gets the room) rather than cut into a scrap; pieces under FREE_MIN words stay holes.
+ * Neighbouring pieces are not joined, so scraps too small for what is asked still pile up,
+ * slowly (test reuse_bounds_growth: a fifth of the words after 120 steps at leaf_threshold 16,
+ * against one refused step at the 67th appending). */
+#define FREE_MIN 4
+
+static inline unsigned size_class(size_t words)
 {
-    if (t->entry_count + cap > UINT32_MAX ||
-        !grow((void **)&t->entries, &t->entry_cap, t->entry_count + cap, sizeof *t->entries))
+    return 63u - (unsigned)__builtin_clzll((unsigned long long)words);
+}
+
+static void release_entries(insitu__octree *t, size_t off, size_t words)
+{
+    if (words >= FREE_MIN)   /* out of memory here only keeps the words a hole */
+        (void)vec64_push(&t->free_ents[size_class(words)], (uint64_t)off << 32 | words);
+}
+
+/* Piece i of size class b, cut to *cap words (all of it when the rest would be under
+ * FREE_MIN: *cap grows), zeroed, at *off. */
+static void take_piece(insitu__octree *t, unsigned b, size_t i, size_t *cap, uint32_t *off)
+{
+    u64vec *v = &t->free_ents[b];
+    uint64_t e = v->v[i];
+    v->v[i] = v->v[--v->n];
+    size_t o = (size_t)(e >> 32), w = (size_t)(e & 0xffffffffu), want = *cap;
+    if (w - want >= FREE_MIN && w - want >= want / 2)
+        release_entries(t, o + want, w - want);
+    else
+        want = w;
+    memset(t->entries + o, 0, want * sizeof *t->entries);
+    *off = (uint32_t)o;
+    *cap = want;
+    t->entry_live += want;
+}
+
+/* Of the last FIT_SCAN pieces of class b, the first of at least `need` words; SIZE_MAX if
+ * none. */
+#define FIT_SCAN 16
+
+static size_t fitting_piece(const insitu__octree *t, unsigned b, size_t need)
+{
+    const u64vec *v = &t->free_ents[b];
+    for (size_t k = 0; k < v->n && k < FIT_SCAN; ++k)
+        if ((v->v[v->n - 1 - k] & 0xffffffffu) >= need)
+            return v->n - 1 - k;
+    return SIZE_MAX;
+}
+
+/* A reservation of *cap words, at least `least` (<= *cap) where a piece given up by another
+ * list has that much (*cap is then what was taken), zeroed, at *off: a piece of *cap words
+ * from its own size class (the first that fits of the last FIT_SCAN) or the smallest class
+ * above that has one (every piece there fits); else one of at least `least` words from the
+ * classes of `least` and *cap; else at the end of the entries. False when out of memory or
+ * past 32-bit offsets. */
+static bool alloc_entries_least(insitu__octree *t, size_t least, size_t *cap, uint32_t *off)
+{
+    size_t want = *cap, i;
+    if (want > 0 && !t->no_reuse) {
+        unsigned own = size_class(want);
+        if ((i = fitting_piece(t, own, want)) != SIZE_MAX) {
+            take_piece(t, own, i, cap, off);
+            return true;
+        }
+        for (unsigned b = own + 1; b < 33; ++b)
+            if (t->free_ents[b].n > 0) {
+                take_piece(t, b, t->free_ents[b].n - 1, cap, off);
+                return true;
+            }
+        if (least > 0 && least < want) {
+            for (unsigned b = size_class(least); b <= own; ++b)
+                if ((i = fitting_piece(t, b, least)) != SIZE_MAX) {
+                    size_t w = (size_t)(t->free_ents[b].v[i] & 0xffffffffu);
+                    *cap = w < want ? w : want;
+                    take_piece(t, b, i, cap, off);
+                    return true;
+                }
+        }
+    }
+    if (t->entry_count + want > UINT32_MAX ||
+        !grow((void **)&t->entries, &t->entry_cap, t->entry_count + want, sizeof *t->entries))
         return false;
     *off = (uint32_t)t->entry_count;
-    memset(t->entries + t->entry_count, 0, cap * sizeof *t->entries);
-    t->entry_count += cap;
-    t->entry_live += cap;
+    memset(t->entries + t->entry_count, 0, want * sizeof *t->entries);
+    t->entry_count += want;
+    t->entry_live += want;
     return true;
 }
 
@@ -2358,11 +2463,14 @@ static bool relocate(insitu__octree *t, uint32_t node, size_t words)
 {
     size_t cap = words + words / 4 + 4;
     uint32_t off;
-    if (!alloc_entries(t, cap, &off))
+    /* never the node's own (given up after) */
+    if (!alloc_entries_least(t, words + words / 16 + 2, &cap, &off))
         return false;
     onode *nd = &t->nodes[node];
-    if (!nd->internal)
+    if (!nd->internal) {
         t->entry_live -= nd->cap;
+        release_entries(t, nd->link, nd->cap);
+    }
     nd->link = off;
     nd->cap = (uint32_t)cap;
     return true;
@@ -2826,6 +2934,7 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
                 goto oom;
             u->tmp.n += leaf_live(t, nd, u->tmp.v + u->tmp.n);
             t->entry_live -= nd->cap;
+            release_entries(t, nd->link, nd->cap);   /* its list copied to tmp */
         }
         if (x != node) {
             uint8_t dirty = nd->flags & NODE_DIRTY;
@@ -2872,6 +2981,7 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
         P[j].r = u->next->radius[s];
     }
     t->entry_live -= nd->cap;
+    release_entries(t, nd->link, nd->cap);   /* its list copied to orig */
     nd->cap = 0;
     nd->flags &= (uint8_t)~NODE_GAPS;
     builder b = {0};
@@ -3128,6 +3238,12 @@ static insitu_result validate_listed(const insitu__particle_set *ps, const uint3
             return particle_error(ps, i, m);
     }
     return INSITU_OK;
+}
+
+void insitu__octree_set_reuse(insitu__octree *t, bool on)
+{
+    if (t)
+        t->no_reuse = !on;
 }
 
 void insitu__octree_set_holes(insitu__octree *t, bool on)
