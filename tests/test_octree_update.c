@@ -1286,7 +1286,91 @@ static void reuse_bounds_growth(void)
     }
 }
 
+/* WALKS: the changed particles' walks shared out between the build's threads give the tree a
+ * 1-thread tree gets, word for word (insitu__octree_same), steps of 1% (one thread: too few),
+ * 30% and 100% moved (several chunks, 4 threads), with holes and dense; and a fresh build's
+ * leaves. */
+static void walks_threads_same(void)
+{
+    for (int holes = 0; holes < 2; ++holes) {
+        rng_s = 0x3A1C5ULL;
+        plist p;
+        pl_init(&p, 20000);
+        for (int c = 0; c < 8; ++c) {   /* the root box stays (as in reuse_bounds_growth) */
+            pl_add(&p);
+            for (int k = 0; k < 3; ++k)
+                p.pos[3 * (p.n - 1) + k] = (c >> k) & 1;
+            p.radius[p.n - 1] = 0.03;
+        }
+        plist prev;
+        memset(&prev, 0, sizeof prev);
+        insitu__particle_set ps, pp;
+        pl_set(&p, &ps, false);
+        insitu__octree *t1 = NULL, *t4 = NULL;
+        insitu__msg m = {{0}};
+        CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t1, &m) == INSITU_OK);
+        CHECK(insitu__octree_build_flags(&ps, 16, 16, 4, INSITU__BUILD_SLACK, &t4, &m) == INSITU_OK);
+        if (!t1 || !t4)
+            return;
+        insitu__octree_set_holes(t1, holes);
+        insitu__octree_set_holes(t4, holes);
+        CHECK(insitu__octree_same(t1, t4));
+        const double fr[6] = {0.01, 0.3, 1.0, 0.3, 0.01, 1.0};
+        for (int step = 0; step < 6; ++step) {
+            pl_reserve(&prev, p.n);
+            prev.n = p.n;
+            memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
+            memcpy(prev.radius, p.radius, p.n * sizeof(double));
+            size_t k = (size_t)(fr[step] * (double)(p.n - 8));
+            for (size_t j = 0; j < k; ++j) {
+                size_t i = fr[step] >= 1.0 ? j : ui(p.n - 8);
+                for (int c = 0; c < 3; ++c)
+                    p.pos[3 * i + c] = fmin(fmax(p.pos[3 * i + c] + 0.03 * nr(), 0.0), 1.0);
+            }
+            pl_set(&prev, &pp, false);
+            pl_set(&p, &ps, false);
+            insitu__octree_delta d1, d4;
+            CHECK(insitu__octree_update(t1, &pp, &ps, &d1, &m) == INSITU_OK);
+            CHECK(insitu__octree_update(t4, &pp, &ps, &d4, &m) == INSITU_OK);
+            CHECK_EQ_INT(d1.updated, d4.updated);
+            CHECK_MSG(d1.updated, "step %d: %s", step, d1.reason);
+            if (!d1.updated || !d4.updated) {
+                insitu__octree_free(&t1);
+                insitu__octree_free(&t4);
+                CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t1, &m) == INSITU_OK);
+                CHECK(insitu__octree_build_flags(&ps, 16, 16, 4, INSITU__BUILD_SLACK, &t4, &m) == INSITU_OK);
+                if (!t1 || !t4)
+                    return;
+                insitu__octree_set_holes(t1, holes);
+                insitu__octree_set_holes(t4, holes);
+                printf("step %d rebuilt: %s\n", step, d1.updated ? d4.reason : d1.reason);
+                continue;
+            }
+            CHECK_EQ_INT(d1.changed, d4.changed);
+            CHECK_EQ_INT(d1.moved, d4.moved);
+            CHECK_MSG(insitu__octree_same(t1, t4), "%s step %d (%.0f%% moved)",
+                      holes ? "holes" : "dense", step, 100 * fr[step]);
+            printf("%s step %d: %zu changed, %zu moved across leaves\n", holes ? "holes" : "dense",
+                   step, d4.changed, d4.moved);
+        }
+        insitu__octree *fresh = NULL;
+        CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
+        leafset a = {0}, b = {0};
+        insitu__octree_for_each_leaf(t4, collect, &a);
+        insitu__octree_for_each_leaf(fresh, collect, &b);
+        CHECK_EQ_INT(leafsets_diff(&a, &b, "4 threads vs fresh", 6), 0);
+        leafset_free(&a);
+        leafset_free(&b);
+        insitu__octree_free(&fresh);
+        insitu__octree_free(&t1);
+        insitu__octree_free(&t4);
+        pl_free(&p);
+        pl_free(&prev);
+    }
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
+           {"walks_threads_same", walks_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},

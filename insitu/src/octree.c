@@ -182,10 +182,21 @@ typedef struct u64vec {
 
 /* An update's working buffers, kept from one update to the next: allocated afresh each step,
  * their pages were faulted in again each step (at 1,000,000 particles, 1% moved, ~16 MB). */
+/* One thread's walks of an update (WALKS): its spheres' inner nodes and leaves, and the
+ * records of the particles it walked. */
+#define WALK_THREADS 8
+typedef struct walker {
+    u32vec inner[2];
+    u64vec leaves[2];
+    u64vec rec;
+    bool oom;
+} walker;
+
 typedef struct scratch {
-    u32vec inner[2], tmp, stack, list;
-    u64vec leaves[2], rem, add, sort;
+    u32vec tmp, stack, list;
+    u64vec rem, add, sort;
     u64vec keys;               /* radix_sort_ranges: keys, then the ranges' copy */
+    walker w[WALK_THREADS];    /* after keys: insitu__octree_update_listed keeps them here */
 } scratch;
 
 #define SCRATCH_KEEP ((size_t)32 << 20)   /* bytes: a larger buffer (a big step's) is freed */
@@ -193,18 +204,33 @@ typedef struct scratch {
 /* Frees the buffers of more than `keep` bytes (0: all). */
 static void scratch_release(scratch *sc, size_t keep)
 {
-    u32vec *a[5] = {&sc->inner[0], &sc->inner[1], &sc->tmp, &sc->stack, &sc->list};
-    u64vec *b[6] = {&sc->leaves[0], &sc->leaves[1], &sc->rem, &sc->add, &sc->sort, &sc->keys};
-    for (int i = 0; i < 5; ++i)
+    u32vec *a[3] = {&sc->tmp, &sc->stack, &sc->list};
+    u64vec *b[4] = {&sc->rem, &sc->add, &sc->sort, &sc->keys};
+    for (int i = 0; i < 3; ++i)
         if (!keep || a[i]->cap * sizeof *a[i]->v > keep) {
             free(a[i]->v);
             *a[i] = (u32vec){0};
         }
-    for (int i = 0; i < 6; ++i)
+    for (int i = 0; i < 4; ++i)
         if (!keep || b[i]->cap * sizeof *b[i]->v > keep) {
             free(b[i]->v);
             *b[i] = (u64vec){0};
         }
+    for (int i = 0; i < WALK_THREADS; ++i) {
+        walker *w = &sc->w[i];
+        u32vec *wa[2] = {&w->inner[0], &w->inner[1]};
+        u64vec *wb[3] = {&w->leaves[0], &w->leaves[1], &w->rec};
+        for (int k = 0; k < 2; ++k)
+            if (!keep || wa[k]->cap * sizeof *wa[k]->v > keep) {
+                free(wa[k]->v);
+                *wa[k] = (u32vec){0};
+            }
+        for (int k = 0; k < 3; ++k)
+            if (!keep || wb[k]->cap * sizeof *wb[k]->v > keep) {
+                free(wb[k]->v);
+                *wb[k] = (u64vec){0};
+            }
+    }
 }
 
 struct insitu__octree {
@@ -236,6 +262,7 @@ struct insitu__octree {
     bool sbox_first;
     bool holes;                /* updates edit lists with holes (HOLES), else dense */
     bool slack;                /* leaves made with room for an update (LEAF SLACK) */
+    int threads;               /* the build's thread count: the update's walks (WALKS) */
     /* The reservations lists left (moved, split, merged), by size class (floor(log2 words)):
      * off << 32 | words, taken again by alloc_entries (REUSE). */
     u64vec free_ents[33];
@@ -2025,6 +2052,7 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
         threads = insitu__octree_auto_threads();
     if (threads > MAX_BUILD_THREADS)
         threads = MAX_BUILD_THREADS;
+    int walk_threads = threads < WALK_THREADS ? threads : WALK_THREADS;
     if ((size_t)threads > n / MIN_PER_THREAD)
         threads = (int)(n / MIN_PER_THREAD);
     if (threads < 1 || n <= LOCAL_MAX)
@@ -2044,6 +2072,7 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
     t->leaf_threshold = leaf_threshold;
     t->holes = true;
     t->slack = (flags & INSITU__BUILD_SLACK) != 0;
+    t->threads = walk_threads;
     t->max_depth = max_depth;
     t->particle_count = n;
     res = fit_root_box(ps, t, threads > 1 ? box : NULL, threads, m);
@@ -3221,6 +3250,157 @@ static void sort_small_u64(uint64_t *a, size_t n)
     }
 }
 
+/* WALKS. An update walks each changed particle's old and new sphere down the tree (the
+ * leaves it overlapped and overlaps, and the inner nodes on the way): most of its time at 1%
+ * moved. The walks only read the tree, so the changed slots go in chunks of WALK_CHUNK, each
+ * shared out between the build's threads (insitu__octree_build_threads; at least
+ * WALK_PER_THREAD slots a thread), every thread writing a record of each particle it walked;
+ * the records are then applied on the calling thread (the nodes' counts and marks, the
+ * leaves' edits). Each record applies the same whatever thread made it and in whatever order
+ * (counts and sums add; the edits are sorted after), so the tree is the same for any count.
+ * A record: slot | same leaves << 32 | has old << 33 | has new << 34, then the counts of old
+ * inner nodes and old leaves, then of new ones (32 bits each, one word per pair), then those
+ * nodes and leaves (an old walk's, then a new one's; no inner nodes when the leaves are the
+ * same). On the 2-core CI machine (its two CPUs share a core's caches, and starting a thread
+ * costs ~0.3 ms there) this took 1M particles at 1% moved from ~136 to ~125 ms an update and
+ * did nothing at 150,000 (1,500 walks: 2.1 ms on one thread, 1.8-2.0 on two). */
+#define WALK_CHUNK 16384
+#define WALK_PER_THREAD 512
+
+typedef struct walk_pass {
+    const insitu__octree *t;
+    const insitu__particle_set *prev, *next;
+    const uint32_t *list;
+    size_t nold, nnew;
+    size_t k0, k1;             /* this chunk of the changed slots */
+    int threads;
+    walker *w;
+} walk_pass;
+
+static bool walk_record(walker *w, uint64_t head, bool same)
+{
+    size_t nio = same ? 0 : w->inner[0].n, nin = same ? 0 : w->inner[1].n;
+    size_t need = w->rec.n + 3 + nio + nin + w->leaves[0].n + w->leaves[1].n;
+    if (!grow((void **)&w->rec.v, &w->rec.cap, need, sizeof *w->rec.v))
+        return false;
+    uint64_t *r = w->rec.v + w->rec.n;
+    *r++ = head;
+    *r++ = (uint64_t)nio | (uint64_t)w->leaves[0].n << 32;
+    *r++ = (uint64_t)nin | (uint64_t)w->leaves[1].n << 32;
+    for (size_t j = 0; j < nio; ++j)
+        *r++ = w->inner[0].v[j];
+    memcpy(r, w->leaves[0].v, w->leaves[0].n * sizeof *r);
+    r += w->leaves[0].n;
+    for (size_t j = 0; j < nin; ++j)
+        *r++ = w->inner[1].v[j];
+    memcpy(r, w->leaves[1].v, w->leaves[1].n * sizeof *r);
+    w->rec.n = need;
+    return true;
+}
+
+static void walk_slice(void *ctx, int id)
+{
+    walk_pass *wp = ctx;
+    walker *w = &wp->w[id];
+    const insitu__octree *t = wp->t;
+    size_t span = wp->k1 - wp->k0, nmax = wp->nold > wp->nnew ? wp->nold : wp->nnew;
+    size_t k0 = wp->k0 + span * (size_t)id / (size_t)wp->threads;
+    size_t k1 = wp->k0 + span * (size_t)(id + 1) / (size_t)wp->threads;
+    w->rec.n = 0;
+    w->oom = false;
+    for (size_t k = k0; k < k1; ++k) {
+        size_t s = wp->list ? wp->list[k] : k;
+        if (s >= nmax)
+            continue;
+        bool has_old = s < wp->nold, has_new = s < wp->nnew;
+        if (has_old && has_new && same_particle(wp->prev, wp->next, s))
+            continue;
+        w->inner[0].n = w->leaves[0].n = w->inner[1].n = w->leaves[1].n = 0;
+        if ((has_old && !walk_particle(t, wp->prev->pos + 3 * s, wp->prev->radius[s], &w->inner[0],
+                                       &w->leaves[0])) ||
+            (has_new && !walk_particle(t, wp->next->pos + 3 * s, wp->next->radius[s], &w->inner[1],
+                                       &w->leaves[1]))) {
+            w->oom = true;
+            return;
+        }
+        sort_small_u64(w->leaves[0].v, w->leaves[0].n);
+        sort_small_u64(w->leaves[1].v, w->leaves[1].n);
+        bool same = has_old && has_new && same_leaves(&w->leaves[0], &w->leaves[1]);
+        uint64_t head = (uint64_t)s | (uint64_t)same << 32 | (uint64_t)has_old << 33 |
+                        (uint64_t)has_new << 34;
+        if (!walk_record(w, head, same)) {
+            w->oom = true;
+            return;
+        }
+    }
+}
+
+/* Applies one thread's records: the nodes' counts, marks and count sums, the edits into rem
+ * and add. False when out of memory. */
+static bool replay_walks(insitu__octree *t, const u64vec *rec, u64vec *rem, u64vec *add,
+                         insitu__octree_delta *delta)
+{
+    for (size_t x = 0; x < rec->n;) {
+        uint64_t head = rec->v[x];
+        uint32_t s = (uint32_t)head;
+        bool same = (head >> 32) & 1u;
+        size_t nio = (uint32_t)rec->v[x + 1], nlo = (size_t)(rec->v[x + 1] >> 32);
+        size_t nin = (uint32_t)rec->v[x + 2], nln = (size_t)(rec->v[x + 2] >> 32);
+        const uint64_t *io = rec->v + x + 3, *lo = io + nio, *in = lo + nlo, *ln = in + nin;
+        x += 3 + nio + nlo + nin + nln;
+        delta->changed++;
+        if (same) {
+            /* Same leaves: only the split rule of a leaf it is in may see a change (its
+             * would-be children's counts). A leaf that keeps that sum gets the difference
+             * and is looked at again only when it changed; one that does not is looked at
+             * again anyway (the sum is then counted from its list). */
+            for (size_t j = 0; j < nln; ++j) {
+                uint32_t leaf = (uint32_t)(ln[j] >> 4);
+                onode *nd = &t->nodes[leaf];
+                if (nd->depth >= t->max_depth)
+                    continue;
+                if (nd->flags & NODE_CSUM) {
+                    unsigned po = (unsigned)(lo[j] & 15u), pn = (unsigned)(ln[j] & 15u);
+                    if (po == pn)
+                        continue;
+                    nd->csum = nd->csum + pn - po;
+                }
+                touch_path(t, leaf);
+            }
+            continue;
+        }
+        delta->moved++;
+        for (size_t j = 0; j < nio; ++j) {
+            t->nodes[io[j]].count--;
+            t->nodes[io[j]].flags |= NODE_TOUCHED;
+        }
+        for (size_t j = 0; j < nin; ++j) {
+            t->nodes[in[j]].count++;
+            t->nodes[in[j]].flags |= NODE_TOUCHED;
+        }
+        for (size_t j = 0; j < nlo; ++j) {
+            uint32_t leaf = (uint32_t)(lo[j] >> 4);
+            onode *nd = &t->nodes[leaf];
+            nd->flags |= NODE_TOUCHED;
+            if (nd->flags & NODE_CSUM)
+                nd->csum -= (uint32_t)(lo[j] & 15u);
+            if (!vec64_push(rem, (uint64_t)leaf << 32 | s))
+                return false;
+        }
+        for (size_t j = 0; j < nln; ++j) {
+            uint32_t leaf = (uint32_t)(ln[j] >> 4);
+            onode *nd = &t->nodes[leaf];
+            nd->flags |= NODE_TOUCHED;
+            if (nd->flags & NODE_CSUM)
+                nd->csum += (uint32_t)(ln[j] & 15u);
+            if (!vec64_push(add, (uint64_t)leaf << 32 | s))
+                return false;
+        }
+    }
+    return true;
+}
+
+
 /* validate_particles for the listed slots below ps->count alone. */
 static insitu_result validate_listed(const insitu__particle_set *ps, const uint32_t *list, size_t n,
                                      insitu__msg *m)
@@ -3306,8 +3486,6 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     u.next = next;
     /* the working buffers of the last update, emptied (given back at the end) */
     scratch *sc = &t->sc;
-    u32vec inner_old = sc->inner[0], inner_new = sc->inner[1];
-    u64vec leaves_old = sc->leaves[0], leaves_new = sc->leaves[1];
     u64vec rem = sc->rem, add = sc->add, sortv = sc->sort;
     u.tmp = sc->tmp;
     u.stack = sc->stack;
@@ -3321,69 +3499,20 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     t->erange_count = 0;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
     size_t steps = list ? listed : nmax;
-    for (size_t k = 0; k < steps; ++k) {
-        size_t s = list ? list[k] : k;
-        if (s >= nmax)
-            continue;
-        bool has_old = s < nold, has_new = s < nnew;
-        if (has_old && has_new && same_particle(prev, next, s))
-            continue;
-        delta->changed++;
-        inner_old.n = leaves_old.n = inner_new.n = leaves_new.n = 0;
-        if ((has_old && !walk_particle(t, prev->pos + 3 * s, prev->radius[s], &inner_old,
-                                       &leaves_old)) ||
-            (has_new && !walk_particle(t, next->pos + 3 * s, next->radius[s], &inner_new,
-                                       &leaves_new)))
-            goto oom;
-        sort_small_u64(leaves_old.v, leaves_old.n);
-        sort_small_u64(leaves_new.v, leaves_new.n);
-        if (has_old && has_new && same_leaves(&leaves_old, &leaves_new)) {
-            /* Same leaves: only the split rule of a leaf it is in may see a change (its
-             * would-be children's counts). A leaf that keeps that sum gets the difference
-             * and is looked at again only when it changed; one that does not is looked at
-             * again anyway (the sum is then counted from its list). */
-            for (size_t j = 0; j < leaves_new.n; ++j) {
-                uint32_t leaf = (uint32_t)(leaves_new.v[j] >> 4);
-                onode *ln = &t->nodes[leaf];
-                if (ln->depth >= t->max_depth)
-                    continue;
-                if (ln->flags & NODE_CSUM) {
-                    unsigned po = (unsigned)(leaves_old.v[j] & 15u), pn = (unsigned)(leaves_new.v[j] & 15u);
-                    if (po == pn)
-                        continue;
-                    ln->csum = ln->csum + pn - po;
-                }
-                touch_path(t, leaf);
-            }
-            continue;
-        }
-        delta->moved++;
-        for (size_t j = 0; j < inner_old.n; ++j) {
-            t->nodes[inner_old.v[j]].count--;
-            t->nodes[inner_old.v[j]].flags |= NODE_TOUCHED;
-        }
-        for (size_t j = 0; j < inner_new.n; ++j) {
-            t->nodes[inner_new.v[j]].count++;
-            t->nodes[inner_new.v[j]].flags |= NODE_TOUCHED;
-        }
-        for (size_t j = 0; j < leaves_old.n; ++j) {
-            uint32_t leaf = (uint32_t)(leaves_old.v[j] >> 4);
-            onode *ln = &t->nodes[leaf];
-            ln->flags |= NODE_TOUCHED;
-            if (ln->flags & NODE_CSUM)
-                ln->csum -= (uint32_t)(leaves_old.v[j] & 15u);
-            if (!vec64_push(&rem, (uint64_t)leaf << 32 | s))
+    walk_pass wp = {t, prev, next, list, nold, nnew, 0, 0, 1, sc->w};
+    for (size_t k0 = 0; k0 < steps; k0 += WALK_CHUNK) {
+        wp.k0 = k0;
+        wp.k1 = steps - k0 > WALK_CHUNK ? k0 + WALK_CHUNK : steps;
+        int want = (int)((wp.k1 - k0) / WALK_PER_THREAD);
+        int most = t->threads > 1 ? t->threads : 1;
+        wp.threads = want < 1 ? 1 : want < most ? want : most;
+        wp.threads = run_parallel(wp.threads, walk_slice, &wp);
+        for (int id = 0; id < wp.threads; ++id)
+            if (sc->w[id].oom)
                 goto oom;
-        }
-        for (size_t j = 0; j < leaves_new.n; ++j) {
-            uint32_t leaf = (uint32_t)(leaves_new.v[j] >> 4);
-            onode *ln = &t->nodes[leaf];
-            ln->flags |= NODE_TOUCHED;
-            if (ln->flags & NODE_CSUM)
-                ln->csum += (uint32_t)(leaves_new.v[j] & 15u);
-            if (!vec64_push(&add, (uint64_t)leaf << 32 | s))
+        for (int id = 0; id < wp.threads; ++id)
+            if (!replay_walks(t, &sc->w[id].rec, &rem, &add, delta))
                 goto oom;
-        }
     }
     size_t big = rem.n > add.n ? rem.n : add.n;
     if (big > 0 && !grow((void **)&sortv.v, &sortv.cap, big, sizeof *sortv.v))
@@ -3436,10 +3565,6 @@ fail:
     memset(delta, 0, sizeof *delta);
 done:
     t->tracking = false;
-    sc->inner[0] = inner_old;
-    sc->inner[1] = inner_new;
-    sc->leaves[0] = leaves_old;
-    sc->leaves[1] = leaves_new;
     sc->rem = rem;
     sc->add = add;
     sc->sort = sortv;
