@@ -3289,11 +3289,12 @@ static bool walk_record(walker *w, uint64_t head, bool same)
     *r++ = (uint64_t)nin | (uint64_t)w->leaves[1].n << 32;
     for (size_t j = 0; j < nio; ++j)
         *r++ = w->inner[0].v[j];
-    memcpy(r, w->leaves[0].v, w->leaves[0].n * sizeof *r);
-    r += w->leaves[0].n;
+    for (size_t j = 0; j < w->leaves[0].n; ++j)   /* (v is NULL before a first walk) */
+        *r++ = w->leaves[0].v[j];
     for (size_t j = 0; j < nin; ++j)
         *r++ = w->inner[1].v[j];
-    memcpy(r, w->leaves[1].v, w->leaves[1].n * sizeof *r);
+    for (size_t j = 0; j < w->leaves[1].n; ++j)
+        *r++ = w->leaves[1].v[j];
     w->rec.n = need;
     return true;
 }
