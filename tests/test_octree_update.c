@@ -1084,12 +1084,61 @@ static void step_log_line_with(int holes)
     pl_free(&p);
 }
 
+/* prev = p's positions and radii (what an update is given as the previous step). */
+static void pl_keep(plist *prev, const plist *p)
+{
+    pl_reserve(prev, p->n);
+    prev->n = p->n;
+    memcpy(prev->pos, p->pos, 3 * p->n * sizeof(double));
+    memcpy(prev->radius, p->radius, p->n * sizeof(double));
+}
+
+/* 8 particles at the corners, bigger than any pl_add makes: while they stay and the others
+ * stay in the unit box, the spheres' box (and so the root box) stays. */
+static void pl_corners(plist *p)
+{
+    for (int c = 0; c < 8; ++c) {
+        pl_add(p);
+        for (int k = 0; k < 3; ++k)
+            p->pos[3 * (p->n - 1) + k] = (c >> k) & 1;
+        p->radius[p->n - 1] = 0.03;
+    }
+}
+
+/* The bench's step: k random particles of the first `movable` moved to where another of them
+ * is, plus a jitter of 0.01, within the unit box. */
+static void pl_move_to_others(plist *p, size_t k, size_t movable)
+{
+    for (size_t j = 0; j < k; ++j) {
+        size_t i = ui(movable), o = ui(movable);
+        for (int c = 0; c < 3; ++c)
+            p->pos[3 * i + c] = fmin(fmax(p->pos[3 * o + c] + 0.01 * (ur() - 0.5), 0.0), 1.0);
+    }
+}
+
+/* Leaves of t against a fresh 1-thread build of ps at T (max_depth 16): the differences. */
+static size_t diff_fresh(const insitu__octree *t, const insitu__particle_set *ps, int T,
+                         const char *what, int step)
+{
+    insitu__octree *fresh = NULL;
+    insitu__msg m = {{0}};
+    CHECK_MSG(insitu__octree_build(ps, T, 16, &fresh, &m) == INSITU_OK, "%s", m.text);
+    leafset a = {0}, b = {0};
+    insitu__octree_for_each_leaf(t, collect, &a);
+    insitu__octree_for_each_leaf(fresh, collect, &b);
+    size_t diff = leafsets_diff(&a, &b, what, step);
+    leafset_free(&a);
+    leafset_free(&b);
+    insitu__octree_free(&fresh);
+    return diff;
+}
+
 /* LEAF SLACK: the first update after a build, 1% of the particles moved to where others are
  * (the bench's steps), edits the lists in place. Directly on the octree, with holes and
- * dense: from a build with the slack the entry words grow by under 3% (measured 0.6: the few
+ * dense: from a build with the slack the entry words grow by under 3% (measured 0.5: the few
  * lists that outgrew their room, moved, and 3 splits), and the lists are a fresh build's; from
- * one without they grow by over a tenth (measured 18 and 40%: most lists moved, what the
- * slack is for, and what shows this scene exercises it). Then through a renderer pinned to updates: its particle buffers
+ * one without they grow by over a tenth (measured 14 and 34%, most lists moved even with
+ * REUSE: what the slack is for, and what shows this scene exercises it). Then through a renderer pinned to updates: its particle buffers
  * keep their size over the first updates (no buffer regrown). */
 static void first_update_in_place(void)
 {
@@ -1111,15 +1160,8 @@ static void first_update_in_place(void)
         insitu__octree_set_holes(t, holes);
         size_t nw0, ew0;
         insitu__octree_gpu_sizes(t, &nw0, &ew0);
-        pl_reserve(&prev, p.n);
-        prev.n = p.n;
-        memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
-        memcpy(prev.radius, p.radius, p.n * sizeof(double));
-        for (size_t j = 0; j < p.n / 100; ++j) {
-            size_t i = ui(p.n), o = ui(p.n);
-            for (int k = 0; k < 3; ++k)
-                p.pos[3 * i + k] = fmin(fmax(p.pos[3 * o + k] + 0.01 * (ur() - 0.5), 0.0), 1.0);
-        }
+        pl_keep(&prev, &p);
+        pl_move_to_others(&p, p.n / 100, p.n);
         pl_set(&prev, &pp, false);
         pl_set(&p, &ps, false);
         insitu__octree_delta d;
@@ -1135,15 +1177,7 @@ static void first_update_in_place(void)
             CHECK_MSG(growth < 0.03, "grew %.4f", growth);
         else
             CHECK_MSG(growth > 0.10, "grew %.4f", growth);
-        insitu__octree *fresh = NULL;
-        CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
-        leafset a = {0}, b = {0};
-        insitu__octree_for_each_leaf(t, collect, &a);
-        insitu__octree_for_each_leaf(fresh, collect, &b);
-        CHECK_EQ_INT(leafsets_diff(&a, &b, "updated vs fresh", 1), 0);
-        leafset_free(&a);
-        leafset_free(&b);
-        insitu__octree_free(&fresh);
+        CHECK_EQ_INT(diff_fresh(t, &ps, 16, "updated vs fresh", 1), 0);
         insitu__octree_free(&t);
         pl_free(&p);
         pl_free(&prev);
@@ -1164,11 +1198,7 @@ static void first_update_in_place(void)
         CHECK(insitu__octree_slack(insitu__renderer_octree(ren)));
         size_t bytes0 = insitu__renderer_particle_bytes(ren);
         for (int step = 1; step <= 3; ++step) {
-            for (size_t j = 0; j < p.n / 100; ++j) {
-                size_t i = ui(p.n), o = ui(p.n);
-                for (int k = 0; k < 3; ++k)
-                    p.pos[3 * i + k] = fmin(fmax(p.pos[3 * o + k] + 0.01 * (ur() - 0.5), 0.0), 1.0);
-            }
+            pl_move_to_others(&p, p.n / 100, p.n);
             set_particles_ok(ren, &ps, &rs, step);
             insitu__particle_update u;
             insitu__renderer_last_update(ren, &u);
@@ -1210,14 +1240,7 @@ static void reuse_bounds_growth(void)
         rng_s = 0x2E05EULL;
         plist p;
         pl_init(&p, 10000);
-        /* 8 particles at the corners, never moved, bigger than any other: the spheres' box,
-         * and so the root box, stays */
-        for (int c = 0; c < 8; ++c) {
-            pl_add(&p);
-            for (int k = 0; k < 3; ++k)
-                p.pos[3 * (p.n - 1) + k] = (c >> k) & 1;
-            p.radius[p.n - 1] = 0.03;
-        }
+        pl_corners(&p);   /* never moved: the root box stays */
         plist prev;
         memset(&prev, 0, sizeof prev);
         insitu__particle_set ps, pp;
@@ -1232,15 +1255,8 @@ static void reuse_bounds_growth(void)
         insitu__octree_set_reuse(t, reuse);
         size_t first = 0, last = 0, updated = 0;
         for (int step = 0; step < 120; ++step) {
-            pl_reserve(&prev, p.n);
-            prev.n = p.n;
-            memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
-            memcpy(prev.radius, p.radius, p.n * sizeof(double));
-            for (size_t j = 0; j < p.n / 100; ++j) {
-                size_t i = ui(p.n - 8), o = ui(p.n - 8);
-                for (int k = 0; k < 3; ++k)
-                    p.pos[3 * i + k] = fmin(fmax(p.pos[3 * o + k] + 0.01 * (ur() - 0.5), 0.0), 1.0);
-            }
+            pl_keep(&prev, &p);
+            pl_move_to_others(&p, p.n / 100, p.n - 8);
             pl_set(&prev, &pp, false);
             pl_set(&p, &ps, false);
             insitu__octree_delta d;
@@ -1256,17 +1272,8 @@ static void reuse_bounds_growth(void)
             if (step == 0)
                 first = ew;
             last = ew;
-            if (step % 20 == 19) {
-                insitu__octree *fresh = NULL;
-                CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
-                leafset a = {0}, b = {0};
-                insitu__octree_for_each_leaf(t, collect, &a);
-                insitu__octree_for_each_leaf(fresh, collect, &b);
-                CHECK_EQ_INT(leafsets_diff(&a, &b, "updated vs fresh", step), 0);
-                leafset_free(&a);
-                leafset_free(&b);
-                insitu__octree_free(&fresh);
-            }
+            if (step % 20 == 19)
+                CHECK_EQ_INT(diff_fresh(t, &ps, 16, "updated vs fresh", step), 0);
         }
         insitu__octree_stats st;
         insitu__octree_get_stats(t, &st);
@@ -1296,12 +1303,7 @@ static void walks_threads_same(void)
         rng_s = 0x3A1C5ULL;
         plist p;
         pl_init(&p, 20000);
-        for (int c = 0; c < 8; ++c) {   /* the root box stays (as in reuse_bounds_growth) */
-            pl_add(&p);
-            for (int k = 0; k < 3; ++k)
-                p.pos[3 * (p.n - 1) + k] = (c >> k) & 1;
-            p.radius[p.n - 1] = 0.03;
-        }
+        pl_corners(&p);   /* never moved: the root box stays */
         plist prev;
         memset(&prev, 0, sizeof prev);
         insitu__particle_set ps, pp;
@@ -1317,10 +1319,7 @@ static void walks_threads_same(void)
         CHECK(insitu__octree_same(t1, t4));
         const double fr[6] = {0.01, 0.3, 1.0, 0.3, 0.01, 1.0};
         for (int step = 0; step < 6; ++step) {
-            pl_reserve(&prev, p.n);
-            prev.n = p.n;
-            memcpy(prev.pos, p.pos, 3 * p.n * sizeof(double));
-            memcpy(prev.radius, p.radius, p.n * sizeof(double));
+            pl_keep(&prev, &p);
             size_t k = (size_t)(fr[step] * (double)(p.n - 8));
             for (size_t j = 0; j < k; ++j) {
                 size_t i = fr[step] >= 1.0 ? j : ui(p.n - 8);
@@ -1353,15 +1352,7 @@ static void walks_threads_same(void)
             printf("%s step %d: %zu changed, %zu moved across leaves\n", holes ? "holes" : "dense",
                    step, d4.changed, d4.moved);
         }
-        insitu__octree *fresh = NULL;
-        CHECK(insitu__octree_build(&ps, 16, 16, &fresh, &m) == INSITU_OK);
-        leafset a = {0}, b = {0};
-        insitu__octree_for_each_leaf(t4, collect, &a);
-        insitu__octree_for_each_leaf(fresh, collect, &b);
-        CHECK_EQ_INT(leafsets_diff(&a, &b, "4 threads vs fresh", 6), 0);
-        leafset_free(&a);
-        leafset_free(&b);
-        insitu__octree_free(&fresh);
+        CHECK_EQ_INT(diff_fresh(t4, &ps, 16, "4 threads vs fresh", 6), 0);
         insitu__octree_free(&t1);
         insitu__octree_free(&t4);
         pl_free(&p);

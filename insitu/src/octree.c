@@ -201,35 +201,33 @@ typedef struct scratch {
 
 #define SCRATCH_KEEP ((size_t)32 << 20)   /* bytes: a larger buffer (a big step's) is freed */
 
+/* Frees u32vec or u64vec *v's buffer when keep is 0 or it holds more than keep bytes. */
+#define DROP_BIG(vec, keep)                                                                  \
+    do {                                                                                     \
+        if (!(keep) || (vec)->cap * sizeof *(vec)->v > (keep)) {                             \
+            free((vec)->v);                                                                  \
+            (vec)->v = NULL;                                                                 \
+            (vec)->n = (vec)->cap = 0;                                                       \
+        }                                                                                    \
+    } while (0)
+
 /* Frees the buffers of more than `keep` bytes (0: all). */
 static void scratch_release(scratch *sc, size_t keep)
 {
-    u32vec *a[3] = {&sc->tmp, &sc->stack, &sc->list};
-    u64vec *b[4] = {&sc->rem, &sc->add, &sc->sort, &sc->keys};
-    for (int i = 0; i < 3; ++i)
-        if (!keep || a[i]->cap * sizeof *a[i]->v > keep) {
-            free(a[i]->v);
-            *a[i] = (u32vec){0};
-        }
-    for (int i = 0; i < 4; ++i)
-        if (!keep || b[i]->cap * sizeof *b[i]->v > keep) {
-            free(b[i]->v);
-            *b[i] = (u64vec){0};
-        }
+    DROP_BIG(&sc->tmp, keep);
+    DROP_BIG(&sc->stack, keep);
+    DROP_BIG(&sc->list, keep);
+    DROP_BIG(&sc->rem, keep);
+    DROP_BIG(&sc->add, keep);
+    DROP_BIG(&sc->sort, keep);
+    DROP_BIG(&sc->keys, keep);
     for (int i = 0; i < WALK_THREADS; ++i) {
         walker *w = &sc->w[i];
-        u32vec *wa[2] = {&w->inner[0], &w->inner[1]};
-        u64vec *wb[3] = {&w->leaves[0], &w->leaves[1], &w->rec};
-        for (int k = 0; k < 2; ++k)
-            if (!keep || wa[k]->cap * sizeof *wa[k]->v > keep) {
-                free(wa[k]->v);
-                *wa[k] = (u32vec){0};
-            }
-        for (int k = 0; k < 3; ++k)
-            if (!keep || wb[k]->cap * sizeof *wb[k]->v > keep) {
-                free(wb[k]->v);
-                *wb[k] = (u64vec){0};
-            }
+        DROP_BIG(&w->inner[0], keep);
+        DROP_BIG(&w->inner[1], keep);
+        DROP_BIG(&w->leaves[0], keep);
+        DROP_BIG(&w->leaves[1], keep);
+        DROP_BIG(&w->rec, keep);
     }
 }
 
