@@ -1138,8 +1138,9 @@ static size_t diff_fresh(const insitu__octree *t, const insitu__particle_set *ps
  * dense: from a build with the slack the entry words grow by under 3% (measured 0.5: the few
  * lists that outgrew their room, moved, and 3 splits), and the lists are a fresh build's; from
  * one without they grow by over a tenth (measured 14 and 34%, most lists moved even with
- * REUSE: what the slack is for, and what shows this scene exercises it). Then through a renderer pinned to updates: its particle buffers
- * keep their size over the first updates (no buffer regrown). */
+ * REUSE: what the slack is for, and what shows this scene exercises it). Then through a
+ * renderer pinned to updates: its particle buffers keep their size over the first updates (no
+ * buffer regrown). */
 static void first_update_in_place(void)
 {
     for (int run = 0; run < 4; ++run) {
@@ -1310,8 +1311,10 @@ static void walks_threads_same(void)
         pl_set(&p, &ps, false);
         insitu__octree *t1 = NULL, *t4 = NULL;
         insitu__msg m = {{0}};
-        CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t1, &m) == INSITU_OK);
-        CHECK(insitu__octree_build_flags(&ps, 16, 16, 4, INSITU__BUILD_SLACK, &t4, &m) == INSITU_OK);
+        CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t1, &m) ==
+              INSITU_OK);
+        CHECK(insitu__octree_build_flags(&ps, 16, 16, 4, INSITU__BUILD_SLACK, &t4, &m) ==
+              INSITU_OK);
         if (!t1 || !t4)
             return;
         insitu__octree_set_holes(t1, holes);
@@ -1336,8 +1339,10 @@ static void walks_threads_same(void)
             if (!d1.updated || !d4.updated) {
                 insitu__octree_free(&t1);
                 insitu__octree_free(&t4);
-                CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t1, &m) == INSITU_OK);
-                CHECK(insitu__octree_build_flags(&ps, 16, 16, 4, INSITU__BUILD_SLACK, &t4, &m) == INSITU_OK);
+                CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t1, &m) ==
+                      INSITU_OK);
+                CHECK(insitu__octree_build_flags(&ps, 16, 16, 4, INSITU__BUILD_SLACK, &t4, &m) ==
+                      INSITU_OK);
                 if (!t1 || !t4)
                     return;
                 insitu__octree_set_holes(t1, holes);

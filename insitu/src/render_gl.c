@@ -520,7 +520,8 @@ static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, s
         NAMES_NEW(r, 1);
         if (room > PTRDIFF_MAX - bytes)
             room = 0;
-        glNamedBufferData(r->ssbo[i], (GLsizeiptr)(bytes + room), room ? NULL : data, GL_DYNAMIC_DRAW);
+        glNamedBufferData(r->ssbo[i], (GLsizeiptr)(bytes + room), room ? NULL : data,
+                          GL_DYNAMIC_DRAW);
         if (room)
             glNamedBufferSubData(r->ssbo[i], 0, (GLsizeiptr)bytes, data);
         r->ssbo_bytes[i] = bytes + room;
