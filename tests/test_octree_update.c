@@ -1297,10 +1297,13 @@ static void reuse_bounds_growth(void)
 /* WALKS: the changed particles' walks shared out between the build's threads give the tree a
  * 1-thread tree gets, word for word (insitu__octree_same), steps of 1% (one thread: too few),
  * 30% and 100% moved (several chunks, 4 threads), with holes and dense; and a fresh build's
- * leaves. */
+ * leaves. The third run lets no thread start (insitu__octree_set_thread_limit 0): the calling
+ * thread walks every piece. */
 static void walks_threads_same(void)
 {
-    for (int holes = 0; holes < 2; ++holes) {
+    for (int run = 0; run < 3; ++run) {
+        int holes = run % 2;
+        insitu__octree_set_thread_limit(run == 2 ? 0 : 64);
         rng_s = 0x3A1C5ULL;
         plist p;
         pl_init(&p, 20000);
@@ -1363,6 +1366,7 @@ static void walks_threads_same(void)
         pl_free(&p);
         pl_free(&prev);
     }
+    insitu__octree_set_thread_limit(64);
 }
 
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},

@@ -3252,7 +3252,9 @@ static void sort_small_u64(uint64_t *a, size_t n)
  * leaves it overlapped and overlaps, and the inner nodes on the way): most of its time at 1%
  * moved. The walks only read the tree, so the changed slots go in chunks of WALK_CHUNK, each
  * shared out between the build's threads (insitu__octree_build_threads; at least
- * WALK_PER_THREAD slots a thread), every thread writing a record of each particle it walked;
+ * WALK_PER_THREAD slots a thread) in pieces taken from a shared counter (a thread that could
+ * not be started leaves its pieces to the others), every thread writing a record of each
+ * particle it walked;
  * the records are then applied on the calling thread (the nodes' counts and marks, the
  * leaves' edits). Each record applies the same whatever thread made it and in whatever order
  * (counts and sums add; the edits are sorted after), so the tree is the same for any count.
@@ -3264,6 +3266,7 @@ static void sort_small_u64(uint64_t *a, size_t n)
  * did nothing at 150,000 (1,500 walks: 2.1 ms on one thread, 1.8-2.0 on two). */
 #define WALK_CHUNK 16384
 #define WALK_PER_THREAD 512
+#define WALK_PIECE 128         /* slots a thread takes at a time (run_parallel may start fewer) */
 
 typedef struct walk_pass {
     const insitu__octree *t;
@@ -3271,7 +3274,7 @@ typedef struct walk_pass {
     const uint32_t *list;
     size_t nold, nnew;
     size_t k0, k1;             /* this chunk of the changed slots */
-    int threads;
+    _Atomic size_t piece;      /* its next piece of WALK_PIECE slots */
     walker *w;
 } walk_pass;
 
@@ -3297,16 +3300,11 @@ static bool walk_record(walker *w, uint64_t head, bool same)
     return true;
 }
 
-static void walk_slice(void *ctx, int id)
+/* Walks slots k0 .. k1 of the changed ones into w's records; false when out of memory. */
+static bool walk_piece(const walk_pass *wp, walker *w, size_t k0, size_t k1)
 {
-    walk_pass *wp = ctx;
-    walker *w = &wp->w[id];
     const insitu__octree *t = wp->t;
-    size_t span = wp->k1 - wp->k0, nmax = wp->nold > wp->nnew ? wp->nold : wp->nnew;
-    size_t k0 = wp->k0 + span * (size_t)id / (size_t)wp->threads;
-    size_t k1 = wp->k0 + span * (size_t)(id + 1) / (size_t)wp->threads;
-    w->rec.n = 0;
-    w->oom = false;
+    size_t nmax = wp->nold > wp->nnew ? wp->nold : wp->nnew;
     for (size_t k = k0; k < k1; ++k) {
         size_t s = wp->list ? wp->list[k] : k;
         if (s >= nmax)
@@ -3318,19 +3316,31 @@ static void walk_slice(void *ctx, int id)
         if ((has_old && !walk_particle(t, wp->prev->pos + 3 * s, wp->prev->radius[s], &w->inner[0],
                                        &w->leaves[0])) ||
             (has_new && !walk_particle(t, wp->next->pos + 3 * s, wp->next->radius[s], &w->inner[1],
-                                       &w->leaves[1]))) {
-            w->oom = true;
-            return;
-        }
+                                       &w->leaves[1])))
+            return false;
         sort_small_u64(w->leaves[0].v, w->leaves[0].n);
         sort_small_u64(w->leaves[1].v, w->leaves[1].n);
         bool same = has_old && has_new && same_leaves(&w->leaves[0], &w->leaves[1]);
         uint64_t head = (uint64_t)s | (uint64_t)same << 32 | (uint64_t)has_old << 33 |
                         (uint64_t)has_new << 34;
-        if (!walk_record(w, head, same)) {
+        if (!walk_record(w, head, same))
+            return false;
+    }
+    return true;
+}
+
+/* A thread of run_parallel: pieces of WALK_PIECE slots, taken from a shared counter (so the
+ * threads that did start walk them all), into its own walker. */
+static void walk_slice(void *ctx, int id)
+{
+    walk_pass *wp = ctx;
+    walker *w = &wp->w[id];
+    size_t pieces = (wp->k1 - wp->k0 + WALK_PIECE - 1) / WALK_PIECE;
+    for (size_t p; !w->oom && (p = atomic_fetch_add(&wp->piece, 1)) < pieces;) {
+        size_t k0 = wp->k0 + p * WALK_PIECE;
+        size_t k1 = wp->k1 - k0 > WALK_PIECE ? k0 + WALK_PIECE : wp->k1;
+        if (!walk_piece(wp, w, k0, k1))
             w->oom = true;
-            return;
-        }
     }
 }
 
@@ -3498,18 +3508,24 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     t->erange_count = 0;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
     size_t steps = list ? listed : nmax;
-    walk_pass wp = {t, prev, next, list, nold, nnew, 0, 0, 1, sc->w};
+    walk_pass wp = {t, prev, next, list, nold, nnew, 0, 0, 0, sc->w};
     for (size_t k0 = 0; k0 < steps; k0 += WALK_CHUNK) {
         wp.k0 = k0;
         wp.k1 = steps - k0 > WALK_CHUNK ? k0 + WALK_CHUNK : steps;
+        atomic_store(&wp.piece, 0);
         int want = (int)((wp.k1 - k0) / WALK_PER_THREAD);
         int most = t->threads > 1 ? t->threads : 1;
-        wp.threads = want < 1 ? 1 : want < most ? want : most;
-        wp.threads = run_parallel(wp.threads, walk_slice, &wp);
-        for (int id = 0; id < wp.threads; ++id)
+        int threads = want < 1 ? 1 : want < most ? want : most;
+        for (int id = 0; id < threads; ++id) {
+            sc->w[id].rec.n = 0;
+            sc->w[id].oom = false;
+        }
+        /* the threads that started take every piece between them */
+        (void)run_parallel(threads, walk_slice, &wp);
+        for (int id = 0; id < threads; ++id)
             if (sc->w[id].oom)
                 goto oom;
-        for (int id = 0; id < wp.threads; ++id)
+        for (int id = 0; id < threads; ++id)
             if (!replay_walks(t, &sc->w[id].rec, &rem, &add, delta))
                 goto oom;
     }
