@@ -94,6 +94,41 @@ message(STATUS "stdout:\n${out}")
 if(NOT err STREQUAL "")
   message(STATUS "stderr:\n${err}")
 endif()
+# FOREIGN_LEAKS_OK (the LAMMPS example in the sanitizer build): a run whose only error is
+# LeakSanitizer's report of leaks none of whose stack frames is insitu's or the example's
+# passes. Open MPI (under LAMMPS) now and then leaks a few bytes in a component it has
+# dlclose()d by exit (libmca_common_monitoring was one, found with LD_DEBUG=files): the frame
+# then reads "<unknown module>", or the name of whatever was mapped there since, so
+# tests/sanitize/lsan_mpi.supp cannot match it (~15% of runs failed). A leak with a frame in
+# the example, the library or this source tree still fails.
+if(NOT rc STREQUAL "0" AND FOREIGN_LEAKS_OK)
+  get_filename_component(source_root "${CMAKE_CURRENT_LIST_DIR}/.." ABSOLUTE)
+  string(FIND "${err}" "=================================================================" report_at)
+  set(foreign_only FALSE)
+  if(report_at GREATER_EQUAL 0)
+    string(SUBSTRING "${err}" 0 ${report_at} before_report)
+    string(STRIP "${before_report}" before_report)
+    string(REGEX MATCHALL "ERROR: [A-Za-z]+Sanitizer: [^\n]*" sanitizer_errors "${err}")
+    string(REGEX MATCHALL "\n +#[0-9]+ [^\n]*" frames "${err}")
+    list(LENGTH frames frame_count)
+    if(before_report STREQUAL "" AND frame_count GREATER 0 AND
+       sanitizer_errors STREQUAL "ERROR: LeakSanitizer: detected memory leaks")
+      set(foreign_only TRUE)
+      foreach(frame IN LISTS frames)
+        string(FIND "${frame}" "${source_root}/" in_tree)
+        string(FIND "${frame}" "${EXE}" in_exe)
+        if(in_tree GREATER_EQUAL 0 OR in_exe GREATER_EQUAL 0 OR frame MATCHES "insitu")
+          set(foreign_only FALSE)
+        endif()
+      endforeach()
+    endif()
+  endif()
+  if(foreign_only)
+    message(STATUS "passing: the only error is LeakSanitizer's report of leaks with no frame "
+                   "in insitu or the example (${frame_count} frames; see above)")
+    set(rc 0)
+  endif()
+endif()
 if(NOT rc STREQUAL "0")
   message(FATAL_ERROR "example.blast: ${EXE} exited with '${rc}', want 0 (stderr above)")
 endif()

@@ -203,6 +203,8 @@ int main(int argc, char **argv)
     free(speed);
     free(ids);
     printf("frames written: %d \n", frames);
+    /* out before exit: a sanitizer build's leak check ends the process without flushing */
+    fflush(stdout);
     if (require_frames && (failures || frames == 0))
         return 1;
     return 0;

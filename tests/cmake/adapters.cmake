@@ -155,6 +155,7 @@ if(TARGET insitu_example_lammps)
   add_test(NAME example.lammps COMMAND ${CMAKE_COMMAND}
     -DEXE=$<TARGET_FILE:insitu_example_lammps> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_lammps
     -DPARAMS=${PROJECT_SOURCE_DIR}/examples/lammps/pour_test.ini
+    -DFOREIGN_LEAKS_OK=$<BOOL:${INSITU_SANITIZE}>
     -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
   set_tests_properties(example.lammps PROPERTIES TIMEOUT 600 FIXTURES_SETUP lammps_frames
     SKIP_REGULAR_EXPRESSION "SKIP: this LAMMPS library was built without")
