@@ -425,10 +425,10 @@ static inline size_t insitu__update_room(size_t bytes)
 }
 /* leaf_threshold = auto: the smallest of 8, 16, 32, 64 whose tree (node and entry words,
  * 4 bytes each, the packed tree's: without the slack of INSITU__BUILD_SLACK) fits tree_budget
- * bytes, else 64. Built once at 8, the sizes at the others
- * computed from that tree (insitu__octree_sizes_at), then built again at the pick unless it
- * is 8, on `threads` (insitu__octree_build_flags, with `flags`). *tree_bytes: the picked
- * tree's bytes. The pick is insitu__octree_threshold(*out). */
+ * bytes, else 64. Built once at 8, the sizes at the others computed from that tree
+ * (insitu__octree_sizes_at), then built again at the pick unless it is 8, on `threads`
+ * (insitu__octree_build_flags, with `flags`). *tree_bytes: the picked tree's bytes. The pick
+ * is insitu__octree_threshold(*out). */
 insitu_result insitu__octree_build_auto(const insitu__particle_set *ps, int max_depth,
                                         size_t tree_budget, int threads, unsigned flags,
                                         insitu__octree **out, size_t *tree_bytes, insitu__msg *m);

@@ -180,8 +180,6 @@ typedef struct u64vec {
     size_t n, cap;
 } u64vec;
 
-/* An update's working buffers, kept from one update to the next: allocated afresh each step,
- * their pages were faulted in again each step (at 1,000,000 particles, 1% moved, ~16 MB). */
 /* One thread's walks of an update (WALKS): its spheres' inner nodes and leaves, and the
  * records of the particles it walked. */
 #define WALK_THREADS 8
@@ -192,6 +190,8 @@ typedef struct walker {
     bool oom;
 } walker;
 
+/* An update's working buffers, kept from one update to the next: allocated afresh each step,
+ * their pages were faulted in again each step (at 1,000,000 particles, 1% moved, ~16 MB). */
 typedef struct scratch {
     u32vec tmp, stack, list;
     u64vec rem, add, sort;
@@ -231,6 +231,8 @@ static void scratch_release(scratch *sc, size_t keep)
     }
 }
 
+#define FREE_CLASSES 33        /* size classes of free reservations (floor(log2) of 32-bit counts) */
+
 struct insitu__octree {
     double root_min[3];
     double root_size;
@@ -262,8 +264,8 @@ struct insitu__octree {
     bool slack;                /* leaves made with room for an update (LEAF SLACK) */
     int threads;               /* the build's thread count: the update's walks (WALKS) */
     /* The reservations lists left (moved, split, merged), by size class (floor(log2 words)):
-     * off << 32 | words, taken again by alloc_entries (REUSE). */
-    u64vec free_ents[33];
+     * off << 32 | words, taken again by alloc_entries_least (REUSE). */
+    u64vec free_ents[FREE_CLASSES];
     bool no_reuse;             /* tests: every new reservation at the end, as before REUSE */
     scratch sc;
 };
@@ -2193,7 +2195,7 @@ void insitu__octree_free(insitu__octree **t)
     free((*t)->nodes);
     free((*t)->entries);
     free((*t)->free_blocks.v);
-    for (int b = 0; b < 33; ++b)
+    for (int b = 0; b < FREE_CLASSES; ++b)
         free((*t)->free_ents[b].v);
     free((*t)->dirty_nodes.v);
     free((*t)->ranges);
@@ -2386,7 +2388,6 @@ static void touch_path(insitu__octree *t, uint32_t node)
     }
 }
 
-/* Reserves cap entries at the end of the entry array (zeroed), returning their offset. */
 /* REUSE. A list that outgrows its reservation moves (relocate), and a leaf that splits or
  * merges away leaves its own; those words were holes for good, new reservations were appended
  * at the end of the entries, so the entries and their GPU buffer kept growing (at 1% of
@@ -2459,7 +2460,7 @@ static bool alloc_entries_least(insitu__octree *t, size_t least, size_t *cap, ui
             take_piece(t, own, i, cap, off);
             return true;
         }
-        for (unsigned b = own + 1; b < 33; ++b)
+        for (unsigned b = own + 1; b < FREE_CLASSES; ++b)
             if (t->free_ents[b].n > 0) {
                 take_piece(t, b, t->free_ents[b].n - 1, cap, off);
                 return true;
@@ -3254,9 +3255,8 @@ static void sort_small_u64(uint64_t *a, size_t n)
  * shared out between the build's threads (insitu__octree_build_threads; at least
  * WALK_PER_THREAD slots a thread) in pieces taken from a shared counter (a thread that could
  * not be started leaves its pieces to the others), every thread writing a record of each
- * particle it walked;
- * the records are then applied on the calling thread (the nodes' counts and marks, the
- * leaves' edits). Each record applies the same whatever thread made it and in whatever order
+ * particle it walked; the records are then applied on the calling thread (the nodes' counts
+ * and marks, the leaves' edits). Each record applies the same whatever thread made it and in whatever order
  * (counts and sums add; the edits are sorted after), so the tree is the same for any count.
  * A record: slot | same leaves << 32 | has old << 33 | has new << 34, then the counts of old
  * inner nodes and old leaves, then of new ones (32 bits each, one word per pair), then those
@@ -3408,7 +3408,6 @@ static bool replay_walks(insitu__octree *t, const u64vec *rec, u64vec *rem, u64v
     }
     return true;
 }
-
 
 /* validate_particles for the listed slots below ps->count alone. */
 static insitu_result validate_listed(const insitu__particle_set *ps, const uint32_t *list, size_t n,
