@@ -257,7 +257,8 @@ static const struct {
     {"lattice, 800, exact ties, T 1", 4, 800, 1, 10, 20},
 };
 
-static void run_cases(bool scalar)
+/* simd: insitu__octree_set_simd's level (2 the default, 1 AVX2 at most, 0 scalar). */
+static void run_cases(int simd)
 {
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; ++c) {
         insitu__particle_set ps = make_scene(cases[c].kind, cases[c].n, cases[c].seed);
@@ -274,11 +275,11 @@ static void run_cases(bool scalar)
         u32buf nodes = {0}, entries = {0};
         ref_build(&ps, rmin, size, cases[c].T, cases[c].D, &nodes, &entries);
         insitu__octree_gpu g;
-        insitu__octree_set_simd(!scalar);
+        insitu__octree_set_simd(simd);
         bool ok = same_encoding(cases[c].name, &ps, cases[c].T, cases[c].D, &nodes, &entries, &g);
-        insitu__octree_set_simd(1);
+        insitu__octree_set_simd(2);
         printf("  %s%s: %zu node words, %zu entries (%.2f per particle): %s\n", cases[c].name,
-               scalar ? " (scalar pass)" : "", nodes.n, entries.n,
+               simd == 0 ? " (scalar pass)" : simd == 1 ? " (AVX2 pass at most)" : "", nodes.n, entries.n,
                (double)entries.n / (double)cases[c].n, ok ? "identical" : "DIFFERENT");
         insitu__octree_gpu_free(&g);
         free(nodes.v);
@@ -287,16 +288,22 @@ static void run_cases(bool scalar)
     }
 }
 
-/* The build as it runs (AVX2 pass where the CPU has it). */
+/* The build as it runs (the AVX-512 pass where the CPU has it, else AVX2). */
 static void matches_reference(void)
 {
-    run_cases(false);
+    run_cases(2);
 }
 
-/* The scalar child-mask pass, which the AVX2 one must match bit for bit. */
+/* The AVX2 pass (the default where the CPU has no AVX-512), bit for bit the same. */
+static void avx2_matches_reference(void)
+{
+    run_cases(1);
+}
+
+/* The scalar child-mask pass, which the vector ones must match bit for bit. */
 static void scalar_matches_reference(void)
 {
-    run_cases(true);
+    run_cases(0);
 }
 
 /* ------------------------------------------------------------------ threaded builds
@@ -398,7 +405,7 @@ static void threads_match_reference(void)
     insitu__octree_set_simd(0);        /* the scalar pass in pieces, one scatter */
     printf("  scalar pass:\n");
     run_thread_cases(-1, 0, 0);
-    insitu__octree_set_simd(1);
+    insitu__octree_set_simd(2);
 }
 
 /* No thread starts, or one of two: the calling thread does the rest, same tree. Then the
@@ -502,6 +509,7 @@ static void build_threads_param(void)
 }
 
 CHECK_MAIN({"matches_reference", matches_reference},
+           {"avx2_matches_reference", avx2_matches_reference},
            {"scalar_matches_reference", scalar_matches_reference},
            {"threads_match_reference", threads_match_reference},
            {"thread_start_fails", thread_start_fails},

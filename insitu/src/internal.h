@@ -503,9 +503,10 @@ void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t c
 const uint32_t *insitu__octree_entries(const insitu__octree *t, size_t *count);
 /* Node words and entry words of the GPU encoding. */
 void insitu__octree_gpu_sizes(const insitu__octree *t, size_t *node_words, size_t *entry_words);
-/* Tests: 0 makes every later build use the scalar child-mask pass only, 1 (the default) the
- * AVX2 one where the CPU has it; the trees must be identical. Process-wide. */
-void insitu__octree_set_simd(int on);
+/* Tests: 0 makes every later build use the scalar child-mask pass only, 1 the AVX2 one where
+ * the CPU has it, 2 (the default) the AVX-512 one where it has that, else AVX2; the trees must
+ * be identical. Process-wide. */
+void insitu__octree_set_simd(int level);
 /* Tests: builds start at most k threads of their own (as if pthread_create failed for the
  * rest); process-wide. */
 void insitu__octree_set_thread_limit(int k);

@@ -792,6 +792,12 @@ static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, cons
             cnt[ch] += (size_t)__builtin_popcount(mm);
         }
     }
+    for (; j + 8 <= n4; j += 8) {
+        uint64_t w;
+        memcpy(&w, mask + j, sizeof w);
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += (size_t)__builtin_popcountll(w & (0x0101010101010101ull << ch));
+    }
     for (; j < n4; ++j)
         for (int ch = 0; ch < 8; ++ch)
             cnt[ch] += (mask[j] >> ch) & 1u;
@@ -800,17 +806,115 @@ static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, cons
 }
 #endif
 
-/* 1: the AVX2 pass where the CPU has it (the default); 0: scalar only (tests). */
-static _Atomic int use_simd = 1;
-
-void insitu__octree_set_simd(int on)
+#if HAVE_MASK_PASS_AVX2 && defined(__GNUC__) && __GNUC__ >= 9 && defined(__x86_64__)
+#define HAVE_MASK_PASS_AVX512 1
+/* Eight particles at a time with AVX-512, where the CPU has it (F, BW, VL; chosen at run
+ * time): their (x, y, z, r) loaded in pairs and transposed to one 8-lane vector per
+ * coordinate by permutations, then lane by lane the same IEEE operations in the same order
+ * as child_mask (as mask_pass_avx2x4). A child's compare gives a mask register of 8
+ * particles; the 8 of them are turned into the 8 mask bytes by masked byte moves, and the
+ * counts come after from the mask bytes, 64 (then 8) at a time. The last n % 8 by
+ * mask_pass_avx2x4. */
+__attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
+static void mask_pass_avx512(const prel *P, const uint32_t *list, size_t n, const double lo[3],
+                             const double mid[3], const double hi[3], uint8_t *mask,
+                             size_t cnt[8])
 {
-    use_simd = on;
+    const __m512d zero = _mm512_setzero_pd();
+    const __m512d lo0 = _mm512_set1_pd(lo[0]), lo1 = _mm512_set1_pd(lo[1]), lo2 = _mm512_set1_pd(lo[2]);
+    const __m512d mi0 = _mm512_set1_pd(mid[0]), mi1 = _mm512_set1_pd(mid[1]), mi2 = _mm512_set1_pd(mid[2]);
+    const __m512d hi0 = _mm512_set1_pd(hi[0]), hi1 = _mm512_set1_pd(hi[1]), hi2 = _mm512_set1_pd(hi[2]);
+    /* two pairs (x0 y0 z0 r0 x1 y1 z1 r1 | x2 .. r3) to x0 x1 x2 x3 y0 .. y3 and z0 .. r3 */
+    const __m512i pick_xy = _mm512_setr_epi64(0, 4, 8, 12, 1, 5, 9, 13);
+    const __m512i pick_zr = _mm512_setr_epi64(2, 6, 10, 14, 3, 7, 11, 15);
+    /* the lower or upper halves of two such vectors: particles 0-3 then 4-7 */
+    const __m512i low4 = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11);
+    const __m512i high4 = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+    const __m128i one = _mm_set1_epi8(1);
+    size_t n8 = n & ~(size_t)7;
+    for (size_t j = 0; j < n8; j += 8) {
+#define PAIR(k) _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_loadu_pd((const double *)&P[list[j + (k)]])), \
+                                   _mm256_loadu_pd((const double *)&P[list[j + (k) + 1]]), 1)
+        __m512d a01 = PAIR(0), a23 = PAIR(2), a45 = PAIR(4), a67 = PAIR(6);
+#undef PAIR
+        __m512d b0 = _mm512_permutex2var_pd(a01, pick_xy, a23);
+        __m512d b1 = _mm512_permutex2var_pd(a01, pick_zr, a23);
+        __m512d c0 = _mm512_permutex2var_pd(a45, pick_xy, a67);
+        __m512d c1 = _mm512_permutex2var_pd(a45, pick_zr, a67);
+        __m512d cx = _mm512_permutex2var_pd(b0, low4, c0);
+        __m512d cy = _mm512_permutex2var_pd(b0, high4, c0);
+        __m512d cz = _mm512_permutex2var_pd(b1, low4, c1);
+        __m512d r = _mm512_permutex2var_pd(b1, high4, c1);
+#define AXIS(c, vl, vm, vh, sl, su)                                                        \
+        __m512d sl, su;                                                                    \
+        {                                                                                  \
+            __m512d dl = _mm512_max_pd(_mm512_max_pd(_mm512_sub_pd(vl, c),                 \
+                                                     _mm512_sub_pd(c, vm)), zero);         \
+            __m512d du = _mm512_max_pd(_mm512_max_pd(_mm512_sub_pd(vm, c),                 \
+                                                     _mm512_sub_pd(c, vh)), zero);         \
+            sl = _mm512_mul_pd(dl, dl);                                                    \
+            su = _mm512_mul_pd(du, du);                                                    \
+        }
+        AXIS(cx, lo0, mi0, hi0, sl0, su0)
+        AXIS(cy, lo1, mi1, hi1, sl1, su1)
+        AXIS(cz, lo2, mi2, hi2, sl2, su2)
+#undef AXIS
+        __m512d r2 = _mm512_mul_pd(r, r);
+        __m512d xy0 = _mm512_add_pd(sl0, sl1), xy1 = _mm512_add_pd(su0, sl1);
+        __m512d xy2 = _mm512_add_pd(sl0, su1), xy3 = _mm512_add_pd(su0, su1);
+#define BITS(xy, z, ch) _mm_maskz_mov_epi8(_mm512_cmp_pd_mask(_mm512_add_pd(xy, z), r2, _CMP_LE_OQ), \
+                                           _mm_slli_epi16(one, ch))
+        __m128i w = _mm_or_si128(_mm_or_si128(_mm_or_si128(BITS(xy0, sl2, 0), BITS(xy1, sl2, 1)),
+                                              _mm_or_si128(BITS(xy2, sl2, 2), BITS(xy3, sl2, 3))),
+                                 _mm_or_si128(_mm_or_si128(BITS(xy0, su2, 4), BITS(xy1, su2, 5)),
+                                              _mm_or_si128(BITS(xy2, su2, 6), BITS(xy3, su2, 7))));
+#undef BITS
+        _mm_storel_epi64((__m128i *)(mask + j), w);
+    }
+    size_t j = 0;
+    for (; j + 64 <= n8; j += 64) {
+        __m512i v = _mm512_loadu_si512((const void *)(mask + j));
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += (size_t)__builtin_popcountll(
+                _mm512_test_epi8_mask(v, _mm512_set1_epi8((char)(1 << ch))));
+    }
+    for (; j < n8; j += 8) {
+        uint64_t w;
+        memcpy(&w, mask + j, sizeof w);
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += (size_t)__builtin_popcountll(w & (0x0101010101010101ull << ch));
+    }
+    if (n8 < n)
+        mask_pass_avx2x4(P, list + n8, n - n8, lo, mid, hi, mask + n8, cnt);
 }
+#endif
+
+/* 2: the widest pass the CPU has (AVX-512, else AVX2; the default); 1: AVX2 at most; 0:
+ * scalar only (tests). */
+static _Atomic int use_simd = 2;
+
+void insitu__octree_set_simd(int level)
+{
+    use_simd = level;
+}
+
+#if HAVE_MASK_PASS_AVX512
+static bool have_avx512(void)
+{
+    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+           __builtin_cpu_supports("avx512vl");
+}
+#endif
 
 static void mask_pass(const prel *P, const uint32_t *list, size_t n, const double lo[3],
                       const double mid[3], const double hi[3], uint8_t *mask, size_t cnt[8])
 {
+#if HAVE_MASK_PASS_AVX512
+    if (use_simd >= 2 && have_avx512()) {
+        mask_pass_avx512(P, list, n, lo, mid, hi, mask, cnt);
+        return;
+    }
+#endif
 #if HAVE_MASK_PASS_AVX2
     if (use_simd && __builtin_cpu_supports("avx2")) {
         mask_pass_avx2x4(P, list, n, lo, mid, hi, mask, cnt);
@@ -999,29 +1103,34 @@ static void sort_entries(uint32_t *e, uint32_t *tmp, const uint32_t *orig, const
         insertion_sort_u32(e, n);
         return;
     }
-    size_t hist[4][256];
-    memset(hist, 0, sizeof hist);
-    uint32_t all = 0;
+    /* (the bytes that are the same everywhere skipped, as in sort_pairs) */
+    uint32_t any = 0, all = ~0u;
     for (size_t j = 0; j < n; ++j) {
         uint32_t v = orig[list[j]];
-        all |= v;
-        for (int d = 0; d < 4; ++d)
-            hist[d][(v >> (8 * d)) & 0xffu]++;
+        any |= v;
+        all &= v;
     }
+    uint32_t differ = any ^ all;
     int pass[4], passes = 0;
-    uint32_t first = orig[list[0]];
-    for (int d = 0; d < 4 && (all >> (8 * d)) != 0; ++d)
-        if (hist[d][(first >> (8 * d)) & 0xffu] != n)
+    for (int d = 0; d < 4; ++d)
+        if ((differ >> (8 * d)) & 0xffu)
             pass[passes++] = d;
     if (passes == 0) {         /* cannot happen for distinct indices; kept total */
         for (size_t j = 0; j < n; ++j)
             e[j] = orig[list[j]];
         return;
     }
+    size_t hist[4][256];
+    memset(hist, 0, sizeof hist);
+    for (size_t j = 0; j < n; ++j) {
+        uint32_t v = orig[list[j]];
+        for (int pi = 0; pi < passes; ++pi)
+            hist[pi][(v >> (8 * pass[pi])) & 0xffu]++;
+    }
     uint32_t *dst = passes % 2 ? e : tmp, *src = NULL;
     for (int pi = 0; pi < passes; ++pi) {
         int d = pass[pi];
-        size_t *h = hist[d], sum = 0;
+        size_t *h = hist[pi], sum = 0;
         for (int k = 0; k < 256; ++k) {
             size_t c = h[k];
             h[k] = sum;
@@ -1207,19 +1316,25 @@ static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
         }
         return;
     }
-    size_t hist[4][256];
-    memset(hist, 0, sizeof hist);
+    /* Only the bytes that differ somewhere get a histogram and a pass: counting a byte that
+     * is the same everywhere (the top one, below 2^24 particles) is a chain of increments of
+     * one counter, which was most of this sort's time. */
+    uint32_t any = 0, all = ~0u;
     for (size_t j = 0; j < n; ++j) {
         uint32_t v = (uint32_t)(a[j] >> 32);
-        for (int d = 0; d < 4; ++d)
-            hist[d][(v >> (8 * d)) & 0xffu]++;
+        any |= v;
+        all &= v;
     }
-    uint32_t first = (uint32_t)(a[0] >> 32);
+    uint32_t differ = any ^ all;
+    size_t hist[4][256];
     uint64_t *src = a, *dst = tmp;
     for (int d = 0; d < 4; ++d) {
-        size_t *h = hist[d], sum = 0;
-        if (h[(first >> (8 * d)) & 0xffu] == n)
+        if (((differ >> (8 * d)) & 0xffu) == 0)
             continue;
+        size_t *h = hist[d], sum = 0;
+        memset(h, 0, sizeof hist[d]);
+        for (size_t j = 0; j < n; ++j)
+            h[(src[j] >> (32 + 8 * d)) & 0xffu]++;
         for (int k = 0; k < 256; ++k) {
             size_t c = h[k];
             h[k] = sum;
