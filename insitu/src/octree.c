@@ -633,6 +633,15 @@ static ALWAYS_INLINE unsigned child_mask(const double p[3], double r, const doub
            (unsigned)(xy2 + su2 <= r2) << 6 | (unsigned)(xy3 + su2 <= r2) << 7;
 }
 
+/* The set bits of a child mask (no popcnt instruction is assumed: __builtin_popcount is then
+ * a library call). */
+static inline unsigned popcount8(unsigned x)
+{
+    x = x - ((x >> 1) & 0x55u);
+    x = (x & 0x33u) + ((x >> 2) & 0x33u);
+    return (x + (x >> 4)) & 0x0fu;
+}
+
 /* The 4 bits of a nibble spread to 4 16-bit counters of a word: the child counts of a node are
  * summed 4 at a time, two adds per particle instead of 8 (flushed before a field can wrap). */
 static const uint64_t nibble_spread[16] = {
@@ -1343,6 +1352,41 @@ static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
         for (size_t j = 0; j < n; ++j)
             dst[h[(src[j] >> (32 + 8 * d)) & 0xffu]++] = src[j];
         uint64_t *sw = src;
+        src = dst;
+        dst = sw;
+    }
+    if (src != a)
+        memcpy(a, src, n * sizeof *a);
+}
+
+/* Sorts n uint32 ascending: insertion sort for short runs, else a radix sort on the bytes
+ * that differ (as sort_pairs); tmp holds n. */
+static void sort_u32(uint32_t *a, uint32_t *tmp, size_t n)
+{
+    if (n <= 48) {
+        insertion_sort_u32(a, n);
+        return;
+    }
+    uint32_t any = 0, all = ~0u;
+    for (size_t j = 0; j < n; ++j) {
+        any |= a[j];
+        all &= a[j];
+    }
+    uint32_t differ = any ^ all, *src = a, *dst = tmp;
+    for (int d = 0; d < 4; ++d) {
+        if (((differ >> (8 * d)) & 0xffu) == 0)
+            continue;
+        size_t h[256] = {0}, sum = 0;
+        for (size_t j = 0; j < n; ++j)
+            h[(src[j] >> (8 * d)) & 0xffu]++;
+        for (int k = 0; k < 256; ++k) {
+            size_t c = h[k];
+            h[k] = sum;
+            sum += c;
+        }
+        for (size_t j = 0; j < n; ++j)
+            dst[h[(src[j] >> (8 * d)) & 0xffu]++] = src[j];
+        uint32_t *sw = src;
         src = dst;
         dst = sw;
     }
@@ -2419,12 +2463,6 @@ static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
     }
 }
 
-static int cmp_u32(const void *a, const void *b)
-{
-    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
-    return x < y ? -1 : x > y;
-}
-
 static int cmp_range(const void *a, const void *b)
 {
     const insitu__word_range *x = a, *y = b;
@@ -2484,7 +2522,7 @@ static bool walk_particle(const insitu__octree *t, const double c[3], double r, 
                         cmid[k] = (double)(2u * cq + 1u) * h2;
                         chi[k] = (double)(2u * cq + 2u) * h2;
                     }
-                    pc = (unsigned)__builtin_popcount(child_mask(p, r, clo, cmid, chi));
+                    pc = popcount8(child_mask(p, r, clo, cmid, chi));
                 }
                 if (!vec64_push(leaves, (uint64_t)child << 4 | pc))
                     return false;
@@ -3084,8 +3122,11 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
             *nd = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
         }
     }
-    if (u->tmp.n > 1)
-        qsort(u->tmp.v, u->tmp.n, sizeof *u->tmp.v, cmp_u32);
+    if (u->tmp.n > 1) {   /* (a qsort here was a twentieth of an update at 1% moved) */
+        if (!grow((void **)&u->tmp.v, &u->tmp.cap, 2 * u->tmp.n, sizeof *u->tmp.v))
+            goto oom;
+        sort_u32(u->tmp.v, u->tmp.v + u->tmp.n, u->tmp.n);
+    }
     size_t n = 0;
     for (size_t i = 0; i < u->tmp.n; ++i)
         if (n == 0 || u->tmp.v[i] != u->tmp.v[n - 1])
@@ -3161,7 +3202,7 @@ static size_t leaf_children_sum(const updater *u, uint32_t node, const uint32_t 
         for (int k = 0; k < 3; ++k)
             p[k] = u->next->pos[3 * (size_t)s + k] - t->root_min[k];
         unsigned mk = child_mask(p, u->next->radius[s], lo, mid, hi);
-        sum += (size_t)__builtin_popcount(mk);
+        sum += popcount8(mk);
     }
     return sum;
 }

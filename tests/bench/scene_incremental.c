@@ -23,7 +23,9 @@
  * --ids: the particles carry ids (their index; the order never changes), so every step is
  * matched by id. --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
  * --fraction F: that count, that fraction only; --build-threads N: the threads of the
- * threaded build line (default: build_threads = auto's). */
+ * threaded build line (default: build_threads = auto's); --lists dense|holes: the first
+ * renderer's kind of lists instead of the device's (`lists` says which; the other columns
+ * then have the other kind). */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -89,6 +91,17 @@ static void render_cost(insitu__renderer *ru, insitu__renderer *ro, insitu__rend
 
 int bench_scene_incremental(const bench_args *a)
 {
+    int lists_opt = -1;   /* --lists: the first renderer's kind (-1: the device's) */
+    for (int i = 0; i < a->argc; ++i) {
+        if (strcmp(a->argv[i], "--lists"))
+            continue;
+        const char *v = i + 1 < a->argc ? a->argv[i + 1] : "";
+        if (strcmp(v, "dense") && strcmp(v, "holes")) {
+            fprintf(stderr, "insitu_bench incremental: --lists '%s': must be dense or holes\n", v);
+            return 1;
+        }
+        lists_opt = !strcmp(v, "holes");
+    }
     FILE *csv = fopen(a->csv, "w");
     if (!csv) {
         fprintf(stderr, "insitu_bench: cannot write %s\n", a->csv);
@@ -115,6 +128,7 @@ int bench_scene_incremental(const bench_args *a)
     for (int i = 0; i + 1 < a->argc; ++i)
         if (!strcmp(a->argv[i], "--fraction"))
             one_f[0] = atof(a->argv[i + 1]);
+
     const double *fs = one_f[0] > 0 ? one_f : a->quick ? quick_f : full_f;
     int nn = one_n[0] || a->quick ? 1 : 2, nf = one_f[0] > 0 ? 1 : a->quick ? 2 : 4;
     int steps = a->steps > 0 ? (int)a->steps : a->quick ? 3 : 10;
@@ -208,6 +222,8 @@ int bench_scene_incremental(const bench_args *a)
             }
             insitu__renderer_set_update_policy(ru, INSITU__POLICY_UPDATE);
             insitu__renderer_set_update_policy(rr, INSITU__POLICY_REBUILD);
+            if (lists_opt >= 0)
+                insitu__renderer_set_list_holes(ru, lists_opt);
             /* ro: the update with the other kind of lists (holes on a software rasteriser,
              * dense on a GPU), for the extra columns */
             bool holes = insitu__renderer_list_holes(ru);
