@@ -1225,6 +1225,7 @@ typedef struct job {
 
 typedef struct deferral {
     size_t cut;
+    int threads;               /* the build's (for mask_pass_threads) */
     job *jobs;
     size_t njobs, jobs_cap;
     u32vec blk_jobs;           /* per top block */
@@ -1395,6 +1396,9 @@ static void sort_u32(uint32_t *a, uint32_t *tmp, size_t n)
 }
 
 static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m);
+static void mask_pass_threads(int threads, const prel *P, const uint32_t *list, size_t n,
+                              const double lo[3], const double mid[3], const double hi[3],
+                              uint8_t *mask, size_t cnt[8]);
 
 /* Builds the subtree of task tk (b->P[list[j]], not ascending) from a local copy of its
  * particles in index order (see builder). */
@@ -1504,7 +1508,10 @@ static insitu_result build_tree(builder *b, task start, size_t n, insitu__msg *m
         const uint32_t *list = b->lists + tk.off;
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
-        mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
+        if (b->defer)
+            mask_pass_threads(b->defer->threads, b->P, list, tk.count, lo, mid, hi, mask, cnt);
+        else
+            mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
         size_t sum = 0;
         for (int ch = 0; ch < 8; ++ch)
             sum += cnt[ch];
@@ -1701,6 +1708,49 @@ static void run_pieces(int threads, size_t count, piece_fn fn, void *ctx)
 {
     pieces_pass pp = {fn, ctx, count, 0};
     run_parallel(threads, pieces_worker, &pp);
+}
+
+/* A threaded build's top (the nodes above its jobs, built on the calling thread) passes over a
+ * big node's list in pieces on the build's threads. That top is a serial tenth of a 2-thread
+ * build at 1M particles (13-16 ms); the passes in pieces took 1-3 ms off it (the scatters
+ * and the first touch of the lists' pages stay serial). The masks are the same whoever
+ * computes them, and the counts are summed piece by piece, so the tree is too. Out of
+ * memory: the serial pass. */
+#define PAR_MASK_MIN 65536
+#define PAR_MASK_PIECE 16384
+
+typedef struct mask_job {
+    const prel *P;
+    const uint32_t *list;
+    size_t n;
+    const double *lo, *mid, *hi;
+    uint8_t *mask;
+    size_t (*cnt)[8];          /* per piece */
+} mask_job;
+
+static void mask_piece(void *ctx, size_t k)
+{
+    const mask_job *j = ctx;
+    size_t j0 = k * PAR_MASK_PIECE, j1 = j->n - j0 > PAR_MASK_PIECE ? j0 + PAR_MASK_PIECE : j->n;
+    mask_pass(j->P, j->list + j0, j1 - j0, j->lo, j->mid, j->hi, j->mask + j0, j->cnt[k]);
+}
+
+static void mask_pass_threads(int threads, const prel *P, const uint32_t *list, size_t n,
+                              const double lo[3], const double mid[3], const double hi[3],
+                              uint8_t *mask, size_t cnt[8])
+{
+    size_t pieces = (n + PAR_MASK_PIECE - 1) / PAR_MASK_PIECE;
+    size_t (*pc)[8] = threads > 1 && n >= PAR_MASK_MIN ? calloc(pieces, sizeof *pc) : NULL;
+    if (!pc) {
+        mask_pass(P, list, n, lo, mid, hi, mask, cnt);
+        return;
+    }
+    mask_job j = {P, list, n, lo, mid, hi, mask, pc};
+    run_pieces(threads, pieces, mask_piece, &j);
+    for (size_t k = 0; k < pieces; ++k)
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += pc[k][ch];
+    free(pc);
 }
 
 /* The bits of a 4-bit value spread to every third bit. */
@@ -2285,6 +2335,7 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
     if (threads > 1) {
         size_t cut = n / (8 * (size_t)threads);
         d.cut = cut > LOCAL_MAX ? cut : LOCAL_MAX;
+        d.threads = threads;
         if (!vec_push(&d.leaf_jobs, 0)) {
             free(P);
             free(orig);
