@@ -3654,6 +3654,23 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
     return insitu__octree_update_listed(t, prev, next, NULL, 0, delta, m);
 }
 
+/* The leaf of the next edits, rem->v[i] or add->v[j] (leaf in the high 32 bits, both sorted);
+ * UINT32_MAX when both are done. */
+static inline uint32_t edit_leaf(const u64vec *rem, size_t i, const u64vec *add, size_t j)
+{
+    uint32_t leaf = i < rem->n ? (uint32_t)(rem->v[i] >> 32) : UINT32_MAX;
+    if (j < add->n && (uint32_t)(add->v[j] >> 32) < leaf)
+        leaf = (uint32_t)(add->v[j] >> 32);
+    return leaf;
+}
+
+/* *i past the edits of `leaf` in v. */
+static inline void skip_leaf(const u64vec *v, size_t *i, uint32_t leaf)
+{
+    while (*i < v->n && (uint32_t)(v->v[*i] >> 32) == leaf)
+        ++*i;
+}
+
 insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__particle_set *prev,
                                            const insitu__particle_set *next, const uint32_t *list,
                                            size_t listed, insitu__octree_delta *delta,
@@ -3741,35 +3758,41 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     sort_tmp = sortv.v;
     radix_sort_u64(rem.v, sort_tmp, rem.n);
     radix_sort_u64(add.v, sort_tmp, add.n);
-    for (size_t i = 0, j = 0; i < rem.n || j < add.n;) {
-        uint32_t leaf = UINT32_MAX;
-        if (i < rem.n)
-            leaf = (uint32_t)(rem.v[i] >> 32);
-        if (j < add.n && (uint32_t)(add.v[j] >> 32) < leaf)
-            leaf = (uint32_t)(add.v[j] >> 32);
-        size_t i2 = i, j2 = j;
-        while (i2 < rem.n && (uint32_t)(rem.v[i2] >> 32) == leaf)
-            i2++;
-        while (j2 < add.n && (uint32_t)(add.v[j2] >> 32) == leaf)
-            j2++;
-        /* The leaves' lists are scattered over the entries and each is read where its edits
-         * fall: ask for the next leaf's list while this one is merged. */
-        {
-            uint32_t nl = i2 < rem.n ? (uint32_t)(rem.v[i2] >> 32) : UINT32_MAX;
-            if (j2 < add.n && (uint32_t)(add.v[j2] >> 32) < nl)
-                nl = (uint32_t)(add.v[j2] >> 32);
-            if (nl != UINT32_MAX) {
-                const onode *pn = &t->nodes[nl];
-                const char *pe = (const char *)(t->entries + pn->link);
-                size_t bytes = (size_t)pn->count * sizeof *t->entries;
-                for (size_t o = 0; o < bytes && o < 1024; o += 64)
-                    __builtin_prefetch(pe + o);
-            }
+    /* The leaves' lists are scattered over the entries, and each edit's binary search in a
+     * list not in the cache was a chain of misses (at 1M particles, 1% moved, half of the
+     * edits' time): while a leaf is edited, the next one's list is fetched (all of it, up to
+     * 4 KiB) and the one after's node. */
+    size_t i = 0, j = 0, i2 = 0, j2 = 0, i3, j3;
+    uint32_t leaf = edit_leaf(&rem, 0, &add, 0), nl;
+    skip_leaf(&rem, &i2, leaf);
+    skip_leaf(&add, &j2, leaf);
+    nl = edit_leaf(&rem, i2, &add, j2);
+    i3 = i2;
+    j3 = j2;
+    skip_leaf(&rem, &i3, nl);
+    skip_leaf(&add, &j3, nl);
+    while (leaf != UINT32_MAX) {
+        uint32_t nnl = edit_leaf(&rem, i3, &add, j3);
+        if (nnl != UINT32_MAX)
+            __builtin_prefetch(&t->nodes[nnl]);
+        if (nl != UINT32_MAX) {
+            const onode *pn = &t->nodes[nl];
+            const char *pe = (const char *)(t->entries + pn->link);
+            size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) *
+                           sizeof *t->entries;
+            for (size_t o = 0; o < bytes && o < 4096; o += 64)
+                __builtin_prefetch(pe + o);
         }
         if ((res = apply_leaf(&u, leaf, rem.v + i, i2 - i, add.v + j, j2 - j, m)) != INSITU_OK)
             goto fail;
         i = i2;
         j = j2;
+        i2 = i3;
+        j2 = j3;
+        leaf = nl;
+        nl = nnl;
+        skip_leaf(&rem, &i3, nl);
+        skip_leaf(&add, &j3, nl);
     }
     t->particle_count = nnew;
     if ((res = restructure(&u, m)) != INSITU_OK)
