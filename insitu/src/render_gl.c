@@ -75,7 +75,11 @@ struct insitu__renderer {
     int rebuilds_by_estimate;  /* steps in a row rebuilt because the estimate said so */
     int reprobe_after;         /* ... after which the update is measured again (0: 16) */
     uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
+#define PT_CENTRE 1u           /* ... centre or radius: binding 2's words */
+#define PT_COLOUR 2u           /* ... colour or sigma: binding 3's words */
     size_t pt_changed_n, pt_changed_cap;
+    uint8_t *pt_what;          /* for each: PT_CENTRE, PT_COLOUR (the buffer words to upload) */
+    size_t pt_what_cap;
     uint32_t *moved_slots;     /* slots whose centre or radius changed (or born, died) */
     size_t moved_n, moved_cap;
     /* merge_coincident's table of the slots (see COINCIDENCE, STEP TO STEP) */
@@ -211,6 +215,9 @@ static void free_slots(insitu__renderer *r)
     free(r->pt_changed);
     r->pt_changed = NULL;
     r->pt_changed_n = r->pt_changed_cap = 0;
+    free(r->pt_what);
+    r->pt_what = NULL;
+    r->pt_what_cap = 0;
     free(r->moved_slots);
     r->moved_slots = NULL;
     r->moved_cap = 0;
@@ -965,6 +972,58 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
     return bytes;
 }
 
+/* Uploads the point words `what` (PT_CENTRE: binding 2, 16 bytes a slot; PT_COLOUR: binding
+ * 3, 8 bytes) of the changed slots that have them, in runs of consecutive slots; returns the
+ * bytes. Scattered slots are thousands of runs a step: written into one mapping of the span
+ * they cover, each run flushed on its own (as upload_ranges, and for the same reason);
+ * unmappable: a glNamedBufferSubData per run. */
+static size_t upload_slot_runs(insitu__renderer *r, const insitu__particle_set *next, unsigned what)
+{
+    const uint32_t *sl = r->pt_changed;
+    const uint8_t *wh = r->pt_what;
+    size_t n = r->pt_changed_n, i0 = 0, i1 = n;
+    while (i0 < n && !(wh[i0] & what))
+        i0++;
+    while (i1 > i0 && !(wh[i1 - 1] & what))
+        i1--;
+    if (i0 == i1)
+        return 0;
+    const size_t words = what == PT_CENTRE ? 4 : 2, elem = 4 * words;
+    GLuint buf = r->ssbo[what == PT_CENTRE ? 2 : 3];
+    size_t lo = sl[i0], hi = sl[i1 - 1] + 1, bytes = 0;
+    uint32_t *map = glMapNamedBufferRange(buf, (GLintptr)(lo * elem), (GLsizeiptr)((hi - lo) * elem),
+                                          GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+    enum { RUN = 1024 };
+    uint32_t tmp[4 * RUN];
+    for (size_t i = i0; i < i1;) {
+        if (!(wh[i] & what)) {
+            ++i;
+            continue;
+        }
+        size_t first = sl[i], k = 0;
+        uint32_t *d = map ? map + words * (first - lo) : tmp;
+        while (i < i1 && (wh[i] & what) && (map || k < RUN) && sl[i] == first + k) {
+            float pt[4];
+            uint32_t col[2];
+            point_words(r, next, first + k, pt, col);
+            if (what == PT_CENTRE)
+                memcpy(d + 4 * k, pt, sizeof pt);
+            else
+                memcpy(d + 2 * k, col, sizeof col);
+            ++i;
+            ++k;
+        }
+        if (map)
+            glFlushMappedNamedBufferRange(buf, (GLintptr)((first - lo) * elem), (GLsizeiptr)(k * elem));
+        else
+            glNamedBufferSubData(buf, (GLintptr)(first * elem), (GLsizeiptr)(k * elem), tmp);
+        bytes += elem * k;
+    }
+    if (map)
+        glUnmapNamedBuffer(buf);
+    return bytes;
+}
+
 /* The incremental path: the tree updated in place, only the changed ranges uploaded.
  * *done false: the tree wants a rebuild (delta's reason in r->last.why). */
 static insitu_result update_particles(insitu__renderer *r, const insitu__particle_set *next, bool *done,
@@ -1003,48 +1062,11 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         return res;
     bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true);
     bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false);
-    /* Point data: the slots whose centre, radius, colour or sigma changed (found by
-     * set_particles, ascending), in runs of consecutive slots. Scattered slots are thousands
-     * of runs a step: written into one mapping of the span they cover per buffer, each run
-     * flushed on its own (as upload_ranges, and for the same reason); unmappable: a
-     * glNamedBufferSubData per run. */
-    if (r->pt_changed_n > 0) {
-        size_t lo = r->pt_changed[0], hi = r->pt_changed[r->pt_changed_n - 1] + 1;
-        float *pm = glMapNamedBufferRange(r->ssbo[2], (GLintptr)(lo * 16), (GLsizeiptr)((hi - lo) * 16),
-                                          GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
-        uint32_t *cm = pm ? glMapNamedBufferRange(r->ssbo[3], (GLintptr)(lo * 8), (GLsizeiptr)((hi - lo) * 8),
-                                                  GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT)
-                          : NULL;
-        if (pm && !cm) {
-            glUnmapNamedBuffer(r->ssbo[2]);
-            pm = NULL;
-        }
-        enum { RUN = 1024 };
-        float pts[4 * RUN];
-        uint32_t cols[2 * RUN];
-        for (size_t i = 0; i < r->pt_changed_n;) {
-            size_t first = r->pt_changed[i], k = 0;
-            float *pd = pm ? pm + 4 * (first - lo) : pts;
-            uint32_t *cd = cm ? cm + 2 * (first - lo) : cols;
-            while (i < r->pt_changed_n && (pm || k < RUN) && r->pt_changed[i] == first + k) {
-                point_words(r, next, first + k, pd + 4 * k, cd + 2 * k);
-                ++i;
-                ++k;
-            }
-            if (pm) {
-                glFlushMappedNamedBufferRange(r->ssbo[2], (GLintptr)((first - lo) * 16), (GLsizeiptr)(k * 16));
-                glFlushMappedNamedBufferRange(r->ssbo[3], (GLintptr)((first - lo) * 8), (GLsizeiptr)(k * 8));
-            } else {
-                glNamedBufferSubData(r->ssbo[2], (GLintptr)(first * 16), (GLsizeiptr)(k * 16), pts);
-                glNamedBufferSubData(r->ssbo[3], (GLintptr)(first * 8), (GLsizeiptr)(k * 8), cols);
-            }
-            bytes += 24 * k;
-        }
-        if (pm) {
-            glUnmapNamedBuffer(r->ssbo[2]);
-            glUnmapNamedBuffer(r->ssbo[3]);
-        }
-    }
+    /* Point data: the slots whose centre or radius changed (binding 2) and those whose
+     * colour or sigma changed (binding 3; found by set_particles, ascending), each in runs of
+     * consecutive slots: a particle that only moved sends its 16 bytes, not 24. */
+    bytes += upload_slot_runs(r, next, PT_CENTRE);
+    bytes += upload_slot_runs(r, next, PT_COLOUR);
     r->last.bytes = bytes;
     r->last.holes = r->holes;
     return gl_check("uploading the changed particle ranges", m);
@@ -1078,6 +1100,13 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
     if (!grow_u32(&r->pt_changed, &r->pt_changed_cap, n) ||
         (want_moved && !grow_u32(&r->moved_slots, &r->moved_cap, nmax)))
         return false;
+    if (n > r->pt_what_cap) {
+        uint8_t *w = realloc(r->pt_what, n);
+        if (!w)
+            return false;
+        r->pt_what = w;
+        r->pt_what_cap = n;
+    }
     const insitu__particle_set *o = &r->slots;
     uint32_t *mv = want_moved ? r->moved_slots : NULL;
     for (size_t s = 0; s < nmax; ++s) {
@@ -1085,8 +1114,10 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
             if (mv)
                 mv[changed] = (uint32_t)s;
             changed++;
-            if (s < n)
+            if (s < n) {
+                r->pt_what[np] = PT_CENTRE | PT_COLOUR;
                 r->pt_changed[np++] = (uint32_t)s;
+            }
             continue;
         }
         const double *a = o->pos + 3 * s, *b = next->pos + 3 * s;
@@ -1094,9 +1125,12 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
         if (mv)
             mv[changed] = (uint32_t)s;   /* (kept only when moved: the count advances) */
         changed += moved;
-        if (moved || o->sigma[s] != next->sigma[s] || o->rgb[3 * s] != next->rgb[3 * s] ||
-            o->rgb[3 * s + 1] != next->rgb[3 * s + 1] || o->rgb[3 * s + 2] != next->rgb[3 * s + 2])
+        bool col = o->sigma[s] != next->sigma[s] || o->rgb[3 * s] != next->rgb[3 * s] ||
+                   o->rgb[3 * s + 1] != next->rgb[3 * s + 1] || o->rgb[3 * s + 2] != next->rgb[3 * s + 2];
+        if (moved || col) {
+            r->pt_what[np] = (uint8_t)((moved ? PT_CENTRE : 0) | (col ? PT_COLOUR : 0));
             r->pt_changed[np++] = (uint32_t)s;
+        }
     }
     r->pt_changed_n = np;
     r->moved_n = changed;
