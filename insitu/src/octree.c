@@ -2752,7 +2752,40 @@ typedef struct updater {
     insitu__octree *t;
     const insitu__particle_set *next;
     u32vec tmp, stack, list;
+    /* A worker of the threaded dense edits (APPLY THREADS): it edits only lists that stay in
+     * their reservation, notes its dirty leaves and entry ranges here, and sets `deferred`
+     * (touching nothing) for a leaf the calling thread must edit. */
+    bool par, deferred, sink_failed;
+    u32vec dirty;
+    insitu__word_range *ranges;
+    size_t range_n, range_cap;
 } updater;
+
+static void u_note_dirty(updater *u, uint32_t node)
+{
+    insitu__octree *t = u->t;
+    if (!u->par) {
+        note_dirty(t, node);
+        return;
+    }
+    if (!t->tracking || (t->nodes[node].flags & NODE_DIRTY))
+        return;
+    if (vec_push(&u->dirty, node))
+        t->nodes[node].flags |= NODE_DIRTY;
+    else
+        u->sink_failed = true;
+}
+
+static bool u_note_entries(updater *u, size_t first, size_t count)
+{
+    if (!u->par)
+        return note_entries(u->t, first, count);
+    if (u->range_n == u->range_cap &&
+        !grow((void **)&u->ranges, &u->range_cap, u->range_n + 1, sizeof *u->ranges))
+        return false;
+    u->ranges[u->range_n++] = (insitu__word_range){first, count};
+    return true;
+}
 
 /* A rewritten list with holes: a hole after every GAP_EVERY particles, so that an addition
  * finds one within GAP_EVERY / 2 words on average; an addition moves at most SHIFT_MAX words
@@ -2932,8 +2965,18 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
     insitu__octree *t = u->t;
     onode *nd = &t->nodes[node];
     size_t cnt = nd->count, newn = cnt - kr + ka, ne = kr + ka;
-    if (!grow((void **)&u->list.v, &u->list.cap, 2 * (cnt + ne) + 1, sizeof *u->list.v))
+    /* a worker leaves what is not an edit in place to the calling thread (APPLY THREADS) */
+    if (u->par && (leaf_gapped(nd) || newn > nd->cap)) {
+        u->deferred = true;
+        return INSITU_OK;
+    }
+    if (!grow((void **)&u->list.v, &u->list.cap, 2 * (cnt + ne) + 1, sizeof *u->list.v)) {
+        if (u->par) {
+            u->deferred = true;
+            return INSITU_OK;
+        }
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+    }
     if (leaf_gapped(nd)) {
         uint32_t *now = u->list.v, *out = u->list.v + cnt + ne, bad = 0;
         bool in_it = false;
@@ -2957,8 +3000,13 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         uint32_t v = ed[i];
         size_t lo = from + lower_bound_slot(L + from, cnt - from, v);
         bool present = lo < cnt && L[lo] == v;
-        if (present != (i < kr))
+        if (present != (i < kr)) {
+            if (u->par) {   /* the calling thread finds it again and says so */
+                u->deferred = true;
+                return INSITU_OK;
+            }
             return disagree(node, v, present, m);
+        }
         pos[i] = (uint32_t)lo;
         from = lo;
     }
@@ -2972,7 +3020,7 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
     merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, kr, ka, pos);
     nd->count = (uint32_t)newn;
     if (moved || cnt != newn)
-        note_dirty(t, node);
+        u_note_dirty(u, node);
     /* The words from the first edit on (all of a moved list); with as many removals as
      * additions, up to the run after the last edit (which stayed where it was). */
     size_t first = 0, end = newn;
@@ -2985,8 +3033,12 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
             end = lr > la ? lr : la;   /* where the last run starts, unshifted */
         }
     }
-    if (end > first && !note_entries(t, nd->link + first, end - first))
-        t->dirty_failed = true;
+    if (end > first && !u_note_entries(u, nd->link + first, end - first)) {
+        if (u->par)
+            u->sink_failed = true;
+        else
+            t->dirty_failed = true;
+    }
     return INSITU_OK;
 }
 
@@ -3001,10 +3053,16 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     insitu__octree *t = u->t;
     onode *nd = &t->nodes[node];
     size_t cnt = nd->count;
-    if (nd->internal || nr > cnt)
+    bool wrong = nd->internal || nr > cnt,
+         room = grow((void **)&u->tmp.v, &u->tmp.cap, nr + na + 1, sizeof *u->tmp.v);
+    if (u->par && (wrong || !room || t->holes)) {
+        u->deferred = true;   /* (APPLY THREADS) */
+        return INSITU_OK;
+    }
+    if (wrong)
         return insitu__fail(m, INSITU_ERR_INTERNAL, "octree update: leaf %lu inconsistent",
                             (unsigned long)node);
-    if (!grow((void **)&u->tmp.v, &u->tmp.cap, nr + na + 1, sizeof *u->tmp.v))
+    if (!room)
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
     /* The slots in both lists stay: R and A are the real edits. */
     uint32_t *R = u->tmp.v, *A;
@@ -3671,6 +3729,159 @@ static inline void skip_leaf(const u64vec *v, size_t *i, uint32_t leaf)
         ++*i;
 }
 
+/* Each leaf's edits, in leaf order (rem, add: sorted, leaf in the high 32 bits). */
+static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *add, insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    insitu_result res;
+    /* The leaves' lists are scattered over the entries, and each edit's binary search in a
+     * list not in the cache was a chain of misses (at 1M particles, 1% moved, half of the
+     * edits' time): while a leaf is edited, the next one's list is fetched (all of it, up to
+     * 4 KiB) and the one after's node. */
+    size_t i = 0, j = 0, i2 = 0, j2 = 0, i3, j3;
+    uint32_t leaf = edit_leaf(rem, 0, add, 0), nl;
+    skip_leaf(rem, &i2, leaf);
+    skip_leaf(add, &j2, leaf);
+    nl = edit_leaf(rem, i2, add, j2);
+    i3 = i2;
+    j3 = j2;
+    skip_leaf(rem, &i3, nl);
+    skip_leaf(add, &j3, nl);
+    while (leaf != UINT32_MAX) {
+        uint32_t nnl = edit_leaf(rem, i3, add, j3);
+        if (nnl != UINT32_MAX)
+            __builtin_prefetch(&t->nodes[nnl]);
+        if (nl != UINT32_MAX) {
+            const onode *pn = &t->nodes[nl];
+            const char *pe = (const char *)(t->entries + pn->link);
+            size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) *
+                           sizeof *t->entries;
+            for (size_t o = 0; o < bytes && o < 4096; o += 64)
+                __builtin_prefetch(pe + o);
+        }
+        if ((res = apply_leaf(u, leaf, rem->v + i, i2 - i, add->v + j, j2 - j, m)) != INSITU_OK)
+            return res;
+        i = i2;
+        j = j2;
+        i2 = i3;
+        j2 = j3;
+        leaf = nl;
+        nl = nnl;
+        skip_leaf(rem, &i3, nl);
+        skip_leaf(add, &j3, nl);
+    }
+    return INSITU_OK;
+}
+
+/* APPLY THREADS. With holes off, a list's edits stay in its reservation unless it outgrows
+ * it, and then they touch nothing but the leaf's node and list: the leaves' edits run in
+ * pieces on the update's threads (t->threads, as the walks), each worker with its own scratch
+ * and its own notes of dirty leaves and entry ranges, added to the tree's after. A leaf whose
+ * list must move, one with holes, and one a worker finds wrong (an edit the list disagrees
+ * with, out of memory) are left untouched and edited afterwards on the calling thread, in
+ * leaf order, as apply_serial would: moves are the only edits that allocate, and their order
+ * alone decides where lists go, so the tree is the same for any number of threads. At 1M
+ * particles, 1% moved, the edits were a third of a dense update. */
+#define APPLY_PAR_MIN 16384      /* edits (removals and additions) */
+#define APPLY_PIECE 256          /* leaves a piece */
+
+typedef struct apply_pass {
+    const u64vec *rem, *add;
+    const size_t *gi, *gj;     /* leaf k's edits: rem[gi[k] .. gi[k + 1]), add[gj[k] .. gj[k + 1]) */
+    size_t groups;
+    uint8_t *deferred;         /* per leaf: left to the calling thread */
+    updater *w;                /* per thread */
+    _Atomic size_t next;
+} apply_pass;
+
+static void apply_slice(void *ctx, int id)
+{
+    apply_pass *ap = ctx;
+    updater *u = &ap->w[id];
+    const insitu__octree *t = u->t;
+    insitu__msg m;
+    size_t pieces = (ap->groups + APPLY_PIECE - 1) / APPLY_PIECE;
+    for (size_t k; (k = atomic_fetch_add(&ap->next, 1)) < pieces;) {
+        size_t g0 = k * APPLY_PIECE, g1 = ap->groups - g0 > APPLY_PIECE ? g0 + APPLY_PIECE : ap->groups;
+        for (size_t g = g0; g < g1; ++g) {
+            size_t i = ap->gi[g], j = ap->gj[g], i2 = ap->gi[g + 1], j2 = ap->gj[g + 1];
+            if (g + 2 < g1)   /* (as apply_serial: the next list, the node after it) */
+                __builtin_prefetch(&t->nodes[edit_leaf(ap->rem, ap->gi[g + 2], ap->add, ap->gj[g + 2])]);
+            if (g + 1 < g1) {
+                const onode *pn = &t->nodes[edit_leaf(ap->rem, i2, ap->add, j2)];
+                const char *pe = (const char *)(t->entries + pn->link);
+                size_t bytes = (size_t)pn->count * sizeof *t->entries;
+                for (size_t o = 0; o < bytes && o < 4096; o += 64)
+                    __builtin_prefetch(pe + o);
+            }
+            u->deferred = false;
+            insitu_result r = apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j), ap->rem->v + i,
+                                         i2 - i, ap->add->v + j, j2 - j, &m);
+            ap->deferred[g] = r != INSITU_OK || u->deferred;
+        }
+    }
+}
+
+static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *add,
+                                   insitu__msg *m)
+{
+    insitu__octree *t = u->t;
+    size_t groups = 0;
+    for (size_t i = 0, j = 0; i < rem->n || j < add->n; ++groups) {
+        uint32_t leaf = edit_leaf(rem, i, add, j);
+        skip_leaf(rem, &i, leaf);
+        skip_leaf(add, &j, leaf);
+    }
+    int threads = t->threads < WALK_THREADS ? t->threads : WALK_THREADS;
+    size_t *gi = malloc((groups + 1) * sizeof *gi), *gj = malloc((groups + 1) * sizeof *gj);
+    uint8_t *deferred = malloc(groups ? groups : 1);
+    updater w[WALK_THREADS];
+    if (!gi || !gj || !deferred) {
+        free(gi);
+        free(gj);
+        free(deferred);
+        return apply_serial(u, rem, add, m);
+    }
+    size_t g = 0, i = 0, j = 0;
+    for (; i < rem->n || j < add->n; ++g) {
+        gi[g] = i;
+        gj[g] = j;
+        uint32_t leaf = edit_leaf(rem, i, add, j);
+        skip_leaf(rem, &i, leaf);
+        skip_leaf(add, &j, leaf);
+    }
+    gi[groups] = rem->n;
+    gj[groups] = add->n;
+    for (int k = 0; k < threads; ++k)
+        w[k] = (updater){.t = t, .next = u->next, .par = true};
+    apply_pass ap = {rem, add, gi, gj, groups, deferred, w, 0};
+    (void)run_parallel(threads, apply_slice, &ap);   /* any threads started do every piece */
+    for (int k = 0; k < threads; ++k) {
+        for (size_t x = 0; x < w[k].dirty.n; ++x)
+            if (!vec_push(&t->dirty_nodes, w[k].dirty.v[x]))
+                t->dirty_failed = true;
+        for (size_t x = 0; x < w[k].range_n; ++x)
+            if (!note_entries(t, w[k].ranges[x].first, w[k].ranges[x].count))
+                t->dirty_failed = true;
+        if (w[k].sink_failed)
+            t->dirty_failed = true;
+        free(w[k].tmp.v);
+        free(w[k].stack.v);
+        free(w[k].list.v);
+        free(w[k].dirty.v);
+        free(w[k].ranges);
+    }
+    insitu_result res = INSITU_OK;
+    for (g = 0; g < groups && res == INSITU_OK; ++g)
+        if (deferred[g])
+            res = apply_leaf(u, edit_leaf(rem, gi[g], add, gj[g]), rem->v + gi[g],
+                             gi[g + 1] - gi[g], add->v + gj[g], gj[g + 1] - gj[g], m);
+    free(gi);
+    free(gj);
+    free(deferred);
+    return res;
+}
+
 insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__particle_set *prev,
                                            const insitu__particle_set *next, const uint32_t *list,
                                            size_t listed, insitu__octree_delta *delta,
@@ -3758,42 +3969,11 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     sort_tmp = sortv.v;
     radix_sort_u64(rem.v, sort_tmp, rem.n);
     radix_sort_u64(add.v, sort_tmp, add.n);
-    /* The leaves' lists are scattered over the entries, and each edit's binary search in a
-     * list not in the cache was a chain of misses (at 1M particles, 1% moved, half of the
-     * edits' time): while a leaf is edited, the next one's list is fetched (all of it, up to
-     * 4 KiB) and the one after's node. */
-    size_t i = 0, j = 0, i2 = 0, j2 = 0, i3, j3;
-    uint32_t leaf = edit_leaf(&rem, 0, &add, 0), nl;
-    skip_leaf(&rem, &i2, leaf);
-    skip_leaf(&add, &j2, leaf);
-    nl = edit_leaf(&rem, i2, &add, j2);
-    i3 = i2;
-    j3 = j2;
-    skip_leaf(&rem, &i3, nl);
-    skip_leaf(&add, &j3, nl);
-    while (leaf != UINT32_MAX) {
-        uint32_t nnl = edit_leaf(&rem, i3, &add, j3);
-        if (nnl != UINT32_MAX)
-            __builtin_prefetch(&t->nodes[nnl]);
-        if (nl != UINT32_MAX) {
-            const onode *pn = &t->nodes[nl];
-            const char *pe = (const char *)(t->entries + pn->link);
-            size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) *
-                           sizeof *t->entries;
-            for (size_t o = 0; o < bytes && o < 4096; o += 64)
-                __builtin_prefetch(pe + o);
-        }
-        if ((res = apply_leaf(&u, leaf, rem.v + i, i2 - i, add.v + j, j2 - j, m)) != INSITU_OK)
-            goto fail;
-        i = i2;
-        j = j2;
-        i2 = i3;
-        j2 = j3;
-        leaf = nl;
-        nl = nnl;
-        skip_leaf(&rem, &i3, nl);
-        skip_leaf(&add, &j3, nl);
-    }
+    res = !t->holes && t->threads > 1 && rem.n + add.n >= APPLY_PAR_MIN
+              ? apply_threads(&u, &rem, &add, m)
+              : apply_serial(&u, &rem, &add, m);
+    if (res != INSITU_OK)
+        goto fail;
     t->particle_count = nnew;
     if ((res = restructure(&u, m)) != INSITU_OK)
         goto fail;
