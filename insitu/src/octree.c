@@ -2787,6 +2787,15 @@ static bool u_note_entries(updater *u, size_t first, size_t count)
     return true;
 }
 
+/* A note that could not be kept: the delta then covers everything (dirty_failed). */
+static void u_notes_failed(updater *u)
+{
+    if (u->par)
+        u->sink_failed = true;
+    else
+        u->t->dirty_failed = true;
+}
+
 /* A rewritten list with holes: a hole after every GAP_EVERY particles, so that an addition
  * finds one within GAP_EVERY / 2 words on average; an addition moves at most SHIFT_MAX words
  * to reach one (else the list is rewritten). A list keeps at most a quarter as many holes as
@@ -2852,8 +2861,15 @@ static size_t merge_edits(const uint32_t *old, size_t n, const uint32_t *rem, si
  * hole). A reservation too small for a hole every GAP_EVERY but with room for the list and
  * one hole or more (a fresh build's, LEAF SLACK, after its list grew) takes the list with as
  * many holes as it holds, evenly apart. The whole list is one entry range. */
-static bool lay_out_gapped(insitu__octree *t, uint32_t node, const uint32_t *list, size_t n)
+/* Whether lay_out_gapped keeps n particles in a reservation of cap words (else it moves). */
+static bool gapped_fits(size_t cap, size_t n)
 {
+    return 1 + gapped_span(n) <= cap || (cap > n + 1 && n > 1);
+}
+
+static bool lay_out_gapped(updater *u, uint32_t node, const uint32_t *list, size_t n)
+{
+    insitu__octree *t = u->t;
     onode *nd = &t->nodes[node];
     size_t every = GAP_EVERY, span = gapped_span(n), words = 1 + span;
     if (words > nd->cap) {
@@ -2879,9 +2895,9 @@ static bool lay_out_gapped(insitu__octree *t, uint32_t node, const uint32_t *lis
     nd->flags |= NODE_GAPS;
     nd->span = (uint32_t)span;
     nd->count = (uint32_t)n;
-    note_dirty(t, node);
-    if (!note_entries(t, nd->link, words))
-        t->dirty_failed = true;
+    u_note_dirty(u, node);
+    if (!u_note_entries(u, nd->link, words))
+        u_notes_failed(u);
     return true;
 }
 
@@ -3033,12 +3049,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
             end = lr > la ? lr : la;   /* where the last run starts, unshifted */
         }
     }
-    if (end > first && !u_note_entries(u, nd->link + first, end - first)) {
-        if (u->par)
-            u->sink_failed = true;
-        else
-            t->dirty_failed = true;
-    }
+    if (end > first && !u_note_entries(u, nd->link + first, end - first))
+        u_notes_failed(u);
     return INSITU_OK;
 }
 
@@ -3055,7 +3067,7 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     size_t cnt = nd->count;
     bool wrong = nd->internal || nr > cnt,
          room = grow((void **)&u->tmp.v, &u->tmp.cap, nr + na + 1, sizeof *u->tmp.v);
-    if (u->par && (wrong || !room || t->holes)) {
+    if (u->par && (wrong || !room)) {
         u->deferred = true;   /* (APPLY THREADS) */
         return INSITU_OK;
     }
@@ -3091,6 +3103,10 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
     if (!t->holes)
         return edit_dense(u, node, R, kr, A, ka, m);
     size_t newn = cnt - kr + ka;
+    if (u->par && newn > 0 && !gapped_fits(nd->cap, newn)) {
+        u->deferred = true;   /* a rewrite would move it (APPLY THREADS) */
+        return INSITU_OK;
+    }
     size_t from = 0;           /* additions placed in place */
     bool removed = false;      /* the removals made holes in place */
     /* Edits of more than an eighth of the list: one rewrite (linear in the list) costs less
@@ -3105,8 +3121,8 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
             if (p >= S || W[p] != R[i])
                 return disagree(node, R[i], false, m);
             W[p] |= ENTRY_GAP;
-            if (!note_entries(t, base + p, 1))
-                t->dirty_failed = true;
+            if (!u_note_entries(u, base + p, 1))
+                u_notes_failed(u);
         }
         removed = true;
         for (; from < ka; ++from) {
@@ -3123,8 +3139,8 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
                 hole = p;
             if (hole != SIZE_MAX) {
                 W[hole] = a;
-                if (!note_entries(t, base + hole, 1))
-                    t->dirty_failed = true;
+                if (!u_note_entries(u, base + hole, 1))
+                    u_notes_failed(u);
                 continue;
             }
             /* the nearest hole on either side, the room after the list counting as one */
@@ -3144,15 +3160,15 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
             if (right == SIZE_MAX || (left != SIZE_MAX && p - left <= right - p)) {
                 memmove(W + left, W + left + 1, (p - 1 - left) * sizeof *W);
                 W[p - 1] = a;
-                if (!note_entries(t, base + left, p - left))
-                    t->dirty_failed = true;
+                if (!u_note_entries(u, base + left, p - left))
+                    u_notes_failed(u);
             } else {
                 memmove(W + p + 1, W + p, (right - p) * sizeof *W);
                 W[p] = a;
                 if (right == S)
                     S++;
-                if (!note_entries(t, base + p, right - p + 1))
-                    t->dirty_failed = true;
+                if (!u_note_entries(u, base + p, right - p + 1))
+                    u_notes_failed(u);
             }
         }
         while (S > 0 && (W[S - 1] & ENTRY_GAP))
@@ -3161,12 +3177,12 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
             if (S != nd->span) {
                 nd->span = (uint32_t)S;
                 W[-1] = (uint32_t)S;
-                if (!note_entries(t, base - 1, 1))
-                    t->dirty_failed = true;
+                if (!u_note_entries(u, base - 1, 1))
+                    u_notes_failed(u);
             }
             nd->count = (uint32_t)newn;
             if (cnt != newn)
-                note_dirty(t, node);
+                u_note_dirty(u, node);
             return INSITU_OK;
         }
         nd->span = (uint32_t)S;
@@ -3191,10 +3207,10 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         nd->count = 0;
         nd->span = 0;
         nd->flags &= (uint8_t)~NODE_GAPS;
-        note_dirty(t, node);
+        u_note_dirty(u, node);
         return INSITU_OK;
     }
-    if (!lay_out_gapped(t, node, out, n))
+    if (!lay_out_gapped(u, node, out, n))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
     return INSITU_OK;
 }
@@ -3773,15 +3789,17 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
     return INSITU_OK;
 }
 
-/* APPLY THREADS. With holes off, a list's edits stay in its reservation unless it outgrows
- * it, and then they touch nothing but the leaf's node and list: the leaves' edits run in
- * pieces on the update's threads (t->threads, as the walks), each worker with its own scratch
- * and its own notes of dirty leaves and entry ranges, added to the tree's after. A leaf whose
- * list must move, one with holes, and one a worker finds wrong (an edit the list disagrees
- * with, out of memory) are left untouched and edited afterwards on the calling thread, in
- * leaf order, as apply_serial would: moves are the only edits that allocate, and their order
- * alone decides where lists go, so the tree is the same for any number of threads. At 1M
- * particles, 1% moved, the edits were a third of a dense update. */
+/* APPLY THREADS. An edit that keeps a list in its reservation touches nothing but the leaf's
+ * node and list, so the leaves' edits run in pieces on the update's threads (t->threads, as
+ * the walks), each worker with its own scratch and its own notes of dirty leaves and entry
+ * ranges, added to the tree's after. A leaf whose list must move (a dense list that outgrows
+ * its reservation; one with holes whose rewrite would not fit: gapped_fits), and a dense one
+ * a worker finds wrong (an edit the list disagrees with, out of memory) are left untouched
+ * and edited afterwards on the calling thread, in leaf order, as apply_serial would: moves
+ * are the only edits that allocate, and their order alone decides where lists go, so the
+ * tree is the same for any number of threads. A list with holes is edited as it goes, so an
+ * edit of one that fails fails the update (the first such leaf's message), as on one thread.
+ * At 1M particles, 1% moved, the edits were a third of an update. */
 #define APPLY_PAR_MIN 16384      /* edits (removals and additions) */
 #define APPLY_PIECE 256          /* leaves a piece */
 
@@ -3791,6 +3809,11 @@ typedef struct apply_pass {
     size_t groups;
     uint8_t *deferred;         /* per leaf: left to the calling thread */
     updater *w;                /* per thread */
+    struct {
+        size_t group;          /* the first leaf (in leaf order) whose edits failed, or SIZE_MAX */
+        insitu_result res;
+        insitu__msg msg;
+    } fail[WALK_THREADS];
     _Atomic size_t next;
 } apply_pass;
 
@@ -3810,14 +3833,22 @@ static void apply_slice(void *ctx, int id)
             if (g + 1 < g1) {
                 const onode *pn = &t->nodes[edit_leaf(ap->rem, i2, ap->add, j2)];
                 const char *pe = (const char *)(t->entries + pn->link);
-                size_t bytes = (size_t)pn->count * sizeof *t->entries;
+                size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) *
+                               sizeof *t->entries;
                 for (size_t o = 0; o < bytes && o < 4096; o += 64)
                     __builtin_prefetch(pe + o);
             }
             u->deferred = false;
             insitu_result r = apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j), ap->rem->v + i,
                                          i2 - i, ap->add->v + j, j2 - j, &m);
-            ap->deferred[g] = r != INSITU_OK || u->deferred;
+            ap->deferred[g] = u->deferred;
+            /* An edit that failed may have left its list half done (a list with holes is
+             * edited as it goes): the update fails, as it would on one thread. */
+            if (r != INSITU_OK && g < ap->fail[id].group) {
+                ap->fail[id].group = g;
+                ap->fail[id].res = r;
+                ap->fail[id].msg = m;
+            }
         }
     }
 }
@@ -3854,7 +3885,9 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     gj[groups] = add->n;
     for (int k = 0; k < threads; ++k)
         w[k] = (updater){.t = t, .next = u->next, .par = true};
-    apply_pass ap = {rem, add, gi, gj, groups, deferred, w, 0};
+    apply_pass ap = {rem, add, gi, gj, groups, deferred, w, {{0}}, 0};
+    for (int k = 0; k < WALK_THREADS; ++k)
+        ap.fail[k].group = SIZE_MAX;
     (void)run_parallel(threads, apply_slice, &ap);   /* any threads started do every piece */
     for (int k = 0; k < threads; ++k) {
         for (size_t x = 0; x < w[k].dirty.n; ++x)
@@ -3872,6 +3905,13 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
         free(w[k].ranges);
     }
     insitu_result res = INSITU_OK;
+    size_t failed = SIZE_MAX;
+    for (int k = 0; k < threads; ++k)
+        if (ap.fail[k].group < failed) {
+            failed = ap.fail[k].group;
+            res = ap.fail[k].res;
+            *m = ap.fail[k].msg;
+        }
     for (g = 0; g < groups && res == INSITU_OK; ++g)
         if (deferred[g])
             res = apply_leaf(u, edit_leaf(rem, gi[g], add, gj[g]), rem->v + gi[g],
@@ -3969,7 +4009,7 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     sort_tmp = sortv.v;
     radix_sort_u64(rem.v, sort_tmp, rem.n);
     radix_sort_u64(add.v, sort_tmp, add.n);
-    res = !t->holes && t->threads > 1 && rem.n + add.n >= APPLY_PAR_MIN
+    res = t->threads > 1 && rem.n + add.n >= APPLY_PAR_MIN
               ? apply_threads(&u, &rem, &add, m)
               : apply_serial(&u, &rem, &add, m);
     if (res != INSITU_OK)
