@@ -2485,9 +2485,10 @@ static bool vec64_push(u64vec *v, uint64_t x)
     return true;
 }
 
-/* LSD radix sort of 64-bit keys (8 passes of 8 bits, skipping the passes where every key has
- * the same byte); tmp holds n keys. */
-static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
+/* LSD radix sort of 64-bit keys on their bits from `from` up (passes of 8 bits, skipping the
+ * passes where every key has the same byte; stable, so keys equal in those bits keep their
+ * order); tmp holds n keys. */
+static void radix_sort_u64_from(uint64_t *a, uint64_t *tmp, size_t n, int from)
 {
     if (n < 2)
         return;   /* (and a and tmp may be NULL: memcpy must not see them) */
@@ -2496,12 +2497,13 @@ static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
         all_or |= a[i];
         all_and &= a[i];
     }
-    for (int shift = 0; shift < 64; shift += 8) {
+    uint64_t *src = a, *dst = tmp;
+    for (int shift = from; shift < 64; shift += 8) {
         if ((((all_or ^ all_and) >> shift) & 0xffu) == 0)
             continue;
         size_t hist[256] = {0};
         for (size_t i = 0; i < n; ++i)
-            hist[(a[i] >> shift) & 0xffu]++;
+            hist[(src[i] >> shift) & 0xffu]++;
         size_t sum = 0;
         for (int b = 0; b < 256; ++b) {
             size_t c = hist[b];
@@ -2509,9 +2511,18 @@ static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
             sum += c;
         }
         for (size_t i = 0; i < n; ++i)
-            tmp[hist[(a[i] >> shift) & 0xffu]++] = a[i];
-        memcpy(a, tmp, n * sizeof *a);
+            dst[hist[(src[i] >> shift) & 0xffu]++] = src[i];
+        uint64_t *sw = src;
+        src = dst;
+        dst = sw;
     }
+    if (src != a)
+        memcpy(a, src, n * sizeof *a);
+}
+
+static void radix_sort_u64(uint64_t *a, uint64_t *tmp, size_t n)
+{
+    radix_sort_u64_from(a, tmp, n, 0);
 }
 
 static int cmp_range(const void *a, const void *b)
@@ -3417,7 +3428,8 @@ static bool radix_sort_ranges(insitu__word_range *r, size_t n, u64vec *keys)
             k[i] = (uint64_t)r[i].first << 32 | i;
     }
     if (ok) {
-        radix_sort_u64(k, k + n, n);
+        /* by the first word only: the sort is stable, and the index (low half) rides along */
+        radix_sort_u64_from(k, k + n, n, 32);
         memcpy(c, r, n * sizeof *c);
         for (size_t i = 0; i < n; ++i)
             r[i] = c[k[i] & 0xffffffffu];
