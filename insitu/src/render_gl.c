@@ -937,7 +937,10 @@ static void point_words(const insitu__renderer *r, const insitu__particle_set *p
  * the entry buffer (the tree's own words) into buf; returns the bytes. One mapping of the span
  * they cover, each range written and flushed on its own (so only they are transferred): a
  * glNamedBufferSubData per range cost more in its call than in its copy (on llvmpipe each maps
- * and unmaps the buffer), thousands of them a step. */
+ * and unmaps the buffer), thousands of them a step. The buffer is bound to
+ * GL_COPY_WRITE_BUFFER (unbound after) and mapped and flushed through that target: the named
+ * calls look the buffer up by name in each call, a tenth of an update at 1M particles with
+ * holes (350,000 flushes). */
 static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu__word_range *rg, size_t n,
                             bool nodes)
 {
@@ -945,8 +948,9 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
         return 0;
     size_t lo = rg[0].first, hi = rg[n - 1].first + rg[n - 1].count, bytes = 0;
     const uint32_t *entries = insitu__octree_entries(tree, NULL);
-    uint32_t *p = glMapNamedBufferRange(buf, (GLintptr)(lo * 4), (GLsizeiptr)((hi - lo) * 4),
-                                        GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+    glBindBuffer(GL_COPY_WRITE_BUFFER, buf);
+    uint32_t *p = glMapBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)(lo * 4), (GLsizeiptr)((hi - lo) * 4),
+                                   GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
     for (size_t i = 0; i < n; ++i) {
         size_t first = rg[i].first, count = rg[i].count;
         if (p) {
@@ -954,7 +958,7 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
                 insitu__octree_encode_nodes(tree, first, count, p + (first - lo));
             else
                 memcpy(p + (first - lo), entries + first, count * 4);
-            glFlushMappedNamedBufferRange(buf, (GLintptr)((first - lo) * 4), (GLsizeiptr)(count * 4));
+            glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * 4), (GLsizeiptr)(count * 4));
         } else if (nodes) {   /* no mapping: a range at a time, through a small buffer */
             uint32_t tmp[256];
             for (size_t w = 0; w < count; w += 256) {
@@ -968,15 +972,16 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
         bytes += count * 4;
     }
     if (p)
-        glUnmapNamedBuffer(buf);
+        glUnmapBuffer(GL_COPY_WRITE_BUFFER);
+    glBindBuffer(GL_COPY_WRITE_BUFFER, 0);
     return bytes;
 }
 
 /* Uploads the point words `what` (PT_CENTRE: binding 2, 16 bytes a slot; PT_COLOUR: binding
  * 3, 8 bytes) of the changed slots that have them, in runs of consecutive slots; returns the
  * bytes. Scattered slots are thousands of runs a step: written into one mapping of the span
- * they cover, each run flushed on its own (as upload_ranges, and for the same reason);
- * unmappable: a glNamedBufferSubData per run. */
+ * they cover, each run flushed on its own (as upload_ranges, through the same target, for the
+ * same reasons); unmappable: a glNamedBufferSubData per run. */
 static size_t upload_slot_runs(insitu__renderer *r, const insitu__particle_set *next, unsigned what)
 {
     const uint32_t *sl = r->pt_changed;
@@ -991,8 +996,10 @@ static size_t upload_slot_runs(insitu__renderer *r, const insitu__particle_set *
     const size_t words = what == PT_CENTRE ? 4 : 2, elem = 4 * words;
     GLuint buf = r->ssbo[what == PT_CENTRE ? 2 : 3];
     size_t lo = sl[i0], hi = sl[i1 - 1] + 1, bytes = 0;
-    uint32_t *map = glMapNamedBufferRange(buf, (GLintptr)(lo * elem), (GLsizeiptr)((hi - lo) * elem),
-                                          GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+    glBindBuffer(GL_COPY_WRITE_BUFFER, buf);
+    uint32_t *map = glMapBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)(lo * elem),
+                                     (GLsizeiptr)((hi - lo) * elem),
+                                     GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
     enum { RUN = 1024 };
     uint32_t tmp[4 * RUN];
     for (size_t i = i0; i < i1;) {
@@ -1014,13 +1021,15 @@ static size_t upload_slot_runs(insitu__renderer *r, const insitu__particle_set *
             ++k;
         }
         if (map)
-            glFlushMappedNamedBufferRange(buf, (GLintptr)((first - lo) * elem), (GLsizeiptr)(k * elem));
+            glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * elem),
+                                     (GLsizeiptr)(k * elem));
         else
             glNamedBufferSubData(buf, (GLintptr)(first * elem), (GLsizeiptr)(k * elem), tmp);
         bytes += elem * k;
     }
     if (map)
-        glUnmapNamedBuffer(buf);
+        glUnmapBuffer(GL_COPY_WRITE_BUFFER);
+    glBindBuffer(GL_COPY_WRITE_BUFFER, 0);
     return bytes;
 }
 
