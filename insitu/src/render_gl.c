@@ -83,7 +83,7 @@ struct insitu__renderer {
     uint32_t *moved_slots;     /* slots whose centre or radius changed (or born, died) */
     size_t moved_n, moved_cap;
     /* merge_coincident's table of the slots (see COINCIDENCE, STEP TO STEP) */
-    uint32_t *coin_table;
+    uint64_t *coin_table;
     size_t coin_cap;
     bool coin_valid;
     insitu__particle_update last;
@@ -570,51 +570,75 @@ static uint64_t hash_particle(const double *p, double r)
 }
 
 #define COIN_EMPTY UINT32_MAX
+/* A table entry: the particle's index, and above it the low 32 bits of its hash_particle, so
+ * that a probe compares hashes before it reads a particle's centre (a cache miss each at
+ * 1,000,000 particles) and a deletion finds an entry's home without hashing its centre. */
+static inline uint64_t coin_entry(uint32_t i, uint64_t hash)
+{
+    return (uint64_t)(uint32_t)hash << 32 | i;
+}
 
-/* keep (may be NULL): when nothing was merged, *keep takes the table (cap entries, particle
- * index or COIN_EMPTY, linear probing from hash_particle), for coin_update. */
+static inline uint32_t coin_index(uint64_t e)
+{
+    return (uint32_t)e;
+}
+
+/* An entry's home slot: from its stored hash bits when the table has at most 2^32 slots. */
+static inline size_t coin_home(uint64_t e, size_t mask, const insitu__particle_set *ps)
+{
+    if ((uint64_t)mask <= UINT32_MAX)
+        return (size_t)(e >> 32) & mask;
+    uint32_t i = coin_index(e);
+    return (size_t)hash_particle(&ps->pos[3 * (size_t)i], ps->radius[i]) & mask;
+}
+
+/* keep (may be NULL): when nothing was merged, *keep takes the table (cap entries: coin_entry,
+ * or COIN_EMPTY as the index; linear probing from hash_particle), for coin_update. */
 static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__particle_set *out, bool *merged,
-                                      uint32_t **keep, size_t *keep_cap, insitu__msg *m)
+                                      uint64_t **keep, size_t *keep_cap, insitu__msg *m)
 {
     *merged = false;
     memset(out, 0, sizeof *out);
     size_t n = ps->count, cap = 16;
     while (cap < 2 * n)
         cap *= 2;
-    uint32_t *table = malloc(cap * sizeof *table);
+    uint64_t *table = malloc(cap * sizeof *table);
     size_t *rep = malloc(n * sizeof *rep);
     if (!table || !rep) {
         free(table);
         free(rep);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
     }
-    memset(table, 0xff, cap * sizeof *table);   /* COIN_EMPTY */
+    memset(table, 0xff, cap * sizeof *table);   /* COIN_EMPTY indices */
     size_t unique = 0;
-    /* The probes miss the cache (the table is 16 bytes a particle): each slot is asked for
-     * AHEAD particles before it is read. */
+    /* The probes miss the cache (the table is 16 to 32 bytes a particle): each slot is asked
+     * for AHEAD particles before it is read. */
     enum { AHEAD = 16 };
-    size_t ring[AHEAD];
+    uint64_t ring[AHEAD];
     for (size_t i = 0; i < n && i < AHEAD; ++i) {
-        ring[i] = (size_t)hash_particle(&ps->pos[3 * i], ps->radius[i]) & (cap - 1);
-        __builtin_prefetch(&table[ring[i]]);
+        ring[i] = hash_particle(&ps->pos[3 * i], ps->radius[i]);
+        __builtin_prefetch(&table[ring[i] & (cap - 1)]);
     }
     for (size_t i = 0; i < n; ++i) {
         const double *p = &ps->pos[3 * i];
-        size_t h = ring[i % AHEAD];
+        uint64_t hash = ring[i % AHEAD];
+        size_t h = (size_t)hash & (cap - 1);
         if (i + AHEAD < n) {
-            size_t a = (size_t)hash_particle(&ps->pos[3 * (i + AHEAD)], ps->radius[i + AHEAD]) & (cap - 1);
+            uint64_t a = hash_particle(&ps->pos[3 * (i + AHEAD)], ps->radius[i + AHEAD]);
             ring[i % AHEAD] = a;
-            __builtin_prefetch(&table[a]);
+            __builtin_prefetch(&table[a & (cap - 1)]);
         }
         for (;;) {
-            uint32_t j = table[h];
+            uint64_t e = table[h];
+            uint32_t j = coin_index(e);
             if (j == COIN_EMPTY) {
-                table[h] = (uint32_t)i;
+                table[h] = coin_entry((uint32_t)i, hash);
                 rep[i] = unique++;
                 break;
             }
             const double *q = &ps->pos[3 * j];
-            if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && ps->radius[j] == ps->radius[i]) {
+            if ((uint32_t)(e >> 32) == (uint32_t)hash && q[0] == p[0] && q[1] == p[1] &&
+                q[2] == p[2] && ps->radius[j] == ps->radius[i]) {
                 rep[i] = rep[j];
                 break;
             }
@@ -668,16 +692,17 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
  * deletion, so no tombstones) and putting them back with their new keys (from next): a
  * collision there is a coincidence. Returns false when the table cannot answer (grown past
  * half full, or a key missing, which cannot happen); the caller then runs merge_coincident. */
-static bool coin_find(const uint32_t *tab, size_t mask, const insitu__particle_set *ps, uint32_t s,
+static bool coin_find(const uint64_t *tab, size_t mask, const insitu__particle_set *ps, uint32_t s,
                       size_t *at)
 {
     size_t h = (size_t)hash_particle(&ps->pos[3 * (size_t)s], ps->radius[s]) & mask;
     for (size_t probes = 0; probes <= mask; ++probes) {
-        if (tab[h] == s) {
+        uint32_t j = coin_index(tab[h]);
+        if (j == s) {
             *at = h;
             return true;
         }
-        if (tab[h] == COIN_EMPTY)
+        if (j == COIN_EMPTY)
             return false;
         h = (h + 1) & mask;
     }
@@ -688,7 +713,7 @@ static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, c
                         const uint32_t *changed, size_t nchanged, bool *coincident)
 {
     *coincident = false;
-    uint32_t *tab = r->coin_table;
+    uint64_t *tab = r->coin_table;
     size_t mask = r->coin_cap - 1;
     if (!tab || 2 * next->count > r->coin_cap)
         return false;
@@ -702,17 +727,17 @@ static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, c
         size_t j = h;
         for (;;) {   /* backward shift: entries after h whose home is not in (h, j] move up */
             j = (j + 1) & mask;
-            uint32_t e = tab[j];
-            if (e == COIN_EMPTY)
+            uint64_t e = tab[j];
+            if (coin_index(e) == COIN_EMPTY)
                 break;
-            size_t k = (size_t)hash_particle(&prev->pos[3 * (size_t)e], prev->radius[e]) & mask;
+            size_t k = coin_home(e, mask, prev);
             bool stays = h <= j ? (h < k && k <= j) : (h < k || k <= j);
             if (!stays) {
                 tab[h] = e;
                 h = j;
             }
         }
-        tab[h] = COIN_EMPTY;
+        tab[h] = UINT64_MAX;   /* COIN_EMPTY */
     }
     for (size_t i = 0; i < nchanged; ++i) {
         uint32_t s = changed[i];
@@ -720,15 +745,18 @@ static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, c
             continue;   /* died */
         const double *p = &next->pos[3 * (size_t)s];
         double rad = next->radius[s];
-        size_t h = (size_t)hash_particle(p, rad) & mask;
+        uint64_t hash = hash_particle(p, rad);
+        size_t h = (size_t)hash & mask;
         for (;;) {
-            uint32_t e = tab[h];
-            if (e == COIN_EMPTY) {
-                tab[h] = s;
+            uint64_t e = tab[h];
+            uint32_t j = coin_index(e);
+            if (j == COIN_EMPTY) {
+                tab[h] = coin_entry(s, hash);
                 break;
             }
-            const double *q = &next->pos[3 * (size_t)e];
-            if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && next->radius[e] == rad) {
+            const double *q = &next->pos[3 * (size_t)j];
+            if ((uint32_t)(e >> 32) == (uint32_t)hash && q[0] == p[0] && q[1] == p[1] &&
+                q[2] == p[2] && next->radius[j] == rad) {
                 *coincident = true;
                 return true;
             }
