@@ -1369,8 +1369,78 @@ static void walks_threads_same(void)
     insitu__octree_set_thread_limit(64);
 }
 
+/* find_changes on the tree's threads (insitu__renderer_set_find_min(1): from one slot on) gives
+ * what the scan on one thread gives: the same kind of update, counts and bytes, the same GPU
+ * tree and the same frame, step by step through moves, jumps, births, deaths, radius and
+ * colour changes matched by index; once more with no thread allowed to start. */
+static void find_threads_same(void)
+{
+    const int W = 48, H = 36;
+    insitu__camera cam;
+    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    float *fa = calloc((size_t)W * H * 4, sizeof(float)), *fb = calloc((size_t)W * H * 4, sizeof(float));
+    for (int run = 0; run < 2; ++run) {
+        insitu__octree_set_thread_limit(run == 1 ? 0 : 64);
+        insitu__renderer *a = su_renderer(), *b = su_renderer();
+        insitu__renderer_set_update_policy(a, INSITU__POLICY_UPDATE);
+        insitu__renderer_set_update_policy(b, INSITU__POLICY_UPDATE);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = 16;
+        rs.build_threads = 2;
+        rng_s = 0xF1D5ULL + (uint64_t)run;
+        plist p;
+        pl_init(&p, 6000);
+        insitu__particle_set ps;
+        size_t acts[ACT_COUNT] = {0}, incremental = 0, differ = 0;
+        for (int step = 0; step < 30; ++step) {
+            if (step > 0)
+                pl_step(&p, false, acts);
+            pl_set(&p, &ps, false);
+            insitu__renderer_set_find_min(1);
+            set_particles_ok(a, &ps, &rs, step);
+            insitu__renderer_set_find_min(0);
+            set_particles_ok(b, &ps, &rs, step);
+            insitu__particle_update ua, ub;
+            insitu__renderer_last_update(a, &ua);
+            insitu__renderer_last_update(b, &ub);
+            CHECK_EQ_INT(ua.kind, ub.kind);
+            CHECK_EQ_INT(ua.changed, ub.changed);
+            CHECK_EQ_INT(ua.moved, ub.moved);
+            CHECK_EQ_INT(ua.bytes, ub.bytes);
+            incremental += ua.kind == INSITU__UPDATE_INCREMENTAL;
+            leafset la = {0}, lb = {0};
+            renderer_leaves(a, &la, true, step);
+            renderer_leaves(b, &lb, true, step);
+            CHECK_EQ_INT(leafsets_diff(&la, &lb, "threaded scan vs one thread", step), 0);
+            leafset_free(&la);
+            leafset_free(&lb);
+            insitu__msg m = {{0}};
+            insitu__frame xa = {W, H, fa, NULL, NULL, NULL}, xb = {W, H, fb, NULL, NULL, NULL};
+            CHECK_MSG(insitu__renderer_draw(a, &v, &rs, 0, &xa, &m) == INSITU_OK, "%s", m.text);
+            CHECK_MSG(insitu__renderer_draw(b, &v, &rs, 0, &xb, &m) == INSITU_OK, "%s", m.text);
+            for (size_t i = 0; i < (size_t)W * H * 4; ++i)
+                differ += memcmp(&fa[i], &fb[i], sizeof(float)) != 0;
+        }
+        printf("%s: 30 steps, %zu incremental (%zu colour changes, %zu births, %zu deaths); %zu "
+               "floats of the frames differ (want 0)\n", run ? "no thread started" : "threads",
+               incremental, acts[ACT_COLOUR], acts[ACT_BIRTH], acts[ACT_DEATH], differ);
+        CHECK_EQ_INT(differ, 0);
+        CHECK(incremental >= 15);
+        pl_free(&p);
+        su_done(&a);
+        su_done(&b);
+    }
+    insitu__renderer_set_find_min(0);
+    insitu__octree_set_thread_limit(64);
+    free(fa);
+    free(fb);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
-           {"walks_threads_same", walks_threads_same},
+           {"walks_threads_same", walks_threads_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},

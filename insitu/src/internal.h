@@ -416,6 +416,14 @@ int insitu__octree_auto_threads(void);
 void insitu__octree_free(insitu__octree **t);
 /* Whether t was built with INSITU__BUILD_SLACK. */
 bool insitu__octree_slack(const insitu__octree *t);
+/* The threads its updates run on (its build's, at most 8). */
+int insitu__octree_threads(const insitu__octree *t);
+/* Runs fn(ctx, id) for id = 0 .. k-1 at once, 0 on the calling thread, with every signal
+ * blocked in the others, and returns k when all have returned: want (at most 64), or fewer
+ * when a thread could not be started, so fn must take its work in pieces from a shared
+ * counter (octree.c's run_parallel). */
+typedef void (*insitu__par_fn)(void *ctx, int id);
+int insitu__run_parallel(int want, insitu__par_fn fn, void *ctx);
 /* The room a renderer gives its node or entry buffer of `bytes` beyond them when the tree has
  * the slack (render_gl.c: growing a buffer copies it into one twice its size). Neither is
  * counted in insitu__octree_build_auto's budget. */
@@ -626,6 +634,8 @@ typedef enum insitu__update_policy {
     INSITU__POLICY_UPDATE = 1,      /* update whenever the tree allows it (same root box) */
     INSITU__POLICY_REBUILD = 2      /* always rebuild */
 } insitu__update_policy;
+/* Tests: find_changes scans on the tree's threads from this many slots (0: the default). */
+void insitu__renderer_set_find_min(size_t slots);
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,

@@ -1686,6 +1686,16 @@ static int run_parallel(int want, par_fn fn, void *ctx)
     return started + 1;
 }
 
+int insitu__run_parallel(int want, insitu__par_fn fn, void *ctx)
+{
+    return run_parallel(want, fn, ctx);
+}
+
+int insitu__octree_threads(const insitu__octree *t)
+{
+    return t->threads;
+}
+
 /* fn(ctx, k) for the pieces k = 0 .. count-1, each taken once, by whichever of `threads`
  * threads (run_parallel) asks for it next. */
 typedef void (*piece_fn)(void *ctx, size_t k);
