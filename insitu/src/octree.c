@@ -1112,7 +1112,7 @@ static void sort_entries(uint32_t *e, uint32_t *tmp, const uint32_t *orig, const
         insertion_sort_u32(e, n);
         return;
     }
-    /* (the bytes that are the same everywhere skipped, as in sort_pairs) */
+    /* (the bytes that are the same everywhere left out, as in sort_pairs) */
     uint32_t any = 0, all = ~0u;
     for (size_t j = 0; j < n; ++j) {
         uint32_t v = orig[list[j]];
@@ -2495,7 +2495,7 @@ static bool vec64_push(u64vec *v, uint64_t x)
     return true;
 }
 
-/* LSD radix sort of 64-bit keys on their bits from `from` up (passes of 8 bits, skipping the
+/* LSD radix sort of 64-bit keys on their bits from `from` up (passes of 8 bits, leaving out the
  * passes where every key has the same byte; stable, so keys equal in those bits keep their
  * order); tmp holds n keys. */
 static void radix_sort_u64_from(uint64_t *a, uint64_t *tmp, size_t n, int from)
@@ -3761,7 +3761,7 @@ static inline uint32_t edit_leaf(const u64vec *rem, size_t i, const u64vec *add,
 }
 
 /* *i past the edits of `leaf` in v. */
-static inline void skip_leaf(const u64vec *v, size_t *i, uint32_t leaf)
+static inline void after_leaf(const u64vec *v, size_t *i, uint32_t leaf)
 {
     while (*i < v->n && (uint32_t)(v->v[*i] >> 32) == leaf)
         ++*i;
@@ -3778,13 +3778,13 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
      * 4 KiB) and the one after's node. */
     size_t i = 0, j = 0, i2 = 0, j2 = 0, i3, j3;
     uint32_t leaf = edit_leaf(rem, 0, add, 0), nl;
-    skip_leaf(rem, &i2, leaf);
-    skip_leaf(add, &j2, leaf);
+    after_leaf(rem, &i2, leaf);
+    after_leaf(add, &j2, leaf);
     nl = edit_leaf(rem, i2, add, j2);
     i3 = i2;
     j3 = j2;
-    skip_leaf(rem, &i3, nl);
-    skip_leaf(add, &j3, nl);
+    after_leaf(rem, &i3, nl);
+    after_leaf(add, &j3, nl);
     while (leaf != UINT32_MAX) {
         uint32_t nnl = edit_leaf(rem, i3, add, j3);
         if (nnl != UINT32_MAX)
@@ -3805,8 +3805,8 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
         j2 = j3;
         leaf = nl;
         nl = nnl;
-        skip_leaf(rem, &i3, nl);
-        skip_leaf(add, &j3, nl);
+        after_leaf(rem, &i3, nl);
+        after_leaf(add, &j3, nl);
     }
     return INSITU_OK;
 }
@@ -3882,8 +3882,8 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     size_t groups = 0;
     for (size_t i = 0, j = 0; i < rem->n || j < add->n; ++groups) {
         uint32_t leaf = edit_leaf(rem, i, add, j);
-        skip_leaf(rem, &i, leaf);
-        skip_leaf(add, &j, leaf);
+        after_leaf(rem, &i, leaf);
+        after_leaf(add, &j, leaf);
     }
     int threads = t->threads < WALK_THREADS ? t->threads : WALK_THREADS;
     size_t *gi = malloc((groups + 1) * sizeof *gi), *gj = malloc((groups + 1) * sizeof *gj);
@@ -3900,8 +3900,8 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
         gi[g] = i;
         gj[g] = j;
         uint32_t leaf = edit_leaf(rem, i, add, j);
-        skip_leaf(rem, &i, leaf);
-        skip_leaf(add, &j, leaf);
+        after_leaf(rem, &i, leaf);
+        after_leaf(add, &j, leaf);
     }
     gi[groups] = rem->n;
     gj[groups] = add->n;
