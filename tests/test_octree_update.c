@@ -1383,7 +1383,9 @@ static void find_threads_same(void)
     float *fa = calloc((size_t)W * H * 4, sizeof(float)), *fb = calloc((size_t)W * H * 4, sizeof(float));
     for (int run = 0; run < 2; ++run) {
         insitu__octree_set_thread_limit(run == 1 ? 0 : 64);
-        insitu__renderer *a = su_renderer(), *b = su_renderer();
+        insitu__renderer *a = su_renderer(), *b = NULL;   /* (one GL context for both) */
+        insitu__msg mc = {{0}};
+        CHECK_MSG(insitu__renderer_create(&b, &mc) == INSITU_OK, "%s", mc.text);
         insitu__renderer_set_update_policy(a, INSITU__POLICY_UPDATE);
         insitu__renderer_set_update_policy(b, INSITU__POLICY_UPDATE);
         insitu__render_settings rs;
@@ -1430,8 +1432,8 @@ static void find_threads_same(void)
         CHECK_EQ_INT(differ, 0);
         CHECK(incremental >= 15);
         pl_free(&p);
+        insitu__renderer_destroy(&b);
         su_done(&a);
-        su_done(&b);
     }
     insitu__renderer_set_find_min(0);
     insitu__octree_set_thread_limit(64);
