@@ -745,6 +745,18 @@ static const uint32_t spread_nibble[16] = {
 #undef SN
 };
 
+/* The children's counts from mask[j0 .. j1) (a multiple of 8 bytes), 8 mask bytes at a time. */
+__attribute__((target("popcnt")))
+static inline void count_mask8(const uint8_t *mask, size_t j0, size_t j1, size_t cnt[8])
+{
+    for (size_t j = j0; j < j1; j += 8) {
+        uint64_t w;
+        memcpy(&w, mask + j, sizeof w);
+        for (int ch = 0; ch < 8; ++ch)
+            cnt[ch] += (size_t)__builtin_popcountll(w & (0x0101010101010101ull << ch));
+    }
+}
+
 __attribute__((target("avx2,popcnt")))
 static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, const double lo[3],
                              const double mid[3], const double hi[3], uint8_t *mask,
@@ -801,13 +813,9 @@ static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, cons
             cnt[ch] += (size_t)__builtin_popcount(mm);
         }
     }
-    for (; j + 8 <= n4; j += 8) {
-        uint64_t w;
-        memcpy(&w, mask + j, sizeof w);
-        for (int ch = 0; ch < 8; ++ch)
-            cnt[ch] += (size_t)__builtin_popcountll(w & (0x0101010101010101ull << ch));
-    }
-    for (; j < n4; ++j)
+    size_t j8 = j + ((n4 - j) & ~(size_t)7);
+    count_mask8(mask, j, j8, cnt);
+    for (j = j8; j < n4; ++j)
         for (int ch = 0; ch < 8; ++ch)
             cnt[ch] += (mask[j] >> ch) & 1u;
     if (n4 < n)
@@ -887,12 +895,7 @@ static void mask_pass_avx512(const prel *P, const uint32_t *list, size_t n, cons
             cnt[ch] += (size_t)__builtin_popcountll(
                 _mm512_test_epi8_mask(v, _mm512_set1_epi8((char)(1 << ch))));
     }
-    for (; j < n8; j += 8) {
-        uint64_t w;
-        memcpy(&w, mask + j, sizeof w);
-        for (int ch = 0; ch < 8; ++ch)
-            cnt[ch] += (size_t)__builtin_popcountll(w & (0x0101010101010101ull << ch));
-    }
+    count_mask8(mask, j, n8, cnt);
     if (n8 < n)
         mask_pass_avx2x4(P, list + n8, n - n8, lo, mid, hi, mask + n8, cnt);
 }
