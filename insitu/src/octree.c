@@ -196,6 +196,7 @@ typedef struct scratch {
     u32vec tmp, stack, list;
     u64vec rem, add, sort;
     u64vec keys;               /* radix_sort_ranges: keys, then the ranges' copy */
+    u32vec hist;               /* sort_edits: a count per node */
     walker w[WALK_THREADS];    /* after keys: insitu__octree_update_listed keeps them here */
 } scratch;
 
@@ -221,6 +222,7 @@ static void scratch_release(scratch *sc, size_t keep)
     DROP_BIG(&sc->add, keep);
     DROP_BIG(&sc->sort, keep);
     DROP_BIG(&sc->keys, keep);
+    DROP_BIG(&sc->hist, keep);
     for (int i = 0; i < WALK_THREADS; ++i) {
         walker *w = &sc->w[i];
         DROP_BIG(&w->inner[0], keep);
@@ -3770,6 +3772,46 @@ static inline void after_leaf(const u64vec *v, size_t *i, uint32_t leaf)
         ++*i;
 }
 
+/* Sorts an update's edits (leaf << 32 | slot, leaf < nodes, all distinct) ascending, into
+ * a: one counting pass by leaf (a count per node in *hist), then each leaf's few edits by
+ * slot. The radix sort of the whole keys took 6 passes over them (3 bytes of leaf, 3 of slot
+ * at 1M particles); it is kept where the edits outnumber the nodes 8 to 1, and when the
+ * counts cannot be had (out of memory). tmp holds n keys. */
+static void sort_edits(uint64_t *a, uint64_t *tmp, size_t n, size_t nodes, u32vec *hist)
+{
+    if (n < 2)
+        return;
+    if (n > 8 * nodes || n > UINT32_MAX ||
+        !grow((void **)&hist->v, &hist->cap, nodes + 1, sizeof *hist->v)) {
+        radix_sort_u64(a, tmp, n);
+        return;
+    }
+    uint32_t *h = hist->v;
+    memset(h, 0, (nodes + 1) * sizeof *h);
+    for (size_t i = 0; i < n; ++i)
+        h[(a[i] >> 32) + 1]++;
+    for (size_t k = 1; k <= nodes; ++k)
+        h[k] += h[k - 1];
+    for (size_t i = 0; i < n; ++i)
+        tmp[h[a[i] >> 32]++] = a[i];
+    /* h[k] is now where leaf k's run ends (and leaf k + 1's begins) */
+    for (size_t k = 0, b = 0; k < nodes && b < n; ++k) {
+        size_t e = h[k];
+        if (e - b > 32)
+            radix_sort_u64(tmp + b, a + b, e - b);   /* (a's part as its scratch) */
+        else
+            for (size_t j = b + 1; j < e; ++j) {
+                uint64_t v = tmp[j];
+                size_t x = j;
+                for (; x > b && tmp[x - 1] > v; --x)
+                    tmp[x] = tmp[x - 1];
+                tmp[x] = v;
+            }
+        b = e;
+    }
+    memcpy(a, tmp, n * sizeof *a);
+}
+
 /* Each leaf's edits, in leaf order (rem, add: sorted, leaf in the high 32 bits). */
 static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *add, insitu__msg *m)
 {
@@ -4032,8 +4074,8 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     if (big > 0 && !grow((void **)&sortv.v, &sortv.cap, big, sizeof *sortv.v))
         goto oom;
     sort_tmp = sortv.v;
-    radix_sort_u64(rem.v, sort_tmp, rem.n);
-    radix_sort_u64(add.v, sort_tmp, add.n);
+    sort_edits(rem.v, sort_tmp, rem.n, t->node_count, &sc->hist);
+    sort_edits(add.v, sort_tmp, add.n, t->node_count, &sc->hist);
     res = t->threads > 1 && rem.n + add.n >= APPLY_PAR_MIN
               ? apply_threads(&u, &rem, &add, m)
               : apply_serial(&u, &rem, &add, m);
