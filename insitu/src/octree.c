@@ -1091,6 +1091,17 @@ static void builder_free(builder *b)
     }
 }
 
+static void insertion_sort_u64(uint64_t *a, size_t n)
+{
+    for (size_t j = 1; j < n; ++j) {
+        uint64_t v = a[j];
+        size_t k = j;
+        for (; k > 0 && a[k - 1] > v; --k)
+            a[k] = a[k - 1];
+        a[k] = v;
+    }
+}
+
 static void insertion_sort_u32(uint32_t *e, size_t n)
 {
     for (size_t j = 1; j < n; ++j) {
@@ -1322,13 +1333,7 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
 static void sort_pairs(uint64_t *a, uint64_t *tmp, size_t n)
 {
     if (n <= 48) {
-        for (size_t j = 1; j < n; ++j) {
-            uint64_t v = a[j];
-            size_t k = j;
-            for (; k > 0 && a[k - 1] > v; --k)
-                a[k] = a[k - 1];
-            a[k] = v;
-        }
+        insertion_sort_u64(a, n);
         return;
     }
     /* Only the bytes that differ somewhere get a histogram and a pass: counting a byte that
@@ -3548,13 +3553,7 @@ static void sort_small_u64(uint64_t *a, size_t n)
         qsort(a, n, sizeof *a, cmp_u64);
         return;
     }
-    for (size_t j = 1; j < n; ++j) {
-        uint64_t v = a[j];
-        size_t k = j;
-        for (; k > 0 && a[k - 1] > v; --k)
-            a[k] = a[k - 1];
-        a[k] = v;
-    }
+    insertion_sort_u64(a, n);
 }
 
 /* WALKS. An update walks each changed particle's old and new sphere down the tree (the
@@ -3800,16 +3799,20 @@ static void sort_edits(uint64_t *a, uint64_t *tmp, size_t n, size_t nodes, u32ve
         if (e - b > 32)
             radix_sort_u64(tmp + b, a + b, e - b);   /* (a's part as its scratch) */
         else
-            for (size_t j = b + 1; j < e; ++j) {
-                uint64_t v = tmp[j];
-                size_t x = j;
-                for (; x > b && tmp[x - 1] > v; --x)
-                    tmp[x] = tmp[x - 1];
-                tmp[x] = v;
-            }
+            insertion_sort_u64(tmp + b, e - b);
         b = e;
     }
     memcpy(a, tmp, n * sizeof *a);
+}
+
+/* Asks for leaf's list (all of it, up to 4 KiB) ahead of its edits (see apply_serial). */
+static inline void prefetch_list(const insitu__octree *t, uint32_t leaf)
+{
+    const onode *pn = &t->nodes[leaf];
+    const char *pe = (const char *)(t->entries + pn->link);
+    size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) * sizeof *t->entries;
+    for (size_t o = 0; o < bytes && o < 4096; o += 64)
+        __builtin_prefetch(pe + o);
 }
 
 /* Each leaf's edits, in leaf order (rem, add: sorted, leaf in the high 32 bits). */
@@ -3834,14 +3837,8 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
         uint32_t nnl = edit_leaf(rem, i3, add, j3);
         if (nnl != UINT32_MAX)
             __builtin_prefetch(&t->nodes[nnl]);
-        if (nl != UINT32_MAX) {
-            const onode *pn = &t->nodes[nl];
-            const char *pe = (const char *)(t->entries + pn->link);
-            size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) *
-                           sizeof *t->entries;
-            for (size_t o = 0; o < bytes && o < 4096; o += 64)
-                __builtin_prefetch(pe + o);
-        }
+        if (nl != UINT32_MAX)
+            prefetch_list(t, nl);
         if ((res = apply_leaf(u, leaf, rem->v + i, i2 - i, add->v + j, j2 - j, m)) != INSITU_OK)
             return res;
         i = i2;
@@ -3897,14 +3894,8 @@ static void apply_slice(void *ctx, int id)
             size_t i = ap->gi[g], j = ap->gj[g], i2 = ap->gi[g + 1], j2 = ap->gj[g + 1];
             if (g + 2 < g1)   /* (as apply_serial: the next list, the node after it) */
                 __builtin_prefetch(&t->nodes[edit_leaf(ap->rem, ap->gi[g + 2], ap->add, ap->gj[g + 2])]);
-            if (g + 1 < g1) {
-                const onode *pn = &t->nodes[edit_leaf(ap->rem, i2, ap->add, j2)];
-                const char *pe = (const char *)(t->entries + pn->link);
-                size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) *
-                               sizeof *t->entries;
-                for (size_t o = 0; o < bytes && o < 4096; o += 64)
-                    __builtin_prefetch(pe + o);
-            }
+            if (g + 1 < g1)
+                prefetch_list(t, edit_leaf(ap->rem, i2, ap->add, j2));
             u->deferred = false;
             insitu_result r = apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j), ap->rem->v + i,
                                          i2 - i, ap->add->v + j, j2 - j, &m);
