@@ -306,6 +306,31 @@ float erf_approx(float x)
     return x >= 0.0 ? 1.0 - r : r - 1.0;
 }
 
+// Sums over a whole leaf list in fixed point, whose addition (unlike float's) gives the same
+// sum in any order (ORDER-FREE LISTS, at walk): a 64-bit accumulator (lo, hi) counting units
+// of 2^-fx, fx = fx_bits(count) so that count terms of at most FX_MAX fit. A term is clamped
+// to FX_MAX (exp(-4096) is 0 in float: an opaque step stays opaque) and truncated to a unit
+// (below 2^-40 for leaves of up to 4096 particles, 2^-32 up to 2^20).
+const float FX_MAX = 4096.0;
+int fx_bits(uint count)
+{
+    return min(40, 52 - (findMSB(max(count, 1u)) + 1));
+}
+
+void fx_add(inout uvec2 acc, float x, float scale)
+{
+    float v = clamp(x, 0.0, FX_MAX) * scale;
+    float hi = floor(v * (1.0 / 4294967296.0));
+    uint carry;
+    acc.x = uaddCarry(acc.x, uint(v - hi * 4294967296.0), carry);
+    acc.y += uint(hi) + carry;
+}
+
+float fx_value(uvec2 acc, float inv_scale)
+{
+    return (float(acc.y) * 4294967296.0 + float(acc.x)) * inv_scale;
+}
+
 // Particles the ray hits within the current leaf segment.
 uint l_idx[LOCAL_MAX];
 float l_tc[LOCAL_MAX];
@@ -388,19 +413,34 @@ void c_swap(int a, int b)
     c_i[b] = i;
 }
 
+// One level of the heap's sift-down; j = n once it has settled.
+#define C_SIFT_LEVEL                                                        \
+    {                                                                       \
+        int l = 2 * j + 1;                                                  \
+        if (l < n) {                                                        \
+            int m = (l + 1 < n && c_t[l + 1] > c_t[l]) ? l + 1 : l;         \
+            if (c_t[m] > c_t[j]) {                                          \
+                c_swap(j, m);                                               \
+                j = m;                                                      \
+            } else {                                                        \
+                j = n;                                                      \
+            }                                                               \
+        } else {                                                            \
+            j = n;                                                          \
+        }                                                                   \
+    }
+#if LOCAL_MAX > 32
+#error "c_sift_down goes down 5 levels: a heap of at most 32"
+#endif
+// Written out, without a loop: its work depends on the order the leaf's list comes in, and a
+// loop's iterations would count in `it` (ORDER-FREE LISTS, at walk).
 void c_sift_down(int j, int n)
 {
-    while (true) {
-        it++;
-        int l = 2 * j + 1;
-        if (l >= n)
-            break;
-        int m = (l + 1 < n && c_t[l + 1] > c_t[l]) ? l + 1 : l;
-        if (!(c_t[m] > c_t[j]))
-            break;
-        c_swap(j, m);
-        j = m;
-    }
+    C_SIFT_LEVEL
+    C_SIFT_LEVEL
+    C_SIFT_LEVEL
+    C_SIFT_LEVEL
+    C_SIFT_LEVEL
 }
 
 // Closest approach of the ray to particle i: tc, and the squared impact distance d2.
@@ -415,12 +455,29 @@ float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
     return tc;
 }
 
+// ORDER-FREE LISTS. A leaf's list is a set: an update (octree.c, DENSE LISTS) removes a
+// particle by moving the list's last word into its place and adds one at the end, so an
+// updated tree's lists hold a fresh build's particles in another order. Frames must still
+// equal the fresh build's bit for bit, so nothing a ray computes or charges to `it` (which
+// decides where a pass ends) may depend on that order:
+//  - the walk checks a leaf's whole cost before it (its blocks, entries and hits, bounded by
+//    what the leaf holds) and charges it after, never within;
+//  - the hits are sorted by (projection, particle) and the sort charged k (k - 1) / 2 for the
+//    k hits of each leaf (the walk's leaves come in ray order, so only a leaf's own hits can
+//    be out of order); the overflow heap's sift-down has no loop, and the heap pass charges
+//    its entries and its heapify alone;
+//  - the exact and sample gathers are sorted by particle, and the sums over a whole list (a
+//    leaf streamed for more hits than the local list holds, a pile merged at one projection)
+//    are taken in fixed point (fx_add), where addition is associative.
+int c_sortcost = 0;   // the walk's hits' sort charge, k (k - 1) / 2 summed over its leaves
+
 // Lists the particles hit and projected in [t, t_end).
 // Returns where the list stops being complete: t_end, the first projection left out
 // (overflow), or where this pass's iteration budget ran out (out_of_budget).
 float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out_of_budget)
 {
     c_n = 0;
+    c_sortcost = 0;
     overflow = false;
     out_of_budget = false;
     // what the list's sort and tau and one march step take after the walk
@@ -460,15 +517,18 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
         // work for each set bit alone.
         // A block is 32 particles, the holes between them left out (h_i: its particles).
         int n0 = c_n;
+        // Its cost, whatever its list's order: a block, an entry and a hit (up to the one
+        // that overflows the list) each count one.
+        int nblk = int((min(count, 1u << 28) + 31u) / 32u);
+        int lim = int(min(count, uint(LOCAL_MAX - n0 + 1)));
+        int leaf_cost = nblk + int(min(count, 1u << 28)) + lim;
+        if (it + leaf_cost + reserve > u_budget) {
+            // Out of budget: the list is complete up to this leaf.
+            out_of_budget = true;
+            return tw;
+        }
         uint w = 0u;   // the list's next word
         for (uint b0 = 0u; b0 < count && !full; b0 += 32u) {
-            it++;
-            if (it + 32 + 32 + reserve > u_budget) {
-                // Out of budget: the list is complete up to this leaf (what it took from
-                // this leaf has tc >= tw and is dropped by c_finish).
-                out_of_budget = true;
-                return tw;
-            }
             uint nb = min(32u, count - b0);
             uint hits = 0u;
             for (uint j = 0u; j < nb && w < span; ++w) {
@@ -481,9 +541,7 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
                 hits |= hit ? 1u << j : 0u;
                 j += live ? 1u : 0u;
             }
-            it += int(nb);
             while (hits != 0u) {
-                it++;
                 int j = findLSB(hits);
                 hits &= hits - 1u;
                 if (c_n == LOCAL_MAX) {
@@ -498,9 +556,13 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
             }
         }
         if (full) {
+            it += nblk + int(min(count, 1u << 28)) + lim;
             c_n = n0;
             break;
         }
+        int k = c_n - n0;
+        it += nblk + int(min(count, 1u << 28)) + k;
+        c_sortcost += k * (k - 1) / 2;
         tw = seg_end;
         // A chunk is a few leaves long: the walk cannot know where the march will stop the
         // ray (early termination), and every leaf walked past that point is wasted.
@@ -514,17 +576,19 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
         // keeping the earliest projections in a max-heap over the whole list; the chunk ends
         // at the first one left out. An earlier leaf's entries (tc < tw) never leave: this
         // leaf's all project later.
+        // Charged its entries and its heapify, checked before (ORDER-FREE LISTS).
         overflow = true;
         cut = seg_end;
+        int heap_cost = int(min(count, 1u << 28)) + LOCAL_MAX / 2;
+        if (it + heap_cost + reserve > u_budget) {
+            out_of_budget = true;
+            return tw;
+        }
+        it += heap_cost;
         for (uint e = 0u; e < span; ++e) {
             uint i = ENTRY(offset + e);
             if (i >= GAP)
                 continue;
-            it++;
-            if (it + 8 + reserve > u_budget) {
-                out_of_budget = true;
-                return tw;
-            }
             float d2, r;
             float tc = c_approach(i, o, d, d2, r);
             if (!(d2 < r * r && tc >= tw && tc < cut))
@@ -534,10 +598,8 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
                 c_i[c_n] = i;
                 c_n++;
                 if (c_n == LOCAL_MAX)
-                    for (int q = c_n / 2 - 1; q >= 0; --q) {
-                        it++;
+                    for (int q = c_n / 2 - 1; q >= 0; --q)
                         c_sift_down(q, c_n);
-                    }
             } else if (tc >= c_t[0]) {
                 cut = min(cut, tc);
             } else {
@@ -552,17 +614,19 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
     return cut;
 }
 
-// After the walk: sorts the list by projection, drops what lies at the cut or beyond, and
-// turns each entry into its tau and tau-weighted colour, merging equal projections.
-void c_finish(vec3 o, vec3 d, float cut)
+// After the walk: sorts the list by (projection, particle), drops what lies at the cut or
+// beyond, and turns each entry into its tau and tau-weighted colour, merging equal
+// projections (in particle order: ORDER-FREE LISTS). The sort is charged its bound: the
+// walk's (its leaves' hits out of order among themselves alone), or after the overflow heap
+// the whole list's.
+void c_finish(vec3 o, vec3 d, float cut, bool overflow)
 {
+    it += c_n + (overflow ? c_n * (c_n - 1) / 2 : c_sortcost);
     for (int a = 1; a < c_n; ++a) {
-        it++;
         float kt = c_t[a];
         uint ki = c_i[a];
         int b = a - 1;
-        while (b >= 0 && c_t[b] > kt) {
-            it++;
+        while (b >= 0 && (c_t[b] > kt || (c_t[b] == kt && c_i[b] > ki))) {
             c_t[b + 1] = c_t[b];
             c_i[b + 1] = c_i[b];
             b--;
@@ -603,6 +667,9 @@ bool c_merge_at(vec3 o, vec3 d, float t, out float tau, out vec3 ctau)
         return true;
     if (it + int(min(count, 4096u)) + 64 > u_budget)
         return false;
+    int fx = fx_bits(count);
+    float scale = exp2(float(fx)), inv = exp2(float(-fx));
+    uvec2 a_tau = uvec2(0u), a_r = uvec2(0u), a_g = uvec2(0u), a_b = uvec2(0u);
     for (uint e = 0u; e < span; ++e) {
         uint i = ENTRY(offset + e);
         if (i >= GAP)
@@ -611,11 +678,16 @@ bool c_merge_at(vec3 o, vec3 d, float t, out float tau, out vec3 ctau)
         float d2, r;
         float tc = c_approach(i, o, d, d2, r);
         if (tc == t && d2 < r * r) {
-            float tp = particle_tau_full(i, d2);
-            tau += tp;
-            ctau += tp * p_rgb(i);
+            float tp = min(particle_tau_full(i, d2), FX_MAX);
+            vec3 ct = tp * p_rgb(i);
+            fx_add(a_tau, tp, scale);
+            fx_add(a_r, ct.r, scale);
+            fx_add(a_g, ct.g, scale);
+            fx_add(a_b, ct.b, scale);
         }
     }
+    tau = fx_value(a_tau, inv);
+    ctau = vec3(fx_value(a_r, inv), fx_value(a_g, inv), fx_value(a_b, inv));
     return true;
 }
 #endif
@@ -728,7 +800,7 @@ void main()
             }
             return;
         }
-        c_finish(o, d, cut);
+        c_finish(o, d, cut, overflow);
         progress = true;
         int p = 0;             // next particle to deposit; c_t[p] >= s at every step's start
         float s = t;
@@ -851,8 +923,27 @@ void main()
             }
             rmin = min(rmin, pr.w);
         }
-        if (overflow)
+        if (overflow) {
             l_n = 0;   // more hits than the local list holds: stream the leaf's list each step
+        } else {
+            // in particle order, whatever the list's (ORDER-FREE LISTS, at walk); charged its
+            // bound, which seg_cost kept room for
+            it += l_n * (l_n - 1) / 2;
+            for (int a = 1; a < l_n; ++a) {
+                uint ki = l_idx[a];
+                float kt = l_tc[a], kd = l_d2[a];
+                int b = a - 1;
+                while (b >= 0 && l_idx[b] > ki) {
+                    l_idx[b + 1] = l_idx[b];
+                    l_tc[b + 1] = l_tc[b];
+                    l_d2[b + 1] = l_d2[b];
+                    b--;
+                }
+                l_idx[b + 1] = ki;
+                l_tc[b + 1] = kt;
+                l_d2[b + 1] = kd;
+            }
+        }
         bool has_points = l_n > 0 || overflow;
 #else
         bool has_points = false;
@@ -937,6 +1028,10 @@ void main()
             }
 #endif
             if (overflow) {
+                // the whole list, summed in fixed point (ORDER-FREE LISTS, at walk)
+                int fx = fx_bits(count);
+                float scale = exp2(float(fx)), inv = exp2(float(-fx));
+                uvec2 a_tau = uvec2(0u), a_r = uvec2(0u), a_g = uvec2(0u), a_b = uvec2(0u);
                 for (uint e = 0u; e < span; ++e) {
                     uint i = ENTRY(offset + e);
                     if (i >= GAP)
@@ -954,9 +1049,15 @@ void main()
 #elif POINT_MODE == 2
                     float tp = particle_sample(i, tc, d2, s, s1);
 #endif
-                    tau_p += tp;
-                    ctau_p += tp * p_rgb(i);
+                    tp = min(tp, FX_MAX);
+                    vec3 ct = tp * p_rgb(i);
+                    fx_add(a_tau, tp, scale);
+                    fx_add(a_r, ct.r, scale);
+                    fx_add(a_g, ct.g, scale);
+                    fx_add(a_b, ct.b, scale);
                 }
+                tau_p += fx_value(a_tau, inv);
+                ctau_p += vec3(fx_value(a_r, inv), fx_value(a_g, inv), fx_value(a_b, inv));
             }
 #endif
             composite(s, h, tau_g, c_g, tau_p, ctau_p);

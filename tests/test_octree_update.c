@@ -845,6 +845,105 @@ static void render_after_updates(void)
 }
 
 
+/* Lists in another order render the same frame, bit for bit, in the same passes (the shader's
+ * ORDER-FREE LISTS: an update's dense edits leave a list in any order). Three scenes: a cloud
+ * (leaves of tens of particles, a few hits a leaf), one leaf of 198 particles many on a ray
+ * (the project walk's overflow heap, the exact and sample gathers' streamed overflow) with 48
+ * of them at one centre (more than the local list projected at one point: c_merge_at), and a
+ * dense cloud in big leaves; every point mode, sort on and off, the default budget and a
+ * small one (more passes, a pass ending at a leaf whose cost depends on what it holds). */
+static void render_shuffled_lists(void)
+{
+    insitu__msg m = {{0}};
+    const int W = 48, H = 40;
+    float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
+    int frames = 0, multi_pass = 0;
+    for (int scene = 0; scene < 3; ++scene) {
+        insitu__renderer *ren = su_renderer();
+        insitu__camera cam;
+        if (scene == 1)
+            su_camera(&cam, 0.5, 0.5, 40.0, 0.5, 0.5, 0.5, 0.75, W, H);
+        else
+            su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
+        insitu__view v;
+        insitu__camera_view(&cam, 0, &v);
+        plist p;
+        rng_s = 0x5u + (uint64_t)scene;
+        pl_init(&p, scene == 0 ? 4000 : scene == 1 ? 0 : 3000);
+        if (scene == 1) {   /* test_particles' list_overflow scene */
+            for (int i = 0; i < 198; ++i) {
+                pl_add(&p);
+                double *q = p.pos + 3 * (p.n - 1);
+                if (i < 150) {
+                    q[0] = 0.5 + 0.01 * sin((double)i);
+                    q[1] = 0.5 + 0.01 * cos((double)i);
+                    q[2] = 0.2 + 0.6 * i / 150.0;
+                    p.radius[p.n - 1] = 0.15;
+                } else {
+                    q[0] = q[1] = 0.5;
+                    q[2] = 0.45;
+                    p.radius[p.n - 1] = 0.05 + 0.002 * (i - 150);
+                }
+                p.sigma[p.n - 1] = 1.0;
+            }
+        }
+        if (scene == 2)
+            for (size_t i = 0; i < p.n; ++i)
+                p.radius[i] *= 3;
+        insitu__particle_set ps;
+        pl_set(&p, &ps, false);
+        for (int mode = 0; mode < 3; ++mode)
+        for (int sort = 0; sort < 2; ++sort)
+        for (int small = 0; small < 2; ++small) {
+            insitu__render_settings rs;
+            su_settings(&rs, INSITU__QUALITY_HIGH);
+            rs.point_mode = mode == 0 ? INSITU__POINTS_EXACT : mode == 1 ? INSITU__POINTS_PROJECT
+                                                                         : INSITU__POINTS_SAMPLE;
+            rs.sort = sort;
+            rs.leaf_threshold = scene == 1 ? 100000 : scene == 0 ? 16 : 64;
+            set_particles_ok(ren, &ps, &rs, -1);
+            /* small: a few leaves a pass (scene 2's biggest leaf gathers ~1000 particles, scene
+             * 1's walk takes its leaf twice: the scan that overflows, the heap) */
+            int budget = scene == 2 ? 2400 : scene == 1 ? 1500 : 1200;
+            if (small)
+                insitu__renderer_set_budget(ren, budget);
+            else
+                insitu__renderer_set_list_holes(ren, 0);   /* its default budget */
+            insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
+            CHECK_MSG(insitu__renderer_draw(ren, &v, &rs, 0, &fa, &m) == INSITU_OK, "%s", m.text);
+            int passes = insitu__renderer_last_passes(ren);
+            size_t lit = 0, worst = 0;
+            for (size_t i = 3; i < (size_t)W * H * 4; i += 4)
+                lit += a[i] > 0.01f;
+            for (int shuffle = 1; shuffle <= 2; ++shuffle) {
+                CHECK_MSG(insitu__renderer_shuffle_lists(ren, 0x9E3779B97F4A7C15ULL * (uint64_t)shuffle
+                                                         + (uint64_t)mode, &m) == INSITU_OK, "%s", m.text);
+                CHECK_MSG(insitu__renderer_draw(ren, &v, &rs, 0, &fb, &m) == INSITU_OK, "%s", m.text);
+                CHECK_EQ_INT(insitu__renderer_last_passes(ren), passes);
+                size_t differ = 0;
+                for (size_t i = 0; i < (size_t)W * H * 4; ++i)
+                    differ += memcmp(&a[i], &b[i], sizeof(float)) != 0;
+                if (differ > worst)
+                    worst = differ;
+            }
+            printf("scene %d, %s, sort %s, budget %s: %d passes, %zu of %d pixels lit; after two "
+                   "shuffles of every list, at most %zu of %d floats differ (want 0)\n", scene,
+                   mode == 0 ? "exact" : mode == 1 ? "project" : "sample", sort ? "on" : "off",
+                   small ? (scene == 2 ? "2400" : scene == 1 ? "1500" : "1200") : "default", passes, lit, W * H, worst,
+                   W * H * 4);
+            CHECK_EQ_INT(worst, 0);
+            CHECK(lit > (size_t)(W * H) / 20);
+            frames++;
+            multi_pass += passes > 1;
+        }
+        pl_free(&p);
+        su_done(&ren);
+    }
+    CHECK(multi_pass >= frames / 3);
+    free(a);
+    free(b);
+}
+
 /* ------------------------------------------------------------------ leaf_threshold = auto */
 
 /* The bytes a fresh build at threshold T takes on the GPU (tree and 24 bytes of points a
@@ -1447,4 +1546,4 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
-           {"render_after_updates", render_after_updates}, {"step_log_line", step_log_line})
+           {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line})

@@ -504,6 +504,9 @@ void insitu__octree_set_holes(insitu__octree *t, bool on);
 /* on (the default): updates cut new list reservations from the ones lists gave up (octree.c,
  * REUSE); off (tests): always at the end of the entries. */
 void insitu__octree_set_reuse(insitu__octree *t, bool on);
+/* Tests: puts every list without holes in another order (a shuffle from seed), as updates'
+ * edits may leave it (octree.c, DENSE LISTS): the shader must render the same frame. */
+void insitu__octree_shuffle_lists(insitu__octree *t, uint64_t seed);
 /* Writes `count` words of the GPU node encoding starting at word `first` (as
  * insitu__octree_encode would) into out. The range must lie inside the node words. */
 void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);
@@ -637,6 +640,9 @@ typedef enum insitu__update_policy {
 /* Tests: find_changes scans on the tree's threads from this many slots (0: the default). */
 void insitu__renderer_set_find_min(size_t slots);
 void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_policy p);
+/* Tests: shuffles the lists of the renderer's tree (insitu__octree_shuffle_lists) and uploads
+ * its entries again, whole. */
+insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed, insitu__msg *m);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);

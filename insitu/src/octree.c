@@ -3741,6 +3741,28 @@ void insitu__octree_set_reuse(insitu__octree *t, bool on)
         t->no_reuse = !on;
 }
 
+void insitu__octree_shuffle_lists(insitu__octree *t, uint64_t seed)
+{
+    if (!t)
+        return;
+    uint64_t x = seed | 1;
+    for (size_t i = 0; i < t->node_count; ++i) {
+        const onode *nd = &t->nodes[i];
+        if (nd->internal || (nd->flags & NODE_FREE) || leaf_gapped(nd) || nd->count < 2)
+            continue;
+        uint32_t *w = t->entries + nd->link;
+        for (size_t j = nd->count - 1; j > 0; --j) {   /* Fisher-Yates, xorshift64 */
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            size_t k = (size_t)(x % (j + 1));
+            uint32_t v = w[j];
+            w[j] = w[k];
+            w[k] = v;
+        }
+    }
+}
+
 void insitu__octree_set_holes(insitu__octree *t, bool on)
 {
     if (t)

@@ -1967,6 +1967,18 @@ void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_poli
 }
 
 /* Reads the octree buffers back from GL, for the test that decodes them. */
+insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed, insitu__msg *m)
+{
+    if (!r->has_particles)
+        return insitu__fail(m, INSITU_ERR_CALL_ORDER, "no particles uploaded");
+    insitu__octree_shuffle_lists(r->tree, seed);
+    size_t ne = 0;
+    const uint32_t *e = insitu__octree_entries(r->tree, &ne);
+    if (ne > 0)
+        glNamedBufferSubData(r->ssbo[1], 0, (GLsizeiptr)(ne * sizeof *e), e);
+    return gl_check("uploading the shuffled lists", m);
+}
+
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m)
 {
