@@ -121,6 +121,12 @@ typedef struct leafset {
     size_t calls;
 } leafset;
 
+static int cmp_slot(const void *a, const void *b)
+{
+    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
+    return x < y ? -1 : x > y;
+}
+
 static void leafset_add(leafset *ls, int depth, const uint32_t q[3], size_t count,
                         const uint32_t *list)
 {
@@ -141,8 +147,10 @@ static void leafset_add(leafset *ls, int depth, const uint32_t q[3], size_t coun
         fprintf(stderr, "out of memory\n");
         exit(1);
     }
-    if (count)
+    if (count) {   /* a list is a set (octree.c, DENSE LISTS): kept ascending here */
         memcpy(l->list, list, count * sizeof *list);
+        qsort(l->list, count, sizeof *l->list, cmp_slot);
+    }
 }
 
 static void leafset_free(leafset *ls)
@@ -755,7 +763,8 @@ static void encode_decode(void)
                    3u | ((g.nodes[2 * big_leaf_slot] >> 2) << 2), "with holes");
     corrupt_expect("empty slot with payload", &g, 2 * offset_leaf_slot, 0u, "payload");
     corrupt_expect("leaf with count 0", &g, 2 * leaf_slot, 1u, "outside");
-    {   /* a leaf list out of order */
+    {   /* a leaf list out of order is the same set (octree.c, DENSE LISTS); one particle twice
+         * is not a set */
         uint32_t y = g.nodes[2 * big_leaf_slot + 1];
         uint32_t *e = malloc(g.entry_count * sizeof *e);
         if (!e)
@@ -764,12 +773,22 @@ static void encode_decode(void)
         uint32_t tmp = e[y];
         e[y] = e[y + 1];
         e[y + 1] = tmp;
-        leafset ls = {0};
+        leafset ls = {0}, want = {0};
+        res = insitu__octree_gpu_for_each_leaf(g.nodes, g.node_words, e, g.entry_count, collect,
+                                               &ls, &m);
+        CHECK_MSG(res == INSITU_OK, "swapped entries: %s", m.text);
+        CHECK(insitu__octree_gpu_for_each_leaf(g.nodes, g.node_words, g.entries, g.entry_count,
+                                               collect, &want, &m) == INSITU_OK);
+        CHECK_MSG(leafsets_equal(&ls, &want, "swapped entries"), "a list in another order decoded "
+                  "to other sets");
+        leafset_free(&ls);
+        leafset_free(&want);
+        e[y + 1] = e[y];
         res = insitu__octree_gpu_for_each_leaf(g.nodes, g.node_words, e, g.entry_count, collect,
                                                &ls, &m);
         CHECK(res != INSITU_OK);
-        CHECK_MSG(strstr(m.text, "ascending") != NULL, "message: %s", m.text);
-        printf("  swapped entries -> %s\n", m.text);
+        CHECK_MSG(strstr(m.text, "twice") != NULL, "message: %s", m.text);
+        printf("  a particle twice in a list -> %s\n", m.text);
         leafset_free(&ls);
         free(e);
     }

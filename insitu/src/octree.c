@@ -288,7 +288,8 @@ static inline uint32_t *leaf_words(const insitu__octree *t, const onode *nd)
     return t->entries + nd->link + (leaf_gapped(nd) ? 1 : 0);
 }
 
-/* A leaf's particles, ascending, into out (room for its count); returns how many. */
+/* A leaf's particles into out (room for its count); returns how many. Ascending from a list
+ * with holes; a dense list's are in its own order (DENSE LISTS). */
 static size_t leaf_live(const insitu__octree *t, const onode *nd, uint32_t *out)
 {
     const uint32_t *w = leaf_words(t, nd);
@@ -2940,72 +2941,37 @@ static insitu_result disagree(uint32_t node, uint32_t slot, bool in_it, insitu__
                         in_it ? "already in it" : "not in it");
 }
 
-static void merge_runs(const uint32_t *old, uint32_t *dst, size_t n, const uint32_t *ed, size_t nr,
-                       size_t na, const uint32_t *pos)
+/* Edits of a dense list above which edit_dense sorts the list rather than search it for each. */
+#define DENSE_SEARCH_MAX 12
+
+/* The first j with w[j] == v in w[0 .. n), SIZE_MAX if none; four words a compare. */
+static size_t find_u32(const uint32_t *w, size_t n, uint32_t v)
 {
-    bool reloc = dst != old;
-    size_t x = 0, y = nr, ke = nr + na, cur = 0;
-    ptrdiff_t sh = 0;
-    for (;;) {   /* the runs that move down (relocated: all), front to back */
-        bool add_first = y < ke && (x >= nr || pos[y] <= pos[x]);
-        size_t end = add_first ? pos[y] : x < nr ? pos[x] : n;
-        if (end > cur && (reloc || sh < 0))
-            memmove(dst + (ptrdiff_t)cur + sh, old + cur, (end - cur) * sizeof *dst);
-        cur = end;
-        if (x >= nr && y >= ke)
-            break;
-        if (add_first) {
-            sh++;
-            y++;
-        } else {
-            sh--;
-            cur = pos[x] + 1;
-            x++;
-        }
+    size_t j = 0;
+#ifdef __SSE2__
+    __m128i key = _mm_set1_epi32((int)v);
+    for (; j + 8 <= n; j += 8) {
+        __m128i a = _mm_cmpeq_epi32(_mm_loadu_si128((const __m128i *)(w + j)), key);
+        __m128i b = _mm_cmpeq_epi32(_mm_loadu_si128((const __m128i *)(w + j + 4)), key);
+        unsigned hit = (unsigned)_mm_movemask_ps(_mm_castsi128_ps(a)) |
+                       (unsigned)_mm_movemask_ps(_mm_castsi128_ps(b)) << 4;
+        if (hit)
+            return j + (size_t)__builtin_ctz(hit);
     }
-    if (!reloc) {   /* the runs that move up, back to front */
-        x = nr;
-        y = ke;
-        cur = n;
-        sh = (ptrdiff_t)na - (ptrdiff_t)nr;
-        for (;;) {
-            bool any = x > 0 || y > nr;
-            /* the latest event: a removal unless the last addition comes after it */
-            bool rem_last = x > 0 && (y <= nr || pos[x - 1] >= pos[y - 1]);
-            size_t start = !any ? 0 : rem_last ? pos[x - 1] + 1 : pos[y - 1];
-            if (cur > start && sh > 0)
-                memmove(dst + (ptrdiff_t)start + sh, old + start, (cur - start) * sizeof *dst);
-            cur = start;
-            if (!any)
-                break;
-            if (rem_last) {
-                sh++;
-                cur = pos[x - 1];
-                x--;
-            } else {
-                sh--;
-                y--;
-            }
-        }
-    }
-    sh = 0;   /* the additions, at their places */
-    for (x = 0, y = nr; y < ke;) {
-        if (x < nr && pos[x] < pos[y]) {
-            sh--;
-            x++;
-        } else {
-            dst[(ptrdiff_t)pos[y] + sh] = ed[y];
-            sh++;
-            y++;
-        }
-    }
+#endif
+    for (; j < n; ++j)
+        if (w[j] == v)
+            return j;
+    return SIZE_MAX;
 }
 
-
 /* A dense list's edits (lists without holes: DENSE LISTS at the top): the removals R and
- * additions A (ascending, none in both) merged into the list in place when it fits its
- * reservation, else into a new one with room to grow; the words from the first edit on are
- * an entry range. A list with holes (made while holes were on) is rewritten dense. */
+ * additions A (ascending, none in both). The list is a set (the shader's ORDER-FREE LISTS):
+ * an addition takes a removed particle's word, a removal left over takes the list's last word
+ * (one not removed), the additions left over go after the list. So each edit writes one word
+ * (an entry range), in place while the list fits its reservation; else the list moves to a new
+ * one with room to grow (relocate), written whole. A list with holes (made while holes were
+ * on) is rewritten dense. */
 static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, size_t kr,
                                 const uint32_t *A, size_t ka, insitu__msg *m)
 {
@@ -3035,53 +3001,124 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
         return INSITU_OK;
     }
-    uint32_t *ed = u->list.v, *pos = u->list.v + ne;
-    memcpy(ed, R, kr * sizeof *ed);
-    memcpy(ed + kr, A, ka * sizeof *ed);
-    /* Each edit's place in the old list (the search starts where the last one of its kind
-     * ended: both are ascending); a removal must be there, an addition must not. */
+    /* Each removal's place in the list (it must be there); an addition must not be. A few
+     * edits search the list each; more sort it (slot << 32 | place) and merge. */
+    uint32_t *pos = u->list.v;
     const uint32_t *L = t->entries + nd->link;
-    for (size_t i = 0, from = 0; i < ne; ++i) {
-        if (i == kr)
-            from = 0;
-        uint32_t v = ed[i];
-        size_t lo = from + lower_bound_slot(L + from, cnt - from, v);
-        bool present = lo < cnt && L[lo] == v;
-        if (present != (i < kr)) {
-            if (u->par) {   /* the calling thread finds it again and says so */
+    uint32_t bad = 0;
+    bool found = false, wrong = false;
+    if (ne <= DENSE_SEARCH_MAX || cnt <= 32) {
+        for (size_t i = 0; i < ne && !wrong; ++i) {
+            uint32_t v = i < kr ? R[i] : A[i - kr];
+            size_t at = find_u32(L, cnt, v);
+            found = at != SIZE_MAX;
+            if (found != (i < kr)) {
+                wrong = true;
+                bad = v;
+            } else if (i < kr) {
+                pos[i] = (uint32_t)at;
+            }
+        }
+        if (!wrong && kr > 1)
+            insertion_sort_u32(pos, kr);
+    } else {
+        uint64_t *pr = malloc(2 * cnt * sizeof *pr);
+        if (!pr) {
+            if (u->par) {
                 u->deferred = true;
                 return INSITU_OK;
             }
-            return disagree(node, v, present, m);
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
         }
-        pos[i] = (uint32_t)lo;
-        from = lo;
+        for (size_t j = 0; j < cnt; ++j)
+            pr[j] = (uint64_t)L[j] << 32 | j;
+        sort_pairs(pr, pr + cnt, cnt);
+        size_t j = 0;
+        for (size_t i = 0; i < kr && !wrong; ++i) {   /* R ascending */
+            while (j < cnt && (uint32_t)(pr[j] >> 32) < R[i])
+                j++;
+            if (j == cnt || (uint32_t)(pr[j] >> 32) != R[i]) {
+                wrong = true;
+                bad = R[i];
+                found = false;
+            } else {
+                pos[i] = (uint32_t)pr[j];
+            }
+        }
+        j = 0;
+        for (size_t i = 0; i < ka && !wrong; ++i) {   /* A ascending */
+            while (j < cnt && (uint32_t)(pr[j] >> 32) < A[i])
+                j++;
+            if (j < cnt && (uint32_t)(pr[j] >> 32) == A[i]) {
+                wrong = true;
+                bad = A[i];
+                found = true;
+            }
+        }
+        free(pr);
+        if (!wrong && kr > 1) {
+            uint32_t *tmp = u->list.v + kr;   /* room: 2 (cnt + ne) + 1 words */
+            sort_u32(pos, tmp, kr);
+        }
     }
-    uint32_t old_off = nd->link;
-    bool moved = newn > nd->cap;
-    if (moved) {
+    if (wrong) {
+        if (u->par) {   /* the calling thread finds it again and says so */
+            u->deferred = true;
+            return INSITU_OK;
+        }
+        return disagree(node, bad, found, m);
+    }
+    if (newn > nd->cap) {   /* moved: the list less its removals, then the additions */
+        uint32_t old_off = nd->link;
         if (!relocate(t, node, newn))
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
         nd = &t->nodes[node];
-    }
-    merge_runs(t->entries + old_off, t->entries + nd->link, cnt, ed, kr, ka, pos);
-    nd->count = (uint32_t)newn;
-    if (moved || cnt != newn)
-        u_note_dirty(u, node);
-    /* The words from the first edit on (all of a moved list); with as many removals as
-     * additions, up to the run after the last edit (which stayed where it was). */
-    size_t first = 0, end = newn;
-    if (!moved && ne > 0) {
-        first = kr > 0 ? pos[0] : pos[kr];
-        if (kr > 0 && ka > 0 && pos[kr] < first)
-            first = pos[kr];
-        if (kr == ka) {
-            size_t lr = pos[kr - 1] + 1, la = pos[ne - 1];
-            end = lr > la ? lr : la;   /* where the last run starts, unshifted */
+        const uint32_t *old = t->entries + old_off;
+        uint32_t *dst = t->entries + nd->link;
+        size_t o = 0;
+        for (size_t j = 0, x = 0; j < cnt; ++j) {   /* pos ascending */
+            if (x < kr && pos[x] == j)
+                x++;
+            else
+                dst[o++] = old[j];
         }
+        memcpy(dst + o, A, ka * sizeof *A);
+        nd->count = (uint32_t)newn;
+        u_note_dirty(u, node);
+        if (!u_note_entries(u, nd->link, newn))
+            u_notes_failed(u);
+        return INSITU_OK;
     }
-    if (end > first && !u_note_entries(u, nd->link + first, end - first))
-        u_notes_failed(u);
+    uint32_t *W = t->entries + nd->link;
+    size_t both = kr < ka ? kr : ka;
+    for (size_t i = 0; i < both; ++i) {   /* an addition into a removal's word */
+        W[pos[i]] = A[i];
+        if (!u_note_entries(u, nd->link + pos[i], 1))
+            u_notes_failed(u);
+    }
+    if (kr > ka) {
+        /* The removals' words below newn take the last words not removed, from the end (the
+         * words from newn on are then unused); `top` walks down the removals at the end. */
+        size_t a = ka, top = kr, b = cnt;
+        while (a < kr && pos[a] < newn) {
+            b--;
+            while (top > a && pos[top - 1] == b) {
+                top--;
+                b--;
+            }
+            W[pos[a]] = W[b];
+            if (!u_note_entries(u, nd->link + pos[a], 1))
+                u_notes_failed(u);
+            a++;
+        }
+    } else if (ka > kr) {
+        memcpy(W + cnt, A + kr, (ka - kr) * sizeof *A);
+        if (!u_note_entries(u, nd->link + cnt, ka - kr))
+            u_notes_failed(u);
+    }
+    nd->count = (uint32_t)newn;
+    if (cnt != newn)
+        u_note_dirty(u, node);
     return INSITU_OK;
 }
 
@@ -3223,6 +3260,8 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
     uint32_t *now = u->list.v, *out = u->list.v + cnt + ka;
     size_t have = leaf_live(t, nd, now), n;
+    if (!leaf_gapped(nd) && have > 1)   /* a dense list is a set in any order (DENSE LISTS) */
+        sort_u32(now, out, have);
     uint32_t bad = 0;
     bool in_it = false;
     if (removed)
@@ -3328,7 +3367,7 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
     b.t = t;
     b.P = P;
     b.orig = orig;
-    b.ascending = true;        /* a leaf's list is ascending */
+    b.ascending = true;        /* the children's lists in orig's order (a set: DENSE LISTS) */
     insitu_result res = build_tree(&b, (task){node, {q[0], q[1], q[2]}, 0, n}, n, m);
     free(P);
     free(orig);
@@ -4268,14 +4307,20 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
                                        (unsigned long)val, entry_count);
                     break;
                 }
+                /* a set in any order (DENSE LISTS): no particle twice */
                 const uint32_t *list = entries + y;
-                for (uint32_t j = 1; j < val; ++j)
-                    if (list[j] <= list[j - 1]) {
+                if (!grow((void **)&live, &live_cap, 2 * (size_t)val, sizeof *live)) {
+                    res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree decode: out of memory");
+                    break;
+                }
+                memcpy(live, list, val * sizeof *live);
+                sort_u32(live, live + val, val);
+                for (uint32_t j = 0; j < val; ++j)
+                    if (j > 0 && live[j] == live[j - 1]) {
                         res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                           "octree decode: slot %zu (depth %d): leaf list not "
-                                           "strictly ascending at entry %lu (%lu after %lu)",
-                                           slot, g.depth, (unsigned long)(y + j),
-                                           (unsigned long)list[j], (unsigned long)list[j - 1]);
+                                           "octree decode: slot %zu (depth %d): leaf list at %lu "
+                                           "holds particle %lu twice", slot, g.depth,
+                                           (unsigned long)y, (unsigned long)live[j]);
                         break;
                     }
                 if (res != INSITU_OK)
