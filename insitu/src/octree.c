@@ -2300,7 +2300,7 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
     if (!t)
         goto oom;
     t->leaf_threshold = leaf_threshold;
-    t->holes = true;
+    t->holes = false;          /* dense lists (DENSE LISTS); holes: insitu__octree_set_holes */
     t->slack = (flags & INSITU__BUILD_SLACK) != 0;
     t->threads = walk_threads;
     t->max_depth = max_depth;
@@ -2941,28 +2941,133 @@ static insitu_result disagree(uint32_t node, uint32_t slot, bool in_it, insitu__
                         in_it ? "already in it" : "not in it");
 }
 
-/* Edits of a dense list above which edit_dense sorts the list rather than search it for each. */
-#define DENSE_SEARCH_MAX 12
+/* Edits of a dense list above which edit_dense sorts the list rather than compare every word
+ * with every edit. */
+#define DENSE_SEARCH_MAX 64
 
-/* The first j with w[j] == v in w[0 .. n), SIZE_MAX if none; four words a compare. */
-static size_t find_u32(const uint32_t *w, size_t n, uint32_t v)
+/* Word L[q] matched some edit (scan_edits): a removal's place, or a disagreement. */
+static inline bool scan_match(const uint32_t *L, size_t q, const uint32_t *E, size_t ne, size_t kr,
+                              uint32_t *pos, uint32_t *bad, bool *found)
 {
+    for (size_t e = 0; e < ne; ++e)
+        if (L[q] == E[e]) {
+            if (e >= kr || pos[e] != UINT32_MAX) {   /* an addition there, or a slot twice */
+                *bad = E[e];
+                *found = true;
+                return false;
+            }
+            pos[e] = (uint32_t)q;
+        }
+    return true;
+}
+
+#if HAVE_MASK_PASS_AVX512
+/* scan_edits' loop, 16 words a step: a compare with every edit, the masks or'd. */
+__attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
+static size_t scan_avx512(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
+                          uint32_t *pos, uint32_t *bad, bool *found, bool *ok)
+{
+    __m512i key[DENSE_SEARCH_MAX];
+    for (size_t e = 0; e < ne; ++e)
+        key[e] = _mm512_set1_epi32((int)E[e]);
     size_t j = 0;
-#ifdef __SSE2__
-    __m128i key = _mm_set1_epi32((int)v);
-    for (; j + 8 <= n; j += 8) {
-        __m128i a = _mm_cmpeq_epi32(_mm_loadu_si128((const __m128i *)(w + j)), key);
-        __m128i b = _mm_cmpeq_epi32(_mm_loadu_si128((const __m128i *)(w + j + 4)), key);
-        unsigned hit = (unsigned)_mm_movemask_ps(_mm_castsi128_ps(a)) |
-                       (unsigned)_mm_movemask_ps(_mm_castsi128_ps(b)) << 4;
-        if (hit)
-            return j + (size_t)__builtin_ctz(hit);
+    for (; j + 16 <= cnt; j += 16) {
+        __m512i w = _mm512_loadu_si512((const void *)(L + j));
+        __mmask16 hit = 0;
+        for (size_t e = 0; e < ne; ++e)
+            hit |= _mm512_cmpeq_epi32_mask(w, key[e]);
+        while (hit) {
+            size_t q = j + (size_t)__builtin_ctz(hit);
+            hit &= (__mmask16)(hit - 1);
+            if (!scan_match(L, q, E, ne, kr, pos, bad, found)) {
+                *ok = false;
+                return j;
+            }
+        }
     }
+    return j;
+}
 #endif
-    for (; j < n; ++j)
-        if (w[j] == v)
-            return j;
-    return SIZE_MAX;
+
+#if HAVE_MASK_PASS_AVX2
+/* scan_edits' loop, 8 words a step (AVX2). */
+__attribute__((target("avx2,popcnt")))
+static size_t scan_avx2(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
+                        uint32_t *pos, uint32_t *bad, bool *found, bool *ok)
+{
+    __m256i key[DENSE_SEARCH_MAX];
+    for (size_t e = 0; e < ne; ++e)
+        key[e] = _mm256_set1_epi32((int)E[e]);
+    size_t j = 0;
+    for (; j + 8 <= cnt; j += 8) {
+        __m256i w = _mm256_loadu_si256((const __m256i *)(L + j));
+        __m256i acc = _mm256_setzero_si256();
+        for (size_t e = 0; e < ne; ++e)
+            acc = _mm256_or_si256(acc, _mm256_cmpeq_epi32(w, key[e]));
+        unsigned hit = (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(acc));
+        while (hit) {
+            size_t q = j + (size_t)__builtin_ctz(hit);
+            hit &= hit - 1;
+            if (!scan_match(L, q, E, ne, kr, pos, bad, found)) {
+                *ok = false;
+                return j;
+            }
+        }
+    }
+    return j;
+}
+#endif
+
+/* One pass over a dense list L[0 .. cnt) for its edits E[0 .. ne) (ne <= DENSE_SEARCH_MAX):
+ * the removals E[0 .. kr) must each be there once (pos[i]: its place), the additions not at
+ * all. A step of 16 words (AVX-512; 8 with AVX2, 4 without) is compared with every edit at
+ * once; the few words that match are then looked at alone. False, with *bad and *found
+ * (whether it was there), when the list disagrees. */
+static bool scan_edits(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
+                       uint32_t *pos, uint32_t *bad, bool *found)
+{
+    for (size_t i = 0; i < kr; ++i)
+        pos[i] = UINT32_MAX;
+    size_t j = 0;
+    bool ok = true;
+#if HAVE_MASK_PASS_AVX512
+    if (use_simd >= 2 && have_avx512())
+        j = scan_avx512(L, cnt, E, ne, kr, pos, bad, found, &ok);
+    else
+#endif
+#if HAVE_MASK_PASS_AVX2
+    if (use_simd && __builtin_cpu_supports("avx2"))
+        j = scan_avx2(L, cnt, E, ne, kr, pos, bad, found, &ok);
+    else
+#endif
+    {
+#ifdef __SSE2__
+        __m128i key[DENSE_SEARCH_MAX];
+        for (size_t e = 0; e < ne; ++e)
+            key[e] = _mm_set1_epi32((int)E[e]);
+        for (; j + 4 <= cnt && ok; j += 4) {
+            __m128i w = _mm_loadu_si128((const __m128i *)(L + j));
+            __m128i acc = _mm_setzero_si128();
+            for (size_t e = 0; e < ne; ++e)
+                acc = _mm_or_si128(acc, _mm_cmpeq_epi32(w, key[e]));
+            if (_mm_movemask_epi8(acc) == 0)
+                continue;
+            for (size_t q = j; q < j + 4 && ok; ++q)
+                ok = scan_match(L, q, E, ne, kr, pos, bad, found);
+        }
+#endif
+    }
+    for (; j < cnt && ok; ++j)
+        ok = scan_match(L, j, E, ne, kr, pos, bad, found);
+    if (!ok)
+        return false;
+    for (size_t i = 0; i < kr; ++i)
+        if (pos[i] == UINT32_MAX) {
+            *bad = E[i];
+            *found = false;
+            return false;
+        }
+    return true;
 }
 
 /* A dense list's edits (lists without holes: DENSE LISTS at the top): the removals R and
@@ -3002,23 +3107,17 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         return INSITU_OK;
     }
     /* Each removal's place in the list (it must be there); an addition must not be. A few
-     * edits search the list each; more sort it (slot << 32 | place) and merge. */
+     * edits: one pass comparing each word with them all (scan_edits); more: the list sorted
+     * (slot << 32 | place) and merged with them. */
     uint32_t *pos = u->list.v;
     const uint32_t *L = t->entries + nd->link;
     uint32_t bad = 0;
     bool found = false, wrong = false;
-    if (ne <= DENSE_SEARCH_MAX || cnt <= 32) {
-        for (size_t i = 0; i < ne && !wrong; ++i) {
-            uint32_t v = i < kr ? R[i] : A[i - kr];
-            size_t at = find_u32(L, cnt, v);
-            found = at != SIZE_MAX;
-            if (found != (i < kr)) {
-                wrong = true;
-                bad = v;
-            } else if (i < kr) {
-                pos[i] = (uint32_t)at;
-            }
-        }
+    if (ne <= DENSE_SEARCH_MAX) {
+        uint32_t *E = u->list.v + kr;   /* room: 2 (cnt + ne) + 1 words */
+        memcpy(E, R, kr * sizeof *E);
+        memcpy(E + kr, A, ka * sizeof *E);
+        wrong = !scan_edits(L, cnt, E, ne, kr, pos, &bad, &found);
         if (!wrong && kr > 1)
             insertion_sort_u32(pos, kr);
     } else {
@@ -3872,8 +3971,8 @@ static inline void prefetch_list(const insitu__octree *t, uint32_t leaf)
     const onode *pn = &t->nodes[leaf];
     const char *pe = (const char *)(t->entries + pn->link);
     size_t bytes = (leaf_gapped(pn) ? (size_t)pn->span + 1 : (size_t)pn->count) * sizeof *t->entries;
-    for (size_t o = 0; o < bytes && o < 4096; o += 64)
-        __builtin_prefetch(pe + o);
+    for (size_t o = 0; o < bytes && o < 8192; o += 64)
+        __builtin_prefetch(pe + o, 0, 2);
 }
 
 /* Each leaf's edits, in leaf order (rem, add: sorted, leaf in the high 32 bits). */
@@ -3953,10 +4052,11 @@ static void apply_slice(void *ctx, int id)
         size_t g0 = k * APPLY_PIECE, g1 = ap->groups - g0 > APPLY_PIECE ? g0 + APPLY_PIECE : ap->groups;
         for (size_t g = g0; g < g1; ++g) {
             size_t i = ap->gi[g], j = ap->gj[g], i2 = ap->gi[g + 1], j2 = ap->gj[g + 1];
-            if (g + 2 < g1)   /* (as apply_serial: the next list, the node after it) */
-                __builtin_prefetch(&t->nodes[edit_leaf(ap->rem, ap->gi[g + 2], ap->add, ap->gj[g + 2])]);
-            if (g + 1 < g1)
-                prefetch_list(t, edit_leaf(ap->rem, i2, ap->add, j2));
+            /* (as apply_serial, further ahead: a dense leaf's edits are one pass over its list) */
+            if (g + 4 < g1)
+                __builtin_prefetch(&t->nodes[edit_leaf(ap->rem, ap->gi[g + 4], ap->add, ap->gj[g + 4])]);
+            if (g + 2 < g1)
+                prefetch_list(t, edit_leaf(ap->rem, ap->gi[g + 2], ap->add, ap->gj[g + 2]));
             u->deferred = false;
             insitu_result r = apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j), ap->rem->v + i,
                                          i2 - i, ap->add->v + j, j2 - j, &m);

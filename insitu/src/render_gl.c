@@ -969,9 +969,12 @@ static void point_words(const insitu__renderer *r, const insitu__particle_set *p
  * and unmaps the buffer), thousands of them a step. The buffer is bound to
  * GL_COPY_WRITE_BUFFER (unbound after) and mapped and flushed through that target: the named
  * calls look the buffer up by name in each call, a tenth of an update at 1M particles with
- * holes (350,000 flushes). */
+ * holes (350,000 flushes). On a software rasteriser (flush false) the mapping is the buffer's
+ * own memory, so the ranges are written with no flush each (then the whole span counts as
+ * written, which costs nothing there: no copy follows); that flush was a sixth of an update at
+ * 1M particles, 1% moved (~500,000 ranges). The bytes counted are the ranges' either way. */
 static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu__word_range *rg, size_t n,
-                            bool nodes)
+                            bool nodes, bool flush)
 {
     if (n == 0)
         return 0;
@@ -979,7 +982,7 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
     const uint32_t *entries = insitu__octree_entries(tree, NULL);
     glBindBuffer(GL_COPY_WRITE_BUFFER, buf);
     uint32_t *p = glMapBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)(lo * 4), (GLsizeiptr)((hi - lo) * 4),
-                                   GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+                                   GL_MAP_WRITE_BIT | (flush ? GL_MAP_FLUSH_EXPLICIT_BIT : 0));
     for (size_t i = 0; i < n; ++i) {
         size_t first = rg[i].first, count = rg[i].count;
         if (p) {
@@ -987,7 +990,9 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
                 insitu__octree_encode_nodes(tree, first, count, p + (first - lo));
             else
                 memcpy(p + (first - lo), entries + first, count * 4);
-            glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * 4), (GLsizeiptr)(count * 4));
+            if (flush)
+                glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * 4),
+                                         (GLsizeiptr)(count * 4));
         } else if (nodes) {   /* no mapping: a range at a time, through a small buffer */
             uint32_t tmp[256];
             for (size_t w = 0; w < count; w += 256) {
@@ -1028,7 +1033,7 @@ static size_t upload_slot_runs(insitu__renderer *r, const insitu__particle_set *
     glBindBuffer(GL_COPY_WRITE_BUFFER, buf);
     uint32_t *map = glMapBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)(lo * elem),
                                      (GLsizeiptr)((hi - lo) * elem),
-                                     GL_MAP_WRITE_BIT | GL_MAP_FLUSH_EXPLICIT_BIT);
+                                     GL_MAP_WRITE_BIT | (r->software ? 0 : GL_MAP_FLUSH_EXPLICIT_BIT));
     enum { RUN = 1024 };
     uint32_t tmp[4 * RUN];
     for (size_t i = i0; i < i1;) {
@@ -1049,11 +1054,13 @@ static size_t upload_slot_runs(insitu__renderer *r, const insitu__particle_set *
             ++i;
             ++k;
         }
-        if (map)
-            glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * elem),
-                                     (GLsizeiptr)(k * elem));
-        else
+        if (map) {
+            if (!r->software)   /* (software: as upload_ranges) */
+                glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * elem),
+                                         (GLsizeiptr)(k * elem));
+        } else {
             glNamedBufferSubData(buf, (GLintptr)(first * elem), (GLsizeiptr)(k * elem), tmp);
+        }
         bytes += elem * k;
     }
     if (map)
@@ -1098,8 +1105,8 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         (res = reserve_ssbo(r, 2, next->count * 16, r->ssbo_bytes[2], m)) != INSITU_OK ||
         (res = reserve_ssbo(r, 3, next->count * 8, r->ssbo_bytes[3], m)) != INSITU_OK)
         return res;
-    bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true);
-    bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false);
+    bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true, !r->software);
+    bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false, !r->software);
     /* Point data: the slots whose centre or radius changed (binding 2) and those whose
      * colour or sigma changed (binding 3; found by set_particles, ascending), each in runs of
      * consecutive slots: a particle that only moved sends its 16 bytes, not 24. */
@@ -1882,14 +1889,13 @@ int insitu__renderer_last_passes(const insitu__renderer *r)
     return r->last_passes;
 }
 
-/* How updates edit the leaf lists (octree.c, HOLES and DENSE LISTS). Holes upload a few words
- * an edit (at 1% of 150,000 particles moved ~6% of a rebuild's bytes, dense lists ~38%) for
- * the same host time, but a frame reads them: measured on llvmpipe side by side, 5-7% slower
- * frames, and there a step's frame costs ten times its update, so software rasterisers keep
- * lists dense (auto) and GPUs, whose frames are cheap and whose uploads cross a bus, get holes.
- * The loop budget follows: llvmpipe (and softpipe) end a shader invocation's loops after 65535
- * iterations in all, silently, and an invocation is a 4x4 block whose lanes' divergent loops
- * add up (measured: two branches of 40000 iterations each come to 65535). So each ray gets
+/* How updates edit the leaf lists (octree.c, HOLES and DENSE LISTS). Dense lists are edited
+ * as sets (the shader's ORDER-FREE LISTS), a word an edit: at 1% of 150,000 particles moved
+ * 2.5% of a rebuild's bytes, lists with holes 6% (an addition moves words to the nearest hole
+ * to keep its list sorted), and a frame reads the holes too (5-7% slower on llvmpipe). So auto
+ * is dense on every device; holes stay a setting. The loop budget follows: llvmpipe (and
+ * softpipe) end a shader invocation's loops after 65535 iterations in all, silently, and an
+ * invocation is a 4x4 block whose lanes' divergent loops add up (measured: two branches of 40000 iterations each come to 65535). So each ray gets
  * 65535 / 16 iterations per pass and goes on in the next; with holes a fifth less, since the
  * shader goes through holes (at most a quarter of a list's particles) without counting them,
  * so that a pass ends where it would on a fresh build's tree. GPUs get a generous budget that
@@ -1898,7 +1904,7 @@ void insitu__renderer_set_list_holes(insitu__renderer *r, int on)
 {
     if (!r)
         return;
-    r->holes = on < 0 ? !r->software : on > 0;
+    r->holes = on > 0;
     r->budget = !r->software ? 4000000 : r->holes ? 65535 / 20 - 64 : 65535 / 16 - 64;
 }
 
