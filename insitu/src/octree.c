@@ -46,8 +46,8 @@
  * block b is nodes[1 + 8b .. 8 + 8b] (child slot = (index - 1) % 8) and a node's GPU slot is
  * its index - 1. Each node keeps its parent and depth; integer coordinates follow from the
  * path (the build and the leaf walks carry them). A leaf's particles are
- * entries[link .. link + count), ascending (a list with holes: HOLES). An incremental update
- * can edit this in place:
+ * entries[link .. link + count), a set: ascending after a build, in any order after updates
+ * (DENSE LISTS; a list with holes: HOLES). An incremental update can edit this in place:
  * re-point a leaf's (link, count) at a new range appended to entries (leaving a hole), turn a
  * leaf into an internal node by appending a block, or free a block (a free list); each edit
  * touches the GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
@@ -67,8 +67,8 @@
  *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
  *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
  *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
- *  2. Each leaf's list gets its removals and additions once, staying sorted, as HOLES says
- *     (or, with holes off, DENSE LISTS).
+ *  2. Each leaf's list gets its removals and additions once, as DENSE LISTS says (or, with
+ *     holes on, HOLES: the list stays sorted).
  *     A removal that is not in the list or an addition that already is (and is not also
  *     removed) fails with INSITU_ERR_INTERNAL: the caller rebuilds.
  *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
@@ -81,14 +81,20 @@
  * ranges. The root box must be the one the new set fits (else no update, see ROOT BOX); when
  * holes outnumber live entries the update declines too (a rebuild compacts).
  *
- * DENSE LISTS (insitu__octree_set_holes off). The shader sums a leaf's particles in list order
- * and frames must equal a fresh build's, so a list stays ascending. Kept dense, a leaf's edits
- * are merged in one pass (merge_runs: in place if the list fits its reservation, else at the
- * end of the entries with 25% room to grow, leaving a hole; in place only the runs between
- * edits that shift move), and the words from the first edit on are uploaded: at 1% moved most
- * leaves get a few edits, and an update uploads a third of a rebuild's words.
+ * DENSE LISTS (insitu__octree_set_holes off, a build's default). The shader renders a leaf's
+ * list the same in any order, bit for bit (raycast_frag.glsl, ORDER-FREE LISTS), so a list
+ * is a set and an edit writes one word: an addition takes a removed particle's word, a
+ * removal left over takes the list's last word (one not removed), the additions left over go
+ * after the list (edit_dense). Places are found by one pass over the list comparing each word
+ * with all the leaf's edits at once (scan_edits; a leaf with more than DENSE_SEARCH_MAX edits
+ * sorts its list instead), which also checks that a removal is there and an addition is not.
+ * A list that outgrows its reservation moves to the end of the entries with 25% room to grow
+ * (relocate), leaving a hole, and is written whole. At 1% of 150,000 particles moved an update
+ * uploads 2.5% of a rebuild's bytes (with sorted lists, the words from the first edit on: 38%).
+ * The pass costs the list's length, not the edits' count: at 1M particles, where most leaves
+ * get an edit or two, it reads every list once a step.
  *
- * HOLES (insitu__octree_set_holes on, a build's default). A list the update edits gets holes: a
+ * HOLES (insitu__octree_set_holes on). A list the update edits gets holes: a
  * hole is a word holding the slot it keeps the order for (a removed particle's, or its left
  * neighbour's) with ENTRY_GAP (the top bit) set, so slot values, flag cleared, never decrease
  * along the list and a binary search finds places. A removal sets the flag (one word); an addition
@@ -97,7 +103,8 @@
  * one with no hole near enough, one with edits for more than an eighth of its particles (then the
  * edits cost more than the rewrite), or one left with more holes than a quarter of its particles
  * is rewritten with a hole after every GAP_EVERY particles (in place if it fits its reservation,
- * else at the end of the entries with 25% room to grow, leaving a hole). Its last word is always a
+ * else at the end of the entries with 25% room to grow, leaving a hole; a dense list, in any
+ * order, sorted first). Its last word is always a
  * particle. A list with holes has one more word first, its word count ("span"); it is a type-3
  * slot (GPU ENCODING). Slots must be below 2^31 (else the update declines). The shader goes
  * through holes without counting them against its loop budget, so a ray's passes end where they
@@ -118,8 +125,9 @@
  *                          type 3: offset of its word count w (count <= w < 2^30), the w
  *                          words of its list after it (holes: the top bit set);
  *                          type 0: 0.
- *   entries: uint32 particle indices into the particle arrays, each leaf's list contiguous and
- *            strictly ascending (holes aside). A fresh build has no holes. entry_count = the
+ *   entries: uint32 particle indices into the particle arrays, each leaf's list contiguous, no
+ *            particle twice, in any order (a fresh build's ascending; a list with holes
+ *            ascending, holes aside). A fresh build has no holes. entry_count = the
  *            point entries of a fresh build; after updates it also counts the holes (words no
  *            slot refers to, and the holes in lists).
  *   A slot's box: depth l and integer coordinates q (0 .. 2^l - 1 per axis) found on the way
