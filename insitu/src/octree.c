@@ -86,8 +86,9 @@
  * is a set and an edit writes one word: an addition takes a removed particle's word, a
  * removal left over takes the list's last word (one not removed), the additions left over go
  * after the list (edit_dense). Places are found by one pass over the list comparing each word
- * with all the leaf's edits at once (scan_edits; a leaf with more than DENSE_SEARCH_MAX edits
- * sorts its list instead), which also checks that a removal is there and an addition is not.
+ * with all the leaf's edits at once (scan_edits), which also checks that a removal is there
+ * and an addition is not; a leaf with more than DENSE_SEARCH_MAX edits has its list sorted,
+ * merged with them and written whole instead.
  * A list that outgrows its reservation moves to the end of the entries with 25% room to grow
  * (relocate), leaving a hole, and is written whole. At 1% of 150,000 particles moved an update
  * uploads 2.5% of a rebuild's bytes (with sorted lists, the words from the first edit on: 38%).
@@ -3114,9 +3115,10 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
         return INSITU_OK;
     }
-    /* Each removal's place in the list (it must be there); an addition must not be. A few
-     * edits: one pass comparing each word with them all (scan_edits); more: the list sorted
-     * (slot << 32 | place) and merged with them. */
+    /* Each removal's place in the list (it must be there); an addition must not be. Up to
+     * DENSE_SEARCH_MAX edits: one pass comparing each word with them all (scan_edits); more:
+     * the list is rewritten (at 100% moved every leaf's would be: one sort and merge costs less
+     * than the places found and filled one by one). */
     uint32_t *pos = u->list.v;
     const uint32_t *L = t->entries + nd->link;
     uint32_t bad = 0;
@@ -3129,44 +3131,39 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         if (!wrong && kr > 1)
             insertion_sort_u32(pos, kr);
     } else {
-        uint64_t *pr = malloc(2 * cnt * sizeof *pr);
-        if (!pr) {
+        /* Many edits: the list sorted and merged with them (merge_edits checks them), then
+         * written whole, in place (a worker's lists fit, else they were deferred above). */
+        if (!grow((void **)&u->list.v, &u->list.cap, 3 * cnt + ka + 1, sizeof *u->list.v)) {
             if (u->par) {
                 u->deferred = true;
                 return INSITU_OK;
             }
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
         }
-        for (size_t j = 0; j < cnt; ++j)
-            pr[j] = (uint64_t)L[j] << 32 | j;
-        sort_pairs(pr, pr + cnt, cnt);
-        size_t j = 0;
-        for (size_t i = 0; i < kr && !wrong; ++i) {   /* R ascending */
-            while (j < cnt && (uint32_t)(pr[j] >> 32) < R[i])
-                j++;
-            if (j == cnt || (uint32_t)(pr[j] >> 32) != R[i]) {
-                wrong = true;
-                bad = R[i];
-                found = false;
-            } else {
-                pos[i] = (uint32_t)pr[j];
+        uint32_t *now = u->list.v, *tmp = now + cnt, *out = tmp + cnt;
+        memcpy(now, L, cnt * sizeof *now);
+        sort_u32(now, tmp, cnt);
+        size_t n = merge_edits(now, cnt, R, kr, A, ka, out, &bad, &found);
+        if (n == SIZE_MAX) {
+            if (u->par) {
+                u->deferred = true;
+                return INSITU_OK;
             }
+            return disagree(node, bad, found, m);
         }
-        j = 0;
-        for (size_t i = 0; i < ka && !wrong; ++i) {   /* A ascending */
-            while (j < cnt && (uint32_t)(pr[j] >> 32) < A[i])
-                j++;
-            if (j < cnt && (uint32_t)(pr[j] >> 32) == A[i]) {
-                wrong = true;
-                bad = A[i];
-                found = true;
-            }
+        bool moved = n > nd->cap;
+        if (moved) {
+            if (!relocate(t, node, n))
+                return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+            nd = &t->nodes[node];
         }
-        free(pr);
-        if (!wrong && kr > 1) {
-            uint32_t *tmp = u->list.v + kr;   /* room: 2 (cnt + ne) + 1 words */
-            sort_u32(pos, tmp, kr);
-        }
+        memcpy(t->entries + nd->link, out, n * sizeof *out);
+        nd->count = (uint32_t)n;
+        if (moved || cnt != n)
+            u_note_dirty(u, node);
+        if (n > 0 && !u_note_entries(u, nd->link, n))
+            u_notes_failed(u);
+        return INSITU_OK;
     }
     if (wrong) {
         if (u->par) {   /* the calling thread finds it again and says so */
