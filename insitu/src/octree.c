@@ -3125,8 +3125,10 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
     bool found = false, wrong = false;
     if (ne <= DENSE_SEARCH_MAX) {
         uint32_t *E = u->list.v + kr;   /* room: 2 (cnt + ne) + 1 words */
-        memcpy(E, R, kr * sizeof *E);
-        memcpy(E + kr, A, ka * sizeof *E);
+        for (size_t i = 0; i < kr; ++i)   /* (a few words: no memcpy calls) */
+            E[i] = R[i];
+        for (size_t i = 0; i < ka; ++i)
+            E[kr + i] = A[i];
         wrong = !scan_edits(L, cnt, E, ne, kr, pos, &bad, &found);
         if (!wrong && kr > 1)
             insertion_sort_u32(pos, kr);

@@ -988,6 +988,9 @@ static size_t upload_ranges(const insitu__octree *tree, GLuint buf, const insitu
         if (p) {
             if (nodes)
                 insitu__octree_encode_nodes(tree, first, count, p + (first - lo));
+            else if (count <= 4)   /* most ranges are a word or two: no call for them */
+                for (size_t w = 0; w < count; ++w)
+                    p[first - lo + w] = entries[first + w];
             else
                 memcpy(p + (first - lo), entries + first, count * 4);
             if (flush)
