@@ -87,8 +87,9 @@
  * removal left over takes the list's last word (one not removed), the additions left over go
  * after the list (edit_dense). Places are found by one pass over the list comparing each word
  * with all the leaf's edits at once (scan_edits), which also checks that a removal is there
- * and an addition is not; a leaf with more than DENSE_SEARCH_MAX edits has its list sorted,
- * merged with them and written whole instead.
+ * and an addition is not; a leaf with more than DENSE_SEARCH_MAX edits finds them through a
+ * sorted copy of its list, and one with edits for an eighth of its list or more has the list
+ * sorted, merged with them and written whole instead.
  * A list that outgrows its reservation moves to the end of the entries with 25% room to grow
  * (relocate), leaving a hole, and is written whole. At 1% of 150,000 particles moved an update
  * uploads 2.5% of a rebuild's bytes (with sorted lists, the words from the first edit on: 38%).
@@ -2950,6 +2951,14 @@ static insitu_result disagree(uint32_t node, uint32_t slot, bool in_it, insitu__
                         in_it ? "already in it" : "not in it");
 }
 
+static bool ascending_u32(const uint32_t *a, size_t n)
+{
+    for (size_t j = 1; j < n; ++j)
+        if (a[j] <= a[j - 1])
+            return false;
+    return true;
+}
+
 /* Edits of a dense list above which edit_dense sorts the list rather than compare every word
  * with every edit. */
 #define DENSE_SEARCH_MAX 64
@@ -3116,9 +3125,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         return INSITU_OK;
     }
     /* Each removal's place in the list (it must be there); an addition must not be. Up to
-     * DENSE_SEARCH_MAX edits: one pass comparing each word with them all (scan_edits); more:
-     * the list is rewritten (at 100% moved every leaf's would be: one sort and merge costs less
-     * than the places found and filled one by one). */
+     * DENSE_SEARCH_MAX edits: one pass comparing each word with them all (scan_edits); more,
+     * through a sorted copy of the list; for an eighth of the list or more it is rewritten. */
     uint32_t *pos = u->list.v;
     const uint32_t *L = t->entries + nd->link;
     uint32_t bad = 0;
@@ -3132,9 +3140,48 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         wrong = !scan_edits(L, cnt, E, ne, kr, pos, &bad, &found);
         if (!wrong && kr > 1)
             insertion_sort_u32(pos, kr);
+    } else if (8 * ne < cnt) {
+        /* Many edits, few for the list: its places by a sorted copy (slot << 32 | place),
+         * merged with the edits, then the edits in place as below (a word each). */
+        uint64_t *pr = malloc(2 * cnt * sizeof *pr);
+        if (!pr) {
+            if (u->par) {
+                u->deferred = true;
+                return INSITU_OK;
+            }
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        }
+        for (size_t j = 0; j < cnt; ++j)
+            pr[j] = (uint64_t)L[j] << 32 | j;
+        sort_pairs(pr, pr + cnt, cnt);
+        for (size_t i = 0, j = 0; i < kr && !wrong; ++i) {   /* R ascending */
+            while (j < cnt && (uint32_t)(pr[j] >> 32) < R[i])
+                j++;
+            if (j == cnt || (uint32_t)(pr[j] >> 32) != R[i]) {
+                wrong = true;
+                bad = R[i];
+                found = false;
+            } else {
+                pos[i] = (uint32_t)pr[j];
+            }
+        }
+        for (size_t i = 0, j = 0; i < ka && !wrong; ++i) {   /* A ascending */
+            while (j < cnt && (uint32_t)(pr[j] >> 32) < A[i])
+                j++;
+            if (j < cnt && (uint32_t)(pr[j] >> 32) == A[i]) {
+                wrong = true;
+                bad = A[i];
+                found = true;
+            }
+        }
+        free(pr);
+        if (!wrong && kr > 1)
+            sort_u32(pos, u->list.v + kr, kr);   /* room: 2 (cnt + ne) + 1 words */
     } else {
-        /* Many edits: the list sorted and merged with them (merge_edits checks them), then
-         * written whole, in place (a worker's lists fit, else they were deferred above). */
+        /* Edits for an eighth of the list or more (every leaf at 100% moved): the list sorted
+         * and merged with them (merge_edits checks them), then written whole, in place (a
+         * worker's lists fit, else they were deferred above): fewer steps than the places
+         * found and filled one by one, for words that would mostly be written anyway. */
         if (!grow((void **)&u->list.v, &u->list.cap, 3 * cnt + ka + 1, sizeof *u->list.v)) {
             if (u->par) {
                 u->deferred = true;
@@ -3144,7 +3191,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         }
         uint32_t *now = u->list.v, *tmp = now + cnt, *out = tmp + cnt;
         memcpy(now, L, cnt * sizeof *now);
-        sort_u32(now, tmp, cnt);
+        if (!ascending_u32(now, cnt))
+            sort_u32(now, tmp, cnt);
         size_t n = merge_edits(now, cnt, R, kr, A, ka, out, &bad, &found);
         if (n == SIZE_MAX) {
             if (u->par) {
@@ -3366,7 +3414,7 @@ static insitu_result apply_leaf(updater *u, uint32_t node, const uint64_t *rem, 
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
     uint32_t *now = u->list.v, *out = u->list.v + cnt + ka;
     size_t have = leaf_live(t, nd, now), n;
-    if (!leaf_gapped(nd) && have > 1)   /* a dense list is a set in any order (DENSE LISTS) */
+    if (!leaf_gapped(nd) && !ascending_u32(now, have))   /* a set in any order (DENSE LISTS) */
         sort_u32(now, out, have);
     uint32_t bad = 0;
     bool in_it = false;
