@@ -470,6 +470,7 @@ float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
 //    leaf streamed for more hits than the local list holds, a pile merged at one projection)
 //    are taken in fixed point (fx_add), where addition is associative.
 int c_sortcost = 0;   // the walk's hits' sort charge, k (k - 1) / 2 summed over its leaves
+const int BIG_LEAF = 1024;
 
 // Lists the particles hit and projected in [t, t_end).
 // Returns where the list stops being complete: t_end, the first projection left out
@@ -517,6 +518,13 @@ float walk(vec3 o, vec3 d, float t, float t_end, out bool overflow, out bool out
         // work for each set bit alone.
         // A block is 32 particles, the holes between them left out (h_i: its particles).
         int n0 = c_n;
+        // A leaf of more than BIG_LEAF particles goes straight to the heap pass below, which
+        // takes one read of its list (a scan that overflowed would be charged a whole read
+        // first: ORDER-FREE LISTS); the chunk then ends at the leaf's end or the heap's cut.
+        if (count > uint(BIG_LEAF)) {
+            full = true;
+            break;
+        }
         // Its cost, whatever its list's order: a block, an entry and a hit (up to the one
         // that overflows the list) each count one.
         int nblk = int((min(count, 1u << 28) + 31u) / 32u);

@@ -850,18 +850,19 @@ static void render_after_updates(void)
  * (leaves of tens of particles, a few hits a leaf), one leaf of 198 particles many on a ray
  * (the project walk's overflow heap, the exact and sample gathers' streamed overflow) with 48
  * of them at one centre (more than the local list projected at one point: c_merge_at), and a
- * dense cloud in big leaves; every point mode, sort on and off, the default budget and a
- * small one (more passes, a pass ending at a leaf whose cost depends on what it holds). */
+ * dense cloud in big leaves, and one leaf of 1100 particles (the project walk's heap pass
+ * alone); every point mode, sort on and off, the default budget and a small one (more passes,
+ * a pass ending at a leaf whose cost depends on what it holds). */
 static void render_shuffled_lists(void)
 {
     insitu__msg m = {{0}};
     const int W = 48, H = 40;
     float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
     int frames = 0, multi_pass = 0;
-    for (int scene = 0; scene < 3; ++scene) {
+    for (int scene = 0; scene < 4; ++scene) {
         insitu__renderer *ren = su_renderer();
         insitu__camera cam;
-        if (scene == 1)
+        if (scene == 1 || scene == 3)
             su_camera(&cam, 0.5, 0.5, 40.0, 0.5, 0.5, 0.5, 0.75, W, H);
         else
             su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
@@ -869,7 +870,7 @@ static void render_shuffled_lists(void)
         insitu__camera_view(&cam, 0, &v);
         plist p;
         rng_s = 0x5u + (uint64_t)scene;
-        pl_init(&p, scene == 0 ? 4000 : scene == 1 ? 0 : 3000);
+        pl_init(&p, scene == 0 ? 4000 : scene == 2 ? 3000 : 0);
         if (scene == 1) {   /* test_particles' list_overflow scene */
             for (int i = 0; i < 198; ++i) {
                 pl_add(&p);
@@ -890,21 +891,33 @@ static void render_shuffled_lists(void)
         if (scene == 2)
             for (size_t i = 0; i < p.n; ++i)
                 p.radius[i] *= 3;
+        if (scene == 3)   /* one leaf of 1100 (over the walk's BIG_LEAF: the heap pass alone) */
+            for (int i = 0; i < 1100; ++i) {
+                pl_add(&p);
+                double *q = p.pos + 3 * (p.n - 1);
+                q[0] = 0.5 + 0.12 * sin(0.7 * i);
+                q[1] = 0.5 + 0.12 * cos(1.3 * i);
+                q[2] = 0.1 + 0.8 * i / 1100.0;
+                p.radius[p.n - 1] = 0.06;
+                p.sigma[p.n - 1] = 0.5;
+            }
         insitu__particle_set ps;
         pl_set(&p, &ps, false);
         for (int mode = 0; mode < 3; ++mode)
         for (int sort = 0; sort < 2; ++sort)
         for (int small = 0; small < 2; ++small) {
+            if (scene == 3 && mode != 1)
+                continue;   /* (exact and sample stream such a leaf each step: 60 passes) */
             insitu__render_settings rs;
             su_settings(&rs, INSITU__QUALITY_HIGH);
             rs.point_mode = mode == 0 ? INSITU__POINTS_EXACT : mode == 1 ? INSITU__POINTS_PROJECT
                                                                          : INSITU__POINTS_SAMPLE;
             rs.sort = sort;
-            rs.leaf_threshold = scene == 1 ? 100000 : scene == 0 ? 16 : 64;
+            rs.leaf_threshold = scene == 1 || scene == 3 ? 100000 : scene == 0 ? 16 : 64;
             set_particles_ok(ren, &ps, &rs, -1);
             /* small: a few leaves a pass (scene 2's biggest leaf gathers ~1000 particles, scene
              * 1's walk takes its leaf twice: the scan that overflows, the heap) */
-            int budget = scene == 2 ? 2400 : scene == 1 ? 1500 : 1200;
+            int budget = scene == 3 ? 3000 : scene == 2 ? 2400 : scene == 1 ? 1500 : 1200;
             if (small)
                 insitu__renderer_set_budget(ren, budget);
             else
@@ -929,7 +942,8 @@ static void render_shuffled_lists(void)
             printf("scene %d, %s, sort %s, budget %s: %d passes, %zu of %d pixels lit; after two "
                    "shuffles of every list, at most %zu of %d floats differ (want 0)\n", scene,
                    mode == 0 ? "exact" : mode == 1 ? "project" : "sample", sort ? "on" : "off",
-                   small ? (scene == 2 ? "2400" : scene == 1 ? "1500" : "1200") : "default", passes, lit, W * H, worst,
+                   small ? (scene == 3 ? "3000" : scene == 2 ? "2400" : scene == 1 ? "1500" : "1200")
+                         : "default", passes, lit, W * H, worst,
                    W * H * 4);
             CHECK_EQ_INT(worst, 0);
             CHECK(lit > (size_t)(W * H) / 20);
