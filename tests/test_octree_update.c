@@ -591,7 +591,7 @@ static void gpu_lists_exact(void)
 }
 
 /* [render] update_lists: holes and dense pick the kind whatever the device, auto (0) gives
- * the device's own back (dense on a software rasteriser), and a change applies from the next
+ * the default back (dense on every device), and a change applies from the next
  * step on with the tree kept: the lists edited then are of the new kind, the sets right. */
 static void update_lists_setting(void)
 {

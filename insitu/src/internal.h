@@ -497,9 +497,10 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
                                            const insitu__particle_set *next, const uint32_t *list,
                                            size_t listed, insitu__octree_delta *delta,
                                            insitu__msg *m);
-/* on (a build's default): later updates edit leaf lists with holes (octree.c, HOLES: a few
- * words an edit, the shader reads the holes); off: they keep lists dense (an edit rewrites the
- * rest of its list; DENSE LISTS). Either gives the same leaves and particle sets. */
+/* on: later updates edit leaf lists with holes (octree.c, HOLES: lists stay sorted, an
+ * addition moves a few words, the shader reads the holes); off (a build's default): they keep
+ * lists dense, as sets in any order (a word an edit; DENSE LISTS). Either gives the same
+ * leaves and particle sets. */
 void insitu__octree_set_holes(insitu__octree *t, bool on);
 /* on (the default): updates cut new list reservations from the ones lists gave up (octree.c,
  * REUSE); off (tests): always at the end of the entries. */

@@ -16,9 +16,9 @@
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,
  *   other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms
- * update_*: the renderer's own kind of lists (`lists`: dense on a software rasteriser, holes
- * on a GPU: insitu__renderer_set_list_holes); other_update_*: a third renderer pinned to the
- * other kind, timed in the same steps. first_*: the first timed step alone, the first update
+ * update_*: the renderer's own kind of lists (`lists`: dense, the default on every device,
+ * unless --lists holes: insitu__renderer_set_list_holes); other_update_*: a third renderer
+ * pinned to the other kind, timed in the same steps. first_*: the first timed step alone, the first update
  * after the renderers' build (the slack of octree.c's LEAF SLACK is for it).
  * --ids: the particles carry ids (their index; the order never changes), so every step is
  * matched by id. --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
