@@ -903,7 +903,7 @@ void main()
         }
         // Gather the particles whose chord meets this segment.
         l_n = 0;
-        bool overflow = false;
+        bool overflow = false, ascending = true;
         float rmin = 1e30;
         for (uint e = 0u; e < span; ++e) {
             uint i = ENTRY(offset + e);
@@ -922,6 +922,7 @@ void main()
             if (tc + h <= t || tc - h >= seg_end)
                 continue;
             if (l_n < LOCAL_MAX) {
+                ascending = ascending && (l_n == 0 || i > l_idx[l_n - 1]);
                 l_idx[l_n] = i;
                 l_tc[l_n] = tc;
                 l_d2[l_n] = d2;
@@ -937,7 +938,7 @@ void main()
             // in particle order, whatever the list's (ORDER-FREE LISTS, at walk); charged its
             // bound, which seg_cost kept room for
             it += l_n * (l_n - 1) / 2;
-            for (int a = 1; a < l_n; ++a) {
+            for (int a = 1; a < (ascending ? 0 : l_n); ++a) {
                 uint ki = l_idx[a];
                 float kt = l_tc[a], kd = l_d2[a];
                 int b = a - 1;
