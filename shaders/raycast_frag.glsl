@@ -455,20 +455,22 @@ float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
     return tc;
 }
 
-// ORDER-FREE LISTS. A leaf's list is a set: an update (octree.c, DENSE LISTS) removes a
-// particle by moving the list's last word into its place and adds one at the end, so an
-// updated tree's lists hold a fresh build's particles in another order. Frames must still
-// equal the fresh build's bit for bit, so nothing a ray computes or charges to `it` (which
-// decides where a pass ends) may depend on that order:
+// ORDER-FREE LISTS. A leaf's list is a set: an update (octree.c, DENSE LISTS) puts an
+// arriving particle in a departed one's word, or the list's last word there, or the arrival
+// after the list, so an updated tree's lists hold a fresh build's particles in another
+// order. Frames must still equal the fresh build's bit for bit, so nothing a ray computes or
+// charges to `it` (which decides where a pass ends) may depend on that order:
 //  - the walk checks a leaf's whole cost before it (its blocks, entries and hits, bounded by
 //    what the leaf holds) and charges it after, never within;
 //  - the hits are sorted by (projection, particle) and the sort charged k (k - 1) / 2 for the
 //    k hits of each leaf (the walk's leaves come in ray order, so only a leaf's own hits can
 //    be out of order); the overflow heap's sift-down has no loop, and the heap pass charges
 //    its entries and its heapify alone;
-//  - the exact and sample gathers are sorted by particle, and the sums over a whole list (a
-//    leaf streamed for more hits than the local list holds, a pile merged at one projection)
-//    are taken in fixed point (fx_add), where addition is associative.
+//  - a leaf of more than BIG_LEAF particles goes to the heap pass alone (one read charged);
+//  - the exact and sample gathers are sorted by particle (a sort charged its bound, skipped
+//    when the gather is in order already), and the sums over a whole list (a leaf streamed
+//    for more hits than the local list holds, a pile merged at one projection) are taken in
+//    fixed point (fx_add), where addition is associative.
 int c_sortcost = 0;   // the walk's hits' sort charge, k (k - 1) / 2 summed over its leaves
 const int BIG_LEAF = 1024;
 

@@ -2829,6 +2829,16 @@ static bool u_note_entries(updater *u, size_t first, size_t count)
     return true;
 }
 
+/* What a worker of the threaded edits cannot do (APPLY THREADS) it leaves to the calling
+ * thread: the leaf deferred, nothing said; on the calling thread, res. */
+static insitu_result u_defer(updater *u, insitu_result res)
+{
+    if (!u->par)
+        return res;
+    u->deferred = true;
+    return INSITU_OK;
+}
+
 /* A note that could not be kept: the delta then covers everything (dirty_failed). */
 static void u_notes_failed(updater *u)
 {
@@ -3107,11 +3117,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         return INSITU_OK;
     }
     if (!grow((void **)&u->list.v, &u->list.cap, 2 * (cnt + ne) + 1, sizeof *u->list.v)) {
-        if (u->par) {
-            u->deferred = true;
-            return INSITU_OK;
-        }
-        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+        return u_defer(u, insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                       "octree update: out of memory"));
     }
     if (leaf_gapped(nd)) {
         uint32_t *now = u->list.v, *out = u->list.v + cnt + ne, bad = 0;
@@ -3145,11 +3152,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
          * merged with the edits, then the edits in place as below (a word each). */
         uint64_t *pr = malloc(2 * cnt * sizeof *pr);
         if (!pr) {
-            if (u->par) {
-                u->deferred = true;
-                return INSITU_OK;
-            }
-            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+            return u_defer(u, insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                           "octree update: out of memory"));
         }
         for (size_t j = 0; j < cnt; ++j)
             pr[j] = (uint64_t)L[j] << 32 | j;
@@ -3183,11 +3187,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
          * worker's lists fit, else they were deferred above): fewer steps than the places
          * found and filled one by one, for words that would mostly be written anyway. */
         if (!grow((void **)&u->list.v, &u->list.cap, 3 * cnt + ka + 1, sizeof *u->list.v)) {
-            if (u->par) {
-                u->deferred = true;
-                return INSITU_OK;
-            }
-            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree update: out of memory");
+            return u_defer(u, insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                           "octree update: out of memory"));
         }
         uint32_t *now = u->list.v, *tmp = now + cnt, *out = tmp + cnt;
         memcpy(now, L, cnt * sizeof *now);
@@ -3195,11 +3196,7 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
             sort_u32(now, tmp, cnt);
         size_t n = merge_edits(now, cnt, R, kr, A, ka, out, &bad, &found);
         if (n == SIZE_MAX) {
-            if (u->par) {
-                u->deferred = true;
-                return INSITU_OK;
-            }
-            return disagree(node, bad, found, m);
+            return u_defer(u, disagree(node, bad, found, m));
         }
         bool moved = n > nd->cap;
         if (moved) {
@@ -3215,13 +3212,8 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
             u_notes_failed(u);
         return INSITU_OK;
     }
-    if (wrong) {
-        if (u->par) {   /* the calling thread finds it again and says so */
-            u->deferred = true;
-            return INSITU_OK;
-        }
-        return disagree(node, bad, found, m);
-    }
+    if (wrong)   /* (a worker's: the calling thread finds it again and says so) */
+        return u_defer(u, disagree(node, bad, found, m));
     if (newn > nd->cap) {   /* moved: the list less its removals, then the additions */
         uint32_t old_off = nd->link;
         if (!relocate(t, node, newn))
