@@ -467,7 +467,7 @@ float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
 //    be out of order); the overflow heap's sift-down has no loop, and the heap pass charges
 //    its entries and its heapify alone;
 //  - a leaf of more than BIG_LEAF particles goes to the heap pass alone (one read charged);
-//  - the exact and sample gathers are sorted by particle (a sort charged its bound, skipped
+//  - the exact and sample gathers are sorted by particle (a sort charged its bound, not run
 //    when the gather is in order already), and the sums over a whole list (a leaf streamed
 //    for more hits than the local list holds, a pile merged at one projection) are taken in
 //    fixed point (fx_add), where addition is associative.
