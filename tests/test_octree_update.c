@@ -1554,8 +1554,111 @@ static void find_threads_same(void)
     free(fb);
 }
 
+/* WALK VIEW: the AVX-512 walk (a node's 64 grandchildren at once, through the view of the
+ * nodes) reaches the inner nodes and leaves, with the same count-sum shares in the same order,
+ * as the plain walk, for the tree's own particles and for probe spheres placed to test every
+ * tie: centres on the quarter-cell grid of each depth, or a Pythagorean offset from it ((3, 4,
+ * 0), (1, 2, 2), (2, 3, 6) quarters), radii that reach a bound exactly (5, 3, 7 quarters, or
+ * whole cells), one ulp under and over, and a few tiny and huge ones. Then the same update steps
+ * run on the plain walk (insitu__octree_set_simd 0) and on the view give the same tree, word
+ * for word. */
+static void walk_view_same(void)
+{
+    rng_s = 0x77A1CULL;
+    plist p;
+    pl_init(&p, 6000);
+    pl_corners(&p);
+    insitu__particle_set ps, pp;
+    pl_set(&p, &ps, false);
+    insitu__octree *t = NULL;
+    insitu__msg m = {{0}};
+    CHECK(insitu__octree_build(&ps, 8, 12, &t, &m) == INSITU_OK);
+    if (!t)
+        return;
+    insitu__octree_stats st;
+    insitu__octree_get_stats(t, &st);
+    long own = insitu__octree_check_walks(t, &ps);
+    if (own == -1) {
+        /* no AVX-512 here (or the view is off): the plain walk is the only one */
+        printf("no walk view on this machine (no AVX-512): the plain walk alone\n");
+        CHECK(!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512bw") ||
+              !__builtin_cpu_supports("avx512vl"));
+        insitu__octree_free(&t);
+        pl_free(&p);
+        return;
+    }
+    CHECK_EQ_INT(own, 0);
+    double rmin[3], rsize;
+    insitu__octree_root(t, rmin, &rsize);
+    enum { PROBES = 24000 };
+    double *pos = malloc(3 * PROBES * sizeof *pos), *rad = malloc(PROBES * sizeof *rad);
+    const int off[4][3] = {{0, 0, 0}, {3, 4, 0}, {1, 2, 2}, {2, 3, 6}};
+    const double len[4] = {0, 5, 3, 7};
+    for (size_t i = 0; i < PROBES; ++i) {
+        int d = 1 + (int)ui((size_t)st.depth + 1);   /* quarters of a depth-d cell's children */
+        double h4 = ldexp(rsize, -(d + 2));
+        size_t cells = (size_t)1 << (d + 2);
+        int o = (int)ui(4), kind = (int)ui(8);
+        for (int k = 0; k < 3; ++k) {
+            int sgn = ur() < 0.5 ? -1 : 1;
+            pos[3 * i + k] = rmin[k] + (double)ui(cells + 1) * h4 + sgn * off[o][(k + (int)i) % 3] * h4;
+        }
+        double r = o ? len[o] * h4 : (double)(1 + ui(6)) * h4;
+        if (kind == 1)
+            r = nextafter(r, 0.0);
+        else if (kind == 2)
+            r = nextafter(r, INFINITY);
+        else if (kind == 3)
+            r = ldexp(r, 1 + (int)ui(3));   /* a whole cell or a few */
+        else if (kind == 4)
+            r = i % 2 ? 1e-9 * h4 : 4.0 * rsize;
+        rad[i] = r;
+    }
+    insitu__particle_set probe;
+    memset(&probe, 0, sizeof probe);
+    probe.count = PROBES;
+    probe.pos = pos;
+    probe.radius = rad;
+    long differ = insitu__octree_check_walks(t, &probe);
+    printf("tree of %zu particles (depth %d, %zu leaves): own spheres differ %ld, %d probe "
+           "spheres differ %ld (want 0, 0)\n", ps.count, st.depth, st.leaves, own, PROBES, differ);
+    CHECK_EQ_INT(differ, 0);
+    free(pos);
+    free(rad);
+    insitu__octree_free(&t);
+
+    /* the same steps on the plain walk and on the view */
+    insitu__octree *ta = NULL, *tb = NULL;
+    CHECK(insitu__octree_build(&ps, 16, 16, &ta, &m) == INSITU_OK);
+    CHECK(insitu__octree_build(&ps, 16, 16, &tb, &m) == INSITU_OK);
+    plist prev;
+    memset(&prev, 0, sizeof prev);
+    size_t updated = 0;
+    for (int step = 0; step < 8 && ta && tb; ++step) {
+        pl_keep(&prev, &p);
+        pl_move_to_others(&p, 60, p.n - 8);
+        pl_set(&prev, &pp, false);
+        pl_set(&p, &ps, false);
+        insitu__octree_delta da, db;
+        insitu__octree_set_simd(0);
+        CHECK(insitu__octree_update(ta, &pp, &ps, &da, &m) == INSITU_OK);
+        insitu__octree_set_simd(2);
+        CHECK(insitu__octree_update(tb, &pp, &ps, &db, &m) == INSITU_OK);
+        CHECK_EQ_INT(da.updated, db.updated);
+        CHECK_EQ_INT(da.moved, db.moved);
+        updated += da.updated && db.updated;
+        CHECK(insitu__octree_same(ta, tb));
+    }
+    printf("8 steps of 60 moved: %zu updated on both walks, trees the same\n", updated);
+    CHECK_EQ_INT(updated, 8);
+    insitu__octree_free(&ta);
+    insitu__octree_free(&tb);
+    pl_free(&prev);
+    pl_free(&p);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
-           {"walks_threads_same", walks_threads_same}, {"find_threads_same", find_threads_same},
+           {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},

@@ -508,6 +508,12 @@ void insitu__octree_set_reuse(insitu__octree *t, bool on);
 /* Tests: puts every list without holes in another order (a shuffle from seed), as updates'
  * edits may leave it (octree.c, DENSE LISTS): the shader must render the same frame. */
 void insitu__octree_shuffle_lists(insitu__octree *t, uint64_t seed);
+/* Tests: walks each sphere of ps (any spheres; the tree need not hold them) down t with the
+ * plain walk and with the walk view (octree.c, WALK VIEW) and counts the spheres whose inner
+ * nodes or leaves (with their count-sum shares) differ, in content or order: 0 when they all
+ * agree; -1 where no view is made (no AVX-512, insitu__octree_set_simd below 2, ...), -2 out
+ * of memory. */
+long insitu__octree_check_walks(insitu__octree *t, const insitu__particle_set *ps);
 /* Writes `count` words of the GPU node encoding starting at word `first` (as
  * insitu__octree_encode would) into out. The range must lie inside the node words. */
 void insitu__octree_encode_nodes(const insitu__octree *t, size_t first, size_t count, uint32_t *out);

@@ -207,6 +207,7 @@ typedef struct scratch {
     u64vec rem, add, sort;
     u64vec keys;               /* radix_sort_ranges: keys, then the ranges' copy */
     u32vec hist;               /* sort_edits: a count per node */
+    u32vec view;               /* the walks' view of the nodes (WALK VIEW) */
     walker w[WALK_THREADS];    /* after keys: insitu__octree_update_listed keeps them here */
 } scratch;
 
@@ -233,6 +234,7 @@ static void scratch_release(scratch *sc, size_t keep)
     DROP_BIG(&sc->sort, keep);
     DROP_BIG(&sc->keys, keep);
     DROP_BIG(&sc->hist, keep);
+    DROP_BIG(&sc->view, keep);
     for (int i = 0; i < WALK_THREADS; ++i) {
         walker *w = &sc->w[i];
         DROP_BIG(&w->inner[0], keep);
@@ -2625,6 +2627,143 @@ static bool walk_particle(const insitu__octree *t, const double c[3], double r, 
     return true;
 }
 
+/* WALK VIEW. walk_particle's time at 1M particles was not its arithmetic alone: a child_mask
+ * for each inner node and another for each leaf that keeps a count sum (98% of them), and a
+ * branch on each of a node's 8 children. Where the CPU has AVX-512, walk_view computes, at
+ * each inner node, the sphere against its 64 grandchildren at once (grand_mask: the cell cut
+ * in quarters along each axis, distances squared per axis, then (x + y) + z for every
+ * quarter, 8 lanes a compare). A child's bit is the or of its 8 grandchildren's bits, and a
+ * leaf child's share of its count sum their popcount, both exactly child_mask's:
+ *   - the quarters' bounds (4q + m) h/4 are the children's (2q + c) h/2 and the grandchildren's
+ *     (2(2q + c) + m') h/4 to the bit: the same real products, one rounding each, a power of
+ *     two apart (walk_view is not used where a cell of the tree's depth would be subnormal);
+ *   - along an axis a child's distance is the lesser of its two quarters' (the same
+ *     subtraction, or 0), and rounding is monotone, so its (x + y) + z is the least of its
+ *     grandchildren's: within r^2 exactly when one of them is.
+ * The walk reads the nodes through `view`, a word per node made at the start of each update
+ * (link << 2 | CSUM << 1 | internal: 280 KB at 1M particles, not the nodes' 2 MB), and its
+ * children go to the stack or the leaves without a branch on which. Its leaves and inner
+ * nodes, and their order, are walk_particle's (test: octree_update.walk_view_same). At 1M
+ * particles it took a walk from ~1.2 to ~0.75 us on this machine (a probe of 20,000 walks). */
+#if HAVE_MASK_PASS_AVX512
+#define WALK_VIEW 1
+
+/* bit i + 4j + 16k: the sphere (p, r^2) overlaps quarter (i, j, k) of the cell at q (cells of
+ * 4 h4). */
+__attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
+static ALWAYS_INLINE uint64_t grand_mask(const double p[3], double r2, const uint32_t q[3],
+                                         double h4)
+{
+    __m512d off = _mm512_set_pd(3, 2, 1, 0, 3, 2, 1, 0);
+    __m512d base = _mm512_set_pd(4.0 * q[1], 4.0 * q[1], 4.0 * q[1], 4.0 * q[1], 4.0 * q[0],
+                                 4.0 * q[0], 4.0 * q[0], 4.0 * q[0]);
+    __m512d H = _mm512_set1_pd(h4), first = _mm512_add_pd(base, off);
+    __m512d lo = _mm512_mul_pd(first, H);
+    __m512d hi = _mm512_mul_pd(_mm512_add_pd(first, _mm512_set1_pd(1.0)), H);
+    __m512d P = _mm512_set_pd(p[1], p[1], p[1], p[1], p[0], p[0], p[0], p[0]);
+    /* axis_dist: max(lo - p, p - hi), then 0 for a negative (max with 0: the same value) */
+    __m512d d = _mm512_max_pd(_mm512_max_pd(_mm512_sub_pd(lo, P), _mm512_sub_pd(P, hi)),
+                              _mm512_setzero_pd());
+    __m512d sq = _mm512_mul_pd(d, d);   /* x quarters in lanes 0-3, y in 4-7 */
+    __m512d sx = _mm512_permutexvar_pd(_mm512_set_epi64(3, 2, 1, 0, 3, 2, 1, 0), sq);
+    __m512d xy0 = _mm512_add_pd(sx, _mm512_permutexvar_pd(_mm512_set_epi64(5, 5, 5, 5, 4, 4, 4, 4), sq));
+    __m512d xy1 = _mm512_add_pd(sx, _mm512_permutexvar_pd(_mm512_set_epi64(7, 7, 7, 7, 6, 6, 6, 6), sq));
+    __m256d fz = _mm256_add_pd(_mm256_set1_pd(4.0 * q[2]), _mm256_set_pd(3, 2, 1, 0));
+    __m256d hz = _mm256_set1_pd(h4), pz = _mm256_set1_pd(p[2]);
+    __m256d lz = _mm256_mul_pd(fz, hz), uz = _mm256_mul_pd(_mm256_add_pd(fz, _mm256_set1_pd(1.0)), hz);
+    __m256d dz = _mm256_max_pd(_mm256_max_pd(_mm256_sub_pd(lz, pz), _mm256_sub_pd(pz, uz)),
+                               _mm256_setzero_pd());
+    double sz[4];
+    _mm256_storeu_pd(sz, _mm256_mul_pd(dz, dz));
+    __m512d R2 = _mm512_set1_pd(r2);
+    uint64_t m = 0;
+    for (int k = 0; k < 4; ++k) {
+        __m512d z = _mm512_set1_pd(sz[k]);
+        uint64_t a = _mm512_cmp_pd_mask(_mm512_add_pd(xy0, z), R2, _CMP_LE_OQ);
+        uint64_t b = _mm512_cmp_pd_mask(_mm512_add_pd(xy1, z), R2, _CMP_LE_OQ);
+        m |= (a | b << 8) << (16 * k);
+    }
+    return m;
+}
+
+/* walk_particle through the view (see WALK VIEW); the same leaves and inner nodes in the same
+ * order. */
+__attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
+static bool walk_view(const insitu__octree *t, const uint32_t *view, const double c[3], double r,
+                      u32vec *inner, u64vec *leaves)
+{
+    inner->n = leaves->n = 0;
+    struct { uint32_t node, depth, coord[3]; } stack[8 * (MAX_DEPTH_LIMIT + 2)];
+    int sp = 0;
+    double p[3], r2 = r * r;
+    for (int k = 0; k < 3; ++k)
+        p[k] = c[k] - t->root_min[k];
+    stack[0].node = stack[0].depth = 0;
+    stack[0].coord[0] = stack[0].coord[1] = stack[0].coord[2] = 0;
+    sp = 1;
+    while (sp > 0) {
+        --sp;
+        uint32_t node = stack[sp].node, depth = stack[sp].depth;
+        uint32_t q[3] = {stack[sp].coord[0], stack[sp].coord[1], stack[sp].coord[2]};
+        if (!vec_push(inner, node) ||
+            (leaves->cap < leaves->n + 8 &&
+             !grow((void **)&leaves->v, &leaves->cap, leaves->n + 8, sizeof *leaves->v)))
+            return false;
+        uint64_t g = grand_mask(p, r2, q, t->cell[depth + 2]);
+        /* each child's 8 bits or'd onto its first, bit 2cx + 8cy + 32cz, then packed */
+        uint64_t f = g | g >> 1;
+        f |= f >> 4;
+        f |= f >> 16;
+        unsigned mk = (unsigned)((f & 1u) | (f >> 1 & 2u) | (f >> 6 & 4u) | (f >> 7 & 8u) |
+                                 (f >> 28 & 16u) | (f >> 29 & 32u) | (f >> 34 & 64u) |
+                                 (f >> 35 & 128u));
+        uint32_t link = view[node] >> 2;
+        uint64_t *lv = leaves->v;
+        size_t ln = leaves->n;
+        while (mk) {
+            unsigned ch = (unsigned)__builtin_ctz(mk);
+            mk &= mk - 1;
+            unsigned sh = 2u * (ch & 1u) + 8u * ((ch >> 1) & 1u) + 32u * (ch >> 2);
+            uint32_t child = link + ch, w = view[child], in = w & 1u;
+            stack[sp].node = child;   /* kept when inner */
+            stack[sp].depth = depth + 1;
+            stack[sp].coord[0] = 2u * q[0] + (ch & 1u);
+            stack[sp].coord[1] = 2u * q[1] + ((ch >> 1) & 1u);
+            stack[sp].coord[2] = 2u * q[2] + (ch >> 2);
+            sp += (int)in;
+            unsigned pc = (unsigned)__builtin_popcountll(g & (UINT64_C(0x330033) << sh));
+            lv[ln] = (uint64_t)child << 4 | (w & 2u ? pc : PC_NONE);   /* kept when a leaf */
+            ln += !in;
+        }
+        leaves->n = ln;
+    }
+    return true;
+}
+#endif
+
+/* The walk view of t into *view (see WALK VIEW); false where walk_particle walks instead (no
+ * AVX-512, a scalar or AVX2 pass asked for, 2^30 nodes or more, a cell at the tree's depth
+ * subnormal, out of memory). */
+static bool make_view(const insitu__octree *t, u32vec *view)
+{
+#if WALK_VIEW
+    if (use_simd < 2 || !have_avx512() || t->node_count >= (UINT32_C(1) << 30) ||
+        !(t->cell[t->max_depth + 2] >= DBL_MIN) ||
+        !grow((void **)&view->v, &view->cap, t->node_count, sizeof *view->v))
+        return false;
+    for (size_t i = 0; i < t->node_count; ++i) {
+        const onode *nd = &t->nodes[i];
+        view->v[i] = nd->internal ? nd->link << 2 | 1u : (nd->flags & NODE_CSUM) ? 2u : 0u;
+    }
+    view->n = t->node_count;
+    return true;
+#else
+    (void)t;
+    (void)view;
+    return false;
+#endif
+}
+
 /* Marks a node and its ancestors for the restructuring pass. */
 static void touch_path(insitu__octree *t, uint32_t node)
 {
@@ -3724,23 +3863,6 @@ static bool same_leaves(const u64vec *a, const u64vec *b)
     return true;
 }
 
-static int cmp_u64(const void *a, const void *b)
-{
-    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
-    return x < y ? -1 : x > y;
-}
-
-/* A sphere's leaves (a handful; qsort's calls cost more than the sorting): insertion sort,
- * qsort for long lists. */
-static void sort_small_u64(uint64_t *a, size_t n)
-{
-    if (n > 32) {
-        qsort(a, n, sizeof *a, cmp_u64);
-        return;
-    }
-    insertion_sort_u64(a, n);
-}
-
 /* WALKS. An update walks each changed particle's old and new sphere down the tree (the
  * leaves it overlapped and overlaps, and the inner nodes on the way): most of its time at 1%
  * moved. The walks only read the tree, so the changed slots go in chunks of WALK_CHUNK, each
@@ -3764,6 +3886,7 @@ typedef struct walk_pass {
     const insitu__octree *t;
     const insitu__particle_set *prev, *next;
     const uint32_t *list;
+    const uint32_t *view;      /* WALK VIEW; NULL: walk_particle */
     size_t nold, nnew;
     size_t k0, k1;             /* this chunk of the changed slots */
     _Atomic size_t piece;      /* its next piece of WALK_PIECE slots */
@@ -3805,13 +3928,35 @@ static bool walk_piece(const walk_pass *wp, walker *w, size_t k0, size_t k1)
         if (has_old && has_new && same_particle(wp->prev, wp->next, s))
             continue;
         w->inner[0].n = w->leaves[0].n = w->inner[1].n = w->leaves[1].n = 0;
-        if ((has_old && !walk_particle(t, wp->prev->pos + 3 * s, wp->prev->radius[s], &w->inner[0],
-                                       &w->leaves[0])) ||
-            (has_new && !walk_particle(t, wp->next->pos + 3 * s, wp->next->radius[s], &w->inner[1],
-                                       &w->leaves[1])))
+        if (k + 4 < k1) {   /* a later slot's particle, old and new (scattered: misses) */
+            size_t s4 = wp->list ? wp->list[k + 4] : k + 4;
+            if (s4 < wp->nold) {
+                __builtin_prefetch(wp->prev->pos + 3 * s4);
+                __builtin_prefetch(wp->prev->radius + s4);
+            }
+            if (s4 < wp->nnew) {
+                __builtin_prefetch(wp->next->pos + 3 * s4);
+                __builtin_prefetch(wp->next->radius + s4);
+            }
+        }
+        bool walked;
+#if WALK_VIEW
+        if (wp->view)
+            walked = (!has_old || walk_view(t, wp->view, wp->prev->pos + 3 * s, wp->prev->radius[s],
+                                            &w->inner[0], &w->leaves[0])) &&
+                     (!has_new || walk_view(t, wp->view, wp->next->pos + 3 * s, wp->next->radius[s],
+                                            &w->inner[1], &w->leaves[1]));
+        else
+#endif
+            walked = (!has_old || walk_particle(t, wp->prev->pos + 3 * s, wp->prev->radius[s],
+                                                &w->inner[0], &w->leaves[0])) &&
+                     (!has_new || walk_particle(t, wp->next->pos + 3 * s, wp->next->radius[s],
+                                                &w->inner[1], &w->leaves[1]));
+        if (!walked)
             return false;
-        sort_small_u64(w->leaves[0].v, w->leaves[0].n);
-        sort_small_u64(w->leaves[1].v, w->leaves[1].n);
+        /* Two walks reach the same leaves in the same order when they reach the same set (the
+         * inner nodes they pass are those leaves' ancestors, taken in the tree's order), so
+         * the lists compare as they are. */
         bool same = has_old && has_new && same_leaves(&w->leaves[0], &w->leaves[1]);
         uint64_t head = (uint64_t)s | (uint64_t)same << 32 | (uint64_t)has_old << 33 |
                         (uint64_t)has_new << 34;
@@ -3946,6 +4091,38 @@ void insitu__octree_shuffle_lists(insitu__octree *t, uint64_t seed)
             w[k] = v;
         }
     }
+}
+
+long insitu__octree_check_walks(insitu__octree *t, const insitu__particle_set *ps)
+{
+    if (!t || !ps)
+        return -1;
+    for (int d = 0; d < MAX_DEPTH_LIMIT + 3; ++d)
+        t->cell[d] = ldexp(t->root_size, -d);
+    u32vec view = {0}, in[2] = {{0}};
+    u64vec lv[2] = {{0}};
+    long differ = -1;
+    if (make_view(t, &view)) {
+        differ = 0;
+#if WALK_VIEW
+        for (size_t i = 0; i < ps->count; ++i) {
+            if (!walk_particle(t, ps->pos + 3 * i, ps->radius[i], &in[0], &lv[0]) ||
+                !walk_view(t, view.v, ps->pos + 3 * i, ps->radius[i], &in[1], &lv[1])) {
+                differ = -2;
+                break;
+            }
+            differ += in[0].n != in[1].n || lv[0].n != lv[1].n ||
+                      (in[0].n && memcmp(in[0].v, in[1].v, in[0].n * sizeof *in[0].v)) ||
+                      (lv[0].n && memcmp(lv[0].v, lv[1].v, lv[0].n * sizeof *lv[0].v));
+        }
+#endif
+    }
+    free(view.v);
+    for (int k = 0; k < 2; ++k) {
+        free(in[k].v);
+        free(lv[k].v);
+    }
+    return differ;
 }
 
 void insitu__octree_set_holes(insitu__octree *t, bool on)
@@ -4248,7 +4425,8 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     t->erange_count = 0;
     size_t nold = prev->count, nnew = next->count, nmax = nold > nnew ? nold : nnew;
     size_t steps = list ? listed : nmax;
-    walk_pass wp = {t, prev, next, list, nold, nnew, 0, 0, 0, sc->w};
+    walk_pass wp = {t, prev, next, list, make_view(t, &sc->view) ? sc->view.v : NULL, nold, nnew,
+                    0, 0, 0, sc->w};
     for (size_t k0 = 0; k0 < steps; k0 += WALK_CHUNK) {
         wp.k0 = k0;
         wp.k1 = steps - k0 > WALK_CHUNK ? k0 + WALK_CHUNK : steps;
