@@ -3134,15 +3134,37 @@ __attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
 static size_t scan_avx512(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
                           uint32_t *pos, uint32_t *bad, bool *found, bool *ok)
 {
-    __m512i key[DENSE_SEARCH_MAX];
-    for (size_t e = 0; e < ne; ++e)
-        key[e] = _mm512_set1_epi32((int)E[e]);
     size_t j = 0;
+    /* 64 words a step, each edit's key broadcast once for four compares (the compiler had
+     * kept the keys in memory, a load and a loop step per compare) */
+    for (; j + 64 <= cnt; j += 64) {
+        __m512i w0 = _mm512_loadu_si512((const void *)(L + j));
+        __m512i w1 = _mm512_loadu_si512((const void *)(L + j + 16));
+        __m512i w2 = _mm512_loadu_si512((const void *)(L + j + 32));
+        __m512i w3 = _mm512_loadu_si512((const void *)(L + j + 48));
+        __mmask16 h0 = 0, h1 = 0, h2 = 0, h3 = 0;
+        for (size_t e = 0; e < ne; ++e) {
+            __m512i k = _mm512_set1_epi32((int)E[e]);
+            h0 |= _mm512_cmpeq_epi32_mask(w0, k);
+            h1 |= _mm512_cmpeq_epi32_mask(w1, k);
+            h2 |= _mm512_cmpeq_epi32_mask(w2, k);
+            h3 |= _mm512_cmpeq_epi32_mask(w3, k);
+        }
+        uint64_t hit = (uint64_t)h0 | (uint64_t)h1 << 16 | (uint64_t)h2 << 32 | (uint64_t)h3 << 48;
+        while (hit) {
+            size_t q = j + (size_t)__builtin_ctzll(hit);
+            hit &= hit - 1;
+            if (!scan_match(L, q, E, ne, kr, pos, bad, found)) {
+                *ok = false;
+                return j;
+            }
+        }
+    }
     for (; j + 16 <= cnt; j += 16) {
         __m512i w = _mm512_loadu_si512((const void *)(L + j));
         __mmask16 hit = 0;
         for (size_t e = 0; e < ne; ++e)
-            hit |= _mm512_cmpeq_epi32_mask(w, key[e]);
+            hit |= _mm512_cmpeq_epi32_mask(w, _mm512_set1_epi32((int)E[e]));
         while (hit) {
             size_t q = j + (size_t)__builtin_ctz(hit);
             hit &= (__mmask16)(hit - 1);
@@ -4254,6 +4276,7 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
 typedef struct apply_pass {
     const u64vec *rem, *add;
     const size_t *gi, *gj;     /* leaf k's edits: rem[gi[k] .. gi[k + 1]), add[gj[k] .. gj[k + 1]) */
+    const uint32_t *order;     /* the leaves k in the order of their lists in the entries */
     size_t groups;
     uint8_t *deferred;         /* per leaf: left to the calling thread */
     updater *w;                /* per thread */
@@ -4274,13 +4297,18 @@ static void apply_slice(void *ctx, int id)
     size_t pieces = (ap->groups + APPLY_PIECE - 1) / APPLY_PIECE;
     for (size_t k; (k = atomic_fetch_add(&ap->next, 1)) < pieces;) {
         size_t g0 = k * APPLY_PIECE, g1 = ap->groups - g0 > APPLY_PIECE ? g0 + APPLY_PIECE : ap->groups;
-        for (size_t g = g0; g < g1; ++g) {
+        for (size_t o = g0; o < g1; ++o) {
+            size_t g = ap->order[o];
             size_t i = ap->gi[g], j = ap->gj[g], i2 = ap->gi[g + 1], j2 = ap->gj[g + 1];
             /* (as apply_serial, further ahead: a dense leaf's edits are one pass over its list) */
-            if (g + 4 < g1)
-                __builtin_prefetch(&t->nodes[edit_leaf(ap->rem, ap->gi[g + 4], ap->add, ap->gj[g + 4])]);
-            if (g + 2 < g1)
-                prefetch_list(t, edit_leaf(ap->rem, ap->gi[g + 2], ap->add, ap->gj[g + 2]));
+            if (o + 4 < g1) {
+                size_t g4 = ap->order[o + 4];
+                __builtin_prefetch(&t->nodes[edit_leaf(ap->rem, ap->gi[g4], ap->add, ap->gj[g4])]);
+            }
+            if (o + 2 < g1) {
+                size_t g2 = ap->order[o + 2];
+                prefetch_list(t, edit_leaf(ap->rem, ap->gi[g2], ap->add, ap->gj[g2]));
+            }
             u->deferred = false;
             insitu_result r = apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j), ap->rem->v + i,
                                          i2 - i, ap->add->v + j, j2 - j, &m);
@@ -4306,14 +4334,18 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
         after_leaf(rem, &i, leaf);
         after_leaf(add, &j, leaf);
     }
-    int threads = t->threads < WALK_THREADS ? t->threads : WALK_THREADS;
+    int threads = t->threads < 1 ? 1 : t->threads < WALK_THREADS ? t->threads : WALK_THREADS;
     size_t *gi = malloc((groups + 1) * sizeof *gi), *gj = malloc((groups + 1) * sizeof *gj);
     uint8_t *deferred = malloc(groups ? groups : 1);
+    uint64_t *keys = malloc(2 * (groups ? groups : 1) * sizeof *keys);
+    uint32_t *order = malloc((groups ? groups : 1) * sizeof *order);
     updater w[WALK_THREADS];
-    if (!gi || !gj || !deferred) {
+    if (!gi || !gj || !deferred || !keys || !order || groups > UINT32_MAX) {
         free(gi);
         free(gj);
         free(deferred);
+        free(keys);
+        free(order);
         return apply_serial(u, rem, add, m);
     }
     size_t g = 0, i = 0, j = 0;
@@ -4326,9 +4358,18 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     }
     gi[groups] = rem->n;
     gj[groups] = add->n;
+    /* The lists in the order they lie in the entries: read in leaf order they were a jump each
+     * (at 1M particles, 62,000 lists: 19.5 ms to read them all that way, 6 ms in place order;
+     * a build lays lists out depth first, and numbers nodes 8 siblings at a time). */
+    for (size_t k = 0; k < groups; ++k)
+        keys[k] = (uint64_t)t->nodes[edit_leaf(rem, gi[k], add, gj[k])].link << 32 | k;
+    radix_sort_u64(keys, keys + groups, groups);
+    for (size_t k = 0; k < groups; ++k)
+        order[k] = (uint32_t)keys[k];
+    free(keys);
     for (int k = 0; k < threads; ++k)
         w[k] = (updater){.t = t, .next = u->next, .par = true};
-    apply_pass ap = {rem, add, gi, gj, groups, deferred, w, {{0}}, 0};
+    apply_pass ap = {rem, add, gi, gj, order, groups, deferred, w, {{0}}, 0};
     for (int k = 0; k < WALK_THREADS; ++k)
         ap.fail[k].group = SIZE_MAX;
     (void)run_parallel(threads, apply_slice, &ap);   /* any threads started do every piece */
@@ -4362,6 +4403,7 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     free(gi);
     free(gj);
     free(deferred);
+    free(order);
     return res;
 }
 
@@ -4453,7 +4495,7 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     sort_tmp = sortv.v;
     sort_edits(rem.v, sort_tmp, rem.n, t->node_count, &sc->hist);
     sort_edits(add.v, sort_tmp, add.n, t->node_count, &sc->hist);
-    res = t->threads > 1 && rem.n + add.n >= APPLY_PAR_MIN
+    res = rem.n + add.n >= APPLY_PAR_MIN
               ? apply_threads(&u, &rem, &add, m)
               : apply_serial(&u, &rem, &add, m);
     if (res != INSITU_OK)
