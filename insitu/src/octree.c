@@ -511,6 +511,10 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
     return fit_root_box(ps, t, NULL, 1, m);
 }
 
+/* The listed slots' particles are scattered (a miss each at 1M particles): each is asked for
+ * this many slots ahead (listed_root_same, validate_listed). */
+#define LISTED_AHEAD 16
+
 /* Whether the root fitted to the particles after a listed update (slots list[0 .. n), the only
  * ones that differ between prev and next) is t's, found from those slots alone: when t's
  * root came from the first cube tried, no old sphere of a listed slot touched the spheres'
@@ -526,6 +530,10 @@ static bool listed_root_same(const insitu__octree *t, const insitu__particle_set
     const double *b = t->sbox;
     for (size_t k = 0; k < n; ++k) {
         size_t s = list[k];
+        if (k + LISTED_AHEAD < n && list[k + LISTED_AHEAD] < prev->count) {
+            __builtin_prefetch(prev->pos + 3 * (size_t)list[k + LISTED_AHEAD]);
+            __builtin_prefetch(prev->radius + list[k + LISTED_AHEAD]);
+        }
         if (s < prev->count) {
             const double *c = prev->pos + 3 * s;
             double r = prev->radius[s];
@@ -4079,6 +4087,10 @@ static insitu_result validate_listed(const insitu__particle_set *ps, const uint3
                             "octree build: %zu particles but pos or radius is NULL", ps->count);
     for (size_t k = 0; k < n; ++k) {
         size_t i = list[k];
+        if (k + LISTED_AHEAD < n && list[k + LISTED_AHEAD] < ps->count) {
+            __builtin_prefetch(ps->pos + 3 * (size_t)list[k + LISTED_AHEAD]);
+            __builtin_prefetch(ps->radius + list[k + LISTED_AHEAD]);
+        }
         if (i >= ps->count)
             continue;
         if (!particle_ok(ps, i))
