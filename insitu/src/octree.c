@@ -3811,11 +3811,89 @@ static bool radix_sort_ranges(insitu__word_range *r, size_t n, u64vec *keys)
     return ok;
 }
 
+/* RANGE RUNS. The threaded list edits note their ranges in runs already in order: each worker
+ * takes its leaves in the order of their lists, in pieces taken in order, and a leaf's edits
+ * go up its list (edit_dense). So an update's entry ranges are a few long ascending runs (one
+ * a worker) and a few hundred short ones (lists split or merged after), which merge in fewer
+ * steps than a radix sort of them all takes (at 1M particles, 1% moved: 220,000 ranges, 2 long
+ * runs and ~400 short). sort_runs sorts the short runs' ranges (qsort), then merges them with
+ * the long ones, pairs at a time, by their first word (the order of ranges with the same first
+ * word is of no matter to coalesce). False, for the radix sort, when there are more than
+ * RUNS_MERGE long runs, the short ones hold more than an eighth of the ranges, or no memory. */
+#define RUNS_MERGE 16
+#define RUN_LONG 256
+
+static bool sort_runs(insitu__word_range *r, size_t n, u64vec *keys)
+{
+    size_t start[RUNS_MERGE + 2], runs = 0, shorts = 0;
+    for (size_t i = 0, b = 0; i < n; b = i) {   /* the runs: long ones counted, short summed */
+        for (++i; i < n && r[i].first >= r[i - 1].first; ++i) {
+        }
+        if (i - b >= RUN_LONG) {
+            if (runs == RUNS_MERGE)
+                return false;
+            runs++;
+        } else {
+            shorts += i - b;
+        }
+    }
+    if (runs == 1 && shorts == 0)
+        return true;
+    if (shorts > n / 8)
+        return false;
+    size_t words = (2 * n * sizeof *r + sizeof(uint64_t) - 1) / sizeof(uint64_t);
+    if (!grow((void **)&keys->v, &keys->cap, words, sizeof *keys->v))
+        return false;
+    /* the long runs to the front of buf, in order, the short ones' ranges after them */
+    insitu__word_range *buf = (insitu__word_range *)(void *)keys->v, *other = buf + n;
+    size_t at = 0, sh = n - shorts, k = 0;
+    for (size_t i = 0, b = 0; i < n; b = i) {
+        for (++i; i < n && r[i].first >= r[i - 1].first; ++i) {
+        }
+        if (i - b >= RUN_LONG) {
+            start[k++] = at;
+            memcpy(buf + at, r + b, (i - b) * sizeof *r);
+            at += i - b;
+        } else {
+            memcpy(buf + sh, r + b, (i - b) * sizeof *r);
+            sh += i - b;
+        }
+    }
+    if (shorts) {
+        qsort(buf + at, shorts, sizeof *buf, cmp_range);
+        start[k++] = at;
+    }
+    start[k] = n;
+    runs = k;
+    insitu__word_range *src = buf, *dst = other;
+    while (runs > 1) {   /* pairs of runs merged, src to dst, until one is left */
+        size_t out = 0;
+        for (size_t q = 0; q < runs; q += 2) {
+            size_t a = start[q], ae = start[q + 1], b = ae, be = q + 1 < runs ? start[q + 2] : ae;
+            size_t o = a;
+            while (a < ae && b < be)
+                dst[o++] = src[b].first < src[a].first ? src[b++] : src[a++];
+            while (a < ae)
+                dst[o++] = src[a++];
+            while (b < be)
+                dst[o++] = src[b++];
+            start[out++] = start[q];
+        }
+        start[out] = n;
+        runs = out;
+        insitu__word_range *x = src;
+        src = dst;
+        dst = x;
+    }
+    memcpy(r, src, n * sizeof *r);
+    return true;
+}
+
 static size_t coalesce(insitu__word_range *r, size_t n, size_t gap, u64vec *keys)
 {
     if (n == 0)
         return 0;
-    if (n > 64 && radix_sort_ranges(r, n, keys)) {
+    if (n > 64 && (sort_runs(r, n, keys) || radix_sort_ranges(r, n, keys))) {
         /* sorted */
     } else if (n > 1) {
         qsort(r, n, sizeof *r, cmp_range);
