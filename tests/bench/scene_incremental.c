@@ -25,7 +25,8 @@
  * --fraction F: that count, that fraction only; --build-threads N: the threads of the
  * threaded build line (default: build_threads = auto's); --lists dense|holes: the first
  * renderer's kind of lists instead of the device's (`lists` says which; the other columns
- * then have the other kind). */
+ * then have the other kind); --jitter J: every particle (the moved ones too) also moves by up to
+ * J / 2 along each axis each step, as a simulation's particles do (`jitter` column: J). */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -108,7 +109,7 @@ int bench_scene_incremental(const bench_args *a)
         return 1;
     }
     fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,"
-            "other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms\n");
+            "other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms,jitter\n");
     insitu__gl *gl = NULL;
     insitu__msg m;
     if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
@@ -130,6 +131,10 @@ int bench_scene_incremental(const bench_args *a)
             one_f[0] = atof(a->argv[i + 1]);
 
     const double *fs = one_f[0] > 0 ? one_f : a->quick ? quick_f : full_f;
+    double jitter = 0.0;
+    for (int i = 0; i + 1 < a->argc; ++i)
+        if (!strcmp(a->argv[i], "--jitter"))
+            jitter = atof(a->argv[i + 1]);
     int nn = one_n[0] || a->quick ? 1 : 2, nf = one_f[0] > 0 ? 1 : a->quick ? 2 : 4;
     int steps = a->steps > 0 ? (int)a->steps : a->quick ? 3 : 10;
     insitu__render_settings rs;
@@ -244,6 +249,8 @@ int bench_scene_incremental(const bench_args *a)
                         s.ps.pos[3 * i + c] = fmin(fmax(x, 0.0), 1.0);
                     }
                 }
+                for (size_t i = 0; jitter > 0 && i < 3 * n; ++i)
+                    s.ps.pos[i] = fmin(fmax(s.ps.pos[i] + jitter * (urand() - 0.5), 0.0), 1.0);
                 ms_u[st] = timed_set(ru, &s.ps, &rs, &uu);
                 ms_r[st] = timed_set(rr, &s.ps, &rs, &ur);
                 ms_o[st] = timed_set(ro, &s.ps, &rs, &uo);
@@ -259,8 +266,8 @@ int bench_scene_incremental(const bench_args *a)
             double mu = median(ms_u, (size_t)steps), mr = median(ms_r, (size_t)steps);
             double bu = median(b_u, (size_t)steps), br = median(b_r, (size_t)steps);
             double mo = median(ms_o, (size_t)steps), bo = median(b_o, (size_t)steps);
-            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f\n", n, fs[fi], mu, mr,
-                    bu, br, holes ? "holes" : "dense", mo, bo, fu, fo);
+            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f,%g\n", n, fs[fi], mu, mr,
+                    bu, br, holes ? "holes" : "dense", mo, bo, fu, fo, jitter);
             fflush(csv);
             fprintf(stderr,
                     "  %zu particles, %g moved: update %.2f ms %.0f B, rebuild %.2f ms %.0f B "
