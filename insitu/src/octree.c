@@ -60,8 +60,10 @@
  * applies the rule top down wherever they changed gives exactly that tree. Steps:
  *  1. For every slot whose centre or radius changed (or that was born or died), walk the
  *     current tree with the old sphere and with the new one, by the build's own child_mask
- *     (so membership is decided bit for bit as in the build). Same leaves: only those leaves'
- *     would-be children counts can change. A leaf that the split rule looked at (count > T
+ *     (so membership is decided bit for bit as in the build; WALK VIEW decides the same, a
+ *     node's grandchildren at once). Every such slot is walked, so a step that moves every
+ *     particle a little walks them all (then a rebuild is cheaper). Same leaves: only those
+ *     leaves' would-be children counts can change. A leaf that the split rule looked at (count > T
  *     below max_depth) keeps that sum (csum, NODE_CSUM), and each walk adds or takes off the
  *     sphere's share of it (the popcount of its child_mask in the leaf's cell), so looking
  *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
