@@ -3138,6 +3138,17 @@ static inline bool scan_match(const uint32_t *L, size_t q, const uint32_t *E, si
     return true;
 }
 
+/* The words L[j + b] for the set bits b of hit, each looked at alone (scan_match); false when
+ * one disagrees. */
+static inline bool scan_hits(uint64_t hit, const uint32_t *L, size_t j, const uint32_t *E,
+                             size_t ne, size_t kr, uint32_t *pos, uint32_t *bad, bool *found)
+{
+    for (; hit; hit &= hit - 1)
+        if (!scan_match(L, j + (size_t)__builtin_ctzll(hit), E, ne, kr, pos, bad, found))
+            return false;
+    return true;
+}
+
 #if HAVE_MASK_PASS_AVX512
 /* scan_edits' loop, 16 words a step: a compare with every edit, the masks or'd. */
 __attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
@@ -3161,13 +3172,9 @@ static size_t scan_avx512(const uint32_t *L, size_t cnt, const uint32_t *E, size
             h3 |= _mm512_cmpeq_epi32_mask(w3, k);
         }
         uint64_t hit = (uint64_t)h0 | (uint64_t)h1 << 16 | (uint64_t)h2 << 32 | (uint64_t)h3 << 48;
-        while (hit) {
-            size_t q = j + (size_t)__builtin_ctzll(hit);
-            hit &= hit - 1;
-            if (!scan_match(L, q, E, ne, kr, pos, bad, found)) {
-                *ok = false;
-                return j;
-            }
+        if (hit && !scan_hits(hit, L, j, E, ne, kr, pos, bad, found)) {
+            *ok = false;
+            return j;
         }
     }
     for (; j + 16 <= cnt; j += 16) {
@@ -3175,13 +3182,9 @@ static size_t scan_avx512(const uint32_t *L, size_t cnt, const uint32_t *E, size
         __mmask16 hit = 0;
         for (size_t e = 0; e < ne; ++e)
             hit |= _mm512_cmpeq_epi32_mask(w, _mm512_set1_epi32((int)E[e]));
-        while (hit) {
-            size_t q = j + (size_t)__builtin_ctz(hit);
-            hit &= (__mmask16)(hit - 1);
-            if (!scan_match(L, q, E, ne, kr, pos, bad, found)) {
-                *ok = false;
-                return j;
-            }
+        if (hit && !scan_hits(hit, L, j, E, ne, kr, pos, bad, found)) {
+            *ok = false;
+            return j;
         }
     }
     return j;
@@ -3204,13 +3207,9 @@ static size_t scan_avx2(const uint32_t *L, size_t cnt, const uint32_t *E, size_t
         for (size_t e = 0; e < ne; ++e)
             acc = _mm256_or_si256(acc, _mm256_cmpeq_epi32(w, key[e]));
         unsigned hit = (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(acc));
-        while (hit) {
-            size_t q = j + (size_t)__builtin_ctz(hit);
-            hit &= hit - 1;
-            if (!scan_match(L, q, E, ne, kr, pos, bad, found)) {
-                *ok = false;
-                return j;
-            }
+        if (hit && !scan_hits(hit, L, j, E, ne, kr, pos, bad, found)) {
+            *ok = false;
+            return j;
         }
     }
     return j;
@@ -3219,9 +3218,9 @@ static size_t scan_avx2(const uint32_t *L, size_t cnt, const uint32_t *E, size_t
 
 /* One pass over a dense list L[0 .. cnt) for its edits E[0 .. ne) (ne <= DENSE_SEARCH_MAX):
  * the removals E[0 .. kr) must each be there once (pos[i]: its place), the additions not at
- * all. A step of 16 words (AVX-512; 8 with AVX2, 4 without) is compared with every edit at
- * once; the few words that match are then looked at alone. False, with *bad and *found
- * (whether it was there), when the list disagrees. */
+ * all. A step of 64, then 16 words (AVX-512; 8 with AVX2, 4 without) is compared with every
+ * edit at once; the few words that match are then looked at alone. False, with *bad and
+ * *found (whether it was there), when the list disagrees. */
 static bool scan_edits(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
                        uint32_t *pos, uint32_t *bad, bool *found)
 {

@@ -710,6 +710,25 @@ static bool coin_find(const uint64_t *tab, size_t mask, const insitu__particle_s
     return false;
 }
 
+/* The changed slots are scattered, and so are their particles and their table entries (at
+ * 1,000,000 particles a miss each): in coin_update's passes over them, a slot's particle
+ * (in ps) is asked for COIN_AHEAD slots before it is hashed, its entry COIN_AHEAD / 2 before
+ * it is probed. */
+#define COIN_AHEAD 16
+
+static inline void coin_prefetch(const uint64_t *tab, size_t mask, const insitu__particle_set *ps,
+                                 const uint32_t *changed, size_t nchanged, size_t i)
+{
+    if (i + COIN_AHEAD < nchanged && changed[i + COIN_AHEAD] < ps->count) {
+        __builtin_prefetch(&ps->pos[3 * (size_t)changed[i + COIN_AHEAD]]);
+        __builtin_prefetch(&ps->radius[changed[i + COIN_AHEAD]]);
+    }
+    if (i + COIN_AHEAD / 2 < nchanged && changed[i + COIN_AHEAD / 2] < ps->count) {
+        size_t a = changed[i + COIN_AHEAD / 2];
+        __builtin_prefetch(&tab[(size_t)hash_particle(&ps->pos[3 * a], ps->radius[a]) & mask]);
+    }
+}
+
 static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, const insitu__particle_set *next,
                         const uint32_t *changed, size_t nchanged, bool *coincident)
 {
@@ -718,20 +737,9 @@ static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, c
     size_t mask = r->coin_cap - 1;
     if (!tab || 2 * next->count > r->coin_cap)
         return false;
-    /* The changed slots are scattered, and so are their particles and their table entries (at
-     * 1,000,000 particles a miss each): a slot's particle is asked for COIN_AHEAD slots before
-     * it is hashed, its entry COIN_AHEAD / 2 before it is probed. */
-    enum { COIN_AHEAD = 16 };
     for (size_t i = 0; i < nchanged; ++i) {
         uint32_t s = changed[i];
-        if (i + COIN_AHEAD < nchanged && changed[i + COIN_AHEAD] < prev->count) {
-            __builtin_prefetch(&prev->pos[3 * (size_t)changed[i + COIN_AHEAD]]);
-            __builtin_prefetch(&prev->radius[changed[i + COIN_AHEAD]]);
-        }
-        if (i + COIN_AHEAD / 2 < nchanged && changed[i + COIN_AHEAD / 2] < prev->count) {
-            size_t a = changed[i + COIN_AHEAD / 2];
-            __builtin_prefetch(&tab[(size_t)hash_particle(&prev->pos[3 * a], prev->radius[a]) & mask]);
-        }
+        coin_prefetch(tab, mask, prev, changed, nchanged, i);
         if (s >= prev->count)
             continue;   /* born */
         size_t h;
@@ -754,14 +762,7 @@ static bool coin_update(insitu__renderer *r, const insitu__particle_set *prev, c
     }
     for (size_t i = 0; i < nchanged; ++i) {
         uint32_t s = changed[i];
-        if (i + COIN_AHEAD < nchanged && changed[i + COIN_AHEAD] < next->count) {
-            __builtin_prefetch(&next->pos[3 * (size_t)changed[i + COIN_AHEAD]]);
-            __builtin_prefetch(&next->radius[changed[i + COIN_AHEAD]]);
-        }
-        if (i + COIN_AHEAD / 2 < nchanged && changed[i + COIN_AHEAD / 2] < next->count) {
-            size_t a = changed[i + COIN_AHEAD / 2];
-            __builtin_prefetch(&tab[(size_t)hash_particle(&next->pos[3 * a], next->radius[a]) & mask]);
-        }
+        coin_prefetch(tab, mask, next, changed, nchanged, i);
         if (s >= next->count)
             continue;   /* died */
         const double *p = &next->pos[3 * (size_t)s];
