@@ -208,7 +208,7 @@ typedef struct scratch {
     u32vec tmp, stack, list;
     u64vec rem, add, sort;
     u64vec keys;               /* radix_sort_ranges: keys, then the ranges' copy */
-    u32vec hist;               /* sort_edits: a count per node */
+    u32vec hist, hist2;        /* sort_edits: a count per node (of the removals, the additions) */
     u32vec view;               /* the walks' view of the nodes (WALK VIEW) */
     walker w[WALK_THREADS];    /* after keys: insitu__octree_update_listed keeps them here */
 } scratch;
@@ -236,6 +236,7 @@ static void scratch_release(scratch *sc, size_t keep)
     DROP_BIG(&sc->sort, keep);
     DROP_BIG(&sc->keys, keep);
     DROP_BIG(&sc->hist, keep);
+    DROP_BIG(&sc->hist2, keep);
     DROP_BIG(&sc->view, keep);
     for (int i = 0; i < WALK_THREADS; ++i) {
         walker *w = &sc->w[i];
@@ -4302,6 +4303,27 @@ static void sort_edits(uint64_t *a, uint64_t *tmp, size_t n, size_t nodes, u32ve
     memcpy(a, tmp, n * sizeof *a);
 }
 
+/* The removals and the additions sorted at once, on two threads (when the update has them):
+ * at 1M particles, 1% moved, 200,000 of each, ~1.8 ms a sort. The pieces are the two sorts,
+ * taken from a counter, so a thread that could not start leaves its sort to the other. */
+#define SORT_PAR_MIN 65536       /* edits; fewer: a thread's start costs what it saves */
+
+typedef struct sort_pass {
+    u64vec *v[2];
+    uint64_t *tmp[2];
+    u32vec *hist[2];
+    size_t nodes;
+    _Atomic int next;
+} sort_pass;
+
+static void sort_slice(void *ctx, int id)
+{
+    (void)id;
+    sort_pass *sp = ctx;
+    for (int k; (k = atomic_fetch_add(&sp->next, 1)) < 2;)
+        sort_edits(sp->v[k]->v, sp->tmp[k], sp->v[k]->n, sp->nodes, sp->hist[k]);
+}
+
 /* Asks for leaf's list (all of it, up to 4 KiB) ahead of its edits (see apply_serial). */
 static inline void prefetch_list(const insitu__octree *t, uint32_t leaf)
 {
@@ -4580,12 +4602,19 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
             if (!replay_walks(t, &sc->w[id].rec, &rem, &add, delta))
                 goto oom;
     }
-    size_t big = rem.n > add.n ? rem.n : add.n;
+    bool two = t->threads > 1 && rem.n + add.n >= SORT_PAR_MIN;
+    size_t big = two ? rem.n + add.n : rem.n > add.n ? rem.n : add.n;
     if (big > 0 && !grow((void **)&sortv.v, &sortv.cap, big, sizeof *sortv.v))
         goto oom;
     sort_tmp = sortv.v;
-    sort_edits(rem.v, sort_tmp, rem.n, t->node_count, &sc->hist);
-    sort_edits(add.v, sort_tmp, add.n, t->node_count, &sc->hist);
+    if (two) {
+        sort_pass sp = {{&rem, &add}, {sort_tmp, sort_tmp + rem.n}, {&sc->hist, &sc->hist2},
+                        t->node_count, 0};
+        (void)run_parallel(2, sort_slice, &sp);
+    } else {
+        sort_edits(rem.v, sort_tmp, rem.n, t->node_count, &sc->hist);
+        sort_edits(add.v, sort_tmp, add.n, t->node_count, &sc->hist);
+    }
     res = rem.n + add.n >= APPLY_PAR_MIN
               ? apply_threads(&u, &rem, &add, m)
               : apply_serial(&u, &rem, &add, m);
