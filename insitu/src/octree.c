@@ -518,6 +518,15 @@ static insitu_result fit_root(const insitu__particle_set *ps, insitu__octree *t,
  * this many slots ahead (listed_root_same, validate_listed). */
 #define LISTED_AHEAD 16
 
+/* Asks for particle i's centre and radius (when ps has it). */
+static inline void prefetch_particle(const insitu__particle_set *ps, size_t i)
+{
+    if (i < ps->count) {
+        __builtin_prefetch(ps->pos + 3 * i);
+        __builtin_prefetch(ps->radius + i);
+    }
+}
+
 /* Whether the root fitted to the particles after a listed update (slots list[0 .. n), the only
  * ones that differ between prev and next) is t's, found from those slots alone: when t's
  * root came from the first cube tried, no old sphere of a listed slot touched the spheres'
@@ -533,10 +542,8 @@ static bool listed_root_same(const insitu__octree *t, const insitu__particle_set
     const double *b = t->sbox;
     for (size_t k = 0; k < n; ++k) {
         size_t s = list[k];
-        if (k + LISTED_AHEAD < n && list[k + LISTED_AHEAD] < prev->count) {
-            __builtin_prefetch(prev->pos + 3 * (size_t)list[k + LISTED_AHEAD]);
-            __builtin_prefetch(prev->radius + list[k + LISTED_AHEAD]);
-        }
+        if (k + LISTED_AHEAD < n)
+            prefetch_particle(prev, list[k + LISTED_AHEAD]);
         if (s < prev->count) {
             const double *c = prev->pos + 3 * s;
             double r = prev->radius[s];
@@ -3825,12 +3832,19 @@ static bool radix_sort_ranges(insitu__word_range *r, size_t n, u64vec *keys)
 #define RUNS_MERGE 16
 #define RUN_LONG 256
 
+/* The end of the ascending run of r[0 .. n) that starts at i. */
+static size_t run_end(const insitu__word_range *r, size_t i, size_t n)
+{
+    for (++i; i < n && r[i].first >= r[i - 1].first; ++i) {
+    }
+    return i;
+}
+
 static bool sort_runs(insitu__word_range *r, size_t n, u64vec *keys)
 {
     size_t start[RUNS_MERGE + 2], runs = 0, shorts = 0;
-    for (size_t i = 0, b = 0; i < n; b = i) {   /* the runs: long ones counted, short summed */
-        for (++i; i < n && r[i].first >= r[i - 1].first; ++i) {
-        }
+    for (size_t b = 0, i; b < n; b = i) {   /* the runs: long ones counted, short summed */
+        i = run_end(r, b, n);
         if (i - b >= RUN_LONG) {
             if (runs == RUNS_MERGE)
                 return false;
@@ -3849,9 +3863,8 @@ static bool sort_runs(insitu__word_range *r, size_t n, u64vec *keys)
     /* the long runs to the front of buf, in order, the short ones' ranges after them */
     insitu__word_range *buf = (insitu__word_range *)(void *)keys->v, *other = buf + n;
     size_t at = 0, sh = n - shorts, k = 0;
-    for (size_t i = 0, b = 0; i < n; b = i) {
-        for (++i; i < n && r[i].first >= r[i - 1].first; ++i) {
-        }
+    for (size_t b = 0, i; b < n; b = i) {
+        i = run_end(r, b, n);
         if (i - b >= RUN_LONG) {
             start[k++] = at;
             memcpy(buf + at, r + b, (i - b) * sizeof *r);
@@ -4025,10 +4038,20 @@ static bool walk_record(walker *w, uint64_t head, bool same)
     return true;
 }
 
+/* Slot s's sphere in ps walked through the view, or the plain way without one. */
+static bool walk_one(const walk_pass *wp, const insitu__particle_set *ps, size_t s, u32vec *inner,
+                     u64vec *leaves)
+{
+#if WALK_VIEW
+    if (wp->view)
+        return walk_view(wp->t, wp->view, ps->pos + 3 * s, ps->radius[s], inner, leaves);
+#endif
+    return walk_particle(wp->t, ps->pos + 3 * s, ps->radius[s], inner, leaves);
+}
+
 /* Walks slots k0 .. k1 of the changed ones into w's records; false when out of memory. */
 static bool walk_piece(const walk_pass *wp, walker *w, size_t k0, size_t k1)
 {
-    const insitu__octree *t = wp->t;
     size_t nmax = wp->nold > wp->nnew ? wp->nold : wp->nnew;
     for (size_t k = k0; k < k1; ++k) {
         size_t s = wp->list ? wp->list[k] : k;
@@ -4040,29 +4063,11 @@ static bool walk_piece(const walk_pass *wp, walker *w, size_t k0, size_t k1)
         w->inner[0].n = w->leaves[0].n = w->inner[1].n = w->leaves[1].n = 0;
         if (k + 4 < k1) {   /* a later slot's particle, old and new (scattered: misses) */
             size_t s4 = wp->list ? wp->list[k + 4] : k + 4;
-            if (s4 < wp->nold) {
-                __builtin_prefetch(wp->prev->pos + 3 * s4);
-                __builtin_prefetch(wp->prev->radius + s4);
-            }
-            if (s4 < wp->nnew) {
-                __builtin_prefetch(wp->next->pos + 3 * s4);
-                __builtin_prefetch(wp->next->radius + s4);
-            }
+            prefetch_particle(wp->prev, s4);
+            prefetch_particle(wp->next, s4);
         }
-        bool walked;
-#if WALK_VIEW
-        if (wp->view)
-            walked = (!has_old || walk_view(t, wp->view, wp->prev->pos + 3 * s, wp->prev->radius[s],
-                                            &w->inner[0], &w->leaves[0])) &&
-                     (!has_new || walk_view(t, wp->view, wp->next->pos + 3 * s, wp->next->radius[s],
-                                            &w->inner[1], &w->leaves[1]));
-        else
-#endif
-            walked = (!has_old || walk_particle(t, wp->prev->pos + 3 * s, wp->prev->radius[s],
-                                                &w->inner[0], &w->leaves[0])) &&
-                     (!has_new || walk_particle(t, wp->next->pos + 3 * s, wp->next->radius[s],
-                                                &w->inner[1], &w->leaves[1]));
-        if (!walked)
+        if ((has_old && !walk_one(wp, wp->prev, s, &w->inner[0], &w->leaves[0])) ||
+            (has_new && !walk_one(wp, wp->next, s, &w->inner[1], &w->leaves[1])))
             return false;
         /* Two walks reach the same leaves in the same order when they reach the same set (the
          * inner nodes they pass are those leaves' ancestors, taken in the tree's order), so
@@ -4167,10 +4172,8 @@ static insitu_result validate_listed(const insitu__particle_set *ps, const uint3
                             "octree build: %zu particles but pos or radius is NULL", ps->count);
     for (size_t k = 0; k < n; ++k) {
         size_t i = list[k];
-        if (k + LISTED_AHEAD < n && list[k + LISTED_AHEAD] < ps->count) {
-            __builtin_prefetch(ps->pos + 3 * (size_t)list[k + LISTED_AHEAD]);
-            __builtin_prefetch(ps->radius + list[k + LISTED_AHEAD]);
-        }
+        if (k + LISTED_AHEAD < n)
+            prefetch_particle(ps, list[k + LISTED_AHEAD]);
         if (i >= ps->count)
             continue;
         if (!particle_ok(ps, i))
