@@ -4307,8 +4307,8 @@ static void sort_edits(uint64_t *a, uint64_t *tmp, size_t n, size_t nodes, u32ve
 }
 
 /* The removals and the additions sorted at once, on two threads (when the update has them):
- * at 1M particles, 1% moved, 200,000 of each, ~1.8 ms a sort. The pieces are the two sorts,
- * taken from a counter, so a thread that could not start leaves its sort to the other. */
+ * at 1M particles, 1% moved, 200,000 of each, ~1.8 ms a sort. The pieces (run_pieces) are
+ * the two sorts, so a thread that could not start leaves its sort to the other. */
 #define SORT_PAR_MIN 65536       /* edits; fewer: a thread's start costs what it saves */
 
 typedef struct sort_pass {
@@ -4316,15 +4316,12 @@ typedef struct sort_pass {
     uint64_t *tmp[2];
     u32vec *hist[2];
     size_t nodes;
-    _Atomic int next;
 } sort_pass;
 
-static void sort_slice(void *ctx, int id)
+static void sort_piece(void *ctx, size_t k)
 {
-    (void)id;
     sort_pass *sp = ctx;
-    for (int k; (k = atomic_fetch_add(&sp->next, 1)) < 2;)
-        sort_edits(sp->v[k]->v, sp->tmp[k], sp->v[k]->n, sp->nodes, sp->hist[k]);
+    sort_edits(sp->v[k]->v, sp->tmp[k], sp->v[k]->n, sp->nodes, sp->hist[k]);
 }
 
 /* Asks for leaf's list (all of it, up to 4 KiB) ahead of its edits (see apply_serial). */
@@ -4612,8 +4609,8 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
     sort_tmp = sortv.v;
     if (two) {
         sort_pass sp = {{&rem, &add}, {sort_tmp, sort_tmp + rem.n}, {&sc->hist, &sc->hist2},
-                        t->node_count, 0};
-        (void)run_parallel(2, sort_slice, &sp);
+                        t->node_count};
+        run_pieces(2, 2, sort_piece, &sp);
     } else {
         sort_edits(rem.v, sort_tmp, rem.n, t->node_count, &sc->hist);
         sort_edits(add.v, sort_tmp, add.n, t->node_count, &sc->hist);
