@@ -1657,10 +1657,85 @@ static void walk_view_same(void)
     pl_free(&p);
 }
 
+/* A rebuild's point words (render_gl.c, REBUILT POINTS), written through the buffers'
+ * mappings on the tree's threads and, on the other renderer, through memory of its own and a
+ * copy: read back from GL, both equal, word for word, the words the point layout defines,
+ * computed here (centre and radius relative to the root cube in float, rgb as 10-bit unorms
+ * rounded to nearest, sigma scaled by the root size). Counts of 1, a few, across a piece
+ * (65,536) and three pieces; growing (the buffers made anew) and shrinking (kept); some rgb out
+ * of [0, 1] and a NaN (clamped, 0). */
+static void rebuilt_points_exact(void)
+{
+    insitu__msg m = {{0}};
+    insitu__renderer *ren[2] = {su_renderer(), NULL};
+    CHECK(insitu__renderer_create(&ren[1], &m) == INSITU_OK);
+    insitu__renderer_set_copy_points(ren[1], true);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 64;
+    rng_s = 0x9017ULL;
+    const size_t counts[6] = {1, 7, 70000, 150001, 40000, 65536};
+    long bad_words = 0, checked = 0;
+    for (int c = 0; c < 6; ++c) {
+        plist p;
+        pl_init(&p, counts[c]);
+        if (p.n > 5) {
+            p.rgb[0] = -0.5;
+            p.rgb[4] = 1.7;
+            p.rgb[8] = NAN;
+        }
+        insitu__particle_set ps;
+        pl_set(&p, &ps, false);
+        float *pts[2] = {NULL, NULL};
+        uint32_t *cols[2] = {NULL, NULL};
+        size_t n[2] = {0, 0};
+        for (int k = 0; k < 2; ++k) {
+            insitu__renderer_set_update_policy(ren[k], INSITU__POLICY_REBUILD);
+            set_particles_ok(ren[k], &ps, &rs, c);
+            CHECK(insitu__renderer_read_points(ren[k], &pts[k], &cols[k], &n[k], &m) == INSITU_OK);
+            CHECK_EQ_INT(n[k], p.n);
+        }
+        double rmin[3], rsize;
+        insitu__octree_root(insitu__renderer_octree(ren[0]), rmin, &rsize);
+        double inv = 1.0 / rsize;
+        for (size_t i = 0; i < p.n && n[0] == p.n && n[1] == p.n; ++i) {
+            float want[4];
+            for (int a = 0; a < 3; ++a)
+                want[a] = (float)((p.pos[3 * i + a] - rmin[a]) * inv);
+            want[3] = (float)(p.radius[i] * inv);
+            uint32_t wc[2] = {0, 0};
+            for (int a = 0; a < 3; ++a) {
+                double v = p.rgb[3 * i + a];
+                v = v > 0.0 ? (v < 1.0 ? v : 1.0) : 0.0;   /* NaN: 0 */
+                wc[0] |= (uint32_t)(v * 1023.0 + 0.5) << (10 * a);
+            }
+            float sg = (float)(p.sigma[i] * rsize);
+            memcpy(&wc[1], &sg, sizeof sg);
+            for (int k = 0; k < 2; ++k) {
+                bad_words += memcmp(pts[k] + 4 * i, want, sizeof want) != 0;
+                bad_words += memcmp(cols[k] + 2 * i, wc, sizeof wc) != 0;
+                checked += 2;
+            }
+        }
+        for (int k = 0; k < 2; ++k) {
+            free(pts[k]);
+            free(cols[k]);
+        }
+        pl_free(&p);
+    }
+    printf("rebuilt point words: %ld of %ld groups differ from the layout's (want 0)\n", bad_words,
+           checked);
+    CHECK_EQ_INT(bad_words, 0);
+    CHECK(checked > 0);
+    insitu__renderer_destroy(&ren[0]);
+    insitu__renderer_destroy(&ren[1]);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
            {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
-           {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line})
+           {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line},
+           {"rebuilt_points_exact", rebuilt_points_exact})

@@ -650,6 +650,14 @@ void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_poli
 /* Tests: shuffles the lists of the renderer's tree (insitu__octree_shuffle_lists) and uploads
  * its entries again, whole. */
 insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed, insitu__msg *m);
+/* Tests: on, a rebuild writes its point words into memory of its own and copies them into the
+ * point buffers (the way taken where the buffers cannot be mapped); off (the default), into
+ * the buffers' mappings (render_gl.c, REBUILT POINTS). */
+void insitu__renderer_set_copy_points(insitu__renderer *r, bool on);
+/* Reads the point buffers back from GL (malloc'd), for tests: 4 floats a slot (centre and
+ * radius relative to the root cube) and 2 words (rgb10, sigma's float bits). */
+insitu_result insitu__renderer_read_points(insitu__renderer *r, float **pts, uint32_t **cols,
+                                           size_t *count, insitu__msg *m);
 /* Reads the octree node and entry buffers back from GL (malloc'd), for tests. */
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
                                            uint32_t **entries, size_t *entry_count, insitu__msg *m);

@@ -68,6 +68,7 @@ struct insitu__renderer {
     uint32_t *slot_src, *scratch_src;         /* slot -> index in the set handed over */
     int64_t *slot_id, *scratch_id;            /* slot -> id, when matched by id */
     bool slots_valid, slots_by_id;
+    bool copy_points;          /* tests: a rebuild's point words through memory of our own */
     insitu__update_policy policy;
     int tree_threshold, tree_depth;
     int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
@@ -593,8 +594,12 @@ static inline size_t coin_home(uint64_t e, size_t mask, const insitu__particle_s
     return (size_t)hash_particle(&ps->pos[3 * (size_t)i], ps->radius[i]) & mask;
 }
 
-/* keep (may be NULL): when nothing was merged, *keep takes the table (cap entries: coin_entry,
- * or COIN_EMPTY as the index; linear probing from hash_particle), for coin_update. */
+/* keep (may be NULL): *keep takes the table (cap entries: coin_entry, or COIN_EMPTY as the
+ * index; linear probing from hash_particle), for coin_update when nothing was merged (the
+ * caller knows: *merged). A table already there of the size needed is written over: at
+ * 1,000,000 particles a new one was 16 MB of fresh pages a rebuild, 4,000 page faults (a tenth
+ * of the merge's time or more in a VM). rep, each particle's kernel, is made at the first
+ * coincidence (the particles before it are kernels 0, 1, ...): most steps have none. */
 static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__particle_set *out, bool *merged,
                                       uint64_t **keep, size_t *keep_cap, insitu__msg *m)
 {
@@ -603,13 +608,15 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
     size_t n = ps->count, cap = 16;
     while (cap < 2 * n)
         cap *= 2;
-    uint64_t *table = malloc(cap * sizeof *table);
-    size_t *rep = malloc(n * sizeof *rep);
-    if (!table || !rep) {
-        free(table);
-        free(rep);
+    uint64_t *table = NULL;
+    if (keep && *keep && *keep_cap == cap) {
+        table = *keep;
+        *keep = NULL;
+        *keep_cap = 0;
+    } else if (!(table = malloc(cap * sizeof *table))) {
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
     }
+    size_t *rep = NULL;
     memset(table, 0xff, cap * sizeof *table);   /* COIN_EMPTY indices */
     size_t unique = 0;
     /* The probes miss the cache (the table is 16 to 32 bytes a particle): each slot is asked
@@ -634,30 +641,40 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
             uint32_t j = coin_index(e);
             if (j == COIN_EMPTY) {
                 table[h] = coin_entry((uint32_t)i, hash);
-                rep[i] = unique++;
+                if (rep)
+                    rep[i] = unique;
+                unique++;
                 break;
             }
             const double *q = &ps->pos[3 * j];
             if ((uint32_t)(e >> 32) == (uint32_t)hash && q[0] == p[0] && q[1] == p[1] &&
                 q[2] == p[2] && ps->radius[j] == ps->radius[i]) {
+                if (!rep) {
+                    if (!(rep = malloc(n * sizeof *rep))) {
+                        free(table);
+                        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                                            "out of memory merging particles");
+                    }
+                    for (size_t k = 0; k < i; ++k)
+                        rep[k] = k;
+                }
                 rep[i] = rep[j];
                 break;
             }
             h = (h + 1) & (cap - 1);
         }
     }
+    if (keep) {
+        free(*keep);
+        *keep = table;
+        *keep_cap = cap;
+    } else {
+        free(table);
+    }
     if (unique == n) {
         free(rep);
-        if (keep) {
-            free(*keep);
-            *keep = table;
-            *keep_cap = cap;
-        } else {
-            free(table);
-        }
         return INSITU_OK;
     }
-    free(table);
     out->count = unique;
     out->kappa = ps->kappa;
     out->pos = calloc(3 * unique, sizeof(double));
@@ -1379,8 +1396,10 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         }
     }
     if (!skip_merge) {
-        res = merge_coincident(in, &merged_set, &merged, in->ids ? NULL : &r->coin_table,
-                               &r->coin_cap, m);
+        /* The table is written over (with ids it is only the merge's memory, kept for the
+         * next): not valid until the merge has made it. */
+        r->coin_valid = false;
+        res = merge_coincident(in, &merged_set, &merged, &r->coin_table, &r->coin_cap, m);
         if (res != INSITU_OK)
             return res;
         r->coin_valid = !merged && !in->ids;
@@ -1506,6 +1525,88 @@ static size_t auto_budget(const insitu__render_settings *rs, size_t n)
     return b < 1e18 ? (size_t)b : (size_t)1e18;
 }
 
+/* REBUILT POINTS. A rebuild's point words (24 bytes a particle, point_words) were written
+ * into a buffer of their own and then copied into GL's: at 1,000,000 particles 24 MB of fresh
+ * pages and a copy each step, 11-12 ms of a rebuild on one thread. They are now written into
+ * the mapped buffers (GL_MAP_INVALIDATE_RANGE_BIT: nothing to keep) in pieces on the tree's
+ * threads; the same words either way. A buffer that cannot be made or mapped falls back to
+ * the copy (fill_points into memory of our own, then upload_ssbo). */
+#define POINT_PIECE 65536
+
+typedef struct points_pass {
+    const insitu__renderer *r;
+    const insitu__particle_set *ps;
+    float *pts;
+    uint32_t *cols;
+    size_t pieces;
+    _Atomic size_t next;
+} points_pass;
+
+static void points_slice(void *ctx, int id)
+{
+    (void)id;
+    points_pass *pp = ctx;
+    size_t n = pp->ps->count;
+    for (size_t k; (k = atomic_fetch_add(&pp->next, 1)) < pp->pieces;) {
+        size_t i1 = (k + 1) * POINT_PIECE < n ? (k + 1) * POINT_PIECE : n;
+        for (size_t i = k * POINT_PIECE; i < i1; ++i)
+            point_words(pp->r, pp->ps, i, pp->pts + 4 * i, pp->cols + 2 * i);
+    }
+}
+
+static void fill_points(const insitu__renderer *r, const insitu__particle_set *ps, float *pts,
+                        uint32_t *cols, int threads)
+{
+    points_pass pp = {r, ps, pts, cols, (ps->count + POINT_PIECE - 1) / POINT_PIECE, 0};
+    if (threads < 2 || pp.pieces < 2)
+        points_slice(&pp, 0);
+    else
+        (void)insitu__run_parallel(threads, points_slice, &pp);   /* any started do every piece */
+}
+
+/* Buffers 2 and 3 sized for ps (made anew only when too small, as upload_ssbo) and filled
+ * through their mappings; false (buffers as they were, or made and empty) where that could not
+ * be done without a GL error. */
+static bool map_points(insitu__renderer *r, const insitu__particle_set *ps, int threads)
+{
+    const size_t bytes[2] = {ps->count * 4 * sizeof(float), ps->count * 2 * sizeof(uint32_t)};
+    void *p[2] = {NULL, NULL};
+    for (int k = 0; k < 2; ++k) {
+        int i = 2 + k;
+        if (!r->ssbo[i] || r->ssbo_bytes[i] < bytes[k]) {
+            if (r->ssbo[i]) {
+                glDeleteBuffers(1, &r->ssbo[i]);
+                NAMES_GONE(r, 1);
+            }
+            glCreateBuffers(1, &r->ssbo[i]);
+            NAMES_NEW(r, 1);
+            glNamedBufferData(r->ssbo[i], (GLsizeiptr)bytes[k], NULL, GL_DYNAMIC_DRAW);
+            r->ssbo_bytes[i] = bytes[k];
+        }
+        if (glGetError() == GL_NO_ERROR)
+            p[k] = glMapNamedBufferRange(r->ssbo[i], 0, (GLsizeiptr)bytes[k],
+                                         GL_MAP_WRITE_BIT | GL_MAP_INVALIDATE_RANGE_BIT);
+    }
+    bool ok = p[0] && p[1];
+    if (ok)
+        fill_points(r, ps, p[0], p[1], threads);
+    for (int k = 0; k < 2; ++k)
+        if (p[k] && glUnmapNamedBuffer(r->ssbo[2 + k]) != GL_TRUE)
+            ok = false;   /* the contents were lost (GL_FALSE): written again by the copy */
+    bool clean = glGetError() == GL_NO_ERROR;
+    if (!clean) {
+        /* a buffer whose storage could not be made is not the size we think (upload_ssbo) */
+        for (int k = 0; k < 2; ++k)
+            if (r->ssbo[2 + k]) {
+                glDeleteBuffers(1, &r->ssbo[2 + k]);
+                NAMES_GONE(r, 1);
+                r->ssbo[2 + k] = 0;
+                r->ssbo_bytes[2 + k] = 0;
+            }
+    }
+    return ok && clean;
+}
+
 static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
                                        const insitu__render_settings *rs, insitu__msg *m)
 {
@@ -1547,21 +1648,28 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
         insitu__octree_free(&tree);
         return res != INSITU_OK ? res : insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles");
     }
-    float *pts = malloc(pbytes);
     uint32_t *nodes = malloc((node_words ? node_words : 1) * sizeof *nodes);
-    if (!pts || !nodes) {
-        free(pts);
-        free(nodes);
+    if (!nodes) {
         insitu__octree_free(&tree);
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particles", ps->count);
     }
     insitu__octree_encode_nodes(tree, 0, node_words, nodes);
-    uint32_t *cols = (uint32_t *)(pts + 4 * ps->count);
     insitu__octree_root(tree, r->root_min, &r->root_size);
-    for (size_t i = 0; i < ps->count; ++i)
-        point_words(r, ps, i, pts + 4 * i, cols + 2 * i);
     while (glGetError() != GL_NO_ERROR)
         ;
+    /* The point words straight into the buffers' mappings; else through memory of our own. */
+    float *pts = NULL;
+    uint32_t *cols = NULL;
+    bool mapped = !r->copy_points && map_points(r, ps, insitu__octree_threads(tree));
+    if (!mapped) {
+        if (!(pts = malloc(pbytes))) {
+            free(nodes);
+            insitu__octree_free(&tree);
+            return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for %zu particles", ps->count);
+        }
+        cols = (uint32_t *)(pts + 4 * ps->count);
+        fill_points(r, ps, pts, cols, insitu__octree_threads(tree));
+    }
     /* A tree that may be updated: room in the node and entry buffers for the updates to grow
      * into (splits, lists that outgrow their reservation), where growing one copied it into a
      * buffer twice its size (reserve_ssbo). */
@@ -1570,9 +1678,9 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     res = upload_ssbo(r, 0, nodes, nb, room ? insitu__update_room(nb) : 0, m);
     if (res == INSITU_OK)
         res = upload_ssbo(r, 1, entries, eb, room ? insitu__update_room(eb) : 0, m);
-    if (res == INSITU_OK)
+    if (res == INSITU_OK && !mapped)
         res = upload_ssbo(r, 2, pts, ps->count * 4 * sizeof(float), 0, m);
-    if (res == INSITU_OK)
+    if (res == INSITU_OK && !mapped)
         res = upload_ssbo(r, 3, cols, ps->count * 2 * sizeof(uint32_t), 0, m);
     r->last.bytes = (node_words + entry_count + 6 * ps->count) * sizeof(uint32_t);
     free(pts);
@@ -2007,6 +2115,41 @@ insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed,
     if (ne > 0)
         glNamedBufferSubData(r->ssbo[1], 0, (GLsizeiptr)(ne * sizeof *e), e);
     return gl_check("uploading the shuffled lists", m);
+}
+
+void insitu__renderer_set_copy_points(insitu__renderer *r, bool on)
+{
+    r->copy_points = on;
+}
+
+insitu_result insitu__renderer_read_points(insitu__renderer *r, float **pts, uint32_t **cols,
+                                           size_t *count, insitu__msg *m)
+{
+    *pts = NULL;
+    *cols = NULL;
+    *count = 0;
+    if (!r->has_particles)
+        return insitu__fail(m, INSITU_ERR_CALL_ORDER, "no particles uploaded");
+    size_t n = r->particle_count;
+    float *p = malloc(n * 4 * sizeof *p);
+    uint32_t *c = malloc(n * 2 * sizeof *c);
+    if (!p || !c) {
+        free(p);
+        free(c);
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory");
+    }
+    glGetNamedBufferSubData(r->ssbo[2], 0, (GLsizeiptr)(n * 4 * sizeof *p), p);
+    glGetNamedBufferSubData(r->ssbo[3], 0, (GLsizeiptr)(n * 2 * sizeof *c), c);
+    insitu_result res = gl_check("reading point buffers back", m);
+    if (res != INSITU_OK) {
+        free(p);
+        free(c);
+        return res;
+    }
+    *pts = p;
+    *cols = c;
+    *count = n;
+    return INSITU_OK;
 }
 
 insitu_result insitu__renderer_read_octree(insitu__renderer *r, uint32_t **nodes, size_t *node_words,
