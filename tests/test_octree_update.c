@@ -1016,10 +1016,13 @@ static void auto_threshold(void)
                k > 0 ? "the next smaller threshold" : "smallest candidate", below, budget);
         CHECK(u.leaf_threshold == cand[k]);
         /* the pick is made on the packed tree; a renderer that updates gives it the slack
-         * (and its buffers their room) on top */
+         * (and its buffers their room) on top; the point buffers, made anew for more
+         * particles than they held (the second scene), get an eighth more (render_gl.c,
+         * GROWN BUFFERS) */
         size_t with = bytes_at_flags(&ps, u.leaf_threshold, INSITU__BUILD_SLACK);
+        size_t grown = sc == 1 ? (16 * p.n) / 8 + (8 * p.n) / 8 : 0;
         CHECK(insitu__octree_slack(insitu__renderer_octree(ren)));
-        CHECK(insitu__renderer_particle_bytes(ren) == with);
+        CHECK_EQ_INT(insitu__renderer_particle_bytes(ren), with + grown);
         CHECK(with > mine && with < mine + mine / 5 + 2 * insitu__update_room(0));
         CHECK(mine <= budget || u.leaf_threshold == 64);
         CHECK(k == 0 || below > budget);
@@ -1731,6 +1734,48 @@ static void rebuilt_points_exact(void)
     insitu__renderer_destroy(&ren[1]);
 }
 
+/* GROWN BUFFERS (render_gl.c): a renderer pinned to rebuilds makes its buffers the data's size;
+ * when the data outgrows them (more particles) they are made anew with an eighth more, and
+ * the rebuilds after that which fit (up to an eighth more particles, a few at a time, as a
+ * simulation's births) keep them: the bytes stay. Frames are unaffected (the render tests). */
+static void grown_buffers_kept(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__renderer_set_update_policy(ren, INSITU__POLICY_REBUILD);
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rs.leaf_threshold = 16;
+    rng_s = 0x6B0FULL;
+    plist p;
+    pl_init(&p, 6000);
+    insitu__particle_set ps;
+    pl_set(&p, &ps, false);
+    set_particles_ok(ren, &ps, &rs, 0);
+    CHECK_EQ_INT(insitu__renderer_particle_bytes(ren), bytes_at(&ps, 16));
+    for (int i = 0; i < 40; ++i)
+        pl_add(&p);
+    pl_set(&p, &ps, false);
+    set_particles_ok(ren, &ps, &rs, 1);
+    size_t b1 = insitu__renderer_particle_bytes(ren), data1 = bytes_at(&ps, 16);
+    /* the point buffers grew (24 bytes a particle, an eighth more); node and entry buffers
+     * that grew too got theirs */
+    CHECK(b1 >= data1 + (16 * p.n) / 8 + (8 * p.n) / 8);
+    CHECK(b1 <= data1 + data1 / 8);
+    int kept = 0;
+    for (int step = 2; step <= 11; ++step) {
+        for (int i = 0; i < 40; ++i)   /* 400 more in all: under an eighth of 6,040 */
+            pl_add(&p);
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, step);
+        kept += insitu__renderer_particle_bytes(ren) == b1;
+    }
+    printf("buffers %zu bytes for %zu bytes of data after the first growth; kept over %d of 10 "
+           "rebuilds of 40 more particles each (want 10)\n", b1, data1, kept);
+    CHECK_EQ_INT(kept, 10);
+    pl_free(&p);
+    su_done(&ren);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
@@ -1738,4 +1783,4 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line},
-           {"rebuilt_points_exact", rebuilt_points_exact})
+           {"rebuilt_points_exact", rebuilt_points_exact}, {"grown_buffers_kept", grown_buffers_kept})

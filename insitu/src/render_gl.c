@@ -511,6 +511,18 @@ insitu_result insitu__renderer_clear_grid(insitu__renderer *r)
 /* ------------------------------------------------------------------ particles */
 
 /* Buffer i holds data[0 .. bytes); a buffer made here gets `room` bytes more. */
+/* GROWN BUFFERS. Rebuilt trees differ in size from step to step (by ~0.1% at 1,000,000
+ * particles), and each new largest one made its buffer anew, exactly its size: on llvmpipe
+ * 100 MB of fresh pages, 250-450 ms a time (steps 1 and 11 of 14 rebuilds in a row, against
+ * 160 ms for the others). So a buffer made anew for data that outgrew it, with no room asked
+ * for, gets an eighth more than the data. The first one is the data's size: the memory the tree
+ * was budgeted (particle_memory), until the data shows that it changes. (A tree that may be
+ * updated asks for room, a sixteenth: that absorbs such changes already.) */
+static size_t grown_room(size_t bytes, size_t room, bool regrown)
+{
+    return regrown && room == 0 ? bytes / 8 : room;
+}
+
 static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, size_t bytes,
                                  size_t room, insitu__msg *m)
 {
@@ -521,10 +533,12 @@ static insitu_result upload_ssbo(insitu__renderer *r, int i, const void *data, s
         bytes = sizeof zero;
     }
     if (!r->ssbo[i] || r->ssbo_bytes[i] < bytes) {
-        if (r->ssbo[i]) {
+        bool regrown = r->ssbo[i] != 0;
+        if (regrown) {
             glDeleteBuffers(1, &r->ssbo[i]);
             NAMES_GONE(r, 1);
         }
+        room = grown_room(bytes, room, regrown);
         glCreateBuffers(1, &r->ssbo[i]);
         NAMES_NEW(r, 1);
         if (room > PTRDIFF_MAX - bytes)
@@ -1574,14 +1588,16 @@ static bool map_points(insitu__renderer *r, const insitu__particle_set *ps, int 
     for (int k = 0; k < 2; ++k) {
         int i = 2 + k;
         if (!r->ssbo[i] || r->ssbo_bytes[i] < bytes[k]) {
-            if (r->ssbo[i]) {
+            bool regrown = r->ssbo[i] != 0;
+            if (regrown) {
                 glDeleteBuffers(1, &r->ssbo[i]);
                 NAMES_GONE(r, 1);
             }
+            size_t cap = bytes[k] + grown_room(bytes[k], 0, regrown);   /* (GROWN BUFFERS) */
             glCreateBuffers(1, &r->ssbo[i]);
             NAMES_NEW(r, 1);
-            glNamedBufferData(r->ssbo[i], (GLsizeiptr)bytes[k], NULL, GL_DYNAMIC_DRAW);
-            r->ssbo_bytes[i] = bytes[k];
+            glNamedBufferData(r->ssbo[i], (GLsizeiptr)cap, NULL, GL_DYNAMIC_DRAW);
+            r->ssbo_bytes[i] = cap;
         }
         if (glGetError() == GL_NO_ERROR)
             p[k] = glMapNamedBufferRange(r->ssbo[i], 0, (GLsizeiptr)bytes[k],
