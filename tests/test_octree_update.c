@@ -1776,6 +1776,179 @@ static void grown_buffers_kept(void)
     su_done(&ren);
 }
 
+/* COMPACTION (octree.c): 10,000 particles at leaf_threshold 16, 120 steps of 1% moved to
+ * where others are (the bench's steps), lists dense and with holes, compacted every 10th step.
+ * A compaction keeps every leaf's list word for word, in its order (read raw before and
+ * after), leaves no word outside a reservation, cuts the entries to within a tenth of a fresh
+ * build's with the slack, and the encoding decodes to a fresh build's leaves; the updates after
+ * it still give a fresh build's tree (the reservations and free pieces it left are sound). */
+static void compact_keeps_tree(void)
+{
+    for (int holes = 0; holes < 2; ++holes) {
+        rng_s = 0xC0AC7ULL + (uint64_t)holes;
+        plist p;
+        pl_init(&p, 10000);
+        pl_corners(&p);   /* never moved: the root box stays */
+        plist prev;
+        memset(&prev, 0, sizeof prev);
+        insitu__particle_set ps, pp;
+        pl_set(&p, &ps, false);
+        insitu__octree *t = NULL;
+        insitu__msg m = {{0}};
+        CHECK_MSG(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t, &m) ==
+                  INSITU_OK, "%s", m.text);
+        if (!t)
+            return;
+        insitu__octree_set_holes(t, holes);
+        size_t compactions = 0, cut = 0, before_words = 0;
+        for (int step = 1; step <= 120; ++step) {
+            pl_keep(&prev, &p);
+            pl_move_to_others(&p, p.n / 100, p.n - 8);
+            pl_set(&prev, &pp, false);
+            pl_set(&p, &ps, false);
+            insitu__octree_delta d;
+            CHECK_MSG(insitu__octree_update(t, &pp, &ps, &d, &m) == INSITU_OK, "%s", m.text);
+            CHECK_MSG(d.updated, "step %d: %s", step, d.reason);
+            if (step % 10 == 0) {
+                leafset a = {0}, b = {0}, e = {0}, f = {0};
+                insitu__octree_for_each_leaf(t, collect_raw, &a);
+                size_t nw, ew0, ew1;
+                insitu__octree_gpu_sizes(t, &nw, &ew0);
+                CHECK(insitu__octree_compact(t));
+                compactions++;
+                insitu__octree_gpu_sizes(t, &nw, &ew1);
+                cut += ew0 - ew1;
+                before_words = ew0;
+                insitu__octree_for_each_leaf(t, collect_raw, &b);
+                CHECK_EQ_INT(leafsets_diff(&a, &b, "compacted vs before, raw", step), 0);
+                insitu__octree_stats st;
+                insitu__octree_get_stats(t, &st);
+                CHECK_EQ_INT(st.entry_words, st.reserved_words);
+                CHECK_EQ_INT(st.entry_words, ew1);
+                insitu__octree *fresh = NULL;
+                CHECK(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &fresh, &m) ==
+                      INSITU_OK);
+                size_t fnw, few;
+                insitu__octree_gpu_sizes(fresh, &fnw, &few);
+                CHECK_MSG(ew1 <= few + few / 10, "step %d: %zu entry words, a fresh build %zu",
+                          step, ew1, few);
+                insitu__octree_for_each_leaf(fresh, collect, &f);
+                insitu__octree_gpu g;
+                CHECK(insitu__octree_encode(t, &g, &m) == INSITU_OK);
+                CHECK_MSG(insitu__octree_gpu_for_each_leaf(g.nodes, g.node_words, g.entries,
+                                                           g.entry_count, collect, &e, &m) == INSITU_OK,
+                          "step %d: %s", step, m.text);
+                CHECK_EQ_INT(leafsets_diff(&e, &f, "compacted encoding vs fresh", step), 0);
+                insitu__octree_gpu_free(&g);
+                insitu__octree_free(&fresh);
+                leafset_free(&a);
+                leafset_free(&b);
+                leafset_free(&e);
+                leafset_free(&f);
+            }
+            if (step % 10 == 5)
+                CHECK_EQ_INT(diff_fresh(t, &ps, 16, "updated after compaction vs fresh", step), 0);
+        }
+        printf("lists %s: 120 steps, %zu compactions took %zu entry words off (%zu before the "
+               "last)\n", holes ? "with holes" : "dense", compactions, cut, before_words);
+        CHECK_EQ_INT(compactions, 12);
+        CHECK(cut > 0);
+        insitu__octree_free(&t);
+        pl_free(&p);
+        pl_free(&prev);
+    }
+}
+
+/* COMPACTION through a renderer pinned to updates: 10,000 particles at leaf_threshold 16,
+ * steps of 1% moved to where others are (the bench's steps) until the entries outgrow the
+ * buffer's room, both kinds of lists. That step is incremental, says it compacted, and
+ * uploads the nodes and entries whole; the particle buffers keep their size (none regrown);
+ * the buffers read back from GL, there and 5 steps later, hold a fresh build's leaves; and a
+ * frame equals a fresh renderer's, bit for bit. */
+static void compacted_in_renderer(void)
+{
+    insitu__msg m = {{0}};
+    const int W = 48, H = 36;
+    insitu__camera cam;
+    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
+    for (int holes = 0; holes < 2; ++holes) {
+        insitu__renderer *ren = su_renderer();
+        insitu__renderer_set_update_policy(ren, INSITU__POLICY_UPDATE);
+        insitu__renderer_set_list_holes(ren, holes);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = 16;
+        rng_s = 0xC0AC8ULL + (uint64_t)holes;
+        plist p;
+        pl_init(&p, 10000);
+        pl_corners(&p);
+        insitu__particle_set ps;
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, 0);
+        size_t bytes0 = insitu__renderer_particle_bytes(ren);
+        int at = -1, incremental = 0;
+        for (int step = 1; step <= 300 && (at < 0 || step <= at + 5); ++step) {
+            pl_move_to_others(&p, p.n / 100, p.n - 8);
+            pl_set(&p, &ps, false);
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__particle_update u;
+            insitu__renderer_last_update(ren, &u);
+            incremental += u.kind == INSITU__UPDATE_INCREMENTAL;
+            CHECK_EQ_INT(insitu__renderer_particle_bytes(ren), bytes0);
+            if (u.compacted && at < 0) {
+                at = step;
+                CHECK_EQ_INT(u.kind, INSITU__UPDATE_INCREMENTAL);
+                size_t nw, ew;
+                insitu__octree_gpu_sizes(insitu__renderer_octree(ren), &nw, &ew);
+                CHECK(u.bytes >= 4 * (nw + ew));
+            }
+            if (step == at || step == at + 5) {
+                insitu__octree *fresh = NULL;
+                CHECK(insitu__octree_build(&ps, 16, rs.max_depth, &fresh, &m) == INSITU_OK);
+                leafset f = {0}, g = {0};
+                insitu__octree_for_each_leaf(fresh, collect, &f);
+                renderer_leaves(ren, &g, true, step);
+                CHECK_EQ_INT(leafsets_diff(&g, &f, "GL buffers after compaction vs fresh", step), 0);
+                leafset_free(&f);
+                leafset_free(&g);
+                insitu__octree_free(&fresh);
+            }
+        }
+        printf("lists %s: compacted at step %d (%d incremental steps), buffers %zu bytes "
+               "throughout\n", holes ? "with holes" : "dense", at, incremental, bytes0);
+        CHECK(at > 0);
+        CHECK_EQ_INT(incremental, at > 0 ? at + 5 : 300);
+        /* a frame against a fresh renderer given the same particles */
+        insitu__renderer *fresh = NULL;
+        CHECK(insitu__renderer_create(&fresh, &m) == INSITU_OK);
+        insitu__renderer_set_list_holes(fresh, holes);
+        set_particles_ok(fresh, &ps, &rs, -1);
+        insitu__render_settings ds;
+        su_settings(&ds, INSITU__QUALITY_BALANCED);
+        ds.leaf_threshold = 16;
+        insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
+        CHECK_MSG(insitu__renderer_draw(ren, &v, &ds, 0, &fa, &m) == INSITU_OK, "%s", m.text);
+        CHECK_MSG(insitu__renderer_draw(fresh, &v, &ds, 0, &fb, &m) == INSITU_OK, "%s", m.text);
+        size_t differ = 0, lit = 0;
+        for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
+            differ += memcmp(&a[i], &b[i], sizeof(float)) != 0;
+            lit += i % 4 == 3 && a[i] > 0.01f;
+        }
+        printf("  a frame after it: %zu of %d floats differ from a fresh renderer's (want 0), %zu "
+               "pixels lit\n", differ, W * H * 4, lit);
+        CHECK_EQ_INT(differ, 0);
+        CHECK(lit > (size_t)(W * H) / 10);
+        insitu__renderer_destroy(&fresh);
+        pl_free(&p);
+        su_done(&ren);
+    }
+    free(a);
+    free(b);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
@@ -1783,4 +1956,5 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"update_lists_setting", update_lists_setting},
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line},
-           {"rebuilt_points_exact", rebuilt_points_exact}, {"grown_buffers_kept", grown_buffers_kept})
+           {"rebuilt_points_exact", rebuilt_points_exact}, {"grown_buffers_kept", grown_buffers_kept},
+           {"compact_keeps_tree", compact_keeps_tree}, {"compacted_in_renderer", compacted_in_renderer})

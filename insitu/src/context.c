@@ -750,9 +750,11 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
         if (u.kind == INSITU__UPDATE_REBUILD)
             snprintf(moved, sizeof moved, "%zu changed", u.changed);
         else
-            snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed%s)", u.moved,
+            snprintf(moved, sizeof moved, "%zu moved across leaves (%zu changed%s%s)", u.moved,
                      u.changed, u.kind == INSITU__UPDATE_INCREMENTAL && u.holes
-                                    ? "; lists with holes" : "");
+                                    ? "; lists with holes" : "",
+                     u.kind == INSITU__UPDATE_INCREMENTAL && u.compacted
+                         ? "; entries compacted, uploaded whole" : "");
         char picked[128] = "";
         if (u.threshold_picked)
             snprintf(picked, sizeof picked, "; leaf_threshold auto picked %d (within %zu bytes)",

@@ -505,6 +505,10 @@ void insitu__octree_set_holes(insitu__octree *t, bool on);
 /* on (the default): updates cut new list reservations from the ones lists gave up (octree.c,
  * REUSE); off (tests): always at the end of the entries. */
 void insitu__octree_set_reuse(insitu__octree *t, bool on);
+/* Closes up the holes between the leaves' reservations (octree.c, COMPACTION): the same
+ * leaves, lists and reservations at new offsets, so the GPU node and entry words all change.
+ * False, the tree untouched, when out of memory. */
+bool insitu__octree_compact(insitu__octree *t);
 /* Tests: puts every list without holes in another order (a shuffle from seed), as updates'
  * edits may leave it (octree.c, DENSE LISTS): the shader must render the same frame. */
 void insitu__octree_shuffle_lists(insitu__octree *t, uint64_t seed);
@@ -635,6 +639,7 @@ typedef struct insitu__particle_update {
     int leaf_threshold;        /* the tree's */
     bool threshold_picked;     /* leaf_threshold = auto picked it at this step */
     bool holes;                /* incremental: the lists were edited with holes (update_lists) */
+    bool compacted;            /* incremental: the entries were closed up and uploaded whole */
     size_t memory_budget;      /* then: the budget it was picked within (bytes) */
 } insitu__particle_update;
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);

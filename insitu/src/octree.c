@@ -4182,6 +4182,64 @@ static insitu_result validate_listed(const insitu__particle_set *ps, const uint3
     return INSITU_OK;
 }
 
+/* COMPACTION. REUSE takes given-up reservations again, but scraps pile up: at 1% of 1,000,000
+ * particles moved, the entries outgrew their GPU buffer's room (a sixteenth) at the 55th
+ * update and the buffer was regrown (a copy twice its size: 0.6-0.8 s on llvmpipe, the new
+ * pages faulted in), and outgrew their own array's quarter at the 207th (realloc: 0.5 s).
+ * The reservations themselves grow too (a list that moves gets a quarter more), so compacting
+ * alone left the entries over that room again 150 updates later. insitu__octree_compact slides
+ * every leaf's reservation down over the holes before it, in the order they lie (so each moves
+ * to a lower offset, in place: no second array), cut back to what a build would reserve for
+ * its list now (LEAF SLACK; never under what the list takes, a list with holes its header and
+ * span), and forgets the free pieces. The leaves and their lists (word for word, in their
+ * order) stay; the links change, so the caller uploads the nodes and entries whole. Returns
+ * false, the tree untouched, when out of memory (for the leaves' order). */
+bool insitu__octree_compact(insitu__octree *t)
+{
+    size_t leaves = 0;
+    for (size_t i = 0; i < t->node_count; ++i)
+        leaves += !t->nodes[i].internal && t->nodes[i].cap > 0;
+    uint64_t *key = malloc((2 * leaves + 1) * sizeof *key);
+    if (!key)
+        return false;
+    size_t k = 0;
+    for (size_t i = 0; i < t->node_count; ++i) {
+        const onode *nd = &t->nodes[i];
+        if (!nd->internal && nd->cap > 0)
+            key[k++] = (uint64_t)nd->link << 32 | (uint64_t)i;
+    }
+    radix_sort_u64(key, key + leaves, leaves);
+    size_t out = 0;
+    for (size_t j = 0; j < leaves; ++j) {
+        onode *nd = &t->nodes[(uint32_t)key[j]];
+        size_t need = leaf_gapped(nd) ? (size_t)nd->span + 1 : nd->count,
+               cap = leaf_reserve(t, nd->count);
+        if (cap < need)
+            cap = need;
+        if (cap > nd->cap)
+            cap = nd->cap;   /* (a reservation only shrinks: the words are all there) */
+        if (nd->link != out)
+            memmove(t->entries + out, t->entries + nd->link, need * sizeof *t->entries);
+        if (cap > need)   /* the room after a list as a build leaves it: zeros */
+            memset(t->entries + out + need, 0, (cap - need) * sizeof *t->entries);
+        nd->link = (uint32_t)out;
+        nd->cap = (uint32_t)cap;
+        out += cap;
+    }
+    for (size_t i = 0; i < t->node_count; ++i) {   /* empty reservations: no words */
+        onode *nd = &t->nodes[i];
+        if (!nd->internal && nd->cap == 0 && !(nd->flags & NODE_FREE))
+            nd->link = (uint32_t)out;
+    }
+    free(key);
+    t->entry_count = out;
+    t->entry_live = out;
+    t->stats.entry_words = t->stats.reserved_words = out;
+    for (unsigned b = 0; b < FREE_CLASSES; ++b)
+        t->free_ents[b].n = 0;
+    return true;
+}
+
 void insitu__octree_set_reuse(insitu__octree *t, bool on)
 {
     if (t)

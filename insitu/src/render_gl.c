@@ -1152,6 +1152,15 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         ;
     size_t nw, ew;
     insitu__octree_gpu_sizes(r->tree, &nw, &ew);
+    /* Entries that outgrew their buffer are closed up instead (octree.c, COMPACTION), then
+     * uploaded whole with the nodes: at 1,000,000 particles ~20 ms of memmove and upload, where
+     * regrowing the buffer (below, still taken when the closed-up entries do not fit) took
+     * 0.6-0.8 s on llvmpipe and kept twice the memory. */
+    bool compacted = false;
+    if (r->ssbo[1] && ew * 4 > r->ssbo_bytes[1] && insitu__octree_compact(r->tree)) {
+        compacted = true;
+        insitu__octree_gpu_sizes(r->tree, &nw, &ew);
+    }
     size_t old_nw = 0, old_ew = 0;  /* what the buffers hold today is at least their used part */
     old_nw = r->ssbo_bytes[0];
     old_ew = r->ssbo_bytes[1];
@@ -1160,8 +1169,15 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         (res = reserve_ssbo(r, 2, next->count * 16, r->ssbo_bytes[2], m)) != INSITU_OK ||
         (res = reserve_ssbo(r, 3, next->count * 8, r->ssbo_bytes[3], m)) != INSITU_OK)
         return res;
-    bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true, !r->software);
-    bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false, !r->software);
+    if (compacted) {
+        const insitu__word_range all[2] = {{0, nw}, {0, ew}};
+        bytes += upload_ranges(r->tree, r->ssbo[0], &all[0], nw > 0, true, !r->software);
+        bytes += upload_ranges(r->tree, r->ssbo[1], &all[1], ew > 0, false, !r->software);
+    } else {
+        bytes += upload_ranges(r->tree, r->ssbo[0], d.node_ranges, d.node_range_count, true, !r->software);
+        bytes += upload_ranges(r->tree, r->ssbo[1], d.entry_ranges, d.entry_range_count, false, !r->software);
+    }
+    r->last.compacted = compacted;
     /* Point data: the slots whose centre or radius changed (binding 2) and those whose
      * colour or sigma changed (binding 3; found by set_particles, ascending), each in runs of
      * consecutive slots: a particle that only moved sends its 16 bytes, not 24. */
