@@ -1949,6 +1949,70 @@ static void compacted_in_renderer(void)
     free(b);
 }
 
+/* COMPACTION through the public API (insitu_step, the default settings but dense lists): 10,000
+ * particles, 1% of them moved to where others are each step, until the entries outgrow their
+ * buffer's room; that step's log line is an incremental one that says `entries compacted,
+ * uploaded whole`, and only such steps say it. */
+typedef struct compact_logs {
+    int steps, compacted, first, not_incremental;
+} compact_logs;
+
+static void compact_log_fn(void *user, insitu_log_level level, const char *msg)
+{
+    compact_logs *l = user;
+    if (level != INSITU_LOG_INFO || strncmp(msg, "step ", 5) != 0)
+        return;
+    l->steps++;
+    if (strstr(msg, "; entries compacted, uploaded whole)")) {
+        if (l->compacted++ == 0)
+            l->first = l->steps - 1;
+        l->not_incremental += strstr(msg, "octree incremental") == NULL;
+    }
+}
+
+static void compaction_log_line(void)
+{
+    char dir[600], text[2048];
+    snprintf(dir, sizeof dir, "%s/octree_update_compaction_log", INSITU_TEST_TMP);
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = {camera}_{step}.exr\n"
+             "[camera main]\nposition = 1.5, 1.2, 2.5\nlook_at = 0.5, 0.5, 0.5\nwidth = 24\nheight = 16\n"
+             "[particles]\nsigma = 30\n[render]\nupdate_lists = dense\n", dir);
+    compact_logs l;
+    memset(&l, 0, sizeof l);
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.log = compact_log_fn;
+    d.log_user = &l;
+    insitu_context *ctx = NULL;
+    CHECK_MSG(insitu_create(&d, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+    if (!ctx)
+        return;
+    rng_s = 0xC0AC9ULL;
+    plist p;
+    pl_init(&p, 10000);
+    pl_corners(&p);
+    insitu_particles ip = {0};
+    ip.count = p.n;
+    ip.position_dtype = INSITU_FLOAT64;
+    ip.xyz = p.pos;
+    ip.radius_dtype = INSITU_FLOAT64;
+    ip.radius = p.radius;
+    for (int step = 0; step < 250 && l.compacted == 0; ++step) {
+        if (step > 0)
+            pl_move_to_others(&p, p.n / 100, p.n - 8);
+        CHECK_EQ_INT(insitu_set_particles(ctx, &ip), INSITU_OK);
+        CHECK_MSG(insitu_step(ctx, step, step) == INSITU_OK, "%s", insitu_last_error(ctx));
+    }
+    printf("%d steps logged, the first compaction at step %d (%d lines say it; %d of them not "
+           "incremental, want 0)\n", l.steps, l.first, l.compacted, l.not_incremental);
+    CHECK_EQ_INT(l.compacted, 1);
+    CHECK(l.first > 0);
+    CHECK_EQ_INT(l.not_incremental, 0);
+    insitu_destroy(&ctx);
+    pl_free(&p);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
@@ -1957,4 +2021,5 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"coincident_by_index", coincident_by_index}, {"duplicate_ids", duplicate_ids},
            {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line},
            {"rebuilt_points_exact", rebuilt_points_exact}, {"grown_buffers_kept", grown_buffers_kept},
-           {"compact_keeps_tree", compact_keeps_tree}, {"compacted_in_renderer", compacted_in_renderer})
+           {"compact_keeps_tree", compact_keeps_tree}, {"compacted_in_renderer", compacted_in_renderer},
+           {"compaction_log_line", compaction_log_line})
