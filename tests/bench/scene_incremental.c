@@ -15,7 +15,8 @@
  *
  * CSV, one row per case (medians over the timed steps, 10 by default or --steps N):
  *   particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,
- *   other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms
+ *   other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms,jitter,
+ *   update_max_ms,rebuild_max_ms,compactions
  * update_*: the renderer's own kind of lists (`lists`: dense, the default on every device,
  * unless --lists holes: insitu__renderer_set_list_holes); other_update_*: a third renderer
  * pinned to the other kind, timed in the same steps. first_*: the first timed step alone, the first update
@@ -26,7 +27,10 @@
  * threaded build line (default: build_threads = auto's); --lists dense|holes: the first
  * renderer's kind of lists instead of the device's (`lists` says which; the other columns
  * then have the other kind); --jitter J: every particle (the moved ones too) also moves by up to
- * J / 2 along each axis each step, as a simulation's particles do (`jitter` column: J). */
+ * J / 2 along each axis each step, as a simulation's particles do (`jitter` column: J).
+ * update_max_ms, rebuild_max_ms: the slowest timed step after the first (a stall: a buffer
+ * regrown; use --steps 100 or more to see the update's); compactions: the update steps that
+ * closed up the entries (octree.c, COMPACTION). */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -109,7 +113,8 @@ int bench_scene_incremental(const bench_args *a)
         return 1;
     }
     fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,"
-            "other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms,jitter\n");
+            "other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms,jitter,"
+            "update_max_ms,rebuild_max_ms,compactions\n");
     insitu__gl *gl = NULL;
     insitu__msg m;
     if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
@@ -238,7 +243,7 @@ int bench_scene_incremental(const bench_args *a)
             timed_set(ru, &s.ps, &rs, &uu);
             timed_set(rr, &s.ps, &rs, &ur);
             timed_set(ro, &s.ps, &rs, &uo);
-            size_t k = (size_t)llround(fs[fi] * (double)n), moved = 0, rebuilt = 0;
+            size_t k = (size_t)llround(fs[fi] * (double)n), moved = 0, rebuilt = 0, compactions = 0;
             double est_u = 0, est_r = 0;
             for (int st = 0; st < steps; ++st) {
                 for (size_t j = 0; j < k; ++j) {
@@ -259,15 +264,23 @@ int bench_scene_incremental(const bench_args *a)
                 b_r[st] = (double)ur.bytes;
                 moved += uu.moved;
                 rebuilt += uu.kind != INSITU__UPDATE_INCREMENTAL;
+                compactions += uu.compacted;
                 est_u = uu.est_update_ms;
                 est_r = uu.est_rebuild_ms;
             }
             double fu = ms_u[0], fo = ms_o[0], fr = ms_r[0];   /* median() sorts them */
+            /* the slowest step after the first (a stall: a buffer regrown, a compaction) */
+            double xu = steps > 1 ? 0.0 : fu, xr = steps > 1 ? 0.0 : fr;
+            for (int st = 1; st < steps; ++st) {
+                xu = fmax(xu, ms_u[st]);
+                xr = fmax(xr, ms_r[st]);
+            }
             double mu = median(ms_u, (size_t)steps), mr = median(ms_r, (size_t)steps);
             double bu = median(b_u, (size_t)steps), br = median(b_r, (size_t)steps);
             double mo = median(ms_o, (size_t)steps), bo = median(b_o, (size_t)steps);
-            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f,%g\n", n, fs[fi], mu, mr,
-                    bu, br, holes ? "holes" : "dense", mo, bo, fu, fo, jitter);
+            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f,%g,%.3f,%.3f,%zu\n", n,
+                    fs[fi], mu, mr, bu, br, holes ? "holes" : "dense", mo, bo, fu, fo, jitter, xu,
+                    xr, compactions);
             fflush(csv);
             fprintf(stderr,
                     "  %zu particles, %g moved: update %.2f ms %.0f B, rebuild %.2f ms %.0f B "
@@ -281,7 +294,8 @@ int bench_scene_incremental(const bench_args *a)
                     "%.2f%% of the bytes)\n", holes ? "dense" : "with holes", mo, bo, mr / mo,
                     100.0 * bo / br);
             fprintf(stderr, "    the first step after the build: update %.1f ms, the other kind "
-                    "%.1f ms, rebuild %.1f ms\n", fu, fo, fr);
+                    "%.1f ms, rebuild %.1f ms; the slowest after it: update %.1f ms, rebuild "
+                    "%.1f ms; %zu compactions\n", fu, fo, fr, xu, xr, compactions);
             if (fs[fi] == 0.01 && !a->quick)
                 render_cost(ru, ro, rr, &rs, n);
             insitu__renderer_destroy(&ru);
