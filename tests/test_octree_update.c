@@ -2013,6 +2013,64 @@ static void compaction_log_line(void)
     pl_free(&p);
 }
 
+/* REBUILD RE-PROBE (render_gl.c): the rebuild's estimate, refreshed only by rebuilds and first
+ * made by the cold first build, cannot keep the choice on updates for good. 20,000 particles,
+ * 5% of them moved to where others are each step, 40 steps, the automatic choice. A step
+ * updated by the estimate with a rebuild estimated under 4 times the update is "eligible";
+ * the 4th such in a row rebuilds instead. So before the first re-measured rebuild no run of
+ * eligible steps is longer than 3, and after one the next step's rebuild estimate is that
+ * rebuild's own time (no more than its step's). The scene was chosen for the cold estimate to
+ * put the rebuild within 4x of the update (here 35 eligible steps, 3 re-measured), so a
+ * rebuild must be re-measured. */
+static void rebuild_reprobe(void)
+{
+    insitu__renderer *ren = su_renderer();
+    insitu__render_settings rs;
+    su_settings(&rs, INSITU__QUALITY_BALANCED);
+    rng_s = 0x5EB0ULL;
+    plist p;
+    pl_init(&p, 20000);
+    pl_corners(&p);
+    insitu__particle_set ps;
+    int run = 0, longest_before = 0, eligible = 0, remeasured = 0, replaced = 0, checked = 0;
+    double probe_ms = -1;
+    for (int step = 0; step < 40; ++step) {
+        if (step > 0)
+            pl_move_to_others(&p, p.n / 20, p.n - 8);
+        pl_set(&p, &ps, false);
+        set_particles_ok(ren, &ps, &rs, step);
+        insitu__particle_update u;
+        insitu__renderer_last_update(ren, &u);
+        if (probe_ms >= 0) {   /* the step after a re-measured rebuild */
+            checked++;
+            replaced += u.est_rebuild_ms <= probe_ms;
+            probe_ms = -1;
+        }
+        bool el = u.kind == INSITU__UPDATE_INCREMENTAL && u.why &&
+                  strstr(u.why, "estimated cheaper to update") && u.est_rebuild_ms > 0 &&
+                  4.0 * u.est_update_ms > u.est_rebuild_ms;
+        bool probe = u.kind == INSITU__UPDATE_REBUILD && u.why &&
+                     strstr(u.why, "rebuild re-measured") != NULL;
+        eligible += el;
+        run = el ? run + 1 : 0;
+        if (remeasured == 0 && run > longest_before)
+            longest_before = run;
+        if (probe) {
+            remeasured++;
+            probe_ms = u.ms;
+        }
+    }
+    printf("40 steps of 5%% moved: %d updated by the estimate within 4x of a rebuild, %d rebuilds "
+           "re-measured, longest such run before the first %d (want at most 3); the estimate "
+           "after it was the rebuild's own time %d of %d times\n", eligible, remeasured,
+           longest_before, replaced, checked);
+    CHECK(longest_before <= 3);
+    CHECK_EQ_INT(replaced, checked);
+    CHECK(remeasured >= 1);
+    pl_free(&p);
+    su_done(&ren);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
@@ -2022,4 +2080,4 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line},
            {"rebuilt_points_exact", rebuilt_points_exact}, {"grown_buffers_kept", grown_buffers_kept},
            {"compact_keeps_tree", compact_keeps_tree}, {"compacted_in_renderer", compacted_in_renderer},
-           {"compaction_log_line", compaction_log_line})
+           {"compaction_log_line", compaction_log_line}, {"rebuild_reprobe", rebuild_reprobe})

@@ -76,6 +76,9 @@ struct insitu__renderer {
     double ms_per_moved, ms_per_particle;     /* running estimates: update, rebuild */
     int rebuilds_by_estimate;  /* steps in a row rebuilt because the estimate said so */
     int reprobe_after;         /* ... after which the update is measured again (0: 16) */
+    int updates_by_estimate;   /* steps in a row updated by the estimate, a rebuild close */
+    int rebuild_reprobe_after; /* ... after which the rebuild is measured again (0: 4) */
+    bool probe_rebuild;        /* update_by_index found the rebuild due to be re-measured */
     uint32_t *pt_changed;      /* slots whose point data changed this step, ascending */
 #define PT_CENTRE 1u           /* ... centre or radius: binding 2's words */
 #define PT_COLOUR 2u           /* ... colour or sigma: binding 3's words */
@@ -1316,6 +1319,30 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
     return true;
 }
 
+/* REBUILD RE-PROBE. The rebuild's estimate is refreshed only by rebuilds, and the first is the
+ * first set's build, cold (new GPU buffers, fresh pages: 0.9 s at 1,000,000 particles against
+ * 130-160 ms for the rebuilds after it). So at 10% of 1,000,000 moved a step the automatic
+ * choice updated, 255-270 ms a step, for good, where a rebuild took 130-160. Now, where the
+ * estimate picks the update but puts a rebuild within 4 times it (the estimate need only be 4x
+ * too high for the choice to flip), after rebuild_reprobe_after such steps in a row (4, then
+ * doubling up to 1024 each time the re-measured rebuild still loses) the step rebuilds
+ * instead, and its time replaces the estimate. Far cheaper updates (1% moved: a fifth of a
+ * cold estimate) never pay for one. True when this step is to be that rebuild. */
+static bool rebuild_reprobe_due(insitu__renderer *r, double est_update, double est_rebuild)
+{
+    if (r->policy != INSITU__POLICY_AUTO || !(est_rebuild > 0) || est_update > est_rebuild ||
+        4.0 * est_update <= est_rebuild) {
+        r->updates_by_estimate = 0;
+        return false;
+    }
+    if (r->rebuild_reprobe_after < 4)
+        r->rebuild_reprobe_after = 4;
+    if (++r->updates_by_estimate < r->rebuild_reprobe_after)
+        return false;
+    r->updates_by_estimate = 0;
+    return true;
+}
+
 /* The update's bookkeeping once update_particles has done it (ms: its time). */
 static void updated(insitu__renderer *r, const insitu__particle_set *next, double ms, bool probe)
 {
@@ -1356,6 +1383,10 @@ static int update_by_index(insitu__renderer *r, const insitu__particle_set *in, 
     r->last.changed = changed;
     if (r->policy == INSITU__POLICY_AUTO && est_rebuild > 0 && r->last.est_update_ms > est_rebuild)
         return -1;
+    if (rebuild_reprobe_due(r, r->last.est_update_ms, est_rebuild)) {
+        r->probe_rebuild = true;   /* the usual way, to that rebuild */
+        return -1;
+    }
     /* Room for the births first: once the GPU holds the new step the slots must follow. */
     if (!grow_set(&r->slots, &r->slots_cap, &r->slot_src, &r->slot_id, n))
         return -1;
@@ -1456,6 +1487,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     bool try_update = matched && r->has_particles && r->tree && r->policy != INSITU__POLICY_REBUILD;
     const char *why = !matched ? (r->slots_valid ? "ids appeared or vanished" : "first set")
                       : r->policy == INSITU__POLICY_REBUILD ? "rebuild asked for" : "no tree";
+    bool probe_rebuild = false;   /* (REBUILD RE-PROBE) */
     if (try_update) {
         size_t changed = 0;
         if (!find_changes(r, next, &changed)) {
@@ -1493,10 +1525,15 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
                     try_update = false;
                     why = "estimated cheaper to rebuild";
                 }
+            } else if (r->probe_rebuild || rebuild_reprobe_due(r, est_update, est_rebuild)) {
+                probe_rebuild = true;
+                try_update = false;
+                why = "rebuild re-measured (after steps in a row estimated cheaper to update)";
             }
         }
         r->last.changed = changed;
     }
+    r->probe_rebuild = false;
     r->last.est_rebuild_ms = est_rebuild;
     if (try_update) {
         double t1 = insitu__now_ms();
@@ -1527,7 +1564,15 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
     res = rebuild_particles(r, next, rs, m);
     double ms = insitu__now_ms() - t1;
     if (res == INSITU_OK) {
-        r->ms_per_particle = running_estimate(r->ms_per_particle, ms / (double)(n ? n : 1));
+        double sample = ms / (double)(n ? n : 1);
+        /* a re-measuring rebuild replaces the estimate it was made to check */
+        r->ms_per_particle = probe_rebuild ? sample : running_estimate(r->ms_per_particle, sample);
+        if (probe_rebuild) {
+            if (ms >= r->last.est_update_ms && r->rebuild_reprobe_after < 1024)
+                r->rebuild_reprobe_after *= 2;   /* the update still wins: wait longer */
+            else if (ms < r->last.est_update_ms)
+                r->rebuild_reprobe_after = 4;
+        }
         swap_slots(r, by_id);
     } else {
         r->slots_valid = false;
