@@ -424,6 +424,10 @@ int insitu__octree_threads(const insitu__octree *t);
  * counter (octree.c's run_parallel). */
 typedef void (*insitu__par_fn)(void *ctx, int id);
 int insitu__run_parallel(int want, insitu__par_fn fn, void *ctx);
+/* fn(ctx, k) for the pieces k = 0 .. count-1, each once, on up to `threads` threads
+ * (insitu__run_parallel; whichever asks next takes the next piece). */
+typedef void (*insitu__piece_fn)(void *ctx, size_t k);
+void insitu__run_pieces(int threads, size_t count, insitu__piece_fn fn, void *ctx);
 /* The room a renderer gives its node or entry buffer of `bytes` beyond them when the tree has
  * the slack (render_gl.c: growing a buffer copies it into one twice its size). Neither is
  * counted in insitu__octree_build_auto's budget. */

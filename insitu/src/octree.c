@@ -1761,6 +1761,11 @@ static void run_pieces(int threads, size_t count, piece_fn fn, void *ctx)
     run_parallel(threads, pieces_worker, &pp);
 }
 
+void insitu__run_pieces(int threads, size_t count, insitu__piece_fn fn, void *ctx)
+{
+    run_pieces(threads, count, fn, ctx);
+}
+
 /* A threaded build's top (the nodes above its jobs, built on the calling thread) passes over a
  * big node's list in pieces on the build's threads. That top is a serial tenth of a 2-thread
  * build at 1M particles (13-16 ms); the passes in pieces took 1-3 ms off it (the scatters

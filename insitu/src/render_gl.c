@@ -1266,16 +1266,13 @@ typedef struct find_pass {
     const insitu__particle_set *next;
     size_t nmax;
     size_t np[FIND_PIECES], moved[FIND_PIECES];
-    _Atomic size_t piece;
 } find_pass;
 
-static void find_slice(void *ctx, int id)
+static void find_piece(void *ctx, size_t k)
 {
-    (void)id;
     find_pass *fp = ctx;
-    for (size_t k; (k = atomic_fetch_add(&fp->piece, 1)) < FIND_PIECES;)
-        scan_changes(fp->r, fp->next, fp->nmax * k / FIND_PIECES, fp->nmax * (k + 1) / FIND_PIECES,
-                     &fp->np[k], &fp->moved[k]);
+    scan_changes(fp->r, fp->next, fp->nmax * k / FIND_PIECES, fp->nmax * (k + 1) / FIND_PIECES,
+                 &fp->np[k], &fp->moved[k]);
 }
 
 /* The slots whose particle changed since r->slots (ascending): pt_changed (with pt_what) for
@@ -1298,8 +1295,8 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
     if (threads < 2 || nmax < find_min) {
         scan_changes(r, next, 0, nmax, &np, &changed);
     } else {
-        find_pass fp = {r, next, nmax, {0}, {0}, 0};
-        (void)insitu__run_parallel(threads, find_slice, &fp);   /* any started do every piece */
+        find_pass fp = {r, next, nmax, {0}, {0}};
+        insitu__run_pieces(threads, FIND_PIECES, find_piece, &fp);
         for (size_t k = 0; k < FIND_PIECES; ++k) {
             size_t s0 = nmax * k / FIND_PIECES, p0 = s0 < n ? s0 : n;
             if (p0 != np) {
@@ -1613,30 +1610,26 @@ typedef struct points_pass {
     const insitu__particle_set *ps;
     float *pts;
     uint32_t *cols;
-    size_t pieces;
-    _Atomic size_t next;
 } points_pass;
 
-static void points_slice(void *ctx, int id)
+static void points_piece(void *ctx, size_t k)
 {
-    (void)id;
     points_pass *pp = ctx;
-    size_t n = pp->ps->count;
-    for (size_t k; (k = atomic_fetch_add(&pp->next, 1)) < pp->pieces;) {
-        size_t i1 = (k + 1) * POINT_PIECE < n ? (k + 1) * POINT_PIECE : n;
-        for (size_t i = k * POINT_PIECE; i < i1; ++i)
-            point_words(pp->r, pp->ps, i, pp->pts + 4 * i, pp->cols + 2 * i);
-    }
+    size_t n = pp->ps->count, i1 = (k + 1) * POINT_PIECE < n ? (k + 1) * POINT_PIECE : n;
+    for (size_t i = k * POINT_PIECE; i < i1; ++i)
+        point_words(pp->r, pp->ps, i, pp->pts + 4 * i, pp->cols + 2 * i);
 }
 
 static void fill_points(const insitu__renderer *r, const insitu__particle_set *ps, float *pts,
                         uint32_t *cols, int threads)
 {
-    points_pass pp = {r, ps, pts, cols, (ps->count + POINT_PIECE - 1) / POINT_PIECE, 0};
-    if (threads < 2 || pp.pieces < 2)
-        points_slice(&pp, 0);
+    points_pass pp = {r, ps, pts, cols};
+    size_t pieces = (ps->count + POINT_PIECE - 1) / POINT_PIECE;
+    if (threads < 2 || pieces < 2)
+        for (size_t k = 0; k < pieces; ++k)
+            points_piece(&pp, k);
     else
-        (void)insitu__run_parallel(threads, points_slice, &pp);   /* any started do every piece */
+        insitu__run_pieces(threads, pieces, points_piece, &pp);
 }
 
 /* Buffers 2 and 3 sized for ps (made anew only when too small, as upload_ssbo) and filled
