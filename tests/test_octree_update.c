@@ -2021,8 +2021,8 @@ static void compaction_log_line(void)
  * eligible steps is longer than 3, and after one the next step's rebuild estimate is that
  * rebuild's own time (no more than its step's). The scene was chosen for the cold estimate to
  * put the rebuild within 4x of the update (here 35 eligible steps, 3 re-measured), so a
- * rebuild must be re-measured. */
-static void rebuild_reprobe(void)
+ * rebuild must be re-measured. Matched by index and by id (the two ways to the choice). */
+static void rebuild_reprobe_with(bool by_id)
 {
     insitu__renderer *ren = su_renderer();
     insitu__render_settings rs;
@@ -2037,7 +2037,7 @@ static void rebuild_reprobe(void)
     for (int step = 0; step < 40; ++step) {
         if (step > 0)
             pl_move_to_others(&p, p.n / 20, p.n - 8);
-        pl_set(&p, &ps, false);
+        pl_set(&p, &ps, by_id);
         set_particles_ok(ren, &ps, &rs, step);
         insitu__particle_update u;
         insitu__renderer_last_update(ren, &u);
@@ -2060,15 +2060,23 @@ static void rebuild_reprobe(void)
             probe_ms = u.ms;
         }
     }
-    printf("40 steps of 5%% moved: %d updated by the estimate within 4x of a rebuild, %d rebuilds "
+    printf("%s, 40 steps of 5%% moved: %d updated by the estimate within 4x of a rebuild, %d rebuilds "
            "re-measured, longest such run before the first %d (want at most 3); the estimate "
-           "after it was the rebuild's own time %d of %d times\n", eligible, remeasured,
+           "after it was the rebuild's own time %d of %d times\n",
+           by_id ? "matched by id" : "matched by index", eligible, remeasured,
            longest_before, replaced, checked);
     CHECK(longest_before <= 3);
     CHECK_EQ_INT(replaced, checked);
     CHECK(remeasured >= 1);
     pl_free(&p);
     su_done(&ren);
+}
+
+static void rebuild_reprobe(void)
+{
+    /* by index the update is decided in update_by_index, by id the usual way: both re-measure */
+    rebuild_reprobe_with(false);
+    rebuild_reprobe_with(true);
 }
 
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
