@@ -722,6 +722,14 @@ static void duplicate_ids(void)
     su_done(&ren);
 }
 
+/* The view of the test clouds (centred at 0.5, 0.5, 0.5) that the frame tests draw, W x H. */
+static void cloud_view(int W, int H, insitu__view *v)
+{
+    insitu__camera cam;
+    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
+    insitu__camera_view(&cam, 0, v);
+}
+
 /* 50 incremental steps, then frames; a second renderer given the same particles in the same
  * buffer order builds from scratch and draws the same frames: every float equal. Run matched
  * by index and by id (then the fresh renderer gets the particles in the first one's slot
@@ -734,10 +742,8 @@ static void render_after_updates(void)
 {
     insitu__msg m = {{0}};
     const int W = 64, H = 48;
-    insitu__camera cam;
-    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
     insitu__view v;
-    insitu__camera_view(&cam, 0, &v);
+    cloud_view(W, H, &v);
     float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
     const int thresholds[2] = {8, 64};
     int multi_pass = 0, frames = 0;
@@ -861,13 +867,14 @@ static void render_shuffled_lists(void)
     int frames = 0, multi_pass = 0;
     for (int scene = 0; scene < 4; ++scene) {
         insitu__renderer *ren = su_renderer();
-        insitu__camera cam;
-        if (scene == 1 || scene == 3)
-            su_camera(&cam, 0.5, 0.5, 40.0, 0.5, 0.5, 0.5, 0.75, W, H);
-        else
-            su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
         insitu__view v;
-        insitu__camera_view(&cam, 0, &v);
+        if (scene == 1 || scene == 3) {
+            insitu__camera cam;
+            su_camera(&cam, 0.5, 0.5, 40.0, 0.5, 0.5, 0.5, 0.75, W, H);
+            insitu__camera_view(&cam, 0, &v);
+        } else {
+            cloud_view(W, H, &v);
+        }
         plist p;
         rng_s = 0x5u + (uint64_t)scene;
         pl_init(&p, scene == 0 ? 4000 : scene == 2 ? 3000 : 0);
@@ -1492,10 +1499,8 @@ static void walks_threads_same(void)
 static void find_threads_same(void)
 {
     const int W = 48, H = 36;
-    insitu__camera cam;
-    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
     insitu__view v;
-    insitu__camera_view(&cam, 0, &v);
+    cloud_view(W, H, &v);
     float *fa = calloc((size_t)W * H * 4, sizeof(float)), *fb = calloc((size_t)W * H * 4, sizeof(float));
     for (int run = 0; run < 2; ++run) {
         insitu__octree_set_thread_limit(run == 1 ? 0 : 64);
@@ -1869,10 +1874,8 @@ static void compacted_in_renderer(void)
 {
     insitu__msg m = {{0}};
     const int W = 48, H = 36;
-    insitu__camera cam;
-    su_camera(&cam, 1.4, 1.1, 1.7, 0.5, 0.5, 0.5, 40.0, W, H);
     insitu__view v;
-    insitu__camera_view(&cam, 0, &v);
+    cloud_view(W, H, &v);
     float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
     for (int holes = 0; holes < 2; ++holes) {
         insitu__renderer *ren = su_renderer();
