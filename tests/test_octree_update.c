@@ -1349,6 +1349,36 @@ static void first_update_in_place(void)
     su_done(&ren);
 }
 
+/* The octree tests' moving cloud: 10,000 particles (and 8 at the corners, never moved: the
+ * root box stays), built at leaf_threshold 16 with the slack, lists dense or with holes; NULL
+ * when the build fails. moving_cloud_step: 1% of them moved to where others are (the bench's
+ * steps), and the update from the previous step's particles (prev) into *d. */
+static insitu__octree *moving_cloud(plist *p, plist *prev, insitu__particle_set *ps, bool holes)
+{
+    pl_init(p, 10000);
+    pl_corners(p);
+    memset(prev, 0, sizeof *prev);
+    pl_set(p, ps, false);
+    insitu__octree *t = NULL;
+    insitu__msg m = {{0}};
+    CHECK_MSG(insitu__octree_build_flags(ps, 16, 16, 1, INSITU__BUILD_SLACK, &t, &m) ==
+              INSITU_OK, "%s", m.text);
+    if (t)
+        insitu__octree_set_holes(t, holes);
+    return t;
+}
+
+static void moving_cloud_step(insitu__octree *t, plist *p, plist *prev, insitu__particle_set *ps,
+                              insitu__particle_set *pp, insitu__octree_delta *d)
+{
+    pl_keep(prev, p);
+    pl_move_to_others(p, p->n / 100, p->n - 8);
+    pl_set(prev, pp, false);
+    pl_set(p, ps, false);
+    insitu__msg m = {{0}};
+    CHECK_MSG(insitu__octree_update(t, pp, ps, d, &m) == INSITU_OK, "%s", m.text);
+}
+
 /* REUSE: 10,000 particles at leaf_threshold 16, 120 steps of 1% of them moved to where others
  * are (the bench's steps; 8 big particles at the corners keep the root box). The reservations
  * lists give up (moved, split, merged) are taken again, so the words no leaf holds stay under
@@ -1362,29 +1392,16 @@ static void reuse_bounds_growth(void)
     for (int run = 0; run < 4; ++run) {
         bool holes = run % 2 == 0, reuse = run < 2;
         rng_s = 0x2E05EULL;
-        plist p;
-        pl_init(&p, 10000);
-        pl_corners(&p);   /* never moved: the root box stays */
-        plist prev;
-        memset(&prev, 0, sizeof prev);
+        plist p, prev;
         insitu__particle_set ps, pp;
-        pl_set(&p, &ps, false);
-        insitu__octree *t = NULL;
-        insitu__msg m = {{0}};
-        CHECK_MSG(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t, &m) ==
-                  INSITU_OK, "%s", m.text);
+        insitu__octree *t = moving_cloud(&p, &prev, &ps, holes);
         if (!t)
             return;
-        insitu__octree_set_holes(t, holes);
         insitu__octree_set_reuse(t, reuse);
         size_t first = 0, last = 0, updated = 0;
         for (int step = 0; step < 120; ++step) {
-            pl_keep(&prev, &p);
-            pl_move_to_others(&p, p.n / 100, p.n - 8);
-            pl_set(&prev, &pp, false);
-            pl_set(&p, &ps, false);
             insitu__octree_delta d;
-            CHECK_MSG(insitu__octree_update(t, &pp, &ps, &d, &m) == INSITU_OK, "%s", m.text);
+            moving_cloud_step(t, &p, &prev, &ps, &pp, &d);
             updated += d.updated;
             if (!d.updated) {
                 printf("step %d not updated: %s\n", step, d.reason);
@@ -1791,28 +1808,16 @@ static void compact_keeps_tree(void)
 {
     for (int holes = 0; holes < 2; ++holes) {
         rng_s = 0xC0AC7ULL + (uint64_t)holes;
-        plist p;
-        pl_init(&p, 10000);
-        pl_corners(&p);   /* never moved: the root box stays */
-        plist prev;
-        memset(&prev, 0, sizeof prev);
+        plist p, prev;
         insitu__particle_set ps, pp;
-        pl_set(&p, &ps, false);
-        insitu__octree *t = NULL;
-        insitu__msg m = {{0}};
-        CHECK_MSG(insitu__octree_build_flags(&ps, 16, 16, 1, INSITU__BUILD_SLACK, &t, &m) ==
-                  INSITU_OK, "%s", m.text);
+        insitu__octree *t = moving_cloud(&p, &prev, &ps, holes);
         if (!t)
             return;
-        insitu__octree_set_holes(t, holes);
+        insitu__msg m = {{0}};
         size_t compactions = 0, cut = 0, before_words = 0;
         for (int step = 1; step <= 120; ++step) {
-            pl_keep(&prev, &p);
-            pl_move_to_others(&p, p.n / 100, p.n - 8);
-            pl_set(&prev, &pp, false);
-            pl_set(&p, &ps, false);
             insitu__octree_delta d;
-            CHECK_MSG(insitu__octree_update(t, &pp, &ps, &d, &m) == INSITU_OK, "%s", m.text);
+            moving_cloud_step(t, &p, &prev, &ps, &pp, &d);
             CHECK_MSG(d.updated, "step %d: %s", step, d.reason);
             if (step % 10 == 0) {
                 leafset a = {0}, b = {0}, e = {0}, f = {0};
