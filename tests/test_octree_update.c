@@ -1148,35 +1148,49 @@ static void step_log_line(void)
         step_log_line_with(holes);
 }
 
-static void step_log_line_with(int holes)
+/* A context writing 24x16 frames into INSITU_TEST_TMP/sub, its lists `lists`, its log to fn
+ * (user); NULL when it cannot be made (a failed check). */
+static insitu_context *log_context(const char *sub, const char *lists, insitu_log_fn fn, void *user)
 {
     char dir[600], text[2048];
-    snprintf(dir, sizeof dir, "%s/octree_update_log", INSITU_TEST_TMP);
+    snprintf(dir, sizeof dir, "%s/%s", INSITU_TEST_TMP, sub);
     snprintf(text, sizeof text,
              "[output]\ndirectory = %s\npattern = {camera}_{step}.exr\n"
              "[camera main]\nposition = 1.5, 1.2, 2.5\nlook_at = 0.5, 0.5, 0.5\nwidth = 24\nheight = 16\n"
-             "[particles]\nsigma = 30\n[render]\nupdate_lists = %s\n", dir,
-             holes ? "holes" : "dense");
+             "[particles]\nsigma = 30\n[render]\nupdate_lists = %s\n", dir, lists);
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.log = fn;
+    d.log_user = user;
+    insitu_context *ctx = NULL;
+    CHECK_MSG(insitu_create(&d, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+    return ctx;
+}
+
+/* The plist's centres and radii (float64) as the public API's particles. */
+static insitu_particles api_particles(const plist *p)
+{
+    insitu_particles ip = {0};
+    ip.count = p->n;
+    ip.position_dtype = INSITU_FLOAT64;
+    ip.xyz = p->pos;
+    ip.radius_dtype = INSITU_FLOAT64;
+    ip.radius = p->radius;
+    return ip;
+}
+
+static void step_log_line_with(int holes)
+{
     logs l;
     memset(&l, 0, sizeof l);
     /* (the root box cannot change in step 3: the nudge is far below its 1/32 snap) */
-    insitu_desc d = {0};
-    d.params_text = text;
-    d.log = log_fn;
-    d.log_user = &l;
-    insitu_context *ctx = NULL;
-    CHECK_MSG(insitu_create(&d, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+    insitu_context *ctx = log_context("octree_update_log", holes ? "holes" : "dense", log_fn, &l);
     if (!ctx)
         return;
     rng_s = 0x106ULL;
     plist p;
     pl_init(&p, 2000);
-    insitu_particles ip = {0};
-    ip.count = p.n;
-    ip.position_dtype = INSITU_FLOAT64;
-    ip.xyz = p.pos;
-    ip.radius_dtype = INSITU_FLOAT64;
-    ip.radius = p.radius;
+    insitu_particles ip = api_particles(&p);
     ip.ids = p.ids;
     for (int step = 0; step < 4; ++step) {
         if (step == 1)
@@ -1980,32 +1994,16 @@ static void compact_log_fn(void *user, insitu_log_level level, const char *msg)
 
 static void compaction_log_line(void)
 {
-    char dir[600], text[2048];
-    snprintf(dir, sizeof dir, "%s/octree_update_compaction_log", INSITU_TEST_TMP);
-    snprintf(text, sizeof text,
-             "[output]\ndirectory = %s\npattern = {camera}_{step}.exr\n"
-             "[camera main]\nposition = 1.5, 1.2, 2.5\nlook_at = 0.5, 0.5, 0.5\nwidth = 24\nheight = 16\n"
-             "[particles]\nsigma = 30\n[render]\nupdate_lists = dense\n", dir);
     compact_logs l;
     memset(&l, 0, sizeof l);
-    insitu_desc d = {0};
-    d.params_text = text;
-    d.log = compact_log_fn;
-    d.log_user = &l;
-    insitu_context *ctx = NULL;
-    CHECK_MSG(insitu_create(&d, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+    insitu_context *ctx = log_context("octree_update_compaction_log", "dense", compact_log_fn, &l);
     if (!ctx)
         return;
     rng_s = 0xC0AC9ULL;
     plist p;
     pl_init(&p, 10000);
     pl_corners(&p);
-    insitu_particles ip = {0};
-    ip.count = p.n;
-    ip.position_dtype = INSITU_FLOAT64;
-    ip.xyz = p.pos;
-    ip.radius_dtype = INSITU_FLOAT64;
-    ip.radius = p.radius;
+    insitu_particles ip = api_particles(&p);
     for (int step = 0; step < 250 && l.compacted == 0; ++step) {
         if (step > 0)
             pl_move_to_others(&p, p.n / 100, p.n - 8);
