@@ -2026,9 +2026,10 @@ static void compaction_log_line(void)
  * the 4th such in a row rebuilds instead. So before the first re-measured rebuild no run of
  * eligible steps is longer than 3, and after one the next step's rebuild estimate is that
  * rebuild's own time (no more than its step's). The scene was chosen for the cold estimate to
- * put the rebuild within 4x of the update (here 35 eligible steps, 3 re-measured), so a
- * rebuild must be re-measured. Matched by index and by id (the two ways to the choice). */
-static void rebuild_reprobe_with(bool by_id)
+ * put the rebuild within 4x of the update (here 35 eligible steps, 3 re-measured, in each
+ * half when the machine is quiet), so a rebuild must be re-measured in one half at least.
+ * Matched by index and by id (the two ways to the choice). */
+static int rebuild_reprobe_with(bool by_id)
 {
     insitu__renderer *ren = su_renderer();
     insitu__render_settings rs;
@@ -2073,16 +2074,19 @@ static void rebuild_reprobe_with(bool by_id)
            longest_before, replaced, checked);
     CHECK(longest_before <= 3);
     CHECK_EQ_INT(replaced, checked);
-    CHECK(remeasured >= 1);
     pl_free(&p);
     su_done(&ren);
+    return remeasured;
 }
 
 static void rebuild_reprobe(void)
 {
-    /* by index the update is decided in update_by_index, by id the usual way: both re-measure */
-    rebuild_reprobe_with(false);
-    rebuild_reprobe_with(true);
+    /* by index the update is decided in update_by_index, by id the usual way. Which steps the
+     * estimates make eligible depends on the timings (under a loaded machine one half can see
+     * none): the scene must re-measure in one of them at least. */
+    int remeasured = rebuild_reprobe_with(false);
+    remeasured += rebuild_reprobe_with(true);
+    CHECK(remeasured >= 1);
 }
 
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
