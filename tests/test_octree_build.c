@@ -508,6 +508,95 @@ static void build_threads_param(void)
     insitu__config_free(&cfg);
 }
 
+/* BUILD REUSE: insitu__octree_build_reuse builds in an old tree's arrays. For 1, 2 and 3
+ * threads, with and without the leaves' slack, from old trees smaller than the new one (their
+ * arrays grow), larger, and of other scenes (their words differ from the new tree's): the tree
+ * is the fresh build's node for node and word for word (the slack words too), the old tree is
+ * consumed, and the build says it took the memory. The same when the threads run out of
+ * memory (the calling thread redoes their jobs). Particles that fail validation leave the old
+ * tree untouched. */
+static void build_reuse(void)
+{
+    static const struct {
+        int kind;
+        size_t n;
+        int T;
+        uint64_t seed;
+    } olds[] = {{0, 2000, 8, 51}, {1, 200000, 4, 52}, {4, 70000, 8, 53}};
+    static const struct {
+        const char *name;
+        int kind;
+        size_t n;
+        int T, D;
+        uint64_t seed;
+    } news[] = {{"bench scene, 150000, T 64", 0, 150000, 64, 16, 31},
+                {"lattice, 70000, exact ties, T 8", 4, 70000, 8, 8, 36}};
+    insitu__msg m;
+    size_t builds = 0, differ = 0;
+    for (size_t c = 0; c < sizeof news / sizeof news[0]; ++c) {
+        insitu__particle_set ps = make_scene(news[c].kind, news[c].n, news[c].seed);
+        for (int oom = 0; oom < 2; ++oom)
+            for (unsigned flags = 0; flags <= INSITU__BUILD_SLACK; flags += INSITU__BUILD_SLACK)
+                for (int th = oom ? 2 : 1; th <= (oom ? 2 : 3); ++th) {
+                    insitu__octree *fresh = NULL;
+                    CHECK_MSG(insitu__octree_build_flags(&ps, news[c].T, news[c].D, th, flags,
+                                                         &fresh, &m) == INSITU_OK, "%s", m.text);
+                    insitu__octree_set_worker_oom(oom);
+                    for (size_t o = 0; o < sizeof olds / sizeof olds[0]; ++o) {
+                        insitu__particle_set po = make_scene(olds[o].kind, olds[o].n, olds[o].seed);
+                        insitu__octree *old = NULL, *t = NULL;
+                        CHECK_MSG(insitu__octree_build_flags(&po, olds[o].T, 16, 2, flags ^ 1u, &old,
+                                                             &m) == INSITU_OK, "%s", m.text);
+                        insitu_result res = insitu__octree_build_reuse(&ps, news[c].T, news[c].D, th,
+                                                                       flags, &old, &t, &m);
+                        CHECK_MSG(res == INSITU_OK, "%s: %s", news[c].name, m.text);
+                        CHECK_MSG(old == NULL, "%s: the old tree was not consumed", news[c].name);
+                        CHECK_MSG(insitu__octree_reused(t), "%s, %d threads, old tree %zu: its "
+                                  "memory not taken", news[c].name, th, o);
+                        differ += !insitu__octree_same(t, fresh);
+                        CHECK_MSG(insitu__octree_same(t, fresh), "%s, %d threads, flags %u, old "
+                                  "tree %zu%s: differs from the fresh build", news[c].name, th,
+                                  flags, o, oom ? ", threads out of memory" : "");
+                        insitu__octree_free(&t);
+                        insitu__octree_free(&old);
+                        free_scene(&po);
+                        ++builds;
+                    }
+                    insitu__octree_set_worker_oom(0);
+                    insitu__octree_free(&fresh);
+                }
+        free_scene(&ps);
+    }
+    /* A fresh build says it took nothing. */
+    insitu__particle_set ps = make_scene(0, 90000, 41);
+    insitu__octree *old = NULL, *t = NULL, *again = NULL;
+    CHECK(insitu__octree_build_threads(&ps, 64, 16, 2, &old, &m) == INSITU_OK);
+    CHECK(!insitu__octree_reused(old));
+    /* Bad particles: the error of a build, and the old tree as it was. */
+    ((double *)ps.pos)[3 * 70001 + 1] = NAN;
+    for (int th = 1; th <= 2; ++th) {
+        insitu_result res = insitu__octree_build_reuse(&ps, 64, 16, th, 0, &old, &t, &m);
+        CHECK_MSG(res == INSITU_ERR_INVALID_ARGUMENT && strstr(m.text, "particle 70001"),
+                  "%d threads: result %d, '%s'", th, (int)res, m.text);
+        CHECK(t == NULL && old != NULL);
+    }
+    ((double *)ps.pos)[3 * 70001 + 1] = 0.5;
+    insitu__particle_set po = make_scene(0, 90000, 41);
+    CHECK(insitu__octree_build_threads(&po, 64, 16, 2, &again, &m) == INSITU_OK);
+    CHECK_MSG(insitu__octree_same(old, again), "the old tree changed under a refused build");
+    /* No old tree: a fresh build. */
+    insitu__octree *none = NULL;
+    CHECK(insitu__octree_build_reuse(&po, 64, 16, 2, 0, &none, &t, &m) == INSITU_OK);
+    CHECK(!insitu__octree_reused(t) && insitu__octree_same(t, again));
+    printf("  %zu builds in old trees' memory, %zu differ from the fresh builds; bad particles "
+           "leave the old tree\n", builds, differ);
+    insitu__octree_free(&t);
+    insitu__octree_free(&old);
+    insitu__octree_free(&again);
+    free_scene(&ps);
+    free_scene(&po);
+}
+
 CHECK_MAIN({"matches_reference", matches_reference},
            {"avx2_matches_reference", avx2_matches_reference},
            {"scalar_matches_reference", scalar_matches_reference},
@@ -515,4 +604,4 @@ CHECK_MAIN({"matches_reference", matches_reference},
            {"thread_start_fails", thread_start_fails},
            {"threads_bad_particle", threads_bad_particle},
            {"auto_threads_affinity", auto_threads_affinity},
-           {"build_threads_param", build_threads_param})
+           {"build_threads_param", build_threads_param}, {"build_reuse", build_reuse})

@@ -2089,6 +2089,82 @@ static void rebuild_reprobe(void)
     CHECK(remeasured >= 1);
 }
 
+
+/* BUILD REUSE through the renderer: pinned to rebuilds, 60,000 particles (a threaded build)
+ * with 30% of them moved to where others are each step, at leaf_threshold 16 and at auto
+ * (picked at the first build, kept after). Every rebuild after the first is made in the old
+ * tree's memory (u.reused), and the renderer's tree and the buffers read back from GL hold a
+ * fresh build's leaves; the last frame equals a fresh renderer's, float for float. */
+static void rebuild_in_old_memory(void)
+{
+    insitu__msg m = {{0}};
+    const int W = 48, H = 36;
+    insitu__view v;
+    cloud_view(W, H, &v);
+    float *a = calloc((size_t)W * H * 4, sizeof(float)), *b = calloc((size_t)W * H * 4, sizeof(float));
+    for (int run = 0; run < 2; ++run) {
+        insitu__renderer *ren = su_renderer();
+        insitu__renderer_set_update_policy(ren, INSITU__POLICY_REBUILD);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_BALANCED);
+        rs.leaf_threshold = run == 0 ? 16 : 0;
+        rng_s = 0xB0E5EULL + (uint64_t)run;
+        plist p;
+        pl_init(&p, 60000);
+        pl_corners(&p);
+        insitu__particle_set ps;
+        int reused = 0, steps = 6;
+        size_t diffs = 0;
+        insitu__particle_update u;
+        for (int step = 0; step <= steps; ++step) {
+            if (step > 0)
+                pl_move_to_others(&p, 3 * p.n / 10, p.n - 8);
+            pl_set(&p, &ps, false);
+            set_particles_ok(ren, &ps, &rs, step);
+            insitu__renderer_last_update(ren, &u);
+            CHECK_EQ_INT(u.kind, INSITU__UPDATE_REBUILD);
+            CHECK_MSG(u.reused == (step > 0), "step %d: reused %d", step, (int)u.reused);
+            reused += u.reused;
+            insitu__octree *fresh = NULL;
+            CHECK(insitu__octree_build(&ps, u.leaf_threshold, rs.max_depth, &fresh, &m) == INSITU_OK);
+            leafset f = {0}, c = {0}, g = {0};
+            insitu__octree_for_each_leaf(fresh, collect, &f);
+            renderer_leaves(ren, &c, false, step);
+            renderer_leaves(ren, &g, true, step);
+            diffs += leafsets_diff(&c, &f, "renderer tree vs fresh", step);
+            diffs += leafsets_diff(&g, &f, "GL buffers vs fresh", step);
+            leafset_free(&f);
+            leafset_free(&c);
+            leafset_free(&g);
+            insitu__octree_free(&fresh);
+        }
+        CHECK_EQ_INT(diffs, 0);
+        insitu__renderer *other = NULL;
+        CHECK(insitu__renderer_create(&other, &m) == INSITU_OK);
+        set_particles_ok(other, &ps, &rs, -1);
+        insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
+        CHECK_MSG(insitu__renderer_draw(ren, &v, &rs, 0, &fa, &m) == INSITU_OK, "%s", m.text);
+        CHECK_MSG(insitu__renderer_draw(other, &v, &rs, 0, &fb, &m) == INSITU_OK, "%s", m.text);
+        size_t differ = 0, lit = 0;
+        for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
+            differ += memcmp(&a[i], &b[i], sizeof(float)) != 0;
+            lit += i % 4 == 3 && a[i] > 0.01f;
+        }
+        printf("leaf_threshold %s (%d): %d of %d rebuilds in the old tree's memory, %zu leaf "
+               "differences from fresh builds; the last frame: %zu of %d floats differ from a "
+               "fresh renderer's, %zu pixels lit\n", run == 0 ? "16" : "auto", u.leaf_threshold,
+               reused, steps, diffs, differ, W * H * 4, lit);
+        CHECK_EQ_INT(reused, steps);
+        CHECK_EQ_INT(differ, 0);
+        CHECK(lit > (size_t)(W * H) / 10);
+        insitu__renderer_destroy(&other);
+        pl_free(&p);
+        su_done(&ren);
+    }
+    free(a);
+    free(b);
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"walks_threads_same", walks_threads_same}, {"walk_view_same", walk_view_same}, {"find_threads_same", find_threads_same},
            {"reuse_bounds_growth", reuse_bounds_growth}, {"estimate_reprobe", estimate_reprobe}, {"matches_rebuild", matches_rebuild}, {"update_bad_input", update_bad_input},
@@ -2098,4 +2174,5 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"render_after_updates", render_after_updates}, {"render_shuffled_lists", render_shuffled_lists}, {"step_log_line", step_log_line},
            {"rebuilt_points_exact", rebuilt_points_exact}, {"grown_buffers_kept", grown_buffers_kept},
            {"compact_keeps_tree", compact_keeps_tree}, {"compacted_in_renderer", compacted_in_renderer},
-           {"compaction_log_line", compaction_log_line}, {"rebuild_reprobe", rebuild_reprobe})
+           {"compaction_log_line", compaction_log_line}, {"rebuild_reprobe", rebuild_reprobe},
+           {"rebuild_in_old_memory", rebuild_in_old_memory})

@@ -410,6 +410,15 @@ enum { INSITU__BUILD_SLACK = 1u };
 insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int leaf_threshold,
                                          int max_depth, int threads, unsigned flags,
                                          insitu__octree **out, insitu__msg *m);
+/* The same build in the memory of *old, a tree no longer wanted (octree.c, BUILD REUSE):
+ * once the particles passed validation, *old is consumed whatever the result (its node and
+ * entry arrays become the new tree's, the rest is freed; *old = NULL); particles that fail
+ * validation leave it untouched. The tree is the same as insitu__octree_build_flags'. */
+insitu_result insitu__octree_build_reuse(const insitu__particle_set *ps, int leaf_threshold,
+                                         int max_depth, int threads, unsigned flags,
+                                         insitu__octree **old, insitu__octree **out, insitu__msg *m);
+/* Whether t was built in an old tree's arrays (insitu__octree_build_reuse). */
+bool insitu__octree_reused(const insitu__octree *t);
 /* The CPUs in the calling thread's affinity mask (sched_getaffinity), at most 8; 1 where
  * that cannot be found. */
 int insitu__octree_auto_threads(void);
@@ -644,6 +653,7 @@ typedef struct insitu__particle_update {
     bool threshold_picked;     /* leaf_threshold = auto picked it at this step */
     bool holes;                /* incremental: the lists were edited with holes (update_lists) */
     bool compacted;            /* incremental: the entries were closed up and uploaded whole */
+    bool reused;               /* rebuild: built in the old tree's memory (octree.c, BUILD REUSE) */
     size_t memory_budget;      /* then: the budget it was picked within (bytes) */
 } insitu__particle_update;
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);

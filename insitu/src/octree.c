@@ -284,6 +284,7 @@ struct insitu__octree {
      * off << 32 | words, taken again by alloc_entries_least (REUSE). */
     u64vec free_ents[FREE_CLASSES];
     bool no_reuse;             /* tests: every new reservation at the end, as before REUSE */
+    bool reused;               /* built in an old tree's arrays (BUILD REUSE) */
     scratch sc;
 };
 
@@ -1994,6 +1995,50 @@ typedef struct worker {
     insitu__msg m;
 } worker;
 
+/* BUILD REUSE. A rebuild's tree replaces the renderer's old one at once, and at 1,000,000
+ * particles each build backed ~100 MB of fresh pages for its final nodes and entries while
+ * the old tree's, as large, were freed a moment after: the kernel zeroing them (2 MiB a fault,
+ * big_malloc) was a fifth to a third of a rebuild on this machine. insitu__octree_build_reuse
+ * builds into the old tree's two arrays instead, their pages already backed. It holds no
+ * more memory than a build beside the old tree did (less at the peak: the old tree's other
+ * arrays go first), and it takes them only once the particles passed validation. */
+typedef struct recycled {
+    onode *nodes;
+    size_t node_cap;
+    uint32_t *entries;
+    size_t entry_cap;
+    bool taken;                /* some of it became the new tree's */
+} recycled;
+
+/* Gives what rc holds to the empty arrays *nodes and *entries (grown after as usual: a
+ * large block grows by mremap, nothing copied). */
+static void recycled_take(recycled *rc, onode **nodes, size_t *node_cap, uint32_t **entries,
+                          size_t *entry_cap)
+{
+    if (!rc)
+        return;
+    if (rc->nodes && !*nodes) {
+        *nodes = rc->nodes;
+        *node_cap = rc->node_cap;
+        rc->nodes = NULL;
+        rc->taken = true;
+    }
+    if (rc->entries && !*entries) {
+        *entries = rc->entries;
+        *entry_cap = rc->entry_cap;
+        rc->entries = NULL;
+        rc->taken = true;
+    }
+}
+
+static void recycled_free(recycled *rc)
+{
+    free(rc->nodes);
+    free(rc->entries);
+    rc->nodes = NULL;
+    rc->entries = NULL;
+}
+
 typedef struct pbuild {
     insitu__octree *t;         /* the top */
     const uint32_t *lists;     /* the top builder's lists (the jobs' first lists) */
@@ -2152,7 +2197,7 @@ static void place_fn(void *ctx, size_t k)
  * (the copies in parallel too), everything where the sequential build puts it. A job left
  * undone (a thread that ran out of memory) is built on the calling thread after. */
 static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, int threads,
-                                insitu__msg *m)
+                                recycled *rc, insitu__msg *m)
 {
     insitu_result res = INSITU_OK;
     size_t J = d->njobs, n = t->particle_count;
@@ -2166,6 +2211,7 @@ static insitu_result build_jobs(insitu__octree *t, builder *top, deferral *d, in
     insitu__octree *dt = &pb.direct;
     if (!pn || !pe || !pb.claimed || !pb.w)
         goto oom;
+    recycled_take(rc, &dt->nodes, &dt->node_cap, &dt->entries, &dt->entry_cap);
     /* The final arrays, reserved as the sequential build reserves its own. */
     if (!grow((void **)&dt->nodes, &dt->node_cap, t->node_count + n / 4 + 64, sizeof *dt->nodes))
         goto oom;
@@ -2305,9 +2351,9 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
     return insitu__octree_build_flags(ps, leaf_threshold, max_depth, threads, 0, out, m);
 }
 
-insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int leaf_threshold,
-                                         int max_depth, int threads, unsigned flags,
-                                         insitu__octree **out, insitu__msg *m)
+static insitu_result build_impl(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
+                                int threads, unsigned flags, insitu__octree **old,
+                                insitu__octree **out, insitu__msg *m)
 {
     insitu_result res = validate(ps, leaf_threshold, max_depth, false, out, m);
     if (res != INSITU_OK)
@@ -2329,6 +2375,14 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
         res = validate_particles(ps, m);
     if (res != INSITU_OK)
         return res;
+    recycled rc = {0};
+    if (old && *old) {         /* BUILD REUSE: its arrays, the rest of it freed */
+        insitu__octree *o = *old;
+        rc = (recycled){o->nodes, o->node_cap, o->entries, o->entry_cap, false};
+        o->nodes = NULL;
+        o->entries = NULL;
+        insitu__octree_free(old);
+    }
     insitu__octree *t = calloc(1, sizeof *t);
     builder b = {0};
     deferral d = {0};
@@ -2349,6 +2403,8 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
      * space: only the pages written are backed), falling back to 2 per particle when that is
      * refused, and give back what is left over at the end. A threaded build's top makes few
      * entries (its workers reserve theirs). */
+    if (threads == 1)          /* a threaded build's final arrays are build_jobs' */
+        recycled_take(&rc, &t->nodes, &t->node_cap, &t->entries, &t->entry_cap);
     if (!grow((void **)&t->nodes, &t->node_cap, threads > 1 ? 1024 : n / 4 + 64, sizeof *t->nodes))
         goto oom;
     if (threads > 1) {
@@ -2402,7 +2458,7 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
     res = build_tree(&b, (task){0, {0, 0, 0}, 0, n}, n, m);
     b.defer = NULL;
     if (res == INSITU_OK && threads > 1)
-        res = build_jobs(t, &b, &d, threads, m);
+        res = build_jobs(t, &b, &d, threads, &rc, m);
     free(P);
     free(orig);
     builder_free(&b);
@@ -2421,6 +2477,8 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
         }
     }
     compute_stats(t);
+    t->reused = rc.taken;
+    recycled_free(&rc);
     *out = t;
     return INSITU_OK;
 oom:
@@ -2431,8 +2489,28 @@ oom:
     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (%zu particles)",
                        n);
 fail:
+    recycled_free(&rc);
     insitu__octree_free(&t);
     return res;
+}
+
+insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int leaf_threshold,
+                                         int max_depth, int threads, unsigned flags,
+                                         insitu__octree **out, insitu__msg *m)
+{
+    return build_impl(ps, leaf_threshold, max_depth, threads, flags, NULL, out, m);
+}
+
+insitu_result insitu__octree_build_reuse(const insitu__particle_set *ps, int leaf_threshold,
+                                         int max_depth, int threads, unsigned flags,
+                                         insitu__octree **old, insitu__octree **out, insitu__msg *m)
+{
+    return build_impl(ps, leaf_threshold, max_depth, threads, flags, old, out, m);
+}
+
+bool insitu__octree_reused(const insitu__octree *t)
+{
+    return t && t->reused;
 }
 
 bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b)

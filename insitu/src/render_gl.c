@@ -1702,8 +1702,15 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
         r->last.memory_budget = budget;
         r->auto_count = ps->count;
     } else {
-        res = insitu__octree_build_flags(ps, threshold, rs->max_depth, rs->build_threads, flags,
-                                         &tree, m);
+        /* In the old tree's memory (octree.c, BUILD REUSE): it is replaced anyway. Once the
+         * build has it, a failure leaves no tree (as a failed update does): the next step
+         * builds one; the buffers keep the last particles for the frames until then. */
+        insitu__octree *old = r->tree;
+        r->tree = NULL;
+        res = insitu__octree_build_reuse(ps, threshold, rs->max_depth, rs->build_threads, flags,
+                                         &old, &tree, m);
+        r->tree = old;   /* still there when the particles failed validation, else NULL */
+        r->last.reused = tree && insitu__octree_reused(tree);
     }
     if (res != INSITU_OK)
         return res;

@@ -5,7 +5,7 @@ insitu_test_program(octree_update test_octree_update.c
   estimate_reprobe update_lists_setting first_update_in_place
   reuse_bounds_growth walks_threads_same walk_view_same find_threads_same
   rebuilt_points_exact grown_buffers_kept compact_keeps_tree
-  compacted_in_renderer compaction_log_line rebuild_reprobe)
+  compacted_in_renderer compaction_log_line rebuild_reprobe rebuild_in_old_memory)
 add_test(NAME bench.incremental_quick COMMAND insitu_bench --scene incremental --quick
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_incremental_quick.csv)
 set_tests_properties(bench.incremental_quick PROPERTIES TIMEOUT 600)
