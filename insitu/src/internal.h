@@ -673,6 +673,8 @@ insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed,
  * point buffers (the way taken where the buffers cannot be mapped); off (the default), into
  * the buffers' mappings (render_gl.c, REBUILT POINTS). */
 void insitu__renderer_set_copy_points(insitu__renderer *r, bool on);
+/* Bench: rebuilds in memory of their own, the old tree freed after (as before BUILD REUSE). */
+void insitu__renderer_set_fresh_builds(insitu__renderer *r, bool on);
 /* Reads the point buffers back from GL (malloc'd), for tests: 4 floats a slot (centre and
  * radius relative to the root cube) and 2 words (rgb10, sigma's float bits). */
 insitu_result insitu__renderer_read_points(insitu__renderer *r, float **pts, uint32_t **cols,

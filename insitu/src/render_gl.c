@@ -69,6 +69,7 @@ struct insitu__renderer {
     int64_t *slot_id, *scratch_id;            /* slot -> id, when matched by id */
     bool slots_valid, slots_by_id;
     bool copy_points;          /* tests: a rebuild's point words through memory of our own */
+    bool fresh_builds;         /* bench: rebuilds in memory of their own (no BUILD REUSE) */
     insitu__update_policy policy;
     int tree_threshold, tree_depth;
     int tree_asked;            /* the settings' leaf_threshold (0: auto) the tree was made for */
@@ -1705,11 +1706,13 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
         /* In the old tree's memory (octree.c, BUILD REUSE): it is replaced anyway. Once the
          * build has it, a failure leaves no tree (as a failed update does): the next step
          * builds one; the buffers keep the last particles for the frames until then. */
-        insitu__octree *old = r->tree;
-        r->tree = NULL;
+        insitu__octree *old = r->fresh_builds ? NULL : r->tree;
+        if (old)
+            r->tree = NULL;
         res = insitu__octree_build_reuse(ps, threshold, rs->max_depth, rs->build_threads, flags,
                                          &old, &tree, m);
-        r->tree = old;   /* still there when the particles failed validation, else NULL */
+        if (old)
+            r->tree = old;   /* still there when the particles failed validation */
         r->last.reused = tree && insitu__octree_reused(tree);
     }
     if (res != INSITU_OK)
@@ -2197,6 +2200,11 @@ insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed,
 void insitu__renderer_set_copy_points(insitu__renderer *r, bool on)
 {
     r->copy_points = on;
+}
+
+void insitu__renderer_set_fresh_builds(insitu__renderer *r, bool on)
+{
+    r->fresh_builds = on;
 }
 
 insitu_result insitu__renderer_read_points(insitu__renderer *r, float **pts, uint32_t **cols,

@@ -30,7 +30,10 @@
  * J / 2 along each axis each step, as a simulation's particles do (`jitter` column: J).
  * update_max_ms, rebuild_max_ms: the slowest timed step after the first (a stall: a buffer
  * regrown; use --steps 100 or more to see the update's); compactions: the update steps that
- * closed up the entries (octree.c, COMPACTION). */
+ * closed up the entries (octree.c, COMPACTION); rebuild_fresh_ms: a fourth renderer pinned to
+ * rebuilds that builds in memory of its own (insitu__renderer_set_fresh_builds: as before
+ * octree.c's BUILD REUSE), timed in the same steps, so rebuild_ms against it is what building
+ * in the old tree's memory saves. */
 #include "bench.h"
 
 #define GL_GLEXT_PROTOTYPES 1
@@ -114,7 +117,7 @@ int bench_scene_incremental(const bench_args *a)
     }
     fprintf(csv, "particles,moved_fraction,update_ms,rebuild_ms,update_bytes,rebuild_bytes,lists,"
             "other_update_ms,other_update_bytes,first_update_ms,first_other_update_ms,jitter,"
-            "update_max_ms,rebuild_max_ms,compactions\n");
+            "update_max_ms,rebuild_max_ms,compactions,rebuild_fresh_ms\n");
     insitu__gl *gl = NULL;
     insitu__msg m;
     if (insitu__gl_open(-1, &gl, &m) != INSITU_OK) {
@@ -222,16 +225,20 @@ int bench_scene_incremental(const bench_args *a)
         double *ms_u = malloc((size_t)steps * sizeof *ms_u), *ms_r = malloc((size_t)steps * sizeof *ms_r);
         double *b_u = malloc((size_t)steps * sizeof *b_u), *b_r = malloc((size_t)steps * sizeof *b_r);
         double *ms_o = malloc((size_t)steps * sizeof *ms_o), *b_o = malloc((size_t)steps * sizeof *b_o);
+        double *ms_f = malloc((size_t)steps * sizeof *ms_f);
         for (int fi = 0; fi < nf; ++fi) {
-            insitu__renderer *ru = NULL, *rr = NULL, *ro = NULL;
+            insitu__renderer *ru = NULL, *rr = NULL, *ro = NULL, *rf = NULL;
             if (insitu__renderer_create(&ru, &m) != INSITU_OK ||
                 insitu__renderer_create(&rr, &m) != INSITU_OK ||
-                insitu__renderer_create(&ro, &m) != INSITU_OK) {
+                insitu__renderer_create(&ro, &m) != INSITU_OK ||
+                insitu__renderer_create(&rf, &m) != INSITU_OK) {
                 fprintf(stderr, "insitu_bench: renderer: %s\n", m.text);
                 exit(1);
             }
             insitu__renderer_set_update_policy(ru, INSITU__POLICY_UPDATE);
             insitu__renderer_set_update_policy(rr, INSITU__POLICY_REBUILD);
+            insitu__renderer_set_update_policy(rf, INSITU__POLICY_REBUILD);
+            insitu__renderer_set_fresh_builds(rf, true);
             if (lists_opt >= 0)
                 insitu__renderer_set_list_holes(ru, lists_opt);
             /* ro: the update with the other kind of lists (holes on a software rasteriser,
@@ -239,10 +246,11 @@ int bench_scene_incremental(const bench_args *a)
             bool holes = insitu__renderer_list_holes(ru);
             insitu__renderer_set_update_policy(ro, INSITU__POLICY_UPDATE);
             insitu__renderer_set_list_holes(ro, !holes);
-            insitu__particle_update uu, ur, uo;
+            insitu__particle_update uu, ur, uo, uf;
             timed_set(ru, &s.ps, &rs, &uu);
             timed_set(rr, &s.ps, &rs, &ur);
             timed_set(ro, &s.ps, &rs, &uo);
+            timed_set(rf, &s.ps, &rs, &uf);
             size_t k = (size_t)llround(fs[fi] * (double)n), moved = 0, rebuilt = 0, compactions = 0;
             double est_u = 0, est_r = 0;
             for (int st = 0; st < steps; ++st) {
@@ -257,8 +265,13 @@ int bench_scene_incremental(const bench_args *a)
                 for (size_t i = 0; jitter > 0 && i < 3 * n; ++i)
                     s.ps.pos[i] = fmin(fmax(s.ps.pos[i] + jitter * (urand() - 0.5), 0.0), 1.0);
                 ms_u[st] = timed_set(ru, &s.ps, &rs, &uu);
-                ms_r[st] = timed_set(rr, &s.ps, &rs, &ur);
                 ms_o[st] = timed_set(ro, &s.ps, &rs, &uo);
+                /* the two rebuilds in turns, first one then the other */
+                if (st % 2)
+                    ms_f[st] = timed_set(rf, &s.ps, &rs, &uf);
+                ms_r[st] = timed_set(rr, &s.ps, &rs, &ur);
+                if (st % 2 == 0)
+                    ms_f[st] = timed_set(rf, &s.ps, &rs, &uf);
                 b_o[st] = (double)uo.bytes;
                 b_u[st] = (double)uu.bytes;
                 b_r[st] = (double)ur.bytes;
@@ -278,9 +291,10 @@ int bench_scene_incremental(const bench_args *a)
             double mu = median(ms_u, (size_t)steps), mr = median(ms_r, (size_t)steps);
             double bu = median(b_u, (size_t)steps), br = median(b_r, (size_t)steps);
             double mo = median(ms_o, (size_t)steps), bo = median(b_o, (size_t)steps);
-            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f,%g,%.3f,%.3f,%zu\n", n,
-                    fs[fi], mu, mr, bu, br, holes ? "holes" : "dense", mo, bo, fu, fo, jitter, xu,
-                    xr, compactions);
+            double mf = median(ms_f, (size_t)steps);
+            fprintf(csv, "%zu,%g,%.3f,%.3f,%.0f,%.0f,%s,%.3f,%.0f,%.3f,%.3f,%g,%.3f,%.3f,%zu,%.3f\n",
+                    n, fs[fi], mu, mr, bu, br, holes ? "holes" : "dense", mo, bo, fu, fo, jitter, xu,
+                    xr, compactions, mf);
             fflush(csv);
             fprintf(stderr,
                     "  %zu particles, %g moved: update %.2f ms %.0f B, rebuild %.2f ms %.0f B "
@@ -296,13 +310,16 @@ int bench_scene_incremental(const bench_args *a)
             fprintf(stderr, "    the first step after the build: update %.1f ms, the other kind "
                     "%.1f ms, rebuild %.1f ms; the slowest after it: update %.1f ms, rebuild "
                     "%.1f ms; %zu compactions\n", fu, fo, fr, xu, xr, compactions);
+            fprintf(stderr, "    a rebuild in memory of its own (before BUILD REUSE), the same steps: "
+                    "%.2f ms, against %.2f ms in the old tree's\n", mf, mr);
             if (fs[fi] == 0.01 && !a->quick)
                 render_cost(ru, ro, rr, &rs, n);
             insitu__renderer_destroy(&ru);
             insitu__renderer_destroy(&rr);
             insitu__renderer_destroy(&ro);
+            insitu__renderer_destroy(&rf);
         }
-        free(ms_u); free(ms_r); free(b_u); free(b_r); free(ms_o); free(b_o);
+        free(ms_u); free(ms_r); free(b_u); free(b_r); free(ms_o); free(b_o); free(ms_f);
         free(s.ps.pos); free(s.ps.radius); free(s.ps.sigma); free(s.ps.rgb); free(ids);
     }
     insitu__gl_close(&gl);
