@@ -417,6 +417,12 @@ insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int lea
 insitu_result insitu__octree_build_reuse(const insitu__particle_set *ps, int leaf_threshold,
                                          int max_depth, int threads, unsigned flags,
                                          insitu__octree **old, insitu__octree **out, insitu__msg *m);
+/* Memory for large arrays written soon after (octree.c, big_malloc): from 2 MiB on, aligned
+ * to 2 MiB and asked for transparent huge pages (one page fault per 2 MiB instead of 512).
+ * insitu__big_realloc grows such a block (or any malloc'd one; NULL: a new one). free() frees
+ * them. */
+void *insitu__big_malloc(size_t bytes);
+void *insitu__big_realloc(void *p, size_t bytes);
 /* Whether t was built in an old tree's arrays (insitu__octree_build_reuse). */
 bool insitu__octree_reused(const insitu__octree *t);
 /* The CPUs in the calling thread's affinity mask (sched_getaffinity), at most 8; 1 where

@@ -353,6 +353,29 @@ static void *big_malloc(size_t bytes)
     return malloc(bytes ? bytes : 1);
 }
 
+void *insitu__big_malloc(size_t bytes)
+{
+    return big_malloc(bytes);
+}
+
+void *insitu__big_realloc(void *p, size_t bytes)
+{
+    if (!p)
+        return big_malloc(bytes);
+    void *q = realloc(p, bytes ? bytes : 1);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    /* a block realloc moved out of the heap into a mapping of its own has no advice: its
+     * whole 2 MiB pieces get it now, for the pages not written yet */
+    if (q && bytes >= 2 * BIG_ALLOC) {
+        uintptr_t a = ((uintptr_t)q + BIG_ALLOC - 1) & ~(uintptr_t)(BIG_ALLOC - 1);
+        uintptr_t b = ((uintptr_t)q + bytes) & ~(uintptr_t)(BIG_ALLOC - 1);
+        if (b > a)
+            (void)madvise((void *)a, b - a, MADV_HUGEPAGE);   /* a hint: errors harmless */
+    }
+#endif
+    return q;
+}
+
 static bool grow(void **buf, size_t *cap, size_t need, size_t elem)
 {
     if (need <= *cap)

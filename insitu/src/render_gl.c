@@ -208,7 +208,7 @@ static bool grow_u32(uint32_t **v, size_t *cap, size_t n)
     if (n <= *cap && *v)
         return true;
     size_t c = n + n / 4 + 16;
-    uint32_t *nv = realloc(*v, c * sizeof *nv);
+    uint32_t *nv = insitu__big_realloc(*v, c * sizeof *nv);
     if (!nv)
         return false;
     *v = nv;
@@ -631,7 +631,7 @@ static insitu_result merge_coincident(const insitu__particle_set *ps, insitu__pa
         table = *keep;
         *keep = NULL;
         *keep_cap = 0;
-    } else if (!(table = malloc(cap * sizeof *table))) {
+    } else if (!(table = insitu__big_malloc(cap * sizeof *table))) {
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory merging particles");
     }
     size_t *rep = NULL;
@@ -836,17 +836,19 @@ static bool grow_set(insitu__particle_set *ps, size_t *cap, uint32_t **src, int6
     if (n <= *cap && ps->pos)
         return true;
     size_t c = n + n / 4 + 16;
-    double *pos = realloc(ps->pos, 3 * c * sizeof *pos);
+    /* (large: huge pages, insitu__big_realloc; at 1,000,000 particles these are 2 x 76 MB,
+     * whose first writes at 4 KiB pages took 0.3-0.5 s of system time on the CI machine) */
+    double *pos = insitu__big_realloc(ps->pos, 3 * c * sizeof *pos);
     if (pos) ps->pos = pos;
-    double *rad = realloc(ps->radius, c * sizeof *rad);
+    double *rad = insitu__big_realloc(ps->radius, c * sizeof *rad);
     if (rad) ps->radius = rad;
-    double *sig = realloc(ps->sigma, c * sizeof *sig);
+    double *sig = insitu__big_realloc(ps->sigma, c * sizeof *sig);
     if (sig) ps->sigma = sig;
-    double *rgb = realloc(ps->rgb, 3 * c * sizeof *rgb);
+    double *rgb = insitu__big_realloc(ps->rgb, 3 * c * sizeof *rgb);
     if (rgb) ps->rgb = rgb;
-    uint32_t *sr = realloc(*src, c * sizeof *sr);
+    uint32_t *sr = insitu__big_realloc(*src, c * sizeof *sr);
     if (sr) *src = sr;
-    int64_t *id = realloc(*ids, c * sizeof *id);
+    int64_t *id = insitu__big_realloc(*ids, c * sizeof *id);
     if (id) *ids = id;
     if (!pos || !rad || !sig || !rgb || !sr || !id)
         return false;
@@ -887,7 +889,7 @@ static insitu_result assign_slots(insitu__renderer *r, const insitu__particle_se
         while (cap < 2 * (n + nold))
             cap *= 2;
         /* id -> (old slot or NONE, input index that claimed it or NONE) */
-        struct ent { int64_t id; uint32_t slot, claimed; } *tab = malloc(cap * sizeof *tab);
+        struct ent { int64_t id; uint32_t slot, claimed; } *tab = insitu__big_malloc(cap * sizeof *tab);
         uint32_t *mt = malloc((n ? n : 1) * sizeof *mt);
         unsigned char *kept = calloc(n ? n : 1, 1);
         if (!tab || !mt || !kept) {
@@ -1285,7 +1287,7 @@ static bool find_changes(insitu__renderer *r, const insitu__particle_set *next, 
         !grow_u32(&r->moved_slots, &r->moved_cap, nmax))
         return false;
     if (n > r->pt_what_cap) {
-        uint8_t *w = realloc(r->pt_what, n);
+        uint8_t *w = insitu__big_realloc(r->pt_what, n);
         if (!w)
             return false;
         r->pt_what = w;
