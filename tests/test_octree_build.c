@@ -513,8 +513,8 @@ static void build_threads_param(void)
  * arrays grow), larger, and of other scenes (their words differ from the new tree's): the tree
  * is the fresh build's node for node and word for word (the slack words too), the old tree is
  * consumed, and the build says it took the memory. The same when the threads run out of
- * memory (the calling thread redoes their jobs). Particles that fail validation leave the old
- * tree untouched. */
+ * memory (the calling thread redoes their jobs). The arrays of an old tree of far more
+ * particles are not kept. Particles that fail validation leave the old tree untouched. */
 static void build_reuse(void)
 {
     static const struct {
@@ -566,6 +566,22 @@ static void build_reuse(void)
                     insitu__octree_free(&fresh);
                 }
         free_scene(&ps);
+    }
+    /* An old tree of 40 times the particles: its arrays are not kept (they would stay that
+     * large), and the tree is still the fresh build's. */
+    {
+        insitu__particle_set big = make_scene(1, 200000, 52), small = make_scene(0, 5000, 57);
+        insitu__octree *old = NULL, *t = NULL, *fresh = NULL;
+        CHECK(insitu__octree_build_threads(&big, 4, 16, 2, &old, &m) == INSITU_OK);
+        CHECK(insitu__octree_build_threads(&small, 64, 16, 1, &fresh, &m) == INSITU_OK);
+        CHECK(insitu__octree_build_reuse(&small, 64, 16, 1, 0, &old, &t, &m) == INSITU_OK);
+        CHECK(old == NULL);
+        CHECK_MSG(!insitu__octree_reused(t), "the arrays of a tree of 40x the particles were kept");
+        CHECK(insitu__octree_same(t, fresh));
+        insitu__octree_free(&t);
+        insitu__octree_free(&fresh);
+        free_scene(&big);
+        free_scene(&small);
     }
     /* A fresh build says it took nothing. */
     insitu__particle_set ps = make_scene(0, 90000, 41);

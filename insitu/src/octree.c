@@ -2405,6 +2405,16 @@ static insitu_result build_impl(const insitu__particle_set *ps, int leaf_thresho
         o->nodes = NULL;
         o->entries = NULL;
         insitu__octree_free(old);
+        /* an old tree of many more particles: its arrays would stay that large (the nodes'
+         * are never cut back), so they go */
+        if (rc.node_cap / 2 > n / 4 + 1024) {
+            free(rc.nodes);
+            rc.nodes = NULL;
+        }
+        if (rc.entry_cap / 2 > ENTRY_RESERVE * n + 4096) {
+            free(rc.entries);
+            rc.entries = NULL;
+        }
     }
     insitu__octree *t = calloc(1, sizeof *t);
     builder b = {0};
