@@ -523,23 +523,17 @@ static void build_reuse(void)
         int T;
         uint64_t seed;
     } olds[] = {{0, 2000, 8, 51}, {1, 200000, 4, 52}, {4, 70000, 8, 53}};
-    static const struct {
-        const char *name;
-        int kind;
-        size_t n;
-        int T, D;
-        uint64_t seed;
-    } news[] = {{"bench scene, 150000, T 64", 0, 150000, 64, 16, 31},
-                {"lattice, 70000, exact ties, T 8", 4, 70000, 8, 8, 36}};
+    static const size_t news_at[] = {0, 5};   /* tcases: the bench scene, the lattice */
     insitu__msg m;
     size_t builds = 0, differ = 0;
-    for (size_t c = 0; c < sizeof news / sizeof news[0]; ++c) {
-        insitu__particle_set ps = make_scene(news[c].kind, news[c].n, news[c].seed);
+    for (size_t c = 0; c < sizeof news_at / sizeof news_at[0]; ++c) {
+        const __typeof__(tcases[0]) *nc = &tcases[news_at[c]];
+        insitu__particle_set ps = make_scene(nc->kind, nc->n, nc->seed);
         for (int oom = 0; oom < 2; ++oom)
             for (unsigned flags = 0; flags <= INSITU__BUILD_SLACK; flags += INSITU__BUILD_SLACK)
                 for (int th = oom ? 2 : 1; th <= (oom ? 2 : 3); ++th) {
                     insitu__octree *fresh = NULL;
-                    CHECK_MSG(insitu__octree_build_flags(&ps, news[c].T, news[c].D, th, flags,
+                    CHECK_MSG(insitu__octree_build_flags(&ps, nc->T, nc->D, th, flags,
                                                          &fresh, &m) == INSITU_OK, "%s", m.text);
                     insitu__octree_set_worker_oom(oom);
                     for (size_t o = 0; o < sizeof olds / sizeof olds[0]; ++o) {
@@ -547,15 +541,15 @@ static void build_reuse(void)
                         insitu__octree *old = NULL, *t = NULL;
                         CHECK_MSG(insitu__octree_build_flags(&po, olds[o].T, 16, 2, flags ^ 1u, &old,
                                                              &m) == INSITU_OK, "%s", m.text);
-                        insitu_result res = insitu__octree_build_reuse(&ps, news[c].T, news[c].D, th,
+                        insitu_result res = insitu__octree_build_reuse(&ps, nc->T, nc->D, th,
                                                                        flags, &old, &t, &m);
-                        CHECK_MSG(res == INSITU_OK, "%s: %s", news[c].name, m.text);
-                        CHECK_MSG(old == NULL, "%s: the old tree was not consumed", news[c].name);
+                        CHECK_MSG(res == INSITU_OK, "%s: %s", nc->name, m.text);
+                        CHECK_MSG(old == NULL, "%s: the old tree was not consumed", nc->name);
                         CHECK_MSG(insitu__octree_reused(t), "%s, %d threads, old tree %zu: its "
-                                  "memory not taken", news[c].name, th, o);
+                                  "memory not taken", nc->name, th, o);
                         differ += !insitu__octree_same(t, fresh);
                         CHECK_MSG(insitu__octree_same(t, fresh), "%s, %d threads, flags %u, old "
-                                  "tree %zu%s: differs from the fresh build", news[c].name, th,
+                                  "tree %zu%s: differs from the fresh build", nc->name, th,
                                   flags, o, oom ? ", threads out of memory" : "");
                         insitu__octree_free(&t);
                         insitu__octree_free(&old);
