@@ -1889,6 +1889,49 @@ static void compact_keeps_tree(void)
  * uploads the nodes and entries whole; the particle buffers keep their size (none regrown);
  * the buffers read back from GL, there and 5 steps later, hold a fresh build's leaves; and a
  * frame equals a fresh renderer's, bit for bit. */
+/* The leaves of a fresh build of ps (T, D) against the renderer's: its GL buffers read back
+ * (gpu_what) and, with cpu_what, its CPU tree; the differences (leafsets_diff). */
+static size_t leaves_vs_fresh(insitu__renderer *ren, const insitu__particle_set *ps, int T, int D,
+                              const char *cpu_what, const char *gpu_what, int step)
+{
+    insitu__octree *fresh = NULL;
+    insitu__msg m = {{0}};
+    CHECK(insitu__octree_build(ps, T, D, &fresh, &m) == INSITU_OK);
+    leafset f = {0}, c = {0}, g = {0};
+    insitu__octree_for_each_leaf(fresh, collect, &f);
+    size_t diffs = 0;
+    if (cpu_what) {
+        renderer_leaves(ren, &c, false, step);
+        diffs += leafsets_diff(&c, &f, cpu_what, step);
+    }
+    renderer_leaves(ren, &g, true, step);
+    diffs += leafsets_diff(&g, &f, gpu_what, step);
+    leafset_free(&f);
+    leafset_free(&c);
+    leafset_free(&g);
+    insitu__octree_free(&fresh);
+    return diffs;
+}
+
+/* Draws a W x H frame from x and from y into a and b; the floats that differ, and in *lit the
+ * pixels of a with alpha over 0.01. */
+static size_t frames_differ(insitu__renderer *x, insitu__renderer *y, const insitu__view *v,
+                            const insitu__render_settings *rs, int W, int H, float *a, float *b,
+                            size_t *lit)
+{
+    insitu__msg m = {{0}};
+    insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
+    CHECK_MSG(insitu__renderer_draw(x, v, rs, 0, &fa, &m) == INSITU_OK, "%s", m.text);
+    CHECK_MSG(insitu__renderer_draw(y, v, rs, 0, &fb, &m) == INSITU_OK, "%s", m.text);
+    size_t differ = 0;
+    *lit = 0;
+    for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
+        differ += memcmp(&a[i], &b[i], sizeof(float)) != 0;
+        *lit += i % 4 == 3 && a[i] > 0.01f;
+    }
+    return differ;
+}
+
 static void compacted_in_renderer(void)
 {
     insitu__msg m = {{0}};
@@ -1927,17 +1970,9 @@ static void compacted_in_renderer(void)
                 insitu__octree_gpu_sizes(insitu__renderer_octree(ren), &nw, &ew);
                 CHECK(u.bytes >= 4 * (nw + ew));
             }
-            if (step == at || step == at + 5) {
-                insitu__octree *fresh = NULL;
-                CHECK(insitu__octree_build(&ps, 16, rs.max_depth, &fresh, &m) == INSITU_OK);
-                leafset f = {0}, g = {0};
-                insitu__octree_for_each_leaf(fresh, collect, &f);
-                renderer_leaves(ren, &g, true, step);
-                CHECK_EQ_INT(leafsets_diff(&g, &f, "GL buffers after compaction vs fresh", step), 0);
-                leafset_free(&f);
-                leafset_free(&g);
-                insitu__octree_free(&fresh);
-            }
+            if (step == at || step == at + 5)
+                CHECK_EQ_INT(leaves_vs_fresh(ren, &ps, 16, rs.max_depth, NULL,
+                                             "GL buffers after compaction vs fresh", step), 0);
         }
         printf("lists %s: compacted at step %d (%d incremental steps), buffers %zu bytes "
                "throughout\n", holes ? "with holes" : "dense", at, incremental, bytes0);
@@ -1951,14 +1986,7 @@ static void compacted_in_renderer(void)
         insitu__render_settings ds;
         su_settings(&ds, INSITU__QUALITY_BALANCED);
         ds.leaf_threshold = 16;
-        insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
-        CHECK_MSG(insitu__renderer_draw(ren, &v, &ds, 0, &fa, &m) == INSITU_OK, "%s", m.text);
-        CHECK_MSG(insitu__renderer_draw(fresh, &v, &ds, 0, &fb, &m) == INSITU_OK, "%s", m.text);
-        size_t differ = 0, lit = 0;
-        for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
-            differ += memcmp(&a[i], &b[i], sizeof(float)) != 0;
-            lit += i % 4 == 3 && a[i] > 0.01f;
-        }
+        size_t lit, differ = frames_differ(ren, fresh, &v, &ds, W, H, a, b, &lit);
         printf("  a frame after it: %zu of %d floats differ from a fresh renderer's (want 0), %zu "
                "pixels lit\n", differ, W * H * 4, lit);
         CHECK_EQ_INT(differ, 0);
@@ -2125,31 +2153,14 @@ static void rebuild_in_old_memory(void)
             CHECK_EQ_INT(u.kind, INSITU__UPDATE_REBUILD);
             CHECK_MSG(u.reused == (step > 0), "step %d: reused %d", step, (int)u.reused);
             reused += u.reused;
-            insitu__octree *fresh = NULL;
-            CHECK(insitu__octree_build(&ps, u.leaf_threshold, rs.max_depth, &fresh, &m) == INSITU_OK);
-            leafset f = {0}, c = {0}, g = {0};
-            insitu__octree_for_each_leaf(fresh, collect, &f);
-            renderer_leaves(ren, &c, false, step);
-            renderer_leaves(ren, &g, true, step);
-            diffs += leafsets_diff(&c, &f, "renderer tree vs fresh", step);
-            diffs += leafsets_diff(&g, &f, "GL buffers vs fresh", step);
-            leafset_free(&f);
-            leafset_free(&c);
-            leafset_free(&g);
-            insitu__octree_free(&fresh);
+            diffs += leaves_vs_fresh(ren, &ps, u.leaf_threshold, rs.max_depth,
+                                     "renderer tree vs fresh", "GL buffers vs fresh", step);
         }
         CHECK_EQ_INT(diffs, 0);
         insitu__renderer *other = NULL;
         CHECK(insitu__renderer_create(&other, &m) == INSITU_OK);
         set_particles_ok(other, &ps, &rs, -1);
-        insitu__frame fa = {W, H, a, NULL, NULL, NULL}, fb = {W, H, b, NULL, NULL, NULL};
-        CHECK_MSG(insitu__renderer_draw(ren, &v, &rs, 0, &fa, &m) == INSITU_OK, "%s", m.text);
-        CHECK_MSG(insitu__renderer_draw(other, &v, &rs, 0, &fb, &m) == INSITU_OK, "%s", m.text);
-        size_t differ = 0, lit = 0;
-        for (size_t i = 0; i < (size_t)W * H * 4; ++i) {
-            differ += memcmp(&a[i], &b[i], sizeof(float)) != 0;
-            lit += i % 4 == 3 && a[i] > 0.01f;
-        }
+        size_t lit, differ = frames_differ(ren, other, &v, &rs, W, H, a, b, &lit);
         printf("leaf_threshold %s (%d): %d of %d rebuilds in the old tree's memory, %zu leaf "
                "differences from fresh builds; the last frame: %zu of %d floats differ from a "
                "fresh renderer's, %zu pixels lit\n", run == 0 ? "16" : "auto", u.leaf_threshold,
