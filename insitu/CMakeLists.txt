@@ -1,6 +1,8 @@
 # One file per subsystem; see DESIGN.md.
 set(INSITU_SOURCES
-  src/context.c       # public API, step scheduling, error and log plumbing
+  src/context.c       # public API: create/destroy, errors and logging, step scheduling
+  src/scene.c         # insitu_set_grid / insitu_set_particles -> grid view, particle set
+  src/frame.c         # one camera: the renderer draws, frame -> EXR channels, write
   src/params.c        # params file (inih) -> insitu__config
   src/camera.c        # camera views, orbit, matrices
   src/colormap.c      # built-in colormaps and ParaView JSON presets (cJSON)
@@ -12,6 +14,7 @@ set(INSITU_SOURCES
   src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
   src/octree.c        # point octree (CPU) and its GPU encoding
   src/util.c          # messages, small helpers
+  src/testing.c       # test and benchmark hooks: fault injection
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
 

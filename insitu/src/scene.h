@@ -1,4 +1,5 @@
-/* scene.h -- a step's grid and particles as the renderers see them. Never installed. */
+/* scene.h -- a step's grid and particles as the renderers see them, made by scene.c from
+ * what insitu_set_grid / insitu_set_particles were handed. Never installed. */
 #ifndef INSITU_SCENE_H
 #define INSITU_SCENE_H
 
@@ -25,5 +26,13 @@ typedef struct insitu__particle_set {
     int64_t *ids;              /* count or NULL */
     double kappa;
 } insitu__particle_set;
+
+/* scene.c, for context.c: a due step's scene, from the context's borrowed arrays. */
+/* The grid view of ctx's grid; [grid] range = auto sets ctx's grid transfer range from the
+ * data. Fills st's grid_invalid and grid_range. */
+void insitu__scene_grid(insitu_context *ctx, int64_t step, insitu__grid_view *gv, insitu_step_stats *st);
+/* Resolves ctx's particles into ctx->pset. On failure the error is recorded on ctx
+ * (insitu__set_error). */
+insitu_result insitu__scene_particles(insitu_context *ctx);
 
 #endif /* INSITU_SCENE_H */

@@ -1,6 +1,6 @@
 /* util.c -- messages, overflow checks, clocks, files. */
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "util.h"
 
 #include <errno.h>
 #include <stdarg.h>
@@ -91,16 +91,4 @@ bool insitu__join_path(const char *dir, const char *rel, char *out, size_t n)
     else
         k = snprintf(out, n, "%s/%s", dir, rel);
     return k >= 0 && (size_t)k < n;
-}
-
-static _Thread_local insitu__fault fault_injected;
-
-void insitu__set_fault(insitu__fault f)
-{
-    fault_injected = f;
-}
-
-insitu__fault insitu__fault_now(void)
-{
-    return fault_injected;
 }

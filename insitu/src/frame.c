@@ -1,0 +1,149 @@
+/* frame.c -- one camera's frame of a due step: the backend (the GL renderer, or the CPU
+ * reference renderer for quality = reference) draws it, its buffers become EXR channels
+ * (R G B A, the grid.* and points.* layers, Z), and insitu__exr_write writes the file. */
+#include "frame.h"
+#include "camera.h"
+#include "context_int.h"
+#include "exr_writer.h"
+#include "params.h"
+#include "reference.h"
+#include "gl/renderer.h"
+#include "util.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Splits interleaved RGBA into planes for EXR. */
+static void planes(const float *rgba, size_t px, float *r, float *g, float *b, float *a)
+{
+    for (size_t i = 0; i < px; ++i) {
+        r[i] = rgba[4 * i];
+        g[i] = rgba[4 * i + 1];
+        b[i] = rgba[4 * i + 2];
+        a[i] = rgba[4 * i + 3];
+    }
+}
+
+insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, double time,
+                                   const insitu__grid_view *gv, double *render_ms, double *write_ms)
+{
+    const insitu__config *c = &ctx->cfg;
+    const insitu__camera *cam = &c->cameras[ci];
+    insitu__view view;
+    insitu__camera_view(cam, step, &view);
+    size_t px = (size_t)cam->width * (size_t)cam->height;
+    unsigned layers = c->layers;
+    if (!c->grid_enabled || !c->particles_enabled)
+        layers &= ~(unsigned)(INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
+    bool want_split = layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
+    size_t floats = px * 4 * (want_split ? 3 : 1) + px + (want_split ? 4 * px : 0) + 4 * px;
+    float *mem = calloc(floats, sizeof(float));
+    if (!mem)
+        return insitu__set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "step %lld, camera %s: out of memory for a %dx%d frame",
+                                 (long long)step, cam->name, cam->width, cam->height);
+    insitu__frame fr = {cam->width, cam->height, mem, NULL, NULL, NULL};
+    float *next = mem + 4 * px;
+    if (want_split) {
+        fr.grid_rgba = next;
+        next += 4 * px;
+        fr.points_rgba = next;
+        next += 4 * px;
+    }
+    if (layers & INSITU__LAYER_Z) {
+        fr.depth = next;
+    }
+    next += px;
+    insitu__msg m = {{0}};
+    insitu_result r;
+    double t0 = insitu__now_ms();
+    if (c->render.quality == INSITU__QUALITY_REFERENCE) {
+        insitu__ref_scene scene = {gv, &c->grid_tf, c->particles_enabled ? &ctx->pset : NULL,
+                                   c->render.reference_tolerance};
+        r = insitu__reference_render(&scene, &view, 0, fr.rgba, fr.grid_rgba, fr.depth, &m);
+        if (r == INSITU_OK && fr.points_rgba)
+            for (size_t i = 0; i < 4 * px; ++i)
+                fr.points_rgba[i] = fr.rgba[i] - fr.grid_rgba[i];
+        if (r == INSITU_OK && fr.depth) {
+            /* the reference gives distance along the ray: convert to depth along the axis */
+            for (int y = 0; y < cam->height; ++y)
+                for (int x = 0; x < cam->width; ++x) {
+                    size_t i = (size_t)y * (size_t)cam->width + (size_t)x;
+                    double d[3];
+                    insitu__view_ray(&view, x + 0.5, y + 0.5, d);
+                    double cz = d[0] * view.forward[0] + d[1] * view.forward[1] + d[2] * view.forward[2];
+                    fr.depth[i] = isfinite(fr.depth[i]) ? (float)(fr.depth[i] * cz) : 3.4e38f;
+                }
+        }
+    } else {
+        r = insitu__renderer_draw(ctx->renderer, &view, &c->render, layers, &fr, &m);
+    }
+    double t1 = insitu__now_ms();
+    *render_ms += t1 - t0;
+    if (r != INSITU_OK) {
+        free(mem);
+        return insitu__set_error(ctx, r, "step %lld, camera %s: %s", (long long)step, cam->name, m.text);
+    }
+    /* planes for EXR */
+    float *pl = next;
+    insitu__exr_image img;
+    memset(&img, 0, sizeof img);
+    img.width = cam->width;
+    img.height = cam->height;
+    img.half = c->half;
+    img.compression = c->compression;
+    img.step = step;
+    img.time = time;
+    img.has_matrices = true;
+    insitu__view_matrices(&view, img.world_to_camera, img.world_to_ndc);
+    img.params_text = c->params_text;
+    img.camera_name = cam->name;
+    static const char *const names[3][4] = {{"R", "G", "B", "A"},
+                                            {"grid.R", "grid.G", "grid.B", "grid.A"},
+                                            {"points.R", "points.G", "points.B", "points.A"}};
+    const float *src[3] = {fr.rgba, fr.grid_rgba, fr.points_rgba};
+    float *plane_mem = NULL;
+    int nsets = 1 + ((layers & INSITU__LAYER_GRID) ? 1 : 0) + ((layers & INSITU__LAYER_POINTS) ? 1 : 0);
+    plane_mem = malloc(sizeof(float) * px * 4 * (size_t)nsets);
+    if (!plane_mem) {
+        free(mem);
+        return insitu__set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "step %lld, camera %s: out of memory for the EXR planes",
+                                 (long long)step, cam->name);
+    }
+    (void)pl;
+    int set = 0;
+    for (int s = 0; s < 3; ++s) {
+        if (s == 1 && !(layers & INSITU__LAYER_GRID)) continue;
+        if (s == 2 && !(layers & INSITU__LAYER_POINTS)) continue;
+        float *base = plane_mem + (size_t)set * 4 * px;
+        planes(src[s], px, base, base + px, base + 2 * px, base + 3 * px);
+        for (int k = 0; k < 4; ++k) {
+            img.channels[img.channel_count].name = names[s][k];
+            img.channels[img.channel_count].data = base + (size_t)k * px;
+            img.channel_count++;
+        }
+        set++;
+    }
+    if (fr.depth) {
+        img.channels[img.channel_count].name = "Z";
+        img.channels[img.channel_count].data = fr.depth;
+        img.channels[img.channel_count].force_float = true;
+        img.channel_count++;
+    }
+    char file[512], path[4608];
+    if (!insitu__expand_pattern(c->pattern, cam->name, step, c->step_digits, file, sizeof file) ||
+        !insitu__join_path(c->directory, file, path, sizeof path)) {
+        free(plane_mem);
+        free(mem);
+        return insitu__set_error(ctx, INSITU_ERR_IO,
+                                 "step %lld, camera %s: frame path too long", (long long)step, cam->name);
+    }
+    r = insitu__exr_write(path, &img, &m);
+    *write_ms += insitu__now_ms() - t1;
+    free(plane_mem);
+    free(mem);
+    if (r != INSITU_OK)
+        return insitu__set_error(ctx, r, "step %lld, camera %s: %s", (long long)step, cam->name, m.text);
+    ctx->stats.frames_written++;
+    return INSITU_OK;
+}

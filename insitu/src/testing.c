@@ -1,0 +1,21 @@
+/* testing.c -- hooks for tests and benchmarks (testing.h): fault injection, and the context
+ * behind a renderer. The library itself never sets a fault. */
+#include "testing.h"
+#include "context_int.h"
+
+static _Thread_local insitu__fault fault_injected;
+
+void insitu__set_fault(insitu__fault f)
+{
+    fault_injected = f;
+}
+
+insitu__fault insitu__fault_now(void)
+{
+    return fault_injected;
+}
+
+const insitu__renderer *insitu__context_renderer(const insitu_context *ctx)
+{
+    return ctx ? ctx->renderer : NULL;
+}
