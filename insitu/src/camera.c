@@ -1,5 +1,5 @@
 /* camera.c -- camera placement, orbits, rays and the matrices written into EXR headers. */
-#include "internal.h"
+#include "camera.h"
 
 #include <math.h>
 

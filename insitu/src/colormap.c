@@ -1,12 +1,13 @@
 /* colormap.c -- built-in colormaps and ParaView JSON presets (cJSON).
  *
- * Colours stay sRGB-encoded, as authored; transfer.c decodes them. Presets whose ColorSpace
+ * Colours stay sRGB-encoded, as authored; transfer.c decodes them (insitu__srgb_to_linear). Presets whose ColorSpace
  * is "Diverging" (Moreland's Msh interpolation, what ParaView does for "Cool to Warm") or
  * "Lab" are resampled here into enough RGB points that linear interpolation between them
  * follows ParaView's curve; the built-in cool-to-warm is made the same way from its two
  * endpoints. Other colour spaces (RGB, HSV, Step, ...) are interpolated linearly in RGB. */
-#include "internal.h"
+#include "colormap.h"
 #include "colormap_tables.h"
+#include "util.h"
 
 #include <cjson/cJSON.h>
 #include <ctype.h>
@@ -616,4 +617,53 @@ insitu_result insitu__colormap_load(const char *spec, const char *base_dir,
     if (r != INSITU_OK)
         return insitu__fail(m, r, "%s: %s", path, inner.text);
     return INSITU_OK;
+}
+
+/* ------------------------------------------------------------------ evaluation */
+
+double insitu__srgb_to_linear(double c)
+{
+    if (c <= 0.04045)
+        return c / 12.92;
+    return pow((c + 0.055) / 1.055, 2.4);
+}
+
+void insitu__colormap_free(insitu__colormap *cm)
+{
+    if (!cm)
+        return;
+    free(cm->x);
+    free(cm->rgb);
+    memset(cm, 0, sizeof *cm);
+}
+
+int insitu__bracket(const double *x, int n, double t)
+{
+    int lo = 0, hi = n - 1;
+    while (hi - lo > 1) {
+        int mid = (lo + hi) / 2;
+        if (x[mid] <= t)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+void insitu__colormap_eval(const insitu__colormap *cm, double t, double rgb[3])
+{
+    if (!cm || cm->count < 1) {
+        rgb[0] = rgb[1] = rgb[2] = 1.0;
+        return;
+    }
+    if (!(t > 0.0)) t = 0.0; /* also NaN */
+    if (t > 1.0) t = 1.0;
+    if (cm->count == 1) {
+        memcpy(rgb, cm->rgb, 3 * sizeof(double));
+        return;
+    }
+    int i = insitu__bracket(cm->x, cm->count, t);
+    double w = cm->x[i + 1] > cm->x[i] ? (t - cm->x[i]) / (cm->x[i + 1] - cm->x[i]) : 0.0;
+    for (int k = 0; k < 3; ++k)
+        rgb[k] = cm->rgb[3 * i + k] * (1.0 - w) + cm->rgb[3 * (i + 1) + k] * w;
 }

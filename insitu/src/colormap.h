@@ -26,6 +26,9 @@ insitu_result insitu__colormap_parse_paraview(const char *json, size_t len, cons
 void insitu__colormap_free(insitu__colormap *cm);
 /* Colour at t (clamped to [0,1]), as stored (sRGB-encoded). */
 void insitu__colormap_eval(const insitu__colormap *cm, double t, double rgb[3]);
+/* Index i with x[i] <= t <= x[i+1] among n increasing x, by bisection (the colormaps' points
+ * and transfer.c's opacity curves). */
+int insitu__bracket(const double *x, int n, double t);
 /* sRGB transfer function decode, per component. */
 double insitu__srgb_to_linear(double c);
 /* Names of the built-ins, NULL-terminated, for messages and docs. */

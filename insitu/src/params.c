@@ -4,7 +4,9 @@
  * through our own line reader, which counts lines and also sees section headers (inih never
  * reports a section that holds no keys, and [grid] alone switches the grid layer on). */
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "params.h"
+#include "colormap.h"
+#include "util.h"
 
 #include <ini.h>
 

@@ -14,7 +14,8 @@
  * ray sum to at most tol. Particles hitting a ray are gathered through a BVH, and those
  * identical along the ray (coincident copies) are merged, which is exact in this model. */
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "reference.h"
+#include "util.h"
 
 #include <float.h>
 #include <math.h>

@@ -1,58 +1,10 @@
-/* transfer.c -- scalar scaling, value ranges, colormap evaluation and opacity curves.
- * Both renderers map data through these functions; only the integration differs. */
-#include "internal.h"
+/* transfer.c -- scalar scaling, value ranges and opacity curves; colours through the
+ * colormap (colormap.c), sRGB-decoded. Both renderers map data through these functions; only
+ * the integration differs. */
+#include "transfer.h"
 
 #include <math.h>
-#include <stdlib.h>
 #include <string.h>
-
-double insitu__srgb_to_linear(double c)
-{
-    if (c <= 0.04045)
-        return c / 12.92;
-    return pow((c + 0.055) / 1.055, 2.4);
-}
-
-void insitu__colormap_free(insitu__colormap *cm)
-{
-    if (!cm)
-        return;
-    free(cm->x);
-    free(cm->rgb);
-    memset(cm, 0, sizeof *cm);
-}
-
-/* Index i with x[i] <= t <= x[i+1], by bisection. */
-static int bracket(const double *x, int n, double t)
-{
-    int lo = 0, hi = n - 1;
-    while (hi - lo > 1) {
-        int mid = (lo + hi) / 2;
-        if (x[mid] <= t)
-            lo = mid;
-        else
-            hi = mid;
-    }
-    return lo;
-}
-
-void insitu__colormap_eval(const insitu__colormap *cm, double t, double rgb[3])
-{
-    if (!cm || cm->count < 1) {
-        rgb[0] = rgb[1] = rgb[2] = 1.0;
-        return;
-    }
-    if (!(t > 0.0)) t = 0.0; /* also NaN */
-    if (t > 1.0) t = 1.0;
-    if (cm->count == 1) {
-        memcpy(rgb, cm->rgb, 3 * sizeof(double));
-        return;
-    }
-    int i = bracket(cm->x, cm->count, t);
-    double w = cm->x[i + 1] > cm->x[i] ? (t - cm->x[i]) / (cm->x[i + 1] - cm->x[i]) : 0.0;
-    for (int k = 0; k < 3; ++k)
-        rgb[k] = cm->rgb[3 * i + k] * (1.0 - w) + cm->rgb[3 * (i + 1) + k] * w;
-}
 
 bool insitu__transfer_scale(const insitu__transfer *tf, double v, double *t)
 {
@@ -86,7 +38,7 @@ static double curve_eval(const insitu__transfer *tf, double t)
         return tf->curve_xi[0];
     if (t >= tf->curve_t[n - 1])
         return tf->curve_xi[n - 1];
-    int i = bracket(tf->curve_t, n, t);
+    int i = insitu__bracket(tf->curve_t, n, t);
     double dt = tf->curve_t[i + 1] - tf->curve_t[i];
     double w = dt > 0 ? (t - tf->curve_t[i]) / dt : 1.0;
     return tf->curve_xi[i] * (1.0 - w) + tf->curve_xi[i + 1] * w;

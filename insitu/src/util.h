@@ -1,4 +1,4 @@
-/* util.h -- messages, overflow checks, clocks, files. Never installed. */
+/* util.h -- messages, overflow checks, clocks, files (util.c). Never installed. */
 #ifndef INSITU_UTIL_H
 #define INSITU_UTIL_H
 
