@@ -4,6 +4,7 @@ set(INSITU_SOURCES
   src/scene.c         # insitu_set_grid / insitu_set_particles -> grid view, particle set
   src/frame.c         # one camera: the renderer draws, frame -> EXR channels, write
   src/params.c        # params file (inih) -> insitu__config
+  src/params_values.c # the params file's value parsers (numbers, lists, ranges, curves)
   src/camera.c        # camera views, orbit, matrices
   src/colormap.c      # built-in colormaps and ParaView JSON presets (cJSON)
   src/transfer.c      # scalar scaling, ranges, opacity curves

@@ -5,13 +5,13 @@
  * reports a section that holds no keys, and [grid] alone switches the grid layer on). */
 #define _POSIX_C_SOURCE 200809L
 #include "params.h"
+#include "params_values.h"
 #include "colormap.h"
 #include "util.h"
 
 #include <ini.h>
 
 #include <ctype.h>
-#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -67,161 +67,6 @@ static void errorf(parser *p, const char *section, const char *key, const char *
         insitu__fail(p->m, INSITU_ERR_PARAMS, "%s:%d: %s", p->name, p->line, expected);
 }
 
-/* ---------------------------------------------------------------- value parsers */
-
-static const char *skip_ws(const char *s)
-{
-    while (*s && isspace((unsigned char)*s))
-        s++;
-    return s;
-}
-
-static bool parse_double(const char *s, double *out)
-{
-    s = skip_ws(s);
-    if (!*s)
-        return false;
-    if (strcasecmp(s, "inf") == 0 || strcasecmp(s, "infinity") == 0) {
-        *out = INFINITY;
-        return true;
-    }
-    char *end;
-    errno = 0;
-    double v = strtod(s, &end);
-    if (end == s || errno == ERANGE)
-        return false;
-    end = (char *)skip_ws(end);
-    if (*end || !isfinite(v))
-        return false;
-    *out = v;
-    return true;
-}
-
-static bool parse_int(const char *s, long lo, long hi, int *out)
-{
-    s = skip_ws(s);
-    char *end;
-    errno = 0;
-    long v = strtol(s, &end, 10);
-    if (end == s || errno == ERANGE)
-        return false;
-    end = (char *)skip_ws(end);
-    if (*end || v < lo || v > hi)
-        return false;
-    *out = (int)v;
-    return true;
-}
-
-/* Splits s at commas into up to max doubles; returns the count or -1 on a bad number. */
-static int parse_list(const char *s, double *out, int max)
-{
-    char buf[1024];
-    if (strlen(s) >= sizeof buf)
-        return -1;
-    strcpy(buf, s);
-    int n = 0;
-    char *save = NULL;
-    for (char *tok = strtok_r(buf, ",", &save); tok; tok = strtok_r(NULL, ",", &save)) {
-        if (n >= max || !parse_double(tok, &out[n]) || !isfinite(out[n]))
-            return -1;
-        n++;
-    }
-    return n;
-}
-
-static bool parse_vec3(const char *s, double v[3])
-{
-    return parse_list(s, v, 3) == 3;
-}
-
-static bool parse_bool(const char *s, bool *out)
-{
-    s = skip_ws(s);
-    if (!strcasecmp(s, "true") || !strcasecmp(s, "yes") || !strcasecmp(s, "on") || !strcmp(s, "1")) {
-        *out = true;
-        return true;
-    }
-    if (!strcasecmp(s, "false") || !strcasecmp(s, "no") || !strcasecmp(s, "off") || !strcmp(s, "0")) {
-        *out = false;
-        return true;
-    }
-    return false;
-}
-
-/* Index of s in the NULL-terminated list of names, or -1. */
-static int parse_enum(const char *s, const char *const *names)
-{
-    s = skip_ws(s);
-    for (int i = 0; names[i]; ++i)
-        if (!strcasecmp(s, names[i]))
-            return i;
-    return -1;
-}
-
-static bool parse_range(const char *s, bool *is_auto, double range[2])
-{
-    if (!strcasecmp(skip_ws(s), "auto")) {
-        *is_auto = true;
-        return true;
-    }
-    double v[2];
-    if (parse_list(s, v, 2) != 2 || !(v[0] < v[1]))
-        return false;
-    *is_auto = false;
-    range[0] = v[0];
-    range[1] = v[1];
-    return true;
-}
-
-/* "t:xi, t:xi, ..." with t in [0,1] non-decreasing and xi >= 0, or a single xi. */
-static bool parse_curve(const char *s, insitu__transfer *tf)
-{
-    char buf[1024];
-    if (strlen(s) >= sizeof buf)
-        return false;
-    strcpy(buf, s);
-    if (!strchr(buf, ':')) {
-        double xi;
-        if (!parse_double(buf, &xi) || !(xi >= 0) || !isfinite(xi))
-            return false;
-        tf->curve_count = 1;
-        tf->curve_t[0] = 0;
-        tf->curve_xi[0] = xi;
-        return true;
-    }
-    int n = 0;
-    char *save = NULL;
-    for (char *tok = strtok_r(buf, ",", &save); tok; tok = strtok_r(NULL, ",", &save)) {
-        char *colon = strchr(tok, ':');
-        if (!colon || n >= INSITU__MAX_CURVE)
-            return false;
-        *colon = '\0';
-        double t, xi;
-        if (!parse_double(tok, &t) || !parse_double(colon + 1, &xi))
-            return false;
-        if (!(t >= 0 && t <= 1) || !(xi >= 0) || !isfinite(xi))
-            return false;
-        if (n > 0 && t < tf->curve_t[n - 1])
-            return false;
-        tf->curve_t[n] = t;
-        tf->curve_xi[n] = xi;
-        n++;
-    }
-    if (n == 0)
-        return false;
-    tf->curve_count = n;
-    return true;
-}
-
-static bool copy_str(char *dst, size_t n, const char *src)
-{
-    size_t l = strlen(src);
-    if (l >= n)
-        return false;
-    memcpy(dst, src, l + 1);
-    return true;
-}
-
 /* ---------------------------------------------------------------- sections */
 
 static const char *const pixel_types[] = {"half", "float", NULL};
@@ -272,24 +117,24 @@ static void key_output(parser *p, const char *key, const char *v)
     insitu__config *c = p->cfg;
     int i;
     if (!strcmp(key, "directory")) {
-        if (!*skip_ws(v) || !insitu__join_path(p->base_dir, v, c->directory, sizeof c->directory))
+        if (!*insitu__skip_ws(v) || !insitu__join_path(p->base_dir, v, c->directory, sizeof c->directory))
             errorf(p, "output", key, "a folder path (shorter than 4096 bytes)", v);
     } else if (!strcmp(key, "pattern")) {
-        if (pattern_ok(p, v) && !copy_str(c->pattern, sizeof c->pattern, v))
+        if (pattern_ok(p, v) && !insitu__copy_str(c->pattern, sizeof c->pattern, v))
             errorf(p, "output", key, "a pattern shorter than 512 bytes", v);
     } else if (!strcmp(key, "every")) {
-        if (!parse_int(v, 1, 1000000000L, &c->every))
+        if (!insitu__parse_int(v, 1, 1000000000L, &c->every))
             errorf(p, "output", key, "an integer >= 1 (render every N steps)", v);
     } else if (!strcmp(key, "step_digits")) {
-        if (!parse_int(v, 0, 20, &c->step_digits))
+        if (!insitu__parse_int(v, 0, 20, &c->step_digits))
             errorf(p, "output", key, "an integer from 0 to 20", v);
     } else if (!strcmp(key, "pixel_type")) {
-        if ((i = parse_enum(v, pixel_types)) < 0)
+        if ((i = insitu__parse_enum(v, pixel_types)) < 0)
             errorf(p, "output", key, "half or float", v);
         else
             c->half = i == 0;
     } else if (!strcmp(key, "compression")) {
-        if ((i = parse_enum(v, compressions)) < 0)
+        if ((i = insitu__parse_enum(v, compressions)) < 0)
             errorf(p, "output", key, "one of none rle zips zip piz pxr24 b44 b44a dwaa dwab", v);
         else if (!insitu__exr_compression_supported((insitu__compression)i))
             errorf(p, "output", key,
@@ -299,7 +144,7 @@ static void key_output(parser *p, const char *key, const char *v)
             c->compression = (insitu__compression)i;
     } else if (!strcmp(key, "layers")) {
         char buf[256];
-        if (!copy_str(buf, sizeof buf, v)) {
+        if (!insitu__copy_str(buf, sizeof buf, v)) {
             errorf(p, "output", key, "a list of Z grid points", v);
             return;
         }
@@ -320,17 +165,17 @@ static void key_output(parser *p, const char *key, const char *v)
             }
         }
     } else if (!strcmp(key, "on_error")) {
-        if ((i = parse_enum(v, on_errors)) < 0)
+        if ((i = insitu__parse_enum(v, on_errors)) < 0)
             errorf(p, "output", key, "skip_frame or disable", v);
         else
             c->on_error = (insitu__on_error)i;
     } else if (!strcmp(key, "log_level")) {
-        if ((i = parse_enum(v, log_levels)) < 0)
+        if ((i = insitu__parse_enum(v, log_levels)) < 0)
             errorf(p, "output", key, "error, warning, info or debug", v);
         else
             c->log_level = i;
     } else if (!strcmp(key, "egl_device")) {
-        if (!parse_int(v, 0, 1024, &c->egl_device))
+        if (!insitu__parse_int(v, 0, 1024, &c->egl_device))
             errorf(p, "output", key, "a device index >= 0", v);
     } else {
         errorf(p, "output", key,
@@ -346,29 +191,29 @@ static void key_camera(parser *p, int ci, const char *key, const char *v)
     snprintf(sec, sizeof sec, "camera %s", cam->name);
     double d;
     if (!strcmp(key, "position")) {
-        if (!parse_vec3(v, cam->position))
+        if (!insitu__parse_vec3(v, cam->position))
             errorf(p, sec, key, "three numbers x, y, z", v);
         p->camera_position_set[ci] = 1;
     } else if (!strcmp(key, "look_at")) {
-        if (!parse_vec3(v, cam->look_at))
+        if (!insitu__parse_vec3(v, cam->look_at))
             errorf(p, sec, key, "three numbers x, y, z", v);
         p->camera_look_at_set[ci] = 1;
     } else if (!strcmp(key, "up")) {
-        if (!parse_vec3(v, cam->up) || (cam->up[0] == 0 && cam->up[1] == 0 && cam->up[2] == 0))
+        if (!insitu__parse_vec3(v, cam->up) || (cam->up[0] == 0 && cam->up[1] == 0 && cam->up[2] == 0))
             errorf(p, sec, key, "three numbers x, y, z, not all zero", v);
     } else if (!strcmp(key, "fov")) {
-        if (!parse_double(v, &d) || !(d > 0 && d < 180))
+        if (!insitu__parse_double(v, &d) || !(d > 0 && d < 180))
             errorf(p, sec, key, "a vertical field of view in degrees, 0 < fov < 180", v);
         else
             cam->fov_deg = d;
     } else if (!strcmp(key, "width")) {
-        if (!parse_int(v, 1, 16384, &cam->width))
+        if (!insitu__parse_int(v, 1, 16384, &cam->width))
             errorf(p, sec, key, "an integer from 1 to 16384", v);
     } else if (!strcmp(key, "height")) {
-        if (!parse_int(v, 1, 16384, &cam->height))
+        if (!insitu__parse_int(v, 1, 16384, &cam->height))
             errorf(p, sec, key, "an integer from 1 to 16384", v);
     } else if (!strcmp(key, "orbit")) {
-        if (!parse_double(v, &d) || !isfinite(d))
+        if (!insitu__parse_double(v, &d) || !isfinite(d))
             errorf(p, sec, key, "degrees per step (a number)", v);
         else
             cam->orbit_deg = d;
@@ -383,16 +228,16 @@ static void key_transfer(parser *p, const char *sec, insitu__transfer *tf, char 
     int i;
     *handled = true;
     if (!strcmp(key, "colormap")) {
-        if (!*skip_ws(v) || !copy_str(cmap, 4096, skip_ws(v)))
+        if (!*insitu__skip_ws(v) || !insitu__copy_str(cmap, 4096, insitu__skip_ws(v)))
             errorf(p, sec, key, "a built-in colormap name or a ParaView preset path.json[:Name]", v);
         *cmap_line = p->line;
     } else if (!strcmp(key, "scale")) {
-        if ((i = parse_enum(v, scales)) < 0)
+        if ((i = insitu__parse_enum(v, scales)) < 0)
             errorf(p, sec, key, "linear or log", v);
         else
             tf->log_scale = i == 1;
     } else if (!strcmp(key, "range")) {
-        if (!parse_range(v, &tf->range_auto, tf->range))
+        if (!insitu__parse_range(v, &tf->range_auto, tf->range))
             errorf(p, sec, key, "auto, or two numbers lo, hi with lo < hi", v);
     } else {
         *handled = false;
@@ -408,15 +253,15 @@ static void key_grid(parser *p, const char *key, const char *v)
     if (handled)
         return;
     if (!strcmp(key, "field")) {
-        if (!copy_str(c->grid_field, sizeof c->grid_field, skip_ws(v)))
+        if (!insitu__copy_str(c->grid_field, sizeof c->grid_field, insitu__skip_ws(v)))
             errorf(p, "grid", key, "a field name shorter than 128 bytes", v);
     } else if (!strcmp(key, "opacity")) {
-        if (!parse_curve(v, &c->grid_tf))
+        if (!insitu__parse_curve(v, &c->grid_tf))
             errorf(p, "grid", key,
                    "extinction per unit length: one number >= 0, or points t:xi, ... with t in "
                    "[0,1] non-decreasing (at most 64)", v);
     } else if (!strcmp(key, "opacity_scale")) {
-        if (!parse_double(v, &d) || !(d >= 0))
+        if (!insitu__parse_double(v, &d) || !(d >= 0))
             errorf(p, "grid", key, "a number >= 0", v);
         else
             c->grid_tf.opacity_scale = d;
@@ -436,26 +281,26 @@ static void key_particles(parser *p, const char *key, const char *v)
     if (handled)
         return;
     if (!strcmp(key, "radius_scale")) {
-        if (!parse_double(v, &d) || !(d > 0) || !isfinite(d))
+        if (!insitu__parse_double(v, &d) || !(d > 0) || !isfinite(d))
             errorf(p, "particles", key, "a number > 0", v);
         else
             c->radius_scale = d;
     } else if (!strcmp(key, "kappa")) {
-        if (!parse_double(v, &d) || !(d > 0) || !isfinite(d))
+        if (!insitu__parse_double(v, &d) || !(d > 0) || !isfinite(d))
             errorf(p, "particles", key, "a kernel sharpness > 0", v);
         else
             c->kappa = d;
     } else if (!strcmp(key, "sigma")) {
-        if (!parse_double(v, &d) || !(d >= 0) || !isfinite(d))
+        if (!insitu__parse_double(v, &d) || !(d >= 0) || !isfinite(d))
             errorf(p, "particles", key, "a peak extinction per unit length >= 0", v);
         else
             c->sigma = d;
     } else if (!strcmp(key, "color_by")) {
-        if (!copy_str(c->color_by, sizeof c->color_by, skip_ws(v)))
+        if (!insitu__copy_str(c->color_by, sizeof c->color_by, insitu__skip_ws(v)))
             errorf(p, "particles", key, "an attribute name shorter than 128 bytes", v);
     } else if (!strcmp(key, "color")) {
         double rgb[3];
-        if (!parse_vec3(v, rgb) || rgb[0] < 0 || rgb[1] < 0 || rgb[2] < 0 || rgb[0] > 1 ||
+        if (!insitu__parse_vec3(v, rgb) || rgb[0] < 0 || rgb[1] < 0 || rgb[2] < 0 || rgb[0] > 1 ||
             rgb[1] > 1 || rgb[2] > 1) {
             errorf(p, "particles", key, "three numbers r, g, b in [0,1] (sRGB)", v);
         } else {
@@ -463,15 +308,15 @@ static void key_particles(parser *p, const char *key, const char *v)
                 c->color[k] = insitu__srgb_to_linear(rgb[k]);
         }
     } else if (!strcmp(key, "opacity_by")) {
-        if (!copy_str(c->opacity_by, sizeof c->opacity_by, skip_ws(v)))
+        if (!insitu__copy_str(c->opacity_by, sizeof c->opacity_by, insitu__skip_ws(v)))
             errorf(p, "particles", key, "an attribute name shorter than 128 bytes", v);
     } else if (!strcmp(key, "opacity_by_scale")) {
-        if ((i = parse_enum(v, scales)) < 0)
+        if ((i = insitu__parse_enum(v, scales)) < 0)
             errorf(p, "particles", key, "linear or log", v);
         else
             c->opacity_log = i == 1;
     } else if (!strcmp(key, "opacity_by_range")) {
-        if (!parse_range(v, &c->opacity_range_auto, c->opacity_range))
+        if (!insitu__parse_range(v, &c->opacity_range_auto, c->opacity_range))
             errorf(p, "particles", key, "auto, or two numbers lo, hi with lo < hi", v);
     } else {
         errorf(p, "particles", key,
@@ -487,80 +332,80 @@ static void key_render(parser *p, const char *key, const char *v)
     int i;
     bool b = false;
     if (!strcmp(key, "quality")) {
-        if ((i = parse_enum(v, qualities)) < 0)
+        if ((i = insitu__parse_enum(v, qualities)) < 0)
             errorf(p, "render", key, "draft, balanced, high or reference", v);
         else {
             p->cfg->render.quality = (insitu__quality)i;
             p->quality_set = 1;
         }
     } else if (!strcmp(key, "step")) {
-        if (!parse_double(v, &d) || !(d > 0) || !isfinite(d))
+        if (!insitu__parse_double(v, &d) || !(d > 0) || !isfinite(d))
             errorf(p, "render", key, "a ray step in voxels > 0", v);
         r->step_voxels = d;
         p->render_set |= RK_STEP;
     } else if (!strcmp(key, "step_world")) {
-        if (!parse_double(v, &d) || !(d > 0) || !isfinite(d))
+        if (!insitu__parse_double(v, &d) || !(d > 0) || !isfinite(d))
             errorf(p, "render", key, "a ray step in world units > 0", v);
         r->step_world = d;
         p->render_set |= RK_STEP_WORLD;
     } else if (!strcmp(key, "point_mode")) {
-        if ((i = parse_enum(v, point_modes)) < 0)
+        if ((i = insitu__parse_enum(v, point_modes)) < 0)
             errorf(p, "render", key, "exact, project or sample", v);
         r->point_mode = (insitu__point_mode)i;
         p->render_set |= RK_MODE;
     } else if (!strcmp(key, "sort")) {
-        if (!parse_bool(v, &b))
+        if (!insitu__parse_bool(v, &b))
             errorf(p, "render", key, "true or false", v);
         r->sort = b;
         p->render_set |= RK_SORT;
     } else if (!strcmp(key, "termination")) {
-        if (!parse_double(v, &d) || !(d > 0 && d <= 1))
+        if (!insitu__parse_double(v, &d) || !(d > 0 && d <= 1))
             errorf(p, "render", key, "an opacity in (0, 1]", v);
         r->termination = d;
         p->render_set |= RK_TERM;
     } else if (!strcmp(key, "leaf_threshold")) {
         if (!strcmp(v, "auto"))
             r->leaf_threshold = 0;
-        else if (!parse_int(v, 1, 1 << 20, &r->leaf_threshold))
+        else if (!insitu__parse_int(v, 1, 1 << 20, &r->leaf_threshold))
             errorf(p, "render", key, "auto or an integer >= 1", v);
         p->render_set |= RK_LEAF;
     } else if (!strcmp(key, "particle_memory")) {
-        if (!parse_double(v, &d) || !(d > 0 && d < 1e9))
+        if (!insitu__parse_double(v, &d) || !(d > 0 && d < 1e9))
             errorf(p, "render", key, "GPU bytes a particle > 0", v);
         r->particle_memory = d;
         p->render_set |= RK_MEM;
     } else if (!strcmp(key, "max_depth")) {
-        if (!parse_int(v, 1, 21, &r->max_depth))
+        if (!insitu__parse_int(v, 1, 21, &r->max_depth))
             errorf(p, "render", key, "an integer from 1 to 21", v);
         p->render_set |= RK_DEPTH;
     } else if (!strcmp(key, "far_field_distance")) {
-        if (!parse_double(v, &d) || !(d >= 0))
+        if (!insitu__parse_double(v, &d) || !(d >= 0))
             errorf(p, "render", key, "a distance >= 0, or inf (off)", v);
         r->far_field_distance = d;
         p->render_set |= RK_FAR;
     } else if (!strcmp(key, "particle_step")) {
-        if (!parse_double(v, &d) || !(d > 0 && d <= 2))
+        if (!insitu__parse_double(v, &d) || !(d > 0 && d <= 2))
             errorf(p, "render", key, "a fraction of the smallest radius in a leaf, in (0, 2]", v);
         r->particle_step = d;
         p->render_set |= RK_PSTEP;
     } else if (!strcmp(key, "reference_tolerance")) {
-        if (!parse_double(v, &d) || !(d > 0 && d < 1))
+        if (!insitu__parse_double(v, &d) || !(d > 0 && d < 1))
             errorf(p, "render", key, "a tolerance in (0, 1)", v);
         r->reference_tolerance = d;
         p->render_set |= RK_TOL;
     } else if (!strcmp(key, "filter")) {
-        if ((i = parse_enum(v, filters)) < 0)
+        if ((i = insitu__parse_enum(v, filters)) < 0)
             errorf(p, "render", key, "hardware or exact", v);
         r->exact_filter = i == 1;
         p->render_set |= RK_FILTER;
     } else if (!strcmp(key, "build_threads")) {
-        if (!strcasecmp(skip_ws(v), "auto"))
+        if (!strcasecmp(insitu__skip_ws(v), "auto"))
             r->build_threads = 0;
-        else if (!parse_int(v, 1, 64, &r->build_threads))
+        else if (!insitu__parse_int(v, 1, 64, &r->build_threads))
             errorf(p, "render", key, "auto or an integer from 1 to 64", v);
         p->render_set |= RK_THREADS;
     } else if (!strcmp(key, "update_lists")) {
-        if ((i = parse_enum(v, list_kinds)) < 0)
+        if ((i = insitu__parse_enum(v, list_kinds)) < 0)
             errorf(p, "render", key, "auto, dense or holes", v);
         r->update_lists = i;
         p->render_set |= RK_LISTS;
@@ -580,7 +425,7 @@ static int section_kind(parser *p, const char *section, int *camera)
     if (!strcmp(section, "particles")) return SEC_PARTICLES;
     if (!strcmp(section, "render")) return SEC_RENDER;
     if (!strncmp(section, "camera ", 7)) {
-        const char *name = skip_ws(section + 7);
+        const char *name = insitu__skip_ws(section + 7);
         for (int i = 0; i < p->cfg->camera_count; ++i)
             if (!strcmp(p->cfg->cameras[i].name, name)) {
                 *camera = i;
@@ -638,7 +483,7 @@ static void camera_defaults(insitu__camera *c)
 /* A section header line: check it, record it, create cameras. */
 static void on_section(parser *p, const char *line)
 {
-    const char *s = skip_ws(line) + 1;
+    const char *s = insitu__skip_ws(line) + 1;
     const char *e = strchr(s, ']');
     if (!e) {
         errorf(p, NULL, NULL, "syntax error: section header without ']'", NULL);
@@ -660,7 +505,7 @@ static void on_section(parser *p, const char *line)
     name[n] = '\0';
     int cam = -1;
     if (!strncmp(name, "camera", 6) && (name[6] == '\0' || isspace((unsigned char)name[6]))) {
-        const char *cname = skip_ws(name + 6);
+        const char *cname = insitu__skip_ws(name + 6);
         if (!*cname) {
             errorf(p, NULL, NULL, "[camera] needs a name: [camera NAME]", NULL);
             return;
@@ -686,7 +531,7 @@ static void on_section(parser *p, const char *line)
         }
         int i = p->cfg->camera_count++;
         camera_defaults(&p->cfg->cameras[i]);
-        copy_str(p->cfg->cameras[i].name, sizeof p->cfg->cameras[i].name, cname);
+        insitu__copy_str(p->cfg->cameras[i].name, sizeof p->cfg->cameras[i].name, cname);
         p->camera_line[i] = p->line;
         return;
     }
@@ -733,7 +578,7 @@ static char *reader(char *str, int num, void *stream)
     }
     memcpy(str, start, len);
     str[len] = '\0';
-    if (*skip_ws(str) == '[' && p->err == INSITU_OK)
+    if (*insitu__skip_ws(str) == '[' && p->err == INSITU_OK)
         on_section(p, str);
     return str;
 }
@@ -936,7 +781,7 @@ insitu_result insitu__config_parse(const char *text, const char *name, const cha
     cfg->opacity_range_auto = true;
     cfg->opacity_range[1] = 1.0;
     cfg->render.quality = INSITU__QUALITY_BALANCED;
-    copy_str(cfg->source_name, sizeof cfg->source_name, p->name);
+    insitu__copy_str(cfg->source_name, sizeof cfg->source_name, p->name);
 
     int rc = ini_parse_stream(reader, p, handler, p);
     insitu_result r = p->err;

@@ -1,4 +1,5 @@
-/* params.h -- the params file (inih) -> insitu__config (params.c). Never installed. */
+/* params.h -- the params file (inih) -> insitu__config (params.c; its value parsers are
+ * params_values.c). Never installed. */
 #ifndef INSITU_PARAMS_H
 #define INSITU_PARAMS_H
 
