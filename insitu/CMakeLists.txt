@@ -13,6 +13,7 @@ set(INSITU_SOURCES
   src/splat_gl.c      # far-field splats (the paper's hybrid two-pass mode)
   src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
   src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
+  src/reference_particles.c # its particles: merged copy, BVH, the chords on a ray
   src/octree.c        # point octree (CPU) and its GPU encoding
   src/util.c          # messages, small helpers
   src/testing.c       # test and benchmark hooks: fault injection
