@@ -1,10 +1,11 @@
-/* colormap.c -- built-in colormaps and ParaView JSON presets (cJSON).
+/* colormap.c -- built-in colormaps and ParaView JSON presets (cJSON), evaluated at t.
  *
- * Colours stay sRGB-encoded, as authored; transfer.c decodes them (insitu__srgb_to_linear). Presets whose ColorSpace
- * is "Diverging" (Moreland's Msh interpolation, what ParaView does for "Cool to Warm") or
- * "Lab" are resampled here into enough RGB points that linear interpolation between them
- * follows ParaView's curve; the built-in cool-to-warm is made the same way from its two
- * endpoints. Other colour spaces (RGB, HSV, Step, ...) are interpolated linearly in RGB. */
+ * Colours stay sRGB-encoded, as authored; transfer.c decodes them (insitu__srgb_to_linear).
+ * Presets whose ColorSpace is "Diverging" (Moreland's Msh interpolation, what ParaView does
+ * for "Cool to Warm") or "Lab" are resampled here into enough RGB points that linear
+ * interpolation between them follows ParaView's curve; the built-in cool-to-warm is made the
+ * same way from its two endpoints. Other colour spaces (RGB, HSV, Step, ...) are
+ * interpolated linearly in RGB. */
 #include "colormap.h"
 #include "colormap_tables.h"
 #include "util.h"

@@ -31,7 +31,6 @@ void insitu__log(insitu_context *ctx, insitu_log_level level, const char *fmt, .
     ctx->log(ctx->log_user, level, buf);
 }
 
-
 insitu_result insitu__set_error(insitu_context *ctx, insitu_result r, const char *fmt, ...)
 {
     va_list ap;

@@ -1,4 +1,5 @@
-/* reference.h -- the double-precision CPU reference renderer (reference.c). Never installed. */
+/* reference.h -- the double-precision CPU reference renderer (reference.c; its particles:
+ * reference_particles.c). Never installed. */
 #ifndef INSITU_REFERENCE_H
 #define INSITU_REFERENCE_H
 

@@ -20,7 +20,6 @@ static size_t dtype_size(insitu_dtype t)
     return t == INSITU_FLOAT64 ? 8 : t == INSITU_FLOAT32 ? 4 : 0;
 }
 
-
 insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *g)
 {
     insitu_result r = insitu__check_context(ctx);

@@ -14,8 +14,8 @@ typedef struct insitu__grid_view {
     const void *values;
 } insitu__grid_view;
 
-/* Particles resolved to what the model needs, in double, world coordinates. Built by the
- * context from insitu_particles + [particles] (radius_scale, sigma * opacity attribute,
+/* Particles resolved to what the model needs, in double, world coordinates. Built by
+ * scene.c from insitu_particles + [particles] (radius_scale, sigma * opacity attribute,
  * colour from the colour attribute through the particle colormap, sRGB-decoded). */
 typedef struct insitu__particle_set {
     size_t count;
