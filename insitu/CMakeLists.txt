@@ -16,7 +16,7 @@ set(INSITU_SOURCES
   src/reference_particles.c # its particles: merged copy, BVH, the chords on a ray
   src/octree.c        # point octree (CPU) and its GPU encoding
   src/util.c          # messages, small helpers
-  src/testing.c       # test and benchmark hooks: fault injection
+  src/testing.c       # test and benchmark hooks: fault injection, a context's renderer
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
 
