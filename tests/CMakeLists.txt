@@ -1,3 +1,10 @@
+# Test support: the EXR reader (tests/support/exr_read.c) the tests and replay_check read
+# frames back with, and the shared test headers (check.h, scene_util.h).
+add_library(insitu_test_support STATIC support/exr_read.c)
+target_include_directories(insitu_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(insitu_test_support PUBLIC insitu_internal OpenEXR::OpenEXRCore)
+target_compile_options(insitu_test_support PRIVATE -Wall -Wextra -Wpedantic)
+
 # One CTest entry per case, each in its own process, with a timeout.
 # insitu_test_program(NAME SOURCE CASES...) builds tests/SOURCE as test_NAME and adds
 # NAME.CASE for each case; a source that does not exist yet is skipped at configure time.
@@ -6,7 +13,7 @@ function(insitu_test_program name source)
     return()
   endif()
   add_executable(test_${name} ${source})
-  target_link_libraries(test_${name} PRIVATE insitu_internal)
+  target_link_libraries(test_${name} PRIVATE insitu_test_support)
   target_compile_options(test_${name} PRIVATE -Wall -Wextra)
   target_compile_definitions(test_${name} PRIVATE
     INSITU_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

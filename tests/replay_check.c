@@ -13,6 +13,7 @@
  *     prints the RMSE and the largest difference either way.
  */
 #include "internal.h"
+#include "exr_read.h"
 
 #include <math.h>
 #include <stdio.h>

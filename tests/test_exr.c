@@ -2,6 +2,7 @@
 #define _POSIX_C_SOURCE 200809L
 #include "check.h"
 #include "internal.h"
+#include "exr_read.h"
 
 #include <openexr.h>
 

@@ -5,6 +5,7 @@
 #define _GNU_SOURCE
 #include "check.h"
 #include "internal.h"
+#include "exr_read.h"
 #include "scene_util.h"
 /* scene_util.h helpers this program does not use */
 static void (*const unused_su_[])(void) __attribute__((unused)) = {(void (*)(void))su_compare,

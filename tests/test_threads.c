@@ -9,6 +9,7 @@
 #define _POSIX_C_SOURCE 200809L
 #include "check.h"
 #include "internal.h"
+#include "exr_read.h"
 
 #include <EGL/egl.h>
 #define GL_GLEXT_PROTOTYPES 1

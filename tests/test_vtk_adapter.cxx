@@ -7,6 +7,7 @@
 #include "insitu_vtk.h"
 extern "C" {
 #include "internal.h"  // C declarations without extern "C" of their own
+#include "exr_read.h"
 }
 
 #include <vtkDoubleArray.h>

@@ -113,24 +113,7 @@ double insitu__renderer_last_far_field_ms(const insitu__renderer *r);
 
 /* ------------------------------------------------------------------ EXR reader (tests) */
 
-#include "exr_writer.h"
-/* Reading back, for tests: every channel as float. */
-typedef struct insitu__exr_readback {
-    int width, height;
-    int channel_count;
-    char channel_names[INSITU__EXR_MAX_CHANNELS * 2][32];
-    float *channel_data[INSITU__EXR_MAX_CHANNELS * 2];   /* malloc'd, width*height, top row first */
-    int channel_is_half[INSITU__EXR_MAX_CHANNELS * 2];
-    int64_t step;
-    double time;
-    float world_to_camera[16], world_to_ndc[16];
-    char *params_text;         /* malloc'd or NULL */
-    char *camera_name;         /* malloc'd or NULL */
-    insitu__compression compression;
-} insitu__exr_readback;
-insitu_result insitu__exr_read(const char *path, insitu__exr_readback *out, insitu__msg *m);
-void insitu__exr_readback_free(insitu__exr_readback *rb);
-/* The channel named `name`, or NULL. */
-const float *insitu__exr_find(const insitu__exr_readback *rb, const char *name);
+/* The EXR reader the tests and replay_check use is no part of the library: it lives in
+ * tests/support/exr_read.h (insitu__exr_read, insitu__exr_find, insitu__exr_readback). */
 
 #endif /* INSITU_TESTING_H */

@@ -26,7 +26,7 @@ endif()
 # ---------------------------------------------------------------- replay tool on real data
 if(TARGET insitu_replay)
   add_executable(replay_check replay_check.c)
-  target_link_libraries(replay_check PRIVATE insitu_internal)
+  target_link_libraries(replay_check PRIVATE insitu_test_support)
   target_compile_options(replay_check PRIVATE -Wall -Wextra)
 
   # insitu_replay_test(NAME PARAMS INPUTS FRAMES [STEPS s] [ARGS a] [LAYERS] [REPLACE r]
