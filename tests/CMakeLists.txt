@@ -26,37 +26,37 @@ function(insitu_test_program name source)
 endfunction()
 file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
 
-insitu_test_program(util test_util.c overflow join_path)
-insitu_test_program(params test_params.c
+insitu_test_program(util unit/test_util.c overflow join_path)
+insitu_test_program(params unit/test_params.c
   roundtrip unknown_section unknown_key bad_value missing_required duplicate_camera
   line_too_long defaults presets pattern_safety)
-insitu_test_program(exr test_exr.c
+insitu_test_program(exr unit/test_exr.c
   roundtrip_half roundtrip_float attributes compressions layers temp_file_and_rename
   unwritable_dir)
-insitu_test_program(colormap test_colormap.c
+insitu_test_program(colormap unit/test_colormap.c
   builtins_exist builtin_endpoints paraview_preset paraview_named paraview_errors srgb)
-insitu_test_program(transfer test_transfer.c scale_linear scale_log curve data_range)
-insitu_test_program(camera test_camera.c basis orbit pixel_rays matrices)
-insitu_test_program(reference test_reference.c
+insitu_test_program(transfer unit/test_transfer.c scale_linear scale_log curve data_range)
+insitu_test_program(camera unit/test_camera.c basis orbit pixel_rays matrices)
+insitu_test_program(reference unit/test_reference.c
   constant_cube single_particle_closed_form particle_partial_chord ordering nan_transparent
   tolerance_converges)
-insitu_test_program(octree test_octree.c
+insitu_test_program(octree octree/test_octree.c
   invariants_random coincident_max_depth root_box_fits encode_decode far_from_origin
   empty_and_single auto_threshold)
-insitu_test_program(render test_render.c
+insitu_test_program(render gl/test_render.c
   analytic_cube gl_vs_reference orientation nan_inf_transparent step_independence)
-insitu_test_program(particles test_particles.c
+insitu_test_program(particles gl/test_particles.c
   single_exact seam ordering modes_vs_reference edge_cases gpu_buffers_decode layers_sum
   shader_features list_overflow multipass)
-insitu_test_program(api test_api.c
+insitu_test_program(api api/test_api.c
   bad_arguments step_before_grid create_errors result_strings version dims_overflow
   frame_files every_n nan_counted_in_log no_display_message)
 
 # The public header compiles as C11 and as C++ with -Wall -Wextra -Werror.
-add_library(test_header_c OBJECT header_c.c)
+add_library(test_header_c OBJECT api/header_c.c)
 target_compile_options(test_header_c PRIVATE -std=c11 -Wall -Wextra -Wpedantic -Werror)
 target_include_directories(test_header_c PRIVATE ${PROJECT_SOURCE_DIR}/insitu/include)
-add_library(test_header_cxx OBJECT header_cxx.cpp)
+add_library(test_header_cxx OBJECT api/header_cxx.cpp)
 target_compile_options(test_header_cxx PRIVATE -Wall -Wextra -Wpedantic -Werror)
 target_include_directories(test_header_cxx PRIVATE ${PROJECT_SOURCE_DIR}/insitu/include)
 
@@ -64,7 +64,7 @@ target_include_directories(test_header_cxx PRIVATE ${PROJECT_SOURCE_DIR}/insitu/
 add_test(NAME install.consumers
   COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DBIN=${PROJECT_BINARY_DIR}
           -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install_check
-          -P ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.cmake)
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/api/install/check_install.cmake)
 set_tests_properties(install.consumers PROPERTIES TIMEOUT 600)
 
 # The examples run as tests so they never rot.
@@ -72,7 +72,7 @@ if(TARGET insitu_example_blast)
   add_test(NAME example.blast COMMAND ${CMAKE_COMMAND}
     -DEXE=$<TARGET_FILE:insitu_example_blast> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_blast
     -DPARAMS=${PROJECT_SOURCE_DIR}/examples/blast/blast_test.ini
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/api/run_example.cmake)
   set_tests_properties(example.blast PROPERTIES TIMEOUT 600)
 endif()
 

@@ -9,7 +9,7 @@ endif()
 
 # ---------------------------------------------------------------- replay readers
 if(TARGET insitu_replay_readers)
-  insitu_test_program(replay_readers test_replay_readers.c
+  insitu_test_program(replay_readers api/test_replay_readers.c
     gadget1_real gadget1_damaged npy_real_and_damaged knn_vs_brute_force enzo_hierarchy_errors
     enzo_real gadget_hdf5_roundtrip deposit_conserves_count random_corruption)
   target_link_libraries(test_replay_readers PRIVATE insitu_replay_readers)
@@ -25,7 +25,7 @@ endif()
 
 # ---------------------------------------------------------------- replay tool on real data
 if(TARGET insitu_replay)
-  add_executable(replay_check replay_check.c)
+  add_executable(replay_check api/replay_check.c)
   target_link_libraries(replay_check PRIVATE insitu_test_support)
   target_compile_options(replay_check PRIVATE -Wall -Wextra)
 
@@ -56,7 +56,7 @@ if(TARGET insitu_replay)
       list(APPEND defs -DLAYERS=1)
     endif()
     add_test(NAME replay.${name} COMMAND ${CMAKE_COMMAND} ${defs}
-             -P ${PROJECT_SOURCE_DIR}/tests/replay_run.cmake)
+             -P ${PROJECT_SOURCE_DIR}/tests/api/replay_run.cmake)
     set_tests_properties(replay.${name} PROPERTIES TIMEOUT 300)
   endfunction()
 
@@ -74,7 +74,7 @@ if(TARGET insitu_replay)
       ARGS "--step|cycle")
     # against the double-precision reference renderer (quality = reference, same public API):
     # point_mode exact, 64 x 48 pixels; RMSE over RGBA <= 2e-3, the tolerance the render tests
-    # hold the exact mode to (tests/test_particles.c modes_vs_reference).
+    # hold the exact mode to (tests/gl/test_particles.c modes_vs_reference).
     insitu_replay_test(enzo_vs_reference enzo.ini ${enzo} enzo_main_0000.exr STEPS 0 LAYERS
       REPLACE "width = 128=>width = 64|height = 96=>height = 48|quality = balanced=>quality = high"
       REFERENCE 2e-3)
@@ -115,7 +115,7 @@ endif()
 if(TARGET insitu_vtk)
   # The adapter's source is compiled into the test so it runs against the static library
   # the test's internal checks (EXR read-back) come from, never two copies of insitu.
-  insitu_test_program(vtk_adapter test_vtk_adapter.cxx image_point_float image_cell_uint8 bad_inputs)
+  insitu_test_program(vtk_adapter api/test_vtk_adapter.cxx image_point_float image_cell_uint8 bad_inputs)
   target_sources(test_vtk_adapter PRIVATE ${PROJECT_SOURCE_DIR}/adapters/vtk/insitu_vtk.cxx)
   target_include_directories(test_vtk_adapter PRIVATE ${PROJECT_SOURCE_DIR}/adapters/vtk)
   target_link_libraries(test_vtk_adapter PRIVATE VTK::CommonCore VTK::CommonDataModel)
@@ -123,7 +123,7 @@ endif()
 
 # ---------------------------------------------------------------- Fortran
 if(TARGET insitu_fortran)
-  add_executable(test_fortran_api test_fortran_api.f90 fortran_layout.c)
+  add_executable(test_fortran_api api/test_fortran_api.f90 api/fortran_layout.c)
   target_link_libraries(test_fortran_api PRIVATE insitu_fortran)
   if(CMAKE_Fortran_COMPILER_ID STREQUAL "GNU")
     target_compile_options(test_fortran_api PRIVATE $<$<COMPILE_LANGUAGE:Fortran>:-Wall -Wextra -std=f2008>)
@@ -137,7 +137,7 @@ if(TARGET insitu_example_fortran)
   add_test(NAME example.fortran COMMAND ${CMAKE_COMMAND}
     -DEXE=$<TARGET_FILE:insitu_example_fortran> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_fortran
     -DPARAMS=${PROJECT_SOURCE_DIR}/examples/fortran/swirl_test.ini
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/api/run_example.cmake)
   set_tests_properties(example.fortran PROPERTIES TIMEOUT 600 FIXTURES_SETUP fortran_frames)
   # The last frame: finite, non-empty, with both the grid's and the particles' layers.
   if(TARGET replay_check)
@@ -156,7 +156,7 @@ if(TARGET insitu_example_lammps)
     -DEXE=$<TARGET_FILE:insitu_example_lammps> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_lammps
     -DPARAMS=${PROJECT_SOURCE_DIR}/examples/lammps/pour_test.ini
     -DFOREIGN_LEAKS_OK=$<BOOL:${INSITU_SANITIZE}>
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/run_example.cmake)
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/api/run_example.cmake)
   set_tests_properties(example.lammps PROPERTIES TIMEOUT 600 FIXTURES_SETUP lammps_frames
     SKIP_REGULAR_EXPRESSION "SKIP: this LAMMPS library was built without")
   if(INSITU_SANITIZE)
@@ -177,6 +177,6 @@ if(TARGET insitu_fortran)
   add_test(NAME install.fortran_consumer
     COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DBIN=${PROJECT_BINARY_DIR}
             -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install_fortran -DFC=${CMAKE_Fortran_COMPILER}
-            -P ${PROJECT_SOURCE_DIR}/tests/install/fortran/check_fortran_install.cmake)
+            -P ${PROJECT_SOURCE_DIR}/tests/api/install/fortran/check_fortran_install.cmake)
   set_tests_properties(install.fortran_consumer PROPERTIES TIMEOUT 600)
 endif()

@@ -1,5 +1,5 @@
 # The incremental octree (issue 4): update against a fresh build, GL buffers, frames.
-insitu_test_program(octree_update test_octree_update.c
+insitu_test_program(octree_update gl/test_octree_update.c
   matches_rebuild update_bad_input gpu_matches_rebuild gpu_lists_exact coincident_by_index
   duplicate_ids render_after_updates render_shuffled_lists step_log_line auto_threshold
   estimate_reprobe update_lists_setting first_update_in_place

@@ -102,7 +102,7 @@ endif()
 # tests/sanitize/lsan_mpi.supp cannot match it (~15% of runs failed). A leak with a frame in
 # the example, the library or this source tree still fails.
 if(NOT rc STREQUAL "0" AND FOREIGN_LEAKS_OK)
-  get_filename_component(source_root "${CMAKE_CURRENT_LIST_DIR}/.." ABSOLUTE)
+  get_filename_component(source_root "${CMAKE_CURRENT_LIST_DIR}/../.." ABSOLUTE)
   string(FIND "${err}" "=================================================================" report_at)
   set(foreign_only FALSE)
   if(report_at GREATER_EQUAL 0)

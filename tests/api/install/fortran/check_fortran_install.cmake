@@ -3,7 +3,7 @@
 # find_package(insitu) + insitu::insitu_fortran, and gfortran with pkg-config's flags plus
 # -I<libdir>/insitu/fortran -linsitu_fortran. Each build runs and must write its 4 frames.
 #   cmake -DSRC=<source root> -DBIN=<build dir> -DWORK=<scratch> -DFC=<gfortran> -P ...
-set(here ${SRC}/tests/install/fortran)
+set(here ${SRC}/tests/api/install/fortran)
 set(prefix ${WORK}/prefix)
 file(REMOVE_RECURSE ${WORK})
 file(MAKE_DIRECTORY ${WORK})

@@ -1,5 +1,5 @@
 # A tiny program built against an installed insitu, as a simulation's own build would:
-#   cmake -S tests/install/consumer -B consumer-build -DCMAKE_PREFIX_PATH=/where/insitu/is
+#   cmake -S tests/api/install/consumer -B consumer-build -DCMAKE_PREFIX_PATH=/where/insitu/is
 cmake_minimum_required(VERSION 3.18)
 project(insitu_consumer LANGUAGES C)
 

@@ -12,7 +12,7 @@
 
 /* Colours on the GPU's 10-bit grid (render_gl.c packs them as unorms), so that these tests,
  * which bound the splat's and the raycast's geometry and opacity at 1e-4, see no colour
- * quantisation (tests/test_particles.c measures that on arbitrary colours). */
+ * quantisation (tests/gl/test_particles.c measures that on arbitrary colours). */
 static double q10(double c)
 {
     return floor(c * 1023.0 + 0.5) / 1023.0;

@@ -10,7 +10,7 @@ foreach(v SRC BIN WORK)
 endforeach()
 
 set(prefix "${WORK}/prefix")
-set(consumer_src "${SRC}/tests/install/consumer")
+set(consumer_src "${SRC}/tests/api/install/consumer")
 file(REMOVE_RECURSE "${WORK}")
 file(MAKE_DIRECTORY "${WORK}")
 
