@@ -12,7 +12,7 @@
  *     RMSE over all RGBA values of GOT against WANT (the reference renderer's frame) <= TOL;
  *     prints the RMSE and the largest difference either way.
  */
-#include "internal.h"
+#include "util.h"
 #include "exr_read.h"
 
 #include <math.h>

@@ -1,7 +1,7 @@
 /* test_api.c -- the public API: bad arguments, call order, create errors, frames on disk. */
 #define _POSIX_C_SOURCE 200809L
 #include "check.h"
-#include "internal.h"
+#include "util.h"
 #include "exr_read.h"
 
 #include <dirent.h>

@@ -6,7 +6,8 @@
 #include "check.h"
 #include "insitu_vtk.h"
 extern "C" {
-#include "internal.h"  // C declarations without extern "C" of their own
+// C declarations without extern "C" of their own
+#include "util.h"
 #include "exr_read.h"
 }
 

@@ -4,7 +4,12 @@
 #ifndef INSITU_BENCH_H
 #define INSITU_BENCH_H
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "scene.h"
+#include "reference.h"
 
 #include <math.h>
 #include <stdbool.h>

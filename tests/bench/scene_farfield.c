@@ -26,6 +26,13 @@
  * reference of the full scene at 830x520 takes long on a few cores: --width/--height (and
  * --grid/--particles) pick a smaller run. */
 #include "bench.h"
+#include "util.h"
+#include "camera.h"
+#include "params.h"
+#include "reference.h"
+#include "gl/egl_context.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #include <stdint.h>
 

@@ -35,6 +35,15 @@
  * octree.c's BUILD REUSE), timed in the same steps, so rebuild_ms against it is what building
  * in the old tree's memory saves. */
 #include "bench.h"
+#include "util.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "parallel.h"
+#include "octree/octree.h"
+#include "gl/egl_context.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/glcorearb.h>

@@ -12,6 +12,14 @@
  * 15,000 particles. --mode NAME and --preset NAME keep only the rows of that mode or preset; --step V
  * replaces every preset's ray step (voxels), --leaf N its leaf threshold. */
 #include "bench.h"
+#include "util.h"
+#include "camera.h"
+#include "params.h"
+#include "reference.h"
+#include "octree/octree.h"
+#include "gl/egl_context.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 int bench_scene_paper(const bench_args *a)
 {

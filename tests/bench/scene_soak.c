@@ -17,6 +17,8 @@
  * keeps freed memory in quarantine, so RSS grows without a leak; LeakSanitizer checks leaks).
  * Default 10000 steps. */
 #include "bench.h"
+#include "util.h"
+#include "testing.h"
 
 #include <unistd.h>
 

@@ -34,6 +34,16 @@
  * reported on stderr by the raw medians and beyond the run's timing noise (the spread of the
  * rows that repeat balanced's settings); --check: exit 1 on the latter. */
 #include "bench.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "reference.h"
+#include "gl/egl_context.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #include <errno.h>
 #include <time.h>

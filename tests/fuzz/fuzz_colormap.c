@@ -3,7 +3,8 @@
  * the whole input is JSON and the first preset with RGBPoints is taken). A success must give
  * a colormap colormap.c's own contract holds for: >= 2 points, x from 0 to 1 strictly
  * increasing, colours in [0,1]; evaluating it anywhere stays in [0,1]. */
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
 
 #include <math.h>
 #include <stdlib.h>

@@ -3,7 +3,9 @@
  * that does not exist (so relative colormap paths name nothing). Whatever the bytes, the
  * parser must return a result, never crash, read out of bounds, leak or hang; a success must
  * give a configuration the rest of the library can rely on (checked below). */
-#include "internal.h"
+#include "util.h"
+#include "camera.h"
+#include "params.h"
 
 #include <stdlib.h>
 #include <string.h>

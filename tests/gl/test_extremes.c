@@ -8,6 +8,16 @@
  * max |diff| over RGBA), bounded by the tolerance the render tests use for that mode unless
  * the case says why it differs. */
 #include "scene_util.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "reference.h"
+#include "octree/octree.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #include <stdint.h>
 #include <sys/resource.h>

@@ -4,6 +4,15 @@
  * the right depth against a grid slab (also across resumed passes), and which shader code
  * each case compiles. */
 #include "scene_util.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "reference.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/glcorearb.h>

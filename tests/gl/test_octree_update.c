@@ -3,6 +3,13 @@
  * build from the same particles, the GPU buffers read back from GL decode to it, and a frame
  * rendered after many incremental steps equals one rendered after a fresh build, bit for bit. */
 #include "scene_util.h"
+#include "util.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "octree/octree.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #include <stdio.h>
 

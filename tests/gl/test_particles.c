@@ -1,6 +1,16 @@
 /* test_particles.c -- particles in the GPU raycast: closed forms, seams, ordering with the
  * grid, every mode against the reference, edge cases, the GPU octree buffers, layers. */
 #include "scene_util.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "reference.h"
+#include "octree/octree.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #include <stdint.h>
 

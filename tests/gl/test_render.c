@@ -1,5 +1,13 @@
 /* test_render.c -- the GPU grid raycast against analytic cases and the reference renderer. */
 #include "scene_util.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "reference.h"
+#include "gl/renderer.h"
 
 static const double WHITE[3] = {1, 1, 1};
 static const double GRAY[3] = {0.5, 0.5, 0.5};

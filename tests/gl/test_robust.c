@@ -4,7 +4,14 @@
  * byte-identical, and the next step writing again once it can. */
 #define _GNU_SOURCE
 #include "check.h"
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "gl/renderer.h"
+#include "testing.h"
 #include "exr_read.h"
 #include "scene_util.h"
 /* scene_util.h helpers this program does not use */
@@ -648,7 +655,7 @@ static void on_error_disable(void)
     insitu_destroy(&ctx);
 }
 
-/* EGL and GL failures (internal.h, insitu__fault): a context the driver refuses fails create
+/* EGL and GL failures (testing.h, insitu__fault): a context the driver refuses fails create
  * with INSITU_ERR_NO_DISPLAY naming the cause; a shader that does not compile or link and GL
  * out of memory fail that step with INSITU_ERR_GL naming the stage, leave no file, and then
  * (skip_frame) the next step renders again or (disable) every later call is refused. */

@@ -8,7 +8,9 @@
  *   current again, with its state, after every insitu call. */
 #define _POSIX_C_SOURCE 200809L
 #include "check.h"
-#include "internal.h"
+#include "util.h"
+#include "gl/egl_context.h"
+#include "testing.h"
 #include "exr_read.h"
 
 #include <EGL/egl.h>
@@ -303,7 +305,7 @@ static void host_context_kept(void)
         CHECK_MSG(cc[0] == 0.25f && cc[1] == 0.5f && cc[2] == 0.125f && (GLuint)bound == host_tex, \
                   "after %s the simulation's GL state changed", when);                             \
     } while (0)
-    /* a create the driver refuses (internal.h, insitu__fault) */
+    /* a create the driver refuses (testing.h, insitu__fault) */
     insitu__set_fault(INSITU__FAULT_CONTEXT_REFUSED);
     insitu_desc bad = {0};
     bad.params_text = "[camera a]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n";

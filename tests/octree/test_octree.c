@@ -1,5 +1,7 @@
 /* test_octree.c -- the point octree: membership, splitting, root box, GPU encoding. */
-#include "internal.h"
+#include "util.h"
+#include "scene.h"
+#include "octree/octree.h"
 
 #include "check.h"
 

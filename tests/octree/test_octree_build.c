@@ -9,7 +9,12 @@
  * builds that with the canonical membership test written out independently, from ascending
  * lists, and the library's encoding must equal it in every node word and entry. */
 #define _GNU_SOURCE 1          /* sched_setaffinity, CPU_SET */
-#include "internal.h"
+#include "util.h"
+#include "params.h"
+#include "scene.h"
+#include "parallel.h"
+#include "octree/octree.h"
+#include "testing.h"
 
 #include "check.h"
 

@@ -4,7 +4,13 @@
 #define INSITU_TEST_SCENE_UTIL_H
 
 #include "check.h"
-#include "internal.h"
+#include "util.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "gl/egl_context.h"
+#include "gl/renderer.h"
 
 #include <math.h>
 #include <stdlib.h>

@@ -1,6 +1,7 @@
 /* test_camera.c -- camera placement, orbits, pixel rays and the EXR matrices. */
 #include "check.h"
-#include "internal.h"
+#include "util.h"
+#include "camera.h"
 
 static insitu__camera cam(void)
 {

@@ -1,6 +1,7 @@
 /* test_colormap.c -- built-in colormaps, ParaView presets, sRGB decoding. */
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
 
 #include "check.h"
 

@@ -1,7 +1,8 @@
 /* test_exr.c -- EXR writer: pixels, attributes, compressions, layers, atomic replace. */
 #define _POSIX_C_SOURCE 200809L
 #include "check.h"
-#include "internal.h"
+#include "util.h"
+#include "exr_writer.h"
 #include "exr_read.h"
 
 #include <openexr.h>

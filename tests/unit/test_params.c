@@ -1,6 +1,10 @@
 /* test_params.c -- the params file: every key lands, every kind of error names file:line. */
 #include "check.h"
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
+#include "camera.h"
+#include "params.h"
+#include "exr_writer.h"
 
 static const char *COMPLETE =
     "; a complete params file: every key\n"

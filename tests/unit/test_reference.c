@@ -1,5 +1,10 @@
 /* test_reference.c -- the CPU reference renderer against closed forms and itself. */
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "scene.h"
+#include "reference.h"
 #include "check.h"
 
 #include <stdint.h>

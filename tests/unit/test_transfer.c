@@ -1,5 +1,7 @@
 /* test_transfer.c -- scalar scaling, opacity curves and LUTs, data ranges. */
-#include "internal.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
 
 #include "check.h"
 

@@ -1,6 +1,6 @@
 /* test_util.c -- overflow checks and path joining. */
 #include "check.h"
-#include "internal.h"
+#include "util.h"
 
 #include <stdint.h>
 
