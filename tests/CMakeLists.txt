@@ -6,11 +6,18 @@ target_link_libraries(insitu_test_support PUBLIC insitu_internal OpenEXR::OpenEX
 target_compile_options(insitu_test_support PRIVATE -Wall -Wextra -Wpedantic)
 
 # One CTest entry per case, each in its own process, with a timeout.
-# insitu_test_program(NAME SOURCE CASES...) builds tests/SOURCE as test_NAME and adds
-# NAME.CASE for each case; a source that does not exist yet is skipped at configure time.
+# insitu_test_program(NAME SOURCE [PREFIX P] CASES...) builds tests/SOURCE (a path relative to
+# tests/, e.g. unit/test_util.c) as test_NAME and adds NAME.CASE for each case, or P.CASE with
+# PREFIX (two programs, one prefix: octree_update's CPU and GL cases); a source that does not
+# exist yet is skipped at configure time.
 function(insitu_test_program name source)
   if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${source})
     return()
+  endif()
+  cmake_parse_arguments(T "" "PREFIX" "" ${ARGN})
+  set(prefix ${name})
+  if(DEFINED T_PREFIX)
+    set(prefix ${T_PREFIX})
   endif()
   add_executable(test_${name} ${source})
   target_link_libraries(test_${name} PRIVATE insitu_test_support)
@@ -19,9 +26,9 @@ function(insitu_test_program name source)
     INSITU_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     INSITU_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data"
     INSITU_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
-  foreach(c IN LISTS ARGN)
-    add_test(NAME ${name}.${c} COMMAND test_${name} ${c})
-    set_tests_properties(${name}.${c} PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+  foreach(c IN LISTS T_UNPARSED_ARGUMENTS)
+    add_test(NAME ${prefix}.${c} COMMAND test_${name} ${c})
+    set_tests_properties(${prefix}.${c} PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
   endforeach()
 endfunction()
 file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)

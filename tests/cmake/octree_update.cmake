@@ -1,10 +1,14 @@
-# The incremental octree (issue 4): update against a fresh build, GL buffers, frames.
-insitu_test_program(octree_update gl/test_octree_update.c
-  matches_rebuild update_bad_input gpu_matches_rebuild gpu_lists_exact coincident_by_index
+# The incremental octree (issue 4): update against a fresh build on the CPU alone
+# (octree/test_octree_update.c), then through the renderer: GL buffers, frames
+# (gl/test_octree_update_gl.c); both register as octree_update.CASE.
+insitu_test_program(octree_update octree/test_octree_update.c
+  matches_rebuild update_bad_input reuse_bounds_growth walks_threads_same walk_view_same
+  compact_keeps_tree)
+insitu_test_program(octree_update_gl gl/test_octree_update_gl.c PREFIX octree_update
+  gpu_matches_rebuild gpu_lists_exact coincident_by_index
   duplicate_ids render_after_updates render_shuffled_lists step_log_line auto_threshold
-  estimate_reprobe update_lists_setting first_update_in_place
-  reuse_bounds_growth walks_threads_same walk_view_same find_threads_same
-  rebuilt_points_exact grown_buffers_kept compact_keeps_tree
+  estimate_reprobe update_lists_setting first_update_in_place find_threads_same
+  rebuilt_points_exact grown_buffers_kept
   compacted_in_renderer compaction_log_line rebuild_reprobe rebuild_in_old_memory)
 add_test(NAME bench.incremental_quick COMMAND insitu_bench --scene incremental --quick
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_incremental_quick.csv)
