@@ -1,3 +1,17 @@
+# The tests, in folders by what they need (the CTest names say what is checked):
+#   support/  check.h (the CHECK macros and main), scene_util.h (a GL renderer, transfer
+#             functions, image metrics), octree_update_util.h, exr_read.c/.h (reads frames
+#             back: the insitu_test_support library every test program links)
+#   unit/     one subsystem each, no GL: util, params, exr, colormap, transfer, camera, reference
+#   octree/   the point octree on the CPU alone: octree, octree_build/_threads, octree_update
+#   gl/       through the GL renderer (EGL, llvmpipe on CI): render, particles, farfield,
+#             extremes, robust, threads, octree_update (its GL cases)
+#   api/      the public API and its clients: api, Fortran, VTK adapter, headers as C/C++,
+#             install/ (installed package consumers), replay_* and run_example.cmake (examples)
+#   bench/    insitu_bench (its quick forms run as tests)
+#   fuzz/     libFuzzer targets (-DINSITU_FUZZ=ON, tools/ci_extra.sh)
+#   cmake/    each topic's registrations (TOPIC.cmake, included at the end)
+
 # Test support: the EXR reader (tests/support/exr_read.c) the tests and replay_check read
 # frames back with, and the shared test headers (check.h, scene_util.h).
 add_library(insitu_test_support STATIC support/exr_read.c)

@@ -1,7 +1,7 @@
 /* test_octree_update.c -- the incremental octree on the CPU alone (no GL): after every step
  * of a random sequence the updated tree has exactly the leaves (cells) holding exactly the
  * particle sets of a fresh build from the same particles; the walks, their threads and the
- * compaction keep the tree. The same cases through the renderer and GL are in
+ * compaction keep the tree. The cases through the renderer and GL are in
  * gl/test_octree_update_gl.c (the same CTest prefix, octree_update). */
 #include "octree_update_util.h"
 #include "util.h"
