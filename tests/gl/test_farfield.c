@@ -4,6 +4,15 @@
  * the right depth against a grid slab (also across resumed passes), and which shader code
  * each case compiles. */
 #include "scene_util.h"
+#include "util.h"
+#include "colormap.h"
+#include "transfer.h"
+#include "camera.h"
+#include "params.h"
+#include "scene.h"
+#include "reference.h"
+#include "gl/renderer.h"
+#include "testing.h"
 
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/glcorearb.h>
@@ -12,7 +21,7 @@
 
 /* Colours on the GPU's 10-bit grid (render_gl.c packs them as unorms), so that these tests,
  * which bound the splat's and the raycast's geometry and opacity at 1e-4, see no colour
- * quantisation (tests/test_particles.c measures that on arbitrary colours). */
+ * quantisation (tests/gl/test_particles.c measures that on arbitrary colours). */
 static double q10(double c)
 {
     return floor(c * 1023.0 + 0.5) / 1023.0;
