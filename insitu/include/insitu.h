@@ -22,7 +22,7 @@
  *
  * Threads: a context must be used from one thread at a time; it may move between threads
  * (the caller orders the calls, e.g. with a mutex or a join). Separate contexts may be used
- * from separate threads at the same time (tests/test_threads.c). Each call that touches
+ * from separate threads at the same time (tests/gl/test_threads.c). Each call that touches
  * OpenGL makes the context's own EGL context current on the calling thread only for the
  * duration of the call and then puts back whatever was current before (the simulation's own
  * EGL/OpenGL context and bound API), so a code that renders with OpenGL itself keeps its

@@ -1,9 +1,9 @@
-/* exr_writer.c -- OpenEXR (OpenEXRCore) output, temp file + rename, and a reader for tests. */
+/* exr_writer.c -- OpenEXR (OpenEXRCore) output, temp file + rename. The reader the tests use
+ * is tests/support/exr_read.c. */
 #define _POSIX_C_SOURCE 200809L
 #define _FILE_OFFSET_BITS 64
 #include "exr_writer.h"
 #include "util.h"
-#include "testing.h" /* insitu__exr_readback, for the reader at the end (tests) */
 
 #include <openexr.h>
 

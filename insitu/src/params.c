@@ -592,19 +592,14 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
     r->far_field_distance = INFINITY;
     r->max_depth = 16;
     r->reference_tolerance = 1e-5;
-    /* Every preset: leaf_threshold = auto within 64 GPU bytes a particle (issue 3's budget).
-     * The leaf threshold trades memory for time, and where particles are few or large the
-     * memory is small however the leaves are cut: the tradeoff bench's Enzo scene (9,233
-     * particles, radii up to a quarter of the box) took 80 bytes a particle at 64 and was
-     * 1.27x faster at 8 (158 bytes, 1.5 MB in all), while the paper scene (150,000) takes 58
-     * at 64 and 117 at 8. Auto picks 8 there and 64 here (issue 5: balanced was dominated on
-     * the Enzo scene by leaf_threshold 8). */
+    /* Every preset: leaf_threshold = auto within 64 GPU bytes a particle. The leaf threshold
+     * trades memory for time, and where particles are few or large the memory is small
+     * however the leaves are cut (docs/params_notes.md has the figures). */
     r->leaf_threshold = 0;
     r->particle_memory = 64.0;
     switch (q) {
     case INSITU__QUALITY_DRAFT:
-        /* step 5 (was 3, and 2 before): with balanced at 3 voxels, draft must be the cheaper
-         * one */
+        /* with balanced at 3 voxels, draft must be the cheaper one */
         r->step_voxels = 5.0;
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
@@ -613,19 +608,10 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         r->exact_filter = false;
         break;
     case INSITU__QUALITY_BALANCED:
-        /* Retuned on the tradeoff bench (issue 5; README "Speed against accuracy"). Was
-         * step 1, sort on, termination 0.99, and was dominated: sort on costs steps (the
-         * ray is cut at every particle's projection) and was less accurate on both scenes
-         * (mixing a step's particles approximates their interleaved kernels better than
-         * whole particles in centre order); termination 0.99 left an error floor (RMSE
-         * 8e-4 on the paper scene) under which 1.5- and 2-voxel steps were as accurate as
-         * 1 and faster, while 0.999 cut the RMSE fivefold for 3% more samples. With 0.999,
-         * 1.5 voxels was still dominated by 2 on the Enzo scene (project mode mixes a
-         * step's particles, and coarser steps mix more: closer to the interleaved truth).
-         * Step 3 (was 2) once project mode's walk stopped cutting the grid's steps at leaf
-         * faces: on the paper scene 18% less CPU a frame for an RMSE of 3.1e-4 instead of
-         * 2.6e-4 (830x520), both on the tradeoff bench's front; on the Enzo scene the step
-         * hardly matters (16^3 root grid). */
+        /* Tuned on the tradeoff bench (README "Speed against accuracy"): sort off (sorting
+         * cuts the ray at every particle's projection and mixing a step's particles is
+         * closer to their interleaved kernels), termination 0.999 (0.99 left an error
+         * floor), 3-voxel steps; docs/params_notes.md has the history and figures. */
         r->step_voxels = 3.0;
         r->point_mode = INSITU__POINTS_PROJECT;
         r->sort = false;
@@ -635,14 +621,13 @@ void insitu__render_preset(insitu__quality q, insitu__render_settings *r)
         break;
     case INSITU__QUALITY_HIGH:
     case INSITU__QUALITY_REFERENCE:
-        /* termination was 0.999: on the Enzo scene of the tradeoff bench that floor left
-         * high no more accurate than balanced at eight times the cost (issue 5) */
+        /* termination 0.9999: at 0.999 the floor left high no more accurate than balanced
+         * on the tradeoff bench's Enzo scene (docs/params_notes.md) */
         r->step_voxels = 0.5;
         r->point_mode = INSITU__POINTS_EXACT;
         r->sort = true;
         r->termination = 0.9999;
-        /* leaf_threshold: auto (was 64, and 8 before: the same RMSE on the paper scene,
-         * 7.6e-5, at 58 GPU bytes a particle instead of 117, for ~15% more time) */
+        /* leaf_threshold: auto, as every preset */
         r->particle_step = 0.125;
         r->exact_filter = true;
         break;

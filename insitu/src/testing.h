@@ -12,12 +12,12 @@
 
 /* ------------------------------------------------------------------ fault injection (testing.c) */
 
-/* Fault injection, for tests only (tests/test_robust.c, gl_faults): makes one EGL or GL stage
+/* Fault injection, for tests only (tests/gl/test_robust.c, gl_faults): makes one EGL or GL stage
  * fail the way a driver does, so the paths that turn such failures into results and on_error
  * behaviour run on a driver that never fails. Per thread, so one test's fault is never seen
  * by another thread's context; the library itself never sets it. Where it can, the fault is
  * real (an EGL context request the driver refuses, GLSL the compiler or linker rejects);
- * GL_OUT_OF_MEMORY is reported by the upload checks as glGetError would (tests/test_robust.c
+ * GL_OUT_OF_MEMORY is reported by the upload checks as glGetError would (tests/gl/test_robust.c
  * huge_frame gets a real one from llvmpipe under an address-space limit). */
 typedef enum insitu__fault {
     INSITU__FAULT_NONE = 0,

@@ -13,7 +13,7 @@ function(insitu_fuzzer name)
   set_tests_properties(fuzz.${name}_corpus PROPERTIES TIMEOUT 300)
 endfunction()
 
-insitu_fuzzer(params)     # params.c: the INI params parser (inih) and every key's value parser
+insitu_fuzzer(params)     # params.c + params_values.c: the INI params parser (inih) and every key's value parser
 insitu_fuzzer(colormap)   # colormap.c: ParaView JSON presets (cJSON)
 
 # The replay tool's snapshot readers that parse bytes themselves (Gadget-1, .npy, Enzo
