@@ -1,4 +1,4 @@
-# Turns each GLSL file into a C string in the build folder (run by add_custom_command).
+# Turns each GLSL file (and gl/gpu_layout.h, the defines C and GLSL share) into a C string in the build folder (run by add_custom_command).
 # Inputs: OUT (the .c file), SOURCES (|-separated list of .glsl files).
 string(REPLACE "|" ";" SOURCES "${SOURCES}")
 set(text "/* Generated from the .glsl files in shaders/ by cmake/embed_shaders.cmake. Do not edit. */\n")

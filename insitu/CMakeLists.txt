@@ -5,9 +5,17 @@ set(INSITU_SOURCES
   src/camera.c        # camera views, orbit, matrices
   src/colormap.c      # built-in colormaps and ParaView JSON presets (cJSON)
   src/transfer.c      # scalar scaling, ranges, opacity curves
-  src/egl_context.c   # headless EGL display + OpenGL 4.5 core context
-  src/render_gl.c     # GPU raycast of grid and particles
-  src/splat_gl.c      # far-field splats (the paper's hybrid two-pass mode)
+  src/gl/egl_context.c     # headless EGL display + OpenGL 4.5 core context
+  src/gl/gl_util.c         # one gl_check, shader compile/link, GL object count, uploads
+  src/gl/raycast.c         # GPU raycast of grid and particles: programs, grid, draw, passes
+  src/gl/particle_upload.c # the particle buffers: uploads of a points/ plan
+  src/gl/splat.c           # far-field splats (the paper's hybrid two-pass mode)
+  src/gl/testing_gl.c      # the renderer's test and bench hooks (testing.h)
+  src/points/slots.c       # CPU: id/slot matching, the change scan
+  src/points/coincidence.c # CPU: coincident particles merged, the table kept step to step
+  src/points/policy.c      # CPU: the update-or-rebuild cost model -> a plan
+  src/points/tree.c        # CPU: the octree's update and rebuild for the plan
+  src/points/point_words.c # CPU: the point words (gpu_layout.h) of a whole set
   src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
   src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
   src/octree.c        # point octree (CPU) and its GPU encoding
@@ -17,6 +25,8 @@ list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
 
 # GLSL files become C strings in the build folder (nothing generated is committed).
 file(GLOB INSITU_SHADER_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/shaders/*.glsl)
+# gl/gpu_layout.h too (insitu__shader_gpu_layout): prepended to every shader
+list(APPEND INSITU_SHADER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/gl/gpu_layout.h)
 set(INSITU_SHADERS_C ${CMAKE_CURRENT_BINARY_DIR}/shaders_embedded.c)
 string(REPLACE ";" "|" INSITU_SHADER_LIST "${INSITU_SHADER_SOURCES}")
 add_custom_command(OUTPUT ${INSITU_SHADERS_C}

@@ -5,27 +5,28 @@
 // component's share of tau (paper Eqs. 1-4). Coordinates are "scene space": world shifted
 // and scaled on the CPU (in double) so that the scene box is about [0,1]^3 in float.
 //
-// render_gl.c inserts feature #defines after the #version line, so a scene without particles
-// compiles no particle code and one without a grid no grid code:
+// gl/raycast.c inserts gl/gpu_layout.h (the binding numbers, INSITU_*) and feature #defines
+// after the #version line, so a scene without particles compiles no particle code and one
+// without a grid no grid code:
 //   HAS_GRID, GRID_INVALID (grid texture holds (t*valid, valid)), EXACT_FILTER (trilinear and
 //   LUT lerp from texelFetch, no fixed-point hardware weights), HAS_PARTICLES,
 //   POINT_MODE (0 exact, 1 project, 2 sample), SORT, LAYERS, DEPTH, LOCAL_MAX,
-//   HAS_SPLATS (far-field splats, the paper's hybrid mode: splat_gl.c drew the far particles
+//   HAS_SPLATS (far-field splats, the paper's hybrid mode: gl/splat.c drew the far particles
 //   into a colour + depth layer; the ray integrates grid and near particles up to that depth,
 //   composites the layer there (Eqs. 3-4), and only the grid beyond; the octree bound here
 //   then holds the near particles alone).
 
 // Ray state, kept in images so that a ray can stop after a budget of loop iterations and go
 // on in the next pass (llvmpipe ends every shader invocation's loops after 65535 iterations
-// in all, silently; GPUs have watchdogs). render_gl.c repeats the pass until no ray is left.
-layout(rgba32f, binding = 0) uniform image2D u_state0;  // C.rgb, T
-layout(rgba32f, binding = 1) uniform image2D u_state1;  // t (resume), status, depth, 2 * samples + splat done
+// in all, silently; GPUs have watchdogs). gl/raycast.c repeats the pass until no ray is left.
+layout(rgba32f, binding = INSITU_IMG_STATE0) uniform image2D u_state0;  // C.rgb, T
+layout(rgba32f, binding = INSITU_IMG_STATE1) uniform image2D u_state1;  // t (resume), status, depth, 2 * samples + splat done
 #ifdef LAYERS
-layout(rgba32f, binding = 2) uniform image2D u_state2;  // grid share: C, A
-layout(rgba32f, binding = 3) uniform image2D u_state3;  // points share
+layout(rgba32f, binding = INSITU_IMG_STATE2) uniform image2D u_state2;  // grid share: C, A
+layout(rgba32f, binding = INSITU_IMG_STATE3) uniform image2D u_state3;  // points share
 #endif
-layout(binding = 0, offset = 0) uniform atomic_uint u_unfinished;
-layout(binding = 0, offset = 4) uniform atomic_uint u_failed;
+layout(binding = INSITU_ATOMIC_COUNTERS, offset = 0) uniform atomic_uint u_unfinished;
+layout(binding = INSITU_ATOMIC_COUNTERS, offset = 4) uniform atomic_uint u_failed;
 uniform int u_budget;          // loop iterations one invocation may spend
 uniform int u_first_pass;      // 1: no state to read yet
 const float ST_RUNNING = 1.0, ST_DONE = 2.0, ST_FAILED = 3.0;
@@ -45,8 +46,8 @@ uniform vec3 u_scene_lo;       // box that holds everything to integrate
 uniform vec3 u_scene_hi;
 
 #ifdef HAS_GRID
-uniform sampler3D u_grid;
-uniform sampler1D u_tf;        // rgb linear colour, a extinction per world length
+layout(binding = INSITU_TEX_GRID) uniform sampler3D u_grid;
+layout(binding = INSITU_TEX_TF) uniform sampler1D u_tf;        // rgb linear colour, a extinction per world length
 uniform vec3 u_grid_lo;
 uniform vec3 u_grid_hi;
 uniform vec3 u_grid_origin;    // scene position of node (0,0,0)
@@ -60,15 +61,15 @@ uniform float u_tf_size;
 #endif
 
 #ifdef HAS_PARTICLES
-// Octree layout: see the comment block at the top of insitu/src/octree.c.
-// Read through buffer textures over the octree's buffers (render_gl.c says why).
-uniform usamplerBuffer u_tb_nodes;    // uvec2 per child slot
-uniform usamplerBuffer u_tb_entries;  // particle index per entry
-uniform samplerBuffer u_tb_points;    // centre, radius (scene)
+// Octree layout: see insitu/src/octree/encode.c.
+// Read through buffer textures over the octree's buffers (gl/renderer_int.h says why).
+layout(binding = INSITU_TEX_NODES) uniform usamplerBuffer u_tb_nodes;    // uvec2 per child slot
+layout(binding = INSITU_TEX_ENTRIES) uniform usamplerBuffer u_tb_entries;  // particle index per entry
+layout(binding = INSITU_TEX_POINTS) uniform samplerBuffer u_tb_points;    // centre, radius (scene)
 // Per particle: x = linear rgb as 10-bit unorms (r in bits 0-9, g 10-19, b 20-29; a
 // quantisation of 1/1023, RMS 2.8e-4, below the presets' error budgets), y = the bits of
 // sigma as a float (per scene length). 8 bytes instead of 16: the GPU memory budget.
-uniform usamplerBuffer u_tb_colors;
+layout(binding = INSITU_TEX_COLORS) uniform usamplerBuffer u_tb_colors;
 #define NODE(k) texelFetch(u_tb_nodes, int(k)).xy
 #define ENTRY(k) texelFetch(u_tb_entries, int(k)).x
 #define POINT(k) texelFetch(u_tb_points, int(k))
@@ -76,7 +77,8 @@ uniform usamplerBuffer u_tb_colors;
 vec3 p_rgb(uint i)
 {
     uint c = COLOR(i).x;
-    return vec3(float(c & 1023u), float((c >> 10) & 1023u), float((c >> 20) & 1023u)) * (1.0 / 1023.0);
+    return vec3(float(c & INSITU_RGB_MASK), float((c >> INSITU_RGB_BITS) & INSITU_RGB_MASK),
+                float((c >> (2 * INSITU_RGB_BITS)) & INSITU_RGB_MASK)) * (1.0 / 1023.0);
 }
 float p_sigma(uint i) { return uintBitsToFloat(COLOR(i).y); }
 uniform vec3 u_oct_min;
@@ -86,8 +88,8 @@ uniform float u_particle_step; // sample/exact step as a fraction of the leaf's 
 #endif
 
 #ifdef HAS_SPLATS
-uniform sampler2D u_splat_color;   // premultiplied colour and opacity of the far splats
-uniform sampler2D u_splat_depth;   // r: distance along the ray (scene units from the eye) of the nearest
+layout(binding = INSITU_TEX_SPLAT_COLOR) uniform sampler2D u_splat_color;   // premultiplied colour and opacity of the far splats
+layout(binding = INSITU_TEX_SPLAT_DEPTH) uniform sampler2D u_splat_depth;   // r: distance along the ray (scene units from the eye) of the nearest
 #endif
 
 // Ray state
@@ -246,9 +248,9 @@ float grid_step_tau(vec3 o, vec3 d, float s, float s1, vec2 gspan, out vec3 c_g)
 #endif
 
 #ifdef HAS_PARTICLES
-// A hole in a leaf's list (an incremental update's; HOLES in octree.c): flagged, skipped, and
+// A hole in a leaf's list (an incremental update's; HOLES in octree/): flagged, skipped, and
 // not counted in `it`, so that a list with holes costs the budget what it would without them
-// and every pass ends where it would after a fresh build (render_gl.c's budget leaves room).
+// and every pass ends where it would after a fresh build (gl/raycast.c's budget leaves room).
 const uint GAP = 0x80000000u;
 
 // Leaf of the octree at scene point p: its particle count, the offset into entries and word
@@ -455,7 +457,7 @@ float c_approach(uint i, vec3 o, vec3 d, out float d2, out float r)
     return tc;
 }
 
-// ORDER-FREE LISTS. A leaf's list is a set: an update (octree.c, DENSE LISTS) puts an
+// ORDER-FREE LISTS. A leaf's list is a set: an update (octree/, DENSE LISTS) puts an
 // arriving particle in a departed one's word, or the list's last word there, or the arrival
 // after the list, so an updated tree's lists hold a fresh build's particles in another
 // order. Frames must still equal the fresh build's bit for bit, so nothing a ray computes or

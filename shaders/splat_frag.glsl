@@ -6,9 +6,9 @@
 // blended "over" back to front; output 1: the distance along the ray to the particle centre's
 // projection, blended with MIN, so it ends up holding the nearest far particle's depth (the
 // depth at which the raycast composites the splat layer, paper Eqs. 3-4).
-layout(std430, binding = 2) readonly buffer Points { vec4 points[]; };
+layout(std430, binding = INSITU_BUF_POINTS) readonly buffer Points { vec4 points[]; };
 // Per particle (as in raycast_frag.glsl): x = linear rgb as 10-bit unorms, y = sigma's float bits.
-layout(std430, binding = 3) readonly buffer Colors { uvec2 colors[]; };
+layout(std430, binding = INSITU_BUF_COLORS) readonly buffer Colors { uvec2 colors[]; };
 
 uniform vec2 u_resolution;
 uniform vec3 u_eye;
@@ -62,7 +62,8 @@ void main()
     if (!(a > 0.0))
         discard;
     uint c = colors[v_index].x;
-    vec3 rgb = vec3(float(c & 1023u), float((c >> 10) & 1023u), float((c >> 20) & 1023u)) * (1.0 / 1023.0);
+    vec3 rgb = vec3(float(c & INSITU_RGB_MASK), float((c >> INSITU_RGB_BITS) & INSITU_RGB_MASK),
+                    float((c >> (2 * INSITU_RGB_BITS)) & INSITU_RGB_MASK)) * (1.0 / 1023.0);
     o_color = vec4(rgb * a, a);
     o_depth = vec4(tc, 0.0, 0.0, 0.0);
 }

@@ -1,6 +1,6 @@
 #version 450 core
 // Far-field splats (paper Sec. 3.2, end): one screen-facing quad per far particle, drawn
-// back to front (splat_gl.c sorts them on the CPU), as two triangles: vertex v belongs to
+// back to front (gl/splat.c sorts them on the CPU), as two triangles: vertex v belongs to
 // splat v / 6 (one plain draw, not instanced: llvmpipe runs its vertex pipeline once per
 // instance, measured ~5 us per splat). Each quad is a square
 // perpendicular to the eye->centre axis, at the centre, of half side D r / sqrt(D^2 - r^2):
@@ -8,8 +8,8 @@
 // pixel whose ray meets the sphere is covered (point sprites would be capped in size).
 // Coordinates are the raycast's scene space; the projection is the raycast's pixel -> ray
 // mapping inverted, so a fragment's ray is exactly the ray the raycast casts for that pixel.
-layout(std430, binding = 2) readonly buffer Points { vec4 points[]; };  // centre, radius (scene)
-layout(std430, binding = 5) readonly buffer Order { uint order[]; };    // far particles, far to near
+layout(std430, binding = INSITU_BUF_POINTS) readonly buffer Points { vec4 points[]; };  // centre, radius (scene)
+layout(std430, binding = INSITU_BUF_ORDER) readonly buffer Order { uint order[]; };    // far particles, far to near
 
 uniform vec3 u_eye;
 uniform vec3 u_right;
@@ -31,7 +31,7 @@ void main()
     float r = pr.w;
     float D = sqrt(D2);
     vec3 ax = oc / D;
-    // splat_gl.c sends only particles whose sphere does not hold the eye (D > r).
+    // gl/splat.c sends only particles whose sphere does not hold the eye (D > r).
     float half_side = 1.0001 * r * D / sqrt(max(D2 - r * r, 1e-30 * D2));
     vec3 a = abs(ax.y) < 0.9 ? vec3(0.0, 1.0, 0.0) : vec3(1.0, 0.0, 0.0);
     vec3 u = normalize(cross(ax, a));

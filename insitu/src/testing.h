@@ -60,7 +60,8 @@ void insitu__octree_set_reuse(insitu__octree *t, bool on);
 /* ------------------------------------------------------------------ renderer hooks */
 
 /* Live GL objects the renderer created and has not deleted (textures, buffers, framebuffers,
- * vertex arrays, programs, shaders), for the soak benchmark. */
+ * vertex arrays, programs, shaders), its far-field splat pass's included, for the soak
+ * benchmark. */
 long insitu__renderer_gl_objects(const insitu__renderer *r);
 /* The renderer behind a context (NULL for quality = reference), for benchmarks and tests. */
 const insitu__renderer *insitu__context_renderer(const insitu_context *ctx);
@@ -69,7 +70,7 @@ size_t insitu__renderer_gpu_bytes(const insitu__renderer *r);
 /* Passes the last draw needed (rays are cut into passes of a bounded loop budget). */
 int insitu__renderer_last_passes(const insitu__renderer *r);
 /* How this renderer's updates edit leaf lists: 1 with holes, 0 dense, -1 (the default) holes
- * on a GPU, dense on a software rasteriser (render_gl.c says why); also sets the loop budget
+ * on a GPU, dense on a software rasteriser (gl/raycast.c says why); also sets the loop budget
  * that goes with it. Frames equal a fresh build's either way (at the same setting). */
 void insitu__renderer_set_list_holes(insitu__renderer *r, int on);
 /* Whether this renderer's updates edit lists with holes now. */
@@ -95,7 +96,7 @@ void insitu__renderer_set_update_policy(insitu__renderer *r, insitu__update_poli
 insitu_result insitu__renderer_shuffle_lists(insitu__renderer *r, uint64_t seed, insitu__msg *m);
 /* Tests: on, a rebuild writes its point words into memory of its own and copies them into the
  * point buffers (the way taken where the buffers cannot be mapped); off (the default), into
- * the buffers' mappings (render_gl.c, REBUILT POINTS). */
+ * the buffers' mappings (points/point_words.c, REBUILT POINTS). */
 void insitu__renderer_set_copy_points(insitu__renderer *r, bool on);
 /* Bench: rebuilds in memory of their own, the old tree freed after (as before BUILD REUSE). */
 void insitu__renderer_set_fresh_builds(insitu__renderer *r, bool on);

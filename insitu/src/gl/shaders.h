@@ -3,6 +3,8 @@
 #define INSITU_GL_SHADERS_H
 
 
+/* gl/gpu_layout.h, inserted after each shader's #version line (gl_util.c) */
+extern const char insitu__shader_gpu_layout[];
 extern const char insitu__shader_raycast_vert[];
 extern const char insitu__shader_raycast_frag[];
 extern const char insitu__shader_splat_vert[];

@@ -3,12 +3,20 @@
 #define INSITU_GL_SPLAT_H
 
 #include "camera.h"
+#include "scene.h"
+
+struct insitu__points;
 
 typedef struct insitu__splat insitu__splat;
 typedef struct insitu__splat_scene {
     size_t count;              /* particles in the point buffers */
     uint64_t generation;       /* changes whenever the point buffers are re-uploaded */
-    unsigned points_buffer;    /* GL buffers: vec4 centre, radius (scene); vec4 rgb, sigma */
+    /* The particles in the point buffers, in their order (what the renderer uploaded), and
+     * the points/ frame their words were made in: the classification's centres are these
+     * words (insitu__point_words), the very floats the point buffer holds. */
+    const insitu__particle_set *set;
+    const struct insitu__points *points;
+    unsigned points_buffer;    /* GL buffers: vec4 centre, radius (scene); uvec2 rgb10, sigma */
     unsigned colors_buffer;
     unsigned vao;              /* an empty vertex array */
     double eye[3];             /* scene space */
@@ -20,6 +28,8 @@ typedef struct insitu__splat_scene {
 } insitu__splat_scene;
 insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m);
 void insitu__splat_destroy(insitu__splat **s);
+/* Live GL objects the splat pass holds (insitu__renderer_gl_objects adds them). */
+long insitu__splat_gl_objects(const insitu__splat *s);
 /* Classifies the particles for this view (far: centre farther than far_distance from the eye
  * and the eye outside the sphere), sorts the far ones far to near and uploads that order,
  * builds and uploads the octree of the near ones (when some are far). Kept while the view,

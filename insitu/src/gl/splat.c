@@ -1,4 +1,4 @@
-/* splat_gl.c -- far-field splats, the paper's hybrid two-pass mode (Sec. 3.2, end; Fig. 6).
+/* gl/splat.c -- far-field splats, the paper's hybrid two-pass mode (Sec. 3.2, end; Fig. 6).
  *
  * Per view, particles whose centre is farther from the eye than [render] far_field_distance
  * (world units) are "far". They are drawn first, sorted far to near on the CPU, as one quad
@@ -13,9 +13,9 @@
  * HAS_SPLATS).
  *
  * One classification serves both passes, made here from one test in double: the sorted list
- * of far particles (SSBO binding 5) that the splat pass draws, and an octree of the near ones
- * alone that the raycast walks instead of the full tree (its node and entry buffers bound at
- * 0 and 1, its entries remapped to indices into the shared point buffers, its root box passed
+ * of far particles (SSBO binding INSITU_BUF_ORDER) that the splat pass draws, and an octree of the near ones
+ * alone that the raycast walks instead of the full tree (its node and entry buffers bound in
+ * place of the full tree's, its entries remapped to indices into the shared point buffers, its root box passed
  * as u_oct_min / u_oct_size). So the raycast never sees a far particle, and it walks no leaf
  * outside the near particles' box: the far part of every ray is a plain grid march, which is
  * where the hybrid mode saves time (a flag per particle tested in the raycast would still walk
@@ -24,12 +24,18 @@
  * The near tree is rebuilt when the view, the distance, the tree knobs or the particles change
  * (in situ every step: particles move), and kept otherwise.
  *
- * The classification needs the particles' positions on the CPU. They are read back once per
- * particle upload from the raycast's own point buffer (binding 2, scene space), so the
- * splats use exactly the numbers the raycast uses, and nothing is kept when far-field
- * splats are off. */
+ * The classification needs the particles' positions on the CPU. They are the point words the
+ * renderer uploaded (insitu__point_words of the set it hands over, in the frame of points/),
+ * made here once per particle upload: exactly the floats of the raycast's own point buffer
+ * (INSITU_BUF_POINTS, scene space), with no readback from the GPU, and nothing is kept when
+ * far-field splats are off. */
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "gl/splat.h"
+#include "gl/gl_util.h"
+#include "gl/gpu_layout.h"
+#include "gl/shaders.h"
+#include "points/points.h"
+#include "octree/octree.h"
 
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/glcorearb.h>
@@ -51,7 +57,7 @@ struct insitu__splat {
     double made_eye[3], made_distance;
     int made_leaf, made_depth;
     double build_ms;
-    /* CPU copy of the point buffer (centre, radius in scene space) */
+    /* the point buffer's words (centre, radius in scene space), made on the CPU */
     float *pts;
     size_t count;
     uint64_t generation;
@@ -62,19 +68,8 @@ struct insitu__splat {
     uint32_t *keys, *keys_tmp;
     size_t scratch_cap;
     size_t far_count, near_count;
+    long gl_names;             /* live GL objects (gl_util.h, INSITU__GL_NEW) */
 };
-
-static insitu_result gl_check(const char *what, insitu__msg *m)
-{
-    GLenum e = glGetError(), first = e;
-    while (e != GL_NO_ERROR)
-        e = glGetError();
-    if (first == GL_NO_ERROR)
-        return INSITU_OK;
-    if (first == GL_OUT_OF_MEMORY)
-        return insitu__fail(m, INSITU_ERR_GL, "%s: the GPU is out of memory (GL_OUT_OF_MEMORY)", what);
-    return insitu__fail(m, INSITU_ERR_GL, "%s: OpenGL error 0x%04x", what, (unsigned)first);
-}
 
 insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m)
 {
@@ -84,15 +79,20 @@ insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m)
     return INSITU_OK;
 }
 
+long insitu__splat_gl_objects(const insitu__splat *s)
+{
+    return s ? s->gl_names : 0;
+}
+
 static void free_fbo(insitu__splat *s)
 {
-    if (s->fbo)
+    if (s->fbo) {
         glDeleteFramebuffers(1, &s->fbo);
-    if (s->color_tex)
-        glDeleteTextures(1, &s->color_tex);
-    if (s->depth_tex)
-        glDeleteTextures(1, &s->depth_tex);
-    s->fbo = s->color_tex = s->depth_tex = 0;
+        INSITU__GL_GONE(&s->gl_names, 1);
+    }
+    insitu__gl_delete_texture(&s->gl_names, &s->color_tex);
+    insitu__gl_delete_texture(&s->gl_names, &s->depth_tex);
+    s->fbo = 0;
     s->w = s->h = 0;
 }
 
@@ -102,12 +102,10 @@ void insitu__splat_destroy(insitu__splat **sp)
         return;
     insitu__splat *s = *sp;
     free_fbo(s);
-    if (s->program)
-        glDeleteProgram(s->program);
-    GLuint bufs[3] = {s->order_ssbo, s->near_nodes, s->near_entries};
-    for (int i = 0; i < 3; ++i)
-        if (bufs[i])
-            glDeleteBuffers(1, &bufs[i]);
+    insitu__gl_delete_program(&s->gl_names, &s->program);
+    insitu__gl_delete_buffer(&s->gl_names, &s->order_ssbo);
+    insitu__gl_delete_buffer(&s->gl_names, &s->near_nodes);
+    insitu__gl_delete_buffer(&s->gl_names, &s->near_entries);
     free(s->pts);
     free(s->near_idx);
     free(s->order);
@@ -118,53 +116,23 @@ void insitu__splat_destroy(insitu__splat **sp)
     *sp = NULL;
 }
 
-static insitu_result compile(GLenum type, const char *src, GLuint *out, insitu__msg *m)
-{
-    GLuint sh = glCreateShader(type);
-    glShaderSource(sh, 1, &src, NULL);
-    glCompileShader(sh);
-    GLint ok = 0;
-    glGetShaderiv(sh, GL_COMPILE_STATUS, &ok);
-    if (!ok) {
-        char log[1024] = "";
-        glGetShaderInfoLog(sh, sizeof log, NULL, log);
-        glDeleteShader(sh);
-        return insitu__fail(m, INSITU_ERR_GL, "splat %s shader does not compile: %s",
-                            type == GL_VERTEX_SHADER ? "vertex" : "fragment", log);
-    }
-    *out = sh;
-    return INSITU_OK;
-}
-
 static insitu_result ensure_program(insitu__splat *s, insitu__msg *m)
 {
     if (s->program)
         return INSITU_OK;
-    GLuint vs, fs;
-    insitu_result res = compile(GL_VERTEX_SHADER, insitu__shader_splat_vert, &vs, m);
+    GLuint sh[2];
+    insitu_result res = insitu__gl_compile(&s->gl_names, "splat ", GL_VERTEX_SHADER, insitu__shader_splat_vert,
+                                           "#line 2\n", &sh[0], m);
     if (res != INSITU_OK)
         return res;
-    res = compile(GL_FRAGMENT_SHADER, insitu__shader_splat_frag, &fs, m);
+    res = insitu__gl_compile(&s->gl_names, "splat ", GL_FRAGMENT_SHADER, insitu__shader_splat_frag, "#line 2\n",
+                             &sh[1], m);
     if (res != INSITU_OK) {
-        glDeleteShader(vs);
+        glDeleteShader(sh[0]);
+        INSITU__GL_GONE(&s->gl_names, 1);
         return res;
     }
-    GLuint p = glCreateProgram();
-    glAttachShader(p, vs);
-    glAttachShader(p, fs);
-    glLinkProgram(p);
-    glDeleteShader(vs);
-    glDeleteShader(fs);
-    GLint ok = 0;
-    glGetProgramiv(p, GL_LINK_STATUS, &ok);
-    if (!ok) {
-        char log[1024] = "";
-        glGetProgramInfoLog(p, sizeof log, NULL, log);
-        glDeleteProgram(p);
-        return insitu__fail(m, INSITU_ERR_GL, "splat program does not link: %s", log);
-    }
-    s->program = p;
-    return INSITU_OK;
+    return insitu__gl_link(&s->gl_names, "splat", sh, 2, &s->program, m);
 }
 
 static insitu_result ensure_fbo(insitu__splat *s, int w, int h, insitu__msg *m)
@@ -176,15 +144,13 @@ static insitu_result ensure_fbo(insitu__splat *s, int w, int h, insitu__msg *m)
     glCreateTextures(GL_TEXTURE_2D, 1, &s->color_tex);
     glTextureStorage2D(s->color_tex, 1, GL_RGBA32F, w, h);
     glCreateTextures(GL_TEXTURE_2D, 1, &s->depth_tex);
+    INSITU__GL_NEW(&s->gl_names, 3);
     glTextureStorage2D(s->depth_tex, 1, GL_R32F, w, h);
     glNamedFramebufferTexture(s->fbo, GL_COLOR_ATTACHMENT0, s->color_tex, 0);
     glNamedFramebufferTexture(s->fbo, GL_COLOR_ATTACHMENT1, s->depth_tex, 0);
     static const GLenum bufs[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
     glNamedFramebufferDrawBuffers(s->fbo, 2, bufs);
-    GLenum st = glCheckNamedFramebufferStatus(s->fbo, GL_FRAMEBUFFER);
-    insitu_result res = gl_check("creating the splat framebuffer", m);
-    if (res == INSITU_OK && st != GL_FRAMEBUFFER_COMPLETE)
-        res = insitu__fail(m, INSITU_ERR_GL, "splat framebuffer of %dx%d incomplete (0x%04x)", w, h, (unsigned)st);
+    insitu_result res = insitu__gl_check_framebuffer(s->fbo, "creating the splat framebuffer", "splat ", w, h, m);
     if (res != INSITU_OK) {
         free_fbo(s);
         return res;
@@ -194,20 +160,10 @@ static insitu_result ensure_fbo(insitu__splat *s, int w, int h, insitu__msg *m)
     return INSITU_OK;
 }
 
-static insitu_result upload(GLuint *buf, size_t *cap, const void *data, size_t bytes, insitu__msg *m)
+static insitu_result upload(insitu__splat *s, GLuint *buf, size_t *cap, const void *data, size_t bytes,
+                            insitu__msg *m)
 {
-    if (bytes == 0)
-        bytes = 4; /* an empty buffer cannot be bound */
-    if (!*buf || *cap < bytes) {
-        if (*buf)
-            glDeleteBuffers(1, buf);
-        glCreateBuffers(1, buf);
-        glNamedBufferData(*buf, (GLsizeiptr)bytes, NULL, GL_DYNAMIC_DRAW);
-        *cap = bytes;
-    }
-    if (data)
-        glNamedBufferSubData(*buf, 0, (GLsizeiptr)bytes, data);
-    return gl_check("uploading the far-field lists", m);
+    return insitu__gl_upload(&s->gl_names, buf, cap, data, bytes, "uploading the far-field lists", m);
 }
 
 static bool grow_scratch(insitu__splat *s, size_t n)
@@ -290,11 +246,10 @@ static insitu_result build_near_tree(insitu__splat *s, const insitu__splat_scene
     }
     for (size_t e = 0; e < gpu.entry_count; ++e)
         gpu.entries[e] = s->near_idx[gpu.entries[e]];
-    while (glGetError() != GL_NO_ERROR)
-        ;
-    res = upload(&s->near_nodes, &s->nodes_cap, gpu.nodes, gpu.node_words * sizeof(uint32_t), m);
+    insitu__gl_clear_errors();
+    res = upload(s, &s->near_nodes, &s->nodes_cap, gpu.nodes, gpu.node_words * sizeof(uint32_t), m);
     if (res == INSITU_OK)
-        res = upload(&s->near_entries, &s->entries_cap, gpu.entries, gpu.entry_count * sizeof(uint32_t), m);
+        res = upload(s, &s->near_entries, &s->entries_cap, gpu.entries, gpu.entry_count * sizeof(uint32_t), m);
     memcpy(s->near_min, gpu.root_min, sizeof s->near_min);
     s->near_size = gpu.root_size;
     insitu__octree_gpu_free(&gpu);
@@ -322,6 +277,8 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
     s->made = false;
     s->far_count = s->near_count = 0;
     if (!s->have_pts || s->generation != sc->generation || s->count != n) {
+        if (!sc->set || !sc->points || sc->set->count < n)
+            return insitu__fail(m, INSITU_ERR_CALL_ORDER, "far-field splats: the uploaded particles are not at hand");
         size_t bytes;
         if (!insitu__mul_size(n, 4 * sizeof(float), &bytes))
             return insitu__fail(m, INSITU_ERR_OVERFLOW, "too many particles");
@@ -330,12 +287,10 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for far-field splats (%zu particles)", n);
         s->pts = p;
         s->have_pts = false;
-        while (glGetError() != GL_NO_ERROR)
-            ;
-        glGetNamedBufferSubData((GLuint)sc->points_buffer, 0, (GLsizeiptr)bytes, p);
-        insitu_result res = gl_check("reading the point buffer back for far-field splats", m);
-        if (res != INSITU_OK)
-            return res;
+        for (size_t i = 0; i < n; ++i) {
+            uint32_t col[INSITU_COLOR_WORDS];
+            insitu__point_words(sc->points, sc->set, i, p + INSITU_POINT_WORDS * i, col);
+        }
         s->count = n;
         s->generation = sc->generation;
         s->have_pts = true;
@@ -364,9 +319,8 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
     insitu_result res = INSITU_OK;
     if (nf > 0) {
         sort_far_to_near(s, nf);
-        while (glGetError() != GL_NO_ERROR)
-            ;
-        res = upload(&s->order_ssbo, &s->order_cap, s->order, nf * sizeof *s->order, m);
+        insitu__gl_clear_errors();
+        res = upload(s, &s->order_ssbo, &s->order_cap, s->order, nf * sizeof *s->order, m);
         if (res == INSITU_OK && nn > 0)
             res = build_near_tree(s, sc, m);
     }
@@ -399,23 +353,12 @@ size_t insitu__splat_near_count(const insitu__splat *s)
     return s ? s->near_count : 0;
 }
 
-static void uniform3(GLuint p, const char *name, const double v[3])
-{
-    glProgramUniform3f(p, glGetUniformLocation(p, name), (float)v[0], (float)v[1], (float)v[2]);
-}
-
-static void uniform1(GLuint p, const char *name, double v)
-{
-    glProgramUniform1f(p, glGetUniformLocation(p, name), (float)v);
-}
-
 insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc, const insitu__view *v,
                                  insitu__msg *m)
 {
     if (s->far_count == 0)
         return INSITU_OK;
-    while (glGetError() != GL_NO_ERROR)
-        ;
+    insitu__gl_clear_errors();
     insitu_result res = ensure_program(s, m);
     if (res == INSITU_OK)
         res = ensure_fbo(s, v->width, v->height, m);
@@ -423,13 +366,13 @@ insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc
         return res;
     GLuint p = s->program;
     glProgramUniform2f(p, glGetUniformLocation(p, "u_resolution"), (float)v->width, (float)v->height);
-    uniform3(p, "u_eye", sc->eye);
-    uniform3(p, "u_right", v->right);
-    uniform3(p, "u_up", v->up);
-    uniform3(p, "u_forward", v->forward);
-    uniform1(p, "u_tan_half_fov", v->tan_half_fov);
-    uniform1(p, "u_aspect", v->aspect);
-    uniform1(p, "u_kappa", sc->kappa);
+    insitu__gl_uniform3(p, "u_eye", sc->eye);
+    insitu__gl_uniform3(p, "u_right", v->right);
+    insitu__gl_uniform3(p, "u_up", v->up);
+    insitu__gl_uniform3(p, "u_forward", v->forward);
+    insitu__gl_uniform1(p, "u_tan_half_fov", v->tan_half_fov);
+    insitu__gl_uniform1(p, "u_aspect", v->aspect);
+    insitu__gl_uniform1(p, "u_kappa", sc->kappa);
     static const float clear_color[4] = {0, 0, 0, 0}, clear_depth[4] = {3.4e38f, 0, 0, 0};
     glClearNamedFramebufferfv(s->fbo, GL_COLOR, 0, clear_color);
     glClearNamedFramebufferfv(s->fbo, GL_COLOR, 1, clear_depth);
@@ -443,9 +386,9 @@ insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc
     glEnablei(GL_BLEND, 1);
     glBlendEquationi(1, GL_MIN);                       /* nearest far particle's depth */
     glUseProgram(p);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, (GLuint)sc->points_buffer);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, (GLuint)sc->colors_buffer);
-    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, s->order_ssbo);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, INSITU_BUF_POINTS, (GLuint)sc->points_buffer);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, INSITU_BUF_COLORS, (GLuint)sc->colors_buffer);
+    glBindBufferBase(GL_SHADER_STORAGE_BUFFER, INSITU_BUF_ORDER, s->order_ssbo);
     glBindVertexArray((GLuint)sc->vao);
     glDrawArrays(GL_TRIANGLES, 0, (GLsizei)(6 * s->far_count));
     glDisablei(GL_BLEND, 0);
@@ -453,7 +396,7 @@ insitu_result insitu__splat_draw(insitu__splat *s, const insitu__splat_scene *sc
     glBlendEquationi(1, GL_FUNC_ADD);
     glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT | GL_FRAMEBUFFER_BARRIER_BIT);
     glBindFramebuffer(GL_FRAMEBUFFER, 0);
-    return gl_check("drawing far-field splats", m);
+    return insitu__gl_check("drawing far-field splats", m);
 }
 
 void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit, int depth_unit)

@@ -1,8 +1,9 @@
-/* egl_context.c -- a headless EGL display and an OpenGL 4.5 core context with no surface.
+/* gl/egl_context.c -- a headless EGL display and an OpenGL 4.5 core context with no surface.
  * Device platform first (the GPU on an NVIDIA node, llvmpipe's software device elsewhere),
  * then Mesa's surfaceless platform. Rendering goes to framebuffer objects. */
 #define _POSIX_C_SOURCE 200809L
-#include "internal.h"
+#include "gl/egl_context.h"
+#include "testing.h"
 
 #include <EGL/egl.h>
 #include <EGL/eglext.h>
