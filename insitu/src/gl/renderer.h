@@ -6,7 +6,7 @@
 #include "params.h"
 #include "camera.h"
 #include "octree/octree.h"
-#include "points/points.h"
+#include "points/plan.h"
 
 typedef struct insitu__renderer insitu__renderer;
 
@@ -34,7 +34,7 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
 
 
 /* What the last insitu__renderer_set_particles did (insitu__particle_update, declared in
- * points/points.h with the update policy), for the step's log line. */
+ * points/plan.h with the update policy), for the step's log line. */
 void insitu__renderer_last_update(const insitu__renderer *r, insitu__particle_update *out);
 
 #endif /* INSITU_GL_RENDERER_H */

@@ -7,6 +7,7 @@
  * rebuilt tree and every word -- uploads it, and reports back how long that took
  * (insitu__points_updated / insitu__points_rebuilt), which is what the cost model learns from.
  *
+ *   plan.h         the step's record (insitu__particle_update) and the update policy
  *   slots.c        SLOTS: id/slot matching, the swap, the change scan (find_changes)
  *   coincidence.c  COINCIDENCE, STEP TO STEP: merging coincident particles, the kept table
  *   policy.c       REBUILD RE-PROBE: running estimates, the choice -> a plan
@@ -18,36 +19,10 @@
 #include "scene.h"
 #include "params.h"
 #include "gl/gpu_layout.h"
+#include "points/plan.h"
 #include "octree/octree.h"
 
 #include <string.h>
-
-/* What a step's particles did (insitu__renderer_last_update), for the step's log line. */
-typedef enum insitu__update_kind {
-    INSITU__UPDATE_NONE = 0,        /* nothing changed: nothing uploaded */
-    INSITU__UPDATE_INCREMENTAL = 1, /* insitu__octree_update, dirty ranges uploaded */
-    INSITU__UPDATE_REBUILD = 2      /* insitu__octree_build, everything uploaded */
-} insitu__update_kind;
-typedef struct insitu__particle_update {
-    insitu__update_kind kind;
-    const char *why;           /* static text: what made the choice */
-    size_t particles, changed, moved;
-    double ms;                 /* slot matching + octree update or build + upload */
-    size_t bytes;              /* bytes sent to the GPU buffers */
-    double est_update_ms, est_rebuild_ms;   /* the estimates the choice compared */
-    int leaf_threshold;        /* the tree's */
-    bool threshold_picked;     /* leaf_threshold = auto picked it at this step */
-    bool holes;                /* incremental: the lists were edited with holes (update_lists) */
-    bool compacted;            /* incremental: the entries were closed up and uploaded whole */
-    bool reused;               /* rebuild: built in the old tree's memory (octree/, BUILD REUSE) */
-    size_t memory_budget;      /* then: the budget it was picked within (bytes) */
-} insitu__particle_update;
-/* How set_particles chooses (benchmark and tests pin it; the library uses AUTO). */
-typedef enum insitu__update_policy {
-    INSITU__POLICY_AUTO = 0,        /* from the running cost estimates */
-    INSITU__POLICY_UPDATE = 1,      /* update whenever the tree allows it (same root box) */
-    INSITU__POLICY_REBUILD = 2      /* always rebuild */
-} insitu__update_policy;
 
 #define INSITU__PT_CENTRE 1u   /* a changed slot's centre or radius: INSITU_BUF_POINTS' words */
 #define INSITU__PT_COLOUR 2u   /* ... its colour or sigma: INSITU_BUF_COLORS' words */
