@@ -10,7 +10,22 @@ set(INSITU_SOURCES
   src/splat_gl.c      # far-field splats (the paper's hybrid two-pass mode)
   src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
   src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
-  src/octree.c        # point octree (CPU) and its GPU encoding
+  src/octree/root_box.c       # point octree: particle checks, root box
+  src/octree/build.c          # point octree: the build
+  src/octree/build_threads.c  # point octree: the threaded build, BUILD REUSE
+  src/octree/simd_x86.c       # point octree: AVX2 / AVX-512 passes and their dispatch
+  src/octree/update.c         # point octree: incremental update
+  src/octree/update_walks.c   # point octree: the update's walks (WALK VIEW)
+  src/octree/update_lists.c   # point octree: the update's list edits (DENSE LISTS, HOLES)
+  src/octree/update_apply.c   # point octree: list edits on threads (APPLY THREADS)
+  src/octree/update_reuse.c   # point octree: list reservations (REUSE, COMPACTION)
+  src/octree/update_ranges.c  # point octree: the update's word ranges (RANGE RUNS)
+  src/octree/encode.c         # point octree: GPU encoding
+  src/octree/auto.c           # point octree: leaf_threshold = auto
+  src/octree/testing_octree.c # point octree: test hooks
+  src/parallel.c      # threads for pieces of work
+  src/memory.c        # large allocations on huge pages
+  src/sort.c          # integer sorts
   src/util.c          # messages, small helpers
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
