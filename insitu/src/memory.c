@@ -1,9 +1,9 @@
 /* memory.c -- large allocations on huge pages (memory.h).
  *
- * The build's large buffers (the particles in build order, the lists, the entries) are
+ * The octree build's large buffers (the particles in build order, the lists, the entries) are
  * written once, front to back, right after they are allocated; at 4 KiB pages the page
- * faults of those first touches were a fifth of the build (a fault costs microseconds in a
- * VM). On Linux a buffer of 2 MiB and more is aligned to 2 MiB and asked for transparent huge
+ * faults of those first touches were a large part of the build (a fault costs microseconds
+ * in a VM; docs/octree_notes.md). On Linux a buffer of 2 MiB and more is aligned to 2 MiB and asked for transparent huge
  * pages (the "madvise" mode most distributions ship), one fault per 2 MiB. free() frees it. */
 #define _DEFAULT_SOURCE 1      /* posix_memalign, madvise (MADV_HUGEPAGE) */
 #include "memory.h"

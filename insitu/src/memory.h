@@ -4,7 +4,7 @@
 
 #include <stddef.h>
 
-/* Memory for large arrays written soon after (octree.c, big_malloc): from 2 MiB on, aligned
+/* Memory for large arrays written soon after (memory.c says why): from 2 MiB on, aligned
  * to 2 MiB and asked for transparent huge pages (one page fault per 2 MiB instead of 512).
  * insitu__big_realloc grows such a block (or any malloc'd one; NULL: a new one). free() frees
  * them. */

@@ -29,7 +29,7 @@ typedef enum insitu__fault {
 void insitu__set_fault(insitu__fault f);
 insitu__fault insitu__fault_now(void);
 
-/* ------------------------------------------------------------------ octree hooks */
+/* ------------------------------------------------------------------ octree hooks (octree/testing_octree.c) */
 
 /* Tests: 0 makes every later build use the scalar child-mask pass only, 1 the AVX2 one where
  * the CPU has it, 2 (the default) the AVX-512 one where it has that, else AVX2; the trees must
@@ -45,16 +45,17 @@ void insitu__octree_set_worker_oom(int on);
  * entry for entry. */
 bool insitu__octree_same(const insitu__octree *a, const insitu__octree *b);
 /* Tests: puts every list without holes in another order (a shuffle from seed), as updates'
- * edits may leave it (octree.c, DENSE LISTS): the shader must render the same frame. */
+ * edits may leave it (octree/update_lists.c, DENSE LISTS): the shader must render the same
+ * frame. */
 void insitu__octree_shuffle_lists(insitu__octree *t, uint64_t seed);
 /* Tests: walks each sphere of ps (any spheres; the tree need not hold them) down t with the
- * plain walk and with the walk view (octree.c, WALK VIEW) and counts the spheres whose inner
+ * plain walk and with the walk view (octree/update_walks.c) and counts the spheres whose inner
  * nodes or leaves (with their count-sum shares) differ, in content or order: 0 when they all
  * agree; -1 where no view is made (no AVX-512, insitu__octree_set_simd below 2, ...), -2 out
  * of memory. */
 long insitu__octree_check_walks(insitu__octree *t, const insitu__particle_set *ps);
-/* on (the default): updates cut new list reservations from the ones lists gave up (octree.c,
- * REUSE); off (tests): always at the end of the entries. */
+/* on (the default): updates cut new list reservations from the ones lists gave up
+ * (octree/update_reuse.c); off (tests): always at the end of the entries. */
 void insitu__octree_set_reuse(insitu__octree *t, bool on);
 
 /* ------------------------------------------------------------------ renderer hooks */

@@ -12,22 +12,22 @@
  * overlap one point (the cores of dense clusters; coincident particles, whose sphere fills
  * the root) the tree refines to max_depth over a whole volume: ~8^max_depth leaves. So every
  * leaf satisfies
- *     count <= T,  or  depth == max_depth,  or  sum(its would-be children's counts) >= 4 (count - T).
+ *     count <= T,  or  depth == max_depth,
+ *     or  sum(its would-be children's counts) >= 4 (count - T).
  * Coincident particles whose sphere is small against the box still go down to max_depth
  * (they fall into one child per level) and stop there.
  *
  * LEAF SLACK. A fresh build packs its lists end to end, so the first update after it found
  * no room in any list it edited: each moved to the end of the entries (a copy of most of them,
  * the entries and their GPU buffer grown, their new pages faulted in), and that first update
- * cost 5 to 7 rebuilds at 1M particles. The automatic choice (render_gl.c) measured that
- * cost, rebuilt from then on and re-measured the same cost at every probe. A build for a
+ * cost several rebuilds (docs/octree_notes.md). The automatic choice (render_gl.c) measured
+ * that cost, rebuilt from then on and re-measured the same cost at every probe. A build for a
  * renderer that updates (INSITU__BUILD_SLACK) reserves each leaf of n particles
  * n + 2 + n / GAP_EVERY words, zeros after the list: the list rewritten with holes (a header
- * word and a hole every GAP_EVERY, HOLES) with one more particle, or dense with 2 + n / 8
- * more, fits in place; a list that grew past that keeps fewer holes (lay_out_gapped). An
- * eighth more entry words, beyond what the auto threshold's budget counts (the packed tree:
- * insitu__octree_build_auto; without the slack at 150,000 and 1,000,000 bench particles it
- * was the default settings that went without it).
+ * word and a hole every GAP_EVERY, update_lists.c's HOLES) with one more particle, or dense
+ * with 2 + n / 8 more, fits in place; a list that grew past that keeps fewer holes
+ * (lay_out_gapped, update_lists.c). An eighth more entry words, beyond what the auto
+ * threshold's budget counts (the packed tree: insitu__octree_build_auto, auto.c).
  */
 #include "octree/octree_int.h"
 
@@ -53,7 +53,7 @@ void insitu__octree_builder_free(builder *b)
  * (8-bit digits, as many as the largest index needs; a digit all n share is skipped), whose
  * first pass reads orig[list[j]] itself and which alternates between e and tmp[0 .. n) so
  * that the last pass lands in e. The lists come out of the build in spatial order,
- * unrelated to the index order; as a quicksort this was a fifth of the build's time. */
+ * unrelated to the index order (a quicksort here was slow: docs/octree_notes.md). */
 static void sort_entries(uint32_t *e, uint32_t *tmp, const uint32_t *orig, const uint32_t *list,
                          size_t n)
 {
@@ -134,7 +134,7 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
     size_t cap = leaf_reserve(t, n);
     uint32_t off;
     if (t->tracking && n > 0) {
-        /* an update's split: a reservation another list gave up first (REUSE) */
+        /* an update's split: a reservation another list gave up first (update_reuse.c) */
         if (!insitu__octree_alloc_entries_least(t, n + 2 + n / 32, &cap, &off))
             return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                                 "octree update: no room for %zu more point entries (out of "
@@ -177,7 +177,7 @@ static insitu_result make_leaf(builder *b, uint32_t node, const uint32_t *list, 
 }
 
 /* Builds the subtree of task tk (b->P[list[j]], not ascending) from a local copy of its
- * particles in index order (see builder). */
+ * particles in index order (see builder, octree_int.h). */
 static insitu_result build_local(builder *b, const task *tk, insitu__msg *m)
 {
     size_t n = tk->count;
@@ -278,7 +278,8 @@ insitu_result insitu__octree_build_tree(builder *b, task start, size_t n, insitu
         uint8_t *mask = b->mask;
         size_t cnt[8] = {0};
         if (b->defer)
-            insitu__octree_mask_pass_threads(b->defer->threads, b->P, list, tk.count, lo, mid, hi, mask, cnt);
+            insitu__octree_mask_pass_threads(b->defer->threads, b->P, list, tk.count, lo, mid, hi,
+                                             mask, cnt);
         else
             insitu__octree_mask_pass(b->P, list, tk.count, lo, mid, hi, mask, cnt);
         size_t sum = 0;
@@ -306,8 +307,9 @@ insitu_result insitu__octree_build_tree(builder *b, task start, size_t n, insitu
                 if (!vec_push(&d->leaf_jobs, 0))
                     goto oom;
         }
-        /* Each child's list gets SCATTER_PAD spare slots, the target of the insitu__octree_scatter's stores
-         * past its end (see insitu__octree_scatter), and the list one as much room to be read past its end. */
+        /* Each child's list gets SCATTER_PAD spare slots, the target of the scatter's stores
+         * past its end (insitu__octree_scatter, simd_x86.c), and the list one as much room to
+         * be read past its end. */
         if (top > SIZE_MAX - sum - 9 * SCATTER_PAD ||
             !grow((void **)&b->lists, &b->lists_cap, top + sum + 9 * SCATTER_PAD, sizeof *b->lists))
             goto oom;
@@ -415,7 +417,7 @@ static insitu_result build_impl(const insitu__particle_set *ps, int leaf_thresho
     if (res != INSITU_OK)
         return res;
     recycled rc = {0};
-    if (old && *old) {         /* BUILD REUSE: its arrays, the rest of it freed */
+    if (old && *old) {         /* BUILD REUSE (build_threads.c): its arrays, the rest freed */
         insitu__octree *o = *old;
         rc = (recycled){o->nodes, o->node_cap, o->entries, o->entry_cap, false};
         o->nodes = NULL;
@@ -438,7 +440,7 @@ static insitu_result build_impl(const insitu__particle_set *ps, int leaf_thresho
     if (!t)
         goto oom;
     t->leaf_threshold = leaf_threshold;
-    t->holes = false;          /* dense lists (DENSE LISTS); holes: insitu__octree_set_holes */
+    t->holes = false;          /* dense lists (update_lists.c); holes: insitu__octree_set_holes */
     t->slack = (flags & INSITU__BUILD_SLACK) != 0;
     t->threads = walk_threads;
     t->max_depth = max_depth;
@@ -448,7 +450,7 @@ static insitu_result build_impl(const insitu__particle_set *ps, int leaf_thresho
         goto fail;
 
     /* The entries: clustered scenes put 5 to 20 entries per particle, and growing by realloc
-     * copied them (a tenth of the build). So reserve ENTRY_RESERVE per particle (address
+     * copied them. So reserve ENTRY_RESERVE per particle (address
      * space: only the pages written are backed), falling back to 2 per particle when that is
      * refused, and give back what is left over at the end. A threaded build's top makes few
      * entries (its workers reserve theirs). */
@@ -478,7 +480,7 @@ static insitu_result build_impl(const insitu__particle_set *ps, int leaf_thresho
             goto oom;
         }
     } else if (n > 0) {
-        /* Small enough to be built in index order from the start (see builder). */
+        /* Small enough to be built in index order from the start (builder, octree_int.h). */
         if (!(orig = malloc(n * sizeof *orig))) {
             free(P);
             goto oom;

@@ -3,22 +3,21 @@
  * sequential build would have put it, so the tree is the same for any number of threads; and
  * the passes over all the particles in pieces.
  *
- * BUILD REUSE. A rebuild's tree replaces the renderer's old one at once, and at 1,000,000
- * particles each build backed ~100 MB of fresh pages for its final nodes and entries while
- * the old tree's, as large, were freed a moment after: the kernel zeroing them (2 MiB a fault,
- * insitu__big_malloc) was a fifth to a third of a rebuild on this machine. insitu__octree_build_reuse
- * builds into the old tree's two arrays instead, their pages already backed. It holds no
- * more memory than a build beside the old tree did (less at the peak: the old tree's other
- * arrays go first), and it takes them only once the particles passed validation.
+ * BUILD REUSE. A rebuild's tree replaces the renderer's old one at once, and each build backed
+ * fresh pages for its final nodes and entries while the old tree's, as large, were freed a
+ * moment after: the kernel zeroing them (2 MiB a fault, insitu__big_malloc) was a large part
+ * of a rebuild (docs/octree_notes.md). insitu__octree_build_reuse (build.c) builds into the
+ * old tree's two arrays instead, their pages already backed. It holds no more memory than a
+ * build beside the old tree did (less at the peak: the old tree's other arrays go first), and
+ * it takes them only once the particles passed validation.
  */
 #include "octree/octree_int.h"
 
 /* A threaded build's top (the nodes above its jobs, built on the calling thread) passes over a
- * big node's list in pieces on the build's threads. That top is a serial tenth of a 2-thread
- * build at 1M particles (13-16 ms); the passes in pieces took 1-3 ms off it (the scatters
- * and the first touch of the lists' pages stay serial). The masks are the same whoever
- * computes them, and the counts are summed piece by piece, so the tree is too. Out of
- * memory: the serial pass. */
+ * big node's list in pieces on the build's threads: that top is serial, and the mask passes are
+ * most of it (the scatters and the first touch of the lists' pages stay serial). The masks are
+ * the same whoever computes them, and the counts are summed piece by piece, so the tree is too.
+ * Out of memory: the serial pass. */
 #define PAR_MASK_MIN 65536
 #define PAR_MASK_PIECE 16384
 
@@ -35,12 +34,13 @@ static void mask_piece(void *ctx, size_t k)
 {
     const mask_job *j = ctx;
     size_t j0 = k * PAR_MASK_PIECE, j1 = j->n - j0 > PAR_MASK_PIECE ? j0 + PAR_MASK_PIECE : j->n;
-    insitu__octree_mask_pass(j->P, j->list + j0, j1 - j0, j->lo, j->mid, j->hi, j->mask + j0, j->cnt[k]);
+    insitu__octree_mask_pass(j->P, j->list + j0, j1 - j0, j->lo, j->mid, j->hi, j->mask + j0,
+                             j->cnt[k]);
 }
 
 void insitu__octree_mask_pass_threads(int threads, const prel *P, const uint32_t *list, size_t n,
-                              const double lo[3], const double mid[3], const double hi[3],
-                              uint8_t *mask, size_t cnt[8])
+                                      const double lo[3], const double mid[3], const double hi[3],
+                                      uint8_t *mask, size_t cnt[8])
 {
     size_t pieces = (n + PAR_MASK_PIECE - 1) / PAR_MASK_PIECE;
     size_t (*pc)[8] = threads > 1 && n >= PAR_MASK_MIN ? calloc(pieces, sizeof *pc) : NULL;
@@ -117,12 +117,12 @@ static void order_fn(void *ctx, size_t k)
  * all over it, and so do the ones a local copy gathers (the order only affects speed, never
  * the tree). One pass reads the particles in index order and writes each to its cell's run
  * (4096 write streams, which the cache holds), instead of sorting finer codes and gathering
- * the particles in that order (a fifth of the build at 1M particles). With threads, the
+ * the particles in that order (which was slow: docs/octree_notes.md). With threads, the
  * particle range is cut in pieces, counted and scattered on every thread, a cell's run
  * holding its particles piece by piece: in index order, as one pass would. Fills P in that
  * order and returns order -> particle index (malloc'd), or NULL when out of memory. */
-uint32_t *insitu__octree_spatial_order(const insitu__particle_set *ps, const insitu__octree *t, prel *P,
-                               int threads)
+uint32_t *insitu__octree_spatial_order(const insitu__particle_set *ps, const insitu__octree *t,
+                                       prel *P, int threads)
 {
     enum { CELLS = 1 << (3 * ORDER_BITS) };
     size_t n = ps->count;
@@ -153,7 +153,7 @@ uint32_t *insitu__octree_spatial_order(const insitu__particle_set *ps, const ins
     return o.idx;
 }
 
-/* Tests (insitu__octree_set_insitu__octree_worker_oom): every job a started thread takes fails as out of
+/* Tests (insitu__octree_set_worker_oom): every job a started thread takes fails as out of
  * memory (after building half). */
 _Atomic int insitu__octree_worker_oom = 0;
 
@@ -204,7 +204,8 @@ static insitu_result run_job(pbuild *pb, worker *w, int id, job *j)
     w->b.init = pb->lists + j->tk.off;
     insitu_result res = insitu__octree_build_tree(&w->b, s, s.count, &w->m);
     w->b.init = NULL;
-    if (res == INSITU_OK && id != 0 && insitu__octree_worker_oom)   /* its output left in the arena, unused */
+    /* (tests: its output left in the arena, unused) */
+    if (res == INSITU_OK && id != 0 && insitu__octree_worker_oom)
         res = insitu__fail(&w->m, INSITU_ERR_OUT_OF_MEMORY, "octree build: out of memory (test)");
     if (res == INSITU_OK) {
         j->root = r;
@@ -324,7 +325,7 @@ static void place_fn(void *ctx, size_t k)
  * (the copies in parallel too), everything where the sequential build puts it. A job left
  * undone (a thread that ran out of memory) is built on the calling thread after. */
 insitu_result insitu__octree_build_jobs(insitu__octree *t, builder *top, deferral *d, int threads,
-                                recycled *rc, insitu__msg *m)
+                                        recycled *rc, insitu__msg *m)
 {
     insitu_result res = INSITU_OK;
     size_t J = d->njobs, n = t->particle_count;

@@ -7,7 +7,8 @@
  *            its parent on that axis.
  *            slot.x & 3  = type: 0 empty leaf (no particles, not refined),
  *                                1 leaf with particles, 2 internal node,
- *                                3 leaf with particles whose list has holes (HOLES).
+ *                                3 leaf with particles whose list has holes
+ *                                  (update_lists.c, HOLES).
  *            slot.x >> 2 = types 1, 3: the leaf's particle count (>= 1, < 2^30); else 0.
  *            slot.y      = type 2: the child node index n' (its slots are 8n' .. 8n' + 7);
  *                          type 1: offset into entries of the leaf's first particle index;

@@ -1,4 +1,9 @@
-/* octree/octree.h -- the point octree: build, incremental update, GPU encoding. Never installed. */
+/* octree/octree.h -- the point octree: build, incremental update, GPU encoding. Never installed.
+ * The files behind it, in octree/: root_box.c (particle checks, the root box), build.c and
+ * build_threads.c (the build), update.c with update_walks.c, update_lists.c, update_apply.c,
+ * update_reuse.c and update_ranges.c (the incremental update), simd_x86.c (the vector passes),
+ * encode.c (the GPU encoding), auto.c (leaf_threshold = auto); octree_int.h is private to
+ * them, and testing_octree.c holds the hooks testing.h declares. */
 #ifndef INSITU_OCTREE_OCTREE_H
 #define INSITU_OCTREE_OCTREE_H
 
@@ -17,11 +22,11 @@ typedef struct insitu__octree_stats {
     int depth;                 /* deepest leaf */
     size_t max_leaf_count;
     /* The entry words (GPU entry buffer) and those the leaves hold reserved: the rest are
-     * reservations given up and not yet taken again (octree.c, REUSE). */
+     * reservations given up and not yet taken again (update_reuse.c). */
     size_t entry_words, reserved_words;
 } insitu__octree_stats;
 
-/* GPU encoding (filled by insitu__octree_encode); the layout is documented in octree.c. */
+/* GPU encoding (filled by insitu__octree_encode); the layout is documented in encode.c. */
 typedef struct insitu__octree_gpu {
     uint32_t *nodes;  size_t node_words;   /* uvec2 per child slot, 8 slots per internal node */
     uint32_t *entries; size_t entry_count; /* particle indices, per-leaf lists */
@@ -56,13 +61,13 @@ insitu_result insitu__octree_build_threads(const insitu__particle_set *ps, int l
                                            int max_depth, int threads, insitu__octree **out,
                                            insitu__msg *m);
 /* The same with flags: INSITU__BUILD_SLACK reserves each leaf the room of its list rewritten
- * with holes (octree.c, LEAF SLACK; an eighth more entry words), so that the first update
+ * with holes (build.c, LEAF SLACK; an eighth more entry words), so that the first update
  * after the build edits its lists in place. For a tree that will be updated. */
 enum { INSITU__BUILD_SLACK = 1u };
 insitu_result insitu__octree_build_flags(const insitu__particle_set *ps, int leaf_threshold,
                                          int max_depth, int threads, unsigned flags,
                                          insitu__octree **out, insitu__msg *m);
-/* The same build in the memory of *old, a tree no longer wanted (octree.c, BUILD REUSE):
+/* The same build in the memory of *old, a tree no longer wanted (build_threads.c, BUILD REUSE):
  * once the particles passed validation, *old is consumed whatever the result (its node and
  * entry arrays become the new tree's, the rest is freed; *old = NULL); particles that fail
  * validation leave it untouched. The tree is the same as insitu__octree_build_flags'. */
@@ -135,7 +140,7 @@ typedef struct insitu__octree_delta {
  * the particle sets, of insitu__octree_build(next, ...) with the tree's own leaf_threshold and
  * max_depth; only the node slots and entry lists that differ are rewritten, and *delta lists
  * them as word ranges of the GPU encoding (insitu__octree_encode_nodes, insitu__octree_entries).
- * The root box is a function of the particle set (see octree.c); when the box of next differs
+ * The root box is a function of the particle set (root_box.c); when the box of next differs
  * from the tree's, or the entry buffer holds more holes than entries, t is left untouched and
  * delta->updated is false: rebuild. On an error (bad input, out of memory, or a failed
  * consistency check: INSITU_ERR_INTERNAL) t is unusable: free it and rebuild. */
@@ -149,12 +154,12 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
                                            const insitu__particle_set *next, const uint32_t *list,
                                            size_t listed, insitu__octree_delta *delta,
                                            insitu__msg *m);
-/* on: later updates edit leaf lists with holes (octree.c, HOLES: lists stay sorted, an
+/* on: later updates edit leaf lists with holes (update_lists.c, HOLES: lists stay sorted, an
  * addition moves a few words, the shader reads the holes); off (a build's default): they keep
  * lists dense, as sets in any order (a word an edit; DENSE LISTS). Either gives the same
  * leaves and particle sets. */
 void insitu__octree_set_holes(insitu__octree *t, bool on);
-/* Closes up the holes between the leaves' reservations (octree.c, COMPACTION): the same
+/* Closes up the holes between the leaves' reservations (update_reuse.c, COMPACTION): the same
  * leaves, lists and reservations at new offsets, so the GPU node and entry words all change.
  * False, the tree untouched, when out of memory. */
 bool insitu__octree_compact(insitu__octree *t);

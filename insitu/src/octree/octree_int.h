@@ -14,15 +14,15 @@
  *
  * CPU TREE. nodes[0] is the root; every split appends a block of 8 contiguous children, so
  * block b is nodes[1 + 8b .. 8 + 8b] (child slot = (index - 1) % 8) and a node's GPU slot is
- * its index - 1. Each node keeps its parent and depth; integer coordinates follow from the
- * path (the build and the leaf walks carry them). A leaf's particles are
- * entries[link .. link + count), a set: ascending after a build, in any order after updates
- * (DENSE LISTS; a list with holes: HOLES). An incremental update can edit this in place:
- * re-point a leaf's (link, count) at a new range appended to entries (leaving a hole), turn a
- * leaf into an internal node by appending a block, or free a block (a free list); each edit
- * touches the GPU slots of one block, 8 * 2 words at 16 * b, and one entries range.
- * Every node keeps `count`, the number of particles overlapping its cell (for a leaf, its
- * list), which is all the split rule needs; free blocks are marked and skipped.
+ * its index - 1. Each node keeps its parent and depth; integer coordinates follow from the path
+ * (the build and the leaf walks carry them). A leaf's particles are entries[link .. link +
+ * count), a set: ascending after a build, in any order after updates (update_lists.c's DENSE
+ * LISTS; a list with holes: its HOLES). An incremental update can edit this in place: re-point
+ * a leaf's (link, count) at a new range appended to entries (leaving a hole), turn a leaf into
+ * an internal node by appending a block, or free a block (a free list); each edit touches the
+ * GPU slots of one block, 8 * 2 words at 16 * b, and one entries range. Every node keeps
+ * `count`, the number of particles overlapping its cell (for a leaf, its list), which is all
+ * the split rule needs; free blocks are marked and skipped.
  */
 #ifndef INSITU_OCTREE_OCTREE_INT_H
 #define INSITU_OCTREE_OCTREE_INT_H
@@ -38,7 +38,7 @@
 #define NONE UINT32_MAX
 #define SPLIT_GAIN 4         /* 1 / (chance a ray through a cube crosses one octant) */
 #define MAX_DEPTH_LIMIT 21
-#define ENTRY_RESERVE 24      /* entries reserved per particle by a build (see there) */
+#define ENTRY_RESERVE 24      /* entries reserved per particle by a build (build.c) */
 
 typedef struct onode {
     uint32_t parent;           /* NONE for the root */
@@ -55,7 +55,7 @@ typedef struct onode {
 
 enum { NODE_FREE = 1, NODE_TOUCHED = 2, NODE_DIRTY = 4, NODE_CSUM = 8, NODE_GAPS = 16 };
 
-/* A hole in a list with holes (HOLES at the top): the slot it keeps for order, flagged. */
+/* A hole in a list with holes (update_lists.c, HOLES): the slot it keeps for order, flagged. */
 #define ENTRY_GAP UINT32_C(0x80000000)
 
 typedef struct u32vec {
@@ -68,7 +68,7 @@ typedef struct u64vec {
     size_t n, cap;
 } u64vec;
 
-/* One thread's walks of an update (WALKS): its spheres' inner nodes and leaves, and the
+/* One thread's walks of an update (update_walks.c): its spheres' inner nodes and leaves, and the
  * records of the particles it walked. */
 #define WALK_THREADS 8
 typedef struct walker {
@@ -79,13 +79,13 @@ typedef struct walker {
 } walker;
 
 /* An update's working buffers, kept from one update to the next: allocated afresh each step,
- * their pages were faulted in again each step (at 1,000,000 particles, 1% moved, ~16 MB). */
+ * their pages were faulted in again each step (update.c frees the big ones). */
 typedef struct scratch {
     u32vec tmp, stack, list;
     u64vec rem, add, sort;
     u64vec keys;               /* radix_sort_ranges: keys, then the ranges' copy */
     u32vec hist, hist2;        /* sort_edits: a count per node (of the removals, the additions) */
-    u32vec view;               /* the walks' view of the nodes (WALK VIEW) */
+    u32vec view;               /* the walks' view of the nodes (update_walks.c, WALK VIEW) */
     walker w[WALK_THREADS];    /* after keys: insitu__octree_update_listed keeps them here */
 } scratch;
 
@@ -115,21 +115,21 @@ struct insitu__octree {
     double cell[MAX_DEPTH_LIMIT + 3];   /* ldexp(root_size, -d): the update's walks */
     /* The spheres' box the root was fitted to (sphere_box's 7 values) and whether the first
      * cube tried fitted every centre: then a listed update whose changed spheres neither made
-     * nor reach past that box keeps the root without a pass over all particles (ROOT BOX). */
+     * nor reach past that box keeps the root without a pass over all particles (root_box.c). */
     double sbox[7];
     bool sbox_first;
-    bool holes;                /* updates edit lists with holes (HOLES), else dense */
-    bool slack;                /* leaves made with room for an update (LEAF SLACK) */
-    int threads;               /* the build's thread count: the update's walks (WALKS) */
+    bool holes;                /* updates edit lists with holes, else dense (update_lists.c) */
+    bool slack;                /* leaves made with room for an update (build.c, LEAF SLACK) */
+    int threads;               /* the build's thread count: the update's walks and edits */
     /* The reservations lists left (moved, split, merged), by size class (floor(log2 words)):
-     * off << 32 | words, taken again by insitu__octree_alloc_entries_least (REUSE). */
+     * off << 32 | words, taken again by insitu__octree_alloc_entries_least (update_reuse.c). */
     u64vec free_ents[FREE_CLASSES];
-    bool no_reuse;             /* tests: every new reservation at the end, as before REUSE */
-    bool reused;               /* built in an old tree's arrays (BUILD REUSE) */
+    bool no_reuse;             /* tests: every new reservation at the end (no reuse) */
+    bool reused;               /* built in an old tree's arrays (build_threads.c, BUILD REUSE) */
     scratch sc;
 };
 
-/* A leaf's list (HOLES at the top): its words and their count, holes included. */
+/* A leaf's list (update_lists.c, HOLES): its words and their count, holes included. */
 static inline bool leaf_gapped(const onode *nd)
 {
     return (nd->flags & NODE_GAPS) != 0;
@@ -146,7 +146,7 @@ static inline uint32_t *leaf_words(const insitu__octree *t, const onode *nd)
 }
 
 /* A leaf's particles into out (room for its count); returns how many. Ascending from a list
- * with holes; a dense list's are in its own order (DENSE LISTS). */
+ * with holes; a dense list's are in its own order (update_lists.c, DENSE LISTS). */
 static inline size_t leaf_live(const insitu__octree *t, const onode *nd, uint32_t *out)
 {
     const uint32_t *w = leaf_words(t, nd);
@@ -236,7 +236,7 @@ static inline double dmax(double a, double b)
     return a > b ? a : b;
 }
 
-/* The canonical per-axis distance from p to [lo, hi] (see the top of the file), computed as
+/* The canonical per-axis distance from p to [lo, hi] (MEMBERSHIP above), computed as
  * max(a, 0) with a = max(lo - p, p - hi): the same value. (a + |a|) / 2 is exact (the scene's
  * extent is below DBL_MAX / 4, checked when fitting the root) and keeps compilers from
  * branching on the sign, a misprediction per axis at the levels where spheres straddle. */
@@ -280,7 +280,7 @@ static inline unsigned popcount8(unsigned x)
     return (x + (x >> 4)) & 0x0fu;
 }
 
-/* Split rule (see the top of the file): a node holding n > T particles, below max_depth, is
+/* Split rule (build.c, SPLITTING): a node holding n > T particles, below max_depth, is
  * split unless its children's counts sum to at least SPLIT_GAIN * (n - T). */
 static inline bool worth_splitting(size_t n, size_t sum, size_t T)
 {
@@ -305,8 +305,8 @@ static inline size_t leaf_reserve(const insitu__octree *t, size_t n)
     return t->slack ? leaf_slack_words(n) : n;
 }
 
-/* The listed slots' particles are scattered (a miss each at 1M particles): each is asked for
- * this many slots ahead (insitu__octree_listed_root_same, insitu__octree_validate_listed). */
+/* The listed slots' particles are scattered (a cache miss each in a big set): each is asked
+ * for this many slots ahead (insitu__octree_listed_root_same, insitu__octree_validate_listed). */
 #define LISTED_AHEAD 16
 
 /* Asks for particle i's centre and radius (when ps has it). */
@@ -327,9 +327,9 @@ static inline void prefetch_particle(const insitu__particle_set *ps, size_t i)
  * Morton order (the gathers of a node's particles stay close in memory) and sorts a leaf's
  * entries; a node of at most LOCAL_MAX particles is built from a local copy of them in index
  * order (`local`, reused): one sort of its n pairs instead of one per leaf below it, whose
- * lists hold the duplicates of every sphere that straddles their cells (at 1M particles of
- * the bench scene the leaves hold 20 entries per particle; the nodes where the build goes
- * local hold 2), and every later gather in the cache. */
+ * lists hold the duplicates of every sphere that straddles their cells (the leaves hold many
+ * more entries than the nodes where the build goes local: docs/octree_notes.md), and every
+ * later gather in the cache. */
 #define LOCAL_MAX 4096
 
 typedef struct builder {
@@ -366,7 +366,7 @@ typedef struct job {
     int arena;                 /* -1 until done: the worker whose arena holds its output */
     size_t root, node_end;     /* arena nodes: its root, then its blocks up to node_end */
     size_t e0, e1;             /* arena entries */
-    bool direct;               /* built in place in the final arrays (see insitu__octree_build_jobs) */
+    bool direct;               /* built in place in the final arrays (build_threads.c) */
     onode root_state;          /* direct: its root as built (links final) */
 } job;
 
@@ -484,7 +484,7 @@ typedef struct updater {
     insitu__octree *t;
     const insitu__particle_set *next;
     u32vec tmp, stack, list;
-    /* A worker of the threaded dense edits (APPLY THREADS): it edits only lists that stay in
+    /* A worker of the threaded dense edits (update_apply.c): it edits only lists that stay in
      * their reservation, notes its dirty leaves and entry ranges here, and sets `deferred`
      * (touching nothing) for a leaf the calling thread must edit. */
     bool par, deferred, sink_failed;
@@ -495,7 +495,7 @@ typedef struct updater {
 
 /* update.c */
 void insitu__octree_scratch_release(scratch *sc, size_t keep);
-/* update_walks.c: step 1 of an update (WALKS) over the changed slots list[0 .. steps) (list
+/* update_walks.c: step 1 of an update over the changed slots list[0 .. steps) (list
  * NULL: every slot below steps): the nodes' counts, marks and count sums, the leaves' edits
  * into rem and add. False when out of memory. */
 bool insitu__octree_walk_changed(insitu__octree *t, const insitu__particle_set *prev,
@@ -510,7 +510,7 @@ bool insitu__octree_walk(const insitu__octree *t, const uint32_t *view, const do
 insitu_result insitu__octree_apply_leaf(updater *u, uint32_t node, const uint64_t *rem, size_t nr,
                                         const uint64_t *add, size_t na, insitu__msg *m);
 /* update_apply.c: every leaf's edits (rem, add: sorted, leaf in the high 32 bits), on the
- * update's threads when there are many (APPLY THREADS). */
+ * update's threads when there are many. */
 insitu_result insitu__octree_apply_edits(updater *u, const u64vec *rem, const u64vec *add,
                                          insitu__msg *m);
 /* update_reuse.c */

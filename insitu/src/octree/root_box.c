@@ -15,8 +15,8 @@
  * sphere still pokes out, the cube is grown until all fit. An update given the changed slots
  * (insitu__octree_update_listed) keeps the root without a pass over all particles when no
  * changed sphere made a face of the spheres' box or its smallest radius before, none reaches
- * past them now, and the first cube tried fitted every centre (insitu__octree_listed_root_same); otherwise
- * the box is found again from all of them.
+ * past them now, and the first cube tried fitted every centre
+ * (insitu__octree_listed_root_same); otherwise the box is found again from all of them.
  * Zero particles: root_min = 0, size = 1, and the root's 8 children are empty leaves.
  */
 #include "octree/octree_int.h"
@@ -78,8 +78,9 @@ insitu_result insitu__octree_validate_particles(const insitu__particle_set *ps, 
     return check_particles(ps, true, m);
 }
 
-insitu_result insitu__octree_validate(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
-                              bool each, insitu__octree **out, insitu__msg *m)
+insitu_result insitu__octree_validate(const insitu__particle_set *ps, int leaf_threshold,
+                                      int max_depth, bool each, insitu__octree **out,
+                                      insitu__msg *m)
 {
     if (!out)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "octree build: out is NULL");
@@ -135,7 +136,7 @@ static bool centres_fit(const insitu__particle_set *ps, const insitu__octree *t,
     return true;
 }
 
-/* A threaded build's first pass: insitu__octree_validate_particles' checks and sphere_box, in pieces. */
+/* A threaded build's first pass: the particles' checks and sphere_box, in pieces. */
 typedef struct scan_pass {
     const insitu__particle_set *ps;
     size_t pieces;
@@ -155,8 +156,8 @@ static void scan_fn(void *ctx, size_t k)
 
 /* Checks the particles and finds their box (sphere_box) on `threads` threads; on bad input
  * the sequential check's message. Min and max are exact, so the box is the same. */
-insitu_result insitu__octree_scan_particles(const insitu__particle_set *ps, int threads, double box[7],
-                                    insitu__msg *m)
+insitu_result insitu__octree_scan_particles(const insitu__particle_set *ps, int threads,
+                                            double box[7], insitu__msg *m)
 {
     scan_pass sp = {0};
     sp.ps = ps;
@@ -207,7 +208,7 @@ static bool centres_fit_threads(const insitu__particle_set *ps, const insitu__oc
 /* box: sphere_box of all particles, or NULL (found here); threads: for the check that every
  * centre fits. */
 insitu_result insitu__octree_fit_root_box(const insitu__particle_set *ps, insitu__octree *t,
-                                  const double *box, int threads, insitu__msg *m)
+                                          const double *box, int threads, insitu__msg *m)
 {
     size_t n = ps->count;
     if (n == 0) {
@@ -236,8 +237,8 @@ insitu_result insitu__octree_fit_root_box(const insitu__particle_set *ps, insitu
         if (fabs(lo[k]) > mag) mag = fabs(lo[k]);
         if (fabs(hi[k]) > mag) mag = fabs(hi[k]);
     }
-    /* Snap the spheres' box outwards to the grid of G = 2^(ilogb(ext) - ROOT_SNAP_BITS) (see
-     * the top of the file), then take the cube centred on the snapped box. */
+    /* Snap the spheres' box outwards to the grid of G = 2^(ilogb(ext) - ROOT_SNAP_BITS) (ROOT
+     * BOX above), then take the cube centred on the snapped box. */
     double slo[3], shi[3], size = 0.0;
     double g = isnormal(ext) ? ldexp(1.0, ilogb(ext) - ROOT_SNAP_BITS) : 0.0;
     for (int k = 0; k < 3; ++k) {
@@ -289,7 +290,8 @@ insitu_result insitu__octree_fit_root_box(const insitu__particle_set *ps, insitu
  * the same box and the same first cube fits every centre: the same root. False: unknown
  * (fit_root over all particles decides). */
 bool insitu__octree_listed_root_same(const insitu__octree *t, const insitu__particle_set *prev,
-                             const insitu__particle_set *next, const uint32_t *list, size_t n)
+                                     const insitu__particle_set *next, const uint32_t *list,
+                                     size_t n)
 {
     if (!t->sbox_first)
         return false;
@@ -323,8 +325,8 @@ bool insitu__octree_listed_root_same(const insitu__octree *t, const insitu__part
 }
 
 /* insitu__octree_validate_particles for the listed slots below ps->count alone. */
-insitu_result insitu__octree_validate_listed(const insitu__particle_set *ps, const uint32_t *list, size_t n,
-                                     insitu__msg *m)
+insitu_result insitu__octree_validate_listed(const insitu__particle_set *ps, const uint32_t *list,
+                                             size_t n, insitu__msg *m)
 {
     if (ps->count > UINT32_MAX)
         return insitu__octree_validate_particles(ps, m);

@@ -94,8 +94,8 @@ static void mask_pass_scalar(const prel *P, const uint32_t *list, size_t n, cons
  * child_mask computes (the same IEEE operations in the same order: no FMA, max_pd picks as
  * dmax does; axis_dist's (a + |a|) / 2 is max(a, 0) exactly, but for the sign of a zero,
  * which squaring drops), so the masks are bit for bit the scalar ones; the tests compare
- * trees built with both (insitu__octree_set_simd). A third of the build's time as scalar
- * code at 1M particles. */
+ * trees built with both (insitu__octree_set_simd). The pass is a large part of a build
+ * (docs/octree_notes.md). */
 #if HAVE_MASK_PASS_AVX2
 __attribute__((target("avx2")))
 static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const double lo[3],
@@ -307,7 +307,7 @@ static void mask_pass_avx512(const prel *P, const uint32_t *list, size_t n, cons
 #endif
 
 void insitu__octree_mask_pass(const prel *P, const uint32_t *list, size_t n, const double lo[3],
-                      const double mid[3], const double hi[3], uint8_t *mask, size_t cnt[8])
+                              const double mid[3], const double hi[3], uint8_t *mask, size_t cnt[8])
 {
 #if HAVE_MASK_PASS_AVX512
     if (use_avx512()) {
@@ -324,13 +324,13 @@ void insitu__octree_mask_pass(const prel *P, const uint32_t *list, size_t n, con
     mask_pass_scalar(P, list, n, lo, mid, hi, mask, cnt);
 }
 
-/* ------------------------------------------------------------------ the split's insitu__octree_scatter */
+/* ------------------------------------------------------------------ the split's scatter */
 
-/* The split's insitu__octree_scatter: particle list[j] goes to the end of child ch's list (dst + pos[ch])
- * for every bit ch of mask[j], in list order (stable: see builder). The branch-free scalar
- * version stores to every child and advances the ones the bit is set for: a store past a
- * list's end lands in its spare slots, later overwritten. The AVX2 version (run-time choice
- * as insitu__octree_mask_pass) goes a child at a time through chunks of the list, 8 entries per store:
+/* The split's scatter: particle list[j] goes to the end of child ch's list (dst + pos[ch])
+ * for every bit ch of mask[j], in list order (stable: see builder, octree_int.h). The
+ * branch-free scalar version stores to every child and advances the ones the bit is set for:
+ * a store past a list's end lands in its spare slots, later overwritten. The AVX2 version
+ * goes a child at a time through chunks of the list, 8 entries per store:
  * bit ch of 16 mask bytes by one movemask, the set lanes packed to the front by a
  * permutation from pack_lanes (lane numbers of the set bits of the byte, 4 bits each), the
  * stores' junk lanes again in the child's spare slots. Both need SCATTER_PAD spare slots per
@@ -419,7 +419,7 @@ static void scatter_avx2(const uint32_t *list, const uint8_t *mask, size_t n, ui
 #endif
 
 void insitu__octree_scatter(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
-                    size_t pos[8], const size_t cnt[8])
+                            size_t pos[8], const size_t cnt[8])
 {
 #if HAVE_MASK_PASS_AVX2
     if (use_avx2()) {
@@ -431,7 +431,7 @@ void insitu__octree_scatter(const uint32_t *list, const uint8_t *mask, size_t n,
     scatter_scalar(list, mask, n, dst, pos);
 }
 
-/* ------------------------------------------------------------------ a dense list's edits (the update) */
+/* ------------------------------------------------------------------ a dense list's edits */
 
 /* Word L[q] matched some edit (insitu__octree_scan_edits): a removal's place, or a disagreement. */
 static inline bool scan_match(const uint32_t *L, size_t q, const uint32_t *E, size_t ne, size_t kr,
@@ -532,8 +532,8 @@ static size_t scan_avx2(const uint32_t *L, size_t cnt, const uint32_t *E, size_t
  * all. A step of 64, then 16 words (AVX-512; 8 with AVX2, 4 without) is compared with every
  * edit at once; the few words that match are then looked at alone. False, with *bad and
  * *found (whether it was there), when the list disagrees. */
-bool insitu__octree_scan_edits(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
-                       uint32_t *pos, uint32_t *bad, bool *found)
+bool insitu__octree_scan_edits(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne,
+                               size_t kr, uint32_t *pos, uint32_t *bad, bool *found)
 {
     for (size_t i = 0; i < kr; ++i)
         pos[i] = UINT32_MAX;

@@ -187,7 +187,7 @@ insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t nod
                                        (unsigned long)val, entry_count);
                     break;
                 }
-                /* a set in any order (DENSE LISTS): no particle twice */
+                /* a set in any order (update_lists.c): no particle twice */
                 const uint32_t *list = entries + y;
                 if (!grow((void **)&live, &live_cap, 2 * (size_t)val, sizeof *live)) {
                     res = insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "octree decode: out of memory");

@@ -6,28 +6,29 @@
  * so the fresh build's tree is fixed by those counts, and an update that gets them right and
  * applies the rule top down wherever they changed gives exactly that tree. Steps:
  *  1. For every slot whose centre or radius changed (or that was born or died), walk the
- *     current tree with the old sphere and with the new one, by the build's own child_mask
- *     (so membership is decided bit for bit as in the build; WALK VIEW decides the same, a
- *     node's grandchildren at once). Every such slot is walked, so a step that moves every
- *     particle a little walks them all (then a rebuild is cheaper). Same leaves: only those
- *     leaves' would-be children counts can change. A leaf that the split rule looked at (count > T
- *     below max_depth) keeps that sum (csum, NODE_CSUM), and each walk adds or takes off the
- *     sphere's share of it (the popcount of its child_mask in the leaf's cell), so looking
- *     at the leaf again costs nothing, not a pass over its list; leaves whose sum changed are
- *     marked for re-evaluation. Otherwise the particle "moved": every internal node walked
- *     gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
- *  2. Each leaf's list gets its removals and additions once, as DENSE LISTS says (or, with
- *     holes on, HOLES: the list stays sorted).
+ *     current tree with the old sphere and with the new one, by the build's own child_mask (so
+ *     membership is decided bit for bit as in the build; the walk view decides the same, a
+ *     node's grandchildren at once: update_walks.c). Every such slot is walked, so a step that
+ *     moves every particle a little walks them all (then a rebuild is cheaper). Same leaves:
+ *     only those leaves' would-be children counts can change. A leaf that the split rule looked
+ *     at (count > T below max_depth) keeps that sum (csum, NODE_CSUM), and each walk adds or
+ *     takes off the sphere's share of it (the popcount of its child_mask in the leaf's cell),
+ *     so looking at the leaf again costs nothing, not a pass over its list; leaves whose sum
+ *     changed are marked for re-evaluation. Otherwise the particle "moved": every internal node
+ *     walked gets count -1 (old) / +1 (new), and each leaf gets a removal / an addition.
+ *  2. Each leaf's list gets its removals and additions once, as update_lists.c's DENSE LISTS
+ *     says (or, with holes on, its HOLES: the list stays sorted).
  *     A removal that is not in the list or an addition that already is (and is not also
  *     removed) fails with INSITU_ERR_INTERNAL: the caller rebuilds.
  *  3. Top down through the marked nodes: an internal node that the rule now makes a leaf
  *     becomes one holding the union of its subtree's lists (a sphere overlaps a cell iff it
  *     overlaps one of its children, exactly, since the children's bounds are the parent's
  *     halves in exact arithmetic; the union's size must equal the node's count), its blocks
- *     freed; a leaf that the rule now splits is split by insitu__octree_build_tree from its own list.
+ *     freed; a leaf that the rule now splits is split by insitu__octree_build_tree (build.c)
+ *     from its own list.
  * The edited node slots and entry ranges are collected, sorted and merged (gaps of up to
  * NODE_RANGE_GAP / ENTRY_RANGE_GAP words uploaded rather than split) into the delta's word
- * ranges. The root box must be the one the new set fits (else no update, see ROOT BOX); when
+ * ranges. The root box must be the one the new set fits (else no update: root_box.c); when
  * holes outnumber live entries the update declines too (a rebuild compacts).
  *
  * The steps' files: the walks update_walks.c, the list edits update_lists.c (on threads:
@@ -102,7 +103,7 @@ static insitu_result collapse(updater *u, uint32_t node, insitu__msg *m)
             *nd = (onode){NONE, 0, 0, 0, 0, 0, 0, 0, (uint8_t)(NODE_FREE | dirty), 0};
         }
     }
-    if (u->tmp.n > 1) {   /* (a qsort here was a twentieth of an update at 1% moved) */
+    if (u->tmp.n > 1) {   /* (not qsort: docs/octree_notes.md) */
         if (!grow((void **)&u->tmp.v, &u->tmp.cap, 2 * u->tmp.n, sizeof *u->tmp.v))
             goto oom;
         insitu__sort_u32(u->tmp.v, u->tmp.v + u->tmp.n, u->tmp.n);
@@ -152,7 +153,7 @@ static insitu_result split_leaf(updater *u, uint32_t node, const uint32_t q[3], 
     b.t = t;
     b.P = P;
     b.orig = orig;
-    b.ascending = true;        /* the children's lists in orig's order (a set: DENSE LISTS) */
+    b.ascending = true;        /* the children's lists in orig's order (a set: update_lists.c) */
     insitu_result res = insitu__octree_build_tree(&b, (task){node, {q[0], q[1], q[2]}, 0, n}, n, m);
     free(P);
     free(orig);
@@ -265,8 +266,8 @@ insitu_result insitu__octree_update(insitu__octree *t, const insitu__particle_se
 
 /* Sorts an update's edits (leaf << 32 | slot, leaf < nodes, all distinct) ascending, into
  * a: one counting pass by leaf (a count per node in *hist), then each leaf's few edits by
- * slot. The radix sort of the whole keys took 6 passes over them (3 bytes of leaf, 3 of slot
- * at 1M particles); it is kept where the edits outnumber the nodes 8 to 1, and when the
+ * slot. A radix sort of the whole keys takes a pass per byte that differs (3 of leaf, 3 of
+ * slot at a million particles); it is kept where the edits outnumber the nodes 8 to 1, and when the
  * counts cannot be had (out of memory). tmp holds n keys. */
 static void sort_edits(uint64_t *a, uint64_t *tmp, size_t n, size_t nodes, u32vec *hist)
 {
@@ -297,9 +298,9 @@ static void sort_edits(uint64_t *a, uint64_t *tmp, size_t n, size_t nodes, u32ve
     memcpy(a, tmp, n * sizeof *a);
 }
 
-/* The removals and the additions sorted at once, on two threads (when the update has them):
- * at 1M particles, 1% moved, 200,000 of each, ~1.8 ms a sort. The pieces (insitu__run_pieces) are
- * the two sorts, so a thread that could not start leaves its sort to the other. */
+/* The removals and the additions sorted at once, on two threads (when the update has them
+ * and there are many). The pieces (insitu__run_pieces) are the two sorts, so a thread that
+ * could not start leaves its sort to the other. */
 #define SORT_PAR_MIN 65536       /* edits; fewer: a thread's start costs what it saves */
 
 typedef struct sort_pass {
@@ -330,7 +331,8 @@ insitu_result insitu__octree_update_listed(insitu__octree *t, const insitu__part
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                             "octree update: prev holds %zu particles, the tree was made from %zu",
                             prev->count, t->particle_count);
-    insitu_result res = list ? insitu__octree_validate_listed(next, list, listed, m) : insitu__octree_validate_particles(next, m);
+    insitu_result res = list ? insitu__octree_validate_listed(next, list, listed, m)
+                             : insitu__octree_validate_particles(next, m);
     if (res != INSITU_OK)
         return res;
     if (!list || !insitu__octree_listed_root_same(t, prev, next, list, listed)) {
@@ -414,6 +416,7 @@ done:
     sc->tmp = u.tmp;
     sc->stack = u.stack;
     sc->list = u.list;
-    insitu__octree_scratch_release(sc, SCRATCH_KEEP);   /* a step that moved most particles: not kept */
+    /* a step that moved most particles: its buffers not kept */
+    insitu__octree_scratch_release(sc, SCRATCH_KEEP);
     return res;
 }

@@ -10,7 +10,7 @@
  * are the only edits that allocate, and their order alone decides where lists go, so the
  * tree is the same for any number of threads. A list with holes is edited as it goes, so an
  * edit of one that fails fails the update (the first such leaf's message), as on one thread.
- * At 1M particles, 1% moved, the edits were a third of an update. */
+ * (The edits are a large part of an update: docs/octree_notes.md.) */
 #include "octree/octree_int.h"
 
 /* The leaf of the next edits, rem->v[i] or add->v[j] (leaf in the high 32 bits, both sorted);
@@ -45,10 +45,9 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
 {
     insitu__octree *t = u->t;
     insitu_result res;
-    /* The leaves' lists are scattered over the entries, and each edit's binary search in a
-     * list not in the cache was a chain of misses (at 1M particles, 1% moved, half of the
-     * edits' time): while a leaf is edited, the next one's list is fetched (all of it, up to
-     * 4 KiB) and the one after's node. */
+    /* The leaves' lists are scattered over the entries, and each edit's binary search in a list
+     * not in the cache was a chain of misses: while a leaf is edited, the next one's list is
+     * fetched (all of it, up to 4 KiB) and the one after's node. */
     size_t i = 0, j = 0, i2 = 0, j2 = 0, i3, j3;
     uint32_t leaf = edit_leaf(rem, 0, add, 0), nl;
     after_leaf(rem, &i2, leaf);
@@ -64,7 +63,8 @@ static insitu_result apply_serial(updater *u, const u64vec *rem, const u64vec *a
             __builtin_prefetch(&t->nodes[nnl]);
         if (nl != UINT32_MAX)
             prefetch_list(t, nl);
-        if ((res = insitu__octree_apply_leaf(u, leaf, rem->v + i, i2 - i, add->v + j, j2 - j, m)) != INSITU_OK)
+        res = insitu__octree_apply_leaf(u, leaf, rem->v + i, i2 - i, add->v + j, j2 - j, m);
+        if (res != INSITU_OK)
             return res;
         i = i2;
         j = j2;
@@ -118,8 +118,9 @@ static void apply_slice(void *ctx, int id)
                 prefetch_list(t, edit_leaf(ap->rem, ap->gi[g2], ap->add, ap->gj[g2]));
             }
             u->deferred = false;
-            insitu_result r = insitu__octree_apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j), ap->rem->v + i,
-                                         i2 - i, ap->add->v + j, j2 - j, &m);
+            insitu_result r = insitu__octree_apply_leaf(u, edit_leaf(ap->rem, i, ap->add, j),
+                                                        ap->rem->v + i, i2 - i, ap->add->v + j,
+                                                        j2 - j, &m);
             ap->deferred[g] = u->deferred;
             /* An edit that failed may have left its list half done (a list with holes is
              * edited as it goes): the update fails, as it would on one thread. */
@@ -167,8 +168,7 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     gi[groups] = rem->n;
     gj[groups] = add->n;
     /* The lists in the order they lie in the entries: read in leaf order they were a jump each
-     * (at 1M particles, 62,000 lists: 19.5 ms to read them all that way, 6 ms in place order;
-     * a build lays lists out depth first, and numbers nodes 8 siblings at a time). */
+     * (a build lays lists out depth first, and numbers nodes 8 siblings at a time). */
     for (size_t k = 0; k < groups; ++k)
         keys[k] = (uint64_t)t->nodes[edit_leaf(rem, gi[k], add, gj[k])].link << 32 | k;
     insitu__radix_sort_u64(keys, keys + groups, groups);
@@ -180,7 +180,7 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     apply_pass ap = {rem, add, gi, gj, order, groups, deferred, w, {{0}}, 0};
     for (int k = 0; k < WALK_THREADS; ++k)
         ap.fail[k].group = SIZE_MAX;
-    (void)insitu__run_parallel(threads, apply_slice, &ap);   /* any threads started do every piece */
+    (void)insitu__run_parallel(threads, apply_slice, &ap);   /* those started do every piece */
     for (int k = 0; k < threads; ++k) {
         for (size_t x = 0; x < w[k].dirty.n; ++x)
             if (!vec_push(&t->dirty_nodes, w[k].dirty.v[x]))
@@ -207,7 +207,8 @@ static insitu_result apply_threads(updater *u, const u64vec *rem, const u64vec *
     for (g = 0; g < groups && res == INSITU_OK; ++g)
         if (deferred[g])
             res = insitu__octree_apply_leaf(u, edit_leaf(rem, gi[g], add, gj[g]), rem->v + gi[g],
-                             gi[g + 1] - gi[g], add->v + gj[g], gj[g + 1] - gj[g], m);
+                                            gi[g + 1] - gi[g], add->v + gj[g], gj[g + 1] - gj[g],
+                                            m);
     free(gi);
     free(gj);
     free(deferred);

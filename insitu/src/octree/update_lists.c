@@ -1,36 +1,35 @@
 /* octree/update_lists.c -- step 2 of an update: a leaf's list gets its removals and additions.
  *
  * DENSE LISTS (insitu__octree_set_holes off, a build's default). The shader renders a leaf's
- * list the same in any order, bit for bit (raycast_frag.glsl, ORDER-FREE LISTS), so a list
- * is a set and an edit writes one word: an addition takes a removed particle's word, a
- * removal left over takes the list's last word (one not removed), the additions left over go
- * after the list (edit_dense). Places are found by one pass over the list comparing each word
- * with all the leaf's edits at once (insitu__octree_scan_edits), which also checks that a removal is there
- * and an addition is not; a leaf with more than DENSE_SEARCH_MAX edits finds them through a
- * sorted copy of its list, and one with edits for an eighth of its list or more has the list
- * sorted, merged with them and written whole instead.
- * A list that outgrows its reservation moves to the end of the entries with 25% room to grow
- * (insitu__octree_relocate), leaving a hole, and is written whole. At 1% of 150,000 particles moved an update
- * uploads 2.5% of a rebuild's bytes (with sorted lists, the words from the first edit on: 38%).
- * The pass costs the list's length, not the edits' count: at 1M particles, where most leaves
- * get an edit or two, it reads every list once a step.
+ * list the same in any order, bit for bit (raycast_frag.glsl, ORDER-FREE LISTS), so a list is a
+ * set and an edit writes one word: an addition takes a removed particle's word, a removal left
+ * over takes the list's last word (one not removed), the additions left over go after the list
+ * (edit_dense). Places are found by one pass over the list comparing each word with all the
+ * leaf's edits at once (insitu__octree_scan_edits, simd_x86.c), which also checks that a
+ * removal is there and an addition is not; a leaf with more than DENSE_SEARCH_MAX edits finds
+ * them through a sorted copy of its list, and one with edits for an eighth of its list or more
+ * has the list sorted, merged with them and written whole instead. A list that outgrows its
+ * reservation moves with 25% room to grow (insitu__octree_relocate, update_reuse.c), leaving a
+ * hole, and is written whole. So an update uploads a few words a moved particle, where sorted
+ * lists would upload the words from the first edit on (docs/octree_notes.md). The pass costs
+ * the list's length, not the edits' count: where most leaves get an edit or two, it reads every
+ * list once a step.
  *
- * HOLES (insitu__octree_set_holes on). A list the update edits gets holes: a
- * hole is a word holding the slot it keeps the order for (a removed particle's, or its left
- * neighbour's) with ENTRY_GAP (the top bit) set, so slot values, flag cleared, never decrease
- * along the list and a binary search finds places. A removal sets the flag (one word); an addition
- * takes the hole at its place, or moves the words between its place and the nearest hole (at most
- * SHIFT_MAX, the room after the list counting as one) by one. A list without holes (a build's),
- * one with no hole near enough, one with edits for more than an eighth of its particles (then the
- * edits cost more than the rewrite), or one left with more holes than a quarter of its particles
- * is rewritten with a hole after every GAP_EVERY particles (in place if it fits its reservation,
+ * HOLES (insitu__octree_set_holes on). A list the update edits gets holes: a hole is a word
+ * holding the slot it keeps the order for (a removed particle's, or its left neighbour's) with
+ * ENTRY_GAP (the top bit) set, so slot values, flag cleared, never decrease along the list and
+ * a binary search finds places. A removal sets the flag (one word); an addition takes the hole
+ * at its place, or moves the words between its place and the nearest hole (at most SHIFT_MAX,
+ * the room after the list counting as one) by one. A list without holes (a build's), one with
+ * no hole near enough, one with edits for more than an eighth of its particles (then the edits
+ * cost more than the rewrite), or one left with more holes than a quarter of its particles is
+ * rewritten with a hole after every GAP_EVERY particles (in place if it fits its reservation,
  * else at the end of the entries with 25% room to grow, leaving a hole; a dense list, in any
- * order, sorted first). Its last word is always a
- * particle. A list with holes has one more word first, its word count ("span"); it is a type-3
- * slot (GPU ENCODING). Slots must be below 2^31 (else the update declines). The shader goes
- * through holes without counting them against its loop budget, so a ray's passes end where they
- * would on the fresh build's tree and frames stay equal bit for bit; the holes' quarter is the
- * room that budget leaves (render_gl.c).
+ * order, sorted first). Its last word is always a particle. A list with holes has one more word
+ * first, its word count ("span"); it is a type-3 slot (encode.c). Slots must be below 2^31
+ * (else the update declines). The shader goes through holes without counting them against its
+ * loop budget, so a ray's passes end where they would on the fresh build's tree and frames stay
+ * equal bit for bit; the holes' quarter is the room that budget leaves (render_gl.c).
  */
 #include "octree/octree_int.h"
 
@@ -60,7 +59,7 @@ static bool u_note_entries(updater *u, size_t first, size_t count)
     return true;
 }
 
-/* What a worker of the threaded edits cannot do (APPLY THREADS) it leaves to the calling
+/* What a worker of the threaded edits cannot do (update_apply.c) it leaves to the calling
  * thread: the leaf deferred, nothing said; on the calling thread, res. */
 static insitu_result u_defer(updater *u, insitu_result res)
 {
@@ -139,11 +138,11 @@ static size_t merge_edits(const uint32_t *old, size_t n, const uint32_t *rem, si
     return o;
 }
 
-/* Leaf `node`'s list rewritten with holes (GAP_EVERY) from list[0 .. n), n >= 1: in place
- * when it fits its reservation, else in a new one with room to grow (the old one becomes a
- * hole). A reservation too small for a hole every GAP_EVERY but with room for the list and
- * one hole or more (a fresh build's, LEAF SLACK, after its list grew) takes the list with as
- * many holes as it holds, evenly apart. The whole list is one entry range. */
+/* Leaf `node`'s list rewritten with holes (GAP_EVERY) from list[0 .. n), n >= 1: in place when
+ * it fits its reservation, else in a new one with room to grow (the old one becomes a hole). A
+ * reservation too small for a hole every GAP_EVERY but with room for the list and one hole or
+ * more (a fresh build's, build.c's LEAF SLACK, after its list grew) takes the list with as many
+ * holes as it holds, evenly apart. The whole list is one entry range. */
 /* Whether lay_out_gapped keeps n particles in a reservation of cap words (else it moves). */
 static bool gapped_fits(size_t cap, size_t n)
 {
@@ -200,20 +199,20 @@ static bool ascending_u32(const uint32_t *a, size_t n)
     return true;
 }
 
-/* A dense list's edits (lists without holes: DENSE LISTS at the top): the removals R and
+/* A dense list's edits (lists without holes: DENSE LISTS above): the removals R and
  * additions A (ascending, none in both). The list is a set (the shader's ORDER-FREE LISTS):
  * an addition takes a removed particle's word, a removal left over takes the list's last word
  * (one not removed), the additions left over go after the list. So each edit writes one word
  * (an entry range), in place while the list fits its reservation; else the list moves to a new
- * one with room to grow (insitu__octree_relocate), written whole. A list with holes (made while holes were
- * on) is rewritten dense. */
+ * one with room to grow (insitu__octree_relocate), written whole. A list with holes (made
+ * while holes were on) is rewritten dense. */
 static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, size_t kr,
                                 const uint32_t *A, size_t ka, insitu__msg *m)
 {
     insitu__octree *t = u->t;
     onode *nd = &t->nodes[node];
     size_t cnt = nd->count, newn = cnt - kr + ka, ne = kr + ka;
-    /* a worker leaves what is not an edit in place to the calling thread (APPLY THREADS) */
+    /* a worker leaves what is not an edit in place to the calling thread (update_apply.c) */
     if (u->par && (leaf_gapped(nd) || newn > nd->cap)) {
         u->deferred = true;
         return INSITU_OK;
@@ -234,8 +233,9 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
         return INSITU_OK;
     }
     /* Each removal's place in the list (it must be there); an addition must not be. Up to
-     * DENSE_SEARCH_MAX edits: one pass comparing each word with them all (insitu__octree_scan_edits); more,
-     * through a sorted copy of the list; for an eighth of the list or more it is rewritten. */
+     * DENSE_SEARCH_MAX edits: one pass comparing each word with them all
+     * (insitu__octree_scan_edits); more, through a sorted copy of the list; for an eighth of
+     * the list or more it is rewritten. */
     uint32_t *pos = u->list.v;
     const uint32_t *L = t->entries + nd->link;
     uint32_t bad = 0;
@@ -371,12 +371,13 @@ static insitu_result edit_dense(updater *u, uint32_t node, const uint32_t *R, si
 }
 
 /* Leaf `node` loses the slots rem[] and gains add[] (both ascending, leaf in the high 32 bits;
- * a slot in both stays). With holes off, edit_dense. A list with holes is edited in place: a removal becomes a hole, an
- * addition goes into the hole next to its place or moves the few words up to the nearest one
- * (HOLES at the top); each changed word is an entry range. A list without holes (from a build),
- * one with no hole near enough, or one left with too many is rewritten with holes. */
+ * a slot in both stays). With holes off, edit_dense. A list with holes is edited in place: a
+ * removal becomes a hole, an addition goes into the hole next to its place or moves the few
+ * words up to the nearest one (HOLES above); each changed word is an entry range. A list
+ * without holes (from a build), one with no hole near enough, or one left with too many is
+ * rewritten with holes. */
 insitu_result insitu__octree_apply_leaf(updater *u, uint32_t node, const uint64_t *rem, size_t nr,
-                                const uint64_t *add, size_t na, insitu__msg *m)
+                                        const uint64_t *add, size_t na, insitu__msg *m)
 {
     insitu__octree *t = u->t;
     onode *nd = &t->nodes[node];
@@ -384,7 +385,7 @@ insitu_result insitu__octree_apply_leaf(updater *u, uint32_t node, const uint64_
     bool wrong = nd->internal || nr > cnt,
          room = grow((void **)&u->tmp.v, &u->tmp.cap, nr + na + 1, sizeof *u->tmp.v);
     if (u->par && (wrong || !room)) {
-        u->deferred = true;   /* (APPLY THREADS) */
+        u->deferred = true;   /* (update_apply.c) */
         return INSITU_OK;
     }
     if (wrong)
@@ -420,7 +421,7 @@ insitu_result insitu__octree_apply_leaf(updater *u, uint32_t node, const uint64_
         return edit_dense(u, node, R, kr, A, ka, m);
     size_t newn = cnt - kr + ka;
     if (u->par && newn > 0 && !gapped_fits(nd->cap, newn)) {
-        u->deferred = true;   /* a rewrite would move it (APPLY THREADS) */
+        u->deferred = true;   /* a rewrite would move it (update_apply.c) */
         return INSITU_OK;
     }
     size_t from = 0;           /* additions placed in place */

@@ -2,14 +2,14 @@
  * wrote, as the delta's sorted and merged word ranges (what the renderer uploads).
  *
  * RANGE RUNS. The threaded list edits note their ranges in runs already in order: each worker
- * takes its leaves in the order of their lists, in pieces taken in order, and a leaf's edits
- * go up its list (edit_dense). So an update's entry ranges are a few long ascending runs (one
- * a worker) and a few hundred short ones (lists split or merged after), which merge in fewer
- * steps than a radix sort of them all takes (at 1M particles, 1% moved: 220,000 ranges, 2 long
- * runs and ~400 short). sort_runs sorts the short runs' ranges (qsort), then merges them with
- * the long ones, pairs at a time, by their first word (the order of ranges with the same first
- * word is of no matter to coalesce). False, for the radix sort, when there are more than
- * RUNS_MERGE long runs, the short ones hold more than an eighth of the ranges, or no memory. */
+ * takes its leaves in the order of their lists, in pieces taken in order, and a leaf's edits go
+ * up its list (edit_dense). So an update's entry ranges are a few long ascending runs (one a
+ * worker) and a few hundred short ones (lists split or merged after), which merge in fewer
+ * steps than a radix sort of them all takes (docs/octree_notes.md). sort_runs sorts the short
+ * runs' ranges (qsort), then merges them with the long ones, pairs at a time, by their first
+ * word (the order of ranges with the same first word is of no matter to coalesce). False, for
+ * the radix sort, when there are more than RUNS_MERGE long runs, the short ones hold more than
+ * an eighth of the ranges, or no memory. */
 #include "octree/octree_int.h"
 
 static int cmp_range(const void *a, const void *b)
@@ -18,10 +18,9 @@ static int cmp_range(const void *a, const void *b)
     return x->first < y->first ? -1 : x->first > y->first;
 }
 
-/* Sorts and merges ranges that touch or lie within `gap` words of each other. */
-/* Sorts ranges by first word with insitu__radix_sort_u64 on (first << 32 | index) (qsort's calls
- * were most of insitu__octree_finish_delta: thousands of ranges a step); false when the keys do not fit or
- * out of memory (then the caller uses qsort). */
+/* Sorts ranges by first word with a radix sort on (first << 32 | index) (qsort's calls were
+ * most of insitu__octree_finish_delta: thousands of ranges a step); false when the keys do not
+ * fit or out of memory (then the caller uses qsort). */
 static bool radix_sort_ranges(insitu__word_range *r, size_t n, u64vec *keys)
 {
     if (n >= ((size_t)1 << 32))
@@ -152,7 +151,8 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap, u64vec *keys
 #define NODE_RANGE_GAP 4
 #define ENTRY_RANGE_GAP 4
 
-insitu_result insitu__octree_finish_delta(insitu__octree *t, insitu__octree_delta *delta, insitu__msg *m)
+insitu_result insitu__octree_finish_delta(insitu__octree *t, insitu__octree_delta *delta,
+                                          insitu__msg *m)
 {
     size_t node_words = 2 * (t->node_count - 1);
     size_t nn = t->dirty_nodes.n, ne = t->erange_count;

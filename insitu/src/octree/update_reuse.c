@@ -1,32 +1,31 @@
 /* octree/update_reuse.c -- where an update's lists go in the entries: reservations given up
  * and taken again, and the compaction that closes up what is left between them.
  *
- * REUSE. A list that outgrows its reservation moves (insitu__octree_relocate), and a leaf that splits or
- * merges away leaves its own; those words were holes for good, new reservations were appended
- * at the end of the entries, so the entries and their GPU buffer kept growing (at 1% of
- * 1,000,000 particles moved, 150,000 words a step: the GPU buffer regrown, a copy twice its
- * size, every 10 steps) until the update refused ("more holes than entries") and a rebuild
- * compacted them. Now a reservation given up goes to a free list by size class (floor(log2
- * words)), and a new one (a moved list, a split's children) is cut from the smallest class
- * whose every piece fits, or taken from a piece that holds at least what the list needs now
- * (`least`), else appended. A piece less than half again as big as asked is taken whole (the
- * list gets the room) rather than cut into a scrap; pieces under FREE_MIN words stay holes.
- * Neighbouring pieces are not joined, so scraps too small for what is asked still pile up,
- * slowly (test reuse_bounds_growth: a fifth of the words after 120 steps at leaf_threshold 16,
- * against one refused step at the 67th appending).
+ * REUSE. A list that outgrows its reservation moves (insitu__octree_relocate), and a leaf that
+ * splits or merges away leaves its own; those words were holes for good, new reservations were
+ * appended at the end of the entries, so the entries and their GPU buffer kept growing (the GPU
+ * buffer regrown, a copy twice its size, every few steps: docs/octree_notes.md) until the
+ * update refused ("more holes than entries") and a rebuild compacted them. Now a reservation
+ * given up goes to a free list by size class (floor(log2 words)), and a new one (a moved list,
+ * a split's children) is cut from the smallest class whose every piece fits, or taken from a
+ * piece that holds at least what the list needs now (`least`), else appended. A piece less than
+ * half again as big as asked is taken whole (the list gets the room) rather than cut into a
+ * scrap; pieces under FREE_MIN words stay holes. Neighbouring pieces are not joined, so scraps
+ * too small for what is asked still pile up, slowly (test octree_update.reuse_bounds_growth
+ * bounds them).
  *
- * COMPACTION. REUSE takes given-up reservations again, but scraps pile up: at 1% of 1,000,000
- * particles moved, the entries outgrew their GPU buffer's room (a sixteenth) at the 55th
- * update and the buffer was regrown (a copy twice its size: 0.6-0.8 s on llvmpipe, the new
- * pages faulted in), and outgrew their own array's quarter at the 207th (realloc: 0.5 s).
- * The reservations themselves grow too (a list that moves gets a quarter more), so compacting
- * alone left the entries over that room again 150 updates later. insitu__octree_compact slides
- * every leaf's reservation down over the holes before it, in the order they lie (so each moves
- * to a lower offset, in place: no second array), cut back to what a build would reserve for
- * its list now (LEAF SLACK; never under what the list takes, a list with holes its header and
- * span), and forgets the free pieces. The leaves and their lists (word for word, in their
- * order) stay; the links change, so the caller uploads the nodes and entries whole. Returns
- * false, the tree untouched, when out of memory (for the leaves' order). */
+ * COMPACTION. REUSE takes given-up reservations again, but scraps pile up: after enough updates
+ * the entries outgrow their GPU buffer's room (a sixteenth) and the buffer is regrown (a copy
+ * twice its size, the new pages faulted in), and later their own array's quarter (realloc):
+ * docs/octree_notes.md. The reservations themselves grow too (a list that moves gets a quarter
+ * more), so compacting alone left the entries over that room again some updates later.
+ * insitu__octree_compact slides every leaf's reservation down over the holes before it, in the
+ * order they lie (so each moves to a lower offset, in place: no second array), cut back to what
+ * a build would reserve for its list now (build.c's LEAF SLACK; never under what the list
+ * takes, a list with holes its header and span), and forgets the free pieces. The leaves and
+ * their lists (word for word, in their order) stay; the links change, so the caller uploads the
+ * nodes and entries whole. Returns false, the tree untouched, when out of memory (for the
+ * leaves' order). */
 #include "octree/octree_int.h"
 
 #define FREE_MIN 4

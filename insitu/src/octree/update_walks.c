@@ -2,24 +2,23 @@
  * walked down the tree, on the tree's threads.
  *
  * WALKS. An update walks each changed particle's old and new sphere down the tree (the
- * leaves it overlapped and overlaps, and the inner nodes on the way): most of its time at 1%
- * moved. The walks only read the tree, so the changed slots go in chunks of WALK_CHUNK, each
- * shared out between the build's threads (insitu__octree_build_threads; at least
+ * leaves it overlapped and overlaps, and the inner nodes on the way): most of its time when
+ * few particles moved. The walks only read the tree, so the changed slots go in chunks of
+ * WALK_CHUNK, each shared out between the build's threads (insitu__octree_build_threads; at least
  * WALK_PER_THREAD slots a thread) in pieces taken from a shared counter (a thread that could
  * not be started leaves its pieces to the others), every thread writing a record of each
  * particle it walked; the records are then applied on the calling thread (the nodes' counts
- * and marks, the leaves' edits). Each record applies the same whatever thread made it and in whatever order
- * (counts and sums add; the edits are sorted after), so the tree is the same for any count.
+ * and marks, the leaves' edits). Each record applies the same whatever thread made it and in
+ * whatever order (counts and sums add; the edits are sorted after), so the tree is the same
+ * for any count.
  * A record: slot | same leaves << 32 | has old << 33 | has new << 34, then the counts of old
  * inner nodes and old leaves, then of new ones (32 bits each, one word per pair), then those
  * nodes and leaves (an old walk's, then a new one's; no inner nodes when the leaves are the
- * same). On the 2-core CI machine (its two CPUs share a core's caches, and starting a thread
- * costs ~0.3 ms there) this took 1M particles at 1% moved from ~136 to ~125 ms an update and
- * did nothing at 150,000 (1,500 walks: 2.1 ms on one thread, 1.8-2.0 on two).
+ * same). (What the threads gain: docs/octree_notes.md.)
  *
- * WALK VIEW. walk_particle's time at 1M particles was not its arithmetic alone: a child_mask
- * for each inner node and another for each leaf that keeps a count sum (98% of them), and a
- * branch on each of a node's 8 children. Where the CPU has AVX-512, walk_view computes, at
+ * WALK VIEW. walk_particle's time is not its arithmetic alone: a child_mask for each inner
+ * node and another for each leaf that keeps a count sum (nearly all of them), and a branch on
+ * each of a node's 8 children. Where the CPU has AVX-512, walk_view computes, at
  * each inner node, the sphere against its 64 grandchildren at once (grand_mask: the cell cut
  * in quarters along each axis, distances squared per axis, then (x + y) + z for every
  * quarter, 8 lanes a compare). A child's bit is the or of its 8 grandchildren's bits, and a
@@ -31,10 +30,10 @@
  *     subtraction, or 0), and rounding is monotone, so its (x + y) + z is the least of its
  *     grandchildren's: within r^2 exactly when one of them is.
  * The walk reads the nodes through `view`, a word per node made at the start of each update
- * (link << 2 | CSUM << 1 | internal: 280 KB at 1M particles, not the nodes' 2 MB), and its
- * children go to the stack or the leaves without a branch on which. Its leaves and inner
- * nodes, and their order, are walk_particle's (test: octree_update.walk_view_same). At 1M
- * particles it took a walk from ~1.2 to ~0.75 us on this machine (a probe of 20,000 walks). */
+ * (link << 2 | CSUM << 1 | internal: a seventh of the nodes' bytes), and its children go to
+ * the stack or the leaves without a branch on which. Its leaves and inner nodes, and their
+ * order, are walk_particle's (test: octree_update.walk_view_same). (What it gains:
+ * docs/octree_notes.md.) */
 #include "octree/octree_int.h"
 
 #if HAVE_MASK_PASS_AVX512
@@ -251,7 +250,7 @@ static bool same_leaves(const u64vec *a, const u64vec *b)
 
 #define WALK_CHUNK 16384
 #define WALK_PER_THREAD 512
-#define WALK_PIECE 128         /* slots a thread takes at a time (insitu__run_parallel may start fewer) */
+#define WALK_PIECE 128         /* slots a thread takes at a time (fewer threads may start) */
 
 typedef struct walk_pass {
     const insitu__octree *t;
@@ -410,7 +409,7 @@ static bool replay_walks(insitu__octree *t, const u64vec *rec, u64vec *rem, u64v
 }
 
 /* Step 1 of an update over the changed slots, in chunks of WALK_CHUNK shared out between the
- * tree's threads (see the top of the file). False when out of memory. */
+ * tree's threads (WALKS above). False when out of memory. */
 bool insitu__octree_walk_changed(insitu__octree *t, const insitu__particle_set *prev,
                                  const insitu__particle_set *next, const uint32_t *list,
                                  size_t steps, u64vec *rem, u64vec *add,
