@@ -35,6 +35,15 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* The helpers below marked OUT_OF_LINE stay calls (a copy in each file that uses them), as
+ * they were when the octree was one file: inlined at their many call sites they made the
+ * build's loops larger, and the build slower. */
+#if defined(__GNUC__)
+#define OUT_OF_LINE static __attribute__((noinline, unused))
+#else
+#define OUT_OF_LINE static
+#endif
+
 #define NONE UINT32_MAX
 #define SPLIT_GAIN 4         /* 1 / (chance a ray through a cube crosses one octant) */
 #define MAX_DEPTH_LIMIT 21
@@ -147,7 +156,7 @@ static inline uint32_t *leaf_words(const insitu__octree *t, const onode *nd)
 
 /* A leaf's particles into out (room for its count); returns how many. Ascending from a list
  * with holes; a dense list's are in its own order (update_lists.c, DENSE LISTS). */
-static inline size_t leaf_live(const insitu__octree *t, const onode *nd, uint32_t *out)
+OUT_OF_LINE size_t leaf_live(const insitu__octree *t, const onode *nd, uint32_t *out)
 {
     const uint32_t *w = leaf_words(t, nd);
     size_t span = leaf_span(nd), n = 0;
@@ -174,7 +183,7 @@ typedef struct task {
     size_t off, count;
 } task;
 
-static inline bool grow(void **buf, size_t *cap, size_t need, size_t elem)
+OUT_OF_LINE bool grow(void **buf, size_t *cap, size_t need, size_t elem)
 {
     if (need <= *cap)
         return true;
@@ -203,7 +212,7 @@ static inline bool vec_push(u32vec *v, uint32_t x)
     return true;
 }
 
-static inline bool vec64_push(u64vec *v, uint64_t x)
+OUT_OF_LINE bool vec64_push(u64vec *v, uint64_t x)
 {
     if (v->n == v->cap && !grow((void **)&v->v, &v->cap, v->n + 1, sizeof *v->v))
         return false;
@@ -211,7 +220,7 @@ static inline bool vec64_push(u64vec *v, uint64_t x)
     return true;
 }
 
-static inline void note_dirty(insitu__octree *t, uint32_t node)
+OUT_OF_LINE void note_dirty(insitu__octree *t, uint32_t node)
 {
     if (!t->tracking || (t->nodes[node].flags & NODE_DIRTY))
         return;
