@@ -29,7 +29,9 @@ typedef enum insitu__fault {
 void insitu__set_fault(insitu__fault f);
 insitu__fault insitu__fault_now(void);
 
-/* ------------------------------------------------------------------ octree hooks (octree/testing_octree.c) */
+/* ------------------------------------------------------------------ octree hooks */
+
+/* Defined in octree/testing_octree.c. */
 
 /* Tests: 0 makes every later build use the scalar child-mask pass only, 1 the AVX2 one where
  * the CPU has it, 2 (the default) the AVX-512 one where it has that, else AVX2; the trees must

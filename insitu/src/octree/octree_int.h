@@ -36,8 +36,8 @@
 #include <string.h>
 
 /* The helpers below marked OUT_OF_LINE stay calls (a copy in each file that uses them), as
- * they were when the octree was one file: inlined at their many call sites they made the
- * build's loops larger, and the build slower. */
+ * GCC compiled them when the octree was one file: as static inline it inlined them at their
+ * many call sites, the build's loops a third larger. */
 #if defined(__GNUC__)
 #define OUT_OF_LINE static __attribute__((noinline, unused))
 #else
@@ -212,7 +212,7 @@ static inline bool vec_push(u32vec *v, uint32_t x)
     return true;
 }
 
-OUT_OF_LINE bool vec64_push(u64vec *v, uint64_t x)
+static inline bool vec64_push(u64vec *v, uint64_t x)
 {
     if (v->n == v->cap && !grow((void **)&v->v, &v->cap, v->n + 1, sizeof *v->v))
         return false;
