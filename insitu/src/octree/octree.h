@@ -43,7 +43,8 @@ typedef struct insitu__octree_leaf {
     const uint32_t *particles;
 } insitu__octree_leaf;
 typedef void (*insitu__leaf_fn)(void *user, const insitu__octree_leaf *leaf);
-/* Calls fn for every non-empty leaf of the CPU tree. */
+/* Calls fn for every non-empty leaf of the CPU tree (tests; octree/testing_octree.c, with the
+ * decoder below). */
 void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, void *user);
 /* Decodes a GPU encoding back into leaves (tests use it on buffers read back from GL).
  * Fails with a message if the encoding is malformed (index out of range, cycles). */

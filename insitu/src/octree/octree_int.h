@@ -464,11 +464,13 @@ bool insitu__octree_listed_root_same(const insitu__octree *t, const insitu__part
 
 /* ------------------------------------------------------------------ SIMD passes (simd_x86.c) */
 
+/* OCTREE_AVX2, OCTREE_AVX512: the compiler can build the AVX2 / AVX-512 code (GCC-style target
+ * attributes, x86); whether it runs is decided at run time, in simd_x86.c. */
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
-#define HAVE_MASK_PASS_AVX2 1
+#define OCTREE_AVX2 1
 #endif
-#if HAVE_MASK_PASS_AVX2 && defined(__GNUC__) && __GNUC__ >= 9 && defined(__x86_64__)
-#define HAVE_MASK_PASS_AVX512 1
+#if OCTREE_AVX2 && defined(__GNUC__) && __GNUC__ >= 9 && defined(__x86_64__)
+#define OCTREE_AVX512 1
 #endif
 
 /* Tests (insitu__octree_set_simd): 2, the default, the widest the CPU has; 1 AVX2 at most;

@@ -6,7 +6,7 @@
  */
 #include "octree/octree_int.h"
 
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
 #include <immintrin.h>
 #endif
 
@@ -16,7 +16,7 @@
  * scalar only (tests). */
 _Atomic int insitu__octree_simd = 2;
 
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
 static bool have_avx512(void)
 {
     return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
@@ -27,14 +27,14 @@ static bool have_avx512(void)
 /* The AVX-512 versions run: the CPU has them and the tests allow them. */
 static inline bool use_avx512(void)
 {
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
     return insitu__octree_simd >= 2 && have_avx512();
 #else
     return false;
 #endif
 }
 
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
 /* The AVX2 versions run (where no AVX-512 one does). */
 static inline bool use_avx2(void)
 {
@@ -96,7 +96,7 @@ static void mask_pass_scalar(const prel *P, const uint32_t *list, size_t n, cons
  * which squaring drops), so the masks are bit for bit the scalar ones; the tests compare
  * trees built with both (insitu__octree_set_simd). The pass is a large part of a build
  * (docs/octree_notes.md). */
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
 __attribute__((target("avx2")))
 static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const double lo[3],
                            const double mid[3], const double hi[3], uint8_t *mask,
@@ -135,7 +135,7 @@ static void mask_pass_avx2(const prel *P, const uint32_t *list, size_t n, const 
 }
 #endif
 
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
 /* Four particles at a time: their (x, y, z, r) loaded and transposed to one vector per
  * coordinate, so that each lane does one particle's child_mask with no shuffles in between
  * (the pass above spends most of its time in the permutations that line up one particle's
@@ -229,7 +229,7 @@ static void mask_pass_avx2x4(const prel *P, const uint32_t *list, size_t n, cons
 }
 #endif
 
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
 /* Eight particles at a time with AVX-512, where the CPU has it (F, BW, VL; chosen at run
  * time): their (x, y, z, r) loaded in pairs and transposed to one 8-lane vector per
  * coordinate by permutations, then lane by lane the same IEEE operations in the same order
@@ -309,13 +309,13 @@ static void mask_pass_avx512(const prel *P, const uint32_t *list, size_t n, cons
 void insitu__octree_mask_pass(const prel *P, const uint32_t *list, size_t n, const double lo[3],
                               const double mid[3], const double hi[3], uint8_t *mask, size_t cnt[8])
 {
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
     if (use_avx512()) {
         mask_pass_avx512(P, list, n, lo, mid, hi, mask, cnt);
         return;
     }
 #endif
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
     if (use_avx2()) {
         mask_pass_avx2x4(P, list, n, lo, mid, hi, mask, cnt);
         return;
@@ -349,7 +349,7 @@ static void scatter_scalar(const uint32_t *list, const uint8_t *mask, size_t n, 
     }
 }
 
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
 static const uint32_t pack_lanes[256] = {
     0x00000000u, 0x00000000u, 0x00000001u, 0x00000010u, 0x00000002u, 0x00000020u, 0x00000021u, 0x00000210u,
     0x00000003u, 0x00000030u, 0x00000031u, 0x00000310u, 0x00000032u, 0x00000320u, 0x00000321u, 0x00003210u,
@@ -421,7 +421,7 @@ static void scatter_avx2(const uint32_t *list, const uint8_t *mask, size_t n, ui
 void insitu__octree_scatter(const uint32_t *list, const uint8_t *mask, size_t n, uint32_t *dst,
                             size_t pos[8], const size_t cnt[8])
 {
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
     if (use_avx2()) {
         scatter_avx2(list, mask, n, dst, pos, cnt);
         return;
@@ -460,7 +460,7 @@ static inline bool scan_hits(uint64_t hit, const uint32_t *L, size_t j, const ui
     return true;
 }
 
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
 /* insitu__octree_scan_edits' loop, 16 words a step: a compare with every edit, the masks or'd. */
 __attribute__((target("avx512f,avx512bw,avx512vl,avx2,popcnt")))
 static size_t scan_avx512(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
@@ -502,7 +502,7 @@ static size_t scan_avx512(const uint32_t *L, size_t cnt, const uint32_t *E, size
 }
 #endif
 
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
 /* insitu__octree_scan_edits' loop, 8 words a step (AVX2). */
 __attribute__((target("avx2,popcnt")))
 static size_t scan_avx2(const uint32_t *L, size_t cnt, const uint32_t *E, size_t ne, size_t kr,
@@ -539,12 +539,12 @@ bool insitu__octree_scan_edits(const uint32_t *L, size_t cnt, const uint32_t *E,
         pos[i] = UINT32_MAX;
     size_t j = 0;
     bool ok = true;
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
     if (use_avx512())
         j = scan_avx512(L, cnt, E, ne, kr, pos, bad, found, &ok);
     else
 #endif
-#if HAVE_MASK_PASS_AVX2
+#if OCTREE_AVX2
     if (use_avx2())
         j = scan_avx2(L, cnt, E, ne, kr, pos, bad, found, &ok);
     else

@@ -36,7 +36,7 @@
  * docs/octree_notes.md.) */
 #include "octree/octree_int.h"
 
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
 #include <immintrin.h>
 #endif
 #include <float.h>
@@ -104,7 +104,7 @@ static bool walk_particle(const insitu__octree *t, const double c[3], double r, 
     return true;
 }
 
-#if HAVE_MASK_PASS_AVX512
+#if OCTREE_AVX512
 #define WALK_VIEW 1
 
 /* bit i + 4j + 16k: the sphere (p, r^2) overlaps quarter (i, j, k) of the cell at q (cells of
