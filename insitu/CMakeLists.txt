@@ -1,30 +1,46 @@
-# One file per subsystem; see DESIGN.md.
+# One concern per file, listed in the direction calls run (context -> scene / frame -> gl ->
+# points -> octree -> helpers); README.md "Layout" maps the folders.
 set(INSITU_SOURCES
-  src/context.c       # public API: create/destroy, errors and logging, step scheduling
-  src/scene.c         # insitu_set_grid / insitu_set_particles -> grid view, particle set
-  src/frame.c         # one camera: the renderer draws, frame -> EXR channels, write
-  src/params.c        # params file (inih) -> insitu__config
-  src/params_values.c # the params file's value parsers (numbers, lists, ranges, curves)
-  src/camera.c        # camera views, orbit, matrices
-  src/colormap.c      # built-in colormaps and ParaView JSON presets (cJSON)
-  src/transfer.c      # scalar scaling, ranges, opacity curves
-  src/gl/egl_context.c     # headless EGL display + OpenGL 4.5 core context
-  src/gl/gl_util.c         # one gl_check, shader compile/link, GL object count, uploads
-  src/gl/raycast.c         # GPU raycast of grid and particles: programs, grid, draw, passes
-  src/gl/particle_upload.c # the particle buffers: uploads of a points/ plan
-  src/gl/splat.c           # far-field splats (the paper's hybrid two-pass mode)
-  src/gl/testing_gl.c      # the renderer's test and bench hooks (testing.h)
-  src/points/slots.c       # CPU: id/slot matching, the change scan
-  src/points/coincidence.c # CPU: coincident particles merged, the table kept step to step
-  src/points/policy.c      # CPU: the update-or-rebuild cost model -> a plan
-  src/points/tree.c        # CPU: the octree's update and rebuild for the plan
-  src/points/point_words.c # CPU: the point words (gpu_layout.h) of a whole set
-  src/exr_writer.c    # OpenEXR (OpenEXRCore) output, temp file + rename
-  src/reference.c     # double-precision CPU reference renderer (tests, benchmark)
-  src/reference_particles.c # its particles: merged copy, BVH, the chords on a ray
-  src/octree.c        # point octree (CPU) and its GPU encoding
-  src/util.c          # messages, small helpers
-  src/testing.c       # test and benchmark hooks: fault injection, a context's renderer
+  src/context.c               # public API: create/destroy, errors and logging, step scheduling
+  src/scene.c                 # insitu_set_grid / insitu_set_particles -> grid view, particle set
+  src/frame.c                 # one camera: the renderer draws, frame -> EXR channels, write
+  src/params.c                # params file (inih) -> insitu__config
+  src/params_values.c         # the params file's value parsers (numbers, lists, ranges, curves)
+  src/camera.c                # camera views, orbit, matrices
+  src/colormap.c              # built-in colormaps and ParaView JSON presets (cJSON)
+  src/transfer.c              # scalar scaling, ranges, opacity curves
+  src/exr_writer.c            # OpenEXR (OpenEXRCore) output, temp file + rename
+  src/reference.c             # double-precision CPU reference renderer (tests, benchmark)
+  src/reference_particles.c   # its particles: merged copy, BVH, the chords on a ray
+  src/gl/egl_context.c        # headless EGL display + OpenGL 4.5 core context
+  src/gl/gl_util.c            # one gl_check, shader compile/link, GL object count, uploads
+  src/gl/raycast.c            # GPU raycast of grid and particles: programs, grid, draw, passes
+  src/gl/particle_upload.c    # the particle buffers: uploads of a points/ plan
+  src/gl/splat.c              # far-field splats (the paper's hybrid two-pass mode)
+  src/gl/testing_gl.c         # the renderer's test and bench hooks (testing.h)
+  src/points/slots.c          # CPU: id/slot matching, the change scan
+  src/points/coincidence.c    # CPU: coincident particles merged, the table kept step to step
+  src/points/policy.c         # CPU: the update-or-rebuild cost model -> a plan
+  src/points/tree.c           # CPU: the octree's update and rebuild for the plan
+  src/points/point_words.c    # CPU: the point words (gpu_layout.h) of a whole set
+  src/octree/root_box.c       # point octree: particle checks, root box
+  src/octree/build.c          # point octree: the build
+  src/octree/build_threads.c  # point octree: the threaded build, BUILD REUSE
+  src/octree/simd_x86.c       # point octree: AVX2 / AVX-512 passes and their dispatch
+  src/octree/update.c         # point octree: incremental update
+  src/octree/update_walks.c   # point octree: the update's walks (WALK VIEW)
+  src/octree/update_lists.c   # point octree: the update's list edits (DENSE LISTS, HOLES)
+  src/octree/update_apply.c   # point octree: list edits on threads (APPLY THREADS)
+  src/octree/update_reuse.c   # point octree: list reservations (REUSE, COMPACTION)
+  src/octree/update_ranges.c  # point octree: the update's word ranges (RANGE RUNS)
+  src/octree/encode.c         # point octree: GPU encoding
+  src/octree/auto.c           # point octree: leaf_threshold = auto
+  src/octree/testing_octree.c # point octree: test hooks
+  src/parallel.c              # threads for pieces of work
+  src/memory.c                # large allocations on huge pages
+  src/sort.c                  # integer sorts
+  src/util.c                  # messages, small helpers
+  src/testing.c               # test and benchmark hooks: fault injection, a context's renderer
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")
 
