@@ -1,7 +1,7 @@
 /* test_points.c -- points/ on the CPU alone (no EGL, no GL): the plan the renderer uploads.
  * Slot matching by id, coincidence merging, the update-or-rebuild choice from given cost
  * estimates (and its re-probe), and the point-word packing. */
-#include "../check.h"
+#include "check.h"
 #include "points/points.h"
 
 #include <stdint.h>
