@@ -32,7 +32,7 @@ find_package(cJSON REQUIRED CONFIG)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(INIH REQUIRED IMPORTED_TARGET inih)
 set(THREADS_PREFER_PTHREAD_FLAG ON)
-find_package(Threads REQUIRED)   # the octree build's threads (octree.c)
+find_package(Threads REQUIRED)   # the octree build's threads (insitu/src/parallel.c)
 
 if(INSITU_SANITIZE OR INSITU_FUZZ)
   # -fno-sanitize-recover: a UBSan finding ends the process (a failed test), not a line on stderr

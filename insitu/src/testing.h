@@ -33,6 +33,22 @@ insitu__fault insitu__fault_now(void);
 
 /* Defined in octree/testing_octree.c. */
 
+/* One leaf: its depth (root = 0; the root is always internal), its integer cell coordinates
+ * at that depth (0 .. 2^depth - 1 per axis, x/y/z) and its particles (ascending indices). */
+typedef struct insitu__octree_leaf {
+    int depth;
+    uint32_t coord[3];
+    size_t count;
+    const uint32_t *particles;
+} insitu__octree_leaf;
+typedef void (*insitu__leaf_fn)(void *user, const insitu__octree_leaf *leaf);
+/* Calls fn for every non-empty leaf of the CPU tree. */
+void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, void *user);
+/* Decodes a GPU encoding back into leaves (tests use it on buffers read back from GL).
+ * Fails with a message if the encoding is malformed (index out of range, cycles). */
+insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t node_words,
+                                               const uint32_t *entries, size_t entry_count,
+                                               insitu__leaf_fn fn, void *user, insitu__msg *m);
 /* Tests: 0 makes every later build use the scalar child-mask pass only, 1 the AVX2 one where
  * the CPU has it, 2 (the default) the AVX-512 one where it has that, else AVX2; the trees must
  * be identical. Process-wide. */

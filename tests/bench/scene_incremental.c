@@ -20,7 +20,7 @@
  * update_*: the renderer's own kind of lists (`lists`: dense, the default on every device,
  * unless --lists holes: insitu__renderer_set_list_holes); other_update_*: a third renderer
  * pinned to the other kind, timed in the same steps. first_*: the first timed step alone, the first update
- * after the renderers' build (the slack of octree.c's LEAF SLACK is for it).
+ * after the renderers' build (the slack of octree/build.c's LEAF SLACK is for it).
  * --ids: the particles carry ids (their index; the order never changes), so every step is
  * matched by id. --quick: 20,000 particles, 1% and 100%, 3 steps. Scene options --particles N,
  * --fraction F: that count, that fraction only; --build-threads N: the threads of the
@@ -30,9 +30,9 @@
  * J / 2 along each axis each step, as a simulation's particles do (`jitter` column: J).
  * update_max_ms, rebuild_max_ms: the slowest timed step after the first (a stall: a buffer
  * regrown; use --steps 100 or more to see the update's); compactions: the update steps that
- * closed up the entries (octree.c, COMPACTION); rebuild_fresh_ms: a fourth renderer pinned to
+ * closed up the entries (octree/update_reuse.c, COMPACTION); rebuild_fresh_ms: a fourth renderer pinned to
  * rebuilds that builds in memory of its own (insitu__renderer_set_fresh_builds: as before
- * octree.c's BUILD REUSE), timed in the same steps, so rebuild_ms against it is what building
+ * octree/build_threads.c's BUILD REUSE), timed in the same steps, so rebuild_ms against it is what building
  * in the old tree's memory saves. */
 #include "bench.h"
 #include "util.h"
@@ -66,7 +66,7 @@ static double timed_set(insitu__renderer *r, const insitu__particle_set *ps,
 
 /* What the list kind costs a frame (stderr only): a frame from the updated tree of each kind
  * (ru: the renderer's own kind, ro: the other) and from the rebuilt one (rr, no holes) at the
- * loop budget of each kind (on llvmpipe holes take a fifth off it: render_gl.c); 416x260
+ * loop budget of each kind (on llvmpipe holes take a fifth off it: gl/raycast.c); 416x260
  * pixels from the paper camera at balanced, wall ms, medians of 5 interleaved rounds. */
 static void render_cost(insitu__renderer *ru, insitu__renderer *ro, insitu__renderer *rr,
                         const insitu__render_settings *rs, size_t n)

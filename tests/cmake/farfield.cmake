@@ -1,4 +1,4 @@
-# Far-field splats: the paper's hybrid two-pass mode (splat_gl.c, splat_*.glsl).
+# Far-field splats: the paper's hybrid two-pass mode (insitu/src/gl/splat.c, shaders/splat_*.glsl).
 insitu_test_program(farfield gl/test_farfield.c
   beyond_all_equals_raycast single_splat_vs_reference near_far_split ordering_grid_slab
   grazing_box_face)

@@ -19,7 +19,7 @@
 
 #include <stdint.h>
 
-/* Colours on the GPU's 10-bit grid (render_gl.c packs them as unorms), so that these tests,
+/* Colours on the GPU's 10-bit grid (points/point_words.c packs them as unorms), so that these tests,
  * which bound the splat's and the raycast's geometry and opacity at 1e-4, see no colour
  * quantisation (tests/gl/test_particles.c measures that on arbitrary colours). */
 static double q10(double c)

@@ -105,7 +105,7 @@ static void gpu_matches_rebuild(void)
     su_done(&ren);
 }
 
-/* The lists edited in place (holes, octree.c's HOLES) uploaded as changed words: after every
+/* The lists edited in place (holes, octree/update_lists.c's HOLES) uploaded as changed words: after every
  * step every leaf read back from GL (its holes checked by the decoder: slots in order, the
  * last word a particle, the count right) holds the CPU tree's list, in order, and the sets
  * equal a fresh build's. Births grow lists past their reservation (a relocated list), deaths
@@ -225,8 +225,8 @@ static void update_lists_setting(void)
     su_done(&ren);
 }
 
-/* Matched by index, the coincidence check only looks at the changed particles (render_gl.c,
- * COINCIDENCE, STEP TO STEP): a particle moved exactly onto another (centre and radius) must
+/* Matched by index, the coincidence check only looks at the changed particles
+ * (points/coincidence.c, STEP TO STEP): a particle moved exactly onto another (centre and radius) must
  * still be merged (a rebuild of the merged set), and the steps after it go back to updating.
  * Deaths and births around it keep the kept table honest. */
 static void coincident_by_index(void)
@@ -616,7 +616,7 @@ static void auto_threshold(void)
         CHECK(u.leaf_threshold == cand[k]);
         /* the pick is made on the packed tree; a renderer that updates gives it the slack
          * (and its buffers their room) on top; the point buffers, made anew for more
-         * particles than they held (the second scene), get an eighth more (render_gl.c,
+         * particles than they held (the second scene), get an eighth more (gl/particle_upload.c,
          * GROWN BUFFERS) */
         size_t with = bytes_at_flags(&ps, u.leaf_threshold, INSITU__BUILD_SLACK);
         size_t grown = sc == 1 ? (16 * p.n) / 8 + (8 * p.n) / 8 : 0;
@@ -975,7 +975,7 @@ static void find_threads_same(void)
     free(fb);
 }
 
-/* A rebuild's point words (render_gl.c, REBUILT POINTS), written through the buffers'
+/* A rebuild's point words (gl/particle_upload.c, REBUILT POINTS), written through the buffers'
  * mappings on the tree's threads and, on the other renderer, through memory of its own and a
  * copy: read back from GL, both equal, word for word, the words the point layout defines,
  * computed here (centre and radius relative to the root cube in float, rgb as 10-bit unorms
@@ -1049,7 +1049,7 @@ static void rebuilt_points_exact(void)
     insitu__renderer_destroy(&ren[1]);
 }
 
-/* GROWN BUFFERS (render_gl.c): a renderer pinned to rebuilds makes its buffers the data's size;
+/* GROWN BUFFERS (gl/particle_upload.c): a renderer pinned to rebuilds makes its buffers the data's size;
  * when the data outgrows them (more particles) they are made anew with an eighth more, and
  * the rebuilds after that which fit (up to an eighth more particles, a few at a time, as a
  * simulation's births) keep them: the bytes stay. Frames are unaffected (the render tests). */
@@ -1255,7 +1255,7 @@ static void compaction_log_line(void)
     pl_free(&p);
 }
 
-/* REBUILD RE-PROBE (render_gl.c): the rebuild's estimate, refreshed only by rebuilds and first
+/* REBUILD RE-PROBE (points/policy.c): the rebuild's estimate, refreshed only by rebuilds and first
  * made by the cold first build, cannot keep the choice on updates for good. 20,000 particles,
  * 5% of them moved to where others are each step, 40 steps, the automatic choice. A step
  * updated by the estimate with a rebuild estimated under 4 times the update is "eligible";

@@ -601,7 +601,7 @@ static void list_overflow(void)
     su_done(&ren);
 }
 
-/* Rays that need several passes (llvmpipe's loop budget; render_gl.c): fine steps through a
+/* Rays that need several passes (llvmpipe's loop budget; gl/raycast.c): fine steps through a
  * grid and clustered particles, project and exact mode. Resuming must neither drop nor
  * repeat a particle: the image equals the one-pass-per-ray coarse rendering's accuracy
  * against the reference, and the pass count shows the resumption ran. */

@@ -2,6 +2,7 @@
 #include "util.h"
 #include "scene.h"
 #include "octree/octree.h"
+#include "testing.h"
 
 #include "check.h"
 
@@ -87,7 +88,7 @@ static void scene_random(scene *s, size_t n, int kind, double rlo, double rhi, u
     }
 }
 
-/* The canonical membership test (octree.c's header), written independently. */
+/* The canonical membership test (octree/octree_int.h, MEMBERSHIP), written independently. */
 static double axis_distance(double p, double lo, double hi)
 {
     if (p < lo)
@@ -149,7 +150,7 @@ static void leafset_add(leafset *ls, int depth, const uint32_t q[3], size_t coun
         fprintf(stderr, "out of memory\n");
         exit(1);
     }
-    if (count) {   /* a list is a set (octree.c, DENSE LISTS): kept ascending here */
+    if (count) {   /* a list is a set (octree/update_lists.c, DENSE LISTS): kept ascending here */
         memcpy(l->list, list, count * sizeof *list);
         qsort(l->list, count, sizeof *l->list, cmp_slot);
     }
@@ -615,7 +616,7 @@ static void root_box_fits(void)
             CHECK_EQ_INT(outside, 0);
             CHECK(size >= ext);
             /* The spheres' box snapped outwards to multiples of G = 2^(ilogb(ext) - 4), and the
-             * cube centred on it (octree.c, ROOT BOX): at most 2G = ext / 8 larger. */
+             * cube centred on it (octree/root_box.c, ROOT BOX): at most 2G = ext / 8 larger. */
             double g = ldexp(1.0, ilogb(ext) - 4), slo[3], shi[3], want = 0;
             for (int k = 0; k < 3; ++k) {
                 slo[k] = floor(lo[k] / g) * g;
@@ -765,7 +766,7 @@ static void encode_decode(void)
                    3u | ((g.nodes[2 * big_leaf_slot] >> 2) << 2), "with holes");
     corrupt_expect("empty slot with payload", &g, 2 * offset_leaf_slot, 0u, "payload");
     corrupt_expect("leaf with count 0", &g, 2 * leaf_slot, 1u, "outside");
-    {   /* a leaf list out of order is the same set (octree.c, DENSE LISTS); one particle twice
+    {   /* a leaf list out of order is the same set (octree/update_lists.c, DENSE LISTS); one particle twice
          * is not a set */
         uint32_t y = g.nodes[2 * big_leaf_slot + 1];
         uint32_t *e = malloc(g.entry_count * sizeof *e);

@@ -1,8 +1,8 @@
 /* test_octree_build.c -- the octree build against a plain reference build, word for word.
  *
- * octree.c's build is tuned (Morton order at the top, local index-ordered copies below 4096
- * particles, an AVX2 child-mask pass); what it produces is fixed by the rules at the top of
- * octree.c plus the order the blocks and lists are laid out in, which the GPU encoding
+ * The octree's build is tuned (Morton order at the top, local index-ordered copies below 4096
+ * particles, an AVX2 child-mask pass); what it produces is fixed by the rules in
+ * octree/octree_int.h (MEMBERSHIP, CPU TREE) plus the order the blocks and lists are laid out in, which the GPU encoding
  * carries: depth first, a node's 8 children in one block appended when it splits, the
  * children that are leaves at once (count <= T or at max_depth) written in child order right
  * after the split, the others built from the last child to the first. The reference here
@@ -64,7 +64,7 @@ static void buf_push(u32buf *b, uint32_t x)
     b->v[b->n++] = x;
 }
 
-/* The canonical membership test (octree.c's header). */
+/* The canonical membership test (octree/octree_int.h, MEMBERSHIP). */
 static bool in_cell(const insitu__particle_set *ps, size_t i, const double rmin[3], double size,
                     int depth, const uint32_t q[3])
 {

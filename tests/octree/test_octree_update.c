@@ -423,7 +423,7 @@ static void walk_view_same(void)
     pl_free(&p);
 }
 
-/* COMPACTION (octree.c): 10,000 particles at leaf_threshold 16, 120 steps of 1% moved to
+/* COMPACTION (octree/update_reuse.c): 10,000 particles at leaf_threshold 16, 120 steps of 1% moved to
  * where others are (the bench's steps), lists dense and with holes, compacted every 10th step.
  * A compaction keeps every leaf's list word for word, in its order (read raw before and
  * after), leaves no word outside a reservation, cuts the entries to within a tenth of a fresh

@@ -8,6 +8,7 @@
 #include "util.h"
 #include "scene.h"
 #include "octree/octree.h"
+#include "testing.h"
 
 #include <math.h>
 #include <stdio.h>

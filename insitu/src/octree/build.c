@@ -20,7 +20,7 @@
  * LEAF SLACK. A fresh build packs its lists end to end, so the first update after it found
  * no room in any list it edited: each moved to the end of the entries (a copy of most of them,
  * the entries and their GPU buffer grown, their new pages faulted in), and that first update
- * cost several rebuilds (docs/octree_notes.md). The automatic choice (render_gl.c) measured
+ * cost several rebuilds (docs/octree_notes.md). The automatic choice (points/policy.c) measured
  * that cost, rebuilt from then on and re-measured the same cost at every probe. A build for a
  * renderer that updates (INSITU__BUILD_SLACK) reserves each leaf of n particles
  * n + 2 + n / GAP_EVERY words, zeros after the list: the list rewritten with holes (a header

@@ -3,7 +3,8 @@
  * build_threads.c (the build), update.c with update_walks.c, update_lists.c, update_apply.c,
  * update_reuse.c and update_ranges.c (the incremental update), simd_x86.c (the vector passes),
  * encode.c (the GPU encoding), auto.c (leaf_threshold = auto); octree_int.h is private to
- * them, and testing_octree.c holds the hooks testing.h declares. */
+ * them, and testing_octree.c holds the hooks testing.h declares (the leaf iterators and the
+ * GPU decoder the tests check trees with among them). */
 #ifndef INSITU_OCTREE_OCTREE_H
 #define INSITU_OCTREE_OCTREE_H
 
@@ -33,24 +34,6 @@ typedef struct insitu__octree_gpu {
     double root_min[3];                    /* root cube, double */
     double root_size;
 } insitu__octree_gpu;
-
-/* One leaf: its depth (root = 0; the root is always internal), its integer cell coordinates
- * at that depth (0 .. 2^depth - 1 per axis, x/y/z) and its particles (ascending indices). */
-typedef struct insitu__octree_leaf {
-    int depth;
-    uint32_t coord[3];
-    size_t count;
-    const uint32_t *particles;
-} insitu__octree_leaf;
-typedef void (*insitu__leaf_fn)(void *user, const insitu__octree_leaf *leaf);
-/* Calls fn for every non-empty leaf of the CPU tree (tests; octree/testing_octree.c, with the
- * decoder below). */
-void insitu__octree_for_each_leaf(const insitu__octree *t, insitu__leaf_fn fn, void *user);
-/* Decodes a GPU encoding back into leaves (tests use it on buffers read back from GL).
- * Fails with a message if the encoding is malformed (index out of range, cycles). */
-insitu_result insitu__octree_gpu_for_each_leaf(const uint32_t *nodes, size_t node_words,
-                                               const uint32_t *entries, size_t entry_count,
-                                               insitu__leaf_fn fn, void *user, insitu__msg *m);
 
 insitu_result insitu__octree_build(const insitu__particle_set *ps, int leaf_threshold, int max_depth,
                                    insitu__octree **out, insitu__msg *m);
@@ -83,7 +66,7 @@ bool insitu__octree_slack(const insitu__octree *t);
 /* The threads its updates run on (its build's, at most 8). */
 int insitu__octree_threads(const insitu__octree *t);
 /* The room a renderer gives its node or entry buffer of `bytes` beyond them when the tree has
- * the slack (render_gl.c: growing a buffer copies it into one twice its size). Neither is
+ * the slack (gl/particle_upload.c: growing a buffer copies it into one twice its size). Neither is
  * counted in insitu__octree_build_auto's budget. */
 static inline size_t insitu__update_room(size_t bytes)
 {

@@ -4,6 +4,7 @@
  * never calls anything here.
  */
 #include "octree/octree_int.h"
+#include "testing.h"
 
 void insitu__octree_set_simd(int level)
 {

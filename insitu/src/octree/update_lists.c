@@ -29,7 +29,7 @@
  * first, its word count ("span"); it is a type-3 slot (encode.c). Slots must be below 2^31
  * (else the update declines). The shader goes through holes without counting them against its
  * loop budget, so a ray's passes end where they would on the fresh build's tree and frames stay
- * equal bit for bit; the holes' quarter is the room that budget leaves (render_gl.c).
+ * equal bit for bit; the holes' quarter is the room that budget leaves (gl/raycast.c).
  */
 #include "octree/octree_int.h"
 
@@ -82,7 +82,7 @@ static void u_notes_failed(updater *u)
  * finds one within GAP_EVERY / 2 words on average; an addition moves at most SHIFT_MAX words
  * to reach one (else the list is rewritten). A list keeps at most a quarter as many holes as
  * particles (removals make holes): the shader's loops go through them uncounted, and its
- * iteration budget (render_gl.c) leaves that quarter spare. */
+ * iteration budget (gl/raycast.c) leaves that quarter spare. */
 #define SHIFT_MAX 64
 
 /* First j in w[0 .. n) whose slot (the flag cleared) is >= v; n if none. Without branches on

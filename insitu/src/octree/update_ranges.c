@@ -147,7 +147,7 @@ static size_t coalesce(insitu__word_range *r, size_t n, size_t gap, u64vec *keys
 }
 
 /* Words: a gap this small between two changed ranges is uploaded rather than split in two
- * (each range is a flush of a mapped span, render_gl.c's upload_ranges). */
+ * (each range is a flush of a mapped span, gl/particle_upload.c's upload_ranges). */
 #define NODE_RANGE_GAP 4
 #define ENTRY_RANGE_GAP 4
 
