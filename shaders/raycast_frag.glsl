@@ -176,8 +176,7 @@ vec4 lut(float t)
     return mix(texelFetch(u_tf, i0, 0), texelFetch(u_tf, i1, 0), x - f);
 #else
     // The nearest of the table's u_tf_size entries: a linear lookup costs llvmpipe a second
-    // texel per channel (measured: 9% of the paper scene's frame at balanced) and changed its
-    // RMSE by 4e-8; EXACT_FILTER interpolates.
+    // texel per channel for no visible gain (docs/renderer_notes.md); EXACT_FILTER interpolates.
     return texelFetch(u_tf, int(clamp(t, 0.0, 1.0) * (u_tf_size - 1.0) + 0.5), 0);
 #endif
 }
@@ -395,9 +394,9 @@ float particle_tau_full(uint i, float d2)
 // llvmpipe runs 8 rays in lock step and executes every branch of every `if` for all of them,
 // so a march nested in a per-leaf loop costs, per leaf, the most steps any of the 8 rays
 // takes in its own leaf, and neighbouring rays fall out of step at the first leaf corner one
-// of them clips; the grid's steps were also cut at every leaf face. Measured on the paper
-// scene at balanced (insitu_bench --scene paper, side by side): 1.7x faster.
-const int CHUNK_LEAVES = 4;   // 1: 1.2x slower, 2 and 4 the same, 8: 1.15x slower
+// of them clips; the grid's steps were also cut at every leaf face (docs/renderer_notes.md
+// has the figures, and those of CHUNK_LEAVES).
+const int CHUNK_LEAVES = 4;
 float c_t[LOCAL_MAX];    // projection: ray parameter of the closest approach
 uint c_i[LOCAL_MAX];     // particle (during the walk)
 uint h_i[32];            // the walk's block of a leaf's list: its particles' words
