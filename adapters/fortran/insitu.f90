@@ -53,7 +53,8 @@ module insitu
         INSITU_ERR_OUT_OF_MEMORY = 2, INSITU_ERR_PARAMS = 3, INSITU_ERR_IO = 4, &
         INSITU_ERR_NO_DISPLAY = 5, INSITU_ERR_GL = 6, INSITU_ERR_CALL_ORDER = 7, &
         INSITU_ERR_EXR = 8, INSITU_ERR_COLORMAP = 9, INSITU_ERR_DISABLED = 10, &
-        INSITU_ERR_OVERFLOW = 11, INSITU_ERR_INTERNAL = 12
+        INSITU_ERR_OVERFLOW = 11, INSITU_ERR_INTERNAL = 12, INSITU_ERR_LIMIT = 13, &
+        INSITU_ERR_FORKED = 14
     ! insitu_dtype
     integer(c_int), parameter, public :: INSITU_FLOAT32 = 1, INSITU_FLOAT64 = 2
     ! insitu_log_level

@@ -65,7 +65,10 @@ typedef enum insitu_result {
     INSITU_ERR_COLORMAP = 9,         /* unknown colormap name or bad ParaView preset */
     INSITU_ERR_DISABLED = 10,        /* the context was disabled by an earlier error */
     INSITU_ERR_OVERFLOW = 11,        /* a size computation would overflow size_t */
-    INSITU_ERR_INTERNAL = 12         /* a bug in insitu: please report it */
+    INSITU_ERR_INTERNAL = 12,        /* a bug in insitu: please report it */
+    INSITU_ERR_LIMIT = 13,           /* beyond a documented limit: the work a step may do, or a
+                                        value beyond float's range (README "Reliability") */
+    INSITU_ERR_FORKED = 14           /* the context was created by another process (fork) */
 } insitu_result;
 
 /* Element types of arrays handed over by the simulation. */

@@ -57,6 +57,8 @@ const char *insitu_result_string(insitu_result r)
     case INSITU_ERR_DISABLED: return "INSITU_ERR_DISABLED: context disabled by an earlier error";
     case INSITU_ERR_OVERFLOW: return "INSITU_ERR_OVERFLOW: size overflow";
     case INSITU_ERR_INTERNAL: return "INSITU_ERR_INTERNAL: internal error";
+    case INSITU_ERR_LIMIT: return "INSITU_ERR_LIMIT: beyond a documented limit";
+    case INSITU_ERR_FORKED: return "INSITU_ERR_FORKED: context used in a forked process";
     }
     return "unknown insitu_result";
 }

@@ -11,11 +11,14 @@
 #include <fcntl.h>
 #include <inttypes.h>
 #include <limits.h>
+#include <pthread.h>
+#include <signal.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/types.h>
+#include <time.h>
 #include <unistd.h>
 
 /* State shared with OpenEXR's callbacks: our own fd (so that every write error, EFBIG and
@@ -174,12 +177,54 @@ static insitu_result check_image(const char *path, const insitu__exr_image *img,
         if (!c->data)
             return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                                 "EXR write '%s': channel '%s' has no data", path, c->name);
+        if (c->stride > INSITU__EXR_MAX_STRIDE)
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "EXR write '%s': channel '%s' has stride %zu (at most %d)", path,
+                                c->name, c->stride, INSITU__EXR_MAX_STRIDE);
         for (int j = 0; j < i; ++j)
             if (strcmp(img->channels[j].name, c->name) == 0)
                 return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                                     "EXR write '%s': channel '%s' appears twice", path, c->name);
     }
     return INSITU_OK;
+}
+
+/* A write past RLIMIT_FSIZE fails with EFBIG and also raises SIGXFSZ at the writing thread,
+ * whose default action ends the process. The process's disposition is the simulation's, not
+ * ours to change, so the signal is blocked on this thread for the length of the writes and,
+ * when a write of ours got EFBIG, the SIGXFSZ it raised is taken off the pending set
+ * (sigtimedwait, zero timeout) before the old mask comes back. A SIGXFSZ that was pending
+ * before is left alone. */
+typedef struct xfsz_guard {
+    sigset_t old;
+    bool active;
+    bool was_pending;
+} xfsz_guard;
+
+static void xfsz_block(xfsz_guard *g)
+{
+    sigset_t s, pend;
+    sigemptyset(&s);
+    sigaddset(&s, SIGXFSZ);
+    g->active = pthread_sigmask(SIG_BLOCK, &s, &g->old) == 0;
+    g->was_pending = sigpending(&pend) == 0 && sigismember(&pend, SIGXFSZ) == 1;
+}
+
+static void xfsz_restore(xfsz_guard *g, int os_errno)
+{
+    if (!g->active)
+        return;
+    sigset_t s, pend;
+    sigemptyset(&s);
+    sigaddset(&s, SIGXFSZ);
+    if (os_errno == EFBIG && !g->was_pending && !sigismember(&g->old, SIGXFSZ)) {
+        const struct timespec zero = {0, 0};
+        while (sigpending(&pend) == 0 && sigismember(&pend, SIGXFSZ) == 1) {
+            if (sigtimedwait(&s, NULL, &zero) < 0 && errno != EINTR)
+                break;
+        }
+    }
+    pthread_sigmask(SIG_SETMASK, &g->old, NULL);
 }
 
 /* Creates path + ".tmp.<pid>.<n>" with O_EXCL, so the file is ours and unique between the
@@ -376,11 +421,12 @@ static insitu_result write_pixels(exr_context_t ctx, const insitu__exr_image *im
         size_t n = (size_t)ci.height * w;
         for (int c = 0; c < enc.channel_count; ++c) {
             exr_coding_channel_info_t *ch = &enc.channels[c];
-            const float *data = img->channels[src[c]].data + row0 * w;
+            size_t st = img->channels[src[c]].stride ? img->channels[src[c]].stride : 1;
+            const float *data = img->channels[src[c]].data + row0 * w * st;
             if (ch->data_type == EXR_PIXEL_HALF) {
                 uint16_t *h = scratch + (size_t)c * slab;
                 for (size_t i = 0; i < n; ++i)
-                    h[i] = float_to_half(data[i]);
+                    h[i] = float_to_half(data[i * st]);
                 ch->user_bytes_per_element = 2;
                 ch->user_data_type = EXR_PIXEL_HALF;
                 ch->user_pixel_stride = 2;
@@ -389,8 +435,8 @@ static insitu_result write_pixels(exr_context_t ctx, const insitu__exr_image *im
             } else {
                 ch->user_bytes_per_element = 4;
                 ch->user_data_type = EXR_PIXEL_FLOAT;
-                ch->user_pixel_stride = 4;
-                ch->user_line_stride = (int32_t)(4 * w);
+                ch->user_pixel_stride = (int32_t)(4 * st);
+                ch->user_line_stride = (int32_t)(4 * w * st);
                 ch->encode_from_ptr = (const uint8_t *)data;
             }
         }
@@ -469,7 +515,7 @@ insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, 
     insitu_result res = check_image(path, img, m, &pixels);
     if (res != INSITU_OK)
         return res;
-    if (img->width > INT32_MAX / 4)
+    if (img->width > INT32_MAX / (4 * INSITU__EXR_MAX_STRIDE))
         return insitu__fail(m, INSITU_ERR_OVERFLOW, "EXR write '%s': image too wide", path);
 
     char *tmp = NULL;
@@ -477,7 +523,10 @@ insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, 
     res = create_temp(path, &tmp, &io.fd, m);
     if (res != INSITU_OK)
         return res;
+    xfsz_guard guard;
+    xfsz_block(&guard);
     res = encode(tmp, path, img, &io, m);
+    xfsz_restore(&guard, io.os_errno);
     if (res != INSITU_OK)
         goto fail;
     /* Durable before it becomes visible: a crash after rename must not leave a short frame. */

@@ -11,10 +11,15 @@ typedef enum insitu__compression {
 } insitu__compression;
 
 #define INSITU__EXR_MAX_CHANNELS 16
+#define INSITU__EXR_MAX_STRIDE 4
+
 
 typedef struct insitu__exr_channel {
     const char *name;          /* "R", "G", "B", "A", "Z", "grid.R", ... */
-    const float *data;         /* width*height values, row 0 at the top of the image */
+    const float *data;         /* width*height values, row 0 at the top of the image; value i
+                                  at data[i * stride] */
+    size_t stride;             /* floats between values: 0 or 1 planar, 4 for one of RGBA
+                                  interleaved (at most INSITU__EXR_MAX_STRIDE) */
     bool force_float;          /* write as FLOAT even when the image is half (Z) */
 } insitu__exr_channel;
 

@@ -14,15 +14,34 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Splits interleaved RGBA into planes for EXR. */
-static void planes(const float *rgba, size_t px, float *r, float *g, float *b, float *a)
+/* Host bytes a pixel of one frame, by whom (README "Reliability" has the measurement):
+ * the frame's own buffers here (interleaved RGBA, the grid and points layers, Z; the EXR
+ * writer reads the interleaved buffers in place, a chunk at a time), the GL renderer's
+ * readback scratch (render_gl.c: two RGBA float images) and its render targets (two or four
+ * RGBA32F images, kept between steps), which live in host memory on a software rasteriser
+ * (llvmpipe) and on the GPU otherwise. */
+size_t insitu__frame_host_bytes_per_pixel(const insitu__config *c, bool gl, bool software_gl)
 {
-    for (size_t i = 0; i < px; ++i) {
-        r[i] = rgba[4 * i];
-        g[i] = rgba[4 * i + 1];
-        b[i] = rgba[4 * i + 2];
-        a[i] = rgba[4 * i + 3];
+    unsigned layers = c->layers;
+    if (!c->grid_enabled || !c->particles_enabled)
+        layers &= ~(unsigned)(INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
+    bool split = layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
+    size_t b = 16 + (split ? 32 : 0) + ((layers & INSITU__LAYER_Z) ? 4 : 0);
+    if (gl) {
+        b += 32;
+        if (software_gl)
+            b += split ? 64 : 32;
     }
+    return b;
+}
+
+/* The first pixel of a frame's colour buffers that is not finite, or SIZE_MAX. */
+static size_t first_nonfinite(const float *v, size_t n)
+{
+    for (size_t i = 0; i < n; ++i)
+        if (!isfinite(v[i]))
+            return i;
+    return SIZE_MAX;
 }
 
 insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, double time,
@@ -37,7 +56,7 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
     if (!c->grid_enabled || !c->particles_enabled)
         layers &= ~(unsigned)(INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
     bool want_split = layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
-    size_t floats = px * 4 * (want_split ? 3 : 1) + px + (want_split ? 4 * px : 0) + 4 * px;
+    size_t floats = px * 4 + (want_split ? 8 * px : 0) + ((layers & INSITU__LAYER_Z) ? px : 0);
     float *mem = calloc(floats, sizeof(float));
     if (!mem)
         return insitu__set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "step %lld, camera %s: out of memory for a %dx%d frame",
@@ -50,10 +69,8 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
         fr.points_rgba = next;
         next += 4 * px;
     }
-    if (layers & INSITU__LAYER_Z) {
+    if (layers & INSITU__LAYER_Z)
         fr.depth = next;
-    }
-    next += px;
     insitu__msg m = {{0}};
     insitu_result r;
     double t0 = insitu__now_ms();
@@ -84,8 +101,22 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
         free(mem);
         return insitu__set_error(ctx, r, "step %lld, camera %s: %s", (long long)step, cam->name, m.text);
     }
-    /* planes for EXR */
-    float *pl = next;
+    /* The safety net under the input checks: a frame with NaN or Inf is no frame. */
+    const float *checked[4] = {fr.rgba, fr.grid_rgba, fr.points_rgba, fr.depth};
+    static const char *const checked_names[4] = {"RGBA", "grid.RGBA", "points.RGBA", "Z"};
+    for (int s = 0; s < 4; ++s) {
+        size_t per = s == 3 ? 1 : 4;
+        size_t bad = checked[s] ? first_nonfinite(checked[s], per * px) : SIZE_MAX;
+        if (bad != SIZE_MAX) {
+            free(mem);
+            size_t pix = bad / per;
+            return insitu__set_error(ctx, INSITU_ERR_LIMIT,
+                                     "step %lld, camera %s: the rendered %s holds NaN or Inf (first at pixel "
+                                     "%zu, %zu): an input beyond float's range (opacity, sigma, grid spacing or "
+                                     "values); no frame written", (long long)step, cam->name, checked_names[s],
+                                     pix % (size_t)cam->width, pix / (size_t)cam->width);
+        }
+    }
     insitu__exr_image img;
     memset(&img, 0, sizeof img);
     img.width = cam->width;
@@ -102,27 +133,16 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
                                             {"grid.R", "grid.G", "grid.B", "grid.A"},
                                             {"points.R", "points.G", "points.B", "points.A"}};
     const float *src[3] = {fr.rgba, fr.grid_rgba, fr.points_rgba};
-    float *plane_mem = NULL;
-    int nsets = 1 + ((layers & INSITU__LAYER_GRID) ? 1 : 0) + ((layers & INSITU__LAYER_POINTS) ? 1 : 0);
-    plane_mem = malloc(sizeof(float) * px * 4 * (size_t)nsets);
-    if (!plane_mem) {
-        free(mem);
-        return insitu__set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "step %lld, camera %s: out of memory for the EXR planes",
-                                 (long long)step, cam->name);
-    }
-    (void)pl;
-    int set = 0;
     for (int s = 0; s < 3; ++s) {
         if (s == 1 && !(layers & INSITU__LAYER_GRID)) continue;
         if (s == 2 && !(layers & INSITU__LAYER_POINTS)) continue;
-        float *base = plane_mem + (size_t)set * 4 * px;
-        planes(src[s], px, base, base + px, base + 2 * px, base + 3 * px);
+        /* interleaved: the writer reads every fourth float, no planar copy */
         for (int k = 0; k < 4; ++k) {
             img.channels[img.channel_count].name = names[s][k];
-            img.channels[img.channel_count].data = base + (size_t)k * px;
+            img.channels[img.channel_count].data = src[s] + k;
+            img.channels[img.channel_count].stride = 4;
             img.channel_count++;
         }
-        set++;
     }
     if (fr.depth) {
         img.channels[img.channel_count].name = "Z";
@@ -133,14 +153,12 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
     char file[512], path[4608];
     if (!insitu__expand_pattern(c->pattern, cam->name, step, c->step_digits, file, sizeof file) ||
         !insitu__join_path(c->directory, file, path, sizeof path)) {
-        free(plane_mem);
         free(mem);
         return insitu__set_error(ctx, INSITU_ERR_IO,
                                  "step %lld, camera %s: frame path too long", (long long)step, cam->name);
     }
     r = insitu__exr_write(path, &img, &m);
     *write_ms += insitu__now_ms() - t1;
-    free(plane_mem);
     free(mem);
     if (r != INSITU_OK)
         return insitu__set_error(ctx, r, "step %lld, camera %s: %s", (long long)step, cam->name, m.text);

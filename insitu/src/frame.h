@@ -3,6 +3,12 @@
 #define INSITU_FRAME_H
 
 #include "scene.h"
+#include "params.h"
+
+/* Host bytes a pixel a frame of config c costs while it is made (frame.c says by whom):
+ * gl: drawn by the GL renderer (not quality = reference); software_gl: its render targets
+ * are host memory (llvmpipe). */
+size_t insitu__frame_host_bytes_per_pixel(const insitu__config *c, bool gl, bool software_gl);
 
 /* Renders camera `ci` of ctx's config for `step` (the GL renderer has the step's scene
  * already; gv is the grid view, NULL without a grid, for the reference renderer) and writes

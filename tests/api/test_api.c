@@ -237,7 +237,7 @@ static void create_errors(void)
 
 static void result_strings(void)
 {
-    for (int r = 0; r <= INSITU_ERR_INTERNAL; ++r) {
+    for (int r = 0; r <= INSITU_ERR_FORKED; ++r) {
         const char *s = insitu_result_string((insitu_result)r);
         CHECK(s && !strncmp(s, "INSITU_", 7));
         for (int q = 0; q < r; ++q)

@@ -1,7 +1,8 @@
 # Never hurt the host (issue 8): bad input, failed create, GL/EGL faults, output failures,
 # on_error, dtype changes; separate contexts on separate threads.
 set(INSITU_ROBUST_CASES after_failed_create particle_arguments dtype_changes folder_missing_at_step
-  folder_not_creatable folder_not_writable file_size_limit disk_full on_error_disable gl_faults render_once
+  folder_not_creatable folder_not_writable file_size_limit
+  file_size_limit_default_signal disk_full on_error_disable gl_faults render_once
   gl_objects_counted)
 if(NOT INSITU_SANITIZE)
   # caps the address space with RLIMIT_AS, which AddressSanitizer's shadow memory cannot live with

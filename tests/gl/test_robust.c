@@ -24,8 +24,10 @@ static void (*const unused_su_[])(void) __attribute__((unused)) = {(void (*)(voi
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <sched.h>
 #include <signal.h>
+#include <time.h>
 #include <stdint.h>
 #include <sys/mount.h>
 #include <sys/resource.h>
@@ -536,6 +538,68 @@ static void file_size_limit(void)
     in_child(fsize_child);
 }
 
+/* The issue's reproducer: SIGXFSZ at its default action (which ends the process), a 256x256
+ * uncompressed frame over a 40960-byte RLIMIT_FSIZE. The step fails with EFBIG named, leaves
+ * no temporary file, and the process lives on with its disposition, signal mask and pending
+ * set as they were. A SIGXFSZ the simulation had pending before stays pending. */
+static void fsize_default_child(void)
+{
+    struct sigaction dfl, before, after;
+    memset(&dfl, 0, sizeof dfl);
+    dfl.sa_handler = SIG_DFL;
+    sigemptyset(&dfl.sa_mask);
+    CHECK(sigaction(SIGXFSZ, &dfl, NULL) == 0);
+    CHECK(sigaction(SIGXFSZ, NULL, &before) == 0);
+    sigset_t mask_before, mask_after, pend;
+    CHECK(pthread_sigmask(SIG_SETMASK, NULL, &mask_before) == 0);
+    insitu_context *ctx = make_in(dir, 256, 256, NULL);
+    if (!ctx)
+        return;
+    struct rlimit old, rl;
+    CHECK(getrlimit(RLIMIT_FSIZE, &old) == 0);
+    rl = old;
+    rl.rlim_cur = 40960;
+    CHECK(setrlimit(RLIMIT_FSIZE, &rl) == 0);
+    char f1[700];
+    frame_path(f1, sizeof f1, dir, 1);
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(ctx), strerror(EFBIG)), "'%s'", insitu_last_error(ctx));
+    CHECK(access(f1, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    CHECK_EQ_INT(count_files(dir, NULL), 0);
+    CHECK(sigaction(SIGXFSZ, NULL, &after) == 0);
+    CHECK(after.sa_handler == SIG_DFL && before.sa_handler == SIG_DFL);
+    CHECK(pthread_sigmask(SIG_SETMASK, NULL, &mask_after) == 0);
+    CHECK_EQ_INT(sigismember(&mask_after, SIGXFSZ), sigismember(&mask_before, SIGXFSZ));
+    CHECK(sigpending(&pend) == 0);
+    CHECK_EQ_INT(sigismember(&pend, SIGXFSZ), 0);
+    /* again with SIGXFSZ blocked by the simulation and one already pending: still no death,
+     * and its own pending signal is not taken from it */
+    sigset_t xs;
+    sigemptyset(&xs);
+    sigaddset(&xs, SIGXFSZ);
+    CHECK(pthread_sigmask(SIG_BLOCK, &xs, NULL) == 0);
+    CHECK(raise(SIGXFSZ) == 0);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_IO);
+    CHECK_EQ_INT(count_files(dir, NULL), 0);
+    CHECK(sigpending(&pend) == 0);
+    CHECK_EQ_INT(sigismember(&pend, SIGXFSZ), 1);
+    const struct timespec zero = {0, 0};
+    CHECK_EQ_INT(sigtimedwait(&xs, NULL, &zero), SIGXFSZ);
+    CHECK(pthread_sigmask(SIG_UNBLOCK, &xs, NULL) == 0);
+    /* the limit lifted: the next step writes again */
+    CHECK(setrlimit(RLIMIT_FSIZE, &old) == 0);
+    CHECK_EQ_INT(full_step(ctx, 3), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, NULL), 1);
+    insitu_destroy(&ctx);
+}
+
+static void file_size_limit_default_signal(void)
+{
+    fresh_dir("fsize_dfl");
+    in_child(fsize_default_child);
+}
+
 /* A full disk (ENOSPC) on a small tmpfs, mounted in a private mount namespace of a child so
  * that nothing outlives the test. */
 static void disk_full_child(void)
@@ -916,7 +980,8 @@ static void huge_frame(void)
 CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", particle_arguments},
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
-           {"file_size_limit", file_size_limit}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
+           {"file_size_limit", file_size_limit},
+           {"file_size_limit_default_signal", file_size_limit_default_signal}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
            {"gl_faults", gl_faults}, {"render_once", render_once},
            {"gl_objects_counted", gl_objects_counted},
            {"huge_frame", huge_frame})
