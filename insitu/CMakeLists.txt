@@ -16,6 +16,7 @@ set(INSITU_SOURCES
   src/reference_particles.c # its particles: merged copy, BVH, the chords on a ray
   src/octree.c        # point octree (CPU) and its GPU encoding
   src/util.c          # messages, small helpers
+  src/host.c          # what the host allows: the memory budget
   src/testing.c       # test and benchmark hooks: fault injection, a context's renderer
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")

@@ -4,6 +4,8 @@
 #define _POSIX_C_SOURCE 200809L
 #include "context_int.h"
 #include "frame.h"
+#include "host.h"
+#include "testing.h"
 #include "params.h"
 #include "scene.h"
 #include "util.h"
@@ -98,6 +100,42 @@ static void make_dirs(const char *path)
     }
 }
 
+/* Whether the largest frame of the config fits in what the host still allows. At create the
+ * whole cost counts; at a step (`at_step`) the renderer's render targets, kept between steps,
+ * are in use already and so counted by the budget itself. Frames are made one at a time, so
+ * the largest camera decides. Small frames skip the look (the budget costs a few file reads). */
+static insitu_result check_frame_memory(insitu_context *ctx, bool at_step, const char *what, insitu__msg *m)
+{
+    const insitu__config *c = &ctx->cfg;
+    bool gl = ctx->gl != NULL;
+    size_t bpp = insitu__frame_host_bytes_per_pixel(c, gl, gl && !at_step && ctx->software_gl);
+    int big = 0;
+    uint64_t most = 0;
+    for (int i = 0; i < c->camera_count; ++i) {
+        uint64_t px = (uint64_t)c->cameras[i].width * (uint64_t)c->cameras[i].height;
+        if (px > most) {
+            most = px;
+            big = i;
+        }
+    }
+    uint64_t need = most * bpp;
+    if (at_step && need < ((uint64_t)64 << 20) && !insitu__memory_budget_override())
+        return INSITU_OK;
+    insitu__memory_budget b;
+    insitu__memory_budget_get(&b);
+    if (!b.known || need <= b.bytes)
+        return INSITU_OK;
+    const insitu__camera *cam = &c->cameras[big];
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                        "%s[camera %s]: a %dx%d frame needs about %.1f MiB of host memory (%zu bytes a pixel: "
+                        "the frame%s%s), more than the %.1f MiB this process may still take (%s); lower "
+                        "width and height, drop [output] layers, or give the job more memory",
+                        what, cam->name, cam->width, cam->height, (double)need / 1048576.0, bpp,
+                        gl ? ", the GL readback" : "",
+                        gl && !at_step && ctx->software_gl ? " and the software rasteriser's render targets" : "",
+                        (double)b.bytes / 1048576.0, b.source);
+}
+
 static insitu_result create_fail(insitu_context *ctx, insitu_result r, const char *text)
 {
     snprintf(create_error, sizeof create_error, "%s", text);
@@ -176,9 +214,16 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
             return create_fail(ctx, r, m.text);
         insitu__log(ctx, INSITU_LOG_INFO, "insitu %s: OpenGL on EGL %s platform: %s", INSITU_VERSION_STRING,
                     insitu__gl_platform(ctx->gl), insitu__gl_renderer(ctx->gl));
+        const char *rs = insitu__gl_renderer(ctx->gl);
+        ctx->software_gl = rs && (strstr(rs, "llvmpipe") || strstr(rs, "softpipe") || strstr(rs, "swrast"));
     } else {
         insitu__log(ctx, INSITU_LOG_INFO, "insitu %s: quality = reference, CPU reference renderer",
                     INSITU_VERSION_STRING);
+    }
+    if ((r = check_frame_memory(ctx, false, "", &m)) != INSITU_OK) {
+        insitu__msg full;
+        insitu__fail(&full, r, "%s: %s", name, m.text);
+        return create_fail(ctx, r, full.text);
     }
     *out = ctx;
     return INSITU_OK;
@@ -291,6 +336,8 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: particles: %s", (long long)step, m.text));
     }
     st.upload_ms = insitu__now_ms() - t0;
+    if ((r = check_frame_memory(ctx, true, "", &m)) != INSITU_OK)
+        return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: %s", (long long)step, m.text));
     ctx->stats = st;
     insitu_result first = INSITU_OK;
     for (int ci = 0; ci < c->camera_count; ++ci) {

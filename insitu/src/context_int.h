@@ -15,6 +15,7 @@ struct insitu_context {
     insitu__config cfg;
     insitu__gl *gl;
     insitu__renderer *renderer;
+    bool software_gl;          /* the GL renderer is a software rasteriser (llvmpipe) */
     insitu_log_fn log;
     void *log_user;
     int log_level;

@@ -19,3 +19,15 @@ const insitu__renderer *insitu__context_renderer(const insitu_context *ctx)
 {
     return ctx ? ctx->renderer : NULL;
 }
+
+static _Thread_local uint64_t budget_override;
+
+void insitu__set_memory_budget(uint64_t bytes)
+{
+    budget_override = bytes;
+}
+
+uint64_t insitu__memory_budget_override(void)
+{
+    return budget_override;
+}

@@ -29,6 +29,11 @@ typedef enum insitu__fault {
 void insitu__set_fault(insitu__fault f);
 insitu__fault insitu__fault_now(void);
 
+/* Tests: the memory budget (host.c) is `bytes` on this thread instead of what the cgroup,
+ * /proc/meminfo and RLIMIT_AS say; 0 (the default) lets them speak. */
+void insitu__set_memory_budget(uint64_t bytes);
+uint64_t insitu__memory_budget_override(void);
+
 /* ------------------------------------------------------------------ octree hooks */
 
 /* Tests: 0 makes every later build use the scalar child-mask pass only, 1 the AVX2 one where

@@ -105,6 +105,23 @@ static insitu_context *make_in(const char *out_dir, int w, int h, const char *ex
     return ctx;
 }
 
+/* make_in's params, created without checking: the result, *out (NULL on failure). */
+static insitu_result try_make_in(const char *out_dir, int w, int h, const char *extra, insitu_context **out)
+{
+    char text[4096];
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\npixel_type = float\n"
+             "compression = none\n%s\n"
+             "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = %d\nheight = %d\n"
+             "[grid]\nopacity = 0:0, 1:8\n[particles]\nsigma = 40\n",
+             out_dir, extra ? extra : "", w, h);
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.params_name = "robust.ini";
+    *out = NULL;
+    return insitu_create(&d, out);
+}
+
 static float field[16 * 16 * 16];
 static double field64[16 * 16 * 16];
 static double px_[64], py_[64], pz_[64];
@@ -950,10 +967,20 @@ static void huge_child(void)
     for (int k = 0; k < 2; ++k) {
         char out[700];
         snprintf(out, sizeof out, "%s/huge%d", dir, sizes[k]);
-        insitu_context *ctx = make_in(out, sizes[k], sizes[k], "layers = Z, grid, points");
-        if (!ctx)
-            return;
-        insitu_result r = full_step(ctx, 1);
+        insitu_context *ctx = NULL;
+        insitu_result r = try_make_in(out, sizes[k], sizes[k], "layers = Z, grid, points", &ctx);
+        if (r != INSITU_OK) {
+            /* refused at create: the frame cannot fit the address space (the memory budget) */
+            printf("%dx%d float frame with Z, grid, points under an 8 GiB address space: create: %s: %s\n",
+                   sizes[k], sizes[k], insitu_result_string(r), insitu_last_error(NULL));
+            CHECK_EQ_INT(r, INSITU_ERR_OUT_OF_MEMORY);
+            CHECK_MSG(strstr(insitu_last_error(NULL), "RLIMIT_AS") && strstr(insitu_last_error(NULL), "[camera main]"),
+                      "'%s'", insitu_last_error(NULL));
+            CHECK(ctx == NULL);
+            CHECK(count_files(out, NULL) <= 0);
+            continue;
+        }
+        r = full_step(ctx, 1);
         printf("%dx%d float frame with Z, grid, points under an 8 GiB address space: %s: %s\n", sizes[k],
                sizes[k], insitu_result_string(r), insitu_last_error(ctx));
         CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY || r == INSITU_ERR_GL, "%s", insitu_result_string(r));
@@ -961,6 +988,25 @@ static void huge_child(void)
         CHECK_EQ_INT(count_files(out, NULL), 0);
         insitu_destroy(&ctx);
     }
+    /* The step's own failure paths, as before the budget existed: the test hook lifts the
+     * budget, so the 8192x8192 frame gets past create and fails inside the step (host or GL
+     * out of memory under the cap), with no file left. */
+    insitu__set_memory_budget((uint64_t)1 << 50);
+    {
+        char out[700];
+        snprintf(out, sizeof out, "%s/huge_unbudgeted", dir);
+        insitu_context *ctx = make_in(out, 8192, 8192, "layers = Z, grid, points");
+        if (!ctx)
+            return;
+        insitu_result r = full_step(ctx, 1);
+        printf("8192x8192 past the budget (test hook): step: %s: %s\n", insitu_result_string(r),
+               insitu_last_error(ctx));
+        CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY || r == INSITU_ERR_GL, "%s", insitu_result_string(r));
+        CHECK(strstr(insitu_last_error(ctx), "step 1"));
+        CHECK_EQ_INT(count_files(out, NULL), 0);
+        insitu_destroy(&ctx);
+    }
+    insitu__set_memory_budget(0);
     char out[700];
     snprintf(out, sizeof out, "%s/small", dir);
     insitu_context *ctx = make_in(out, 16, 16, "layers = Z, grid, points");
@@ -969,6 +1015,192 @@ static void huge_child(void)
     CHECK_EQ_INT(full_step(ctx, 2), INSITU_OK);
     CHECK_EQ_INT(count_files(out, ".exr"), 1);
     insitu_destroy(&ctx);
+}
+
+/* The memory budget with a simulated limit (the test hook): a frame that will not fit is
+ * refused at create naming the camera, its size, the bytes a pixel and the budget's source; one
+ * that fits is made; and a budget that shrinks between steps fails the step (no file), the
+ * next step with room again writes. */
+static void memory_budget_simulated(void)
+{
+    fresh_dir("budget_sim");
+    insitu__set_memory_budget((uint64_t)20 << 20);
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 1024, 1024, NULL, &ctx);
+    CHECK_EQ_INT(r, INSITU_ERR_OUT_OF_MEMORY);
+    CHECK(ctx == NULL);
+    const char *e = insitu_last_error(NULL);
+    CHECK_MSG(strstr(e, "robust.ini: [camera main]: a 1024x1024 frame needs about") && strstr(e, "bytes a pixel") &&
+                  strstr(e, "more than the 20.0 MiB") && strstr(e, "test hook"),
+              "'%s'", e);
+    CHECK_EQ_INT(try_make_in(dir, 256, 256, NULL, &ctx), INSITU_OK); /* 256x256: a few MiB */
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    insitu_destroy(&ctx);
+    insitu__set_memory_budget((uint64_t)1 << 30);
+    CHECK_EQ_INT(try_make_in(dir, 1024, 1024, NULL, &ctx), INSITU_OK);
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_OK);
+    insitu__set_memory_budget((uint64_t)8 << 20);
+    CHECK_EQ_INT(full_step(ctx, 3), INSITU_ERR_OUT_OF_MEMORY);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 3: [camera main]: a 1024x1024 frame"), "'%s'", insitu_last_error(ctx));
+    char f3[700];
+    frame_path(f3, sizeof f3, dir, 3);
+    CHECK(access(f3, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    insitu__set_memory_budget((uint64_t)1 << 30);
+    CHECK_EQ_INT(full_step(ctx, 4), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, ".exr"), 3);
+    insitu_destroy(&ctx);
+    insitu__set_memory_budget(0);
+}
+
+static uint64_t mapped_bytes(void)
+{
+    unsigned long long pages = 0;
+    FILE *f = fopen("/proc/self/statm", "r");
+    if (f) {
+        if (fscanf(f, "%llu", &pages) != 1)
+            pages = 0;
+        fclose(f);
+    }
+    return (uint64_t)pages * (uint64_t)sysconf(_SC_PAGESIZE);
+}
+
+/* A real limit: RLIMIT_AS 256 MiB above what is mapped once a context exists. A 4096x4096
+ * frame (over 1 GiB) is refused at create naming RLIMIT_AS; a 64x64 one is made. */
+static void budget_rlimit_child(void)
+{
+    insitu_context *warm = make_in(dir, 8, 8, NULL); /* EGL and llvmpipe mapped before the cap */
+    if (!warm)
+        return;
+    struct rlimit rl = {(rlim_t)(mapped_bytes() + ((uint64_t)256 << 20)), RLIM_INFINITY};
+    struct rlimit old;
+    CHECK(getrlimit(RLIMIT_AS, &old) == 0);
+    rl.rlim_max = old.rlim_max;
+    CHECK(setrlimit(RLIMIT_AS, &rl) == 0);
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(try_make_in(dir, 4096, 4096, NULL, &ctx), INSITU_ERR_OUT_OF_MEMORY);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "RLIMIT_AS") && strstr(insitu_last_error(NULL), "4096x4096"), "'%s'",
+              insitu_last_error(NULL));
+    CHECK(ctx == NULL);
+    CHECK_EQ_INT(full_step(warm, 1), INSITU_OK);
+    insitu_destroy(&warm);
+}
+
+static void memory_budget_rlimit(void)
+{
+    fresh_dir("budget_as");
+    in_child(budget_rlimit_child);
+}
+
+/* A real cgroup memory limit, where this machine lets the test make a cgroup (v2 with
+ * delegation, or v1's memory controller writable): a child joins a fresh cgroup limited to
+ * 256 MiB; its 4096x4096 frame (over 1 GiB) is refused at create naming the cgroup, instead of
+ * the kernel killing the process at the step. Skipped, saying why, where no cgroup can be made. */
+static char cg_dir[4600];
+
+static bool write_str(const char *path, const char *v)
+{
+    FILE *f = fopen(path, "w");
+    if (!f)
+        return false;
+    bool ok = fputs(v, f) >= 0;
+    ok = (fclose(f) == 0) && ok;
+    return ok;
+}
+
+static void budget_cgroup_child(void)
+{
+    char procs[4700], pid[32];
+    snprintf(procs, sizeof procs, "%s/cgroup.procs", cg_dir);
+    snprintf(pid, sizeof pid, "%d", (int)getpid());
+    if (!write_str(procs, pid)) {
+        printf("cannot join %s: %s\n", cg_dir, strerror(errno));
+        fflush(stdout);
+        _exit(77);
+    }
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 4096, 4096, NULL, &ctx);
+    CHECK_EQ_INT(r, INSITU_ERR_OUT_OF_MEMORY);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "cgroup") && strstr(insitu_last_error(NULL), "4096x4096"), "'%s'",
+              insitu_last_error(NULL));
+    insitu_destroy(&ctx);
+    CHECK_EQ_INT(try_make_in(dir, 64, 64, NULL, &ctx), INSITU_OK);
+    if (ctx)
+        CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    insitu_destroy(&ctx);
+}
+
+static void memory_budget_cgroup(void)
+{
+    fresh_dir("budget_cg");
+    char why[5200] = "";
+    FILE *f = fopen("/proc/self/cgroup", "r");
+    char line[4096], v1[4096] = "", v2[4096] = "";
+    bool have_v1 = false, have_v2 = false;
+    while (f && fgets(line, sizeof line, f)) {
+        line[strcspn(line, "\n")] = '\0';
+        char *c1 = strchr(line, ':'), *c2 = c1 ? strchr(c1 + 1, ':') : NULL;
+        if (!c2)
+            continue;
+        *c2 = '\0';
+        if (c1[1] == '\0' && line[0] == '0') {
+            snprintf(v2, sizeof v2, "%s", c2 + 1);
+            have_v2 = true;
+        } else if (strstr(c1 + 1, "memory")) {
+            snprintf(v1, sizeof v1, "%s", c2 + 1);
+            have_v1 = true;
+        }
+    }
+    if (f)
+        fclose(f);
+    const char *limit_file = NULL;
+    cg_dir[0] = '\0';
+    char base[4300];
+    snprintf(base, sizeof base, "/sys/fs/cgroup%s", strcmp(v2, "/") ? v2 : "");
+    char probe[4400];
+    snprintf(probe, sizeof probe, "%s/cgroup.controllers", base);
+    if (have_v2 && access(probe, R_OK) == 0) {
+        snprintf(cg_dir, sizeof cg_dir, "%s/insitu_test_%d", base, (int)getpid());
+        limit_file = "memory.max";
+    } else if (have_v1) {
+        snprintf(base, sizeof base, "/sys/fs/cgroup/memory%s", strcmp(v1, "/") ? v1 : "");
+        snprintf(cg_dir, sizeof cg_dir, "%s/insitu_test_%d", base, (int)getpid());
+        limit_file = "memory.limit_in_bytes";
+    } else {
+        check_skip("no cgroup memory controller in /proc/self/cgroup; memory_budget_simulated and "
+                   "memory_budget_rlimit cover the budget");
+    }
+    if (mkdir(cg_dir, 0755) != 0) {
+        snprintf(why, sizeof why, "cannot create a cgroup (%s: %s); memory_budget_simulated and "
+                 "memory_budget_rlimit cover the budget", cg_dir, strerror(errno));
+        check_skip(why);
+    }
+    char lf[4700];
+    snprintf(lf, sizeof lf, "%s/%s", cg_dir, limit_file);
+    if (!write_str(lf, "268435456")) {
+        snprintf(why, sizeof why, "cannot set %s: %s", lf, strerror(errno));
+        rmdir(cg_dir);
+        check_skip(why);
+    }
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        budget_cgroup_child();
+        fflush(NULL);
+        _exit(check_failures ? 1 : 0);
+    }
+    int status = 0;
+    CHECK(waitpid(pid, &status, 0) == pid);
+    for (int i = 0; i < 100 && rmdir(cg_dir) != 0 && errno == EBUSY; ++i)
+        usleep(10000);
+    if (WIFEXITED(status) && WEXITSTATUS(status) == 77)
+        check_skip("cannot move a process into the test's cgroup");
+    CHECK_MSG(WIFEXITED(status) && WEXITSTATUS(status) == 0, "child: %s %d",
+              WIFSIGNALED(status) ? "killed by signal" : "exit status",
+              WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
 }
 
 static void huge_frame(void)
@@ -984,4 +1216,5 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"file_size_limit_default_signal", file_size_limit_default_signal}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
            {"gl_faults", gl_faults}, {"render_once", render_once},
            {"gl_objects_counted", gl_objects_counted},
-           {"huge_frame", huge_frame})
+           {"huge_frame", huge_frame}, {"memory_budget_simulated", memory_budget_simulated},
+           {"memory_budget_rlimit", memory_budget_rlimit}, {"memory_budget_cgroup", memory_budget_cgroup})
