@@ -50,7 +50,7 @@ file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
 insitu_test_program(util unit/test_util.c overflow join_path)
 insitu_test_program(params unit/test_params.c
   roundtrip unknown_section unknown_key bad_value missing_required duplicate_camera
-  line_too_long defaults presets pattern_safety)
+  line_too_long defaults presets pattern_safety limits)
 insitu_test_program(exr unit/test_exr.c
   roundtrip_half roundtrip_float attributes compressions layers temp_file_and_rename
   unwritable_dir)

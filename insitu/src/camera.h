@@ -5,6 +5,7 @@
 #include "util.h"
 
 #define INSITU__MAX_CAMERAS 32
+#define INSITU__MAX_CAMERA_NAME 42   /* "camera " + 42 fills inih's section name */
 
 typedef struct insitu__camera {
     char name[64];

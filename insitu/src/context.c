@@ -12,12 +12,14 @@
 #include "gl/egl_context.h"
 #include "gl/renderer.h"
 
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 #include <sys/types.h>
+#include <unistd.h>
 
 static _Thread_local char create_error[sizeof(((insitu__msg *)0)->text)];
 
@@ -26,19 +28,25 @@ void insitu__log(insitu_context *ctx, insitu_log_level level, const char *fmt, .
     if (!ctx->log || (int)level > ctx->log_level)
         return;
     char buf[2048];
+    insitu__locale_saved ls;
+    insitu__locale_begin(&ls);
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
+    insitu__locale_end(&ls);
     ctx->log(ctx->log_user, level, buf);
 }
 
 insitu_result insitu__set_error(insitu_context *ctx, insitu_result r, const char *fmt, ...)
 {
+    insitu__locale_saved ls;
+    insitu__locale_begin(&ls);
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(ctx->error, sizeof ctx->error, fmt, ap);
     va_end(ap);
+    insitu__locale_end(&ls);
     insitu__log(ctx, INSITU_LOG_ERROR, "%s", ctx->error);
     return r;
 }
@@ -176,12 +184,14 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
     ctx->log_user = desc->log_user;
     ctx->log_level = desc->log_level ? (int)desc->log_level : INSITU_LOG_INFO;
     ctx->stats.step = -1;
+    ctx->pid = getpid();
     insitu__msg m = {{0}};
     char *text = NULL;
+    size_t text_len = 0;
     char base[4096] = "";
     const char *name = desc->params_name ? desc->params_name : "<params>";
     if (desc->params_path) {
-        insitu_result r = insitu__read_file(desc->params_path, &text, NULL, &m);
+        insitu_result r = insitu__read_params_file(desc->params_path, &text, &text_len, &m);
         if (r != INSITU_OK)
             return create_fail(ctx, r, m.text);
         name = desc->params_path;
@@ -196,7 +206,8 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
                 strcpy(base, "/");
         }
     }
-    insitu_result r = insitu__config_parse(text ? text : desc->params_text, name, base, &ctx->cfg, &m);
+    insitu_result r = text ? insitu__config_parse_n(text, text_len, name, base, &ctx->cfg, &m)
+                           : insitu__config_parse(desc->params_text, name, base, &ctx->cfg, &m);
     free(text);
     if (r != INSITU_OK)
         return create_fail(ctx, r, m.text);
@@ -234,14 +245,16 @@ void insitu_destroy(insitu_context **pctx)
     if (!pctx || !*pctx)
         return;
     insitu_context *ctx = *pctx;
-    if (ctx->gl) {
+    bool forked = ctx->pid != getpid();
+    if (ctx->gl && !forked) {
         insitu__gl_saved saved;
         if (insitu__gl_begin(ctx->gl, &saved, NULL) == INSITU_OK) {
             insitu__renderer_destroy(&ctx->renderer);
             insitu__gl_end(ctx->gl, &saved);
         }
     }
-    insitu__gl_close(&ctx->gl);
+    if (!forked)
+        insitu__gl_close(&ctx->gl); /* in a fork child the driver's state is the parent's: left alone */
     insitu__config_free(&ctx->cfg);
     free(ctx->attributes);
     free(ctx->pset.pos);
@@ -256,8 +269,16 @@ insitu_result insitu__check_context(insitu_context *ctx)
 {
     if (!ctx)
         return INSITU_ERR_INVALID_ARGUMENT;
+    /* A forked child has a copy of the context but not the driver's threads and GPU state
+     * behind it: an EGL call there hangs. Refuse instead. */
+    if (ctx->pid != getpid())
+        return insitu__set_error(ctx, INSITU_ERR_FORKED,
+                                 "this context was created by process %ld and is used in process %ld (a fork() "
+                                 "child): create a new context in the child; insitu_destroy there frees only "
+                                 "its host memory", (long)ctx->pid, (long)getpid());
     if (ctx->disabled)
         return INSITU_ERR_DISABLED;
+    ctx->error[0] = '\0'; /* the message is the last call's, not an old one */
     return INSITU_OK;
 }
 
@@ -313,6 +334,51 @@ insitu_result insitu_step(insitu_context *ctx, int64_t step, double time)
     return r;
 }
 
+/* The samples a ray needs to cross the scene (its box's diagonal over the ray step) must stay
+ * under INSITU__MAX_RAY_SAMPLES, so a tiny step fails the step at once instead of stalling the
+ * simulation for hours. The reference renderer does not step. */
+static insitu_result check_ray_work(insitu_context *ctx, const insitu__grid_view *gv, insitu__msg *m)
+{
+    const insitu__render_settings *rs = &ctx->cfg.render;
+    if (rs->quality == INSITU__QUALITY_REFERENCE)
+        return INSITU_OK;
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    if (gv) {
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = gv->origin[a] - 0.5 * gv->spacing[a];
+            hi[a] = gv->origin[a] + ((double)gv->dims[a] - 0.5) * gv->spacing[a];
+        }
+    } else if (rs->step_world > 0) {
+        const insitu__particle_set *ps = &ctx->pset;
+        for (size_t i = 0; i < ps->count; ++i)
+            for (int a = 0; a < 3; ++a) {
+                lo[a] = fmin(lo[a], ps->pos[3 * i + a] - ps->radius[i]);
+                hi[a] = fmax(hi[a], ps->pos[3 * i + a] + ps->radius[i]);
+            }
+    }
+    if (!(hi[0] >= lo[0]))
+        return INSITU_OK; /* particles alone: their steps come from the particles */
+    double d = 0;
+    for (int a = 0; a < 3; ++a)
+        d += (hi[a] - lo[a]) * (hi[a] - lo[a]);
+    d = sqrt(d);
+    double step = rs->step_world > 0 ? rs->step_world
+                                     : rs->step_voxels * fmin(gv->spacing[0], fmin(gv->spacing[1], gv->spacing[2]));
+    double samples = d / step;
+    if (samples <= INSITU__MAX_RAY_SAMPLES)
+        return INSITU_OK;
+    if (rs->step_world > 0)
+        return insitu__fail(m, INSITU_ERR_LIMIT,
+                            "[render] step_world = %g needs %.3g samples a ray to cross the %s (diagonal %g), "
+                            "more than the limit of %.0f a ray: raise step_world", rs->step_world, samples,
+                            gv ? "grid" : "particles", d, INSITU__MAX_RAY_SAMPLES);
+    return insitu__fail(m, INSITU_ERR_LIMIT,
+                        "[render] step = %g voxels (%g world units) needs %.3g samples a ray to cross the grid "
+                        "(%lld x %lld x %lld cells), more than the limit of %.0f a ray: raise step",
+                        rs->step_voxels, step, samples, (long long)gv->dims[0], (long long)gv->dims[1],
+                        (long long)gv->dims[2], INSITU__MAX_RAY_SAMPLES);
+}
+
 /* A due step with its inputs checked, our GL context current. */
 static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
 {
@@ -336,6 +402,8 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: particles: %s", (long long)step, m.text));
     }
     st.upload_ms = insitu__now_ms() - t0;
+    if ((r = check_ray_work(ctx, gvp, &m)) != INSITU_OK)
+        return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: %s", (long long)step, m.text));
     if ((r = check_frame_memory(ctx, true, "", &m)) != INSITU_OK)
         return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: %s", (long long)step, m.text));
     ctx->stats = st;

@@ -20,6 +20,7 @@ struct insitu_context {
     void *log_user;
     int log_level;
     bool disabled;
+    long pid;                  /* the creating process (getpid), for the fork check */
     char error[sizeof(((insitu__msg *)0)->text)];
     /* borrowed until the next insitu_step */
     bool grid_set;

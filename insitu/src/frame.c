@@ -7,6 +7,7 @@
 #include "exr_writer.h"
 #include "params.h"
 #include "reference.h"
+#include "testing.h"
 #include "gl/renderer.h"
 #include "util.h"
 
@@ -101,6 +102,8 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
         free(mem);
         return insitu__set_error(ctx, r, "step %lld, camera %s: %s", (long long)step, cam->name, m.text);
     }
+    if (insitu__fault_now() == INSITU__FAULT_NAN_PIXEL)
+        fr.rgba[4 * (px / 2) + 1] = NAN;
     /* The safety net under the input checks: a frame with NaN or Inf is no frame. */
     const float *checked[4] = {fr.rgba, fr.grid_rgba, fr.points_rgba, fr.depth};
     static const char *const checked_names[4] = {"RGBA", "grid.RGBA", "points.RGBA", "Z"};

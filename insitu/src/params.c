@@ -18,6 +18,10 @@
 #include <string.h>
 #include <strings.h>
 
+/* inih's section buffer (INI_MAX_SECTION, 50 bytes in ini.c, not in its header) keeps 49
+ * characters of a section name and cuts the rest without saying so. */
+#define INI_SECTION_MAX 49
+
 enum { SEC_NONE, SEC_OUTPUT, SEC_CAMERA, SEC_GRID, SEC_PARTICLES, SEC_RENDER };
 
 #define MAX_SEEN_KEYS 512
@@ -38,6 +42,7 @@ typedef struct parser {
     int camera_position_set[INSITU__MAX_CAMERAS];
     int camera_look_at_set[INSITU__MAX_CAMERAS];
     int camera_line[INSITU__MAX_CAMERAS];
+    int grid_opacity_line;
     char grid_cmap[4096];
     int grid_cmap_line;
     char particle_cmap[4096];
@@ -184,6 +189,11 @@ static void key_output(parser *p, const char *key, const char *v)
     }
 }
 
+static bool within_coord(const double v[3])
+{
+    return fabs(v[0]) <= INSITU__MAX_COORD && fabs(v[1]) <= INSITU__MAX_COORD && fabs(v[2]) <= INSITU__MAX_COORD;
+}
+
 static void key_camera(parser *p, int ci, const char *key, const char *v)
 {
     insitu__camera *cam = &p->cfg->cameras[ci];
@@ -191,16 +201,17 @@ static void key_camera(parser *p, int ci, const char *key, const char *v)
     snprintf(sec, sizeof sec, "camera %s", cam->name);
     double d;
     if (!strcmp(key, "position")) {
-        if (!insitu__parse_vec3(v, cam->position))
-            errorf(p, sec, key, "three numbers x, y, z", v);
+        if (!insitu__parse_vec3(v, cam->position) || !within_coord(cam->position))
+            errorf(p, sec, key, "three numbers x, y, z, each within +-1e30", v);
         p->camera_position_set[ci] = 1;
     } else if (!strcmp(key, "look_at")) {
-        if (!insitu__parse_vec3(v, cam->look_at))
-            errorf(p, sec, key, "three numbers x, y, z", v);
+        if (!insitu__parse_vec3(v, cam->look_at) || !within_coord(cam->look_at))
+            errorf(p, sec, key, "three numbers x, y, z, each within +-1e30", v);
         p->camera_look_at_set[ci] = 1;
     } else if (!strcmp(key, "up")) {
-        if (!insitu__parse_vec3(v, cam->up) || (cam->up[0] == 0 && cam->up[1] == 0 && cam->up[2] == 0))
-            errorf(p, sec, key, "three numbers x, y, z, not all zero", v);
+        if (!insitu__parse_vec3(v, cam->up) || !within_coord(cam->up) ||
+            (cam->up[0] == 0 && cam->up[1] == 0 && cam->up[2] == 0))
+            errorf(p, sec, key, "three numbers x, y, z, not all zero, each within +-1e30", v);
     } else if (!strcmp(key, "fov")) {
         if (!insitu__parse_double(v, &d) || !(d > 0 && d < 180))
             errorf(p, sec, key, "a vertical field of view in degrees, 0 < fov < 180", v);
@@ -256,13 +267,14 @@ static void key_grid(parser *p, const char *key, const char *v)
         if (!insitu__copy_str(c->grid_field, sizeof c->grid_field, insitu__skip_ws(v)))
             errorf(p, "grid", key, "a field name shorter than 128 bytes", v);
     } else if (!strcmp(key, "opacity")) {
+        p->grid_opacity_line = p->line;
         if (!insitu__parse_curve(v, &c->grid_tf))
             errorf(p, "grid", key,
                    "extinction per unit length: one number >= 0, or points t:xi, ... with t in "
                    "[0,1] non-decreasing (at most 64)", v);
     } else if (!strcmp(key, "opacity_scale")) {
-        if (!insitu__parse_double(v, &d) || !(d >= 0))
-            errorf(p, "grid", key, "a number >= 0", v);
+        if (!insitu__parse_double(v, &d) || !(d >= 0) || !(d <= INSITU__MAX_EXTINCTION))
+            errorf(p, "grid", key, "a number from 0 to 1e30", v);
         else
             c->grid_tf.opacity_scale = d;
     } else {
@@ -286,13 +298,13 @@ static void key_particles(parser *p, const char *key, const char *v)
         else
             c->radius_scale = d;
     } else if (!strcmp(key, "kappa")) {
-        if (!insitu__parse_double(v, &d) || !(d > 0) || !isfinite(d))
-            errorf(p, "particles", key, "a kernel sharpness > 0", v);
+        if (!insitu__parse_double(v, &d) || !(d >= 1e-6 && d <= 1e6))
+            errorf(p, "particles", key, "a kernel sharpness from 1e-6 to 1e6", v);
         else
             c->kappa = d;
     } else if (!strcmp(key, "sigma")) {
-        if (!insitu__parse_double(v, &d) || !(d >= 0) || !isfinite(d))
-            errorf(p, "particles", key, "a peak extinction per unit length >= 0", v);
+        if (!insitu__parse_double(v, &d) || !(d >= 0) || !(d <= INSITU__MAX_EXTINCTION))
+            errorf(p, "particles", key, "a peak extinction per unit length from 0 to 1e30", v);
         else
             c->sigma = d;
     } else if (!strcmp(key, "color_by")) {
@@ -339,8 +351,8 @@ static void key_render(parser *p, const char *key, const char *v)
             p->quality_set = 1;
         }
     } else if (!strcmp(key, "step")) {
-        if (!insitu__parse_double(v, &d) || !(d > 0) || !isfinite(d))
-            errorf(p, "render", key, "a ray step in voxels > 0", v);
+        if (!insitu__parse_double(v, &d) || !(d >= INSITU__MIN_STEP_VOXELS) || !isfinite(d))
+            errorf(p, "render", key, "a ray step in voxels >= 0.01 (finer steps only cost time)", v);
         r->step_voxels = d;
         p->render_set |= RK_STEP;
     } else if (!strcmp(key, "step_world")) {
@@ -384,8 +396,9 @@ static void key_render(parser *p, const char *key, const char *v)
         r->far_field_distance = d;
         p->render_set |= RK_FAR;
     } else if (!strcmp(key, "particle_step")) {
-        if (!insitu__parse_double(v, &d) || !(d > 0 && d <= 2))
-            errorf(p, "render", key, "a fraction of the smallest radius in a leaf, in (0, 2]", v);
+        if (!insitu__parse_double(v, &d) || !(d >= INSITU__MIN_PARTICLE_STEP && d <= 2))
+            errorf(p, "render", key,
+                   "a fraction of the smallest radius in a leaf, from 0.001 to 2 (finer steps only cost time)", v);
         r->particle_step = d;
         p->render_set |= RK_PSTEP;
     } else if (!strcmp(key, "reference_tolerance")) {
@@ -503,6 +516,20 @@ static void on_section(parser *p, const char *line)
     }
     memcpy(name, s, n);
     name[n] = '\0';
+    /* inih keeps section names of at most 49 bytes: "camera " and a name of 42 */
+    if (n > INI_SECTION_MAX) {
+        char what[300];
+        bool is_cam = n > 7 && !memcmp(name, "camera", 6) && isspace((unsigned char)name[6]);
+        if (is_cam)
+            snprintf(what, sizeof what, "camera name '%.40s...' is %zu characters long: at most %d (with one "
+                     "space after 'camera')", insitu__skip_ws(name + 6), strlen(insitu__skip_ws(name + 6)),
+                     INSITU__MAX_CAMERA_NAME);
+        else
+            snprintf(what, sizeof what, "section name [%.40s...] is %zu characters long: at most %d", name, n,
+                     INI_SECTION_MAX);
+        errorf(p, NULL, NULL, what, NULL);
+        return;
+    }
     int cam = -1;
     if (!strncmp(name, "camera", 6) && (name[6] == '\0' || isspace((unsigned char)name[6]))) {
         const char *cname = insitu__skip_ws(name + 6);
@@ -510,6 +537,7 @@ static void on_section(parser *p, const char *line)
             errorf(p, NULL, NULL, "[camera] needs a name: [camera NAME]", NULL);
             return;
         }
+
         for (const char *q = cname; *q; ++q)
             if (!(isalnum((unsigned char)*q) || *q == '_' || *q == '-' || *q == '.')) {
                 char what[200];
@@ -722,6 +750,17 @@ static insitu_result finish(parser *p)
         return insitu__fail(p->m, INSITU_ERR_PARAMS,
                             "%s:%d: [particles] range: expected lo > 0 with scale = log, got %g",
                             p->name, p->section_lines[SEC_PARTICLES], c->particle_tf.range[0]);
+    if (c->grid_enabled) {
+        double most = 0;
+        for (int i = 0; i < c->grid_tf.curve_count; ++i)
+            most = fmax(most, c->grid_tf.curve_xi[i]);
+        if (!(most * c->grid_tf.opacity_scale <= INSITU__MAX_EXTINCTION))
+            return insitu__fail(p->m, INSITU_ERR_PARAMS,
+                                "%s:%d: [grid] opacity: expected an extinction per unit length (times "
+                                "opacity_scale %g) up to 1e30 (the GPU computes in float), got %g",
+                                p->name, p->grid_opacity_line ? p->grid_opacity_line : p->section_lines[SEC_GRID],
+                                c->grid_tf.opacity_scale, most);
+    }
     apply_render(p);
     insitu_result r;
     if (c->grid_enabled &&
@@ -737,9 +776,26 @@ static insitu_result finish(parser *p)
 insitu_result insitu__config_parse(const char *text, const char *name, const char *base_dir,
                                    insitu__config *cfg, insitu__msg *m)
 {
+    return insitu__config_parse_n(text, text ? strlen(text) : 0, name, base_dir, cfg, m);
+}
+
+insitu_result insitu__config_parse_n(const char *text, size_t len, const char *name, const char *base_dir,
+                                     insitu__config *cfg, insitu__msg *m)
+{
     memset(cfg, 0, sizeof *cfg);
     if (!text)
         return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT, "params text is NULL");
+    if (len > INSITU__MAX_PARAMS_BYTES)
+        return insitu__fail(m, INSITU_ERR_PARAMS, "%s: %zu bytes of params: at most %zu (1 MiB)",
+                            name ? name : "<params>", len, INSITU__MAX_PARAMS_BYTES);
+    const char *nul = memchr(text, '\0', len);
+    if (nul) {
+        int line = 1;
+        for (const char *q = text; q < nul; ++q)
+            line += *q == '\n';
+        return insitu__fail(m, INSITU_ERR_PARAMS, "%s:%d: a NUL byte (at byte %zu): a params file is text",
+                            name ? name : "<params>", line, (size_t)(nul - text));
+    }
     parser *p = calloc(1, sizeof *p);
     if (!p)
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory parsing params");

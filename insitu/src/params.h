@@ -32,6 +32,13 @@ typedef enum insitu__on_error {
     INSITU__ON_ERROR_DISABLE = 1
 } insitu__on_error;
 
+/* Bounds on the work a step may do (README "Reliability"): the finest [render] step and
+ * particle_step the parser takes, and the most grid samples a ray may need to cross the scene
+ * (checked at each due step, when the grid's size is known, for step and step_world). */
+#define INSITU__MIN_STEP_VOXELS 0.01
+#define INSITU__MIN_PARTICLE_STEP 0.001
+#define INSITU__MAX_RAY_SAMPLES 65536.0
+
 typedef struct insitu__render_settings {
     insitu__quality quality;
     double step_voxels;        /* ray step in units of the smallest grid spacing */
@@ -94,6 +101,10 @@ typedef struct insitu__config {
  * On success *cfg owns params_text (a copy) and the colormaps; free with insitu__config_free. */
 insitu_result insitu__config_parse(const char *text, const char *name, const char *base_dir,
                                    insitu__config *cfg, insitu__msg *m);
+/* The same for len bytes at text (text[len] must be '\0'): a NUL byte within them and more
+ * than INSITU__MAX_PARAMS_BYTES are refused. */
+insitu_result insitu__config_parse_n(const char *text, size_t len, const char *name, const char *base_dir,
+                                     insitu__config *cfg, insitu__msg *m);
 void insitu__config_free(insitu__config *cfg);
 /* Expands an [output] pattern: {step} (zero padded to `digits`) and {camera}; no other
  * braces (the parser rejects them). The pattern is never used as a printf format.

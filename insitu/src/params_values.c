@@ -2,6 +2,7 @@
  * opacity curves (params_values.h). The keys and sections are params.c's. */
 #define _POSIX_C_SOURCE 200809L
 #include "params_values.h"
+#include "util.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -27,9 +28,14 @@ bool insitu__parse_double(const char *s, double *out)
         return true;
     }
     char *end;
+    insitu__locale_saved ls;
+    insitu__locale_begin(&ls); /* "0.5" whatever LC_NUMERIC the host set */
     errno = 0;
     double v = strtod(s, &end);
-    if (end == s || errno == ERANGE)
+    int e = errno;
+    insitu__locale_end(&ls);
+    /* ERANGE on underflow (1e-308) keeps the tiny value: the key's own bounds then say why */
+    if (end == s || (e == ERANGE && !(fabs(v) < 1.0)))
         return false;
     end = (char *)insitu__skip_ws(end);
     if (*end || !isfinite(v))
@@ -42,9 +48,13 @@ bool insitu__parse_int(const char *s, long lo, long hi, int *out)
 {
     s = insitu__skip_ws(s);
     char *end;
+    insitu__locale_saved ls;
+    insitu__locale_begin(&ls);
     errno = 0;
     long v = strtol(s, &end, 10);
-    if (end == s || errno == ERANGE)
+    int e = errno;
+    insitu__locale_end(&ls);
+    if (end == s || e == ERANGE)
         return false;
     end = (char *)insitu__skip_ws(end);
     if (*end || v < lo || v > hi)

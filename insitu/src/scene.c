@@ -15,6 +15,8 @@ static bool finite3(const double v[3])
     return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
 }
 
+static double value_at(insitu_dtype t, const void *base, size_t stride, size_t i);
+
 static size_t dtype_size(insitu_dtype t)
 {
     return t == INSITU_FLOAT64 ? 8 : t == INSITU_FLOAT32 ? 4 : 0;
@@ -43,6 +45,15 @@ insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *g)
     }
     if (!finite3(g->origin))
         return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT, "insitu_set_grid: origin is not finite");
+    for (int a = 0; a < 3; ++a) {
+        double lo = g->origin[a] - 0.5 * g->spacing[a], hi = g->origin[a] + ((double)g->dims[a] - 0.5) * g->spacing[a];
+        if (!(fabs(lo) <= INSITU__MAX_COORD && fabs(hi) <= INSITU__MAX_COORD))
+            return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
+                                     "insitu_set_grid: the grid spans %g to %g along axis %d (origin[%d] = %g, "
+                                     "spacing[%d] = %g, dims[%d] = %lld): world coordinates must stay within "
+                                     "+-1e30 (the GPU computes in float)",
+                                     lo, hi, a, a, g->origin[a], a, g->spacing[a], a, (long long)g->dims[a]);
+    }
     size_t es = dtype_size(g->dtype), bytes;
     if (!es)
         return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
@@ -97,13 +108,24 @@ insitu_result insitu_set_particles(insitu_context *ctx, const insitu_particles *
                 return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
                         "insitu_set_particles: radius_dtype %d is neither INSITU_FLOAT32 nor INSITU_FLOAT64",
                         (int)p->radius_dtype);
-            if (!insitu__mul_size(p->count, p->radius_stride ? p->radius_stride : rs, &tmp))
+            size_t rstride = p->radius_stride ? p->radius_stride : rs;
+            if (!insitu__mul_size(p->count, rstride, &tmp))
                 return insitu__set_error(ctx, INSITU_ERR_OVERFLOW,
                                          "insitu_set_particles: count times radius_stride overflows");
-        } else if (!(p->constant_radius > 0) || !isfinite(p->constant_radius)) {
+            /* as the header promises: every radius checked here, not at the step */
+            for (size_t i = 0; i < p->count; ++i) {
+                double r = value_at(p->radius_dtype, p->radius, rstride, i);
+                double scaled = r * ctx->cfg.radius_scale;
+                if (!(r > 0) || !(scaled <= INSITU__MAX_COORD) || !(scaled > 0))
+                    return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
+                                             "insitu_set_particles: radius[%zu] = %g%s: radii must be > 0 and, times "
+                                             "[particles] radius_scale (%g), at most 1e30", i, r,
+                                             isfinite(r) ? "" : " (not finite)", ctx->cfg.radius_scale);
+            }
+        } else if (!(p->constant_radius > 0) || !(p->constant_radius * ctx->cfg.radius_scale <= INSITU__MAX_COORD)) {
             return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
-                    "insitu_set_particles: constant_radius = %g, must be finite and > 0 when radius is NULL",
-                    p->constant_radius);
+                    "insitu_set_particles: constant_radius = %g, must be > 0 and, times [particles] radius_scale, "
+                    "at most 1e30 when radius is NULL", p->constant_radius);
         }
     }
     if (p->attribute_count && !p->attributes)
@@ -246,9 +268,10 @@ insitu_result insitu__scene_particles(insitu_context *ctx)
                                         p->radius_stride ? p->radius_stride : dtype_size(p->radius_dtype), i)
                              : p->constant_radius;
         r *= c->radius_scale;
-        if (!finite3(&ps->pos[3 * i]))
+        if (!finite3(&ps->pos[3 * i]) || !(fabs(ps->pos[3 * i]) <= INSITU__MAX_COORD) ||
+            !(fabs(ps->pos[3 * i + 1]) <= INSITU__MAX_COORD) || !(fabs(ps->pos[3 * i + 2]) <= INSITU__MAX_COORD))
             return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
-                                     "particle %zu: position (%g, %g, %g) is not finite", i,
+                                     "particle %zu: position (%g, %g, %g) is not finite or beyond +-1e30", i,
                                      ps->pos[3 * i], ps->pos[3 * i + 1], ps->pos[3 * i + 2]);
         if (!(r > 0) || !isfinite(r))
             return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,

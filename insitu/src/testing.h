@@ -24,7 +24,9 @@ typedef enum insitu__fault {
     INSITU__FAULT_CONTEXT_REFUSED = 1, /* eglCreateContext is asked for OpenGL 9.9 */
     INSITU__FAULT_SHADER_COMPILE = 2,  /* the fragment shader gets an #error line */
     INSITU__FAULT_SHADER_LINK = 3,     /* the program gets two fragment shaders with main() */
-    INSITU__FAULT_GL_OUT_OF_MEMORY = 4 /* GL checks after allocations see GL_OUT_OF_MEMORY */
+    INSITU__FAULT_GL_OUT_OF_MEMORY = 4, /* GL checks after allocations see GL_OUT_OF_MEMORY */
+    INSITU__FAULT_NAN_PIXEL = 5        /* frame.c: one pixel of a drawn frame becomes NaN (the
+                                          safety net before writing must catch it) */
 } insitu__fault;
 void insitu__set_fault(insitu__fault f);
 insitu__fault insitu__fault_now(void);

@@ -21,7 +21,9 @@ bool insitu__transfer_scale(const insitu__transfer *tf, double v, double *t)
         double llo = log10(lo > 0 ? lo : 1e-300), lhi = log10(hi > 0 ? hi : 1e-300);
         x = lhi > llo ? (log10(v) - llo) / (lhi - llo) : 0.5;
     } else {
-        x = hi > lo ? (v - lo) / (hi - lo) : 0.5;
+        /* halved, so that a range spanning +-1e308 does not overflow to inf (exact: halving
+         * a double loses nothing above the subnormals) */
+        x = hi > lo ? (0.5 * v - 0.5 * lo) / (0.5 * hi - 0.5 * lo) : 0.5;
     }
     if (!(x > 0.0)) x = 0.0;
     if (x > 1.0) x = 1.0;

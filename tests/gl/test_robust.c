@@ -122,6 +122,7 @@ static insitu_result try_make_in(const char *out_dir, int w, int h, const char *
     return insitu_create(&d, out);
 }
 
+static insitu_context *fork_ctx;
 static float field[16 * 16 * 16];
 static double field64[16 * 16 * 16];
 static double px_[64], py_[64], pz_[64];
@@ -1209,6 +1210,281 @@ static void huge_frame(void)
     in_child(huge_child);
 }
 
+
+/* ------------------------------------------------------------------ issue 23 */
+
+/* Creates from params_text with a log callback that keeps the last message. */
+static char last_log[4096];
+static void keep_log(void *user, insitu_log_level level, const char *msg)
+{
+    (void)user;
+    (void)level;
+    snprintf(last_log, sizeof last_log, "%s", msg);
+}
+
+static insitu_result create_text(const char *text, insitu_context **out)
+{
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.params_name = "robust.ini";
+    d.log = keep_log;
+    *out = NULL;
+    return insitu_create(&d, out);
+}
+
+/* The work a step may do is bounded: [render] step = 1e-9 is refused at create, naming the
+ * key and its limit; step_world = 1e-9 (its size only known with the grid) fails the step at
+ * once with INSITU_ERR_LIMIT naming the key and the limit a ray, instead of stalling the
+ * simulation for hours (the child is killed by an alarm after 60 s otherwise). */
+static void work_bounds_child(void)
+{
+    alarm(60);
+    char text[4096];
+    insitu_context *ctx = NULL;
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera main]\nposition = 0.5, 0.5, 3\n"
+             "look_at = 0.5, 0.5, 0.5\nwidth = 64\nheight = 48\n[grid]\n[render]\nstep = 1e-9\n", dir);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "[render] step") && strstr(insitu_last_error(NULL), ">= 0.01"), "'%s'",
+              insitu_last_error(NULL));
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera main]\nposition = 0.5, 0.5, 3\n"
+             "look_at = 0.5, 0.5, 0.5\nwidth = 64\nheight = 48\n[particles]\n[render]\nparticle_step = 1e-300\n", dir);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "particle_step") && strstr(insitu_last_error(NULL), "0.001"), "'%s'",
+              insitu_last_error(NULL));
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = f_{step}.exr\n[camera main]\n"
+             "position = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = 64\nheight = 48\n[grid]\n[particles]\n"
+             "[render]\nstep_world = 1e-9\n", dir);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_OK);
+    if (!ctx)
+        return;
+    double t0 = insitu__now_ms();
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_LIMIT);
+    CHECK_LE(insitu__now_ms() - t0, 5000.0);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 1: [render] step_world = 1e-09") &&
+                  strstr(insitu_last_error(ctx), "limit of 65536 a ray"),
+              "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(count_files(dir, NULL), 0);
+    insitu_destroy(&ctx);
+}
+
+static void work_bounds(void)
+{
+    fresh_dir("work");
+    in_child(work_bounds_child);
+}
+
+/* The params file is read only if it is a regular file of at most 1 MiB with no NUL byte:
+ * a FIFO (which blocked insitu_create forever), /dev/zero (which grew until memory ran out),
+ * a folder, a 2 MiB file and a file with a NUL byte before a [bogus] section are refused at
+ * once with a message naming what is wrong; a camera name over 42 characters names the limit. */
+static insitu_result create_path(const char *path)
+{
+    insitu_desc d = {0};
+    d.params_path = path;
+    insitu_context *ctx = NULL;
+    insitu_result r = insitu_create(&d, &ctx);
+    insitu_destroy(&ctx);
+    return r;
+}
+
+static void params_file_child(void)
+{
+    alarm(60);
+    char path[800];
+    snprintf(path, sizeof path, "%s/fifo.ini", dir);
+    CHECK(mkfifo(path, 0600) == 0);
+    CHECK_EQ_INT(create_path(path), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "is a FIFO: a params file must be a regular file"), "'%s'",
+              insitu_last_error(NULL));
+    CHECK_EQ_INT(create_path("/dev/zero"), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "'/dev/zero' is a device"), "'%s'", insitu_last_error(NULL));
+    CHECK_EQ_INT(create_path(dir), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "is a folder"), "'%s'", insitu_last_error(NULL));
+    /* 2 MiB: a valid params file padded with comments */
+    snprintf(path, sizeof path, "%s/big.ini", dir);
+    FILE *f = fopen(path, "w");
+    CHECK(f != NULL);
+    if (f) {
+        fprintf(f, "[output]\ndirectory = %s\n[camera main]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n", dir);
+        for (int i = 0; i < 2 * 1024 * 16; ++i)
+            fprintf(f, ";%062d\n", i);
+        fclose(f);
+    }
+    CHECK_EQ_INT(create_path(path), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "a params file may be at most 1048576 bytes"), "'%s'",
+              insitu_last_error(NULL));
+    /* a NUL byte: what follows it must not go unseen */
+    snprintf(path, sizeof path, "%s/nul.ini", dir);
+    f = fopen(path, "wb");
+    CHECK(f != NULL);
+    if (f) {
+        static const char body[] = "[camera main]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n\0\n[bogus]\nx = 1\n";
+        fwrite(body, 1, sizeof body - 1, f);
+        fclose(f);
+    }
+    CHECK_EQ_INT(create_path(path), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "nul.ini:5: a NUL byte"), "'%s'", insitu_last_error(NULL));
+    /* a camera name of 43 characters */
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(create_text("[camera abcdefghijklmnopqrstuvwxyzabcdefghijklmnopq]\nposition = 0,0,3\n"
+                             "look_at = 0,0,0\n[grid]\n", &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "is 43 characters long: at most 42"), "'%s'", insitu_last_error(NULL));
+    CHECK(!strstr(insitu_last_error(NULL), "missing required key"));
+}
+
+static void params_file_checks(void)
+{
+    fresh_dir("params_file");
+    in_child(params_file_child);
+}
+
+/* No NaN or Inf frame is ever returned as success: opacity 1e39 and sigma 1e39 are refused at
+ * create; a grid spacing of 1e300 at set_grid naming the field and the limit; a range spanning
+ * +-1e308 renders (it made the grid silently transparent); and a frame that holds a NaN pixel
+ * anyway (fault injection) fails the step, INSITU_ERR_LIMIT, no file, earlier frames intact. */
+static void float_range(void)
+{
+    fresh_dir("float_range");
+    char text[4096];
+    insitu_context *ctx = NULL;
+    const char *head = "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = 32\nheight = 24\n";
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n%s[grid]\nopacity = 1e39\n", dir, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "[grid] opacity") && strstr(insitu_last_error(NULL), "up to 1e30"), "'%s'",
+              insitu_last_error(NULL));
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n%s[grid]\nopacity = 1e20\nopacity_scale = 1e19\n", dir, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n%s[particles]\nsigma = 1e39\n", dir, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "[particles] sigma") && strstr(insitu_last_error(NULL), "1e30"), "'%s'",
+              insitu_last_error(NULL));
+    /* the grid's box beyond float */
+    ctx = make_in(dir, 32, 24, NULL);
+    if (!ctx)
+        return;
+    insitu_grid g = small_grid();
+    g.spacing[0] = 1e300;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "spacing[0] = 1e+300") && strstr(insitu_last_error(ctx), "+-1e30"), "'%s'",
+              insitu_last_error(ctx));
+    /* a particle beyond float, found at the step */
+    g = small_grid();
+    insitu_particles p = some_particles(4);
+    px_[2] = 1e31;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "particle 2") && strstr(insitu_last_error(ctx), "1e30"), "'%s'",
+              insitu_last_error(ctx));
+    /* a frame, then one with a NaN pixel: refused, nothing written, the first intact */
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    char f1[800], f2[800], f3[800];
+    frame_path(f1, sizeof f1, dir, 1);
+    frame_path(f2, sizeof f2, dir, 2);
+    frame_path(f3, sizeof f3, dir, 3);
+    size_t n1 = 0;
+    unsigned char *b1 = slurp(f1, &n1);
+    CHECK(b1 != NULL);
+    insitu__set_fault(INSITU__FAULT_NAN_PIXEL);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_LIMIT);
+    insitu__set_fault(INSITU__FAULT_NONE);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 2, camera main: the rendered RGBA holds NaN or Inf (first at pixel "
+                                              "0, 12)"), "'%s'", insitu_last_error(ctx));
+    CHECK(access(f2, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    CHECK(same_bytes(b1, n1, f1));
+    free(b1);
+    insitu_destroy(&ctx);
+    /* range = -1e308, 1e308 over float64 values of +-1e307: rendered, not transparent */
+    char out[700];
+    snprintf(out, sizeof out, "%s/range", dir);
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\npixel_type = float\n"
+             "%s[grid]\nrange = -1e308, 1e308\nopacity = 0:0, 1:8\n", out, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_OK);
+    if (!ctx)
+        return;
+    g = small_grid();
+    for (int i = 0; i < 16 * 16 * 16; ++i)
+        field64[i] = (double)(i % 16) / 8.0 * 1e307 - 0.5e307; /* t from 0.475 to 0.56 */
+    g.dtype = INSITU_FLOAT64;
+    g.values = field64;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 5, 0.0), INSITU_OK);
+    insitu_destroy(&ctx);
+    frame_path(f3, sizeof f3, out, 5);
+    insitu__exr_readback rb;
+    insitu__msg m;
+    CHECK_EQ_INT(insitu__exr_read(f3, &rb, &m), INSITU_OK);
+    const float *a = insitu__exr_find(&rb, "A");
+    double amax = 0;
+    for (size_t i = 0; a && i < 32 * 24; ++i)
+        amax = fmax(amax, a[i]);
+    CHECK_MSG(amax > 0.5, "the grid with range +-1e308 renders transparent: max alpha %g", amax);
+    insitu__exr_readback_free(&rb);
+}
+
+/* The smaller items: the camera's 1e200 and kappa's 1e-308 name their real limits; radii are
+ * checked at insitu_set_particles, as the header says; insitu_last_error is "" after a
+ * successful call; a context used in a fork() child fails at once (INSITU_ERR_FORKED), and
+ * insitu_destroy there returns, while the parent goes on. */
+static void fork_child_calls(void)
+{
+    alarm(30);
+    insitu_grid g = small_grid();
+    CHECK_EQ_INT(insitu_set_grid(fork_ctx, &g), INSITU_ERR_FORKED);
+    CHECK_EQ_INT(insitu_step(fork_ctx, 7, 0.0), INSITU_ERR_FORKED);
+    CHECK_MSG(strstr(insitu_last_error(fork_ctx), "fork() child") &&
+                  strstr(insitu_last_error(fork_ctx), "create a new context in the child"),
+              "'%s'", insitu_last_error(fork_ctx));
+    insitu_destroy(&fork_ctx);
+    CHECK(fork_ctx == NULL);
+}
+
+static void small_items(void)
+{
+    fresh_dir("small");
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(create_text("[camera c]\nposition = 1e200, 0, 0\nlook_at = 0,0,0\n[grid]\n", &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "position") && strstr(insitu_last_error(NULL), "within +-1e30") &&
+                  !strstr(insitu_last_error(NULL), "parallel"), "'%s'", insitu_last_error(NULL));
+    CHECK_EQ_INT(create_text("[camera c]\nposition = 0,0,3\nlook_at = 0,0,0\n[particles]\nkappa = 1e-308\n", &ctx),
+                 INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "kappa") && strstr(insitu_last_error(NULL), "from 1e-6 to 1e6"), "'%s'",
+              insitu_last_error(NULL));
+    ctx = make_in(dir, 16, 16, NULL);
+    if (!ctx)
+        return;
+    /* radii at set_particles */
+    insitu_particles p = some_particles(8);
+    double radii[8] = {0.05, 0.05, 0.05, -0.01, 0.05, 0.05, 0.05, 0.05};
+    p.radius = radii;
+    p.radius_dtype = INSITU_FLOAT64;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "insitu_set_particles: radius[3] = -0.01"), "'%s'", insitu_last_error(ctx));
+    radii[3] = NAN;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "radius[3]"), "'%s'", insitu_last_error(ctx));
+    /* last_error cleared after a successful call */
+    radii[3] = 0.05;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_MSG(!strcmp(insitu_last_error(ctx), ""), "an old message after a successful call: '%s'", insitu_last_error(ctx));
+    insitu_grid g = small_grid();
+    g.dims[1] = 0;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(insitu_last_error(ctx)[0] != '\0');
+    g = small_grid();
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(strlen(insitu_last_error(ctx)), 0);
+    CHECK_EQ_INT(insitu_step(ctx, 1, 0.0), INSITU_OK);
+    CHECK_EQ_INT(strlen(insitu_last_error(ctx)), 0);
+    /* fork: the child's calls fail at once; the parent's context goes on */
+    fork_ctx = ctx;
+    in_child(fork_child_calls);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, ".exr"), 2);
+    insitu_destroy(&ctx);
+}
+
 CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", particle_arguments},
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
@@ -1217,4 +1493,6 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"gl_faults", gl_faults}, {"render_once", render_once},
            {"gl_objects_counted", gl_objects_counted},
            {"huge_frame", huge_frame}, {"memory_budget_simulated", memory_budget_simulated},
-           {"memory_budget_rlimit", memory_budget_rlimit}, {"memory_budget_cgroup", memory_budget_cgroup})
+           {"memory_budget_rlimit", memory_budget_rlimit}, {"memory_budget_cgroup", memory_budget_cgroup},
+           {"work_bounds", work_bounds}, {"params_file_checks", params_file_checks}, {"float_range", float_range},
+           {"small_items", small_items})

@@ -299,7 +299,56 @@ static void pattern_safety(void)
     CHECK(!insitu__expand_pattern("{camera}{camera}{camera}", "abcdefghijklmnopqrstuvwxyz", 0, 0, out, 40));
 }
 
-CHECK_MAIN({"roundtrip", roundtrip}, {"unknown_section", unknown_section}, {"unknown_key", unknown_key},
+/* The limits a params file is held to (README "Reliability"): each refusal names the key and
+ * the real limit, not a misleading neighbour. */
+static void limits(void)
+{
+    /* the work a step may do */
+    expect_error(CAM "[grid]\n[render]\nstep = 1e-9\n", INSITU_ERR_PARAMS, "sim.ini:6: [render] step", ">= 0.01", NULL);
+    expect_error(CAM "[grid]\n[render]\nparticle_step = 1e-300\n", INSITU_ERR_PARAMS, "sim.ini:6: [render] particle_step",
+                 "from 0.001 to 2", NULL);
+    insitu__config c;
+    insitu__msg m = {{0}};
+    CHECK_EQ_INT(insitu__config_parse(CAM "[grid]\n[render]\nstep = 0.01\nparticle_step = 0.001\n", "sim.ini", "", &c, &m),
+                 INSITU_OK);
+    insitu__config_free(&c);
+    /* float's range */
+    expect_error("[camera c]\nposition = 1e200, 0, 0\nlook_at = 0,0,0\n[grid]\n", INSITU_ERR_PARAMS,
+                 "sim.ini:2: [camera c] position", "within +-1e30", NULL);
+    expect_error("[camera c]\nposition = 1, 0, 0\nlook_at = 0,-1e31,0\n[grid]\n", INSITU_ERR_PARAMS,
+                 "[camera c] look_at", "within +-1e30", NULL);
+    expect_error(CAM "[particles]\nkappa = 1e-308\n", INSITU_ERR_PARAMS, "sim.ini:5: [particles] kappa",
+                 "from 1e-6 to 1e6", "'1e-308'");
+    expect_error(CAM "[grid]\nopacity = 1e39\n", INSITU_ERR_PARAMS, "sim.ini:5: [grid] opacity", "up to 1e30", NULL);
+    expect_error(CAM "[grid]\nopacity = 0:0, 1:1e20\nopacity_scale = 1e20\n", INSITU_ERR_PARAMS, "sim.ini:5: [grid] opacity",
+                 "opacity_scale 1e+20", "got 1e+20");
+    expect_error(CAM "[grid]\nopacity_scale = inf\n", INSITU_ERR_PARAMS, "[grid] opacity_scale", "0 to 1e30", NULL);
+    expect_error(CAM "[particles]\nsigma = 1e39\n", INSITU_ERR_PARAMS, "sim.ini:5: [particles] sigma", "0 to 1e30", NULL);
+    /* the file itself: a camera name past inih's section buffer, a NUL byte, the size cap */
+    char text[4096];
+    const char *n42 = "abcdefghijklmnopqrstuvwxyzabcdefghijklmnop"; /* 42 */
+    snprintf(text, sizeof text, "[camera %s]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n", n42);
+    CHECK_EQ_INT(insitu__config_parse(text, "sim.ini", "", &c, &m), INSITU_OK);
+    if (c.camera_count == 1)
+        CHECK(!strcmp(c.cameras[0].name, n42));
+    insitu__config_free(&c);
+    snprintf(text, sizeof text, "[camera %sq]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n", n42);
+    expect_error(text, INSITU_ERR_PARAMS, "sim.ini:1:", "is 43 characters long: at most 42", NULL);
+    static const char with_nul[] = CAM "[grid]\n\0[bogus]\nkey = 1\n";
+    CHECK_EQ_INT(insitu__config_parse_n(with_nul, sizeof with_nul - 1, "sim.ini", "", &c, &m), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(m.text, "sim.ini:5: a NUL byte"), "'%s'", m.text);
+    size_t big = INSITU__MAX_PARAMS_BYTES + 1;
+    char *huge = malloc(big + 1);
+    if (huge) {
+        memset(huge, ';', big);
+        huge[big] = '\0';
+        CHECK_EQ_INT(insitu__config_parse(huge, "sim.ini", "", &c, &m), INSITU_ERR_PARAMS);
+        CHECK_MSG(strstr(m.text, "at most 1048576"), "'%s'", m.text);
+        free(huge);
+    }
+}
+
+CHECK_MAIN({"limits", limits}, {"roundtrip", roundtrip}, {"unknown_section", unknown_section}, {"unknown_key", unknown_key},
            {"bad_value", bad_value}, {"missing_required", missing_required},
            {"duplicate_camera", duplicate_camera}, {"line_too_long", line_too_long},
            {"defaults", defaults}, {"presets", presets}, {"pattern_safety", pattern_safety})
