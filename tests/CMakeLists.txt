@@ -71,7 +71,7 @@ insitu_test_program(particles gl/test_particles.c
   shader_features list_overflow multipass)
 insitu_test_program(api api/test_api.c
   bad_arguments step_before_grid create_errors result_strings version dims_overflow
-  frame_files every_n nan_counted_in_log no_display_message)
+  frame_files every_n nan_counted_in_log no_display_message locale_decimal_comma)
 
 # The public header compiles as C11 and as C++ with -Wall -Wextra -Werror.
 add_library(test_header_c OBJECT api/header_c.c)

@@ -1,10 +1,11 @@
 /* test_api.c -- the public API: bad arguments, call order, create errors, frames on disk. */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE
 #include "check.h"
 #include "util.h"
 #include "exr_read.h"
 
 #include <dirent.h>
+#include <locale.h>
 #include <stdint.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -416,7 +417,65 @@ static void no_display_message(void)
     }
 }
 
-CHECK_MAIN({"bad_arguments", bad_arguments}, {"step_before_grid", step_before_grid},
+/* A decimal-comma locale set by the host: the params' numbers still parse ("0.5" is a half),
+ * messages and log lines still write "0.5", and the process's locale is as the host left it.
+ * de_DE.UTF-8 is taken from the system, else made with localedef into the test's own folder
+ * (LOCPATH) from the system's locale sources; the test is skipped, saying why, without them. */
+static bool numbers_with_points(const char *s, const char *after)
+{
+    const char *p = strstr(s, after);
+    if (!p)
+        return false;
+    p += strlen(after);
+    while (*p >= '0' && *p <= '9')
+        p++;
+    return *p == '.';
+}
+
+static void locale_decimal_comma(void)
+{
+    fresh_dir("locale");
+    if (!setlocale(LC_ALL, "de_DE.UTF-8")) {
+        char locdir[700], cmd[1600];
+        snprintf(locdir, sizeof locdir, "%s/locales", INSITU_TEST_TMP);
+        mkdir(locdir, 0777);
+        snprintf(cmd, sizeof cmd, "localedef -i de_DE -f UTF-8 '%s/de_DE.UTF-8' >/dev/null 2>&1", locdir);
+        if (access("/usr/share/i18n/locales/de_DE", R_OK) != 0 || system(cmd) != 0)
+            check_skip("no de_DE.UTF-8 locale: `locale -a` lacks it and localedef could not make one from "
+                       "/usr/share/i18n/locales (Debian's locales package)");
+        setenv("LOCPATH", locdir, 1);
+        if (!setlocale(LC_ALL, "de_DE.UTF-8"))
+            check_skip("de_DE.UTF-8 made by localedef does not load");
+    }
+    CHECK_MSG(!strcmp(localeconv()->decimal_point, ","), "decimal point '%s'", localeconv()->decimal_point);
+    log_record lr;
+    memset(&lr, 0, sizeof lr);
+    insitu_context *ctx = make("[camera other]\nposition = 3.25, 0.5, 0.5\nlook_at = 0.5, 0.5, 0.5\nfov = 42.5\n"
+                               "width = 8\nheight = 8\n[render]\nstep = 0.75\n", &lr);
+    if (!ctx)
+        return;
+    insitu_grid g = small_grid();
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.5), INSITU_OK);
+    CHECK_MSG(numbers_with_points(lr.last, "upload ") && numbers_with_points(lr.last, "render "), "log line '%s'", lr.last);
+    insitu_destroy(&ctx);
+    /* a message with a number the library formats */
+    char text[1024];
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera c]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n"
+             "opacity = 0:0, 1:2.5e20\nopacity_scale = 1e20\n", dir);
+    insitu_desc d = {0};
+    d.params_text = text;
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "got 2.5e+20"), "'%s'", insitu_last_error(NULL));
+    /* the host's locale untouched, on this thread and process-wide */
+    CHECK_MSG(!strcmp(localeconv()->decimal_point, ","), "decimal point '%s' after insitu", localeconv()->decimal_point);
+    CHECK(uselocale((locale_t)0) == LC_GLOBAL_LOCALE);
+    const char *now = setlocale(LC_NUMERIC, NULL);
+    CHECK_MSG(now && !strcmp(now, "de_DE.UTF-8"), "LC_NUMERIC '%s'", now ? now : "(null)");
+    setlocale(LC_ALL, "C");
+}
+
+CHECK_MAIN({"locale_decimal_comma", locale_decimal_comma}, {"bad_arguments", bad_arguments}, {"step_before_grid", step_before_grid},
            {"create_errors", create_errors}, {"result_strings", result_strings}, {"version", version},
            {"dims_overflow", dims_overflow}, {"frame_files", frame_files}, {"every_n", every_n},
            {"nan_counted_in_log", nan_counted_in_log}, {"no_display_message", no_display_message})
