@@ -3,6 +3,7 @@
  * camera). What the simulation hands over is checked in scene.c, frames are made in frame.c. */
 #define _POSIX_C_SOURCE 200809L
 #include "context_int.h"
+#include "exr_writer.h"
 #include "frame.h"
 #include "host.h"
 #include "testing.h"
@@ -20,6 +21,9 @@
 #include <sys/stat.h>
 #include <sys/types.h>
 #include <unistd.h>
+
+/* A dead writer's temporary file younger than this is left alone (exr_writer.h says why). */
+#define INSITU__STALE_MIN_AGE_S 120.0
 
 static _Thread_local char create_error[sizeof(((insitu__msg *)0)->text)];
 
@@ -214,6 +218,23 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
     if (ctx->cfg.log_level >= 0)
         ctx->log_level = ctx->cfg.log_level;
     make_dirs(ctx->cfg.directory);
+    {
+        const char *cams[INSITU__MAX_CAMERAS];
+        for (int i = 0; i < ctx->cfg.camera_count; ++i)
+            cams[i] = ctx->cfg.cameras[i].name;
+        insitu__stale_report rep;
+        insitu__exr_remove_stale(ctx->cfg.directory, ctx->cfg.pattern, cams, ctx->cfg.camera_count,
+                                 INSITU__STALE_MIN_AGE_S, &rep);
+        if (rep.removed)
+            insitu__log(ctx, INSITU_LOG_INFO,
+                        "removed %d stale temporary frame file(s) of dead processes from '%s' (%.1f MiB; "
+                        "first '%s')", rep.removed, ctx->cfg.directory, (double)rep.bytes / 1048576.0, rep.first);
+        if (rep.kept_recent)
+            insitu__log(ctx, INSITU_LOG_INFO,
+                        "kept %d temporary frame file(s) in '%s' whose process is not alive here but which "
+                        "changed within %d s (perhaps another machine's writer); a later run removes them",
+                        rep.kept_recent, ctx->cfg.directory, (int)INSITU__STALE_MIN_AGE_S);
+    }
     if (ctx->cfg.render.quality != INSITU__QUALITY_REFERENCE) {
         insitu__gl_saved saved;
         insitu__gl_save(&saved);

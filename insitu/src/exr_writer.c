@@ -1,12 +1,13 @@
 /* exr_writer.c -- OpenEXR (OpenEXRCore) output, temp file + rename. The reader the tests use
  * is tests/support/exr_read.c. */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE
 #define _FILE_OFFSET_BITS 64
 #include "exr_writer.h"
 #include "util.h"
 
 #include <openexr.h>
 
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <inttypes.h>
@@ -17,6 +18,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <sys/types.h>
 #include <time.h>
 #include <unistd.h>
@@ -225,6 +227,114 @@ static void xfsz_restore(xfsz_guard *g, int os_errno)
         }
     }
     pthread_sigmask(SIG_SETMASK, &g->old, NULL);
+}
+
+/* Whether name is a frame name the [output] pattern makes: {step} as an optional '-' and
+ * digits, {camera} as one of the cameras' names. */
+static bool frame_name_matches(const char *pat, const char *name, const char *const *cameras, int ncam)
+{
+    while (*pat) {
+        if (!strncmp(pat, "{step}", 6)) {
+            const char *s = name;
+            if (*s == '-')
+                s++;
+            if (*s < '0' || *s > '9')
+                return false;
+            /* digits are greedy but the pattern may go on with digits: try each split */
+            for (const char *e = s; *e >= '0' && *e <= '9'; ++e)
+                if (frame_name_matches(pat + 6, e + 1, cameras, ncam))
+                    return true;
+            return false;
+        }
+        if (!strncmp(pat, "{camera}", 8)) {
+            for (int i = 0; i < ncam; ++i) {
+                size_t l = strlen(cameras[i]);
+                if (!strncmp(name, cameras[i], l) && frame_name_matches(pat + 8, name + l, cameras, ncam))
+                    return true;
+            }
+            return false;
+        }
+        if (*pat != *name)
+            return false;
+        pat++;
+        name++;
+    }
+    return *name == '\0';
+}
+
+/* Digits only, at least one, into *v (false on overflow). */
+static bool all_digits(const char *s, size_t n, unsigned long long *v)
+{
+    if (n == 0 || n > 19)
+        return false;
+    unsigned long long x = 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (s[i] < '0' || s[i] > '9')
+            return false;
+        x = x * 10 + (unsigned long long)(s[i] - '0');
+    }
+    *v = x;
+    return true;
+}
+
+void insitu__exr_remove_stale(const char *dir, const char *pattern, const char *const *cameras, int ncam,
+                              double min_age_s, insitu__stale_report *rep)
+{
+    memset(rep, 0, sizeof *rep);
+    int dfd = open(dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (dfd < 0)
+        return;
+    DIR *dp = fdopendir(dfd);
+    if (!dp) {
+        close(dfd);
+        return;
+    }
+    time_t now = time(NULL);
+    struct dirent *e;
+    while ((e = readdir(dp))) {
+        const char *name = e->d_name;
+        /* <frame>.tmp.<pid>.<n>, as create_temp names them */
+        const char *dot2 = strrchr(name, '.');
+        if (!dot2 || dot2 == name)
+            continue;
+        const char *dot1 = dot2 - 1;
+        while (dot1 > name && *dot1 != '.')
+            dot1--;
+        unsigned long long pid, n;
+        if (*dot1 != '.' || !all_digits(dot1 + 1, (size_t)(dot2 - dot1 - 1), &pid) ||
+            !all_digits(dot2 + 1, strlen(dot2 + 1), &n) || pid == 0 || pid > (unsigned long long)INT_MAX)
+            continue;
+        size_t frame_len = (size_t)(dot1 - name);
+        if (frame_len < 5 || strncmp(dot1 - 4, ".tmp", 4) != 0)
+            continue;
+        frame_len -= 4;
+        char frame[512];
+        if (frame_len == 0 || frame_len >= sizeof frame)
+            continue;
+        memcpy(frame, name, frame_len);
+        frame[frame_len] = '\0';
+        if (!frame_name_matches(pattern, frame, cameras, ncam))
+            continue;
+        struct stat st;
+        if (fstatat(dfd, name, &st, AT_SYMLINK_NOFOLLOW) != 0 || !S_ISREG(st.st_mode) || st.st_uid != geteuid())
+            continue;
+        /* a live process's (ours included), or one that kill cannot judge (EPERM: alive) */
+        if ((pid_t)pid == getpid() || kill((pid_t)pid, 0) == 0 || errno != ESRCH)
+            continue;
+        /* The pid is dead here, but a writer on another machine sharing the folder has pids of
+         * its own: a file that changed recently is left for a later create. */
+        if (difftime(now, st.st_mtime) < min_age_s) {
+            rep->kept_recent++;
+            continue;
+        }
+        if (unlinkat(dfd, name, 0) == 0) {
+            if (rep->removed == 0)
+                snprintf(rep->first, sizeof rep->first, "%s", name);
+            rep->removed++;
+            rep->bytes += (uint64_t)st.st_size;
+        }
+    }
+    closedir(dp);
 }
 
 /* Creates path + ".tmp.<pid>.<n>" with O_EXCL, so the file is ours and unique between the

@@ -44,6 +44,21 @@ typedef struct insitu__exr_image {
  * "insitu.time" (double), "worldToCamera", "worldToNDC" (m44f), "insitu.params" (string),
  * "insitu.camera" (string), "software". Premultiplied alpha, as EXR requires. */
 insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, insitu__msg *m);
+/* Temporary files of writers that died (killed mid-frame) in the output folder. */
+typedef struct insitu__stale_report {
+    int removed;               /* files removed */
+    uint64_t bytes;            /* their size */
+    int kept_recent;           /* dead pid here but changed within min_age_s: left alone */
+    char first[320];           /* the first one removed, for the log */
+} insitu__stale_report;
+/* Removes from `dir` the temporary files insitu__exr_write leaves when its process is killed
+ * mid-frame: exactly FRAME.tmp.PID.N where FRAME is a name `pattern` makes for one of the
+ * cameras, a regular file (not a link) of ours, whose PID is not a live process (kill(pid, 0)
+ * says ESRCH; never our own pid) and which has not changed for min_age_s seconds (a writer on
+ * another machine sharing the folder has pids this one cannot see). Errors are ignored: a file
+ * left behind costs disk, never a frame. */
+void insitu__exr_remove_stale(const char *dir, const char *pattern, const char *const *cameras, int ncam,
+                              double min_age_s, insitu__stale_report *rep);
 /* Whether the OpenEXR library in use can write compression c, found by encoding a tiny image
  * in memory (OpenEXRCore 3.1 cannot write DWAA/DWAB: insitu__exr_write then fails with
  * INSITU_ERR_EXR). For checking a params file before the first frame. */

@@ -4,7 +4,7 @@ set(INSITU_ROBUST_CASES after_failed_create particle_arguments dtype_changes fol
   folder_not_creatable folder_not_writable file_size_limit
   file_size_limit_default_signal disk_full on_error_disable gl_faults render_once
   gl_objects_counted memory_budget_simulated memory_budget_cgroup work_bounds params_file_checks
-  float_range small_items)
+  float_range small_items stale_temp_files)
 if(NOT INSITU_SANITIZE)
   # caps the address space with RLIMIT_AS, which AddressSanitizer's shadow memory cannot live with
   list(APPEND INSITU_ROBUST_CASES huge_frame memory_budget_rlimit)

@@ -1213,6 +1213,19 @@ static void huge_frame(void)
 
 /* ------------------------------------------------------------------ issue 23 */
 
+/* Every log line, joined. */
+typedef struct log_lines {
+    char text[16384];
+} log_lines;
+
+static void collect_log(void *user, insitu_log_level level, const char *msg)
+{
+    (void)level;
+    log_lines *ll = user;
+    size_t n = strlen(ll->text);
+    snprintf(ll->text + n, sizeof ll->text - n, "%s\n", msg);
+}
+
 /* Creates from params_text with a log callback that keeps the last message. */
 static char last_log[4096];
 static void keep_log(void *user, insitu_log_level level, const char *msg)
@@ -1485,6 +1498,82 @@ static void small_items(void)
     insitu_destroy(&ctx);
 }
 
+/* Temporary files of a killed run are removed at create, and the log says so; never a live
+ * process's (ours, pid 1), never one that changed within two minutes, never a name that is not
+ * exactly FRAME.tmp.PID.N of this params file's pattern, never a link or a folder. */
+static void touch_old(const char *path, bool old)
+{
+    FILE *f = fopen(path, "w");
+    CHECK(f != NULL);
+    if (f) {
+        fputs("partial frame", f);
+        fclose(f);
+    }
+    if (old) {
+        struct timespec t[2] = {{time(NULL) - 3600, 0}, {time(NULL) - 3600, 0}};
+        CHECK(utimensat(AT_FDCWD, path, t, 0) == 0);
+    }
+}
+
+static void stale_temp_files(void)
+{
+    fresh_dir("stale");
+    fflush(NULL);
+    pid_t dead = fork();
+    CHECK(dead >= 0);
+    if (dead == 0)
+        _exit(0);
+    CHECK(waitpid(dead, NULL, 0) == dead);
+    CHECK(kill(dead, 0) != 0 && errno == ESRCH);
+    struct { const char *fmt; long pid; bool old; bool gone; } files[] = {
+        {"%s/f_0001.exr.tmp.%ld.0", (long)dead, true, true},       /* a dead run's: removed */
+        {"%s/f_-0012.exr.tmp.%ld.17", (long)dead, true, true},     /* a negative step: removed */
+        {"%s/f_0002.exr.tmp.%ld.3", (long)dead, false, false},     /* changed just now: kept */
+        {"%s/f_0003.exr.tmp.%ld.0", (long)getpid(), true, false},  /* ours: alive */
+        {"%s/f_0004.exr.tmp.%ld.0", 1L, true, false},              /* pid 1: alive */
+        {"%s/f_0005.exr.tmp.%ld.x", (long)dead, true, false},      /* not the pattern */
+        {"%s/g_0005.exr.tmp.%ld.0", (long)dead, true, false},      /* another pattern's frame */
+        {"%s/f_0006.exr.tmp.%ld.0.bak", (long)dead, true, false},
+        {"%s/f_00x7.exr.tmp.%ld.0", (long)dead, true, false},
+    };
+    enum { NF = sizeof files / sizeof files[0] };
+    char paths[NF][800];
+    for (int i = 0; i < NF; ++i) {
+        snprintf(paths[i], sizeof paths[i], files[i].fmt, dir, files[i].pid);
+        touch_old(paths[i], files[i].old);
+    }
+    char frame[800], link_path[800], sub[800];
+    snprintf(frame, sizeof frame, "%s/f_0009.exr", dir);
+    touch_old(frame, true);
+    snprintf(link_path, sizeof link_path, "%s/f_0010.exr.tmp.%ld.0", dir, (long)dead);
+    CHECK(symlink(frame, link_path) == 0);
+    snprintf(sub, sizeof sub, "%s/f_0011.exr.tmp.%ld.0", dir, (long)dead);
+    CHECK(mkdir(sub, 0777) == 0);
+    char text[4096];
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\n"
+             "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = 8\nheight = 8\n[grid]\n", dir);
+    insitu_desc d = {0};
+    d.params_text = text;
+    log_lines ll;
+    memset(&ll, 0, sizeof ll);
+    d.log = collect_log;
+    d.log_user = &ll;
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_OK);
+    for (int i = 0; i < NF; ++i)
+        CHECK_MSG((access(paths[i], F_OK) != 0) == files[i].gone, "%s: %s", paths[i],
+                  files[i].gone ? "should be removed" : "should be kept");
+    CHECK_EQ_INT(access(frame, F_OK), 0);
+    struct stat st;
+    CHECK(lstat(link_path, &st) == 0 && S_ISLNK(st.st_mode));
+    CHECK(stat(sub, &st) == 0 && S_ISDIR(st.st_mode));
+    CHECK_MSG(strstr(ll.text, "removed 2 stale temporary frame file(s) of dead processes"), "log: %s", ll.text);
+    CHECK_MSG(strstr(ll.text, "kept 1 temporary frame file(s)"), "log: %s", ll.text);
+    insitu_destroy(&ctx);
+    rmdir(sub);
+}
+
 CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", particle_arguments},
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
@@ -1495,4 +1584,4 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"huge_frame", huge_frame}, {"memory_budget_simulated", memory_budget_simulated},
            {"memory_budget_rlimit", memory_budget_rlimit}, {"memory_budget_cgroup", memory_budget_cgroup},
            {"work_bounds", work_bounds}, {"params_file_checks", params_file_checks}, {"float_range", float_range},
-           {"small_items", small_items})
+           {"small_items", small_items}, {"stale_temp_files", stale_temp_files})
