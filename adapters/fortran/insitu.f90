@@ -26,9 +26,18 @@
 !
 ! Borrowing: as in C, every array handed over (grid values, positions, radii, ids, attribute
 ! values, and the insitu_attribute_f objects themselves, whose names insitu reads at the step)
-! must stay allocated, unmoved and unchanged until the next insitu_step returns. That is why
-! the dummy arguments are `contiguous, target`: pass whole arrays (or contiguous sections) that
-! have the TARGET attribute, not expressions or temporaries.
+! must stay allocated, unmoved and unchanged until the next insitu_step returns: pass arrays
+! that have the TARGET attribute, not expressions or temporaries. A contiguous array (or
+! contiguous section) is borrowed as it is, no copy. A non-contiguous section, such as the
+! interior of an array with ghost cells, density0(xa:xb, ya:yb, za:zb), or x(1:n:2), is copied
+! by the wrapper into memory the module owns for that context (insitu_attribute: for that
+! attribute object), kept until the next hand-over of the same argument or insitu_destroy:
+! it costs a copy of the section each call, and is never a pointer to a compiler's temporary
+! (which a `contiguous` dummy would have made and freed before insitu_step read it). The
+! dummies are therefore not `contiguous`; contiguity is found from the elements' addresses.
+! The copying path keeps its buffers in module variables: two threads that hand
+! non-contiguous sections to two contexts at the same time must take turns (a mutex around
+! the calls); contiguous arrays touch no module state.
 !
 ! Strings: Fortran strings in, trailing blanks kept as the caller wrote them (trim() them if
 ! needed); the module adds the terminating NUL. Strings out (insitu_last_error,
@@ -117,6 +126,9 @@ module insitu
         character(kind=c_char) :: cname(128) = c_null_char
         integer(c_int) :: dtype = 0
         type(c_ptr) :: values = c_null_ptr
+        ! a non-contiguous section's copy (values is then resolved at insitu_set_particles)
+        real(c_double), allocatable :: copy_d(:)
+        real(c_float), allocatable :: copy_f(:)
     end type
 
     ! ---------------------------------------------------------------- the C functions
@@ -206,6 +218,18 @@ module insitu
         module procedure attribute_r8, attribute_r4
     end interface
 
+    ! Copies of non-contiguous sections, per context and argument (see "Borrowing"). Pointer
+    ! components, so that growing the table moves no copy a context has handed over.
+    integer, parameter :: SLOT_GRID = 1, SLOT_X = 2, SLOT_Y = 3, SLOT_Z = 4, SLOT_RADIUS = 5, &
+        SLOT_POS = 6, SLOT_IDS = 7, NSLOTS = 7
+    type held_buffers
+        type(c_ptr) :: ctx = c_null_ptr
+        real(c_double), pointer :: d(:) => null()
+        real(c_float), pointer :: f(:) => null()
+        integer(c_int64_t), pointer :: i(:) => null()
+    end type
+    type(held_buffers), allocatable, save :: held(:, :)
+
     ! The grid's name is read during insitu_set_grid only, but insitu.h calls it borrowed
     ! until the step: keep the last one here.
     character(kind=c_char), target, save :: grid_name_buf(256) = c_null_char
@@ -242,6 +266,187 @@ contains
         end do
     end function
 
+    ! The row of `held` for ctx (a new one if create is true; 0 if none).
+    function held_row(ctx, create) result(k)
+        type(c_ptr), intent(in) :: ctx
+        logical, intent(in) :: create
+        integer :: k, n
+        type(held_buffers), allocatable :: grown(:, :)
+        if (.not. allocated(held)) allocate(held(NSLOTS, 0))
+        do k = 1, size(held, 2)
+            if (c_associated(held(1, k)%ctx, ctx)) return
+        end do
+        k = 0
+        if (.not. create) return
+        do k = 1, size(held, 2)
+            if (.not. c_associated(held(1, k)%ctx)) then
+                held(:, k)%ctx = ctx
+                return
+            end if
+        end do
+        n = size(held, 2)
+        allocate(grown(NSLOTS, n + 4))
+        grown(:, 1:n) = held
+        call move_alloc(grown, held)
+        k = n + 1
+        held(:, k)%ctx = ctx
+    end function
+
+    ! Module-owned buffers of n elements for (ctx, slot), reused while the size is the same.
+    function held_d(ctx, slot, n) result(p)
+        type(c_ptr), intent(in) :: ctx
+        integer, intent(in) :: slot, n
+        real(c_double), pointer :: p(:)
+        integer :: k
+        k = held_row(ctx, .true.)
+        if (associated(held(slot, k)%d)) then
+            if (size(held(slot, k)%d) /= n) deallocate(held(slot, k)%d)
+        end if
+        if (.not. associated(held(slot, k)%d)) allocate(held(slot, k)%d(n))
+        p => held(slot, k)%d
+    end function
+
+    function held_f(ctx, slot, n) result(p)
+        type(c_ptr), intent(in) :: ctx
+        integer, intent(in) :: slot, n
+        real(c_float), pointer :: p(:)
+        integer :: k
+        k = held_row(ctx, .true.)
+        if (associated(held(slot, k)%f)) then
+            if (size(held(slot, k)%f) /= n) deallocate(held(slot, k)%f)
+        end if
+        if (.not. associated(held(slot, k)%f)) allocate(held(slot, k)%f(n))
+        p => held(slot, k)%f
+    end function
+
+    function held_i(ctx, slot, n) result(p)
+        type(c_ptr), intent(in) :: ctx
+        integer, intent(in) :: slot, n
+        integer(c_int64_t), pointer :: p(:)
+        integer :: k
+        k = held_row(ctx, .true.)
+        if (associated(held(slot, k)%i)) then
+            if (size(held(slot, k)%i) /= n) deallocate(held(slot, k)%i)
+        end if
+        if (.not. associated(held(slot, k)%i)) allocate(held(slot, k)%i(n))
+        p => held(slot, k)%i
+    end function
+
+    subroutine release_held(ctx)
+        type(c_ptr), intent(in) :: ctx
+        integer :: k, s
+        k = held_row(ctx, .false.)
+        if (k == 0) return
+        do s = 1, NSLOTS
+            if (associated(held(s, k)%d)) deallocate(held(s, k)%d)
+            if (associated(held(s, k)%f)) deallocate(held(s, k)%f)
+            if (associated(held(s, k)%i)) deallocate(held(s, k)%i)
+            held(s, k)%ctx = c_null_ptr
+        end do
+    end subroutine
+
+    ! Whether n elements of es bytes from first to last are contiguous: with every stride
+    ! positive, the span is (n - 1) * es exactly when there are no gaps.
+    logical function spans_contiguous(first, last, n, es)
+        type(c_ptr), intent(in) :: first, last
+        integer, intent(in) :: n, es
+        integer(c_intptr_t) :: a, b
+        a = transfer(first, a)
+        b = transfer(last, b)
+        spans_contiguous = (b - a) == int(n - 1, c_intptr_t) * int(es, c_intptr_t)
+    end function
+
+    ! c_loc of a 1-D array's elements, copied into (ctx, slot) when they are not contiguous.
+    function loc_d1(ctx, slot, v) result(p)
+        type(c_ptr), intent(in) :: ctx
+        integer, intent(in) :: slot
+        real(c_double), intent(in), target :: v(:)
+        type(c_ptr) :: p
+        real(c_double), pointer :: h(:)
+        p = c_null_ptr
+        if (size(v) == 0) return
+        if (spans_contiguous(c_loc(v(1)), c_loc(v(size(v))), size(v), 8)) then
+            p = c_loc(v(1))
+        else
+            h => held_d(ctx, slot, size(v))
+            h = v
+            p = c_loc(h(1))
+        end if
+    end function
+
+    function loc_f1(ctx, slot, v) result(p)
+        type(c_ptr), intent(in) :: ctx
+        integer, intent(in) :: slot
+        real(c_float), intent(in), target :: v(:)
+        type(c_ptr) :: p
+        real(c_float), pointer :: h(:)
+        p = c_null_ptr
+        if (size(v) == 0) return
+        if (spans_contiguous(c_loc(v(1)), c_loc(v(size(v))), size(v), 4)) then
+            p = c_loc(v(1))
+        else
+            h => held_f(ctx, slot, size(v))
+            h = v
+            p = c_loc(h(1))
+        end if
+    end function
+
+    function loc_i1(ctx, slot, v) result(p)
+        type(c_ptr), intent(in) :: ctx
+        integer, intent(in) :: slot
+        integer(c_int64_t), intent(in), target :: v(:)
+        type(c_ptr) :: p
+        integer(c_int64_t), pointer :: h(:)
+        p = c_null_ptr
+        if (size(v) == 0) return
+        if (spans_contiguous(c_loc(v(1)), c_loc(v(size(v))), size(v), 8)) then
+            p = c_loc(v(1))
+        else
+            h => held_i(ctx, slot, size(v))
+            h = v
+            p = c_loc(h(1))
+        end if
+    end function
+
+    ! c_loc of pos(3, n), copied into (ctx, SLOT_POS) when it is not contiguous.
+    function loc_d2(ctx, v) result(p)
+        type(c_ptr), intent(in) :: ctx
+        real(c_double), intent(in), target :: v(:,:)
+        type(c_ptr) :: p
+        real(c_double), pointer :: h(:), h2(:,:)
+        integer :: n(2)
+        p = c_null_ptr
+        n = shape(v)
+        if (size(v) == 0) return
+        if (spans_contiguous(c_loc(v(1, 1)), c_loc(v(n(1), n(2))), size(v), 8)) then
+            p = c_loc(v(1, 1))
+        else
+            h => held_d(ctx, SLOT_POS, size(v))
+            h2(1:n(1), 1:n(2)) => h
+            h2 = v
+            p = c_loc(h(1))
+        end if
+    end function
+
+    function loc_f2(ctx, v) result(p)
+        type(c_ptr), intent(in) :: ctx
+        real(c_float), intent(in), target :: v(:,:)
+        type(c_ptr) :: p
+        real(c_float), pointer :: h(:), h2(:,:)
+        integer :: n(2)
+        p = c_null_ptr
+        n = shape(v)
+        if (size(v) == 0) return
+        if (spans_contiguous(c_loc(v(1, 1)), c_loc(v(n(1), n(2))), size(v), 4)) then
+            p = c_loc(v(1, 1))
+        else
+            h => held_f(ctx, SLOT_POS, size(v))
+            h2(1:n(1), 1:n(2)) => h
+            h2 = v
+            p = c_loc(h(1))
+        end if
+    end function
+
     ! insitu_create: exactly one of params_path and params_text. log/log_user/log_level as in
     ! insitu_desc (log: c_funloc of a bind(c) subroutine(user, level, message), with
     ! type(c_ptr), value :: user; integer(c_int), value :: level; type(c_ptr), value :: message).
@@ -276,6 +481,7 @@ contains
     ! Frees the context and sets ctx to c_null_ptr; accepts c_null_ptr.
     subroutine insitu_destroy(ctx)
         type(c_ptr), intent(inout) :: ctx
+        if (c_associated(ctx)) call release_held(ctx)
         call insitu_c_destroy(ctx)
     end subroutine
 
@@ -339,53 +545,81 @@ contains
     ! values(1,1,1); real(c_double) or real(c_float) values, borrowed until insitu_step.
     function set_grid_r8(ctx, values, origin, spacing, name) result(r)
         type(c_ptr), intent(in) :: ctx
-        real(c_double), intent(in), contiguous, target :: values(:,:,:)
+        real(c_double), intent(in), target :: values(:,:,:)
         real(c_double), intent(in) :: origin(3), spacing(3)
         character(len=*), intent(in), optional :: name
         integer(c_int) :: r
+        real(c_double), pointer :: h(:), h3(:,:,:)
+        integer :: n(3)
+        n = shape(values)
         if (size(values) == 0) then
-            r = grid_common(ctx, shape(values), INSITU_FLOAT64, c_null_ptr, origin, spacing, name)
+            r = grid_common(ctx, n, INSITU_FLOAT64, c_null_ptr, origin, spacing, name)
+        else if (spans_contiguous(c_loc(values(1, 1, 1)), c_loc(values(n(1), n(2), n(3))), size(values), 8)) then
+            r = grid_common(ctx, n, INSITU_FLOAT64, c_loc(values(1, 1, 1)), origin, spacing, name)
         else
-            r = grid_common(ctx, shape(values), INSITU_FLOAT64, c_loc(values), origin, spacing, name)
+            ! a section (ghost cells cut off): copied, see "Borrowing"
+            h => held_d(ctx, SLOT_GRID, size(values))
+            h3(1:n(1), 1:n(2), 1:n(3)) => h
+            h3 = values
+            r = grid_common(ctx, n, INSITU_FLOAT64, c_loc(h(1)), origin, spacing, name)
         end if
     end function
 
     function set_grid_r4(ctx, values, origin, spacing, name) result(r)
         type(c_ptr), intent(in) :: ctx
-        real(c_float), intent(in), contiguous, target :: values(:,:,:)
+        real(c_float), intent(in), target :: values(:,:,:)
         real(c_double), intent(in) :: origin(3), spacing(3)
         character(len=*), intent(in), optional :: name
         integer(c_int) :: r
+        real(c_float), pointer :: h(:), h3(:,:,:)
+        integer :: n(3)
+        n = shape(values)
         if (size(values) == 0) then
-            r = grid_common(ctx, shape(values), INSITU_FLOAT32, c_null_ptr, origin, spacing, name)
+            r = grid_common(ctx, n, INSITU_FLOAT32, c_null_ptr, origin, spacing, name)
+        else if (spans_contiguous(c_loc(values(1, 1, 1)), c_loc(values(n(1), n(2), n(3))), size(values), 4)) then
+            r = grid_common(ctx, n, INSITU_FLOAT32, c_loc(values(1, 1, 1)), origin, spacing, name)
         else
-            r = grid_common(ctx, shape(values), INSITU_FLOAT32, c_loc(values), origin, spacing, name)
+            h => held_f(ctx, SLOT_GRID, size(values))
+            h3(1:n(1), 1:n(2), 1:n(3)) => h
+            h3 = values
+            r = grid_common(ctx, n, INSITU_FLOAT32, c_loc(h(1)), origin, spacing, name)
         end if
     end function
 
     ! insitu_attribute(name, values): an attribute for insitu_set_particles (see the type).
+    ! A non-contiguous section is copied into the attribute object itself.
     function attribute_r8(name, values) result(a)
         character(len=*), intent(in) :: name
-        real(c_double), intent(in), contiguous, target :: values(:)
+        real(c_double), intent(in), target :: values(:)
         type(insitu_attribute_f) :: a
         integer :: i
         do i = 1, min(len(name), size(a%cname) - 1)
             a%cname(i) = name(i:i)
         end do
         a%dtype = INSITU_FLOAT64
-        if (size(values) > 0) a%values = c_loc(values)
+        if (size(values) == 0) return
+        if (spans_contiguous(c_loc(values(1)), c_loc(values(size(values))), size(values), 8)) then
+            a%values = c_loc(values(1))
+        else
+            a%copy_d = values
+        end if
     end function
 
     function attribute_r4(name, values) result(a)
         character(len=*), intent(in) :: name
-        real(c_float), intent(in), contiguous, target :: values(:)
+        real(c_float), intent(in), target :: values(:)
         type(insitu_attribute_f) :: a
         integer :: i
         do i = 1, min(len(name), size(a%cname) - 1)
             a%cname(i) = name(i:i)
         end do
         a%dtype = INSITU_FLOAT32
-        if (size(values) > 0) a%values = c_loc(values)
+        if (size(values) == 0) return
+        if (spans_contiguous(c_loc(values(1)), c_loc(values(size(values))), size(values), 4)) then
+            a%values = c_loc(values(1))
+        else
+            a%copy_f = values
+        end if
     end function
 
     ! The part of every particle wrapper after the positions: radii, ids, attributes.
@@ -395,7 +629,7 @@ contains
         type(c_ptr), intent(in) :: radius_ptr
         integer(c_int), intent(in) :: radius_dtype
         real(c_double), intent(in), optional :: constant_radius
-        integer(c_int64_t), intent(in), optional, contiguous, target :: ids(:)
+        integer(c_int64_t), intent(in), optional, target :: ids(:)
         type(insitu_attribute_f), intent(in), optional, target :: attributes(:)
         integer(c_int) :: r
         type(insitu_attribute_c), allocatable, target :: ca(:)
@@ -408,7 +642,7 @@ contains
                 r = INSITU_ERR_INVALID_ARGUMENT
                 return
             end if
-            if (size(ids) > 0) p%ids = c_loc(ids)
+            p%ids = loc_i1(ctx, SLOT_IDS, ids)
         end if
         if (present(attributes)) then
             ! insitu copies this array of structs; the names and values stay borrowed.
@@ -417,6 +651,13 @@ contains
                 ca(i)%name = c_loc(attributes(i)%cname)
                 ca(i)%dtype = attributes(i)%dtype
                 ca(i)%values = attributes(i)%values
+                ! the copy lives in the caller's attribute object (TARGET, until the step)
+                if (allocated(attributes(i)%copy_d)) then
+                    if (size(attributes(i)%copy_d) > 0) ca(i)%values = c_loc(attributes(i)%copy_d(1))
+                end if
+                if (allocated(attributes(i)%copy_f)) then
+                    if (size(attributes(i)%copy_f) > 0) ca(i)%values = c_loc(attributes(i)%copy_f(1))
+                end if
             end do
             p%attribute_count = int(size(attributes), c_size_t)
             if (size(ca) > 0) p%attributes = c_loc(ca)
@@ -428,10 +669,10 @@ contains
     ! positions as three arrays; radius per particle of the same kind, or constant_radius.
     function set_particles_r8(ctx, x, y, z, radius, constant_radius, ids, attributes) result(r)
         type(c_ptr), intent(in) :: ctx
-        real(c_double), intent(in), contiguous, target :: x(:), y(:), z(:)
-        real(c_double), intent(in), optional, contiguous, target :: radius(:)
+        real(c_double), intent(in), target :: x(:), y(:), z(:)
+        real(c_double), intent(in), optional, target :: radius(:)
         real(c_double), intent(in), optional :: constant_radius
-        integer(c_int64_t), intent(in), optional, contiguous, target :: ids(:)
+        integer(c_int64_t), intent(in), optional, target :: ids(:)
         type(insitu_attribute_f), intent(in), optional, target :: attributes(:)
         integer(c_int) :: r
         type(insitu_particles_c) :: p
@@ -442,28 +683,26 @@ contains
         end if
         p%count = int(size(x), c_size_t)
         p%position_dtype = INSITU_FLOAT64
-        if (size(x) > 0) then
-            p%x = c_loc(x)
-            p%y = c_loc(y)
-            p%z = c_loc(z)
-        end if
+        p%x = loc_d1(ctx, SLOT_X, x)
+        p%y = loc_d1(ctx, SLOT_Y, y)
+        p%z = loc_d1(ctx, SLOT_Z, z)
         rp = c_null_ptr
         if (present(radius)) then
             if (size(radius) /= size(x)) then
                 r = INSITU_ERR_INVALID_ARGUMENT
                 return
             end if
-            if (size(radius) > 0) rp = c_loc(radius)
+            rp = loc_d1(ctx, SLOT_RADIUS, radius)
         end if
         r = particles_common(ctx, p, rp, INSITU_FLOAT64, constant_radius, ids, attributes)
     end function
 
     function set_particles_r4(ctx, x, y, z, radius, constant_radius, ids, attributes) result(r)
         type(c_ptr), intent(in) :: ctx
-        real(c_float), intent(in), contiguous, target :: x(:), y(:), z(:)
-        real(c_float), intent(in), optional, contiguous, target :: radius(:)
+        real(c_float), intent(in), target :: x(:), y(:), z(:)
+        real(c_float), intent(in), optional, target :: radius(:)
         real(c_double), intent(in), optional :: constant_radius
-        integer(c_int64_t), intent(in), optional, contiguous, target :: ids(:)
+        integer(c_int64_t), intent(in), optional, target :: ids(:)
         type(insitu_attribute_f), intent(in), optional, target :: attributes(:)
         integer(c_int) :: r
         type(insitu_particles_c) :: p
@@ -474,18 +713,16 @@ contains
         end if
         p%count = int(size(x), c_size_t)
         p%position_dtype = INSITU_FLOAT32
-        if (size(x) > 0) then
-            p%x = c_loc(x)
-            p%y = c_loc(y)
-            p%z = c_loc(z)
-        end if
+        p%x = loc_f1(ctx, SLOT_X, x)
+        p%y = loc_f1(ctx, SLOT_Y, y)
+        p%z = loc_f1(ctx, SLOT_Z, z)
         rp = c_null_ptr
         if (present(radius)) then
             if (size(radius) /= size(x)) then
                 r = INSITU_ERR_INVALID_ARGUMENT
                 return
             end if
-            if (size(radius) > 0) rp = c_loc(radius)
+            rp = loc_f1(ctx, SLOT_RADIUS, radius)
         end if
         r = particles_common(ctx, p, rp, INSITU_FLOAT32, constant_radius, ids, attributes)
     end function
@@ -493,10 +730,10 @@ contains
     ! insitu_set_particles_xyz(ctx, pos(3, n) ...): interleaved positions, as above otherwise.
     function set_particles_xyz_r8(ctx, pos, radius, constant_radius, ids, attributes) result(r)
         type(c_ptr), intent(in) :: ctx
-        real(c_double), intent(in), contiguous, target :: pos(:,:)
-        real(c_double), intent(in), optional, contiguous, target :: radius(:)
+        real(c_double), intent(in), target :: pos(:,:)
+        real(c_double), intent(in), optional, target :: radius(:)
         real(c_double), intent(in), optional :: constant_radius
-        integer(c_int64_t), intent(in), optional, contiguous, target :: ids(:)
+        integer(c_int64_t), intent(in), optional, target :: ids(:)
         type(insitu_attribute_f), intent(in), optional, target :: attributes(:)
         integer(c_int) :: r
         type(insitu_particles_c) :: p
@@ -507,24 +744,24 @@ contains
         end if
         p%count = int(size(pos, 2), c_size_t)
         p%position_dtype = INSITU_FLOAT64
-        if (size(pos) > 0) p%xyz = c_loc(pos)
+        p%xyz = loc_d2(ctx, pos)
         rp = c_null_ptr
         if (present(radius)) then
             if (size(radius) /= size(pos, 2)) then
                 r = INSITU_ERR_INVALID_ARGUMENT
                 return
             end if
-            if (size(radius) > 0) rp = c_loc(radius)
+            rp = loc_d1(ctx, SLOT_RADIUS, radius)
         end if
         r = particles_common(ctx, p, rp, INSITU_FLOAT64, constant_radius, ids, attributes)
     end function
 
     function set_particles_xyz_r4(ctx, pos, radius, constant_radius, ids, attributes) result(r)
         type(c_ptr), intent(in) :: ctx
-        real(c_float), intent(in), contiguous, target :: pos(:,:)
-        real(c_float), intent(in), optional, contiguous, target :: radius(:)
+        real(c_float), intent(in), target :: pos(:,:)
+        real(c_float), intent(in), optional, target :: radius(:)
         real(c_double), intent(in), optional :: constant_radius
-        integer(c_int64_t), intent(in), optional, contiguous, target :: ids(:)
+        integer(c_int64_t), intent(in), optional, target :: ids(:)
         type(insitu_attribute_f), intent(in), optional, target :: attributes(:)
         integer(c_int) :: r
         type(insitu_particles_c) :: p
@@ -535,14 +772,14 @@ contains
         end if
         p%count = int(size(pos, 2), c_size_t)
         p%position_dtype = INSITU_FLOAT32
-        if (size(pos) > 0) p%xyz = c_loc(pos)
+        p%xyz = loc_f2(ctx, pos)
         rp = c_null_ptr
         if (present(radius)) then
             if (size(radius) /= size(pos, 2)) then
                 r = INSITU_ERR_INVALID_ARGUMENT
                 return
             end if
-            if (size(radius) > 0) rp = c_loc(radius)
+            rp = loc_f1(ctx, SLOT_RADIUS, radius)
         end if
         r = particles_common(ctx, p, rp, INSITU_FLOAT32, constant_radius, ids, attributes)
     end function

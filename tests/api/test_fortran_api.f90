@@ -1,6 +1,6 @@
 ! test_fortran_api.f90 -- the `insitu` Fortran module: struct layouts against C's, errors and
 ! strings through the wrappers, and one rendered step whose statistics come back.
-! Usage: test_fortran_api CASE (layout | errors | render); exit 0 pass, 1 fail.
+! Usage: test_fortran_api CASE (layout | errors | render | sections); exit 0 pass, 1 fail.
 ! The log callback must be a module procedure: C calls it through c_funloc.
 module test_fortran_log
     use, intrinsic :: iso_c_binding
@@ -53,6 +53,8 @@ program test_fortran_api
         call errors()
     case ("render")
         call render()
+    case ("sections")
+        call sections()
     case default
         print '(2a)', "unknown case ", trim(which)
         stop 2
@@ -136,6 +138,129 @@ contains
         write (ver, '(i0, ".", i0, ".", i0)') major, minor, patch
         print '(4a)', "version ", insitu_version(), " numbers ", trim(ver)
         call check(insitu_version() == trim(ver), "insitu_version matches insitu_version_numbers")
+    end subroutine
+
+    ! The bytes of a file, or an empty array.
+    function file_bytes(path) result(b)
+        character(len=*), intent(in) :: path
+        integer(1), allocatable :: b(:)
+        integer :: u, n, ios
+        open(newunit=u, file=path, access="stream", form="unformatted", status="old", action="read", iostat=ios)
+        if (ios /= 0) then
+            allocate(b(0))
+            return
+        end if
+        inquire(unit=u, size=n)
+        allocate(b(n))
+        read(u, iostat=ios) b
+        close(u)
+    end function
+
+    ! Non-contiguous sections, the natural CloverLeaf3D call: the interior of an array with
+    ! ghost cells, density0(1:8, 1:6, 1:4) of density0(0:9, 0:7, 0:5), and every other
+    ! particle, x(1:9:2). Run under MALLOC_PERTURB_ (CTest sets it): a pointer to a freed
+    ! compiler temporary would read perturbed bytes at the step. The frame must be the frame
+    ! of contiguous copies of the same data, byte for byte but the header's step number, and the
+    ! grid's auto range that of the interior.
+    subroutine sections()
+        type(c_ptr) :: vis
+        integer(c_int) :: r
+        real(c_double), allocatable, target :: density0(:,:,:), interior(:,:,:)
+        real(c_double), allocatable, target :: x(:), y(:), z(:), rad(:), w(:), pos(:,:)
+        real(c_double), allocatable, target :: xc(:), yc(:), zc(:), radc(:), wc(:)
+        type(insitu_attribute_f), allocatable, target :: attrs(:)
+        type(insitu_step_stats_c) :: st
+        integer(1), allocatable :: a(:), b(:)
+        character(len=*), parameter :: nl = new_line("a")
+        integer :: i, j, k, ndiff
+        r = insitu_create(vis, params_text="[output]" // nl // "directory = fortran_sections" // nl // &
+            "pattern = f_{step}.exr" // nl // "compression = none" // nl // &
+            "[camera c]" // nl // "position = 2, 1.5, 2.5" // nl // "look_at = 0.5, 0.5, 0.5" // nl // &
+            "width = 32" // nl // "height = 24" // nl // "[grid]" // nl // &
+            "[particles]" // nl // "color_by = w" // nl)
+        call check(r == INSITU_OK, "create: " // insitu_last_error())
+        if (r /= INSITU_OK) return
+        allocate(density0(0:9, 0:7, 0:5))
+        density0 = 1d6 ! ghost cells: far outside the interior's range
+        do k = 1, 4
+            do j = 1, 6
+                do i = 1, 8
+                    density0(i, j, k) = real(i + 10 * j + 100 * k, c_double)
+                end do
+            end do
+        end do
+        allocate(x(10), y(10), z(10), rad(10), w(10))
+        do i = 1, 10
+            x(i) = 0.08d0 * i
+            y(i) = 0.3d0 + 0.04d0 * i
+            z(i) = 0.5d0
+            rad(i) = 0.05d0 + 0.01d0 * mod(i, 3)
+            w(i) = real(i, c_double)
+        end do
+        attrs = [insitu_attribute("w", w(1:9:2))]
+        r = insitu_set_grid(vis, density0(1:8, 1:6, 1:4), [0.0625d0, 0.0833d0, 0.125d0], [0.125d0, 0.1667d0, 0.25d0])
+        call check(r == INSITU_OK, "set_grid of a section: " // insitu_last_error(vis))
+        r = insitu_set_particles(vis, x(1:9:2), y(1:9:2), z(1:9:2), radius=rad(1:9:2), attributes=attrs)
+        call check(r == INSITU_OK, "set_particles of sections: " // insitu_last_error(vis))
+        call scribble()
+        r = insitu_step(vis, 1, 0.5d0)
+        call check(r == INSITU_OK, "step of sections: " // insitu_last_error(vis))
+        r = insitu_get_step_stats(vis, st)
+        print '(a, 2es12.4, a, i0)', "sections: grid range ", st%grid_range, ", invalid ", st%grid_invalid
+        call check(abs(st%grid_range(1) - 111) < 1e-9 .and. abs(st%grid_range(2) - 468) < 1e-9 .and. &
+                   st%grid_invalid == 0, "the section's range is the interior's (111 .. 468)")
+        ! the same data, contiguous
+        interior = density0(1:8, 1:6, 1:4)
+        xc = x(1:9:2)
+        yc = y(1:9:2)
+        zc = z(1:9:2)
+        radc = rad(1:9:2)
+        wc = w(1:9:2)
+        attrs = [insitu_attribute("w", wc)]
+        r = insitu_set_grid(vis, interior, [0.0625d0, 0.0833d0, 0.125d0], [0.125d0, 0.1667d0, 0.25d0])
+        r = insitu_set_particles(vis, xc, yc, zc, radius=radc, attributes=attrs)
+        r = insitu_step(vis, 2, 0.5d0)
+        call check(r == INSITU_OK, "step of contiguous copies: " // insitu_last_error(vis))
+        a = file_bytes("fortran_sections/f_000001.exr")
+        b = file_bytes("fortran_sections/f_000002.exr")
+        call check(size(a) > 1000 .and. size(a) == size(b), "two frames of the same size")
+        if (size(a) == size(b)) then
+            ndiff = count(a /= b)
+            print '(a, i0, a, i0, a)', "sections vs contiguous: ", ndiff, " of ", size(a), " bytes differ"
+            call check(ndiff == 1, "the frames differ only in the step number (one byte)")
+        end if
+        ! interleaved positions as a section: pos(1:3, 1:9:2) of pos(4, 10)
+        allocate(pos(4, 10))
+        pos(1, :) = x
+        pos(2, :) = y
+        pos(3, :) = z
+        pos(4, :) = -1d30
+        attrs = [insitu_attribute("w", w(1:9:2))]
+        r = insitu_set_grid(vis, density0(1:8, 1:6, 1:4), [0.0625d0, 0.0833d0, 0.125d0], [0.125d0, 0.1667d0, 0.25d0])
+        r = insitu_set_particles_xyz(vis, pos(1:3, 1:9:2), radius=rad(1:9:2), attributes=attrs)
+        call check(r == INSITU_OK, "set_particles_xyz of a section: " // insitu_last_error(vis))
+        call scribble()
+        r = insitu_step(vis, 3, 0.5d0)
+        call check(r == INSITU_OK, "step of an xyz section: " // insitu_last_error(vis))
+        b = file_bytes("fortran_sections/f_000003.exr")
+        call check(size(a) == size(b), "the xyz section's frame has the size of the others")
+        if (size(a) == size(b)) then
+            ndiff = count(a /= b)
+            print '(a, i0, a)', "xyz section vs contiguous: ", ndiff, " bytes differ"
+            call check(ndiff == 1, "the xyz section's frame differs only in the step number")
+        end if
+        call insitu_destroy(vis)
+    end subroutine
+
+    ! allocations and frees between hand-over and step, as a simulation's own work does
+    subroutine scribble()
+        real(c_double), allocatable :: junk(:)
+        integer :: m
+        do m = 1, 8
+            allocate(junk(1000 * m))
+            junk = -7d0
+            deallocate(junk)
+        end do
     end subroutine
 
     subroutine render()

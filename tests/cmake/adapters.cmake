@@ -128,10 +128,12 @@ if(TARGET insitu_fortran)
   if(CMAKE_Fortran_COMPILER_ID STREQUAL "GNU")
     target_compile_options(test_fortran_api PRIVATE $<$<COMPILE_LANGUAGE:Fortran>:-Wall -Wextra -std=f2008>)
   endif()
-  foreach(c layout errors render)
+  foreach(c layout errors render sections)
     add_test(NAME fortran.${c} COMMAND test_fortran_api ${c} WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
     set_tests_properties(fortran.${c} PROPERTIES TIMEOUT 300)
   endforeach()
+  # a pointer to a freed compiler temporary reads perturbed bytes (0xa5) at the step
+  set_property(TEST fortran.sections APPEND PROPERTY ENVIRONMENT "MALLOC_PERTURB_=165")
 endif()
 if(TARGET insitu_example_fortran)
   add_test(NAME example.fortran COMMAND ${CMAKE_COMMAND}
