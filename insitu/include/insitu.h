@@ -28,7 +28,17 @@
  * EGL/OpenGL context and bound API), so a code that renders with OpenGL itself keeps its
  * state. insitu_result_string(), insitu_version*() and insitu_last_error(NULL) (per thread)
  * are thread safe. The library installs no signal handlers and changes no process-wide
- * setting (locale, umask, rlimits, signal dispositions). A step that rebuilds the particle
+ * setting (locale, umask, rlimits, signal dispositions). Per thread and only for the length
+ * of a call: numbers are read and written in the C locale (uselocale), whatever LC_NUMERIC
+ * the simulation set; and while a frame is written SIGXFSZ is blocked on the calling thread,
+ * so a file size limit (RLIMIT_FSIZE) fails the frame with EFBIG instead of ending the
+ * process; the SIGXFSZ that insitu's own write raised is taken off the pending set before the
+ * mask is put back (one the simulation had pending stays pending).
+ *
+ * Processes: a context belongs to the process that created it. In a fork() child every call
+ * on an inherited context returns INSITU_ERR_FORKED at once (the driver's threads and GPU
+ * state are not in the child; using them there would hang), and insitu_destroy there frees
+ * only the child's copy of the host memory. A child that wants pictures creates its own. A step that rebuilds the particle
  * octree may run the build on threads of its own (`[render] build_threads`, default `auto`:
  * the CPUs of the process's affinity mask, at most 8); they block every signal and are
  * joined before the call returns, so none outlives it (nor insitu_destroy).
@@ -112,7 +122,14 @@ typedef struct insitu_desc {
 
 /* Creates a context: parses the params, opens a headless EGL display with an OpenGL 4.5 core
  * context (not with [render] quality = reference, which renders on the CPU) and creates the
- * output folder if it is missing. On success *out holds the context. On failure *out is NULL,
+ * output folder if it is missing. A params file must be a regular file (a FIFO, a device or
+ * a folder is refused without blocking) of at most 1 MiB with no NUL byte; params_text is
+ * held to the same size. The largest camera's frame must fit the host memory the process may
+ * still take (the tightest of its cgroup's limit, MemAvailable and RLIMIT_AS; README
+ * "Reliability" gives the bytes a pixel), else INSITU_ERR_OUT_OF_MEMORY names the camera,
+ * the frame's cost and the limit. Temporary frame files that killed runs left in the output
+ * folder (FRAME.tmp.PID.N of this pattern, PID dead, unchanged for 2 minutes) are removed and
+ * the log says so. On success *out holds the context. On failure *out is NULL,
  * the result names the kind of failure and insitu_last_error(NULL) says what went wrong
  * (for a params error "file:line: [section] key: expected ..., got '...'"). Every later call
  * with a NULL context returns INSITU_ERR_INVALID_ARGUMENT and does nothing, so a simulation
@@ -123,8 +140,9 @@ INSITU_API insitu_result insitu_create(const insitu_desc *desc, insitu_context *
 /* Frees everything the context owns and sets *ctx to NULL. Accepts NULL and *ctx == NULL. */
 INSITU_API void insitu_destroy(insitu_context **ctx);
 
-/* The last error message on the context ("" if none). Valid until the next call on the same
- * context. For ctx == NULL returns the message of the last failed insitu_create on this
+/* The last error message on the context: "" after a successful call (each call on the context
+ * clears it, except on a context disabled by on_error = disable, which keeps the message that
+ * disabled it). Valid until the next call on the same context. For ctx == NULL returns the message of the last failed insitu_create on this
  * thread. Never returns NULL. */
 INSITU_API const char *insitu_last_error(const insitu_context *ctx);
 
@@ -152,7 +170,8 @@ typedef struct insitu_grid {
 } insitu_grid;
 
 /* Hands over the grid for the next step. Checks the arguments (dims > 0, their product fits
- * size_t, spacing > 0 and finite, origin finite, values non-NULL) and keeps a borrowed view.
+ * size_t, spacing > 0 and finite, origin finite, the grid's box within +-1e30 on every axis,
+ * values non-NULL) and keeps a borrowed view.
  * Returns INSITU_ERR_INVALID_ARGUMENT / INSITU_ERR_OVERFLOW naming the field on failure, in
  * which case the previous grid is forgotten. */
 INSITU_API insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *grid);
@@ -214,7 +233,9 @@ typedef struct insitu_particles {
 
 /* Hands over the particles for the next step (see insitu_particles). Checks the arguments:
  * count * stride must fit size_t, position arrays set in exactly one of the two layouts,
- * radii positive, attribute names unique and non-NULL. */
+ * every radius (per particle or constant) > 0 and, times [particles] radius_scale, at most
+ * 1e30 (reading each radius once here), attribute names unique and non-NULL. Positions are
+ * read at the step: one not finite or beyond +-1e30 fails it naming the particle. */
 INSITU_API insitu_result insitu_set_particles(insitu_context *ctx, const insitu_particles *particles);
 
 /* Advances to `step` at simulation time `time`. When the step is due ([output] every), renders
@@ -223,7 +244,11 @@ INSITU_API insitu_result insitu_set_particles(insitu_context *ctx, const insitu_
  * caller may change or free them.
  * Returns INSITU_ERR_CALL_ORDER if the scene has a grid layer and no grid was set this step;
  * INSITU_ERR_IO / INSITU_ERR_EXR if a frame could not be written (earlier frames are untouched
- * and no partial file is left); INSITU_ERR_DISABLED once the context is disabled. */
+ * and no partial file is left); INSITU_ERR_LIMIT if a ray would need more than 65536 samples
+ * to cross the scene ([render] step or step_world too fine for this grid; nothing is drawn)
+ * or a drawn frame holds NaN or Inf (nothing is written); INSITU_ERR_OUT_OF_MEMORY if a frame
+ * of 64 MiB or more no longer fits the host's memory budget; INSITU_ERR_DISABLED once the
+ * context is disabled; INSITU_ERR_FORKED in a fork() child. */
 INSITU_API insitu_result insitu_step(insitu_context *ctx, int64_t step, double time);
 
 /* Statistics of the last rendered step, for logs and tests. */
