@@ -303,12 +303,20 @@ static void particle_arguments(void)
     CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
     CHECK_EQ_INT(insitu_step(ctx, 2, 0.0), INSITU_ERR_INVALID_ARGUMENT);
     CHECK_MSG(strstr(insitu_last_error(ctx), "particle 2"), "'%s'", insitu_last_error(ctx));
+    /* a bad radius is refused by insitu_set_particles itself, as the header says */
     r4[1] = -0.5f;
     p = some_particles(4);
     p.radius = r4;
     p.radius_dtype = INSITU_FLOAT32;
     CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "insitu_set_particles: radius[1] = -0.5"), "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(insitu_step(ctx, 3, 0.0), INSITU_ERR_CALL_ORDER);
+    /* one changed in the borrowed array after the hand-over is still found at the step */
+    r4[1] = 0.1f;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
     CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    r4[1] = -0.5f;
     CHECK_EQ_INT(insitu_step(ctx, 3, 0.0), INSITU_ERR_INVALID_ARGUMENT);
     CHECK_MSG(strstr(insitu_last_error(ctx), "particle 1: radius"), "'%s'", insitu_last_error(ctx));
     char path[700];
