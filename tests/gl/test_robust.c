@@ -1582,6 +1582,89 @@ static void stale_temp_files(void)
     rmdir(sub);
 }
 
+/* NOT REGISTERED YET (tests/cmake/robust.cmake says why): both need a change in files other
+ * helpers are restructuring (egl_context.c, render_gl.c), and fail until it lands. */
+
+/* Low memory at create: a context under a 64 MiB address space cannot start the driver. The
+ * message must say so, not "install Mesa" (egl_context.c, insitu__gl_open's last message). */
+static void low_memory_child(void)
+{
+    struct rlimit rl = {(rlim_t)64 << 20, RLIM_INFINITY};
+    struct rlimit old;
+    CHECK(getrlimit(RLIMIT_AS, &old) == 0);
+    rl.rlim_max = old.rlim_max;
+    CHECK(setrlimit(RLIMIT_AS, &rl) == 0);
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 8, 8, NULL, &ctx);
+    printf("create under a 64 MiB address space: %s: %s\n", insitu_result_string(r), insitu_last_error(NULL));
+    CHECK(r != INSITU_OK);
+    CHECK_MSG(!strstr(insitu_last_error(NULL), "install Mesa"), "'%s'", insitu_last_error(NULL));
+    CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY && strstr(insitu_last_error(NULL), "memory"), "%s: '%s'",
+              insitu_result_string(r), insitu_last_error(NULL));
+    insitu_destroy(&ctx);
+}
+
+static void low_memory_egl_message(void)
+{
+    fresh_dir("lowmem");
+    in_child(low_memory_child);
+}
+
+/* A frame of more than 2^31 bytes of RGBA floats (16384 x 16384 = 268 million pixels) read
+ * back whole: render_gl.c's (GLsizei)(px * 4 * sizeof(float)) overflowed above 134 million
+ * pixels. Needs a GPU (on llvmpipe the frame alone is 21 GiB of host memory) and the memory
+ * budget for it; skipped otherwise, saying why. */
+static void readback_over_2gib(void)
+{
+    fresh_dir("readback");
+    {
+        /* which driver: a software rasteriser would hold the frame's ray state in host memory */
+        char text[2048];
+        snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera main]\nposition = 0.5, 0.5, 3\n"
+                 "look_at = 0.5, 0.5, 0.5\nwidth = 8\nheight = 8\n[grid]\n", dir);
+        log_lines ll;
+        memset(&ll, 0, sizeof ll);
+        insitu_desc d = {0};
+        d.params_text = text;
+        d.log = collect_log;
+        d.log_user = &ll;
+        insitu_context *probe = NULL;
+        if (insitu_create(&d, &probe) != INSITU_OK)
+            check_skip("no OpenGL context");
+        insitu_destroy(&probe);
+        if (strstr(ll.text, "llvmpipe") || strstr(ll.text, "softpipe"))
+            check_skip("needs a GPU: on a software rasteriser a 16384x16384 frame is 21 GiB of host memory");
+    }
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 16384, 16384, "pixel_type = half\ncompression = zip", &ctx);
+    if (r == INSITU_ERR_OUT_OF_MEMORY)
+        check_skip("a 16384x16384 frame does not fit this machine's memory budget");
+    CHECK_EQ_INT(r, INSITU_OK);
+    if (!ctx)
+        return;
+    insitu_context *small = make_in(dir, 64, 64, "pattern = small_{step}.exr");
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    CHECK_MSG(insitu_last_error(ctx)[0] == '\0', "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(full_step(small, 1), INSITU_OK);
+    char big[700], sm[700];
+    frame_path(big, sizeof big, dir, 1);
+    snprintf(sm, sizeof sm, "%s/small_0001.exr", dir);
+    insitu__exr_readback a, b;
+    insitu__msg m;
+    if (insitu__exr_read(big, &a, &m) == INSITU_OK && insitu__exr_read(sm, &b, &m) == INSITU_OK) {
+        /* the centre pixel of the image agrees between the two sizes */
+        const float *ab = insitu__exr_find(&a, "A"), *as = insitu__exr_find(&b, "A");
+        if (ab && as)
+            CHECK_NEAR(ab[(size_t)8192 * 16384 + 8192], as[32 * 64 + 32], 0.05);
+        insitu__exr_readback_free(&a);
+        insitu__exr_readback_free(&b);
+    } else {
+        CHECK_MSG(false, "%s", m.text);
+    }
+    insitu_destroy(&small);
+    insitu_destroy(&ctx);
+}
+
 CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", particle_arguments},
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
@@ -1592,4 +1675,5 @@ CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", 
            {"huge_frame", huge_frame}, {"memory_budget_simulated", memory_budget_simulated},
            {"memory_budget_rlimit", memory_budget_rlimit}, {"memory_budget_cgroup", memory_budget_cgroup},
            {"work_bounds", work_bounds}, {"params_file_checks", params_file_checks}, {"float_range", float_range},
-           {"small_items", small_items}, {"stale_temp_files", stale_temp_files})
+           {"small_items", small_items}, {"stale_temp_files", stale_temp_files},
+           {"low_memory_egl_message", low_memory_egl_message}, {"readback_over_2gib", readback_over_2gib})
