@@ -30,7 +30,8 @@
 ! that have the TARGET attribute, not expressions or temporaries. A contiguous array (or
 ! contiguous section) is borrowed as it is, no copy. A non-contiguous section, such as the
 ! interior of an array with ghost cells, density0(xa:xb, ya:yb, za:zb), or x(1:n:2), is copied
-! by the wrapper into memory the module owns for that context (insitu_attribute: for that
+! by the wrapper into memory the module owns for that context (insitu_attribute borrows a
+! section with a positive step with its stride, and copies one with a negative step into the
 ! attribute object), kept until the next hand-over of the same argument or insitu_destroy:
 ! it costs a copy of the section each call, and is never a pointer to a compiler's temporary
 ! (which a `contiguous` dummy would have made and freed before insitu_step read it). The
@@ -126,7 +127,9 @@ module insitu
         character(kind=c_char) :: cname(128) = c_null_char
         integer(c_int) :: dtype = 0
         type(c_ptr) :: values = c_null_ptr
-        ! a non-contiguous section's copy (values is then resolved at insitu_set_particles)
+        ! a section with a positive step (w(1:n:2)) is borrowed with a stride in bytes; one
+        ! with a negative step is copied here (values is then resolved at insitu_set_particles)
+        integer(c_size_t) :: stride = 0
         real(c_double), allocatable :: copy_d(:)
         real(c_float), allocatable :: copy_f(:)
     end type
@@ -587,19 +590,26 @@ contains
     end function
 
     ! insitu_attribute(name, values): an attribute for insitu_set_particles (see the type).
-    ! A non-contiguous section is copied into the attribute object itself.
+    ! A section with a positive step is borrowed with its stride; one with a negative step is
+    ! copied into the attribute object itself.
     function attribute_r8(name, values) result(a)
         character(len=*), intent(in) :: name
         real(c_double), intent(in), target :: values(:)
         type(insitu_attribute_f) :: a
         integer :: i
+        integer(c_intptr_t) :: d
         do i = 1, min(len(name), size(a%cname) - 1)
             a%cname(i) = name(i:i)
         end do
         a%dtype = INSITU_FLOAT64
         if (size(values) == 0) return
-        if (spans_contiguous(c_loc(values(1)), c_loc(values(size(values))), size(values), 8)) then
+        d = 0
+        if (size(values) > 1) d = transfer(c_loc(values(2)), d) - transfer(c_loc(values(1)), d)
+        if (size(values) == 1 .or. d == 8) then
             a%values = c_loc(values(1))
+        else if (d > 0) then
+            a%values = c_loc(values(1))
+            a%stride = int(d, c_size_t)
         else
             a%copy_d = values
         end if
@@ -610,13 +620,19 @@ contains
         real(c_float), intent(in), target :: values(:)
         type(insitu_attribute_f) :: a
         integer :: i
+        integer(c_intptr_t) :: d
         do i = 1, min(len(name), size(a%cname) - 1)
             a%cname(i) = name(i:i)
         end do
         a%dtype = INSITU_FLOAT32
         if (size(values) == 0) return
-        if (spans_contiguous(c_loc(values(1)), c_loc(values(size(values))), size(values), 4)) then
+        d = 0
+        if (size(values) > 1) d = transfer(c_loc(values(2)), d) - transfer(c_loc(values(1)), d)
+        if (size(values) == 1 .or. d == 4) then
             a%values = c_loc(values(1))
+        else if (d > 0) then
+            a%values = c_loc(values(1))
+            a%stride = int(d, c_size_t)
         else
             a%copy_f = values
         end if
@@ -651,6 +667,7 @@ contains
                 ca(i)%name = c_loc(attributes(i)%cname)
                 ca(i)%dtype = attributes(i)%dtype
                 ca(i)%values = attributes(i)%values
+                ca(i)%stride = attributes(i)%stride
                 ! the copy lives in the caller's attribute object (TARGET, until the step)
                 if (allocated(attributes(i)%copy_d)) then
                     if (size(attributes(i)%copy_d) > 0) ca(i)%values = c_loc(attributes(i)%copy_d(1))

@@ -249,6 +249,29 @@ contains
             print '(a, i0, a)', "xyz section vs contiguous: ", ndiff, " bytes differ"
             call check(ndiff == 1, "the xyz section's frame differs only in the step number")
         end if
+        ! an attribute section with a negative step (copied into the attribute object) against
+        ! its contiguous copy
+        deallocate(attrs)
+        allocate(attrs(1))
+        attrs(1) = insitu_attribute("w", w(9:1:-2))
+        r = insitu_set_grid(vis, interior, [0.0625d0, 0.0833d0, 0.125d0], [0.125d0, 0.1667d0, 0.25d0])
+        r = insitu_set_particles(vis, xc, yc, zc, radius=radc, attributes=attrs)
+        call scribble()
+        r = insitu_step(vis, 4, 0.5d0)
+        call check(r == INSITU_OK, "step of a reversed attribute section: " // insitu_last_error(vis))
+        wc = w(9:1:-2)
+        attrs(1) = insitu_attribute("w", wc)
+        r = insitu_set_grid(vis, interior, [0.0625d0, 0.0833d0, 0.125d0], [0.125d0, 0.1667d0, 0.25d0])
+        r = insitu_set_particles(vis, xc, yc, zc, radius=radc, attributes=attrs)
+        r = insitu_step(vis, 5, 0.5d0)
+        a = file_bytes("fortran_sections/f_000004.exr")
+        b = file_bytes("fortran_sections/f_000005.exr")
+        call check(size(a) > 1000 .and. size(a) == size(b), "reversed: two frames of the same size")
+        if (size(a) == size(b)) then
+            ndiff = count(a /= b)
+            print '(a, i0, a)', "reversed attribute section vs contiguous: ", ndiff, " bytes differ"
+            call check(ndiff == 1, "the reversed section's frame differs only in the step number")
+        end if
         call insitu_destroy(vis)
     end subroutine
 
