@@ -65,7 +65,7 @@ extern "C" {
 typedef enum insitu_result {
     INSITU_OK = 0,
     INSITU_ERR_INVALID_ARGUMENT = 1, /* a NULL pointer, a zero or negative size, a bad enum */
-    INSITU_ERR_OUT_OF_MEMORY = 2,    /* host allocation failed */
+    INSITU_ERR_OUT_OF_MEMORY = 2,    /* host allocation failed, or a frame beyond the memory budget */
     INSITU_ERR_PARAMS = 3,           /* params file: syntax, unknown key, bad value, missing key */
     INSITU_ERR_IO = 4,               /* reading params or a colormap, writing a frame */
     INSITU_ERR_NO_DISPLAY = 5,       /* no EGL display or OpenGL 4.5 core context to be had */
