@@ -40,6 +40,7 @@ set(INSITU_SOURCES
   src/memory.c                # large allocations on huge pages
   src/sort.c                  # integer sorts
   src/util.c                  # messages, small helpers
+  src/host.c                  # what the host allows: the memory budget
   src/testing.c               # test and benchmark hooks: fault injection, a context's renderer
 )
 list(FILTER INSITU_SOURCES EXCLUDE REGEX "^#")

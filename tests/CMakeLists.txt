@@ -50,7 +50,7 @@ file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/tmp)
 insitu_test_program(util unit/test_util.c overflow join_path)
 insitu_test_program(params unit/test_params.c
   roundtrip unknown_section unknown_key bad_value missing_required duplicate_camera
-  line_too_long defaults presets pattern_safety)
+  line_too_long defaults presets pattern_safety limits)
 insitu_test_program(exr unit/test_exr.c
   roundtrip_half roundtrip_float attributes compressions layers temp_file_and_rename
   unwritable_dir)
@@ -71,7 +71,7 @@ insitu_test_program(particles gl/test_particles.c
   shader_features list_overflow multipass)
 insitu_test_program(api api/test_api.c
   bad_arguments step_before_grid create_errors result_strings version dims_overflow
-  frame_files every_n nan_counted_in_log no_display_message)
+  frame_files every_n nan_counted_in_log no_display_message locale_decimal_comma)
 
 # The public header compiles as C11 and as C++ with -Wall -Wextra -Werror.
 add_library(test_header_c OBJECT api/header_c.c)

@@ -3,19 +3,27 @@
  * camera). What the simulation hands over is checked in scene.c, frames are made in frame.c. */
 #define _POSIX_C_SOURCE 200809L
 #include "context_int.h"
+#include "exr_writer.h"
 #include "frame.h"
+#include "host.h"
+#include "testing.h"
 #include "params.h"
 #include "scene.h"
 #include "util.h"
 #include "gl/egl_context.h"
 #include "gl/renderer.h"
 
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 #include <sys/types.h>
+#include <unistd.h>
+
+/* A dead writer's temporary file younger than this is left alone (exr_writer.h says why). */
+#define INSITU__STALE_MIN_AGE_S 120.0
 
 static _Thread_local char create_error[sizeof(((insitu__msg *)0)->text)];
 
@@ -24,19 +32,25 @@ void insitu__log(insitu_context *ctx, insitu_log_level level, const char *fmt, .
     if (!ctx->log || (int)level > ctx->log_level)
         return;
     char buf[2048];
+    insitu__locale_saved ls;
+    insitu__locale_begin(&ls);
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
+    insitu__locale_end(&ls);
     ctx->log(ctx->log_user, level, buf);
 }
 
 insitu_result insitu__set_error(insitu_context *ctx, insitu_result r, const char *fmt, ...)
 {
+    insitu__locale_saved ls;
+    insitu__locale_begin(&ls);
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(ctx->error, sizeof ctx->error, fmt, ap);
     va_end(ap);
+    insitu__locale_end(&ls);
     insitu__log(ctx, INSITU_LOG_ERROR, "%s", ctx->error);
     return r;
 }
@@ -57,6 +71,8 @@ const char *insitu_result_string(insitu_result r)
     case INSITU_ERR_DISABLED: return "INSITU_ERR_DISABLED: context disabled by an earlier error";
     case INSITU_ERR_OVERFLOW: return "INSITU_ERR_OVERFLOW: size overflow";
     case INSITU_ERR_INTERNAL: return "INSITU_ERR_INTERNAL: internal error";
+    case INSITU_ERR_LIMIT: return "INSITU_ERR_LIMIT: beyond a documented limit";
+    case INSITU_ERR_FORKED: return "INSITU_ERR_FORKED: context used in a forked process";
     }
     return "unknown insitu_result";
 }
@@ -94,6 +110,42 @@ static void make_dirs(const char *path)
             buf[i] = c;
         }
     }
+}
+
+/* Whether the largest frame of the config fits in what the host still allows. At create the
+ * whole cost counts; at a step (`at_step`) the renderer's render targets, kept between steps,
+ * are in use already and so counted by the budget itself. Frames are made one at a time, so
+ * the largest camera decides. Small frames skip the look (the budget costs a few file reads). */
+static insitu_result check_frame_memory(insitu_context *ctx, bool at_step, const char *what, insitu__msg *m)
+{
+    const insitu__config *c = &ctx->cfg;
+    bool gl = ctx->gl != NULL;
+    size_t bpp = insitu__frame_host_bytes_per_pixel(c, gl, gl && !at_step && ctx->software_gl);
+    int big = 0;
+    uint64_t most = 0;
+    for (int i = 0; i < c->camera_count; ++i) {
+        uint64_t px = (uint64_t)c->cameras[i].width * (uint64_t)c->cameras[i].height;
+        if (px > most) {
+            most = px;
+            big = i;
+        }
+    }
+    uint64_t need = most * bpp;
+    if (at_step && need < ((uint64_t)64 << 20) && !insitu__memory_budget_override())
+        return INSITU_OK;
+    insitu__memory_budget b;
+    insitu__memory_budget_get(&b);
+    if (!b.known || need <= b.bytes)
+        return INSITU_OK;
+    const insitu__camera *cam = &c->cameras[big];
+    return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                        "%s[camera %s]: a %dx%d frame needs about %.1f MiB of host memory (%zu bytes a pixel: "
+                        "the frame%s%s), more than the %.1f MiB this process may still take (%s); lower "
+                        "width and height, drop [output] layers, or give the job more memory",
+                        what, cam->name, cam->width, cam->height, (double)need / 1048576.0, bpp,
+                        gl ? ", the GL readback" : "",
+                        gl && !at_step && ctx->software_gl ? " and the software rasteriser's render targets" : "",
+                        (double)b.bytes / 1048576.0, b.source);
 }
 
 static insitu_result create_fail(insitu_context *ctx, insitu_result r, const char *text)
@@ -136,12 +188,14 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
     ctx->log_user = desc->log_user;
     ctx->log_level = desc->log_level ? (int)desc->log_level : INSITU_LOG_INFO;
     ctx->stats.step = -1;
+    ctx->pid = getpid();
     insitu__msg m = {{0}};
     char *text = NULL;
+    size_t text_len = 0;
     char base[4096] = "";
     const char *name = desc->params_name ? desc->params_name : "<params>";
     if (desc->params_path) {
-        insitu_result r = insitu__read_file(desc->params_path, &text, NULL, &m);
+        insitu_result r = insitu__read_params_file(desc->params_path, &text, &text_len, &m);
         if (r != INSITU_OK)
             return create_fail(ctx, r, m.text);
         name = desc->params_path;
@@ -156,13 +210,31 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
                 strcpy(base, "/");
         }
     }
-    insitu_result r = insitu__config_parse(text ? text : desc->params_text, name, base, &ctx->cfg, &m);
+    insitu_result r = text ? insitu__config_parse_n(text, text_len, name, base, &ctx->cfg, &m)
+                           : insitu__config_parse(desc->params_text, name, base, &ctx->cfg, &m);
     free(text);
     if (r != INSITU_OK)
         return create_fail(ctx, r, m.text);
     if (ctx->cfg.log_level >= 0)
         ctx->log_level = ctx->cfg.log_level;
     make_dirs(ctx->cfg.directory);
+    {
+        const char *cams[INSITU__MAX_CAMERAS];
+        for (int i = 0; i < ctx->cfg.camera_count; ++i)
+            cams[i] = ctx->cfg.cameras[i].name;
+        insitu__stale_report rep;
+        insitu__exr_remove_stale(ctx->cfg.directory, ctx->cfg.pattern, cams, ctx->cfg.camera_count,
+                                 INSITU__STALE_MIN_AGE_S, &rep);
+        if (rep.removed)
+            insitu__log(ctx, INSITU_LOG_INFO,
+                        "removed %d stale temporary frame file(s) of dead processes from '%s' (%.1f MiB; "
+                        "first '%s')", rep.removed, ctx->cfg.directory, (double)rep.bytes / 1048576.0, rep.first);
+        if (rep.kept_recent)
+            insitu__log(ctx, INSITU_LOG_INFO,
+                        "kept %d temporary frame file(s) in '%s' whose process is not alive here but which "
+                        "changed within %d s (perhaps another machine's writer); a later run removes them",
+                        rep.kept_recent, ctx->cfg.directory, (int)INSITU__STALE_MIN_AGE_S);
+    }
     if (ctx->cfg.render.quality != INSITU__QUALITY_REFERENCE) {
         insitu__gl_saved saved;
         insitu__gl_save(&saved);
@@ -174,9 +246,16 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
             return create_fail(ctx, r, m.text);
         insitu__log(ctx, INSITU_LOG_INFO, "insitu %s: OpenGL on EGL %s platform: %s", INSITU_VERSION_STRING,
                     insitu__gl_platform(ctx->gl), insitu__gl_renderer(ctx->gl));
+        const char *rs = insitu__gl_renderer(ctx->gl);
+        ctx->software_gl = rs && (strstr(rs, "llvmpipe") || strstr(rs, "softpipe") || strstr(rs, "swrast"));
     } else {
         insitu__log(ctx, INSITU_LOG_INFO, "insitu %s: quality = reference, CPU reference renderer",
                     INSITU_VERSION_STRING);
+    }
+    if ((r = check_frame_memory(ctx, false, "", &m)) != INSITU_OK) {
+        insitu__msg full;
+        insitu__fail(&full, r, "%s: %s", name, m.text);
+        return create_fail(ctx, r, full.text);
     }
     *out = ctx;
     return INSITU_OK;
@@ -187,14 +266,16 @@ void insitu_destroy(insitu_context **pctx)
     if (!pctx || !*pctx)
         return;
     insitu_context *ctx = *pctx;
-    if (ctx->gl) {
+    bool forked = ctx->pid != getpid();
+    if (ctx->gl && !forked) {
         insitu__gl_saved saved;
         if (insitu__gl_begin(ctx->gl, &saved, NULL) == INSITU_OK) {
             insitu__renderer_destroy(&ctx->renderer);
             insitu__gl_end(ctx->gl, &saved);
         }
     }
-    insitu__gl_close(&ctx->gl);
+    if (!forked)
+        insitu__gl_close(&ctx->gl); /* in a fork child the driver's state is the parent's: left alone */
     insitu__config_free(&ctx->cfg);
     free(ctx->attributes);
     free(ctx->pset.pos);
@@ -209,8 +290,16 @@ insitu_result insitu__check_context(insitu_context *ctx)
 {
     if (!ctx)
         return INSITU_ERR_INVALID_ARGUMENT;
+    /* A forked child has a copy of the context but not the driver's threads and GPU state
+     * behind it: an EGL call there hangs. Refuse instead. */
+    if (ctx->pid != getpid())
+        return insitu__set_error(ctx, INSITU_ERR_FORKED,
+                                 "this context was created by process %ld and is used in process %ld (a fork() "
+                                 "child): create a new context in the child; insitu_destroy there frees only "
+                                 "its host memory", (long)ctx->pid, (long)getpid());
     if (ctx->disabled)
         return INSITU_ERR_DISABLED;
+    ctx->error[0] = '\0'; /* the message is the last call's, not an old one */
     return INSITU_OK;
 }
 
@@ -266,6 +355,51 @@ insitu_result insitu_step(insitu_context *ctx, int64_t step, double time)
     return r;
 }
 
+/* The samples a ray needs to cross the scene (its box's diagonal over the ray step) must stay
+ * under INSITU__MAX_RAY_SAMPLES, so a tiny step fails the step at once instead of stalling the
+ * simulation for hours. The reference renderer does not step. */
+static insitu_result check_ray_work(insitu_context *ctx, const insitu__grid_view *gv, insitu__msg *m)
+{
+    const insitu__render_settings *rs = &ctx->cfg.render;
+    if (rs->quality == INSITU__QUALITY_REFERENCE)
+        return INSITU_OK;
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    if (gv) {
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = gv->origin[a] - 0.5 * gv->spacing[a];
+            hi[a] = gv->origin[a] + ((double)gv->dims[a] - 0.5) * gv->spacing[a];
+        }
+    } else if (rs->step_world > 0) {
+        const insitu__particle_set *ps = &ctx->pset;
+        for (size_t i = 0; i < ps->count; ++i)
+            for (int a = 0; a < 3; ++a) {
+                lo[a] = fmin(lo[a], ps->pos[3 * i + a] - ps->radius[i]);
+                hi[a] = fmax(hi[a], ps->pos[3 * i + a] + ps->radius[i]);
+            }
+    }
+    if (!(hi[0] >= lo[0]))
+        return INSITU_OK; /* particles alone: their steps come from the particles */
+    double d = 0;
+    for (int a = 0; a < 3; ++a)
+        d += (hi[a] - lo[a]) * (hi[a] - lo[a]);
+    d = sqrt(d);
+    double step = rs->step_world > 0 ? rs->step_world
+                                     : rs->step_voxels * fmin(gv->spacing[0], fmin(gv->spacing[1], gv->spacing[2]));
+    double samples = d / step;
+    if (samples <= INSITU__MAX_RAY_SAMPLES)
+        return INSITU_OK;
+    if (rs->step_world > 0)
+        return insitu__fail(m, INSITU_ERR_LIMIT,
+                            "[render] step_world = %g needs %.3g samples a ray to cross the %s (diagonal %g), "
+                            "more than the limit of %.0f a ray: raise step_world", rs->step_world, samples,
+                            gv ? "grid" : "particles", d, INSITU__MAX_RAY_SAMPLES);
+    return insitu__fail(m, INSITU_ERR_LIMIT,
+                        "[render] step = %g voxels (%g world units) needs %.3g samples a ray to cross the grid "
+                        "(%lld x %lld x %lld cells), more than the limit of %.0f a ray: raise step",
+                        rs->step_voxels, step, samples, (long long)gv->dims[0], (long long)gv->dims[1],
+                        (long long)gv->dims[2], INSITU__MAX_RAY_SAMPLES);
+}
+
 /* A due step with its inputs checked, our GL context current. */
 static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
 {
@@ -289,6 +423,10 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: particles: %s", (long long)step, m.text));
     }
     st.upload_ms = insitu__now_ms() - t0;
+    if ((r = check_ray_work(ctx, gvp, &m)) != INSITU_OK)
+        return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: %s", (long long)step, m.text));
+    if ((r = check_frame_memory(ctx, true, "", &m)) != INSITU_OK)
+        return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: %s", (long long)step, m.text));
     ctx->stats = st;
     insitu_result first = INSITU_OK;
     for (int ci = 0; ci < c->camera_count; ++ci) {

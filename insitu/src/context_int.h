@@ -15,10 +15,12 @@ struct insitu_context {
     insitu__config cfg;
     insitu__gl *gl;
     insitu__renderer *renderer;
+    bool software_gl;          /* the GL renderer is a software rasteriser (llvmpipe) */
     insitu_log_fn log;
     void *log_user;
     int log_level;
     bool disabled;
+    long pid;                  /* the creating process (getpid), for the fork check */
     char error[sizeof(((insitu__msg *)0)->text)];
     /* borrowed until the next insitu_step */
     bool grid_set;

@@ -1,21 +1,26 @@
 /* exr_writer.c -- OpenEXR (OpenEXRCore) output, temp file + rename. The reader the tests use
  * is tests/support/exr_read.c. */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE
 #define _FILE_OFFSET_BITS 64
 #include "exr_writer.h"
 #include "util.h"
 
 #include <openexr.h>
 
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <inttypes.h>
 #include <limits.h>
+#include <pthread.h>
+#include <signal.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <sys/types.h>
+#include <time.h>
 #include <unistd.h>
 
 /* State shared with OpenEXR's callbacks: our own fd (so that every write error, EFBIG and
@@ -174,12 +179,162 @@ static insitu_result check_image(const char *path, const insitu__exr_image *img,
         if (!c->data)
             return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                                 "EXR write '%s': channel '%s' has no data", path, c->name);
+        if (c->stride > INSITU__EXR_MAX_STRIDE)
+            return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
+                                "EXR write '%s': channel '%s' has stride %zu (at most %d)", path,
+                                c->name, c->stride, INSITU__EXR_MAX_STRIDE);
         for (int j = 0; j < i; ++j)
             if (strcmp(img->channels[j].name, c->name) == 0)
                 return insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
                                     "EXR write '%s': channel '%s' appears twice", path, c->name);
     }
     return INSITU_OK;
+}
+
+/* A write past RLIMIT_FSIZE fails with EFBIG and also raises SIGXFSZ at the writing thread,
+ * whose default action ends the process. The process's disposition is the simulation's, not
+ * ours to change, so the signal is blocked on this thread for the length of the writes and,
+ * when a write of ours got EFBIG, the SIGXFSZ it raised is taken off the pending set
+ * (sigtimedwait, zero timeout) before the old mask comes back. A SIGXFSZ that was pending
+ * before is left alone. */
+typedef struct xfsz_guard {
+    sigset_t old;
+    bool active;
+    bool was_pending;
+} xfsz_guard;
+
+static void xfsz_block(xfsz_guard *g)
+{
+    sigset_t s, pend;
+    sigemptyset(&s);
+    sigaddset(&s, SIGXFSZ);
+    g->active = pthread_sigmask(SIG_BLOCK, &s, &g->old) == 0;
+    g->was_pending = sigpending(&pend) == 0 && sigismember(&pend, SIGXFSZ) == 1;
+}
+
+static void xfsz_restore(xfsz_guard *g, int os_errno)
+{
+    if (!g->active)
+        return;
+    sigset_t s, pend;
+    sigemptyset(&s);
+    sigaddset(&s, SIGXFSZ);
+    if (os_errno == EFBIG && !g->was_pending && !sigismember(&g->old, SIGXFSZ)) {
+        const struct timespec zero = {0, 0};
+        while (sigpending(&pend) == 0 && sigismember(&pend, SIGXFSZ) == 1) {
+            if (sigtimedwait(&s, NULL, &zero) < 0 && errno != EINTR)
+                break;
+        }
+    }
+    pthread_sigmask(SIG_SETMASK, &g->old, NULL);
+}
+
+/* Whether name is a frame name the [output] pattern makes: {step} as an optional '-' and
+ * digits, {camera} as one of the cameras' names. */
+static bool frame_name_matches(const char *pat, const char *name, const char *const *cameras, int ncam)
+{
+    while (*pat) {
+        if (!strncmp(pat, "{step}", 6)) {
+            const char *s = name;
+            if (*s == '-')
+                s++;
+            if (*s < '0' || *s > '9')
+                return false;
+            /* digits are greedy but the pattern may go on with digits: try each split */
+            for (const char *e = s; *e >= '0' && *e <= '9'; ++e)
+                if (frame_name_matches(pat + 6, e + 1, cameras, ncam))
+                    return true;
+            return false;
+        }
+        if (!strncmp(pat, "{camera}", 8)) {
+            for (int i = 0; i < ncam; ++i) {
+                size_t l = strlen(cameras[i]);
+                if (!strncmp(name, cameras[i], l) && frame_name_matches(pat + 8, name + l, cameras, ncam))
+                    return true;
+            }
+            return false;
+        }
+        if (*pat != *name)
+            return false;
+        pat++;
+        name++;
+    }
+    return *name == '\0';
+}
+
+/* Digits only, at least one, into *v (false on overflow). */
+static bool all_digits(const char *s, size_t n, unsigned long long *v)
+{
+    if (n == 0 || n > 19)
+        return false;
+    unsigned long long x = 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (s[i] < '0' || s[i] > '9')
+            return false;
+        x = x * 10 + (unsigned long long)(s[i] - '0');
+    }
+    *v = x;
+    return true;
+}
+
+void insitu__exr_remove_stale(const char *dir, const char *pattern, const char *const *cameras, int ncam,
+                              double min_age_s, insitu__stale_report *rep)
+{
+    memset(rep, 0, sizeof *rep);
+    int dfd = open(dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (dfd < 0)
+        return;
+    DIR *dp = fdopendir(dfd);
+    if (!dp) {
+        close(dfd);
+        return;
+    }
+    time_t now = time(NULL);
+    struct dirent *e;
+    while ((e = readdir(dp))) {
+        const char *name = e->d_name;
+        /* <frame>.tmp.<pid>.<n>, as create_temp names them */
+        const char *dot2 = strrchr(name, '.');
+        if (!dot2 || dot2 == name)
+            continue;
+        const char *dot1 = dot2 - 1;
+        while (dot1 > name && *dot1 != '.')
+            dot1--;
+        unsigned long long pid, n;
+        if (*dot1 != '.' || !all_digits(dot1 + 1, (size_t)(dot2 - dot1 - 1), &pid) ||
+            !all_digits(dot2 + 1, strlen(dot2 + 1), &n) || pid == 0 || pid > (unsigned long long)INT_MAX)
+            continue;
+        size_t frame_len = (size_t)(dot1 - name);
+        if (frame_len < 5 || strncmp(dot1 - 4, ".tmp", 4) != 0)
+            continue;
+        frame_len -= 4;
+        char frame[512];
+        if (frame_len == 0 || frame_len >= sizeof frame)
+            continue;
+        memcpy(frame, name, frame_len);
+        frame[frame_len] = '\0';
+        if (!frame_name_matches(pattern, frame, cameras, ncam))
+            continue;
+        struct stat st;
+        if (fstatat(dfd, name, &st, AT_SYMLINK_NOFOLLOW) != 0 || !S_ISREG(st.st_mode) || st.st_uid != geteuid())
+            continue;
+        /* a live process's (ours included), or one that kill cannot judge (EPERM: alive) */
+        if ((pid_t)pid == getpid() || kill((pid_t)pid, 0) == 0 || errno != ESRCH)
+            continue;
+        /* The pid is dead here, but a writer on another machine sharing the folder has pids of
+         * its own: a file that changed recently is left for a later create. */
+        if (difftime(now, st.st_mtime) < min_age_s) {
+            rep->kept_recent++;
+            continue;
+        }
+        if (unlinkat(dfd, name, 0) == 0) {
+            if (rep->removed == 0)
+                snprintf(rep->first, sizeof rep->first, "%s", name);
+            rep->removed++;
+            rep->bytes += (uint64_t)st.st_size;
+        }
+    }
+    closedir(dp);
 }
 
 /* Creates path + ".tmp.<pid>.<n>" with O_EXCL, so the file is ours and unique between the
@@ -376,11 +531,12 @@ static insitu_result write_pixels(exr_context_t ctx, const insitu__exr_image *im
         size_t n = (size_t)ci.height * w;
         for (int c = 0; c < enc.channel_count; ++c) {
             exr_coding_channel_info_t *ch = &enc.channels[c];
-            const float *data = img->channels[src[c]].data + row0 * w;
+            size_t st = img->channels[src[c]].stride ? img->channels[src[c]].stride : 1;
+            const float *data = img->channels[src[c]].data + row0 * w * st;
             if (ch->data_type == EXR_PIXEL_HALF) {
                 uint16_t *h = scratch + (size_t)c * slab;
                 for (size_t i = 0; i < n; ++i)
-                    h[i] = float_to_half(data[i]);
+                    h[i] = float_to_half(data[i * st]);
                 ch->user_bytes_per_element = 2;
                 ch->user_data_type = EXR_PIXEL_HALF;
                 ch->user_pixel_stride = 2;
@@ -389,8 +545,8 @@ static insitu_result write_pixels(exr_context_t ctx, const insitu__exr_image *im
             } else {
                 ch->user_bytes_per_element = 4;
                 ch->user_data_type = EXR_PIXEL_FLOAT;
-                ch->user_pixel_stride = 4;
-                ch->user_line_stride = (int32_t)(4 * w);
+                ch->user_pixel_stride = (int32_t)(4 * st);
+                ch->user_line_stride = (int32_t)(4 * w * st);
                 ch->encode_from_ptr = (const uint8_t *)data;
             }
         }
@@ -469,7 +625,7 @@ insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, 
     insitu_result res = check_image(path, img, m, &pixels);
     if (res != INSITU_OK)
         return res;
-    if (img->width > INT32_MAX / 4)
+    if (img->width > INT32_MAX / (4 * INSITU__EXR_MAX_STRIDE))
         return insitu__fail(m, INSITU_ERR_OVERFLOW, "EXR write '%s': image too wide", path);
 
     char *tmp = NULL;
@@ -477,7 +633,10 @@ insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, 
     res = create_temp(path, &tmp, &io.fd, m);
     if (res != INSITU_OK)
         return res;
+    xfsz_guard guard;
+    xfsz_block(&guard);
     res = encode(tmp, path, img, &io, m);
+    xfsz_restore(&guard, io.os_errno);
     if (res != INSITU_OK)
         goto fail;
     /* Durable before it becomes visible: a crash after rename must not leave a short frame. */

@@ -24,8 +24,10 @@ static void (*const unused_su_[])(void) __attribute__((unused)) = {(void (*)(voi
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <sched.h>
 #include <signal.h>
+#include <time.h>
 #include <stdint.h>
 #include <sys/mount.h>
 #include <sys/resource.h>
@@ -103,6 +105,24 @@ static insitu_context *make_in(const char *out_dir, int w, int h, const char *ex
     return ctx;
 }
 
+/* make_in's params, created without checking: the result, *out (NULL on failure). */
+static insitu_result try_make_in(const char *out_dir, int w, int h, const char *extra, insitu_context **out)
+{
+    char text[4096];
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\npixel_type = float\n"
+             "compression = none\n%s\n"
+             "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = %d\nheight = %d\n"
+             "[grid]\nopacity = 0:0, 1:8\n[particles]\nsigma = 40\n",
+             out_dir, extra ? extra : "", w, h);
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.params_name = "robust.ini";
+    *out = NULL;
+    return insitu_create(&d, out);
+}
+
+static insitu_context *fork_ctx;
 static float field[16 * 16 * 16];
 static double field64[16 * 16 * 16];
 static double px_[64], py_[64], pz_[64];
@@ -283,12 +303,20 @@ static void particle_arguments(void)
     CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
     CHECK_EQ_INT(insitu_step(ctx, 2, 0.0), INSITU_ERR_INVALID_ARGUMENT);
     CHECK_MSG(strstr(insitu_last_error(ctx), "particle 2"), "'%s'", insitu_last_error(ctx));
+    /* a bad radius is refused by insitu_set_particles itself, as the header says */
     r4[1] = -0.5f;
     p = some_particles(4);
     p.radius = r4;
     p.radius_dtype = INSITU_FLOAT32;
     CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "insitu_set_particles: radius[1] = -0.5"), "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(insitu_step(ctx, 3, 0.0), INSITU_ERR_CALL_ORDER);
+    /* one changed in the borrowed array after the hand-over is still found at the step */
+    r4[1] = 0.1f;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
     CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    r4[1] = -0.5f;
     CHECK_EQ_INT(insitu_step(ctx, 3, 0.0), INSITU_ERR_INVALID_ARGUMENT);
     CHECK_MSG(strstr(insitu_last_error(ctx), "particle 1: radius"), "'%s'", insitu_last_error(ctx));
     char path[700];
@@ -534,6 +562,68 @@ static void file_size_limit(void)
 {
     fresh_dir("fsize");
     in_child(fsize_child);
+}
+
+/* The issue's reproducer: SIGXFSZ at its default action (which ends the process), a 256x256
+ * uncompressed frame over a 40960-byte RLIMIT_FSIZE. The step fails with EFBIG named, leaves
+ * no temporary file, and the process lives on with its disposition, signal mask and pending
+ * set as they were. A SIGXFSZ the simulation had pending before stays pending. */
+static void fsize_default_child(void)
+{
+    struct sigaction dfl, before, after;
+    memset(&dfl, 0, sizeof dfl);
+    dfl.sa_handler = SIG_DFL;
+    sigemptyset(&dfl.sa_mask);
+    CHECK(sigaction(SIGXFSZ, &dfl, NULL) == 0);
+    CHECK(sigaction(SIGXFSZ, NULL, &before) == 0);
+    sigset_t mask_before, mask_after, pend;
+    CHECK(pthread_sigmask(SIG_SETMASK, NULL, &mask_before) == 0);
+    insitu_context *ctx = make_in(dir, 256, 256, NULL);
+    if (!ctx)
+        return;
+    struct rlimit old, rl;
+    CHECK(getrlimit(RLIMIT_FSIZE, &old) == 0);
+    rl = old;
+    rl.rlim_cur = 40960;
+    CHECK(setrlimit(RLIMIT_FSIZE, &rl) == 0);
+    char f1[700];
+    frame_path(f1, sizeof f1, dir, 1);
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(ctx), strerror(EFBIG)), "'%s'", insitu_last_error(ctx));
+    CHECK(access(f1, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    CHECK_EQ_INT(count_files(dir, NULL), 0);
+    CHECK(sigaction(SIGXFSZ, NULL, &after) == 0);
+    CHECK(after.sa_handler == SIG_DFL && before.sa_handler == SIG_DFL);
+    CHECK(pthread_sigmask(SIG_SETMASK, NULL, &mask_after) == 0);
+    CHECK_EQ_INT(sigismember(&mask_after, SIGXFSZ), sigismember(&mask_before, SIGXFSZ));
+    CHECK(sigpending(&pend) == 0);
+    CHECK_EQ_INT(sigismember(&pend, SIGXFSZ), 0);
+    /* again with SIGXFSZ blocked by the simulation and one already pending: still no death,
+     * and its own pending signal is not taken from it */
+    sigset_t xs;
+    sigemptyset(&xs);
+    sigaddset(&xs, SIGXFSZ);
+    CHECK(pthread_sigmask(SIG_BLOCK, &xs, NULL) == 0);
+    CHECK(raise(SIGXFSZ) == 0);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_IO);
+    CHECK_EQ_INT(count_files(dir, NULL), 0);
+    CHECK(sigpending(&pend) == 0);
+    CHECK_EQ_INT(sigismember(&pend, SIGXFSZ), 1);
+    const struct timespec zero = {0, 0};
+    CHECK_EQ_INT(sigtimedwait(&xs, NULL, &zero), SIGXFSZ);
+    CHECK(pthread_sigmask(SIG_UNBLOCK, &xs, NULL) == 0);
+    /* the limit lifted: the next step writes again */
+    CHECK(setrlimit(RLIMIT_FSIZE, &old) == 0);
+    CHECK_EQ_INT(full_step(ctx, 3), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, NULL), 1);
+    insitu_destroy(&ctx);
+}
+
+static void file_size_limit_default_signal(void)
+{
+    fresh_dir("fsize_dfl");
+    in_child(fsize_default_child);
 }
 
 /* A full disk (ENOSPC) on a small tmpfs, mounted in a private mount namespace of a child so
@@ -886,10 +976,20 @@ static void huge_child(void)
     for (int k = 0; k < 2; ++k) {
         char out[700];
         snprintf(out, sizeof out, "%s/huge%d", dir, sizes[k]);
-        insitu_context *ctx = make_in(out, sizes[k], sizes[k], "layers = Z, grid, points");
-        if (!ctx)
-            return;
-        insitu_result r = full_step(ctx, 1);
+        insitu_context *ctx = NULL;
+        insitu_result r = try_make_in(out, sizes[k], sizes[k], "layers = Z, grid, points", &ctx);
+        if (r != INSITU_OK) {
+            /* refused at create: the frame cannot fit the address space (the memory budget) */
+            printf("%dx%d float frame with Z, grid, points under an 8 GiB address space: create: %s: %s\n",
+                   sizes[k], sizes[k], insitu_result_string(r), insitu_last_error(NULL));
+            CHECK_EQ_INT(r, INSITU_ERR_OUT_OF_MEMORY);
+            CHECK_MSG(strstr(insitu_last_error(NULL), "RLIMIT_AS") && strstr(insitu_last_error(NULL), "[camera main]"),
+                      "'%s'", insitu_last_error(NULL));
+            CHECK(ctx == NULL);
+            CHECK(count_files(out, NULL) <= 0);
+            continue;
+        }
+        r = full_step(ctx, 1);
         printf("%dx%d float frame with Z, grid, points under an 8 GiB address space: %s: %s\n", sizes[k],
                sizes[k], insitu_result_string(r), insitu_last_error(ctx));
         CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY || r == INSITU_ERR_GL, "%s", insitu_result_string(r));
@@ -897,6 +997,25 @@ static void huge_child(void)
         CHECK_EQ_INT(count_files(out, NULL), 0);
         insitu_destroy(&ctx);
     }
+    /* The step's own failure paths, as before the budget existed: the test hook lifts the
+     * budget, so the 8192x8192 frame gets past create and fails inside the step (host or GL
+     * out of memory under the cap), with no file left. */
+    insitu__set_memory_budget((uint64_t)1 << 50);
+    {
+        char out[700];
+        snprintf(out, sizeof out, "%s/huge_unbudgeted", dir);
+        insitu_context *ctx = make_in(out, 8192, 8192, "layers = Z, grid, points");
+        if (!ctx)
+            return;
+        insitu_result r = full_step(ctx, 1);
+        printf("8192x8192 past the budget (test hook): step: %s: %s\n", insitu_result_string(r),
+               insitu_last_error(ctx));
+        CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY || r == INSITU_ERR_GL, "%s", insitu_result_string(r));
+        CHECK(strstr(insitu_last_error(ctx), "step 1"));
+        CHECK_EQ_INT(count_files(out, NULL), 0);
+        insitu_destroy(&ctx);
+    }
+    insitu__set_memory_budget(0);
     char out[700];
     snprintf(out, sizeof out, "%s/small", dir);
     insitu_context *ctx = make_in(out, 16, 16, "layers = Z, grid, points");
@@ -907,16 +1026,654 @@ static void huge_child(void)
     insitu_destroy(&ctx);
 }
 
+/* The memory budget with a simulated limit (the test hook): a frame that will not fit is
+ * refused at create naming the camera, its size, the bytes a pixel and the budget's source; one
+ * that fits is made; and a budget that shrinks between steps fails the step (no file), the
+ * next step with room again writes. */
+static void memory_budget_simulated(void)
+{
+    fresh_dir("budget_sim");
+    insitu__set_memory_budget((uint64_t)20 << 20);
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 1024, 1024, NULL, &ctx);
+    CHECK_EQ_INT(r, INSITU_ERR_OUT_OF_MEMORY);
+    CHECK(ctx == NULL);
+    const char *e = insitu_last_error(NULL);
+    CHECK_MSG(strstr(e, "robust.ini: [camera main]: a 1024x1024 frame needs about") && strstr(e, "bytes a pixel") &&
+                  strstr(e, "more than the 20.0 MiB") && strstr(e, "test hook"),
+              "'%s'", e);
+    CHECK_EQ_INT(try_make_in(dir, 256, 256, NULL, &ctx), INSITU_OK); /* 256x256: a few MiB */
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    insitu_destroy(&ctx);
+    insitu__set_memory_budget((uint64_t)1 << 30);
+    CHECK_EQ_INT(try_make_in(dir, 1024, 1024, NULL, &ctx), INSITU_OK);
+    if (!ctx)
+        return;
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_OK);
+    insitu__set_memory_budget((uint64_t)8 << 20);
+    CHECK_EQ_INT(full_step(ctx, 3), INSITU_ERR_OUT_OF_MEMORY);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 3: [camera main]: a 1024x1024 frame"), "'%s'", insitu_last_error(ctx));
+    char f3[700];
+    frame_path(f3, sizeof f3, dir, 3);
+    CHECK(access(f3, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    insitu__set_memory_budget((uint64_t)1 << 30);
+    CHECK_EQ_INT(full_step(ctx, 4), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, ".exr"), 3);
+    insitu_destroy(&ctx);
+    insitu__set_memory_budget(0);
+}
+
+static uint64_t mapped_bytes(void)
+{
+    unsigned long long pages = 0;
+    FILE *f = fopen("/proc/self/statm", "r");
+    if (f) {
+        if (fscanf(f, "%llu", &pages) != 1)
+            pages = 0;
+        fclose(f);
+    }
+    return (uint64_t)pages * (uint64_t)sysconf(_SC_PAGESIZE);
+}
+
+/* A real limit: RLIMIT_AS 256 MiB above what is mapped once a context exists. A 4096x4096
+ * frame (over 1 GiB) is refused at create naming RLIMIT_AS; a 64x64 one is made. */
+static void budget_rlimit_child(void)
+{
+    insitu_context *warm = make_in(dir, 8, 8, NULL); /* EGL and llvmpipe mapped before the cap */
+    if (!warm)
+        return;
+    struct rlimit rl = {(rlim_t)(mapped_bytes() + ((uint64_t)256 << 20)), RLIM_INFINITY};
+    struct rlimit old;
+    CHECK(getrlimit(RLIMIT_AS, &old) == 0);
+    rl.rlim_max = old.rlim_max;
+    CHECK(setrlimit(RLIMIT_AS, &rl) == 0);
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(try_make_in(dir, 4096, 4096, NULL, &ctx), INSITU_ERR_OUT_OF_MEMORY);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "RLIMIT_AS") && strstr(insitu_last_error(NULL), "4096x4096"), "'%s'",
+              insitu_last_error(NULL));
+    CHECK(ctx == NULL);
+    CHECK_EQ_INT(full_step(warm, 1), INSITU_OK);
+    insitu_destroy(&warm);
+}
+
+static void memory_budget_rlimit(void)
+{
+    fresh_dir("budget_as");
+    in_child(budget_rlimit_child);
+}
+
+/* A real cgroup memory limit, where this machine lets the test make a cgroup (v2 with
+ * delegation, or v1's memory controller writable): a child joins a fresh cgroup limited to
+ * 256 MiB; its 4096x4096 frame (over 1 GiB) is refused at create naming the cgroup, instead of
+ * the kernel killing the process at the step. Skipped, saying why, where no cgroup can be made. */
+static char cg_dir[4600];
+
+static bool write_str(const char *path, const char *v)
+{
+    FILE *f = fopen(path, "w");
+    if (!f)
+        return false;
+    bool ok = fputs(v, f) >= 0;
+    ok = (fclose(f) == 0) && ok;
+    return ok;
+}
+
+static void budget_cgroup_child(void)
+{
+    char procs[4700], pid[32];
+    snprintf(procs, sizeof procs, "%s/cgroup.procs", cg_dir);
+    snprintf(pid, sizeof pid, "%d", (int)getpid());
+    if (!write_str(procs, pid)) {
+        printf("cannot join %s: %s\n", cg_dir, strerror(errno));
+        fflush(stdout);
+        _exit(77);
+    }
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 4096, 4096, NULL, &ctx);
+    CHECK_EQ_INT(r, INSITU_ERR_OUT_OF_MEMORY);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "cgroup") && strstr(insitu_last_error(NULL), "4096x4096"), "'%s'",
+              insitu_last_error(NULL));
+    insitu_destroy(&ctx);
+    CHECK_EQ_INT(try_make_in(dir, 64, 64, NULL, &ctx), INSITU_OK);
+    if (ctx)
+        CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    insitu_destroy(&ctx);
+}
+
+static void memory_budget_cgroup(void)
+{
+    fresh_dir("budget_cg");
+    char why[5200] = "";
+    FILE *f = fopen("/proc/self/cgroup", "r");
+    char line[4096], v1[4096] = "", v2[4096] = "";
+    bool have_v1 = false, have_v2 = false;
+    while (f && fgets(line, sizeof line, f)) {
+        line[strcspn(line, "\n")] = '\0';
+        char *c1 = strchr(line, ':'), *c2 = c1 ? strchr(c1 + 1, ':') : NULL;
+        if (!c2)
+            continue;
+        *c2 = '\0';
+        if (c1[1] == '\0' && line[0] == '0') {
+            snprintf(v2, sizeof v2, "%s", c2 + 1);
+            have_v2 = true;
+        } else if (strstr(c1 + 1, "memory")) {
+            snprintf(v1, sizeof v1, "%s", c2 + 1);
+            have_v1 = true;
+        }
+    }
+    if (f)
+        fclose(f);
+    const char *limit_file = NULL;
+    cg_dir[0] = '\0';
+    char base[4300];
+    snprintf(base, sizeof base, "/sys/fs/cgroup%s", strcmp(v2, "/") ? v2 : "");
+    char probe[4400];
+    snprintf(probe, sizeof probe, "%s/cgroup.controllers", base);
+    if (have_v2 && access(probe, R_OK) == 0) {
+        snprintf(cg_dir, sizeof cg_dir, "%s/insitu_test_%d", base, (int)getpid());
+        limit_file = "memory.max";
+    } else if (have_v1) {
+        snprintf(base, sizeof base, "/sys/fs/cgroup/memory%s", strcmp(v1, "/") ? v1 : "");
+        snprintf(cg_dir, sizeof cg_dir, "%s/insitu_test_%d", base, (int)getpid());
+        limit_file = "memory.limit_in_bytes";
+    } else {
+        check_skip("no cgroup memory controller in /proc/self/cgroup; memory_budget_simulated and "
+                   "memory_budget_rlimit cover the budget");
+    }
+    if (mkdir(cg_dir, 0755) != 0) {
+        snprintf(why, sizeof why, "cannot create a cgroup (%s: %s); memory_budget_simulated and "
+                 "memory_budget_rlimit cover the budget", cg_dir, strerror(errno));
+        check_skip(why);
+    }
+    char lf[4700];
+    snprintf(lf, sizeof lf, "%s/%s", cg_dir, limit_file);
+    if (!write_str(lf, "268435456")) {
+        snprintf(why, sizeof why, "cannot set %s: %s", lf, strerror(errno));
+        rmdir(cg_dir);
+        check_skip(why);
+    }
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        budget_cgroup_child();
+        fflush(NULL);
+        _exit(check_failures ? 1 : 0);
+    }
+    int status = 0;
+    CHECK(waitpid(pid, &status, 0) == pid);
+    for (int i = 0; i < 100 && rmdir(cg_dir) != 0 && errno == EBUSY; ++i)
+        usleep(10000);
+    if (WIFEXITED(status) && WEXITSTATUS(status) == 77)
+        check_skip("cannot move a process into the test's cgroup");
+    CHECK_MSG(WIFEXITED(status) && WEXITSTATUS(status) == 0, "child: %s %d",
+              WIFSIGNALED(status) ? "killed by signal" : "exit status",
+              WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
+}
+
 static void huge_frame(void)
 {
     fresh_dir("huge");
     in_child(huge_child);
 }
 
+
+/* ------------------------------------------------------------------ issue 23 */
+
+/* Every log line, joined. */
+typedef struct log_lines {
+    char text[16384];
+} log_lines;
+
+static void collect_log(void *user, insitu_log_level level, const char *msg)
+{
+    (void)level;
+    log_lines *ll = user;
+    size_t n = strlen(ll->text);
+    snprintf(ll->text + n, sizeof ll->text - n, "%s\n", msg);
+}
+
+/* Creates from params_text with a log callback that keeps the last message. */
+static char last_log[4096];
+static void keep_log(void *user, insitu_log_level level, const char *msg)
+{
+    (void)user;
+    (void)level;
+    snprintf(last_log, sizeof last_log, "%s", msg);
+}
+
+static insitu_result create_text(const char *text, insitu_context **out)
+{
+    insitu_desc d = {0};
+    d.params_text = text;
+    d.params_name = "robust.ini";
+    d.log = keep_log;
+    *out = NULL;
+    return insitu_create(&d, out);
+}
+
+/* The work a step may do is bounded: [render] step = 1e-9 is refused at create, naming the
+ * key and its limit; step_world = 1e-9 (its size only known with the grid) fails the step at
+ * once with INSITU_ERR_LIMIT naming the key and the limit a ray, instead of stalling the
+ * simulation for hours (the child is killed by an alarm after 60 s otherwise). */
+static void work_bounds_child(void)
+{
+    alarm(60);
+    char text[4096];
+    insitu_context *ctx = NULL;
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera main]\nposition = 0.5, 0.5, 3\n"
+             "look_at = 0.5, 0.5, 0.5\nwidth = 64\nheight = 48\n[grid]\n[render]\nstep = 1e-9\n", dir);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "[render] step") && strstr(insitu_last_error(NULL), ">= 0.01"), "'%s'",
+              insitu_last_error(NULL));
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera main]\nposition = 0.5, 0.5, 3\n"
+             "look_at = 0.5, 0.5, 0.5\nwidth = 64\nheight = 48\n[particles]\n[render]\nparticle_step = 1e-300\n", dir);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "particle_step") && strstr(insitu_last_error(NULL), "0.001"), "'%s'",
+              insitu_last_error(NULL));
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = f_{step}.exr\n[camera main]\n"
+             "position = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = 64\nheight = 48\n[grid]\n[particles]\n"
+             "[render]\nstep_world = 1e-9\n", dir);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_OK);
+    if (!ctx)
+        return;
+    double t0 = insitu__now_ms();
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_ERR_LIMIT);
+    CHECK_LE(insitu__now_ms() - t0, 5000.0);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 1: [render] step_world = 1e-09") &&
+                  strstr(insitu_last_error(ctx), "limit of 65536 a ray"),
+              "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(count_files(dir, NULL), 0);
+    insitu_destroy(&ctx);
+}
+
+static void work_bounds(void)
+{
+    fresh_dir("work");
+    in_child(work_bounds_child);
+}
+
+/* The params file is read only if it is a regular file of at most 1 MiB with no NUL byte:
+ * a FIFO (which blocked insitu_create forever), /dev/zero (which grew until memory ran out),
+ * a folder, a 2 MiB file and a file with a NUL byte before a [bogus] section are refused at
+ * once with a message naming what is wrong; a camera name over 42 characters names the limit. */
+static insitu_result create_path(const char *path)
+{
+    insitu_desc d = {0};
+    d.params_path = path;
+    insitu_context *ctx = NULL;
+    insitu_result r = insitu_create(&d, &ctx);
+    insitu_destroy(&ctx);
+    return r;
+}
+
+static void params_file_child(void)
+{
+    alarm(60);
+    char path[800];
+    snprintf(path, sizeof path, "%s/fifo.ini", dir);
+    CHECK(mkfifo(path, 0600) == 0);
+    CHECK_EQ_INT(create_path(path), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "is a FIFO: a params file must be a regular file"), "'%s'",
+              insitu_last_error(NULL));
+    CHECK_EQ_INT(create_path("/dev/zero"), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "'/dev/zero' is a device"), "'%s'", insitu_last_error(NULL));
+    CHECK_EQ_INT(create_path(dir), INSITU_ERR_IO);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "is a folder"), "'%s'", insitu_last_error(NULL));
+    /* 2 MiB: a valid params file padded with comments */
+    snprintf(path, sizeof path, "%s/big.ini", dir);
+    FILE *f = fopen(path, "w");
+    CHECK(f != NULL);
+    if (f) {
+        fprintf(f, "[output]\ndirectory = %s\n[camera main]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n", dir);
+        for (int i = 0; i < 2 * 1024 * 16; ++i)
+            fprintf(f, ";%062d\n", i);
+        fclose(f);
+    }
+    CHECK_EQ_INT(create_path(path), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "a params file may be at most 1048576 bytes"), "'%s'",
+              insitu_last_error(NULL));
+    /* a NUL byte: what follows it must not go unseen */
+    snprintf(path, sizeof path, "%s/nul.ini", dir);
+    f = fopen(path, "wb");
+    CHECK(f != NULL);
+    if (f) {
+        static const char body[] = "[camera main]\nposition = 0,0,3\nlook_at = 0,0,0\n[grid]\n\0\n[bogus]\nx = 1\n";
+        fwrite(body, 1, sizeof body - 1, f);
+        fclose(f);
+    }
+    CHECK_EQ_INT(create_path(path), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "nul.ini:5: a NUL byte"), "'%s'", insitu_last_error(NULL));
+    /* a camera name of 43 characters */
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(create_text("[camera abcdefghijklmnopqrstuvwxyzabcdefghijklmnopq]\nposition = 0,0,3\n"
+                             "look_at = 0,0,0\n[grid]\n", &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "is 43 characters long: at most 42"), "'%s'", insitu_last_error(NULL));
+    CHECK(!strstr(insitu_last_error(NULL), "missing required key"));
+}
+
+static void params_file_checks(void)
+{
+    fresh_dir("params_file");
+    in_child(params_file_child);
+}
+
+/* No NaN or Inf frame is ever returned as success: opacity 1e39 and sigma 1e39 are refused at
+ * create; a grid spacing of 1e300 at set_grid naming the field and the limit; a range spanning
+ * +-1e308 renders (it made the grid silently transparent); and a frame that holds a NaN pixel
+ * anyway (fault injection) fails the step, INSITU_ERR_LIMIT, no file, earlier frames intact. */
+static void float_range(void)
+{
+    fresh_dir("float_range");
+    char text[4096];
+    insitu_context *ctx = NULL;
+    const char *head = "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = 32\nheight = 24\n";
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n%s[grid]\nopacity = 1e39\n", dir, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "[grid] opacity") && strstr(insitu_last_error(NULL), "up to 1e30"), "'%s'",
+              insitu_last_error(NULL));
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n%s[grid]\nopacity = 1e20\nopacity_scale = 1e19\n", dir, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\n%s[particles]\nsigma = 1e39\n", dir, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "[particles] sigma") && strstr(insitu_last_error(NULL), "1e30"), "'%s'",
+              insitu_last_error(NULL));
+    /* the grid's box beyond float */
+    ctx = make_in(dir, 32, 24, NULL);
+    if (!ctx)
+        return;
+    insitu_grid g = small_grid();
+    g.spacing[0] = 1e300;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "spacing[0] = 1e+300") && strstr(insitu_last_error(ctx), "+-1e30"), "'%s'",
+              insitu_last_error(ctx));
+    /* a particle beyond float, found at the step */
+    g = small_grid();
+    insitu_particles p = some_particles(4);
+    px_[2] = 1e31;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "particle 2") && strstr(insitu_last_error(ctx), "1e30"), "'%s'",
+              insitu_last_error(ctx));
+    /* a frame, then one with a NaN pixel: refused, nothing written, the first intact */
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    char f1[800], f2[800], f3[800];
+    frame_path(f1, sizeof f1, dir, 1);
+    frame_path(f2, sizeof f2, dir, 2);
+    frame_path(f3, sizeof f3, dir, 3);
+    size_t n1 = 0;
+    unsigned char *b1 = slurp(f1, &n1);
+    CHECK(b1 != NULL);
+    insitu__set_fault(INSITU__FAULT_NAN_PIXEL);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_ERR_LIMIT);
+    insitu__set_fault(INSITU__FAULT_NONE);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "step 2, camera main: the rendered RGBA holds NaN or Inf (first at pixel "
+                                              "0, 12)"), "'%s'", insitu_last_error(ctx));
+    CHECK(access(f2, F_OK) != 0);
+    CHECK_EQ_INT(count_files(dir, ".tmp"), 0);
+    CHECK(same_bytes(b1, n1, f1));
+    free(b1);
+    insitu_destroy(&ctx);
+    /* range = -1e308, 1e308 over float64 values of +-1e307: rendered, not transparent */
+    char out[700];
+    snprintf(out, sizeof out, "%s/range", dir);
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\npixel_type = float\n"
+             "%s[grid]\nrange = -1e308, 1e308\nopacity = 0:0, 1:8\n", out, head);
+    CHECK_EQ_INT(create_text(text, &ctx), INSITU_OK);
+    if (!ctx)
+        return;
+    g = small_grid();
+    for (int i = 0; i < 16 * 16 * 16; ++i)
+        field64[i] = (double)(i % 16) / 8.0 * 1e307 - 0.5e307; /* t from 0.475 to 0.56 */
+    g.dtype = INSITU_FLOAT64;
+    g.values = field64;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(insitu_step(ctx, 5, 0.0), INSITU_OK);
+    insitu_destroy(&ctx);
+    frame_path(f3, sizeof f3, out, 5);
+    insitu__exr_readback rb;
+    insitu__msg m;
+    CHECK_EQ_INT(insitu__exr_read(f3, &rb, &m), INSITU_OK);
+    const float *a = insitu__exr_find(&rb, "A");
+    double amax = 0;
+    for (size_t i = 0; a && i < 32 * 24; ++i)
+        amax = fmax(amax, a[i]);
+    CHECK_MSG(amax > 0.5, "the grid with range +-1e308 renders transparent: max alpha %g", amax);
+    insitu__exr_readback_free(&rb);
+}
+
+/* The smaller items: the camera's 1e200 and kappa's 1e-308 name their real limits; radii are
+ * checked at insitu_set_particles, as the header says; insitu_last_error is "" after a
+ * successful call; a context used in a fork() child fails at once (INSITU_ERR_FORKED), and
+ * insitu_destroy there returns, while the parent goes on. */
+static void fork_child_calls(void)
+{
+    alarm(30);
+    insitu_grid g = small_grid();
+    CHECK_EQ_INT(insitu_set_grid(fork_ctx, &g), INSITU_ERR_FORKED);
+    CHECK_EQ_INT(insitu_step(fork_ctx, 7, 0.0), INSITU_ERR_FORKED);
+    CHECK_MSG(strstr(insitu_last_error(fork_ctx), "fork() child") &&
+                  strstr(insitu_last_error(fork_ctx), "create a new context in the child"),
+              "'%s'", insitu_last_error(fork_ctx));
+    insitu_destroy(&fork_ctx);
+    CHECK(fork_ctx == NULL);
+}
+
+static void small_items(void)
+{
+    fresh_dir("small");
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(create_text("[camera c]\nposition = 1e200, 0, 0\nlook_at = 0,0,0\n[grid]\n", &ctx), INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "position") && strstr(insitu_last_error(NULL), "within +-1e30") &&
+                  !strstr(insitu_last_error(NULL), "parallel"), "'%s'", insitu_last_error(NULL));
+    CHECK_EQ_INT(create_text("[camera c]\nposition = 0,0,3\nlook_at = 0,0,0\n[particles]\nkappa = 1e-308\n", &ctx),
+                 INSITU_ERR_PARAMS);
+    CHECK_MSG(strstr(insitu_last_error(NULL), "kappa") && strstr(insitu_last_error(NULL), "from 1e-6 to 1e6"), "'%s'",
+              insitu_last_error(NULL));
+    ctx = make_in(dir, 16, 16, NULL);
+    if (!ctx)
+        return;
+    /* radii at set_particles */
+    insitu_particles p = some_particles(8);
+    double radii[8] = {0.05, 0.05, 0.05, -0.01, 0.05, 0.05, 0.05, 0.05};
+    p.radius = radii;
+    p.radius_dtype = INSITU_FLOAT64;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "insitu_set_particles: radius[3] = -0.01"), "'%s'", insitu_last_error(ctx));
+    radii[3] = NAN;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK_MSG(strstr(insitu_last_error(ctx), "radius[3]"), "'%s'", insitu_last_error(ctx));
+    /* last_error cleared after a successful call */
+    radii[3] = 0.05;
+    CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+    CHECK_MSG(!strcmp(insitu_last_error(ctx), ""), "an old message after a successful call: '%s'", insitu_last_error(ctx));
+    insitu_grid g = small_grid();
+    g.dims[1] = 0;
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
+    CHECK(insitu_last_error(ctx)[0] != '\0');
+    g = small_grid();
+    CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
+    CHECK_EQ_INT(strlen(insitu_last_error(ctx)), 0);
+    CHECK_EQ_INT(insitu_step(ctx, 1, 0.0), INSITU_OK);
+    CHECK_EQ_INT(strlen(insitu_last_error(ctx)), 0);
+    /* fork: the child's calls fail at once; the parent's context goes on */
+    fork_ctx = ctx;
+    in_child(fork_child_calls);
+    CHECK_EQ_INT(full_step(ctx, 2), INSITU_OK);
+    CHECK_EQ_INT(count_files(dir, ".exr"), 2);
+    insitu_destroy(&ctx);
+}
+
+/* Temporary files of a killed run are removed at create, and the log says so; never a live
+ * process's (ours, pid 1), never one that changed within two minutes, never a name that is not
+ * exactly FRAME.tmp.PID.N of this params file's pattern, never a link or a folder. */
+static void touch_old(const char *path, bool old)
+{
+    FILE *f = fopen(path, "w");
+    CHECK(f != NULL);
+    if (f) {
+        fputs("partial frame", f);
+        fclose(f);
+    }
+    if (old) {
+        struct timespec t[2] = {{time(NULL) - 3600, 0}, {time(NULL) - 3600, 0}};
+        CHECK(utimensat(AT_FDCWD, path, t, 0) == 0);
+    }
+}
+
+static void stale_temp_files(void)
+{
+    fresh_dir("stale");
+    fflush(NULL);
+    pid_t dead = fork();
+    CHECK(dead >= 0);
+    if (dead == 0)
+        _exit(0);
+    CHECK(waitpid(dead, NULL, 0) == dead);
+    CHECK(kill(dead, 0) != 0 && errno == ESRCH);
+    struct { const char *fmt; long pid; bool old; bool gone; } files[] = {
+        {"%s/f_0001.exr.tmp.%ld.0", (long)dead, true, true},       /* a dead run's: removed */
+        {"%s/f_-0012.exr.tmp.%ld.17", (long)dead, true, true},     /* a negative step: removed */
+        {"%s/f_0002.exr.tmp.%ld.3", (long)dead, false, false},     /* changed just now: kept */
+        {"%s/f_0003.exr.tmp.%ld.0", (long)getpid(), true, false},  /* ours: alive */
+        {"%s/f_0004.exr.tmp.%ld.0", 1L, true, false},              /* pid 1: alive */
+        {"%s/f_0005.exr.tmp.%ld.x", (long)dead, true, false},      /* not the pattern */
+        {"%s/g_0005.exr.tmp.%ld.0", (long)dead, true, false},      /* another pattern's frame */
+        {"%s/f_0006.exr.tmp.%ld.0.bak", (long)dead, true, false},
+        {"%s/f_00x7.exr.tmp.%ld.0", (long)dead, true, false},
+    };
+    enum { NF = sizeof files / sizeof files[0] };
+    char paths[NF][800];
+    for (int i = 0; i < NF; ++i) {
+        snprintf(paths[i], sizeof paths[i], files[i].fmt, dir, files[i].pid);
+        touch_old(paths[i], files[i].old);
+    }
+    char frame[800], link_path[800], sub[800];
+    snprintf(frame, sizeof frame, "%s/f_0009.exr", dir);
+    touch_old(frame, true);
+    snprintf(link_path, sizeof link_path, "%s/f_0010.exr.tmp.%ld.0", dir, (long)dead);
+    CHECK(symlink(frame, link_path) == 0);
+    snprintf(sub, sizeof sub, "%s/f_0011.exr.tmp.%ld.0", dir, (long)dead);
+    CHECK(mkdir(sub, 0777) == 0);
+    char text[4096];
+    snprintf(text, sizeof text,
+             "[output]\ndirectory = %s\npattern = f_{step}.exr\nstep_digits = 4\n"
+             "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nwidth = 8\nheight = 8\n[grid]\n", dir);
+    insitu_desc d = {0};
+    d.params_text = text;
+    log_lines ll;
+    memset(&ll, 0, sizeof ll);
+    d.log = collect_log;
+    d.log_user = &ll;
+    insitu_context *ctx = NULL;
+    CHECK_EQ_INT(insitu_create(&d, &ctx), INSITU_OK);
+    for (int i = 0; i < NF; ++i)
+        CHECK_MSG((access(paths[i], F_OK) != 0) == files[i].gone, "%s: %s", paths[i],
+                  files[i].gone ? "should be removed" : "should be kept");
+    CHECK_EQ_INT(access(frame, F_OK), 0);
+    struct stat st;
+    CHECK(lstat(link_path, &st) == 0 && S_ISLNK(st.st_mode));
+    CHECK(stat(sub, &st) == 0 && S_ISDIR(st.st_mode));
+    CHECK_MSG(strstr(ll.text, "removed 2 stale temporary frame file(s) of dead processes"), "log: %s", ll.text);
+    CHECK_MSG(strstr(ll.text, "kept 1 temporary frame file(s)"), "log: %s", ll.text);
+    insitu_destroy(&ctx);
+    rmdir(sub);
+}
+
+/* NOT REGISTERED YET (tests/cmake/robust.cmake says why): both need a change in files other
+ * helpers are restructuring (egl_context.c, render_gl.c), and fail until it lands. */
+
+/* Low memory at create: a context under a 64 MiB address space cannot start the driver. The
+ * message must say so, not "install Mesa" (egl_context.c, insitu__gl_open's last message). */
+static void low_memory_child(void)
+{
+    struct rlimit rl = {(rlim_t)64 << 20, RLIM_INFINITY};
+    struct rlimit old;
+    CHECK(getrlimit(RLIMIT_AS, &old) == 0);
+    rl.rlim_max = old.rlim_max;
+    CHECK(setrlimit(RLIMIT_AS, &rl) == 0);
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 8, 8, NULL, &ctx);
+    printf("create under a 64 MiB address space: %s: %s\n", insitu_result_string(r), insitu_last_error(NULL));
+    CHECK(r != INSITU_OK);
+    CHECK_MSG(!strstr(insitu_last_error(NULL), "install Mesa"), "'%s'", insitu_last_error(NULL));
+    CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY && strstr(insitu_last_error(NULL), "memory"), "%s: '%s'",
+              insitu_result_string(r), insitu_last_error(NULL));
+    insitu_destroy(&ctx);
+}
+
+static void low_memory_egl_message(void)
+{
+    fresh_dir("lowmem");
+    in_child(low_memory_child);
+}
+
+/* A frame of more than 2^31 bytes of RGBA floats (16384 x 16384 = 268 million pixels) read
+ * back whole: render_gl.c's (GLsizei)(px * 4 * sizeof(float)) overflowed above 134 million
+ * pixels. Needs a GPU (on llvmpipe the frame alone is 21 GiB of host memory) and the memory
+ * budget for it; skipped otherwise, saying why. */
+static void readback_over_2gib(void)
+{
+    fresh_dir("readback");
+    {
+        /* which driver: a software rasteriser would hold the frame's ray state in host memory */
+        char text[2048];
+        snprintf(text, sizeof text, "[output]\ndirectory = %s\n[camera main]\nposition = 0.5, 0.5, 3\n"
+                 "look_at = 0.5, 0.5, 0.5\nwidth = 8\nheight = 8\n[grid]\n", dir);
+        log_lines ll;
+        memset(&ll, 0, sizeof ll);
+        insitu_desc d = {0};
+        d.params_text = text;
+        d.log = collect_log;
+        d.log_user = &ll;
+        insitu_context *probe = NULL;
+        if (insitu_create(&d, &probe) != INSITU_OK)
+            check_skip("no OpenGL context");
+        insitu_destroy(&probe);
+        if (strstr(ll.text, "llvmpipe") || strstr(ll.text, "softpipe"))
+            check_skip("needs a GPU: on a software rasteriser a 16384x16384 frame is 21 GiB of host memory");
+    }
+    insitu_context *ctx = NULL;
+    insitu_result r = try_make_in(dir, 16384, 16384, "pixel_type = half\ncompression = zip", &ctx);
+    if (r == INSITU_ERR_OUT_OF_MEMORY)
+        check_skip("a 16384x16384 frame does not fit this machine's memory budget");
+    CHECK_EQ_INT(r, INSITU_OK);
+    if (!ctx)
+        return;
+    insitu_context *small = make_in(dir, 64, 64, "pattern = small_{step}.exr");
+    CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
+    CHECK_MSG(insitu_last_error(ctx)[0] == '\0', "'%s'", insitu_last_error(ctx));
+    CHECK_EQ_INT(full_step(small, 1), INSITU_OK);
+    char big[700], sm[700];
+    frame_path(big, sizeof big, dir, 1);
+    snprintf(sm, sizeof sm, "%s/small_0001.exr", dir);
+    insitu__exr_readback a, b;
+    insitu__msg m;
+    if (insitu__exr_read(big, &a, &m) == INSITU_OK && insitu__exr_read(sm, &b, &m) == INSITU_OK) {
+        /* the centre pixel of the image agrees between the two sizes */
+        const float *ab = insitu__exr_find(&a, "A"), *as = insitu__exr_find(&b, "A");
+        if (ab && as)
+            CHECK_NEAR(ab[(size_t)8192 * 16384 + 8192], as[32 * 64 + 32], 0.05);
+        insitu__exr_readback_free(&a);
+        insitu__exr_readback_free(&b);
+    } else {
+        CHECK_MSG(false, "%s", m.text);
+    }
+    insitu_destroy(&small);
+    insitu_destroy(&ctx);
+}
+
 CHECK_MAIN({"after_failed_create", after_failed_create}, {"particle_arguments", particle_arguments},
            {"dtype_changes", dtype_changes}, {"folder_missing_at_step", folder_missing_at_step},
            {"folder_not_creatable", folder_not_creatable}, {"folder_not_writable", folder_not_writable},
-           {"file_size_limit", file_size_limit}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
+           {"file_size_limit", file_size_limit},
+           {"file_size_limit_default_signal", file_size_limit_default_signal}, {"disk_full", disk_full}, {"on_error_disable", on_error_disable},
            {"gl_faults", gl_faults}, {"render_once", render_once},
            {"gl_objects_counted", gl_objects_counted},
-           {"huge_frame", huge_frame})
+           {"huge_frame", huge_frame}, {"memory_budget_simulated", memory_budget_simulated},
+           {"memory_budget_rlimit", memory_budget_rlimit}, {"memory_budget_cgroup", memory_budget_cgroup},
+           {"work_bounds", work_bounds}, {"params_file_checks", params_file_checks}, {"float_range", float_range},
+           {"small_items", small_items}, {"stale_temp_files", stale_temp_files},
+           {"low_memory_egl_message", low_memory_egl_message}, {"readback_over_2gib", readback_over_2gib})
