@@ -131,6 +131,8 @@ static insitu_result check_frame_memory(insitu_context *ctx, bool at_step, const
         }
     }
     uint64_t need = most * bpp;
+    uint64_t readback = gl ? insitu__renderer_readback_bytes(c->cameras[big].width, c->cameras[big].height) : 0;
+    need += readback;
     if (at_step && need < ((uint64_t)64 << 20) && !insitu__memory_budget_override())
         return INSITU_OK;
     insitu__memory_budget b;
@@ -138,14 +140,17 @@ static insitu_result check_frame_memory(insitu_context *ctx, bool at_step, const
     if (!b.known || need <= b.bytes)
         return INSITU_OK;
     const insitu__camera *cam = &c->cameras[big];
+    char rb[64] = "";
+    if (gl)
+        snprintf(rb, sizeof rb, ", and %.1f MiB for the GL readback", (double)readback / 1048576.0);
     return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                         "%s[camera %s]: a %dx%d frame needs about %.1f MiB of host memory (%zu bytes a pixel: "
-                        "the frame%s%s), more than the %.1f MiB this process may still take (%s); lower "
-                        "width and height, drop [output] layers, or give the job more memory",
+                        "the frame%s%s), more than the %.1f MiB this "
+                        "process may still take (%s); lower width and height, drop [output] layers, or "
+                        "give the job more memory",
                         what, cam->name, cam->width, cam->height, (double)need / 1048576.0, bpp,
-                        gl ? ", the GL readback" : "",
                         gl && !at_step && ctx->software_gl ? " and the software rasteriser's render targets" : "",
-                        (double)b.bytes / 1048576.0, b.source);
+                        rb, (double)b.bytes / 1048576.0, b.source);
 }
 
 static insitu_result create_fail(insitu_context *ctx, insitu_result r, const char *text)

@@ -17,10 +17,10 @@
 
 /* Host bytes a pixel of one frame, by whom (README "Reliability" has the measurement):
  * the frame's own buffers here (interleaved RGBA, the grid and points layers, Z; the EXR
- * writer reads the interleaved buffers in place, a chunk at a time), the GL renderer's
- * readback scratch (render_gl.c: two RGBA float images) and its render targets (two or four
- * RGBA32F images, kept between steps), which live in host memory on a software rasteriser
- * (llvmpipe) and on the GPU otherwise. */
+ * writer reads the interleaved buffers in place, a chunk at a time) and the GL renderer's
+ * render targets (two or four RGBA32F images, kept between steps), which live in host memory
+ * on a software rasteriser (llvmpipe) and on the GPU otherwise. The GL readback's bands are
+ * not per pixel: insitu__renderer_readback_bytes. */
 size_t insitu__frame_host_bytes_per_pixel(const insitu__config *c, bool gl, bool software_gl)
 {
     unsigned layers = c->layers;
@@ -28,11 +28,8 @@ size_t insitu__frame_host_bytes_per_pixel(const insitu__config *c, bool gl, bool
         layers &= ~(unsigned)(INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
     bool split = layers & (INSITU__LAYER_GRID | INSITU__LAYER_POINTS);
     size_t b = 16 + (split ? 32 : 0) + ((layers & INSITU__LAYER_Z) ? 4 : 0);
-    if (gl) {
-        b += 32;
-        if (software_gl)
-            b += split ? 64 : 32;
-    }
+    if (gl && software_gl)
+        b += split ? 64 : 32;
     return b;
 }
 

@@ -4,16 +4,11 @@ set(INSITU_ROBUST_CASES after_failed_create particle_arguments dtype_changes fol
   folder_not_creatable folder_not_writable file_size_limit
   file_size_limit_default_signal disk_full on_error_disable gl_faults render_once
   gl_objects_counted memory_budget_simulated memory_budget_cgroup work_bounds params_file_checks
-  float_range small_items stale_temp_files)
+  float_range small_items stale_temp_files readback_over_2gib)
 if(NOT INSITU_SANITIZE)
   # caps the address space with RLIMIT_AS, which AddressSanitizer's shadow memory cannot live with
-  list(APPEND INSITU_ROBUST_CASES huge_frame memory_budget_rlimit)
+  list(APPEND INSITU_ROBUST_CASES huge_frame memory_budget_rlimit low_memory_egl_message)
 endif()
-# Written, not yet registered (they fail until a change lands in files being restructured):
-#   low_memory_egl_message  egl_context.c: insitu__gl_open must not say "install Mesa" when the
-#                           driver failed for lack of memory (add it with that fix, not under sanitizers)
-#   readback_over_2gib      render_gl.c: the readback's (GLsizei)(px * 4 * sizeof(float)) overflows
-#                           above 134 M pixels (add it with that fix; it skips without a GPU)
 insitu_test_program(robust gl/test_robust.c ${INSITU_ROBUST_CASES})
 if(TARGET test_robust)
   target_link_libraries(test_robust PRIVATE OpenGL::OpenGL)

@@ -972,7 +972,8 @@ static void huge_child(void)
 {
     struct rlimit rl = {(rlim_t)8 << 30, (rlim_t)8 << 30};
     CHECK(setrlimit(RLIMIT_AS, &rl) == 0);
-    const int sizes[2] = {16384, 8192};
+    /* (8192 x 8192 fits since the readback went to bands of rows: 64 MiB, not 2 GiB) */
+    const int sizes[2] = {16384, 12288};
     for (int k = 0; k < 2; ++k) {
         char out[700];
         snprintf(out, sizeof out, "%s/huge%d", dir, sizes[k]);
@@ -998,17 +999,17 @@ static void huge_child(void)
         insitu_destroy(&ctx);
     }
     /* The step's own failure paths, as before the budget existed: the test hook lifts the
-     * budget, so the 8192x8192 frame gets past create and fails inside the step (host or GL
+     * budget, so the 12288x12288 frame gets past create and fails inside the step (host or GL
      * out of memory under the cap), with no file left. */
     insitu__set_memory_budget((uint64_t)1 << 50);
     {
         char out[700];
         snprintf(out, sizeof out, "%s/huge_unbudgeted", dir);
-        insitu_context *ctx = make_in(out, 8192, 8192, "layers = Z, grid, points");
+        insitu_context *ctx = make_in(out, 12288, 12288, "layers = Z, grid, points");
         if (!ctx)
             return;
         insitu_result r = full_step(ctx, 1);
-        printf("8192x8192 past the budget (test hook): step: %s: %s\n", insitu_result_string(r),
+        printf("12288x12288 past the budget (test hook): step: %s: %s\n", insitu_result_string(r),
                insitu_last_error(ctx));
         CHECK_MSG(r == INSITU_ERR_OUT_OF_MEMORY || r == INSITU_ERR_GL, "%s", insitu_result_string(r));
         CHECK(strstr(insitu_last_error(ctx), "step 1"));
@@ -1586,7 +1587,7 @@ static void stale_temp_files(void)
  * helpers are restructuring (egl_context.c, render_gl.c), and fail until it lands. */
 
 /* Low memory at create: a context under a 64 MiB address space cannot start the driver. The
- * message must say so, not "install Mesa" (egl_context.c, insitu__gl_open's last message). */
+ * message must say so, not "install Mesa" (gl/egl_context.c, insitu__gl_open's last message). */
 static void low_memory_child(void)
 {
     struct rlimit rl = {(rlim_t)64 << 20, RLIM_INFINITY};
@@ -1611,7 +1612,7 @@ static void low_memory_egl_message(void)
 }
 
 /* A frame of more than 2^31 bytes of RGBA floats (16384 x 16384 = 268 million pixels) read
- * back whole: render_gl.c's (GLsizei)(px * 4 * sizeof(float)) overflowed above 134 million
+ * back whole: the readback's (GLsizei)(px * 4 * sizeof(float)) (gl/raycast.c) overflowed above 134 million
  * pixels. Needs a GPU (on llvmpipe the frame alone is 21 GiB of host memory) and the memory
  * budget for it; skipped otherwise, saying why. */
 static void readback_over_2gib(void)

@@ -3,6 +3,7 @@
  * then Mesa's surfaceless platform. Rendering goes to framebuffer objects. */
 #define _POSIX_C_SOURCE 200809L
 #include "gl/egl_context.h"
+#include "host.h"
 #include "testing.h"
 
 #include <EGL/egl.h>
@@ -52,15 +53,17 @@ static const char *egl_error_name(EGLint e)
 /* Initialises `dpy` and creates a 4.5 core context. A failure never calls eglTerminate: an
  * EGLDisplay of a platform and device is one per process, shared with the simulation's own
  * contexts and other insitu contexts, and eglTerminate is not reference counted. */
-static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
+static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n, EGLint *err)
 {
     EGLint major = 0, minor = 0;
     if (dpy == EGL_NO_DISPLAY) {
-        snprintf(why, n, "no display (%s)", egl_error_name(eglGetError()));
+        *err = eglGetError();
+        snprintf(why, n, "no display (%s)", egl_error_name(*err));
         return false;
     }
     if (!eglInitialize(dpy, &major, &minor)) {
-        snprintf(why, n, "eglInitialize failed (%s)", egl_error_name(eglGetError()));
+        *err = eglGetError();
+        snprintf(why, n, "eglInitialize failed (%s)", egl_error_name(*err));
         return false;
     }
     const char *exts = eglQueryString(dpy, EGL_EXTENSIONS);
@@ -87,11 +90,13 @@ static bool try_display(EGLDisplay dpy, insitu__gl *gl, char *why, size_t n)
                            EGL_NONE};
     EGLContext ctx = eglCreateContext(dpy, config ? config : (EGLConfig)0, EGL_NO_CONTEXT, attr);
     if (ctx == EGL_NO_CONTEXT) {
-        snprintf(why, n, "no OpenGL 4.5 core context (%s)", egl_error_name(eglGetError()));
+        *err = eglGetError();
+        snprintf(why, n, "no OpenGL 4.5 core context (%s)", egl_error_name(*err));
         return false;
     }
     if (!eglMakeCurrent(dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, ctx)) {
-        snprintf(why, n, "eglMakeCurrent failed (%s)", egl_error_name(eglGetError()));
+        *err = eglGetError();
+        snprintf(why, n, "eglMakeCurrent failed (%s)", egl_error_name(*err));
         eglDestroyContext(dpy, ctx);
         return false;
     }
@@ -126,6 +131,7 @@ insitu_result insitu__gl_open(int device, insitu__gl **out, insitu__msg *m)
     }
     char why_dev[256] = "EGL_EXT_platform_device not offered", why_sl[256] = "EGL_MESA_platform_surfaceless not offered";
     const char *cexts = eglQueryString(EGL_NO_DISPLAY, EGL_EXTENSIONS);
+    EGLint err_dev = EGL_SUCCESS, err_sl = EGL_SUCCESS;
     PFNEGLGETPLATFORMDISPLAYEXTPROC get_platform_display =
         (PFNEGLGETPLATFORMDISPLAYEXTPROC)eglGetProcAddress("eglGetPlatformDisplayEXT");
     if (has_ext(cexts, "EGL_EXT_platform_device") && get_platform_display) {
@@ -139,7 +145,7 @@ insitu_result insitu__gl_open(int device, insitu__gl **out, insitu__msg *m)
             snprintf(why_dev, sizeof why_dev, "device %d requested, %d found", device, (int)ndev);
         } else {
             EGLDisplay dpy = get_platform_display(EGL_PLATFORM_DEVICE_EXT, devs[device], NULL);
-            if (try_display(dpy, gl, why_dev, sizeof why_dev)) {
+            if (try_display(dpy, gl, why_dev, sizeof why_dev, &err_dev)) {
                 gl->platform = "device";
                 *out = gl;
                 return INSITU_OK;
@@ -148,17 +154,34 @@ insitu_result insitu__gl_open(int device, insitu__gl **out, insitu__msg *m)
     }
     if (has_ext(cexts, "EGL_MESA_platform_surfaceless") && get_platform_display) {
         EGLDisplay dpy = get_platform_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, NULL);
-        if (try_display(dpy, gl, why_sl, sizeof why_sl)) {
+        if (try_display(dpy, gl, why_sl, sizeof why_sl, &err_sl)) {
             gl->platform = "surfaceless";
             *out = gl;
             return INSITU_OK;
         }
     }
     free(gl);
+    /* A driver that could not start for lack of memory says EGL_BAD_ALLOC, or (Mesa under a
+     * small address space or cgroup) EGL_NOT_INITIALIZED: "install Mesa" would send the user
+     * the wrong way. */
+    bool bad_alloc = err_dev == EGL_BAD_ALLOC || err_sl == EGL_BAD_ALLOC;
+    bool not_init = err_dev == EGL_NOT_INITIALIZED || err_sl == EGL_NOT_INITIALIZED;
+    insitu__memory_budget b = {0};
+    if (bad_alloc || not_init)
+        insitu__memory_budget_get(&b);
+    if (bad_alloc || (not_init && b.known && b.bytes < ((uint64_t)512 << 20)))
+        return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
+                            "no headless OpenGL 4.5 core context: the driver could not start for lack "
+                            "of memory (device platform: %s; surfaceless platform: %s; this process may "
+                            "still take %.1f MiB: %s); give the job more memory",
+                            why_dev, why_sl, b.known ? (double)b.bytes / 1048576.0 : 0.0,
+                            b.known ? b.source : "no limit found");
+    bool offered = has_ext(cexts, "EGL_EXT_platform_device") || has_ext(cexts, "EGL_MESA_platform_surfaceless");
     return insitu__fail(m, INSITU_ERR_NO_DISPLAY,
                         "no headless OpenGL 4.5 core context: device platform: %s; surfaceless "
-                        "platform: %s (install Mesa's libegl-mesa0 and libgl1-mesa-dri, or a GPU "
-                        "driver with EGL)", why_dev, why_sl);
+                        "platform: %s%s", why_dev, why_sl,
+                        offered ? "" : " (install Mesa's libegl-mesa0 and libgl1-mesa-dri, or a GPU "
+                                       "driver with EGL)");
 }
 
 insitu_result insitu__gl_make_current(insitu__gl *gl, insitu__msg *m)

@@ -341,6 +341,23 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
     return INSITU_OK;
 }
 
+/* Rows a band of the readback holds: at most INSITU__READBACK_BAND bytes of RGBA floats a
+ * band (at least one row, at most the frame). */
+enum { INSITU__READBACK_BAND = 32 << 20 };
+static int readback_band_rows(int width, int height)
+{
+    size_t row = (size_t)(width > 0 ? width : 1) * 4 * sizeof(float);
+    size_t rows = INSITU__READBACK_BAND / row;
+    if (rows < 1)
+        rows = 1;
+    return rows < (size_t)height ? (int)rows : height;
+}
+
+size_t insitu__renderer_readback_bytes(int width, int height)
+{
+    return 2 * (size_t)readback_band_rows(width, height) * (size_t)(width > 0 ? width : 1) * 4 * sizeof(float);
+}
+
 insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
                                     const insitu__render_settings *rs, unsigned layers,
                                     insitu__frame *frame, insitu__msg *m)
@@ -518,44 +535,51 @@ insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
                             counts[1], r->budget);
     if (counts[0] > 0)
         return insitu__fail(m, INSITU_ERR_GL, "%u rays unfinished after %d passes", counts[0], pass + 1);
-    size_t px = (size_t)v->width * (size_t)v->height;
-    float *tmp = malloc(px * 4 * sizeof(float) * 2);
+    /* Read back in bands of rows (insitu__renderer_readback_bytes): one call's size is a
+     * GLsizei, and a whole 16384x16384 RGBA float image is 4 GiB. Frames up to 2 million
+     * pixels are one band. */
+    int w = v->width, h = v->height;
+    size_t row_floats = (size_t)w * 4;
+    int band = readback_band_rows(w, h);
+    float *tmp = malloc((size_t)band * row_floats * sizeof(float) * 2);
     if (!tmp)
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory reading back %dx%d", v->width, v->height);
-    float *st1 = tmp + px * 4;
-    GLsizei bytes = (GLsizei)(px * 4 * sizeof(float));
+    float *st1 = tmp + (size_t)band * row_floats;
     glPixelStorei(GL_PACK_ALIGNMENT, 4);
-    glGetTextureImage(r->targets[0], 0, GL_RGBA, GL_FLOAT, bytes, tmp);
-    glGetTextureImage(r->targets[1], 0, GL_RGBA, GL_FLOAT, bytes, st1);
-    int w = v->width, h = v->height;
     double samples = 0.0;
-    for (size_t i = 0; i < px; ++i)
-        samples += floor(0.5 * st1[4 * i + 3]);   /* w = 2 * samples + splat done */
-    r->last_samples = samples / (double)px;
-    for (int y = 0; y < h; ++y) { /* GL rows go bottom up; frames top down */
-        const float *src = tmp + (size_t)(h - 1 - y) * (size_t)w * 4;
-        const float *s1 = st1 + (size_t)(h - 1 - y) * (size_t)w * 4;
-        float *dst = frame->rgba + (size_t)y * (size_t)w * 4;
-        for (int x = 0; x < w; ++x) {
-            dst[4 * x] = src[4 * x];
-            dst[4 * x + 1] = src[4 * x + 1];
-            dst[4 * x + 2] = src[4 * x + 2];
-            dst[4 * x + 3] = 1.0f - src[4 * x + 3];
-            if (key & INSITU__F_DEPTH)
-                frame->depth[(size_t)y * (size_t)w + (size_t)x] = s1[4 * x + 2];
+    float *outs[2] = {frame->grid_rgba, frame->points_rgba};
+    for (int y0 = 0; y0 < h; y0 += band) { /* GL rows go bottom up; frames top down */
+        int n = h - y0 < band ? h - y0 : band;
+        GLsizei bytes = (GLsizei)((size_t)n * row_floats * sizeof(float));
+        glGetTextureSubImage(r->targets[0], 0, 0, y0, 0, w, n, 1, GL_RGBA, GL_FLOAT, bytes, tmp);
+        glGetTextureSubImage(r->targets[1], 0, 0, y0, 0, w, n, 1, GL_RGBA, GL_FLOAT, bytes, st1);
+        for (int j = 0; j < n; ++j) {
+            int y = h - 1 - (y0 + j);
+            const float *src = tmp + (size_t)j * row_floats;
+            const float *s1 = st1 + (size_t)j * row_floats;
+            float *dst = frame->rgba + (size_t)y * row_floats;
+            for (int x = 0; x < w; ++x) {
+                samples += floor(0.5 * s1[4 * x + 3]);   /* w = 2 * samples + splat done */
+                dst[4 * x] = src[4 * x];
+                dst[4 * x + 1] = src[4 * x + 1];
+                dst[4 * x + 2] = src[4 * x + 2];
+                dst[4 * x + 3] = 1.0f - src[4 * x + 3];
+                if (key & INSITU__F_DEPTH)
+                    frame->depth[(size_t)y * (size_t)w + (size_t)x] = s1[4 * x + 2];
+            }
+        }
+        if (key & INSITU__F_LAYERS) {
+            for (int k = 0; k < 2; ++k) {
+                if (!outs[k])
+                    continue;
+                glGetTextureSubImage(r->targets[2 + k], 0, 0, y0, 0, w, n, 1, GL_RGBA, GL_FLOAT, bytes, tmp);
+                for (int j = 0; j < n; ++j)
+                    memcpy(outs[k] + (size_t)(h - 1 - (y0 + j)) * row_floats, tmp + (size_t)j * row_floats,
+                           row_floats * sizeof(float));
+            }
         }
     }
-    if (key & INSITU__F_LAYERS) {
-        float *outs[2] = {frame->grid_rgba, frame->points_rgba};
-        for (int k = 0; k < 2; ++k) {
-            if (!outs[k])
-                continue;
-            glGetTextureImage(r->targets[2 + k], 0, GL_RGBA, GL_FLOAT, bytes, tmp);
-            for (int y = 0; y < h; ++y)
-                memcpy(outs[k] + (size_t)y * (size_t)w * 4, tmp + (size_t)(h - 1 - y) * (size_t)w * 4,
-                       (size_t)w * 4 * sizeof(float));
-        }
-    }
+    r->last_samples = samples / ((double)w * (double)h);
     free(tmp);
     return insitu__gl_check("reading the frame back", m);
 }

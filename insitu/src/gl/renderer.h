@@ -27,6 +27,9 @@ insitu_result insitu__renderer_set_grid(insitu__renderer *r, const insitu__grid_
 insitu_result insitu__renderer_clear_grid(insitu__renderer *r);
 insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__particle_set *ps,
                                              const insitu__render_settings *rs, insitu__msg *m);
+/* Host memory the readback of a width x height frame takes while it runs: two bands of rows
+ * of RGBA floats, at most 64 MiB in all (frames up to 2 million pixels are one band). */
+size_t insitu__renderer_readback_bytes(int width, int height);
 /* Renders one view with the given settings into frame (buffers allocated by the caller). */
 insitu_result insitu__renderer_draw(insitu__renderer *r, const insitu__view *v,
                                     const insitu__render_settings *rs, unsigned layers,
