@@ -117,18 +117,30 @@ static void ref_draw(const insitu__grid_view *g, const insitu__transfer *tf, con
     CHECK_EQ_INT(out_nonfinite(o, "reference", label), 0);
 }
 
-/* States and bounds the error of GL against the reference. */
-static su_metrics compare(const outputs *gl, const outputs *ref, const char *label, double rmse_tol,
-                          double max_tol)
+/* States and bounds the error of GL against the reference: RMSE and max |diff| over RGBA, each
+ * held to `margin` x its figure (what the case measured on llvmpipe; README "What the accuracy
+ * tests hold"). */
+static su_metrics compare_m(const outputs *gl, const outputs *ref, const char *label, double rmse_fig,
+                            double max_fig, double margin)
 {
     su_metrics mt = su_compare(gl->rgba, ref->rgba, (size_t)4 * gl->w * gl->h);
-    printf("%-44s RMSE %.3g (bound %.3g), max |diff| %.3g (bound %.3g)\n", label, mt.rmse, rmse_tol, mt.max_abs,
-           max_tol);
+    printf("%-44s RMSE %.3g (bound %.3g), max |diff| %.3g (bound %.3g)\n", label, mt.rmse, margin * rmse_fig,
+           mt.max_abs, margin * max_fig);
     CHECK_EQ_INT(mt.nonfinite, 0);
-    CHECK_LE(mt.rmse, rmse_tol);
-    CHECK_LE(mt.max_abs, max_tol);
+    CHECK_FIGURE_M(mt.rmse, rmse_fig, margin);
+    CHECK_FIGURE_M(mt.max_abs, max_fig, margin);
     return mt;
 }
+
+static su_metrics compare(const outputs *gl, const outputs *ref, const char *label, double rmse_fig, double max_fig)
+{
+    return compare_m(gl, ref, label, rmse_fig, max_fig, CHECK_MARGIN);
+}
+
+/* Errors of 0.1 and more (project mode losing the order of large overlapping particles, or of
+ * one the camera sits in: the paper's approximation) get a margin of 1.25: twice them would
+ * be no bound at all on premultiplied pixels in [0, 1]. */
+#define ORDER_LOSS_MARGIN 1.25
 
 static double f_smooth(double x, double y, double z)
 {
@@ -194,7 +206,7 @@ static void far_offset(void)
         snprintf(label, sizeof label, "offset %g, radii 1e-3, exact:", o);
         gl_draw_ok(ren, &v, &rs, &gl[k], label);
         ref_draw(&g, &tf, &ps, &v, &ref, label);
-        compare(&gl[k], &ref, label, 2e-3, 2e-2);
+        compare(&gl[k], &ref, label, 9.0e-5, 5.7e-4);
         double cover = 0;
         for (int i = 0; i < W * H; ++i)
             cover += ref.rgba[4 * i + 3];
@@ -204,8 +216,8 @@ static void far_offset(void)
         pset_free(&ps);
     }
     su_metrics d = su_compare(gl[1].rgba, gl[0].rgba, (size_t)4 * W * H);
-    printf("GL at 1e9 against GL at the origin: RMSE %.3g, max |diff| %.3g (bound 1e-3)\n", d.rmse, d.max_abs);
-    CHECK_LE(d.max_abs, 1e-3);
+    printf("GL at 1e9 against GL at the origin: RMSE %.3g, max |diff| %.3g\n", d.rmse, d.max_abs);
+    CHECK_FIGURE(d.max_abs, 2.5e-4);
     out_free(&gl[0]);
     out_free(&gl[1]);
     out_free(&ref);
@@ -286,7 +298,10 @@ static void radii_range(void)
          * particles (radii 0.1 .. 1, coloured alternately red and blue) overlap each other and
          * each is nearly opaque, so their order is lost; that mode's error is the paper's
          * approximation, stated and bounded at what it is (RMSE 0.16 measured). */
-        compare(&gl, &ref, label, mode == 0 ? 2e-2 : mode == 1 ? 0.2 : 4e-2, 0.6);
+        if (mode == 1)
+            compare_m(&gl, &ref, label, 0.16, 0.49, ORDER_LOSS_MARGIN);
+        else
+            compare(&gl, &ref, label, 4.2e-3, 0.28);
     }
     /* the 1e-5 and larger ones are resolved: their pixels must be right in exact mode */
     {
@@ -299,9 +314,8 @@ static void radii_range(void)
         for (int i = 0; i < n; ++i)
             if (hit_px[i] >= 0 && ps.radius[i] >= 1e-5)
                 worst = fmax(worst, fabs(gl.rgba[4 * hit_px[i] + 3] - ref.rgba[4 * hit_px[i] + 3]));
-        printf("  exact mode, pixels on particles of radius >= 1e-5: max |alpha GL - ref| = %.3g (bound 2e-2)\n",
-               worst);
-        CHECK_LE(worst, 2e-2);
+        printf("  exact mode, pixels on particles of radius >= 1e-5: max |alpha GL - ref| = %.3g\n", worst);
+        CHECK_FIGURE(worst, 6.5e-5);
     }
     pset_free(&ps);
     out_free(&gl);
@@ -344,7 +358,9 @@ static void coincident(void)
             snprintf(label, sizeof label, "100000 coincident (%s), %s:", variant == 0 ? "identical" : "20 radii",
                      mode_names[mode]);
             gl_draw_ok(ren, &v, &rs, &gl, label);
-            compare(&gl, &ref, label, mode == 0 ? 2e-3 : 2e-2, mode == 0 ? 2e-2 : 0.1);
+            /* figures by mode, the larger of the two variants */
+            static const double fig_rmse[3] = {3.4e-5, 2.8e-3, 3.5e-5}, fig_max[3] = {1.2e-3, 6.3e-2, 1.2e-3};
+            compare(&gl, &ref, label, fig_rmse[mode], fig_max[mode]);
         }
         pset_free(&ps);
     }
@@ -408,12 +424,16 @@ static void kappa_range(void)
                     double want = 1 - exp(-tau_closed(sigma, kappas[k], 0.2, sqrt(q)));
                     worst = fmax(worst, fabs(gl.rgba[4 * (y * W + x) + 3] - want));
                 }
-            printf("  %s: max |alpha - closed form| = %.3g (bound 2e-3)\n", label, worst);
+            printf("  %s: max |alpha - closed form| = %.3g\n", label, worst);
             /* sample mode: before its steps were clipped to the chord and sized from the
              * kernel's width r / sqrt(kappa), its error was 0.04 at kappa 0.1 (the kernel's
              * jump at the sphere) and 0.62 at kappa 1000 (steps of r/8 aliasing) */
-            CHECK_LE(worst, 2e-3);
-            compare(&gl, &ref, label, 2e-3, 2e-3);
+            /* figures by mode over the five kappas (README: every mode within 2e-3 of the
+             * closed form; sample mode, the coarsest, measures 3.8e-4) */
+            static const double fig_closed[3] = {2.2e-6, 1.9e-6, 3.8e-4};
+            static const double fig_rmse[3] = {1.1e-4, 1.1e-4, 2.1e-4}, fig_max[3] = {3.7e-4, 3.7e-4, 3.9e-4};
+            CHECK_FIGURE(worst, fig_closed[mode]);
+            compare(&gl, &ref, label, fig_rmse[mode], fig_max[mode]);
         }
         pset_free(&ps);
     }
@@ -483,8 +503,9 @@ static void sigma_huge(void)
             /* An opaque edge is a step in the image: pixels whose centre is within a pixel of
              * a particle's silhouette can differ entirely (project mode deposits a particle at
              * its projection; the grid's edge moves by a ray step). Only RMSE and max are
-             * stated; the max is bounded by 1 (no overshoot). */
-            compare(&gl, &ref, label, mode == 0 && !with_grid ? 2e-2 : 0.15, 1.0 + 1e-6);
+             * stated and held to their figures: every mode measures the same here (1.3e-4 and
+             * 3.9e-4 without the grid, 8.4e-5 and 2.6e-4 with it). */
+            compare(&gl, &ref, label, with_grid ? 8.5e-5 : 1.3e-4, with_grid ? 2.6e-4 : 3.9e-4);
         }
         insitu__colormap_free(&tf.cmap);
     }
@@ -601,7 +622,7 @@ static void grid_nonfinite(void)
         snprintf(label, sizeof label, "grid with NaN/+-Inf (%s):", dt == 0 ? "float32" : "float64");
         gl_draw_ok(ren, &v, &rs, &gl, label);
         ref_draw(&g, &tf, NULL, &v, &ref, label);
-        compare(&gl, &ref, label, 2e-3, 2e-2);
+        compare(&gl, &ref, label, 1.9e-4, 3.0e-3);
         insitu__colormap_free(&tf.cmap);
         free(vals);
         free(fvals);
@@ -662,7 +683,7 @@ static void log_extreme_range(void)
                  dt == 0 ? "float32" : "float64");
         gl_draw_ok(ren, &v, &rs, &gl, label);
         ref_draw(&g, &tf, NULL, &v, &ref, label);
-        su_metrics mt = compare(&gl, &ref, label, 2e-3, 2e-2);
+        su_metrics mt = compare(&gl, &ref, label, 1.2e-5, 2.4e-4);
         (void)mt;
         double a = 0;
         for (int i = 0; i < W * H; ++i)
@@ -733,7 +754,7 @@ static void log_nonpositive(void)
     gl_draw_ok(ren, &v, &rs, &gl2, "log, zeros replaced");
     ref_draw(&g, &tf, NULL, &v, &ref, "log, zeros and negatives");
     ref_draw(&g2, &tf, NULL, &v, &ref2, "log, zeros replaced");
-    compare(&gl, &ref, "log scale, zeros and negatives:", 2e-3, 2e-2);
+    compare(&gl, &ref, "log scale, zeros and negatives:", 3.1e-5, 5.6e-4);
     su_metrics a = su_compare(gl.rgba, gl2.rgba, (size_t)4 * W * H), b = su_compare(ref.rgba, ref2.rgba, (size_t)4 * W * H);
     printf("same as values <= 0 replaced by the range's low end: GL max |diff| %.3g, reference %.3g (bound 1e-5)\n",
            a.max_abs, b.max_abs);
@@ -785,7 +806,7 @@ static void thin_grids(void)
                          with_p ? " + particles" : "", c);
                 gl_draw_ok(ren, &v, &rs, &gl, label);
                 ref_draw(&g, &tf, with_p ? &ps : NULL, &v, &ref, label);
-                compare(&gl, &ref, label, 2e-3, 2e-2);
+                compare(&gl, &ref, label, 4.0e-4, 5.2e-3); /* the worst view, 1x16x16 face on */
             }
         }
         insitu__colormap_free(&tf.cmap);
@@ -839,8 +860,12 @@ static void camera_inside(void)
                  * a camera inside a particle that is behind the eye for half the directions, so
                  * its error here is the particle's own share (stated, bounded loosely). */
                 bool in_particle = e > 0;
-                compare(&gl, &ref, label, mode == 0 ? 2e-3 : (mode == 1 && in_particle ? 0.3 : 2e-2),
-                        mode == 0 ? 2e-2 : (mode == 1 && in_particle ? 1.0 : 0.15));
+                if (mode == 1 && in_particle)
+                    compare_m(&gl, &ref, label, 0.143, 0.31, ORDER_LOSS_MARGIN);
+                else if (mode == 1)
+                    compare(&gl, &ref, label, 6.2e-3, 3.2e-2);
+                else
+                    compare(&gl, &ref, label, mode == 0 ? 1.1e-4 : 1.8e-4, mode == 0 ? 3.1e-4 : 4.8e-4);
             }
         }
     pset_free(&ps);
@@ -904,8 +929,8 @@ static void grazing(void)
             for (int q = 0; q < 4; ++q)
                 e = fmax(e, fabs(gl.rgba[c + q] - ref.rgba[c + q]));
             printf("  grazing pixel: GL A %.4f, reference A %.4f\n", gl.rgba[c + 3], ref.rgba[c + 3]);
-            CHECK_LE(e, 2e-3);
-            compare(&gl, &ref, label, 2e-3, 2e-2);
+            CHECK_FIGURE(e, 8.2e-4); /* the pixel: no worse than the image's worst */
+            compare(&gl, &ref, label, 5.7e-5, 8.2e-4);
         }
     pset_free(&ps);
     insitu__colormap_free(&tf.cmap);
@@ -953,7 +978,7 @@ static void image_1x1(void)
         printf("1x1: GL (%.4f %.4f %.4f %.4f), reference (%.4f %.4f %.4f %.4f)\n", gl.rgba[0], gl.rgba[1], gl.rgba[2],
                gl.rgba[3], ref.rgba[0], ref.rgba[1], ref.rgba[2], ref.rgba[3]);
         CHECK(ref.rgba[3] > 0.5);
-        compare(&gl, &ref, "1x1 image:", 2e-3, 2e-3);
+        compare(&gl, &ref, "1x1 image:", 1.3e-4, 2.2e-4);
         out_free(&gl);
         out_free(&ref);
     }
@@ -1024,11 +1049,10 @@ static void image_4096(void)
                 count++;
             }
         double rmse = sqrt(se / (4.0 * count));
-        printf("4096x4096, %d subsampled pixels against the reference: RMSE %.3g (bound 2e-2), max |diff| %.3g "
-               "(bound 0.15)\n",
-               count, rmse, mx);
-        CHECK_LE(rmse, 2e-2); /* draft preset: project mode, 2-voxel steps */
-        CHECK_LE(mx, 0.15);
+        printf("4096x4096, %d subsampled pixels against the reference: RMSE %.3g, max |diff| %.3g\n", count, rmse,
+               mx);
+        CHECK_FIGURE(rmse, 2.7e-3); /* draft preset: project mode, 5-voxel steps */
+        CHECK_FIGURE(mx, 8.3e-2);
         /* 4 output buffers (13 floats/pixel), readback scratch (8), the GL side (16 + frame) */
         CHECK_LE(peak_rss_mb() - before, 4096);
         out_free(&gl);

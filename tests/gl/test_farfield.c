@@ -252,7 +252,7 @@ static void near_far_split(void)
  * sphere touches that face (the box is fitted to the spheres): the leaf lookup a hair past
  * the entry can still round to outside the box, and the raycast must not skip the box then.
  * Found with the near-field octree (a box fitted to a few near particles); checked here on the
- * plain raycast of those particles. Metric: max abs error over RGBA; tolerance 1e-4. */
+ * plain raycast of those particles. Metric: max abs error over RGBA; bound 2x its figure, 2e-6. */
 static void grazing_box_face(void)
 {
     insitu__renderer *ren = su_renderer();
@@ -276,7 +276,7 @@ static void grazing_box_face(void)
     draw(ren, &v, &rs, 0, img, NULL, NULL);
     su_metrics mt = su_compare(img, ref, nv);
     printf("plain raycast, rays grazing the octree box's face: max abs to the reference %.3g\n", mt.max_abs);
-    CHECK_LE(mt.max_abs, 1e-4);
+    CHECK_FIGURE(mt.max_abs, 2.0e-6);
     pset_free(&ps);
     free(img);
     free(ref);
@@ -292,8 +292,8 @@ static double f_slab(double x, double y, double z)
 /* A far particle behind a grid slab and in front of it: the splat layer is composited at the
  * particle's depth, so the slab covers it or it covers the slab; checked against the
  * reference, with a fine grid step so that the rays are cut into several passes (the splat
- * must be added once, whichever pass reaches it). Metric: max abs error over RGBA; tolerance
- * 2e-3 (grid step error); the two orderings differ by far more (printed), so a wrong order fails.
+ * must be added once, whichever pass reaches it). Metric: max abs error over RGBA; bound 2x its
+ * figure, 1.3e-5; the two orderings differ by 0.69 (printed), so a wrong order fails.
  * Also: the grid and points layers sum to the image. */
 static void ordering_grid_slab(void)
 {
@@ -340,7 +340,7 @@ static void ordering_grid_slab(void)
         printf("particle %s the slab: %d passes, max abs to the reference %.3g (other order differs by %.3g), "
                "layers sum within %.3g\n", k == 0 ? "behind" : "in front of", passes, mt.max_abs, mo.max_abs, sum_err);
         CHECK(passes > 1);
-        CHECK_LE(mt.max_abs, 2e-3);
+        CHECK_FIGURE(mt.max_abs, 1.3e-5);
         CHECK(mo.max_abs > 0.1);
         CHECK_LE(sum_err, 1e-5);
         pset_free(&ps);

@@ -102,6 +102,7 @@ static void single_exact(void)
     }
     printf("single particle, exact mode: max |alpha - (1 - exp(-tau(d)))| = %.3g (%d pixels inside, %d outside)\n",
            worst, inside, outside);
+    CHECK_FIGURE(worst, 2.2e-6);
     CHECK(inside > 1000 && outside > 100);
     free(img);
     su_done(&ren);
@@ -147,9 +148,9 @@ static void seam(void)
     su_metrics mt = su_compare(gpu, ref, (size_t)4 * W * H);
     printf("straddling particle: max |GL - reference| on the node boundaries %.3g, elsewhere %.3g, RMSE %.3g\n",
            seam_max, rest_max, mt.rmse);
-    CHECK_LE(seam_max, 2e-3);
+    CHECK_FIGURE(seam_max, 3.8e-4);
     CHECK_LE(seam_max, 2 * rest_max + 1e-4); /* no worse on the seam than elsewhere */
-    CHECK_LE(mt.rmse, 1e-3);
+    CHECK_FIGURE(mt.rmse, 8.9e-5);
     pset_free(&ps);
     free(gpu);
     free(ref);
@@ -198,8 +199,10 @@ static void ordering(void)
             printf("mode %d, particle %s the slab: GL (%.4f %.4f %.4f %.4f), reference (%.4f %.4f %.4f %.4f)\n", mode,
                    side == 0 ? "in front of" : "behind", gpu[c], gpu[c + 1], gpu[c + 2], gpu[c + 3], ref[c], ref[c + 1],
                    ref[c + 2], ref[c + 3]);
+            double worst = 0;
             for (int k = 0; k < 4; ++k)
-                CHECK_NEAR(gpu[c + k], ref[c + k], mode == 0 ? 2e-3 : 1e-2);
+                worst = fmax(worst, fabs(gpu[c + k] - ref[c + k]));
+            CHECK_FIGURE(worst, 4.0e-4); /* every mode: 1e-4 to 4e-4 in the blue channel */
             pset_free(&ps);
         }
     /* (checked on the last mode; every mode matched the reference above) */
@@ -266,10 +269,11 @@ static void modes_vs_reference(void)
             su_metrics mt = su_compare(gpu, ref, nv);
             printf("mode %-7s sort %-3s: RMSE %.3g, max abs %.3g\n", names[mode], sort ? "on" : "off", mt.rmse, mt.max_abs);
             CHECK_EQ_INT(mt.nonfinite, 0);
-            if (mode == 0)
-                CHECK_LE(mt.rmse, 2e-3);
-            else
-                CHECK_LE(mt.rmse, 2e-2);
+            /* figures by mode (exact, project, sample) and sort (on, off) */
+            static const double fig_rmse[3][2] = {{6.2e-5, 6.2e-5}, {1.8e-3, 1.5e-3}, {7.1e-5, 7.1e-5}};
+            static const double fig_max[3][2] = {{1.2e-3, 1.2e-3}, {8.8e-2, 8.7e-2}, {8.8e-4, 8.8e-4}};
+            CHECK_FIGURE(mt.rmse, fig_rmse[mode][1 - sort]);
+            CHECK_FIGURE(mt.max_abs, fig_max[mode][1 - sort]);
         }
     pset_free(&ps);
     insitu__colormap_free(&tf.cmap);
@@ -307,7 +311,7 @@ static void edge_cases(void)
     reference(&g, &tf, NULL, &v, ref, NULL);
     su_metrics mt = su_compare(plain, ref, nv);
     printf("zero particles: RMSE vs reference %.3g\n", mt.rmse);
-    CHECK_LE(mt.rmse, 1e-3);
+    CHECK_FIGURE(mt.rmse, 6.8e-6);
     pset_free(&ps);
     /* one particle */
     pset_alloc(&ps, 1, 2.0);
@@ -317,7 +321,8 @@ static void edge_cases(void)
     reference(&g, &tf, &ps, &v, ref, NULL);
     mt = su_compare(gpu, ref, nv);
     printf("one particle: RMSE %.3g, max abs %.3g\n", mt.rmse, mt.max_abs);
-    CHECK_LE(mt.rmse, 2e-3);
+    CHECK_FIGURE(mt.rmse, 2.0e-5);
+    CHECK_FIGURE(mt.max_abs, 3.2e-4);
     pset_free(&ps);
     /* 100,000 coincident particles */
     size_t nc = 100000;
@@ -333,7 +338,8 @@ static void edge_cases(void)
     mt = su_compare(gpu, ref, nv);
     printf("100000 coincident particles: RMSE %.3g, max abs %.3g\n", mt.rmse, mt.max_abs);
     CHECK_EQ_INT(mt.nonfinite, 0);
-    CHECK_LE(mt.rmse, 2e-3);
+    CHECK_FIGURE(mt.rmse, 2.8e-5);
+    CHECK_FIGURE(mt.max_abs, 1.2e-3);
     pset_free(&ps);
     /* particles all outside the grid */
     pset_alloc(&ps, 50, 2.0);
@@ -344,7 +350,8 @@ static void edge_cases(void)
     reference(&g, &tf, &ps, &v, ref, NULL);
     mt = su_compare(gpu, ref, nv);
     printf("particles outside the grid: RMSE %.3g, max abs %.3g\n", mt.rmse, mt.max_abs);
-    CHECK_LE(mt.rmse, 2e-3);
+    CHECK_FIGURE(mt.rmse, 7.6e-6);
+    CHECK_FIGURE(mt.max_abs, 2.8e-4);
     su_metrics diff = su_compare(gpu, plain, nv);
     CHECK(diff.max_abs > 0.05); /* they are there */
     pset_free(&ps);
@@ -466,7 +473,7 @@ static void layers_sum(void)
     reference(&g, &tf, &ps, &v, ref, refg);
     su_metrics mt = su_compare(gl, refg, nv);
     printf("grid layer vs reference's grid share: RMSE %.3g\n", mt.rmse);
-    CHECK_LE(mt.rmse, 2e-3);
+    CHECK_FIGURE(mt.rmse, 9.0e-6);
     pset_free(&ps);
     insitu__colormap_free(&tf.cmap);
     free(vals);
@@ -593,7 +600,7 @@ static void list_overflow(void)
             printf("%d particles on a ray in one leaf, %s, sort %s: max |alpha - (1 - exp(-sum tau(d)))| = %.3g "
                    "(peak alpha %.3f)\n", (int)n, names[mode], sort ? "on" : "off", worst, amax);
             CHECK_EQ_INT(bad, 0);
-            CHECK_LE(worst, 1e-3);
+            CHECK_FIGURE(worst, mode == 0 ? 1.2e-6 : 3.7e-6);
         }
     pset_free(&ps);
     free(want);
@@ -648,8 +655,8 @@ static void multipass(void)
                mode == 0 ? "project" : "exact", passes, mt.rmse, mt.max_abs, passes1, da);
         CHECK(passes > passes1);
         CHECK_EQ_INT(mt.nonfinite, 0);
-        CHECK_LE(mt.rmse, mode == 0 ? 2e-2 : 2e-3);
-        CHECK_LE(da, 1e-3);
+        CHECK_FIGURE(mt.rmse, mode == 0 ? 3.7e-3 : 2.7e-5);
+        CHECK_FIGURE(da, 4.4e-5);
     }
     free(one);
     pset_free(&ps);

@@ -82,6 +82,7 @@ static void analytic_cube(void)
         insitu__colormap_free(&tf.cmap);
     }
     printf("analytic cube: max |alpha - (1 - exp(-sigma L))| = %.3g over 4 sigma x 4 steps\n", worst);
+    CHECK_FIGURE(worst, 6.1e-7);
     free(img);
     free(v);
     su_done(&ren);
@@ -131,16 +132,20 @@ static void gl_vs_reference(void)
     printf("GL (high) vs reference: relative RMSE %.3g (RMSE %.3g, max abs %.3g), mean alpha %.3f\n",
            mt.rel_rmse, mt.rmse, mt.max_abs, cover / (96 * 72));
     CHECK(cover / (96 * 72) > 0.1); /* the scene is not empty */
-    CHECK_LE(mt.rel_rmse, 1e-3);
+    CHECK_FIGURE(mt.rel_rmse, 7.0e-5);
+    CHECK_FIGURE(mt.max_abs, 3.0e-4);
     CHECK_EQ_INT(mt.nonfinite, 0);
-    /* the other presets, for the record (their bounds are issue 5's sweep) */
+    /* the other presets, each held to its own figure on this scene (README "What the accuracy
+     * tests hold"; the paper scene's figures are the speed section's) */
+    const double fig_rel[2] = {6.5e-3, 2.0e-3}, fig_max[2] = {2.9e-2, 7.9e-3};
     for (int q = INSITU__QUALITY_DRAFT; q <= INSITU__QUALITY_BALANCED; ++q) {
         su_settings(&rs, (insitu__quality)q);
         render_pair(ren, &g, &tf, &view, &rs, gpu, NULL);
         su_metrics mq = su_compare(gpu, ref, n);
         printf("  preset %s: relative RMSE %.3g, max abs %.3g\n", q == 0 ? "draft" : "balanced",
                mq.rel_rmse, mq.max_abs);
-        CHECK_LE(mq.rel_rmse, 0.05);
+        CHECK_FIGURE(mq.rel_rmse, fig_rel[q]);
+        CHECK_FIGURE(mq.max_abs, fig_max[q]);
     }
     insitu__colormap_free(&tf.cmap);
     free(gpu);
@@ -258,7 +263,8 @@ static void nan_inf_transparent(void)
     printf("NaN/Inf grid: %llu invalid values, relative RMSE vs reference %.3g, max abs %.3g\n",
            (unsigned long long)invalid, mt.rel_rmse, mt.max_abs);
     CHECK_EQ_INT(mt.nonfinite, 0);
-    CHECK_LE(mt.rel_rmse, 2e-3);
+    CHECK_FIGURE(mt.rel_rmse, 2.0e-4);
+    CHECK_FIGURE(mt.max_abs, 4.2e-4);
     /* a column of pixels whose rays see only NaN cells (x < 0.3 - one cell) is transparent */
     int checked = 0;
     for (int y = 20; y < 44; ++y)
@@ -280,7 +286,9 @@ static void nan_inf_transparent(void)
     su_done(&ren);
 }
 
-/* Halving the step brings the image closer to the reference (midpoint rule, second order). */
+/* Halving the step brings the image closer to the reference (midpoint rule, second order:
+ * each halving should cut the error about 4x; measured 5.2x, 2.8x, 4.0x, so each must at least
+ * halve it), and each step's error is held to its figure. */
 static void step_independence(void)
 {
     insitu__renderer *ren = su_renderer();
@@ -296,6 +304,7 @@ static void step_independence(void)
     float *gpu = malloc(n * sizeof(float)), *ref = malloc(n * sizeof(float));
     const double steps[] = {2.0, 1.0, 0.5, 0.25};
     double err[4];
+    const double fig[4] = {3.2e-4, 6.1e-5, 2.2e-5, 5.4e-6};
     for (int i = 0; i < 4; ++i) {
         insitu__render_settings rs;
         su_settings(&rs, INSITU__QUALITY_HIGH);
@@ -303,10 +312,10 @@ static void step_independence(void)
         render_pair(ren, &g, &tf, &view, &rs, gpu, i == 0 ? ref : NULL);
         err[i] = su_compare(gpu, ref, n).rmse;
         printf("step %.2f voxels: RMSE vs reference %.3g\n", steps[i], err[i]);
+        CHECK_FIGURE(err[i], fig[i]);
     }
     for (int i = 1; i < 4; ++i)
-        CHECK_LE(err[i], err[i - 1]);
-    CHECK_LE(err[3], 0.5 * err[0]);
+        CHECK_LE(err[i], 0.5 * err[i - 1]);
     insitu__colormap_free(&tf.cmap);
     free(gpu);
     free(ref);

@@ -51,6 +51,23 @@ static int check_failures = 0;
         }                                                                               \
     } while (0)
 
+/* An error held to its documented figure: got <= margin x figure, where `figure` is what the
+ * case measured on the reference machine (Mesa llvmpipe, the README's "What the accuracy tests
+ * hold" table lists every one) and `margin` says how much worse it may get before the test
+ * fails (CHECK_MARGIN, 2, unless the case states another). A NaN fails. Printed either way,
+ * so a run shows each case's error against its bound. */
+#define CHECK_MARGIN 2.0
+#define CHECK_FIGURE_M(got, figure, margin)                                             \
+    do {                                                                                \
+        double g_ = (double)(got), f_ = (double)(figure), m_ = (double)(margin);        \
+        int ok_ = g_ <= f_ * m_;                                                        \
+        fprintf(ok_ ? stdout : stderr, "%s:%d: %s%s: got %.3g, want <= %.3g (%g x the figure %.3g)\n", \
+                __FILE__, __LINE__, ok_ ? "" : "CHECK failed: ", #got, g_, f_ * m_, m_, f_); \
+        if (!ok_)                                                                       \
+            check_failures++;                                                           \
+    } while (0)
+#define CHECK_FIGURE(got, figure) CHECK_FIGURE_M(got, figure, CHECK_MARGIN)
+
 #define CHECK_EQ_INT(got, want)                                                         \
     do {                                                                                \
         long long g_ = (long long)(got), w_ = (long long)(want);                        \

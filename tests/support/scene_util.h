@@ -99,18 +99,24 @@ static double *su_grid(insitu__grid_view *g, int nx, int ny, int nz, double (*f)
 }
 
 typedef struct su_metrics {
-    double rmse;      /* over all RGBA components */
-    double rel_rmse;  /* rmse / rms of the reference */
-    double max_abs;
-    int nonfinite;
+    double rmse;      /* over all RGBA components; +inf when any component is not finite */
+    double rel_rmse;  /* rmse / rms of the reference; +inf likewise */
+    double max_abs;   /* +inf likewise */
+    int nonfinite;    /* components where either image holds a NaN or an Inf */
 } su_metrics;
 
-static su_metrics su_compare(const float *got, const float *ref, size_t n)
+/* The metric over the finite components only; `nonfinite` counts the others. Never called
+ * directly by a test: su_compare (non-finite fails) or su_compare_nonfinite_ok (a test that
+ * expects them, by name) wrap it. */
+static inline su_metrics su_compare_finite_(const float *got, const float *ref, size_t n, size_t *first_bad)
 {
     su_metrics m = {0, 0, 0, 0};
     double se = 0, sr = 0;
+    *first_bad = (size_t)-1;
     for (size_t i = 0; i < n; ++i) {
         if (!isfinite(got[i]) || !isfinite(ref[i])) {
+            if (m.nonfinite == 0)
+                *first_bad = i;
             m.nonfinite++;
             continue;
         }
@@ -122,6 +128,34 @@ static su_metrics su_compare(const float *got, const float *ref, size_t n)
     }
     m.rmse = sqrt(se / (double)n);
     m.rel_rmse = sr > 0 ? sqrt(se / sr) : m.rmse;
+    return m;
+}
+
+/* RMSE, relative RMSE and max |got - ref| over n floats (RGBA components). A NaN or an Inf in
+ * either image is a failure of the test (counted in check_failures, the first one named) and
+ * makes rmse, rel_rmse and max_abs +inf, so no bound on them can pass either: an image that is
+ * NaN where it should be a colour is as wrong as an image can be. */
+static su_metrics su_compare(const float *got, const float *ref, size_t n)
+{
+    size_t first = 0;
+    su_metrics m = su_compare_finite_(got, ref, n, &first);
+    if (m.nonfinite) {
+        fprintf(stderr, "su_compare: %d of %zu components not finite (first at component %zu: got %g, reference %g)\n",
+                m.nonfinite, n, first, (double)got[first], (double)ref[first]);
+        check_failures++;
+        m.rmse = m.rel_rmse = m.max_abs = INFINITY;
+    }
+    return m;
+}
+
+/* The same metric over the finite components alone, for a test that expects non-finite
+ * values and says why (`why` is printed when there are any); it checks `nonfinite` itself. */
+static inline su_metrics su_compare_nonfinite_ok(const float *got, const float *ref, size_t n, const char *why)
+{
+    size_t first = 0;
+    su_metrics m = su_compare_finite_(got, ref, n, &first);
+    if (m.nonfinite)
+        printf("su_compare_nonfinite_ok: %d non-finite components skipped (%s)\n", m.nonfinite, why);
     return m;
 }
 
