@@ -12,6 +12,24 @@
 #   fuzz/     libFuzzer targets (-DINSITU_FUZZ=ON, tools/ci_extra.sh)
 #   cmake/    each topic's registrations (TOPIC.cmake, included at the end)
 
+# Real simulation data (Enzo, Gadget-2, VTK's samples; ../shared/data/README.md says what and
+# whence): the replay tests, the readers' tests and the tradeoff bench's Enzo scene read it from
+# here. Where it is absent those tests skip, naming the data (CTest's skip code 77).
+set(INSITU_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
+    "Folder of the real simulation data sets the replay tests read (../shared/data beside the project)")
+if(NOT EXISTS "${INSITU_DATA_DIR}/README.md")
+  message(STATUS "insitu: no test data in ${INSITU_DATA_DIR}: the tests that read it will skip")
+endif()
+
+# Groups of tests left out at configure time, and why: insitu_left_out(GROUP REASON) records
+# one; the list is written to tests/left_out.txt in the build folder, which tests/run.sh prints
+# after ctest (and fails on in CI).
+set_property(GLOBAL PROPERTY INSITU_LEFT_OUT "")
+function(insitu_left_out group reason)
+  set_property(GLOBAL APPEND PROPERTY INSITU_LEFT_OUT "${group}: ${reason}")
+  message(STATUS "insitu: tests left out: ${group}: ${reason}")
+endfunction()
+
 # Test support: the EXR reader (tests/support/exr_read.c) the tests and replay_check read
 # frames back with, and the shared test headers (check.h, scene_util.h).
 add_library(insitu_test_support STATIC support/exr_read.c)
@@ -38,7 +56,7 @@ function(insitu_test_program name source)
   target_compile_options(test_${name} PRIVATE -Wall -Wextra)
   target_compile_definitions(test_${name} PRIVATE
     INSITU_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    INSITU_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data"
+    INSITU_DATA_DIR="${INSITU_DATA_DIR}"
     INSITU_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
   foreach(c IN LISTS T_UNPARSED_ARGUMENTS)
     add_test(NAME ${prefix}.${c} COMMAND test_${name} ${c})
@@ -89,6 +107,9 @@ add_test(NAME install.consumers
 set_tests_properties(install.consumers PROPERTIES TIMEOUT 600)
 
 # The examples run as tests so they never rot.
+if(NOT TARGET insitu_example_blast)
+  insitu_left_out("example.*, replay.*" "the examples and the replay tool are not built (-DINSITU_BUILD_EXAMPLES=OFF)")
+endif()
 if(TARGET insitu_example_blast)
   add_test(NAME example.blast COMMAND ${CMAKE_COMMAND}
     -DEXE=$<TARGET_FILE:insitu_example_blast> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_blast
@@ -114,3 +135,10 @@ list(SORT INSITU_TEST_TOPICS)
 foreach(topic IN LISTS INSITU_TEST_TOPICS)
   include(${topic})
 endforeach()
+
+get_property(left_out GLOBAL PROPERTY INSITU_LEFT_OUT)
+list(JOIN left_out "\n" left_out_text)
+if(left_out_text)
+  string(APPEND left_out_text "\n")
+endif()
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/left_out.txt "${left_out_text}")

@@ -5,8 +5,11 @@
 #
 # Installs the Debian packages that are missing (as root; otherwise it says which are
 # missing and how to install them), configures build/ (reusing it when it is there), builds
-# with two jobs and runs ctest. Exits with ctest's status. The GL tests run headless through
-# EGL on whatever driver there is: Mesa's llvmpipe on a machine without a GPU.
+# with two jobs and runs ctest, then lists what did not run: every test that skipped, with the
+# reason it printed, and every group of tests left out at configure time, with the reason
+# (tools/test_skips.sh). Exits with ctest's status; in CI (CI=true) a skip or a left-out group
+# not named in tests/ci_skips_allowed.txt fails it too. The GL tests run headless through EGL
+# on whatever driver there is: Mesa's llvmpipe on a machine without a GPU.
 set -uo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -30,7 +33,19 @@ cmake --build build -j2 || exit 1
 
 echo
 echo "== ctest ($(sed -n 's/^CMAKE_BUILD_TYPE:STRING=//p' "$cache") build in $root/build)"
-ctest --test-dir build --output-on-failure -j2
+junit=build/Testing/run_sh_junit.xml
+rm -f "$junit"
+ctest --test-dir build --output-on-failure -j2 --output-junit "$root/$junit"
 status=$?
 echo "run.sh: ctest exited with status $status"
+
+# What did not run, and why: tests that skipped (CTest counts them as passed) and groups left
+# out at configure time (tests/left_out.txt, written by tests/CMakeLists.txt).
+bash tools/test_skips.sh "$junit" build/tests/left_out.txt
+skips=$?
+if ((skips == 2)); then
+    echo "run.sh: CI=true, and a test skipped or a group was left out that the CI machine can run:" \
+         "that fails the run (tools/test_skips.sh; tests/ci_skips_allowed.txt lists the exceptions)" >&2
+    ((status == 0)) && status=1
+fi
 exit "$status"

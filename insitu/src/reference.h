@@ -7,6 +7,11 @@
 #include "transfer.h"
 #include "camera.h"
 
+/* The reference renderer's version: bump it with any change to reference.c or
+ * reference_particles.c that can change an image, so that saved reference images (the
+ * benchmark's `--ref` cache is keyed by it) are made again rather than reused. */
+#define INSITU__REFERENCE_VERSION 1
+
 /* The independent double-precision CPU renderer. It integrates
  *   dT/ds = -(xi_g + sum_p xi_p) T,   dC/ds = (xi_g c_g + sum_p xi_p c_p) T
  * along each ray to `tolerance`, with no code shared with the GPU path's integration. */

@@ -20,6 +20,22 @@ foreach(v REPLAY CHECK WORK PARAMS INPUTS FRAMES)
   endif()
 endforeach()
 string(REPLACE "|" ";" inputs "${INPUTS}")
+# Inputs under DATA_DIR (the real data sets, ../shared/data) and the files in NEEDS must be
+# there: when one is absent the test skips (the add_test's SKIP_REGULAR_EXPRESSION matches the
+# line below) rather than fails. Inputs elsewhere may be absent on purpose (bad_inputs_skipped).
+cmake_policy(SET CMP0057 NEW) # if(... IN_LIST ...) in a script
+string(REPLACE "|" ";" needs "${NEEDS}")
+foreach(f IN LISTS inputs needs)
+  if(DEFINED DATA_DIR AND NOT DATA_DIR STREQUAL "")
+    string(FIND "${f}" "${DATA_DIR}/" at)
+    if((at EQUAL 0 OR f IN_LIST needs) AND NOT EXISTS "${f}")
+      message("insitu-test-skip: needs data: ${f} is absent. The real data sets live in "
+              "../shared/data beside the project (../shared/data/README.md says what each is and "
+              "where it comes from); configure with -DINSITU_DATA_DIR=FOLDER to read them from elsewhere")
+      return()
+    endif()
+  endif()
+endforeach()
 string(REPLACE "|" ";" frames "${FRAMES}")
 string(REPLACE "|" ";" steps "${STEPS}")
 string(REPLACE "|" ";" args "${ARGS}")

@@ -19,6 +19,10 @@ static const char *gadget_path = INSITU_DATA_DIR "/gadget2_gassphere/gassphere_l
 static const char *npy_path = INSITU_DATA_DIR "/vtk/halo_low_res.npy";
 static const char *enzo_path = INSITU_DATA_DIR "/enzo_moving7/moving7_0010";
 
+#define GADGET_WHAT "the Gadget-2 gassphere initial conditions (gadget2_gassphere/, from the Gadget-2.0.7 distribution)"
+#define NPY_WHAT "the halo particle positions (vtk/halo_low_res.npy, VTK's test data)"
+#define ENZO_WHAT "the Enzo moving7 output (enzo_moving7/, yt's test data)"
+
 static unsigned char *slurp(const char *path, size_t *len)
 {
     unsigned char *b = NULL;
@@ -32,6 +36,7 @@ static unsigned char *slurp(const char *path, size_t *len)
 
 static void gadget1_real(void)
 {
+    check_need_data(gadget_path, GADGET_WHAT);
     size_t len;
     unsigned char *b = slurp(gadget_path, &len);
     replay_data d;
@@ -68,6 +73,7 @@ static void gadget1_real(void)
  * under the sanitizer build too); only the full file (and longer) reads. */
 static void gadget1_damaged(void)
 {
+    check_need_data(gadget_path, GADGET_WHAT);
     size_t len;
     unsigned char *b = slurp(gadget_path, &len);
     size_t ok = 0;
@@ -107,6 +113,7 @@ static void gadget1_damaged(void)
 
 static void npy_real_and_damaged(void)
 {
+    check_need_data(npy_path, NPY_WHAT);
     size_t len;
     unsigned char *b = slurp(npy_path, &len);
     replay_data d;
@@ -224,6 +231,9 @@ static void enzo_hierarchy_errors(void)
 
 static void enzo_real(void)
 {
+    check_need_data(INSITU_DATA_DIR "/enzo_moving7/moving7_0010.cpu0000", ENZO_WHAT);
+    check_need_data(INSITU_DATA_DIR "/enzo_moving7/moving7_0010.hierarchy", ENZO_WHAT);
+    check_need_data(enzo_path, ENZO_WHAT);
     if (!replay_have_hdf5())
         check_skip("built without HDF5");
     replay_data d;
@@ -231,8 +241,8 @@ static void enzo_real(void)
     const char *variants[3] = {enzo_path, INSITU_DATA_DIR "/enzo_moving7/moving7_0010.hierarchy",
                                INSITU_DATA_DIR "/enzo_moving7/moving7_0010.cpu0000"};
     for (int v = 0; v < 3; ++v) {
-        CHECK_MSG(replay_read_enzo(variants[v], NULL, &d, err, sizeof err) == 0, "%s", err);
-        CHECK(d.has_grid);
+        CHECK_REQUIRE(replay_read_enzo(variants[v], NULL, &d, err, sizeof err) == 0, "%s", err);
+        CHECK_REQUIRE(d.has_grid, "no grid read from %s", variants[v]);
         CHECK_EQ_INT(d.dims[0], 16);
         CHECK_EQ_INT(d.dims[1], 16);
         CHECK_EQ_INT(d.dims[2], 16);
@@ -271,6 +281,8 @@ static void enzo_real(void)
  * smoothing lengths 0.1 + i * 1e-5, its masses, BoxSize 3, Time 0.25; read back exactly. */
 static void gadget_hdf5_roundtrip(void)
 {
+    check_need_data(gadget_path, GADGET_WHAT);
+    check_need_data(INSITU_DATA_DIR "/enzo_moving7/moving7_0010.cpu0000", ENZO_WHAT);
 #ifndef INSITU_REPLAY_HAVE_HDF5
     check_skip("built without HDF5");
 #else
@@ -357,6 +369,9 @@ static void gadget_hdf5_roundtrip(void)
  * reads out of bounds (the sanitizer build, INSITU_SANITIZE=ON, checks the latter). */
 static void random_corruption(void)
 {
+    check_need_data(gadget_path, GADGET_WHAT);
+    check_need_data(npy_path, NPY_WHAT);
+    check_need_data(INSITU_DATA_DIR "/enzo_moving7/moving7_0010.hierarchy", ENZO_WHAT);
     const char *paths[3] = {gadget_path, npy_path, INSITU_DATA_DIR "/enzo_moving7/moving7_0010.hierarchy"};
     uint64_t s = 99;
     for (int f = 0; f < 3; ++f) {
@@ -402,6 +417,7 @@ static void random_corruption(void)
 
 static void deposit_conserves_count(void)
 {
+    check_need_data(gadget_path, GADGET_WHAT);
     size_t len;
     unsigned char *b = slurp(gadget_path, &len);
     replay_data d;

@@ -13,6 +13,7 @@
 
 #include <math.h>
 #include <stdbool.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -197,36 +198,102 @@ static inline const char *bench_option(const bench_args *a, const char *name)
     return NULL;
 }
 
-/* A cache of n floats (a reference image): read only when the file holds exactly n, so a
- * cache from another size is recomputed. The scene's parameters are deterministic. */
-static inline bool bench_read_floats(const char *path, float *v, size_t n)
+/* FNV-1a over bytes, for the reference cache's key. */
+static inline uint64_t bench_hash(uint64_t h, const void *p, size_t n)
+{
+    const unsigned char *b = p;
+    for (size_t i = 0; i < n; ++i)
+        h = (h ^ b[i]) * 1099511628211ull;
+    return h;
+}
+
+/* The key of a reference image: the scene's name, the reference renderer's version
+ * (INSITU__REFERENCE_VERSION), its tolerance, the image size, and a hash of everything the
+ * image depends on: the grid's values and geometry, the transfer function, the particles and
+ * the view. A cache under another key is never read. */
+static inline void bench_ref_key(char *key, size_t cap, const char *scene, const insitu__ref_scene *rsc,
+                                 const insitu__view *v)
+{
+    uint64_t h = 1469598103934665603ull;
+    const insitu__grid_view *g = rsc->grid;
+    if (g) {
+        h = bench_hash(h, g->dims, sizeof g->dims);
+        h = bench_hash(h, g->origin, sizeof g->origin);
+        h = bench_hash(h, g->spacing, sizeof g->spacing);
+        size_t cells = (size_t)g->dims[0] * (size_t)g->dims[1] * (size_t)g->dims[2];
+        size_t es = g->dtype == INSITU_FLOAT64 ? 8 : g->dtype == INSITU_FLOAT32 ? 4 : 1;
+        h = bench_hash(h, &g->dtype, sizeof g->dtype);
+        h = bench_hash(h, g->values, cells * es);
+    }
+    const insitu__transfer *tf = rsc->grid_tf;
+    if (tf) {
+        h = bench_hash(h, &tf->cmap.count, sizeof tf->cmap.count);
+        h = bench_hash(h, tf->cmap.x, (size_t)tf->cmap.count * sizeof(double));
+        h = bench_hash(h, tf->cmap.rgb, (size_t)tf->cmap.count * 3 * sizeof(double));
+        h = bench_hash(h, &tf->log_scale, sizeof tf->log_scale);
+        h = bench_hash(h, tf->range, sizeof tf->range);
+        h = bench_hash(h, &tf->curve_count, sizeof tf->curve_count);
+        h = bench_hash(h, tf->curve_t, (size_t)tf->curve_count * sizeof(double));
+        h = bench_hash(h, tf->curve_xi, (size_t)tf->curve_count * sizeof(double));
+        h = bench_hash(h, &tf->opacity_scale, sizeof tf->opacity_scale);
+    }
+    const insitu__particle_set *ps = rsc->particles;
+    size_t np = ps ? ps->count : 0;
+    if (np) {
+        h = bench_hash(h, ps->pos, 3 * np * sizeof(double));
+        h = bench_hash(h, ps->radius, np * sizeof(double));
+        h = bench_hash(h, ps->sigma, np * sizeof(double));
+        h = bench_hash(h, ps->rgb, 3 * np * sizeof(double));
+        h = bench_hash(h, &ps->kappa, sizeof ps->kappa);
+    }
+    h = bench_hash(h, v->eye, sizeof v->eye);
+    h = bench_hash(h, v->right, sizeof v->right);
+    h = bench_hash(h, v->up, sizeof v->up);
+    h = bench_hash(h, v->forward, sizeof v->forward);
+    h = bench_hash(h, &v->tan_half_fov, sizeof v->tan_half_fov);
+    snprintf(key, cap, "insitu_bench reference image: scene %s, reference version %d, tolerance %.17g, %dx%d, "
+             "grid %lldx%lldx%lld, %zu particles, content hash %016llx\n", scene, INSITU__REFERENCE_VERSION,
+             rsc->tolerance, v->width, v->height, g ? (long long)g->dims[0] : 0LL, g ? (long long)g->dims[1] : 0LL,
+             g ? (long long)g->dims[2] : 0LL, np, (unsigned long long)h);
+}
+
+/* A cache of n floats (a reference image) after its key line: read only when the file's key
+ * is `key` and it holds exactly n floats after it. */
+static inline bool bench_read_floats(const char *path, const char *key, float *v, size_t n)
 {
     FILE *f = fopen(path, "rb");
     if (!f)
         return false;
-    bool ok = fread(v, sizeof *v, n, f) == n && fgetc(f) == EOF;
+    char line[1024];
+    bool ok = fgets(line, sizeof line, f) && !strcmp(line, key);
+    if (!ok)
+        fprintf(stderr, "reference cache %s: another scene, parameters or reference version (or an old cache): "
+                        "rendering the reference again\n", path);
+    ok = ok && fread(v, sizeof *v, n, f) == n && fgetc(f) == EOF;
     fclose(f);
     return ok;
 }
-static inline void bench_write_floats(const char *path, const float *v, size_t n)
+static inline void bench_write_floats(const char *path, const char *key, const float *v, size_t n)
 {
     FILE *f = fopen(path, "wb");
     if (!f)
         return;
-    bool ok = fwrite(v, sizeof *v, n, f) == n;
+    bool ok = fputs(key, f) >= 0 && fwrite(v, sizeof *v, n, f) == n;
     if (fclose(f) != 0 || !ok)
         remove(path);
 }
 
-/* The reference image of a view (RGBA, px pixels): read from the cache `--ref FILE` when it
- * holds exactly that many floats (scenes are deterministic: the paper and farfield scenes at
- * the same size share one), else rendered and, with --ref, kept there. 0 or 1 (failed). */
-static inline int bench_reference(const bench_args *a, const insitu__ref_scene *rsc, const insitu__view *view,
-                                  float *ref, size_t px)
+/* The reference image of a view (RGBA, px pixels) of scene `name`: read from the cache
+ * `--ref FILE` when its key (bench_ref_key) matches, else rendered and, with --ref, kept
+ * there under that key. 0 or 1 (failed). */
+static inline int bench_reference(const bench_args *a, const char *name, const insitu__ref_scene *rsc,
+                                  const insitu__view *view, float *ref, size_t px)
 {
     double t0 = insitu__now_ms();
     const char *cache = bench_option(a, "--ref");
-    if (cache && bench_read_floats(cache, ref, 4 * px)) {
+    char key[1024];
+    bench_ref_key(key, sizeof key, name, rsc, view);
+    if (cache && bench_read_floats(cache, key, ref, 4 * px)) {
         fprintf(stderr, "reference image read from %s\n", cache);
         return 0;
     }
@@ -236,7 +303,7 @@ static inline int bench_reference(const bench_args *a, const insitu__ref_scene *
         return 1;
     }
     if (cache)
-        bench_write_floats(cache, ref, 4 * px);
+        bench_write_floats(cache, key, ref, 4 * px);
     fprintf(stderr, "reference image: %.1f s\n", (insitu__now_ms() - t0) / 1e3);
     return 0;
 }

@@ -11,17 +11,26 @@
  * f = 0.5 splats roughly the far half of the box (the paper's hybrid measurement), and f = 1
  * reaches past the farthest corner: no particle is far, no splat pass runs, and the image
  * equals the plain raycast's ("off", the right of Fig. 7). One CSV row per distance:
- *   distance,ms_median,rmse,max_abs_err
+ *   distance,ms_median,rmse,max_abs_err,far_field_ms_median,splats
  * distance: the far_field_distance used (world units; "inf" for off); ms_median over the
- * timed frames after one warm-up (a frame: classification, sort, splat pass, raycast,
- * readback; the cases are timed round robin, frame by frame, so that they share the load;
- * the classification and the near particles' octree are made once per view (an untimed draw
- * before each timed one), like the full octree once per upload, so neither is in the frame
- * time: stderr gives both times); rmse and max_abs_err of RGBA against the double-precision reference renderer.
+ * timed frames after one warm-up: what a step costs in situ, where the camera or the
+ * particles change every step: the classification of the particles into near and far, the
+ * far-to-near sort, the near particles' octree, the splat pass, the raycast and the readback
+ * (the cases are timed round robin, frame by frame, so that they share the load; each draw
+ * follows one at another distance, so it classifies and builds afresh, which the bench checks
+ * on every timed draw); far_field_ms_median: the classification, sort and near build's share
+ * of it; splats: the far particles drawn as splats; rmse and max_abs_err of RGBA against the
+ * double-precision reference renderer. The full octree of all particles is built once by the
+ * upload (stderr gives its time); in situ it is updated or rebuilt every step too, whatever
+ * the distance. A draw that fails fails the run.
  * Settings: the balanced preset (project mode, sorted). The five images side by side go to
  * --plot FILE.png (default: the CSV's name with .png), written by gnuplot from a raw RGB
  * file beside it (premultiplied colour over black, sRGB-encoded).
- * --check: fail unless the f = 1 image equals the off image bit for bit.
+ * --check: fail unless (a) every case's error against the reference is within twice its
+ * figure (for the default and the --quick sizes: the README's table and the quick scene's
+ * measured figures), so a splat pass or near/far split that goes wrong fails where the paths
+ * differ; (b) f = 0 draws every particle as a splat, f = 0.5 some but not all, f = 1 and off
+ * none; (c) the f = 1 image equals the off image bit for bit (no splat code, the same program).
  * Full size: 830x520, 256^3 grid, 150,000 particles; --quick: 208x130, 64^3, 15,000. The
  * reference of the full scene at 830x520 takes long on a few cores: --width/--height (and
  * --grid/--particles) pick a smaller run. */
@@ -35,6 +44,11 @@
 #include "testing.h"
 
 #include <stdint.h>
+
+/* The quick scene's errors against the reference (f = 0, 0.25, 0.5, 1, off), measured on
+ * llvmpipe: `insitu_bench --scene farfield --quick --frames 2 --csv FILE`. */
+#define QUICK_RMSE 0.0131, 0.0131, 0.0029, 0.00070, 0.00070
+#define QUICK_MAX 0.466, 0.466, 0.114, 0.022, 0.022
 
 static int to_byte(double c)
 {
@@ -157,7 +171,7 @@ int bench_scene_farfield(const bench_args *a)
     for (int k = 0; k < NCASE; ++k)
         imgs[k] = malloc(px * 4 * sizeof(float));
     insitu__ref_scene rsc = {&s.gv, &s.tf, &s.ps, 1e-5};
-    if (bench_reference(a, &rsc, &view, ref, px) != 0)
+    if (bench_reference(a, "paper", &rsc, &view, ref, px) != 0) /* the paper scene's image: one cache for both */
         return 1;
     insitu__render_settings rs;
     memset(&rs, 0, sizeof rs);
@@ -182,13 +196,13 @@ int bench_scene_farfield(const bench_args *a)
         fprintf(stderr, "insitu_bench: cannot write %s\n", a->csv);
         return 1;
     }
-    fprintf(csv, "distance,ms_median,rmse,max_abs_err\n");
+    fprintf(csv, "distance,ms_median,rmse,max_abs_err,far_field_ms_median,splats\n");
     /* Timed round robin (frame f of every case, then frame f + 1), so that a load that comes
      * and goes on a shared machine weighs on every case alike. */
     double *ms = malloc(sizeof(double) * (size_t)a->frames * NCASE);
-    double med[NCASE];
+    double *ffms = malloc(sizeof(double) * (size_t)a->frames * NCASE);
+    double med[NCASE], ffmed[NCASE];
     size_t splats[NCASE];
-    double build[NCASE] = {0};
     insitu__render_settings rsk[NCASE];
     for (int k = 0; k < NCASE; ++k) {
         rsk[k] = rs;
@@ -197,25 +211,30 @@ int bench_scene_farfield(const bench_args *a)
     for (int f = -1; f < a->frames; ++f) /* f = -1: warm-up */
         for (int k = 0; k < NCASE; ++k) {
             insitu__frame frm = {W, H, imgs[k], NULL, NULL, NULL};
-            /* an untimed draw first: it makes this case's near octree (the last case's is
-             * gone), as the full octree is made by the upload, untimed, for every case */
-            if (f >= 0 && insitu__renderer_draw(ren, &view, &rsk[k], 0, &frm, &m) != INSITU_OK) {
-                fprintf(stderr, "draw: %s\n", m.text);
-                return 1;
-            }
-            if (f >= 0 && insitu__renderer_last_far_field_ms(ren) > 0)
-                build[k] = insitu__renderer_last_far_field_ms(ren);
             double f0 = insitu__now_ms();
             if (insitu__renderer_draw(ren, &view, &rsk[k], 0, &frm, &m) != INSITU_OK) {
-                fprintf(stderr, "draw: %s\n", m.text);
+                fprintf(stderr, "insitu_bench: farfield: draw (distance %g, frame %d) failed: %s\n",
+                        rsk[k].far_field_distance, f, m.text);
                 return 1;
             }
-            if (f >= 0)
-                ms[(size_t)k * a->frames + f] = insitu__now_ms() - f0;
+            double t = insitu__now_ms() - f0, ff = insitu__renderer_last_far_field_ms(ren);
+            /* the draw before was at another distance: one that draws splats must have
+             * classified afresh, else the frame time would leave out what a step pays */
+            if (f >= 0 && insitu__renderer_last_splats(ren) > 0 && !(ff > 0)) {
+                fprintf(stderr, "insitu_bench: farfield: the timed draw at distance %g reused the last "
+                                "classification (far-field time %g ms): the frame time would leave it out\n",
+                        rsk[k].far_field_distance, ff);
+                return 1;
+            }
+            if (f >= 0) {
+                ms[(size_t)k * a->frames + f] = t;
+                ffms[(size_t)k * a->frames + f] = ff;
+            }
             splats[k] = insitu__renderer_last_splats(ren);
         }
     char labels[NCASE][96];
     const char *lab[NCASE];
+    double rmses[NCASE], maxes[NCASE];
     for (int k = 0; k < NCASE; ++k) {
         double se = 0, mx = 0;
         for (size_t i = 0; i < 4 * px; ++i) {
@@ -224,12 +243,15 @@ int bench_scene_farfield(const bench_args *a)
             mx = fmax(mx, fabs(d));
         }
         med[k] = median(ms + (size_t)k * a->frames, (size_t)a->frames);
+        ffmed[k] = median(ffms + (size_t)k * a->frames, (size_t)a->frames);
         double rmse = sqrt(se / (4.0 * px));
+        rmses[k] = rmse;
+        maxes[k] = mx;
         double dist = rsk[k].far_field_distance;
         if (isinf(fr[k]))
-            fprintf(csv, "inf,%.2f,%.6g,%.6g\n", med[k], rmse, mx);
+            fprintf(csv, "inf,%.2f,%.6g,%.6g,%.3f,%zu\n", med[k], rmse, mx, ffmed[k], splats[k]);
         else
-            fprintf(csv, "%.6g,%.2f,%.6g,%.6g\n", dist, med[k], rmse, mx);
+            fprintf(csv, "%.6g,%.2f,%.6g,%.6g,%.3f,%zu\n", dist, med[k], rmse, mx, ffmed[k], splats[k]);
         if (isinf(fr[k]))
             snprintf(labels[k], sizeof labels[k], "off (raycast): %.0f ms\\nRMSE %.2g", med[k], rmse);
         else
@@ -237,21 +259,59 @@ int bench_scene_farfield(const bench_args *a)
                      med[k], rmse);
         lab[k] = labels[k];
         fprintf(stderr, "distance %-8.4g (f = %-4g) %8.1f ms (%.2f frames/s), %zu of %zu particles as splats, "
-                        "RMSE %.3g, max abs %.3g; classify + near octree %.1f ms\n",
-                dist, fr[k], med[k], 1e3 / med[k], splats[k], s.ps.count, rmse, mx, build[k]);
+                        "RMSE %.3g, max abs %.3g; classify + sort + near octree %.1f ms of it\n",
+                dist, fr[k], med[k], 1e3 / med[k], splats[k], s.ps.count, rmse, mx, ffmed[k]);
     }
     fclose(csv);
     fprintf(stderr, "ratios to the full raycast (off): all splats %.2f, hybrid (f = 0.5) %.2f, f = 0.25 %.2f "
                     "(paper: 6.3 / 2.1 = 3.0 and 3.3 / 2.1 = 1.57)\n",
             med[4] / med[0], med[4] / med[2], med[4] / med[1]);
     int rc = write_plot(png, imgs, lab, NCASE, W, H);
-    if (a->check && memcmp(imgs[3], imgs[4], px * 4 * sizeof(float)) != 0) {
-        fprintf(stderr, "insitu_bench: farfield: check failed: with no particle beyond the distance the image "
-                        "differs from the plain raycast\n");
-        rc = 1;
+    if (a->check) {
+        /* (a) each case's RMSE and max |error| against the reference, for the sizes whose
+         * figures are known: the full scene's (README, "Far-field splats") and the quick one's
+         * (measured on llvmpipe, the same way) */
+        static const double full_rmse[NCASE] = {0.0168, 0.0168, 0.0023, 0.0013, 0.0013};
+        static const double full_max[NCASE] = {0.416, 0.416, 0.104, 0.022, 0.022};
+        static const double quick_rmse[NCASE] = {QUICK_RMSE};
+        static const double quick_max[NCASE] = {QUICK_MAX};
+        const double *fig_rmse = NULL, *fig_max = NULL;
+        if (W == 830 && H == 520 && gn == 256 && np == 150000) {
+            fig_rmse = full_rmse;
+            fig_max = full_max;
+        } else if (W == 208 && H == 130 && gn == 64 && np == 15000) {
+            fig_rmse = quick_rmse;
+            fig_max = quick_max;
+        } else {
+            fprintf(stderr, "insitu_bench: farfield: --check: no error figures for this size: errors not checked\n");
+        }
+        for (int k = 0; fig_rmse && k < NCASE; ++k) {
+            /* twice each figure; 1.25 times a max of 0.1 or more (twice would be no bound on
+             * pixels in [0, 1]) */
+            double brmse = 2 * fig_rmse[k], bmax = (fig_max[k] >= 0.1 ? 1.25 : 2) * fig_max[k];
+            bool ok = rmses[k] <= brmse && maxes[k] <= bmax;
+            fprintf(stderr, "%s f = %g: RMSE %.3g (bound %.3g), max abs %.3g (bound %.3g)\n",
+                    ok ? "check:" : "insitu_bench: farfield: check FAILED:", fr[k], rmses[k], brmse, maxes[k], bmax);
+            if (!ok)
+                rc = 1;
+        }
+        /* (b) what each distance draws as splats */
+        if (splats[0] != s.ps.count || splats[2] == 0 || splats[2] >= s.ps.count || splats[3] != 0 || splats[4] != 0) {
+            fprintf(stderr, "insitu_bench: farfield: check failed: splats %zu, %zu, %zu, %zu, %zu of %zu particles "
+                            "(want all at f = 0, some but not all at f = 0.5, none at f = 1 and off)\n",
+                    splats[0], splats[1], splats[2], splats[3], splats[4], s.ps.count);
+            rc = 1;
+        }
+        /* (c) nothing beyond the distance: the plain raycast, bit for bit */
+        if (memcmp(imgs[3], imgs[4], px * 4 * sizeof(float)) != 0) {
+            fprintf(stderr, "insitu_bench: farfield: check failed: with no particle beyond the distance the image "
+                            "differs from the plain raycast\n");
+            rc = 1;
+        }
     }
     fprintf(stderr, "peak host memory: %.1f MB\n", peak_rss_kb() / 1024.0);
     free(ms);
+    free(ffms);
     for (int k = 0; k < NCASE; ++k)
         free(imgs[k]);
     free(ref);

@@ -7,8 +7,9 @@
  * (gpu_bytes: everything on the GPU, the grid's 3D texture included; particle_gpu_bytes: the
  * octree and point data alone, the figure the issue's 64 bytes a particle is about).
  * ms_* over the frames after one warm-up frame; rmse and max_abs_err of RGBA against the
- * double-precision reference renderer (computed once per run; `--ref FILE` keeps it in FILE
- * and reads it from there on the next run of the same size). --quick: 208x130, 64^3,
+ * double-precision reference renderer (computed once per run; `--ref FILE` keeps it in FILE,
+ * keyed by the scene, its parameters and the reference renderer's version, and reads it from
+ * there on the next run whose key matches). A draw that fails, timed or not, fails the run. --quick: 208x130, 64^3,
  * 15,000 particles. --mode NAME and --preset NAME keep only the rows of that mode or preset; --step V
  * replaces every preset's ray step (voxels), --leaf N its leaf threshold. */
 #include "bench.h"
@@ -48,7 +49,7 @@ int bench_scene_paper(const bench_args *a)
     size_t px = (size_t)W * H;
     float *img = malloc(px * 4 * sizeof(float)), *ref = malloc(px * 4 * sizeof(float));
     insitu__ref_scene rsc = {&s.gv, &s.tf, &s.ps, 1e-5};
-    if (bench_reference(a, &rsc, &view, ref, px) != 0)
+    if (bench_reference(a, "paper", &rsc, &view, ref, px) != 0)
         return 1;
     if (insitu__renderer_set_grid(ren, &s.gv, &s.tf, NULL, &m) != INSITU_OK) {
         fprintf(stderr, "grid: %s\n", m.text);
@@ -90,9 +91,14 @@ int bench_scene_paper(const bench_args *a)
             }
             for (int f = 0; f < frames; ++f) {
                 double f0 = insitu__now_ms(), c0 = cpu_ms();
-                insitu__renderer_draw(ren, &view, &rs, 0, &fr, &m);
+                insitu_result dr = insitu__renderer_draw(ren, &view, &rs, 0, &fr, &m);
                 ms[f] = insitu__now_ms() - f0;
                 cpu[f] = cpu_ms() - c0;
+                if (dr != INSITU_OK) { /* a failed draw is no fast frame: the run fails */
+                    fprintf(stderr, "insitu_bench: paper: timed draw %d (%s, %s) failed: %s\n", f, modes[mo],
+                            presets[p], m.text);
+                    return 1;
+                }
             }
             double se = 0, mx = 0;
             for (size_t i = 0; i < 4 * px; ++i) {

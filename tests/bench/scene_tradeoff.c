@@ -13,19 +13,19 @@
  *          reader was not on main yet). Skipped, with a line on stderr, when the build has no
  *          HDF5 or the data are missing.
  * Each knob is swept alone from the balanced preset (step 0.25..6 voxels, the three point
- * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..64, particle_step,
- * filter), and each preset gets its own row `preset=NAME` (`reference` is the CPU reference
+ * modes, sort on/off, termination 0.95/0.99/0.999, leaf threshold 4..64, filter; and
+ * particle_step, which balanced's project mode ignores, in exact mode: `exact+particle_step=V`), and each preset gets its own row `preset=NAME` (`reference` is the CPU reference
  * renderer at its default tolerance, 1e-5). CSV, one row per setting:
  *   scene,setting,ms_median,samples_per_pixel,rmse,max_abs_err,psnr,particle_gpu_bytes
  * ms_median: median over --frames timed rounds (default 5, after a warm-up frame; each round
  * draws every setting once, so a shared machine's load falls on all alike); preset=reference:
- * one frame (--quick: the ground truth's own time and image). --cpu-time: the process's CPU
+ * one frame. A timed draw that fails fails the run. --cpu-time: the process's CPU
  * time (every thread: llvmpipe's workers, the reference's) instead of wall time; on a machine
  * shared with other jobs the wall times of one setting spread threefold, CPU times by ~15%
  * (on a GPU CPU time misses the GPU's work: use wall time there).
  * samples_per_pixel: mean ray-march steps per pixel (0 for the CPU reference, which does not
  * count them). rmse, max_abs_err over RGBA and psnr = 10 log10(1 / MSE) (200 when MSE = 0)
- * against the reference renderer at tolerance 1e-6 (--quick: 1e-5), the ground truth of the
+ * against the reference renderer at tolerance 1e-6 (--quick too), the ground truth of the
  * run. particle_gpu_bytes: the octree and point data on the GPU a particle (the third cost:
  * leaf_threshold trades it for time). Rows whose settings equal another's (a knob at its balanced value, preset=balanced)
  * are one point, never said to dominate each other.
@@ -310,7 +310,13 @@ static void k_mode(insitu__render_settings *rs, double v) { rs->point_mode = (in
 static void k_sort(insitu__render_settings *rs, double v) { rs->sort = v != 0; }
 static void k_term(insitu__render_settings *rs, double v) { rs->termination = v; }
 static void k_leaf(insitu__render_settings *rs, double v) { rs->leaf_threshold = (int)v; }
-static void k_pstep(insitu__render_settings *rs, double v) { rs->particle_step = v; }
+/* particle_step acts only where particles are integrated in steps (exact, sample): balanced's
+ * project mode ignores it, so it is swept in exact mode, the mode high uses */
+static void k_pstep(insitu__render_settings *rs, double v)
+{
+    rs->point_mode = INSITU__POINTS_EXACT;
+    rs->particle_step = v;
+}
 static void k_filter(insitu__render_settings *rs, double v) { rs->exact_filter = v != 0; }
 
 static const knob knobs[] = {
@@ -319,7 +325,7 @@ static const knob knobs[] = {
     {"sort", k_sort, {1, 0}, 2, {"on", "off"}},
     {"termination", k_term, {0.95, 0.99, 0.999}, 3, {0}},
     {"leaf_threshold", k_leaf, {4, 8, 16, 32, 64}, 5, {0}},
-    {"particle_step", k_pstep, {0.125, 0.25, 0.5}, 3, {0}},
+    {"exact+particle_step", k_pstep, {0.125, 0.25, 0.5}, 3, {0}},
     {"filter", k_filter, {0, 1}, 2, {"hardware", "exact"}},
 };
 
@@ -337,7 +343,7 @@ typedef struct setting {
 
 /* cpu_ms (bench.h): CPU time of the whole process, every llvmpipe thread's too. */
 
-static int run_scene(const char *name, scene *s, int frames, bool quick, bool cpu_time, FILE *csv, result *res)
+static int run_scene(const char *name, scene *s, int frames, bool cpu_time, FILE *csv, result *res)
 {
     double (*clock_ms)(void) = cpu_time ? cpu_ms : insitu__now_ms;
     insitu__view view;
@@ -348,12 +354,9 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
     insitu__msg m = {{0}};
     res->scene = name;
     res->n = 0;
-    /* the ground truth; --quick: at the reference preset's own tolerance (its row is then
-     * exact by construction) */
-    insitu__render_settings refrs;
-    memset(&refrs, 0, sizeof refrs);
-    insitu__render_preset(INSITU__QUALITY_REFERENCE, &refrs);
-    double truth_tol = quick ? refrs.reference_tolerance : 1e-6;
+    /* the ground truth, at tolerance 1e-6 (the reference preset renders at its own, 1e-5, and
+     * is measured against it like every other row, --quick too) */
+    double truth_tol = 1e-6;
     double t0 = clock_ms();
     insitu__ref_scene truth = {&s->gv, &s->tf, &s->ps, truth_tol};
     if (insitu__reference_render(&truth, &view, 0, ref, NULL, NULL, &m) != INSITU_OK) {
@@ -467,8 +470,13 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
                 continue;
             insitu__frame fr = {W, H, img, NULL, NULL, NULL};
             double f0 = clock_ms();
-            insitu__renderer_draw(ren[set[i].renderer], &view, &set[i].rs, 0, &fr, &m);
+            insitu_result dr = insitu__renderer_draw(ren[set[i].renderer], &view, &set[i].rs, 0, &fr, &m);
             ms[i][f] = clock_ms() - f0;
+            if (dr != INSITU_OK) { /* a failed draw is no fast frame: the run fails */
+                fprintf(stderr, "insitu_bench: tradeoff: timed draw (%s, round %d) failed: %s\n",
+                        res->rows[i].setting, f, m.text);
+                return 1;
+            }
         }
     for (int i = 0; i < ns; ++i)
         if (!(res->rows[i].preset && set[i].rs.quality == INSITU__QUALITY_REFERENCE))
@@ -481,11 +489,6 @@ static int run_scene(const char *name, scene *s, int frames, bool quick, bool cp
         row *r = &res->rows[i];
         if (!(r->preset && set[i].rs.quality == INSITU__QUALITY_REFERENCE))
             continue;
-        if (quick) {
-            r->ms = truth_ms; /* the ground truth is this very image */
-            errors(ref, ref, px * 4, r);
-            continue;
-        }
         insitu__ref_scene sc = {&s->gv, &s->tf, &s->ps, set[i].rs.reference_tolerance};
         double r0 = clock_ms();
         if (insitu__reference_render(&sc, &view, 0, img, NULL, NULL, &m) != INSITU_OK) {
@@ -665,7 +668,7 @@ int bench_scene_tradeoff(const bench_args *a)
         make_grid(&s, quick ? 32 : 128);
         make_particles(&s, quick ? 3000 : 40000);
         paper_camera(&s.cam, W, H);
-        rc = run_scene("paper", &s, a->frames, quick, cpu_time, csv, &res[nres]);
+        rc = run_scene("paper", &s, a->frames, cpu_time, csv, &res[nres]);
         if (rc == 0)
             nres++;
         free(s.grid);
@@ -677,7 +680,7 @@ int bench_scene_tradeoff(const bench_args *a)
         scene s;
         memset(&s, 0, sizeof s);
         if (make_enzo(&s, quick, W, H)) {
-            rc = run_scene("enzo", &s, a->frames, quick, cpu_time, csv, &res[nres]);
+            rc = run_scene("enzo", &s, a->frames, cpu_time, csv, &res[nres]);
             if (rc == 0)
                 nres++;
             free(s.grid);

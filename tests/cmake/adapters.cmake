@@ -1,6 +1,8 @@
 # Adapters and real clients (issue 7): the replay tool on every data set in ../shared/data,
 # its readers, the VTK adapter, the Fortran module and example, the LAMMPS example.
-set(INSITU_SHARED_DATA ${PROJECT_SOURCE_DIR}/../shared/data)
+# The data folder (tests/CMakeLists.txt: INSITU_DATA_DIR, ../shared/data by default); a replay
+# test whose input under it is absent skips, naming the data.
+set(INSITU_SHARED_DATA ${INSITU_DATA_DIR})
 # Imported targets and results of find_package are scoped to the folder that found them.
 find_package(HDF5 QUIET COMPONENTS C)
 if(TARGET insitu_vtk)
@@ -8,6 +10,20 @@ if(TARGET insitu_vtk)
 endif()
 
 # ---------------------------------------------------------------- replay readers
+if(NOT HDF5_FOUND)
+  insitu_left_out("replay.enzo_*, replay.gadget_hdf5, replay_readers' HDF5 cases (skip)"
+    "HDF5 (libhdf5-dev) not found")
+endif()
+if(NOT TARGET insitu_vtk)
+  insitu_left_out("vtk_adapter.*, replay.vtk_*" "VTK 9 (libvtk9-dev) not found")
+endif()
+if(NOT TARGET insitu_fortran)
+  insitu_left_out("fortran.*, example.fortran*, install.fortran_consumer" "no Fortran compiler (gfortran)")
+endif()
+if(NOT TARGET insitu_example_lammps AND TARGET insitu_example_blast)
+  insitu_left_out("example.lammps*" "LAMMPS's C library (liblammps-dev) not found")
+endif()
+
 if(TARGET insitu_replay_readers)
   insitu_test_program(replay_readers api/test_replay_readers.c
     gadget1_real gadget1_damaged npy_real_and_damaged knn_vs_brute_force enzo_hierarchy_errors
@@ -32,8 +48,9 @@ if(TARGET insitu_replay)
   # insitu_replay_test(NAME PARAMS INPUTS FRAMES [STEPS s] [ARGS a] [LAYERS] [REPLACE r]
   #                    [REFERENCE rmse]): lists separated by '|'.
   function(insitu_replay_test name params inputs frames)
-    cmake_parse_arguments(R "LAYERS" "STEPS;ARGS;REPLACE;REFERENCE;EXPECT_FAILED" "" ${ARGN})
+    cmake_parse_arguments(R "LAYERS" "STEPS;ARGS;REPLACE;REFERENCE;EXPECT_FAILED;NEEDS" "" ${ARGN})
     set(defs -DREPLAY=$<TARGET_FILE:insitu_replay> -DCHECK=$<TARGET_FILE:replay_check>
+             -DDATA_DIR=${INSITU_SHARED_DATA}
              -DWORK=${CMAKE_CURRENT_BINARY_DIR}/replay_${name}
              -DPARAMS=${PROJECT_SOURCE_DIR}/examples/replay/params/${params}
              "-DINPUTS=${inputs}" "-DFRAMES=${frames}")
@@ -52,12 +69,18 @@ if(TARGET insitu_replay)
     if(DEFINED R_EXPECT_FAILED)
       list(APPEND defs "-DEXPECT_FAILED=${R_EXPECT_FAILED}")
     endif()
+    if(DEFINED R_NEEDS)
+      list(APPEND defs "-DNEEDS=${R_NEEDS}")
+    endif()
     if(R_LAYERS)
       list(APPEND defs -DLAYERS=1)
     endif()
     add_test(NAME replay.${name} COMMAND ${CMAKE_COMMAND} ${defs}
              -P ${PROJECT_SOURCE_DIR}/tests/api/replay_run.cmake)
-    set_tests_properties(replay.${name} PROPERTIES TIMEOUT 300)
+    # replay_run.cmake prints this (and nothing else runs) when an input under DATA_DIR is
+    # absent: a CTest script cannot exit 77
+    set_tests_properties(replay.${name} PROPERTIES TIMEOUT 300
+      SKIP_REGULAR_EXPRESSION "insitu-test-skip: needs data")
   endfunction()
 
   set(enzo ${INSITU_SHARED_DATA}/enzo_moving7/moving7_0010)
@@ -80,7 +103,7 @@ if(TARGET insitu_replay)
       REFERENCE 2e-3)
     if(TEST replay_readers.gadget_hdf5_roundtrip)
       insitu_replay_test(gadget_hdf5 gadget.ini ${CMAKE_CURRENT_BINARY_DIR}/tmp/gadget_hdf5_snapshot.hdf5
-        gadget_main_0000.exr STEPS 0 ARGS "--radius|file")
+        gadget_main_0000.exr STEPS 0 ARGS "--radius|file" NEEDS ${gadget})
       set_tests_properties(replay.gadget_hdf5 PROPERTIES FIXTURES_REQUIRED gadget_hdf5)
       if(INSITU_SANITIZE)
         # LeakSanitizer's own exit-time tracer crashes in this program within the full suite

@@ -6,6 +6,8 @@ set(INSITU_ROBUST_CASES after_failed_create particle_arguments dtype_changes fol
 if(NOT INSITU_SANITIZE)
   # caps the address space with RLIMIT_AS, which AddressSanitizer's shadow memory cannot live with
   list(APPEND INSITU_ROBUST_CASES huge_frame)
+else()
+  insitu_left_out("robust.huge_frame" "its RLIMIT_AS cap leaves no room for AddressSanitizer's shadow memory (INSITU_SANITIZE)")
 endif()
 insitu_test_program(robust gl/test_robust.c ${INSITU_ROBUST_CASES})
 if(TARGET test_robust)
@@ -44,4 +46,8 @@ if(INSITU_VALGRIND AND TARGET test_robust AND NOT INSITU_SANITIZE AND NOT INSITU
             --num-callers=40 --suppressions=${CMAKE_CURRENT_SOURCE_DIR}/valgrind/mesa.supp
             $<TARGET_FILE:test_robust> render_once)
   set_tests_properties(valgrind.render PROPERTIES TIMEOUT 900)
+elseif(INSITU_SANITIZE OR INSITU_FUZZ)
+  insitu_left_out("valgrind.render" "not run under the sanitizers (INSITU_SANITIZE/INSITU_FUZZ: they check the same)")
+elseif(NOT INSITU_VALGRIND)
+  insitu_left_out("valgrind.render" "valgrind not found")
 endif()

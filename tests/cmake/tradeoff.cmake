@@ -6,7 +6,7 @@ if(HDF5_FOUND)
   target_include_directories(insitu_bench PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
   target_link_libraries(insitu_bench PRIVATE ${HDF5_C_LIBRARIES})
   target_compile_definitions(insitu_bench PRIVATE INSITU_BENCH_HDF5=1 ${HDF5_DEFINITIONS}
-    INSITU_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
+    INSITU_DATA_DIR="${INSITU_DATA_DIR}")
 endif()
 # The reduced form (80x50, small scenes, 2 frames per setting): keeps the sweep, the Pareto
 # check and the plot building and running. --check is left off: at this size and with 2

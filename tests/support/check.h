@@ -91,6 +91,35 @@ static inline void check_skip(const char *why)
     exit(77);
 }
 
+/* A check that later steps depend on (a read whose result is then indexed, a handle then
+ * used): on failure the case stops here, failed, instead of going on into a crash. */
+#define CHECK_REQUIRE(cond, ...)                                                        \
+    do {                                                                                \
+        if (!(cond)) {                                                                  \
+            fprintf(stderr, "%s:%d: CHECK failed: %s: ", __FILE__, __LINE__, #cond);    \
+            fprintf(stderr, __VA_ARGS__);                                               \
+            fprintf(stderr, "\n(the case stops here: what follows depends on it)\n");   \
+            exit(1);                                                                    \
+        }                                                                               \
+    } while (0)
+
+/* Real simulation data the case reads (../shared/data beside the project, or the folder the
+ * build was configured with, -DINSITU_DATA_DIR=...): when a file is absent, the case skips
+ * (CTest's skip code) naming the data and where it comes from, never fails on it. */
+static inline void check_need_data(const char *path, const char *what)
+{
+    FILE *f = fopen(path, "rb");
+    if (f) {
+        fclose(f);
+        return;
+    }
+    printf("SKIP: needs %s, %s, which is absent. The real data sets live in ../shared/data beside "
+           "the project (../shared/data/README.md says what each is and where it comes from); "
+           "configure with -DINSITU_DATA_DIR=FOLDER to read them from elsewhere\n", what, path);
+    fflush(stdout);
+    exit(77);
+}
+
 static inline int check_main(int argc, char **argv, const check_case *cases, size_t n)
 {
     int ran = 0;
