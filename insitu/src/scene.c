@@ -52,10 +52,10 @@ insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *g)
                                  "insitu_set_grid: %zu values of %zu bytes overflow size_t", n, es);
     if (!g->values)
         return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT, "insitu_set_grid: values is NULL");
-    if (g->name && ctx->cfg.grid_field[0] && strcmp(g->name, ctx->cfg.grid_field) != 0)
+    if (ctx->cfg.grid_field[0] && (!g->name || strcmp(g->name, ctx->cfg.grid_field) != 0))
         return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
-                                 "insitu_set_grid: field '%s' handed over, the params' [grid] field is '%s'", g->name,
-                                 ctx->cfg.grid_field);
+                                 "insitu_set_grid: field '%s' handed over, the params' [grid] field is '%s'",
+                                 g->name ? g->name : "(no name)", ctx->cfg.grid_field);
     if (!ctx->cfg.grid_enabled)
         insitu__log(ctx, INSITU_LOG_DEBUG, "insitu_set_grid: no [grid] section, the grid is not rendered");
     ctx->grid = *g;

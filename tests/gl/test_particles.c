@@ -540,7 +540,9 @@ static void shader_features(void)
 /* More particles on a ray than the shader's per-ray list holds (LOCAL_MAX, 32), all in one
  * leaf: a column of 150 along the view axis, and 48 sharing one centre with distinct radii
  * (equal projections on every ray: the list fills with ties and the project loop merges
- * them). Alpha is order-free: 1 - exp(-sum of each particle's tau(d)), pixel by pixel. */
+ * them). Alpha is order-free: 1 - exp(-sum of each particle's tau(d)), pixel by pixel; every mode (sample mode too,
+ * which samples the kernels in steps) against it. */
+
 static void list_overflow(void)
 {
     insitu__renderer *ren = su_renderer();
@@ -580,7 +582,7 @@ static void list_overflow(void)
         }
     CHECK(amax > 0.3 && amax < 0.95);   /* translucent: every particle counts */
     const char *names[3] = {"exact", "project", "sample"};
-    for (int mode = 0; mode < 2; ++mode)
+    for (int mode = 0; mode < 3; ++mode)
         for (int sort = 0; sort < 2; ++sort) {
             insitu__render_settings rs;
             su_settings(&rs, INSITU__QUALITY_HIGH);
@@ -600,7 +602,7 @@ static void list_overflow(void)
             printf("%d particles on a ray in one leaf, %s, sort %s: max |alpha - (1 - exp(-sum tau(d)))| = %.3g "
                    "(peak alpha %.3f)\n", (int)n, names[mode], sort ? "on" : "off", worst, amax);
             CHECK_EQ_INT(bad, 0);
-            CHECK_FIGURE(worst, mode == 0 ? 1.2e-6 : 3.7e-6);
+            CHECK_FIGURE(worst, mode == 0 ? 1.2e-6 : mode == 1 ? 3.7e-6 : 1.6e-4); /* sample: kernel steps */
         }
     pset_free(&ps);
     free(want);
