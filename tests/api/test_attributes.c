@@ -555,7 +555,7 @@ static void farfield_steps(void)
                        "[render]\nquality = high\nleaf_threshold = 16\nfar_field_distance = 2.1\n";
     char text[8192];
     snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = run_{step}.exr\nstep_digits = 2\n"
-             "pixel_type = float\n%s", dir, body);
+             "pixel_type = float\nlayers = Z\n%s", dir, body);
     insitu_context *run = make(text);
     const int steps = 5;
     for (int s = 0; s < steps; ++s) {
@@ -577,7 +577,7 @@ static void farfield_steps(void)
         /* and the reference renderer's image of it (quality = reference, the same params) */
         char ref_text[8192], ref2[8192];
         snprintf(ref_text, sizeof ref_text, "[output]\ndirectory = %s\npattern = ref_{step}.exr\n"
-                 "step_digits = 2\npixel_type = float\n%s", dir, body);
+                 "step_digits = 2\npixel_type = float\nlayers = Z\n%s", dir, body);
         char *q2 = strstr(ref_text, "quality = high");
         CHECK_REQUIRE(q2 != NULL, "no quality key");
         snprintf(ref2, sizeof ref2, "%.*squality = reference%s", (int)(q2 - ref_text), ref_text,
@@ -604,6 +604,28 @@ static void farfield_steps(void)
         snprintf(what, sizeof what, "step %d: the run's frame vs the reference", s);
         metric er = diff(ia, ic, n, what);
         CHECK_FIGURE(er.rmse, 1.3e-3);
+        /* Z, where splats and raycast particles both set it: reached in the same pixels as the
+         * reference's (0 measured; a pixel or two at exactly 0.5 may round apart), at about the
+         * same depth: a splat's Z is its particle's distance, not where the ray's opacity
+         * passes 0.5, so it is off by up to 0.17 here (radii 0.03-0.07; the raycast's Z is
+         * within 7e-4, reference_layers_z) */
+        CHECK_REQUIRE(a.z && c.z, "no Z layer");
+        int zmis = 0, zn = 0;
+        double zmax = 0;
+        for (size_t i = 0; i < (size_t)a.w * a.h; ++i) {
+            bool ra = a.z[i] < 1e38f, rc = c.z[i] < 1e38f;
+            if (ra != rc)
+                zmis++;
+            else if (ra) {
+                zmax = fmax(zmax, fabs((double)a.z[i] - c.z[i]));
+                zn++;
+            }
+        }
+        printf("step %d: Z reached in %d pixels, in other pixels than the reference's: %d; max |Z - reference| %.3g\n",
+               s, zn, zmis, zmax);
+        CHECK(zn > 100);
+        CHECK_LE(zmis, 2);
+        CHECK_FIGURE(zmax, 0.18);
         if (s == 0) {
             /* the far field is in effect: without it the image differs */
             char off_text[8192], off2[8192];
