@@ -606,9 +606,10 @@ static void farfield_steps(void)
         CHECK_FIGURE(er.rmse, 1.3e-3);
         /* Z, where splats and raycast particles both set it: reached in the same pixels as the
          * reference's (0 measured; a pixel or two at exactly 0.5 may round apart), at about the
-         * same depth: a splat's Z is its particle's distance, not where the ray's opacity
-         * passes 0.5, so it is off by up to 0.17 here (radii 0.03-0.07; the raycast's Z is
-         * within 7e-4, reference_layers_z) */
+         * same depth: the splat layer is added whole where the nearest far particle's
+         * centre projects on the ray (shaders/splat_frag.glsl), so its opacity passes 0.5
+         * there, not inside the kernels: off by up to 0.17 here (radii 0.03-0.07; the
+         * raycast's own Z is within 7e-4, reference_layers_z) */
         CHECK_REQUIRE(a.z && c.z, "no Z layer");
         int zmis = 0, zn = 0;
         double zmax = 0;
