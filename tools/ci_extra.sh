@@ -4,8 +4,11 @@
 #       (-DINSITU_SANITIZE=ON, gcc) in its own build folder; any sanitizer report fails a test;
 #   (b) the libFuzzer targets (tests/fuzz, clang, -DINSITU_FUZZ=ON), each run for
 #       FUZZ_SECONDS (default 60) from its seed corpus; any crash, leak, sanitizer report or
-#       timeout fails.
-# Usage: tools/ci_extra.sh [sanitize|fuzz|all]     (default all)
+#       timeout fails;
+#   (c) the mutation check (tools/mutation_check.sh, its list tools/mutations.txt): each
+#       deliberate breakage of the library or the shaders, one at a time, must make the tests
+#       named for it fail; one that survives fails (a few minutes on 2 cores).
+# Usage: tools/ci_extra.sh [sanitize|fuzz|mutation|all]     (default all)
 # Environment: BUILD_ROOT (default build-ci-extra, under the repository), JOBS (default 2),
 #              FUZZ_SECONDS (default 60).
 # Takes about 15-20 minutes on 2 cores (the sanitizer build and suite dominate).
@@ -63,14 +66,20 @@ fuzz() {
     return $failed
 }
 
+mutation() {
+    echo "== ci_extra: mutation check in $build_root/mutation"
+    BUILD=$build_root/mutation JOBS=$jobs bash tools/mutation_check.sh
+}
+
 # (set -e does not reach into a function called as part of && or ||: each status is
 # checked here)
 status=0
 case $what in
     sanitize) sanitize || status=1 ;;
     fuzz) fuzz || status=1 ;;
-    all) sanitize || status=1; fuzz || status=1 ;;
-    *) echo "usage: $0 [sanitize|fuzz|all]" >&2; exit 2 ;;
+    mutation) mutation || status=1 ;;
+    all) sanitize || status=1; fuzz || status=1; mutation || status=1 ;;
+    *) echo "usage: $0 [sanitize|fuzz|mutation|all]" >&2; exit 2 ;;
 esac
 if ((status != 0)); then
     echo "== ci_extra: $what FAILED" >&2

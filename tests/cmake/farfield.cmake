@@ -1,7 +1,7 @@
 # Far-field splats: the paper's hybrid two-pass mode (splat_gl.c, splat_*.glsl).
 insitu_test_program(farfield gl/test_farfield.c
   beyond_all_equals_raycast single_splat_vs_reference near_far_split ordering_grid_slab
-  grazing_box_face)
+  grazing_box_face splats_sorted)
 
 # The benchmark scene in its reduced form (speed is measured by the program, never asserted):
 # it must run, write its CSV and PNG, and the distance past every particle must give the

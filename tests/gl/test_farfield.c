@@ -325,6 +325,8 @@ static void ordering_grid_slab(void)
         rs.step_world = 1.0 / 4096;
         rs.far_field_distance = 0.0;
         upload(ren, &ps, &rs);
+        /* llvmpipe's loop budget a pass (render_gl.c), pinned: several passes on a GPU too */
+        insitu__renderer_set_budget(ren, 65535 / 16 - 64);
         draw(ren, &v, &rs, INSITU__LAYER_GRID | INSITU__LAYER_POINTS, img, gl, pl);
         int passes = insitu__renderer_last_passes(ren);
         CHECK_EQ_INT(insitu__renderer_last_splats(ren), 1);
@@ -355,6 +357,52 @@ static void ordering_grid_slab(void)
     su_done(&ren);
 }
 
-CHECK_MAIN({"beyond_all_equals_raycast", beyond_all_equals_raycast},
+/* Far splats that overlap on screen, one behind the other, in either index order: drawn far to
+ * near ("over"), so the front one's colour wins, as in the reference; drawn in any other order
+ * the back one would cover it (the two orders differ by far more than the bound, printed).
+ * Metric: max abs error over RGBA against the reference; bound 2x the figure. */
+
+static void splats_sorted(void)
+{
+    insitu__renderer *ren = su_renderer();
+    const int W = 48, H = 40;
+    size_t nv = (size_t)4 * W * H;
+    float *img = malloc(sizeof(float) * nv), *ref = malloc(sizeof(float) * nv), *other = malloc(sizeof(float) * nv);
+    insitu__camera cam;
+    su_camera(&cam, 0.5, 0.5, 3.0, 0.5, 0.5, 0.5, 14.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    for (int order = 0; order < 2; ++order) {
+        insitu__particle_set ps;
+        pset_alloc(&ps, 2, 2.0);
+        /* index 0 in front (z 0.7) or behind (z 0.3), offset so that both show */
+        pset_set_q10(&ps, (size_t)order, 0.45, 0.5, 0.7, 0.15, 40.0, 1.0, 0.1, 0.1);
+        pset_set_q10(&ps, (size_t)(1 - order), 0.55, 0.5, 0.3, 0.15, 40.0, 0.1, 0.2, 1.0);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_HIGH);
+        rs.termination = 1.0;
+        rs.far_field_distance = 0.0;
+        upload(ren, &ps, &rs);
+        draw(ren, &v, &rs, 0, img, NULL, NULL);
+        CHECK_EQ_INT(insitu__renderer_last_splats(ren), 2);
+        reference(NULL, NULL, &ps, &v, ref);
+        su_metrics mt = su_compare(img, ref, nv);
+        /* the other order: the front particle moved behind the back one */
+        ps.pos[3 * (size_t)order + 2] = 0.1;
+        reference(NULL, NULL, &ps, &v, other);
+        su_metrics mo = su_compare(other, ref, nv);
+        printf("two overlapping splats, front one at index %d: max abs to the reference %.3g (the other order "
+               "differs by %.3g)\n", order, mt.max_abs, mo.max_abs);
+        CHECK(mo.max_abs > 0.2);
+        CHECK_FIGURE(mt.max_abs, 3.5e-5);
+        pset_free(&ps);
+    }
+    free(img);
+    free(ref);
+    free(other);
+    su_done(&ren);
+}
+
+CHECK_MAIN({"beyond_all_equals_raycast", beyond_all_equals_raycast}, {"splats_sorted", splats_sorted},
            {"single_splat_vs_reference", single_splat_vs_reference}, {"near_far_split", near_far_split},
            {"ordering_grid_slab", ordering_grid_slab}, {"grazing_box_face", grazing_box_face})

@@ -610,7 +610,7 @@ static void list_overflow(void)
     su_done(&ren);
 }
 
-/* Rays that need several passes (llvmpipe's loop budget; render_gl.c): fine steps through a
+/* Rays that need several passes (llvmpipe's loop budget, pinned on any device; render_gl.c): fine steps through a
  * grid and clustered particles, project and exact mode. Resuming must neither drop nor
  * repeat a particle: the image equals the one-pass-per-ray coarse rendering's accuracy
  * against the reference, and the pass count shows the resumption ran. */
@@ -641,6 +641,9 @@ static void multipass(void)
         rs.point_mode = mode == 0 ? INSITU__POINTS_PROJECT : INSITU__POINTS_EXACT;
         rs.termination = 1.0;
         upload(ren, &ps, &rs);
+        /* llvmpipe's loop budget a pass (render_gl.c: 65535 / 16 - 64 iterations), pinned, so
+         * that a GPU (4,000,000) cuts these rays into passes too and the resumption runs */
+        insitu__renderer_set_budget(ren, 65535 / 16 - 64);
         /* alpha = 1 - exp(-(all the optical depth)) whatever the order: a particle dropped or
          * counted twice at a resumption shows against the one-pass image's */
         rs.step_voxels = mode == 0 ? 0.05 : 0.25;
