@@ -96,11 +96,11 @@ if(TARGET insitu_replay)
     insitu_replay_test(enzo_cycle_step enzo.ini ${enzo} enzo_main_0010.exr STEPS 10 LAYERS
       ARGS "--step|cycle")
     # against the double-precision reference renderer (quality = reference, same public API):
-    # point_mode exact, 64 x 48 pixels; RMSE over RGBA <= 2e-3, the tolerance the render tests
-    # hold the exact mode to (tests/gl/test_particles.c modes_vs_reference).
+    # point_mode exact, 64 x 48 pixels; RMSE over RGBA <= 1.3e-4, twice the 6.2e-5 it measures
+    # on llvmpipe (README "What the accuracy tests hold").
     insitu_replay_test(enzo_vs_reference enzo.ini ${enzo} enzo_main_0000.exr STEPS 0 LAYERS
       REPLACE "width = 128=>width = 64|height = 96=>height = 48|quality = balanced=>quality = high"
-      REFERENCE 2e-3)
+      REFERENCE 1.3e-4)
     if(TEST replay_readers.gadget_hdf5_roundtrip)
       insitu_replay_test(gadget_hdf5 gadget.ini ${CMAKE_CURRENT_BINARY_DIR}/tmp/gadget_hdf5_snapshot.hdf5
         gadget_main_0000.exr STEPS 0 ARGS "--radius|file" NEEDS ${gadget})
