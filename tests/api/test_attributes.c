@@ -541,25 +541,42 @@ static void cameras_one_fails(void)
     insitu_destroy(&ctx);
 }
 
-/* The far field over several steps: particles drift each step, the camera orbits 15 degrees a
- * step, far_field_distance splits them into splats and raycast ones. Every frame equals the
- * frame of a context built afresh for that step (same params, leaf_threshold pinned), and is
- * within its figure of the reference renderer's image of that step. */
+/* The far field over several steps: particles drift each step, one camera orbits 15 degrees a
+ * step and one stays put (so the particles alone change what is near and far),
+ * far_field_distance splits them into splats and raycast ones. Every frame equals the frame of
+ * a context built afresh for that step (same params, leaf_threshold pinned), and is within its
+ * figure of the reference renderer's image of that step. */
 static void farfield_steps(void)
 {
     fresh_dir("ffsteps");
     make_grid_values();
-    const char *body = "[camera main]\nposition = 0.5, 0.6, 2.6\nlook_at = 0.5, 0.5, 0.5\nfov = 34\nwidth = 64\n"
-                       "height = 48\norbit = 15\n[grid]\nfield = density\ncolormap = grayscale\nrange = 0, 1\n"
-                       "opacity = 0:0, 1:3\n[particles]\nkappa = 3\nsigma = 40\ncolor = 1, 0.6, 0.2\n"
-                       "[render]\nquality = high\nleaf_threshold = 16\nfar_field_distance = 2.1\n";
+#define FF_REST "[grid]\nfield = density\ncolormap = grayscale\nrange = 0, 1\nopacity = 0:0, 1:3\n[particles]\n" \
+                "kappa = 3\nsigma = 40\ncolor = 1, 0.6, 0.2\n[render]\nquality = high\nleaf_threshold = 16\n" \
+                "far_field_distance = 2.1\n"
+    /* one run with the orbiting camera, one with the camera that stays put (a context each: two
+     * cameras in one context would change the eye between draws anyway) */
+    static const char *const bodies[2] = {
+        "[camera main]\nposition = 0.5, 0.6, 2.6\nlook_at = 0.5, 0.5, 0.5\nfov = 34\nwidth = 64\nheight = 48\n"
+        "orbit = 15\n" FF_REST,
+        "[camera fixed]\nposition = 2.3, 0.9, 1.3\nlook_at = 0.5, 0.5, 0.5\nfov = 34\nwidth = 64\nheight = 48\n" FF_REST};
+    for (int bi = 0; bi < 2; ++bi) {
+    const char *body = bodies[bi];
     char text[8192];
-    snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = run_{step}.exr\nstep_digits = 2\n"
+    snprintf(text, sizeof text, "[output]\ndirectory = %s\npattern = run_{camera}_{step}.exr\nstep_digits = 2\n"
              "pixel_type = float\nlayers = Z\n%s", dir, body);
     insitu_context *run = make(text);
     const int steps = 5;
     for (int s = 0; s < steps; ++s) {
-        make_particles(0.03 * s);
+        if (bi == 0) {
+            make_particles(0.03 * s);   /* a drift: the boxes and the split move */
+        } else {
+            /* small moves inside the particles' box: the near octree must still be made anew */
+            make_particles(0.0);
+            for (int i = 0; i < NP; ++i) {
+                px[i] += 0.008 * sin(1.7 * i + s);
+                py[i] += 0.008 * cos(2.3 * i + s);
+            }
+        }
         insitu_grid g = api_grid("density");
         insitu_particles p = api_particles(true);
         CHECK_REQUIRE(insitu_set_grid(run, &g) == INSITU_OK, "%s", insitu_last_error(run));
@@ -567,7 +584,7 @@ static void farfield_steps(void)
         CHECK_REQUIRE(insitu_step(run, s, s) == INSITU_OK, "step %d: %s", s, insitu_last_error(run));
         /* the same step, afresh */
         char fresh_text[8192];
-        snprintf(fresh_text, sizeof fresh_text, "[output]\ndirectory = %s\npattern = fresh_{step}.exr\n"
+        snprintf(fresh_text, sizeof fresh_text, "[output]\ndirectory = %s\npattern = fresh_{camera}_{step}.exr\n"
                  "step_digits = 2\npixel_type = float\n%s", dir, body);
         insitu_context *fresh = make(fresh_text);
         CHECK_REQUIRE(insitu_set_grid(fresh, &g) == INSITU_OK, "%s", insitu_last_error(fresh));
@@ -576,7 +593,7 @@ static void farfield_steps(void)
         insitu_destroy(&fresh);
         /* and the reference renderer's image of it (quality = reference, the same params) */
         char ref_text[8192], ref2[8192];
-        snprintf(ref_text, sizeof ref_text, "[output]\ndirectory = %s\npattern = ref_{step}.exr\n"
+        snprintf(ref_text, sizeof ref_text, "[output]\ndirectory = %s\npattern = ref_{camera}_{step}.exr\n"
                  "step_digits = 2\npixel_type = float\nlayers = Z\n%s", dir, body);
         char *q2 = strstr(ref_text, "quality = high");
         CHECK_REQUIRE(q2 != NULL, "no quality key");
@@ -587,21 +604,24 @@ static void farfield_steps(void)
         CHECK_REQUIRE(insitu_set_particles(ref, &p) == INSITU_OK, "%s", insitu_last_error(ref));
         CHECK_REQUIRE(insitu_step(ref, s, s) == INSITU_OK, "reference step %d: %s", s, insitu_last_error(ref));
         insitu_destroy(&ref);
+        {
+        int cam = bi;
+        const char *cname = cam ? "fixed" : "main";
         char name[64];
         frame a, b, c;
-        snprintf(name, sizeof name, "run_%02d.exr", s);
+        snprintf(name, sizeof name, "run_%s_%02d.exr", cname, s);
         read_frame(name, &a);
-        snprintf(name, sizeof name, "fresh_%02d.exr", s);
+        snprintf(name, sizeof name, "fresh_%s_%02d.exr", cname, s);
         read_frame(name, &b);
-        snprintf(name, sizeof name, "ref_%02d.exr", s);
+        snprintf(name, sizeof name, "ref_%s_%02d.exr", cname, s);
         read_frame(name, &c);
         float *ia = interleave(a.ch, a.w, a.h), *ib = interleave(b.ch, b.w, b.h), *ic = interleave(c.ch, c.w, c.h);
         size_t n = (size_t)4 * a.w * a.h;
         char what[128];
-        snprintf(what, sizeof what, "step %d: the run's frame vs a fresh context's", s);
+        snprintf(what, sizeof what, "step %d, %s: the run's frame vs a fresh context's", s, cname);
         metric e = diff(ia, ib, n, what);
         CHECK_LE(e.max_abs, 0.0);
-        snprintf(what, sizeof what, "step %d: the run's frame vs the reference", s);
+        snprintf(what, sizeof what, "step %d, %s: the run's frame vs the reference", s, cname);
         metric er = diff(ia, ic, n, what);
         CHECK_FIGURE(er.rmse, 1.3e-3);
         /* Z, where splats and raycast particles both set it: reached in the same pixels as the
@@ -622,15 +642,15 @@ static void farfield_steps(void)
                 zn++;
             }
         }
-        printf("step %d: Z reached in %d pixels, in other pixels than the reference's: %d; max |Z - reference| %.3g\n",
-               s, zn, zmis, zmax);
+        printf("step %d, %s: Z reached in %d pixels, in other pixels than the reference's: %d; max |Z - reference| "
+               "%.3g\n", s, cname, zn, zmis, zmax);
         CHECK(zn > 100);
         CHECK_LE(zmis, 2);
         CHECK_FIGURE(zmax, 0.18);
-        if (s == 0) {
+        if (s == 0 && cam == 0) {
             /* the far field is in effect: without it the image differs */
             char off_text[8192], off2[8192];
-            snprintf(off_text, sizeof off_text, "[output]\ndirectory = %s\npattern = off_{step}.exr\n"
+            snprintf(off_text, sizeof off_text, "[output]\ndirectory = %s\npattern = off_{camera}_{step}.exr\n"
                      "step_digits = 2\npixel_type = float\n%s", dir, body);
             char *q3 = strstr(off_text, "far_field_distance = 2.1");
             CHECK_REQUIRE(q3 != NULL, "no far_field_distance key");
@@ -642,7 +662,7 @@ static void farfield_steps(void)
             CHECK_REQUIRE(insitu_step(off, s, s) == INSITU_OK, "step %d: %s", s, insitu_last_error(off));
             insitu_destroy(&off);
             frame o;
-            read_frame("off_00.exr", &o);
+            read_frame("off_main_00.exr", &o);
             float *io = interleave(o.ch, o.w, o.h);
             metric eo = diff(ia, io, n, "step 0: the run's frame vs far field off");
             CHECK(eo.max_abs > 1e-2);
@@ -655,8 +675,10 @@ static void farfield_steps(void)
         insitu__exr_readback_free(&a.rb);
         insitu__exr_readback_free(&b.rb);
         insitu__exr_readback_free(&c.rb);
+        }
     }
     insitu_destroy(&run);
+    }
 }
 
 CHECK_MAIN({"particle_attributes", particle_attributes}, {"constant_color", constant_color},
