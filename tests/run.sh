@@ -35,7 +35,11 @@ echo
 echo "== ctest ($(sed -n 's/^CMAKE_BUILD_TYPE:STRING=//p' "$cache") build in $root/build)"
 junit=build/Testing/run_sh_junit.xml
 rm -f "$junit"
-ctest --test-dir build --output-on-failure -j2 --output-junit "$root/$junit"
+junit_args=()
+if ctest --help | grep -q -- --output-junit; then   # CMake >= 3.21 (Debian 12: 3.25)
+    junit_args=(--output-junit "$root/$junit")
+fi
+ctest --test-dir build --output-on-failure -j2 "${junit_args[@]}"
 status=$?
 echo "run.sh: ctest exited with status $status"
 

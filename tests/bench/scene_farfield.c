@@ -269,10 +269,11 @@ int bench_scene_farfield(const bench_args *a)
     int rc = write_plot(png, imgs, lab, NCASE, W, H);
     if (a->check) {
         /* (a) each case's RMSE and max |error| against the reference, for the sizes whose
-         * figures are known: the full scene's (README, "Far-field splats") and the quick one's
-         * (measured on llvmpipe, the same way) */
-        static const double full_rmse[NCASE] = {0.0168, 0.0168, 0.0023, 0.0013, 0.0013};
-        static const double full_max[NCASE] = {0.416, 0.416, 0.104, 0.022, 0.022};
+         * figures are known: the full scene's (README, "Far-field splats": measured again with
+         * this version, `--frames 1 --check`) and the quick one's (measured on llvmpipe, the
+         * same way) */
+        static const double full_rmse[NCASE] = {0.0168, 0.0168, 0.0021, 0.00031, 0.00031};
+        static const double full_max[NCASE] = {0.420, 0.420, 0.120, 0.030, 0.030};
         static const double quick_rmse[NCASE] = {QUICK_RMSE};
         static const double quick_max[NCASE] = {QUICK_MAX};
         const double *fig_rmse = NULL, *fig_max = NULL;
