@@ -36,7 +36,8 @@ echo "== ctest ($(sed -n 's/^CMAKE_BUILD_TYPE:STRING=//p' "$cache") build in $ro
 junit=build/Testing/run_sh_junit.xml
 rm -f "$junit"
 junit_args=()
-if ctest --help | grep -q -- --output-junit; then   # CMake >= 3.21 (Debian 12: 3.25)
+ctest_help=$(ctest --help 2>&1)
+if [[ $ctest_help == *--output-junit* ]]; then   # CMake >= 3.21 (Debian 12: 3.25)
     junit_args=(--output-junit "$root/$junit")
 fi
 ctest --test-dir build --output-on-failure -j2 "${junit_args[@]}"

@@ -31,6 +31,7 @@ if [[ -f $junit ]]; then
     ' "$junit")
 else
     echo "test_skips.sh: no $junit: cannot say which tests skipped" >&2
+    lines+=("check no JUnit file from ctest: the skipped tests cannot be listed")
 fi
 if [[ -n $left_out && -f $left_out ]]; then
     while IFS= read -r l; do [[ -n $l ]] && lines+=("group $l"); done <"$left_out"
