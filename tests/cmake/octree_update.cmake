@@ -13,3 +13,11 @@ insitu_test_program(octree_update_gl gl/test_octree_update_gl.c PREFIX octree_up
 add_test(NAME bench.incremental_quick COMMAND insitu_bench --scene incremental --quick
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_incremental_quick.csv)
 set_tests_properties(bench.incremental_quick PROPERTIES TIMEOUT 600)
+# rebuild_reprobe's outcome depends on the update and rebuild times the renderer measures
+# (its estimates decide which steps are eligible): in the full suite at -j2 other tests'
+# processes skewed them so that no step was eligible (failed in 3 of 4 full runs on the 2-core
+# machine, passed every time alone). It runs alone; the timing dependence itself is a defect to
+# fix with a hook that sets the estimates (issue 27's report).
+if(TEST octree_update.rebuild_reprobe)
+  set_tests_properties(octree_update.rebuild_reprobe PROPERTIES RUN_SERIAL TRUE)
+endif()
