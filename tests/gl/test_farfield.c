@@ -252,7 +252,7 @@ static void near_far_split(void)
  * sphere touches that face (the box is fitted to the spheres): the leaf lookup a hair past
  * the entry can still round to outside the box, and the raycast must not skip the box then.
  * Found with the near-field octree (a box fitted to a few near particles); checked here on the
- * plain raycast of those particles. Metric: max abs error over RGBA; tolerance 1e-4. */
+ * plain raycast of those particles. Metric: max abs error over RGBA; bound 2x its figure, 2e-6. */
 static void grazing_box_face(void)
 {
     insitu__renderer *ren = su_renderer();
@@ -276,7 +276,7 @@ static void grazing_box_face(void)
     draw(ren, &v, &rs, 0, img, NULL, NULL);
     su_metrics mt = su_compare(img, ref, nv);
     printf("plain raycast, rays grazing the octree box's face: max abs to the reference %.3g\n", mt.max_abs);
-    CHECK_LE(mt.max_abs, 1e-4);
+    CHECK_FIGURE(mt.max_abs, 2.0e-6);
     pset_free(&ps);
     free(img);
     free(ref);
@@ -292,8 +292,8 @@ static double f_slab(double x, double y, double z)
 /* A far particle behind a grid slab and in front of it: the splat layer is composited at the
  * particle's depth, so the slab covers it or it covers the slab; checked against the
  * reference, with a fine grid step so that the rays are cut into several passes (the splat
- * must be added once, whichever pass reaches it). Metric: max abs error over RGBA; tolerance
- * 2e-3 (grid step error); the two orderings differ by far more (printed), so a wrong order fails.
+ * must be added once, whichever pass reaches it). Metric: max abs error over RGBA; bound 2x its
+ * figure, 1.3e-5; the two orderings differ by 0.69 (printed), so a wrong order fails.
  * Also: the grid and points layers sum to the image. */
 static void ordering_grid_slab(void)
 {
@@ -325,6 +325,8 @@ static void ordering_grid_slab(void)
         rs.step_world = 1.0 / 4096;
         rs.far_field_distance = 0.0;
         upload(ren, &ps, &rs);
+        /* llvmpipe's loop budget a pass (render_gl.c), pinned: several passes on a GPU too */
+        insitu__renderer_set_budget(ren, 65535 / 16 - 64);
         draw(ren, &v, &rs, INSITU__LAYER_GRID | INSITU__LAYER_POINTS, img, gl, pl);
         int passes = insitu__renderer_last_passes(ren);
         CHECK_EQ_INT(insitu__renderer_last_splats(ren), 1);
@@ -340,7 +342,7 @@ static void ordering_grid_slab(void)
         printf("particle %s the slab: %d passes, max abs to the reference %.3g (other order differs by %.3g), "
                "layers sum within %.3g\n", k == 0 ? "behind" : "in front of", passes, mt.max_abs, mo.max_abs, sum_err);
         CHECK(passes > 1);
-        CHECK_LE(mt.max_abs, 2e-3);
+        CHECK_FIGURE(mt.max_abs, 1.3e-5);
         CHECK(mo.max_abs > 0.1);
         CHECK_LE(sum_err, 1e-5);
         pset_free(&ps);
@@ -355,6 +357,52 @@ static void ordering_grid_slab(void)
     su_done(&ren);
 }
 
-CHECK_MAIN({"beyond_all_equals_raycast", beyond_all_equals_raycast},
+/* Far splats that overlap on screen, one behind the other, in either index order: drawn far to
+ * near ("over"), so the front one's colour wins, as in the reference; drawn in any other order
+ * the back one would cover it (the two orders differ by far more than the bound, printed).
+ * Metric: max abs error over RGBA against the reference; bound 2x the figure. */
+
+static void splats_sorted(void)
+{
+    insitu__renderer *ren = su_renderer();
+    const int W = 48, H = 40;
+    size_t nv = (size_t)4 * W * H;
+    float *img = malloc(sizeof(float) * nv), *ref = malloc(sizeof(float) * nv), *other = malloc(sizeof(float) * nv);
+    insitu__camera cam;
+    su_camera(&cam, 0.5, 0.5, 3.0, 0.5, 0.5, 0.5, 14.0, W, H);
+    insitu__view v;
+    insitu__camera_view(&cam, 0, &v);
+    for (int order = 0; order < 2; ++order) {
+        insitu__particle_set ps;
+        pset_alloc(&ps, 2, 2.0);
+        /* index 0 in front (z 0.7) or behind (z 0.3), offset so that both show */
+        pset_set_q10(&ps, (size_t)order, 0.45, 0.5, 0.7, 0.15, 40.0, 1.0, 0.1, 0.1);
+        pset_set_q10(&ps, (size_t)(1 - order), 0.55, 0.5, 0.3, 0.15, 40.0, 0.1, 0.2, 1.0);
+        insitu__render_settings rs;
+        su_settings(&rs, INSITU__QUALITY_HIGH);
+        rs.termination = 1.0;
+        rs.far_field_distance = 0.0;
+        upload(ren, &ps, &rs);
+        draw(ren, &v, &rs, 0, img, NULL, NULL);
+        CHECK_EQ_INT(insitu__renderer_last_splats(ren), 2);
+        reference(NULL, NULL, &ps, &v, ref);
+        su_metrics mt = su_compare(img, ref, nv);
+        /* the other order: the front particle moved behind the back one */
+        ps.pos[3 * (size_t)order + 2] = 0.1;
+        reference(NULL, NULL, &ps, &v, other);
+        su_metrics mo = su_compare(other, ref, nv);
+        printf("two overlapping splats, front one at index %d: max abs to the reference %.3g (the other order "
+               "differs by %.3g)\n", order, mt.max_abs, mo.max_abs);
+        CHECK(mo.max_abs > 0.2);
+        CHECK_FIGURE(mt.max_abs, 3.5e-5);
+        pset_free(&ps);
+    }
+    free(img);
+    free(ref);
+    free(other);
+    su_done(&ren);
+}
+
+CHECK_MAIN({"beyond_all_equals_raycast", beyond_all_equals_raycast}, {"splats_sorted", splats_sorted},
            {"single_splat_vs_reference", single_splat_vs_reference}, {"near_far_split", near_far_split},
            {"ordering_grid_slab", ordering_grid_slab}, {"grazing_box_face", grazing_box_face})
