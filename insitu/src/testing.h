@@ -101,8 +101,14 @@ int insitu__renderer_last_passes(const insitu__renderer *r);
 void insitu__renderer_set_list_holes(insitu__renderer *r, int on);
 /* Whether this renderer's updates edit lists with holes now. */
 bool insitu__renderer_list_holes(const insitu__renderer *r);
-/* Tests: the loop budget of a ray per pass (iterations; at least 1024, else unchanged). */
+/* Tests: the loop budget of a ray per pass (iterations; at least 1024, else unchanged), kept
+ * from then on when the list setting changes (insitu__renderer_set_list_holes). */
 void insitu__renderer_set_budget(insitu__renderer *r, int budget);
+/* Tests: how renderers created from now on flush their mapped uploads: -1 (the default) range
+ * by range (GL_MAP_FLUSH_EXPLICIT_BIT) on a GPU and not at all on a software rasteriser, where
+ * the mapping is the buffer's own memory; 1 range by range on any driver (the GPU's way, run
+ * on llvmpipe); 0 never. Process-wide. */
+void insitu__renderer_set_explicit_flush(int on);
 /* Mean ray-march steps per pixel of the last draw (one step: a grid sample and/or the
  * particles' contributions over it; empty-space skips are not steps). */
 double insitu__renderer_last_samples(const insitu__renderer *r);

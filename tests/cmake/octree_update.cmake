@@ -9,7 +9,8 @@ insitu_test_program(octree_update_gl gl/test_octree_update_gl.c PREFIX octree_up
   duplicate_ids render_after_updates render_shuffled_lists step_log_line auto_threshold
   estimate_reprobe update_lists_setting first_update_in_place find_threads_same
   rebuilt_points_exact grown_buffers_kept
-  compacted_in_renderer compaction_log_line rebuild_reprobe rebuild_in_old_memory)
+  compacted_in_renderer compaction_log_line rebuild_reprobe rebuild_in_old_memory
+  gpu_matches_rebuild_flushed gpu_lists_exact_flushed rebuilt_points_exact_flushed)
 add_test(NAME bench.incremental_quick COMMAND insitu_bench --scene incremental --quick
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_incremental_quick.csv)
 set_tests_properties(bench.incremental_quick PROPERTIES TIMEOUT 600)

@@ -1383,6 +1383,28 @@ static void rebuild_in_old_memory(void)
     free(b);
 }
 
+/* The explicitly flushed uploads (GL_MAP_FLUSH_EXPLICIT_BIT, a glFlushMappedBufferRange a
+ * range: a GPU's way) run on llvmpipe too: the same three checks with every renderer made to
+ * flush. On llvmpipe a missing flush would go unseen (the mapping is the buffer's memory), but
+ * a flush outside its mapping, a wrong offset or a skipped range would not. */
+static void gpu_matches_rebuild_flushed(void)
+{
+    insitu__renderer_set_explicit_flush(1);
+    gpu_matches_rebuild();
+}
+
+static void gpu_lists_exact_flushed(void)
+{
+    insitu__renderer_set_explicit_flush(1);
+    gpu_lists_exact();
+}
+
+static void rebuilt_points_exact_flushed(void)
+{
+    insitu__renderer_set_explicit_flush(1);
+    rebuilt_points_exact();
+}
+
 CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_update_in_place},
            {"find_threads_same", find_threads_same}, {"estimate_reprobe", estimate_reprobe},
            {"gpu_matches_rebuild", gpu_matches_rebuild}, {"gpu_lists_exact", gpu_lists_exact},
@@ -1394,4 +1416,7 @@ CHECK_MAIN({"auto_threshold", auto_threshold}, {"first_update_in_place", first_u
            {"grown_buffers_kept", grown_buffers_kept},
            {"compacted_in_renderer", compacted_in_renderer},
            {"compaction_log_line", compaction_log_line}, {"rebuild_reprobe", rebuild_reprobe},
-           {"rebuild_in_old_memory", rebuild_in_old_memory})
+           {"rebuild_in_old_memory", rebuild_in_old_memory},
+           {"gpu_matches_rebuild_flushed", gpu_matches_rebuild_flushed},
+           {"gpu_lists_exact_flushed", gpu_lists_exact_flushed},
+           {"rebuilt_points_exact_flushed", rebuilt_points_exact_flushed})

@@ -194,7 +194,7 @@ static size_t upload_slot_runs(insitu__renderer *r, const insitu__points_plan *p
     glBindBuffer(GL_COPY_WRITE_BUFFER, buf);
     uint32_t *map = glMapBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)(lo * elem),
                                      (GLsizeiptr)((hi - lo) * elem),
-                                     GL_MAP_WRITE_BIT | (r->software ? 0 : GL_MAP_FLUSH_EXPLICIT_BIT));
+                                     GL_MAP_WRITE_BIT | (r->flush_explicit ? GL_MAP_FLUSH_EXPLICIT_BIT : 0));
     enum { RUN = 1024 };
     uint32_t tmp[4 * RUN];
     for (size_t i = i0; i < i1;) {
@@ -216,7 +216,7 @@ static size_t upload_slot_runs(insitu__renderer *r, const insitu__points_plan *p
             ++k;
         }
         if (map) {
-            if (!r->software)   /* (software: as upload_ranges) */
+            if (r->flush_explicit)   /* (else: as upload_ranges) */
                 glFlushMappedBufferRange(GL_COPY_WRITE_BUFFER, (GLintptr)((first - lo) * elem),
                                          (GLsizeiptr)(k * elem));
         } else {
@@ -304,7 +304,7 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
         (res = reserve_ssbo(r, INSITU_BUF_COLORS, next->count * 8, r->ssbo_bytes[INSITU_BUF_COLORS], m)) != INSITU_OK)
         return res;
     const insitu__octree *tree = r->pts.tree;
-    bool flush = !r->software;
+    bool flush = r->flush_explicit;
     if (up.whole) {
         const insitu__word_range all[2] = {{0, nw}, {0, ew}};
         bytes += upload_ranges(tree, r->ssbo[INSITU_BUF_NODES], &all[0], nw > 0, true, flush);

@@ -16,6 +16,8 @@
 
 #define LOCAL_MAX 32
 
+int insitu__gl_explicit_flush = -1;
+
 insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
 {
     *out = NULL;
@@ -28,6 +30,7 @@ insitu_result insitu__renderer_create(insitu__renderer **out, insitu__msg *m)
     INSITU__GL_NEW(&r->gl_names, 1);
     const char *ren = (const char *)glGetString(GL_RENDERER);
     r->software = ren && (strstr(ren, "llvmpipe") || strstr(ren, "softpipe"));
+    r->flush_explicit = insitu__gl_explicit_flush < 0 ? !r->software : insitu__gl_explicit_flush > 0;
     insitu__renderer_set_list_holes(r, -1);
     insitu_result res = insitu__gl_check("creating the vertex array", m);
     if (res != INSITU_OK) {
@@ -600,7 +603,8 @@ void insitu__renderer_set_list_holes(insitu__renderer *r, int on)
     if (!r)
         return;
     r->holes = on > 0;
-    r->budget = !r->software ? 4000000 : r->holes ? 65535 / 20 - 64 : 65535 / 16 - 64;
+    if (!r->budget_pinned)
+        r->budget = !r->software ? 4000000 : r->holes ? 65535 / 20 - 64 : 65535 / 16 - 64;
 }
 
 bool insitu__renderer_list_holes(const insitu__renderer *r)

@@ -69,7 +69,9 @@ struct insitu__renderer {
     int fb_w, fb_h;
     unsigned fb_layers;
     int budget;                /* loop iterations per shader invocation and pass */
+    bool budget_pinned;        /* tests: set by insitu__renderer_set_budget, kept by set_list_holes */
     bool software;             /* llvmpipe or softpipe: the GPU is the host's cores */
+    bool flush_explicit;       /* mapped uploads flush range by range (a GPU's way; see upload_ranges) */
     bool holes;                /* updates edit lists with holes (see set_list_holes) */
     int lists_asked;           /* the settings' update_lists last applied */
     int last_passes;
@@ -81,6 +83,11 @@ struct insitu__renderer {
     size_t last_splats;
     double last_samples;       /* mean march steps per pixel of the last draw */
 };
+
+/* raycast.c: how a renderer made from now on flushes its mapped uploads: -1 (the default)
+ * range by range on a GPU and not on a software rasteriser, 1 always, 0 never (tests:
+ * insitu__renderer_set_explicit_flush). */
+extern int insitu__gl_explicit_flush;
 
 /* particle_upload.c: the particle buffers and textures deleted, the tree dropped. */
 void insitu__renderer_free_particles(insitu__renderer *r);

@@ -24,8 +24,15 @@ int insitu__renderer_last_passes(const insitu__renderer *r)
 
 void insitu__renderer_set_budget(insitu__renderer *r, int budget)
 {
-    if (r && budget >= 1024)
+    if (r && budget >= 1024) {
         r->budget = budget;
+        r->budget_pinned = true;
+    }
+}
+
+void insitu__renderer_set_explicit_flush(int on)
+{
+    insitu__gl_explicit_flush = on < 0 ? -1 : on > 0;
 }
 
 long insitu__renderer_gl_objects(const insitu__renderer *r)
