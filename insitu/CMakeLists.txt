@@ -2,6 +2,7 @@
 # points -> octree -> helpers); README.md "Layout" maps the folders.
 set(INSITU_SOURCES
   src/context.c               # public API: create/destroy, errors and logging, step scheduling
+  src/extinction.c            # [particles] normalize_by, sigma = auto; [grid] opacity_scale = auto
   src/scene.c                 # insitu_set_grid / insitu_set_particles -> grid view, particle set
   src/frame.c                 # one camera: the renderer draws, frame -> EXR channels, write
   src/params.c                # params file (inih) -> insitu__config

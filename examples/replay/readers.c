@@ -845,6 +845,26 @@ int replay_read_gadget_hdf5(const char *path, replay_data *out, char *err, size_
         hid_t hg = H5Gopen2(file, "/Header", H5P_DEFAULT);
         if (hg >= 0) {
             double box = h5_attr_double(hg, "BoxSize"), t = h5_attr_double(hg, "Time");
+            /* Gadget keeps the mass of equal-mass particles in the header's MassTable (its
+             * first entry: the gas) instead of a Masses dataset */
+            double m0 = h5_attr_double(hg, "MassTable");
+            int have_mass = 0;
+            for (size_t a = 0; a < out->attr_count; ++a)
+                have_mass |= !strcmp(out->attr_name[a], "mass");
+            if (!have_mass && m0 > 0 && isfinite(m0) && out->count > 0) {
+                double *m = malloc(out->count * sizeof *m);
+                if (!m) {
+                    H5Gclose(hg);
+                    fail(err, errlen, "%s: out of memory for %zu masses", path, out->count);
+                    goto done;
+                }
+                for (size_t i = 0; i < out->count; ++i)
+                    m[i] = m0;
+                if (add_attr(out, "mass", m, err, errlen)) {
+                    H5Gclose(hg);
+                    goto done;
+                }
+            }
             if (box > 0 && isfinite(box)) {
                 out->has_box = 1;
                 for (int k = 0; k < 3; ++k) {

@@ -103,7 +103,8 @@ int replay_read_enzo(const char *path, const char *field, replay_data *out, char
 
 /* Gadget HDF5 snapshot: /PartType0/Coordinates (N x 3, float or double), the optional
  * /PartType0/SmoothingLength (N, each > 0) as radii, the optional Masses, InternalEnergy and
- * Density as attributes "mass", "u", "density", /Header attributes BoxSize and Time. */
+ * Density as attributes "mass", "u", "density" (without Masses, "mass" is the /Header's
+ * MassTable[0] for every particle when that is > 0), /Header attributes BoxSize and Time. */
 int replay_read_gadget_hdf5(const char *path, replay_data *out, char *err, size_t errlen);
 
 /* Distance from each of the n points (pos, 3 doubles each) to its k-th nearest other point,

@@ -283,7 +283,7 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: grid: %s", (long long)step, m.text));
     }
     if (c->particles_enabled) {
-        if ((r = insitu__scene_particles(ctx)) != INSITU_OK)
+        if ((r = insitu__scene_particles(ctx, step)) != INSITU_OK)
             return step_failed(ctx, r);
         if (ctx->renderer && (r = insitu__renderer_set_particles(ctx->renderer, &ctx->pset, &c->render, &m)) != INSITU_OK)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: particles: %s", (long long)step, m.text));

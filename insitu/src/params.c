@@ -261,13 +261,32 @@ static void key_grid(parser *p, const char *key, const char *v)
                    "extinction per unit length: one number >= 0, or points t:xi, ... with t in "
                    "[0,1] non-decreasing (at most 64)", v);
     } else if (!strcmp(key, "opacity_scale")) {
-        if (!insitu__parse_double(v, &d) || !(d >= 0))
-            errorf(p, "grid", key, "a number >= 0", v);
+        if (!strcasecmp(insitu__skip_ws(v), "auto"))
+            c->grid_opacity_auto = true;
+        else if (!insitu__parse_double(v, &d) || !(d >= 0))
+            errorf(p, "grid", key, "auto, or a number >= 0", v);
         else
             c->grid_tf.opacity_scale = d;
     } else {
         errorf(p, "grid", key, "a known key (field colormap scale range opacity opacity_scale)", v);
     }
+}
+
+/* [particles] normalize_by = none | number | ATTRIBUTE */
+static void key_normalize(parser *p, const char *v)
+{
+    insitu__config *c = p->cfg;
+    const char *s = insitu__skip_ws(v);
+    if (!strcasecmp(s, "none"))
+        c->normalize = INSITU__NORMALIZE_NONE;
+    else if (!strcasecmp(s, "number"))
+        c->normalize = INSITU__NORMALIZE_NUMBER;
+    else if (*s && insitu__copy_str(c->normalize_by, sizeof c->normalize_by, s))
+        c->normalize = INSITU__NORMALIZE_ATTRIBUTE;
+    else
+        errorf(p, "particles", "normalize_by",
+               "none, number, or the name of the attribute each kernel carries (e.g. mass; shorter "
+               "than 128 bytes)", v);
 }
 
 static void key_particles(parser *p, const char *key, const char *v)
@@ -291,10 +310,15 @@ static void key_particles(parser *p, const char *key, const char *v)
         else
             c->kappa = d;
     } else if (!strcmp(key, "sigma")) {
-        if (!insitu__parse_double(v, &d) || !(d >= 0) || !isfinite(d))
-            errorf(p, "particles", key, "a peak extinction per unit length >= 0", v);
+        if (!strcasecmp(insitu__skip_ws(v), "auto"))
+            c->sigma_auto = true;
+        else if (!insitu__parse_double(v, &d) || !(d >= 0) || !isfinite(d))
+            errorf(p, "particles", key, "auto, or an extinction >= 0 (per unit length; with normalize_by, "
+                   "per unit length per unit density)", v);
         else
             c->sigma = d;
+    } else if (!strcmp(key, "normalize_by")) {
+        key_normalize(p, v);
     } else if (!strcmp(key, "color_by")) {
         if (!insitu__copy_str(c->color_by, sizeof c->color_by, insitu__skip_ws(v)))
             errorf(p, "particles", key, "an attribute name shorter than 128 bytes", v);
@@ -320,8 +344,8 @@ static void key_particles(parser *p, const char *key, const char *v)
             errorf(p, "particles", key, "auto, or two numbers lo, hi with lo < hi", v);
     } else {
         errorf(p, "particles", key,
-               "a known key (radius_scale kappa sigma color_by color colormap scale range "
-               "opacity_by opacity_by_scale opacity_by_range)", v);
+               "a known key (radius_scale kappa sigma normalize_by color_by color colormap scale "
+               "range opacity_by opacity_by_scale opacity_by_range)", v);
     }
 }
 

@@ -13,6 +13,15 @@ typedef enum insitu__point_mode {
     INSITU__POINTS_SAMPLE = 2
 } insitu__point_mode;
 
+/* [particles] normalize_by: none (sigma is every kernel's peak extinction), number (each
+ * kernel integrates to sigma: the layer is sigma times the number density), or an attribute
+ * (each integrates to sigma times the particle's value: with mass, the SPH density). */
+typedef enum insitu__normalize {
+    INSITU__NORMALIZE_NONE = 0,
+    INSITU__NORMALIZE_NUMBER = 1,
+    INSITU__NORMALIZE_ATTRIBUTE = 2
+} insitu__normalize;
+
 typedef enum insitu__quality {
     INSITU__QUALITY_DRAFT = 0,
     INSITU__QUALITY_BALANCED = 1,
@@ -81,6 +90,11 @@ typedef struct insitu__config {
     bool opacity_log;
     bool opacity_range_auto;
     double opacity_range[2];
+    /* [particles] normalize_by and sigma = auto, [grid] opacity_scale = auto (scene.c) */
+    insitu__normalize normalize;   /* what each kernel carries: sigma_p = sigma q_p / (r_p^3 I) */
+    char normalize_by[128];    /* the attribute q_p is read from, with INSITU__NORMALIZE_ATTRIBUTE */
+    bool sigma_auto;           /* sigma still to be picked (at the first step with particles) */
+    bool grid_opacity_auto;    /* [grid] opacity_scale still to be picked (first grid step) */
     /* [render] */
     insitu__render_settings render;
     /* the text that made it, written into every frame's header */

@@ -3,6 +3,7 @@
  * turns them into the grid view and the particle set the renderers take (scene.h). */
 #include "scene.h"
 #include "context_int.h"
+#include "extinction.h"
 #include "transfer.h"
 #include "util.h"
 
@@ -179,6 +180,7 @@ void insitu__scene_grid(insitu_context *ctx, int64_t step, insitu__grid_view *gv
     }
     st->grid_range[0] = tf->range[0];
     st->grid_range[1] = tf->range[1];
+    insitu__auto_grid_opacity(ctx, step, gv);
 }
 
 static double value_at(insitu_dtype t, const void *base, size_t stride, size_t i)
@@ -212,7 +214,7 @@ static bool grow(void **p, size_t n, size_t elem)
 }
 
 /* Resolves the borrowed particle arrays into ctx->pset (double, world, colours, sigma). */
-insitu_result insitu__scene_particles(insitu_context *ctx)
+insitu_result insitu__scene_particles(insitu_context *ctx, int64_t step)
 {
     const insitu_particles *p = &ctx->particles;
     const insitu__config *c = &ctx->cfg;
@@ -256,6 +258,9 @@ insitu_result insitu__scene_particles(insitu_context *ctx)
         ps->radius[i] = r;
         ps->sigma[i] = c->sigma;
     }
+    insitu_result nr = insitu__normalize_particles(ctx);
+    if (nr != INSITU_OK)
+        return nr;
     if (c->color_by[0]) {
         const insitu_attribute *a = find_attr(p, c->color_by);
         if (!a)
@@ -298,5 +303,5 @@ insitu_result insitu__scene_particles(insitu_context *ctx)
     }
     ps->ids = (int64_t *)p->ids;
     ps->count = n;
-    return INSITU_OK;
+    return insitu__auto_sigma(ctx, step);
 }

@@ -31,8 +31,8 @@ typedef struct insitu__particle_set {
 /* The grid view of ctx's grid; [grid] range = auto sets ctx's grid transfer range from the
  * data. Fills st's grid_invalid and grid_range. */
 void insitu__scene_grid(insitu_context *ctx, int64_t step, insitu__grid_view *gv, insitu_step_stats *st);
-/* Resolves ctx's particles into ctx->pset. On failure the error is recorded on ctx
- * (insitu__set_error). */
-insitu_result insitu__scene_particles(insitu_context *ctx);
+/* Resolves ctx's particles into ctx->pset ([particles] normalize_by and sigma = auto:
+ * extinction.c). On failure the error is recorded on ctx (insitu__set_error). */
+insitu_result insitu__scene_particles(insitu_context *ctx, int64_t step);
 
 #endif /* INSITU_SCENE_H */
