@@ -68,6 +68,7 @@ module insitu
         type(c_funptr) :: log = c_null_funptr    ! subroutine(user, level, message) bind(c)
         type(c_ptr) :: log_user = c_null_ptr
         integer(c_int) :: log_level = 0
+        type(c_ptr) :: params_dir = c_null_ptr    ! folder for params_text's relative paths
     end type
 
     type, bind(c), public :: insitu_grid_c

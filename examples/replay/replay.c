@@ -42,6 +42,7 @@ typedef struct options {
     int step_by_cycle;
     int repeat;
     int quiet;
+    const char *normalize;     /* NULL: auto */
 } options;
 
 static void usage(FILE *f)
@@ -64,6 +65,10 @@ static void usage(FILE *f)
         "  --repeat N         render each input N times (the same step again) and report\n"
         "                     the first and the median step time\n"
         "  --format F         enzo, gadget1, gadget-hdf5, npy, vtk (default: detect)\n"
+        "  --normalize Q      [particles] normalize_by when the params do not set it: auto\n"
+        "                     (default: mass when the radii are the file's smoothing lengths\n"
+        "                     and it has masses, so the kernels add up to the SPH density;\n"
+        "                     else none), none, number, or an attribute name\n"
         "  --quiet            only errors and the summary\n");
 }
 
@@ -163,10 +168,11 @@ static int read_input(const char *path, const char *format, const options *o, re
 }
 
 /* Chooses the radii (d->radius afterwards holds them, or constant > 0). */
-static int choose_radii(replay_data *d, const options *o, double *constant, char *how, size_t howlen,
-                        char *err, size_t errlen)
+static int choose_radii(replay_data *d, const options *o, double *constant, int *from_file, char *how,
+                        size_t howlen, char *err, size_t errlen)
 {
     *constant = 0;
+    *from_file = 0;
     if (d->count == 0)
         return 0;
     replay_radius_mode mode = o->radius_mode;
@@ -179,6 +185,7 @@ static int choose_radii(replay_data *d, const options *o, double *constant, char
             return -1;
         }
         snprintf(how, howlen, "the file's smoothing lengths");
+        *from_file = 1;
         return 0;
     }
     free(d->radius);
@@ -197,6 +204,90 @@ static int choose_radii(replay_data *d, const options *o, double *constant, char
     if (replay_knn_radii(d->pos, d->count, o->knn, d->radius, err, errlen))
         return -1;
     snprintf(how, howlen, "knn k=%d", o->knn);
+    return 0;
+}
+
+/* Where `text` (an INI params file) has its [particles] header: the offset just past that
+ * line, or -1 when it has none; *has_key tells whether that section sets normalize_by. */
+static long particles_section(const char *text, int *has_key)
+{
+    long after = -1;
+    int in = 0;
+    *has_key = 0;
+    for (const char *l = text; *l;) {
+        const char *e = strchr(l, '\n');
+        size_t n = e ? (size_t)(e - l) : strlen(l);
+        const char *b = l;
+        while (b < l + n && (*b == ' ' || *b == '\t'))
+            b++;
+        if (b < l + n && *b == '[') {
+            const char *q = b + 1;
+            while (*q == ' ')
+                q++;
+            in = strncmp(q, "particles", 9) == 0 && (q[9] == ']' || q[9] == ' ');
+            if (in)
+                after = (long)(l - text + (long)n + (e ? 1 : 0));
+        } else if (in && strncmp(b, "normalize_by", 12) == 0 && (b[12] == ' ' || b[12] == '=' || b[12] == '\t')) {
+            *has_key = 1;
+        }
+        l += n + (e ? 1 : 0);
+    }
+    return after;
+}
+
+/* Reopens *vis with `normalize_by = q` added to the params' [particles] section, unless the
+ * params set normalize_by themselves or have no [particles]. 0 on success (or nothing to
+ * do), -1 with a message on stderr. */
+static int reopen_normalized(const options *o, const char *q, insitu_context **vis)
+{
+    unsigned char *text;
+    size_t len;
+    char err[1024];
+    if (replay_read_file(o->params, &text, &len, err, sizeof err)) {
+        fprintf(stderr, "insitu_replay: %s\n", err);
+        return -1;
+    }
+    int has_key;
+    long at = particles_section((const char *)text, &has_key);
+    if (at < 0 || has_key) {
+        free(text);
+        return 0;
+    }
+    char line[200];
+    int ln = snprintf(line, sizeof line, "normalize_by = %s\n", q);
+    char *edited = malloc(len + (size_t)ln + 1);
+    char dir[4096] = ".";
+    const char *slash = strrchr(o->params, '/');
+    if (slash && (size_t)(slash - o->params) < sizeof dir)
+        snprintf(dir, sizeof dir, "%.*s", slash == o->params ? 1 : (int)(slash - o->params), o->params);
+    if (!edited) {
+        free(text);
+        fprintf(stderr, "insitu_replay: out of memory\n");
+        return -1;
+    }
+    memcpy(edited, text, (size_t)at);
+    memcpy(edited + at, line, (size_t)ln);
+    memcpy(edited + at + ln, text + at, len - (size_t)at + 1);
+    free(text);
+    insitu_desc desc = {0};
+    desc.params_text = edited;
+    desc.params_name = o->params;
+    desc.params_dir = dir;
+    desc.log = log_to_stderr;
+    desc.log_level = INSITU_LOG_WARNING;
+    insitu_context *nv = NULL;
+    insitu_result r = insitu_create(&desc, &nv);
+    free(edited);
+    if (r != INSITU_OK) {
+        fprintf(stderr, "insitu_replay: %s (with normalize_by = %s added)\n", insitu_last_error(NULL), q);
+        return -1;
+    }
+    insitu_destroy(vis);
+    *vis = nv;
+    if (!o->quiet)
+        printf("replay: [particles] normalize_by = %s added to the params%s; --normalize none renders "
+               "without\n", q, o->normalize ? "" : " (the file's smoothing lengths and masses: the kernels "
+               "add up to the SPH density)");
     return 0;
 }
 
@@ -295,6 +386,9 @@ static int parse_args(int argc, char **argv, options *o)
                                 "or vtk, got '%s'\n", v);
                 return -1;
             }
+        } else if (strcmp(a, "--normalize") == 0) {
+            NEED_VALUE();
+            o->normalize = strcmp(v, "auto") == 0 ? NULL : v;
         } else if (strcmp(a, "--quiet") == 0) {
             o->quiet = 1;
         } else if (strncmp(a, "--", 2) == 0) {
@@ -334,7 +428,7 @@ int main(int argc, char **argv)
         return 1;
     }
     double *times = malloc((size_t)o.repeat * sizeof *times);
-    int frames = 0, failed = 0;
+    int frames = 0, failed = 0, decided = 0;
     for (int i = 0; i < o.input_count && times; ++i) {
         const char *path = o.inputs[i];
         const char *format = o.format ? o.format : detect_format(path);
@@ -391,13 +485,30 @@ int main(int argc, char **argv)
             continue;
         }
         double constant = 0;
-        if (choose_radii(&d, &o, &constant, how, sizeof how, err, sizeof err) ||
+        int from_file = 0;
+        if (choose_radii(&d, &o, &constant, &from_file, how, sizeof how, err, sizeof err) ||
             (o.deposit > 0 && !d.has_grid && d.count > 0 &&
              replay_deposit_grid(&d, o.deposit, err, sizeof err))) {
             fprintf(stderr, "insitu_replay: %s: %s\n", path, err);
             replay_data_free(&d);
             ++failed;
             continue;
+        }
+        if (!decided && d.count > 0) {
+            /* the first input with particles decides [particles] normalize_by */
+            decided = 1;
+            int has_mass = 0;
+            for (size_t a = 0; a < d.attr_count; ++a)
+                has_mass |= strcmp(d.attr_name[a], "mass") == 0;
+            const char *q = o.normalize ? (strcmp(o.normalize, "none") ? o.normalize : NULL)
+                                        : (from_file && has_mass ? "mass" : NULL);
+            if (q && reopen_normalized(&o, q, &vis)) {
+                replay_data_free(&d);
+                insitu_destroy(&vis);
+                free(times);
+                free(o.inputs);
+                return 1;
+            }
         }
         if (o.step_by_cycle && d.has_cycle)
             step = d.cycle;

@@ -96,8 +96,10 @@ typedef struct insitu_context insitu_context;
  *   log, log_user  optional log callback; without one the library is silent.
  *   log_level    most verbose level passed to `log` (default INSITU_LOG_INFO); the params key
  *                [output] log_level overrides it.
+ *   params_dir   the folder relative paths in params_text resolve against (default: the
+ *                current directory); ignored with params_path. Read only during the call.
  * Relative paths inside the params file (output directory, colormap presets) are resolved
- * against the params file's folder, or the current directory for params_text. */
+ * against the params file's folder, or params_dir (the current directory) for params_text. */
 typedef struct insitu_desc {
     const char *params_path;
     const char *params_text;
@@ -105,6 +107,7 @@ typedef struct insitu_desc {
     insitu_log_fn log;
     void *log_user;
     insitu_log_level log_level;
+    const char *params_dir;
 } insitu_desc;
 
 /* Creates a context: parses the params, opens a headless EGL display with an OpenGL 4.5 core

@@ -140,6 +140,8 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
     char *text = NULL;
     char base[4096] = "";
     const char *name = desc->params_name ? desc->params_name : "<params>";
+    if (!desc->params_path && desc->params_dir)
+        snprintf(base, sizeof base, "%s", desc->params_dir);
     if (desc->params_path) {
         insitu_result r = insitu__read_file(desc->params_path, &text, NULL, &m);
         if (r != INSITU_OK)

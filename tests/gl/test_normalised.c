@@ -699,7 +699,29 @@ static void gadget4_auto(void)
 #endif
 }
 
-CHECK_MAIN({"kernel_integral", kernel_integral}, {"params_keys", params_keys}, {"slab_gl", slab_gl},
+/* insitu_desc.params_dir: relative paths in params_text resolve against it (insitu_replay
+ * hands its edited params over this way). */
+static void params_dir(void)
+{
+    fresh_dir("params_dir");
+    insitu_desc d = {0};
+    d.params_text = "[output]\ndirectory = sub\npattern = f_{step}.exr\n[camera c]\nposition = 0, 0, 5\n"
+                    "look_at = 0, 0, 0\nwidth = 8\nheight = 8\n[particles]\nnormalize_by = number\n"
+                    "[render]\nquality = reference\n";
+    d.params_dir = dir;
+    insitu_context *ctx = NULL;
+    CHECK_MSG(insitu_create(&d, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+    scene s;
+    lattice(&s, 2, 2, 1.0, 1.0, 1.0);
+    CHECK(step_scene(ctx, &s, 1.0, 1.0, 3, NULL, NULL, NULL) == INSITU_OK);
+    char path[700];
+    snprintf(path, sizeof path, "%s/sub/f_000003.exr", dir);
+    CHECK_MSG(access(path, F_OK) == 0, "%s was not written", path);
+    scene_free(&s);
+    insitu_destroy(&ctx);
+}
+
+CHECK_MAIN({"kernel_integral", kernel_integral}, {"params_dir", params_dir}, {"params_keys", params_keys}, {"slab_gl", slab_gl},
            {"slab_reference", slab_reference}, {"lattices_same_image", lattices_same_image},
            {"missing_attribute", missing_attribute}, {"sigma_auto_units", sigma_auto_units},
            {"sigma_auto_fixed", sigma_auto_fixed}, {"grid_opacity_auto", grid_opacity_auto},
