@@ -94,7 +94,7 @@ insitu_result insitu__normalize_particles(insitu_context *ctx)
         if (!(q >= 0) || !isfinite(q))
             q = 0.0; /* a NaN or negative amount carries nothing: transparent, like a NaN colour */
         double r = ps->radius[i];
-        double s = ps->sigma[i] * q * inv_i / (r * r * r);
+        double s = ps->sigma[i] * inv_i * (q / r) / r / r; /* r^3 alone under- or overflows sooner */
         ps->sigma[i] = isfinite(s) ? s : 0.0;
     }
     return INSITU_OK;
@@ -105,7 +105,6 @@ static int cmp_double(const void *a, const void *b)
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
 }
-
 
 /* The p-quantile (0..1) of n sorted values. */
 static double quantile(const double *v, size_t n, double p)
