@@ -157,7 +157,8 @@ typedef struct insitu_grid {
  * which case the previous grid is forgotten. */
 INSITU_API insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *grid);
 
-/* One named per-particle scalar attribute (for [particles] color_by / opacity_by). */
+/* One named per-particle scalar attribute (for [particles] color_by / opacity_by, and
+ * normalize_by: e.g. "mass", which each particle's kernel then carries). */
 typedef struct insitu_attribute {
     const char *name;
     insitu_dtype dtype;
