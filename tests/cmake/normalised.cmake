@@ -2,7 +2,7 @@
 # [particles] normalize_by, sigma = auto, [grid] opacity_scale = auto.
 insitu_test_program(normalised gl/test_normalised.c
   kernel_integral params_dir params_keys slab_gl slab_reference lattices_same_image missing_attribute
-  sigma_auto_units sigma_auto_fixed grid_opacity_auto gadget4_auto)
+  sigma_auto_units sigma_auto_fixed sigma_auto_waits grid_opacity_auto gadget4_auto)
 if(TARGET test_normalised AND TARGET insitu_replay_readers)
   # gadget4_auto reads the shared Gadget-4 snapshot with insitu_replay's reader
   target_link_libraries(test_normalised PRIVATE insitu_replay_readers)

@@ -555,6 +555,35 @@ static void sigma_auto_fixed(void)
     scene_free(&s);
 }
 
+/* A first step without particles picks nothing: the pick waits for a step that has some. */
+static void sigma_auto_waits(void)
+{
+    char cam[512];
+    auto_camera(cam, sizeof cam, 1.0);
+    fresh_dir("auto_waits");
+    log_buf lb = {{0}, 0};
+    insitu_context *ctx = make(cam, auto_rest, &lb);
+    insitu_attribute a = {"mass", INSITU_FLOAT64, NULL, 0};
+    insitu_particles none = {0};
+    none.attribute_count = 1;
+    none.attributes = &a;
+    CHECK(insitu_set_particles(ctx, &none) == INSITU_OK);
+    CHECK(insitu_step(ctx, 0, 0.0) == INSITU_OK);
+    CHECK_EQ_INT(lb.picks, 0);
+    scene s;
+    sph_like(&s);
+    float *f = NULL;
+    int w, h;
+    CHECK(step_scene(ctx, &s, 1.0, 1.0, 1, &f, &w, &h) == INSITU_OK);
+    CHECK_EQ_INT(lb.picks, 1);
+    CHECK_MSG(strstr(lb.text, "step 1: [particles] sigma = auto picked sigma = ") != NULL, "%s", lb.text);
+    if (f)
+        check_exposed(expose(f, 64 * 64));
+    free(f);
+    scene_free(&s);
+    insitu_destroy(&ctx);
+}
+
 /* ------------------------------------------------------------------ grid opacity_scale = auto */
 
 static insitu_result grid_step(insitu_context *ctx, double scale, double vscale, int64_t step, float **rgba)
@@ -724,5 +753,6 @@ static void params_dir(void)
 CHECK_MAIN({"kernel_integral", kernel_integral}, {"params_dir", params_dir}, {"params_keys", params_keys}, {"slab_gl", slab_gl},
            {"slab_reference", slab_reference}, {"lattices_same_image", lattices_same_image},
            {"missing_attribute", missing_attribute}, {"sigma_auto_units", sigma_auto_units},
-           {"sigma_auto_fixed", sigma_auto_fixed}, {"grid_opacity_auto", grid_opacity_auto},
+           {"sigma_auto_fixed", sigma_auto_fixed},
+           {"sigma_auto_waits", sigma_auto_waits}, {"grid_opacity_auto", grid_opacity_auto},
            {"gadget4_auto", gadget4_auto})
