@@ -199,6 +199,8 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
     size_t text_len = 0;
     char base[4096] = "";
     const char *name = desc->params_name ? desc->params_name : "<params>";
+    if (!desc->params_path && desc->params_dir)
+        snprintf(base, sizeof base, "%s", desc->params_dir);
     if (desc->params_path) {
         insitu_result r = insitu__read_params_file(desc->params_path, &text, &text_len, &m);
         if (r != INSITU_OK)
@@ -422,7 +424,7 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: grid: %s", (long long)step, m.text));
     }
     if (c->particles_enabled) {
-        if ((r = insitu__scene_particles(ctx)) != INSITU_OK)
+        if ((r = insitu__scene_particles(ctx, step)) != INSITU_OK)
             return step_failed(ctx, r);
         if (ctx->renderer && (r = insitu__renderer_set_particles(ctx->renderer, &ctx->pset, &c->render, &m)) != INSITU_OK)
             return step_failed(ctx, insitu__set_error(ctx, r, "step %lld: particles: %s", (long long)step, m.text));
