@@ -21,6 +21,7 @@ set(INSITU_SOURCES
   src/points/slots.c          # CPU: id/slot matching, the change scan
   src/points/coincidence.c    # CPU: coincident particles merged, the table kept step to step
   src/points/policy.c         # CPU: the update-or-rebuild cost model -> a plan
+  src/points/outliers.c       # CPU: particles far outside the rest, kept out of the tree
   src/points/tree.c           # CPU: the octree's update and rebuild for the plan
   src/points/point_words.c    # CPU: the point words (gpu_layout.h) of a whole set
   src/octree/root_box.c       # point octree: particle checks, root box

@@ -314,10 +314,13 @@ static insitu_result render_step(insitu_context *ctx, int64_t step, double time)
                                     ? "; lists with holes" : "",
                      u.kind == INSITU__UPDATE_INCREMENTAL && u.compacted
                          ? "; entries compacted, uploaded whole" : "");
-        char picked[128] = "";
+        char picked[192] = "";
         if (u.threshold_picked)
             snprintf(picked, sizeof picked, "; leaf_threshold auto picked %d (within %zu bytes)",
                      u.leaf_threshold, u.memory_budget);
+        if (u.far_out > 0)   /* points/outliers.c */
+            snprintf(picked + strlen(picked), sizeof picked - strlen(picked),
+                     "; %zu particles far out of the rest, drawn as splats", u.far_out);
         insitu__log(ctx, INSITU_LOG_INFO,
                     "step %lld: %d frame(s), %zu particles, octree %s (%s): %s, %.1f ms, %zu bytes "
                     "uploaded (estimates: update %.1f ms, rebuild %.1f ms); upload %.1f ms, render "

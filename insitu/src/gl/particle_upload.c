@@ -325,13 +325,16 @@ static insitu_result update_particles(insitu__renderer *r, const insitu__particl
     return insitu__gl_check("uploading the changed particle ranges", m);
 }
 
-/* The rebuild's upload: the tree built by points/ (points/tree.c), every word sent. */
-static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
-                                       const insitu__render_settings *rs, insitu__msg *m)
+/* The rebuild's upload: the tree built by points/ (points/tree.c), every word sent. The tree
+ * holds particles [0, tree_count) of ps (the rest: far out, points/outliers.c). */
+static insitu_result rebuild_particles_of(insitu__renderer *r, const insitu__particle_set *ps, size_t tree_count,
+                                          const insitu__render_settings *rs, insitu__msg *m)
 {
     insitu__points_plan plan;
     memset(&plan, 0, sizeof plan);
-    insitu_result res = insitu__points_build_tree(&r->pts, ps, rs, &plan, m);
+    insitu__particle_set bulk = *ps;
+    bulk.count = tree_count;
+    insitu_result res = insitu__points_build_tree(&r->pts, &bulk, rs, &plan, m);
     if (res != INSITU_OK)
         return res;
     /* The node words encoded here, the entries uploaded from the tree itself (an encode
@@ -384,11 +387,25 @@ static insitu_result rebuild_particles(insitu__renderer *r, const insitu__partic
     return res;
 }
 
+static insitu_result rebuild_particles(insitu__renderer *r, const insitu__particle_set *ps,
+                                       const insitu__render_settings *rs, insitu__msg *m)
+{
+    return rebuild_particles_of(r, ps, ps->count, rs, m);
+}
+
+/* No particle far out: the buffers hold what the usual ways put there. */
+static void no_far(insitu__points *p)
+{
+    insitu__particle_set_free(&p->far_set);
+    p->far_bulk = p->far_n = 0;
+}
+
 /* The point buffers hold the slots (not merged kernels). */
 static void uploaded_slots(insitu__renderer *r)
 {
     r->uploaded = &r->pts.slots;
     insitu__particle_set_free(&r->pts.merged);
+    no_far(&r->pts);
 }
 
 /* The index path (points/policy.c): true when it updated; false when the caller must go the
@@ -457,6 +474,39 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
         p->coin_valid = !merged && !in->ids;
     }
     r->particle_generation++;      /* far-field splats make their centres again */
+    /* Particles far outside the rest (points/outliers.c): out of the tree, drawn as splats; a
+     * plain rebuild of the others, as for merged kernels. */
+    insitu__particle_set far_set;
+    size_t far_bulk = 0, far_n = 0;
+    res = insitu__points_split_far(merged ? &merged_set : in, &far_set, &far_bulk, &far_n, m);
+    if (res != INSITU_OK) {
+        if (merged)
+            insitu__particle_set_free(&merged_set);
+        return res;
+    }
+    if (far_n > 0) {
+        if (merged)
+            insitu__particle_set_free(&merged_set);
+        p->slots_valid = false;
+        p->coin_valid = false;
+        res = rebuild_particles_of(r, &far_set, far_bulk, rs, m);
+        insitu__particle_set_free(&p->merged);
+        no_far(p);
+        if (res == INSITU_OK) {
+            p->far_set = far_set;     /* what the point buffers now hold */
+            p->far_bulk = far_bulk;
+            p->far_n = far_n;
+            r->uploaded = &p->far_set;
+        } else {
+            insitu__particle_set_free(&far_set);
+        }
+        p->last.kind = INSITU__UPDATE_REBUILD;
+        p->last.why = "particles far out";
+        p->last.changed = p->last.moved = in->count;
+        p->last.far_out = far_n;
+        p->last.ms = insitu__now_ms() - t0;
+        return res;
+    }
     if (merged) {
         /* Merged kernels have no ids to follow: a plain rebuild, and no slots to match next time. */
         p->slots_valid = false;
@@ -465,6 +515,7 @@ insitu_result insitu__renderer_set_particles(insitu__renderer *r, const insitu__
             insitu__particle_set_free(&p->merged);
             p->merged = merged_set;   /* what the point buffers now hold */
             r->uploaded = &p->merged;
+            no_far(p);
         } else {
             insitu__particle_set_free(&merged_set);
         }

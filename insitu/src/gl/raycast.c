@@ -305,7 +305,10 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
                                     unsigned *key, insitu__msg *m)
 {
     r->last_splats = 0;
-    if (!r->has_particles || !(rs->far_field_distance < INFINITY) || r->particle_count == 0)
+    /* particles far outside the rest (points/outliers.c) are always splats */
+    size_t far_from = r->pts.far_n > 0 && r->uploaded == &r->pts.far_set ? r->pts.far_bulk : r->particle_count;
+    if (!r->has_particles || r->particle_count == 0 ||
+        (!(rs->far_field_distance < INFINITY) && far_from >= r->particle_count))
         return INSITU_OK;
     insitu_result res = INSITU_OK;
     if (!r->splat && (res = insitu__splat_create(&r->splat, m)) != INSITU_OK)
@@ -324,6 +327,7 @@ static insitu_result far_field_pass(insitu__renderer *r, const insitu__view *v, 
     sc.scale = r->pts.root_size;
     sc.kappa = r->kappa;
     sc.far_distance = rs->far_field_distance;
+    sc.far_from = far_from;
     sc.leaf_threshold = r->pts.tree_threshold;   /* the near octree's: auto's pick too */
     sc.max_depth = rs->max_depth;
     sc.build_threads = rs->build_threads;

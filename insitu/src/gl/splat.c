@@ -51,10 +51,12 @@ struct insitu__splat {
     GLuint order_ssbo, near_nodes, near_entries;
     size_t order_cap, nodes_cap, entries_cap;  /* bytes */
     double near_min[3], near_size;     /* near tree's root box, scene space */
+    bool near_main;            /* the near particles are the renderer's tree's: no near tree */
     /* what the lists and the near tree were made for */
     bool made;
     uint64_t made_generation;
     double made_eye[3], made_distance;
+    size_t made_far_from;
     int made_leaf, made_depth;
     double build_ms;
     /* the point buffer's words (centre, radius in scene space), made on the CPU */
@@ -259,7 +261,7 @@ static insitu_result build_near_tree(insitu__splat *s, const insitu__splat_scene
 insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene *sc, insitu__msg *m)
 {
     size_t n = sc->count;
-    if (n == 0 || !(sc->far_distance < INFINITY)) {
+    if (n == 0 || (!(sc->far_distance < INFINITY) && sc->far_from >= n)) {
         s->far_count = s->near_count = 0;
         s->made = false;
         return INSITU_OK;
@@ -269,7 +271,8 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
                             "vertices each, at most %d)", n, INT32_MAX / 6);
     if (s->made && s->made_generation == sc->generation && s->made_distance == sc->far_distance &&
         s->made_eye[0] == sc->eye[0] && s->made_eye[1] == sc->eye[1] && s->made_eye[2] == sc->eye[2] &&
-        s->made_leaf == sc->leaf_threshold && s->made_depth == sc->max_depth && s->count == n) {
+        s->made_leaf == sc->leaf_threshold && s->made_depth == sc->max_depth && s->count == n &&
+        s->made_far_from == sc->far_from) {
         s->build_ms = 0;
         return INSITU_OK;
     }
@@ -298,12 +301,14 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
     if (!grow_scratch(s, n))
         return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY, "out of memory for far-field splats (%zu particles)", n);
     double limit = sc->far_distance / sc->scale; /* in scene units */
-    size_t nf = 0, nn = 0;
+    size_t nf = 0, nn = 0, far_tree = 0, near_out = 0;
     for (size_t i = 0; i < n; ++i) {
         const float *p = &s->pts[4 * i];
         double dx = p[0] - sc->eye[0], dy = p[1] - sc->eye[1], dz = p[2] - sc->eye[2];
         double D = sqrt(dx * dx + dy * dy + dz * dz), r = p[3];
-        if (D > limit && D > r * (1.0 + 1e-5)) {
+        bool out = i >= sc->far_from;
+        if ((out || D > limit) && D > r * (1.0 + 1e-5)) {
+            far_tree += !out;
             float fd = (float)D;
             uint32_t key;
             memcpy(&key, &fd, sizeof key);
@@ -311,17 +316,21 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
             s->order[nf] = (uint32_t)i;
             nf++;
         } else {
+            near_out += out;
             s->near_idx[nn++] = (uint32_t)i;
         }
     }
     s->far_count = nf;
     s->near_count = nn;
+    /* Only particles out of the tree are far, and none of them is near: the near ones are the
+     * tree's very particles, so the raycast keeps walking it. */
+    s->near_main = far_tree == 0 && near_out == 0;
     insitu_result res = INSITU_OK;
     if (nf > 0) {
         sort_far_to_near(s, nf);
         insitu__gl_clear_errors();
         res = upload(s, &s->order_ssbo, &s->order_cap, s->order, nf * sizeof *s->order, m);
-        if (res == INSITU_OK && nn > 0)
+        if (res == INSITU_OK && nn > 0 && !s->near_main)
             res = build_near_tree(s, sc, m);
     }
     if (res != INSITU_OK) {
@@ -332,6 +341,7 @@ insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene 
     s->made_generation = sc->generation;
     memcpy(s->made_eye, sc->eye, sizeof s->made_eye);
     s->made_distance = sc->far_distance;
+    s->made_far_from = sc->far_from;
     s->made_leaf = sc->leaf_threshold;
     s->made_depth = sc->max_depth;
     s->build_ms = insitu__now_ms() - t0;
@@ -406,7 +416,7 @@ void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit
     glBindTextureUnit((GLuint)depth_unit, s->depth_tex);
     glProgramUniform1i(p, glGetUniformLocation(p, "u_splat_color"), color_unit);
     glProgramUniform1i(p, glGetUniformLocation(p, "u_splat_depth"), depth_unit);
-    if (s->near_count > 0) {
+    if (s->near_count > 0 && !s->near_main) {
         glProgramUniform3f(p, glGetUniformLocation(p, "u_oct_min"), (float)s->near_min[0], (float)s->near_min[1],
                            (float)s->near_min[2]);
         glProgramUniform1f(p, glGetUniformLocation(p, "u_oct_size"), (float)s->near_size);
@@ -415,7 +425,7 @@ void insitu__splat_bind(const insitu__splat *s, unsigned program, int color_unit
 
 void insitu__splat_near_buffers(const insitu__splat *s, unsigned *nodes, unsigned *entries)
 {
-    if (s->near_count > 0) {
+    if (s->near_count > 0 && !s->near_main) {
         *nodes = s->near_nodes;
         *entries = s->near_entries;
     }

@@ -23,6 +23,8 @@ typedef struct insitu__splat_scene {
     double scale;              /* world length per scene length */
     double kappa;
     double far_distance;       /* world units; INFINITY: off */
+    size_t far_from;           /* particles [far_from, count) are always far (points/outliers.c:
+                                * far outside the rest, in no octree); count: none */
     int leaf_threshold, max_depth; /* for the near particles' octree */
     int build_threads;         /* its build's threads (0: auto) */
 } insitu__splat_scene;
@@ -30,9 +32,10 @@ insitu_result insitu__splat_create(insitu__splat **out, insitu__msg *m);
 void insitu__splat_destroy(insitu__splat **s);
 /* Live GL objects the splat pass holds (insitu__renderer_gl_objects adds them). */
 long insitu__splat_gl_objects(const insitu__splat *s);
-/* Classifies the particles for this view (far: centre farther than far_distance from the eye
- * and the eye outside the sphere), sorts the far ones far to near and uploads that order,
- * builds and uploads the octree of the near ones (when some are far). Kept while the view,
+/* Classifies the particles for this view (far: centre farther than far_distance from the eye,
+ * or at or past far_from, and the eye outside the sphere), sorts the far ones far to near and
+ * uploads that order, builds and uploads the octree of the near ones (when some are far; not
+ * when the near ones are exactly the renderer's tree's, [0, far_from): that tree stays bound). Kept while the view,
  * distance, tree knobs and particles stay the same. Counts: insitu__splat_far_count /
  * _near_count; insitu__splat_build_ms: time this call spent (0 when it kept the last). */
 insitu_result insitu__splat_prepare(insitu__splat *s, const insitu__splat_scene *sc, insitu__msg *m);

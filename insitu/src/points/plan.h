@@ -26,6 +26,8 @@ typedef struct insitu__particle_update {
     bool compacted;            /* incremental: the entries were closed up and uploaded whole */
     bool reused;               /* rebuild: built in the old tree's memory (octree/, BUILD REUSE) */
     size_t memory_budget;      /* then: the budget it was picked within (bytes) */
+    size_t far_out;            /* particles far outside the rest, kept out of the tree
+                                * (points/outliers.c): drawn as splats */
 } insitu__particle_update;
 /* How set_particles chooses (benchmark and tests pin it; the library uses AUTO). */
 typedef enum insitu__update_policy {

@@ -12,7 +12,8 @@
  *   coincidence.c  COINCIDENCE, STEP TO STEP: merging coincident particles, the kept table
  *   policy.c       REBUILD RE-PROBE: running estimates, the choice -> a plan
  *   tree.c         the tree's update (COMPACTION) and rebuild (auto threshold, BUILD REUSE)
- *   point_words.c  REBUILT POINTS: the point words of many particles, on the tree's threads */
+ *   point_words.c  REBUILT POINTS: the point words of many particles, on the tree's threads
+ *   outliers.c     RUNAWAY PARTICLES: the particles far outside the rest, kept out of the tree */
 #ifndef INSITU_POINTS_POINTS_H
 #define INSITU_POINTS_POINTS_H
 
@@ -38,6 +39,11 @@ typedef struct insitu__points {
     /* Coincident particles merged (coincidence.c): the kernels the buffers hold, kept while
      * they do (slots_valid is false then), for the far field's classification. */
     insitu__particle_set merged;
+    /* Particles far outside the rest (outliers.c): while some are, the point buffers hold
+     * far_set, the bulk in slots [0, far_bulk) (what the tree indexes), then the far ones
+     * (drawn as splats, gl/splat.c); far_n: how many were far out (0: none, far_set empty). */
+    insitu__particle_set far_set;
+    size_t far_bulk, far_n;
     /* The change scan (find_changes): slots whose point data changed this step, ascending,
      * with what changed (INSITU__PT_CENTRE, INSITU__PT_COLOUR: the words to upload), and the
      * slots whose centre or radius changed (or born, died), for the tree. */
@@ -165,6 +171,14 @@ void insitu__points_set_root(insitu__points *p, const insitu__points_plan *plan)
 void insitu__points_discard(insitu__points_plan *plan);
 /* The built tree replaces the old one (uploaded or not). */
 void insitu__points_take_tree(insitu__points *p, insitu__points_plan *plan, const insitu__render_settings *rs);
+
+/* ---- outliers.c */
+/* The particles of ps far outside the rest (RUNAWAY PARTICLES): none (*far_out 0, out empty,
+ * *bulk = ps->count), or out = the others in their order (*bulk of them) then the far ones
+ * (those too far for float moved in and scaled, the invisible left out: out->count may be
+ * below ps->count); *far_out: how many were far out. */
+insitu_result insitu__points_split_far(const insitu__particle_set *ps, insitu__particle_set *out,
+                                       size_t *bulk, size_t *far_out, insitu__msg *m);
 
 /* ---- point_words.c */
 /* Linear RGB in [0, 1] (clamped; NaN as 0) as 10-bit unorms, rounded to nearest. */

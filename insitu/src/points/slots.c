@@ -63,6 +63,8 @@ void insitu__points_free(insitu__points *p)
     insitu__particle_set_free(&p->slots);
     insitu__particle_set_free(&p->scratch_set);
     insitu__particle_set_free(&p->merged);
+    insitu__particle_set_free(&p->far_set);
+    p->far_bulk = p->far_n = 0;
     free(p->slot_src);
     free(p->scratch_src);
     free(p->slot_id);
