@@ -32,10 +32,25 @@ static bool ray_particle(const pset *P, size_t i, const double o[3], const doubl
     for (int a = 0; a < 3; ++a)
         v[a] = w[a] - sc * d[a];
     double d2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    if (!(d2 < r * r))
-        return false;
-    double dd = sqrt(d2);
-    double hh = sqrt((r - dd) * (r + dd));
+    double dd, hh;
+    if (isfinite(d2) && isfinite(r * r) && r * r > 0.0) {
+        if (!(d2 < r * r))
+            return false;
+        dd = sqrt(d2);
+        hh = sqrt((r - dd) * (r + dd));
+    } else {
+        /* Far out (points/outliers.c: a particle at 1e300 with a radius to match), where the
+         * squares overflow double: the impact in units of the radius. */
+        double u[3];
+        for (int a = 0; a < 3; ++a)
+            u[a] = v[a] / r;
+        double q2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
+        if (!(q2 < 1.0))
+            return false;
+        double qd = sqrt(q2);
+        dd = qd * r;
+        hh = sqrt((1.0 - qd) * (1.0 + qd)) * r;
+    }
     double s_out = sc + hh;
     double s_in = sc - hh;
     if (!(s_out > 0.0))

@@ -22,6 +22,7 @@
 static char dir[512];
 static char last_info[4096];
 static const char *mode_name = "exact";
+static const char *extra_render = "";   /* more [render] keys */
 
 static void logger(void *user, insitu_log_level level, const char *msg)
 {
@@ -30,7 +31,7 @@ static void logger(void *user, insitu_log_level level, const char *msg)
         snprintf(last_info, sizeof last_info, "%s", msg);
 }
 
-static double xyz[3 * NMAX], rad[NMAX], tag[NMAX];
+static double xyz[3 * NMAX], rad[NMAX], tag[NMAX], op[NMAX];
 static size_t count;
 
 static uint64_t rng = 88172645463325252ull;
@@ -51,6 +52,7 @@ static void bulk(void)
             xyz[3 * count + a] = 0.1 + 0.8 * uniform();
         rad[count] = 0.02 + 0.02 * uniform();
         tag[count] = 0.0;
+        op[count] = 1.0;
         count++;
     }
 }
@@ -62,6 +64,7 @@ static void add(double x, double y, double z, double r)
     xyz[3 * count + 2] = z;
     rad[count] = r;
     tag[count] = 1.0;
+    op[count] = 1.0;
     count++;
 }
 
@@ -99,12 +102,13 @@ static insitu_result render(const char *name, bool reference, const double eye[3
     if (reference)
         snprintf(render_sec, sizeof render_sec, "quality = reference\n");
     else
-        snprintf(render_sec, sizeof render_sec, "quality = high\npoint_mode = %s\n", mode_name);
+        snprintf(render_sec, sizeof render_sec, "quality = high\npoint_mode = %s\n%s", mode_name, extra_render);
     snprintf(text, sizeof text,
              "[output]\ndirectory = %s\npattern = f_{step}.exr\npixel_type = float\nlog_level = info\n"
              "[camera main]\nposition = %.17g, %.17g, %.17g\nlook_at = 0.5, 0.5, 0.5\nfov = %g\n"
              "width = 64\nheight = 48\n"
              "[particles]\nsigma = 12\nkappa = 4\ncolor_by = tag\ncolormap = viridis\nrange = 0, 1\n"
+             "opacity_by = op\nopacity_by_scale = linear\nopacity_by_range = 0, 1\n"
              "[render]\n%s",
              d, eye[0], eye[1], eye[2], fov, render_sec);
     insitu_desc desc = {0};
@@ -116,7 +120,7 @@ static insitu_result render(const char *name, bool reference, const double eye[3
     CHECK_MSG(r == INSITU_OK, "%s", insitu_last_error(NULL));
     if (r != INSITU_OK)
         return r;
-    insitu_attribute at = {"tag", INSITU_FLOAT64, tag, 0};
+    insitu_attribute at[2] = {{"tag", INSITU_FLOAT64, tag, 0}, {"op", INSITU_FLOAT64, op, 0}};
     insitu_particles p;
     memset(&p, 0, sizeof p);
     p.count = count;
@@ -124,8 +128,8 @@ static insitu_result render(const char *name, bool reference, const double eye[3
     p.xyz = xyz;
     p.radius_dtype = INSITU_FLOAT64;
     p.radius = rad;
-    p.attribute_count = 1;
-    p.attributes = &at;
+    p.attribute_count = 2;
+    p.attributes = at;
     last_info[0] = 0;
     r = insitu_set_particles(ctx, &p);
     CHECK_MSG(r == INSITU_OK, "%s", insitu_last_error(ctx));
@@ -199,19 +203,23 @@ static const double EYE[3] = {0.5, 0.5, 3.0};
 /* The far ones (tag 1) alone, by the reference: the pixels they may cover. */
 static void far_alone(const char *name, const double eye[3], double fov, frame *cover)
 {
-    static double sx[3 * NMAX], sr[NMAX], st[NMAX];
+    static double sx[3 * NMAX], sr[NMAX], st[NMAX], so[NMAX];
     size_t n = count;
     memcpy(sx, xyz, sizeof sx);
     memcpy(sr, rad, sizeof sr);
     memcpy(st, tag, sizeof st);
+    memcpy(so, op, sizeof so);
     count = 0;
     for (size_t i = 0; i < n; ++i)
-        if (st[i] == 1.0)
+        if (st[i] == 1.0) {
             add(sx[3 * i], sx[3 * i + 1], sx[3 * i + 2], sr[i]);
+            op[count - 1] = so[i];
+        }
     render(name, true, eye, fov, cover);
     memcpy(xyz, sx, sizeof sx);
     memcpy(rad, sr, sizeof sr);
     memcpy(tag, st, sizeof st);
+    memcpy(op, so, sizeof so);
     count = n;
 }
 
@@ -275,12 +283,15 @@ static void far_in_view(void)
     fresh_dir("view");
     static const struct {
         double eye[3], fov;
-        double at[3], r;
-    } cases[2] = {
-        {{0.5, 0.5, 3.0}, 30, {0.5, 0.5, -1000.0}, 150.0},  /* behind: a backdrop */
-        {{0.5, 0.5, 200.0}, 1.0, {0.5, 0.6, 100.0}, 0.25},   /* in front, translucent */
+        double at[3], r, op;
+    } cases[3] = {
+        {{0.5, 0.5, 3.0}, 30, {0.5, 0.5, -1000.0}, 150.0, 1.0},  /* behind: a backdrop */
+        {{0.5, 0.5, 200.0}, 1.0, {0.5, 0.6, 100.0}, 0.25, 1.0},   /* in front, translucent */
+        /* beyond float (moved in and scaled), its sigma 1e-299 of the others': a column of
+         * optical depth about 10 */
+        {{0.5, 0.5, 3.0}, 30, {0.5, 0.3, -1e300}, 1e299, 1e-299},
     };
-    for (int c = 0; c < 2; ++c) {
+    for (int c = 0; c < 3; ++c) {
         frame base, got, ref, cover;
         char name[32];
         bulk();
@@ -288,6 +299,7 @@ static void far_in_view(void)
         if (render(name, false, cases[c].eye, cases[c].fov, &base) != INSITU_OK)
             return;
         add(cases[c].at[0], cases[c].at[1], cases[c].at[2], cases[c].r);
+        op[count - 1] = cases[c].op;
         snprintf(name, sizeof name, "got%d", c);
         if (render(name, false, cases[c].eye, cases[c].fov, &got) != INSITU_OK)
             return;
@@ -314,12 +326,116 @@ static void far_in_view(void)
     }
 }
 
+/* One context over several steps: the far particle comes, goes and comes back (matched by
+ * index, then by id), with the hybrid mode off and on; every frame equals the bulk's own. */
+static void steps(void)
+{
+    static const char *hybrid[2] = {"", "far_field_distance = 2.8\n"};
+    for (int h = 0; h < 2; ++h)
+        for (int by_id = 0; by_id < 2; ++by_id) {
+            extra_render = hybrid[h];
+            fresh_dir(by_id ? "steps_id" : "steps");
+            frame base;
+            bulk();
+            char bname[32];
+            snprintf(bname, sizeof bname, "bulk_h%d", h);
+            if (render(bname, false, EYE, 30, &base) != INSITU_OK)
+                return;
+            char d[600], text[4096];
+            snprintf(d, sizeof d, "%s/run", dir);
+            mkdir(d, 0777);
+            snprintf(text, sizeof text,
+                     "[output]\ndirectory = %s\npattern = f_{step}.exr\npixel_type = float\nlog_level = info\n"
+                     "[camera main]\nposition = 0.5, 0.5, 3\nlook_at = 0.5, 0.5, 0.5\nfov = 30\n"
+                     "width = 64\nheight = 48\n"
+                     "[particles]\nsigma = 12\nkappa = 4\ncolor_by = tag\ncolormap = viridis\nrange = 0, 1\n"
+                     "opacity_by = op\nopacity_by_scale = linear\nopacity_by_range = 0, 1\n"
+                     "[render]\nquality = high\npoint_mode = %s\n%s",
+                     d, mode_name, extra_render);
+            insitu_desc desc = {0};
+            desc.params_text = text;
+            desc.log = logger;
+            insitu_context *ctx = NULL;
+            CHECK_MSG(insitu_create(&desc, &ctx) == INSITU_OK, "%s", insitu_last_error(NULL));
+            if (!ctx)
+                return;
+            static int64_t ids[NMAX];
+            /* steps: 0 the bulk; 1 the bulk and one at 1e5; 2 the bulk again (the far one
+             * gone); 3 the far one back at 1e9, first in the list; 4 the bulk */
+            for (int st = 0; st < 5; ++st) {
+                bulk();
+                int nfar = 0;
+                if (st == 1) {
+                    add(1e5, 0.5, 0.5, 0.02);
+                    nfar = 1;
+                }
+                for (size_t i = 0; i < count; ++i)
+                    ids[i] = (int64_t)i;
+                if (st == 3) {   /* first in the list: every slot moves */
+                    memmove(xyz + 3, xyz, 3 * count * sizeof *xyz);
+                    memmove(rad + 1, rad, count * sizeof *rad);
+                    memmove(tag + 1, tag, count * sizeof *tag);
+                    memmove(op + 1, op, count * sizeof *op);
+                    memmove(ids + 1, ids, count * sizeof *ids);
+                    count++;
+                    xyz[0] = 0.5, xyz[1] = -1e9, xyz[2] = 0.5;
+                    rad[0] = 0.02, tag[0] = 1.0, op[0] = 1.0, ids[0] = 999999;
+                    nfar = 1;
+                }
+                insitu_attribute at[2] = {{"tag", INSITU_FLOAT64, tag, 0}, {"op", INSITU_FLOAT64, op, 0}};
+                insitu_particles p;
+                memset(&p, 0, sizeof p);
+                p.count = count;
+                p.position_dtype = INSITU_FLOAT64;
+                p.xyz = xyz;
+                p.radius_dtype = INSITU_FLOAT64;
+                p.radius = rad;
+                p.ids = by_id ? ids : NULL;
+                p.attribute_count = 2;
+                p.attributes = at;
+                last_info[0] = 0;
+                CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
+                insitu_result r = insitu_step(ctx, st, st);
+                CHECK_MSG(r == INSITU_OK, "step %d: %s", st, insitu_last_error(ctx));
+                bool said = strstr(last_info, "1 particles far out") != NULL;
+                CHECK_MSG(said == (nfar == 1), "step %d: log line '%s'", st, last_info);
+                char path[700];
+                snprintf(path, sizeof path, "%s/f_%06d.exr", d, st);
+                insitu__exr_readback rb;
+                insitu__msg m;
+                if (r != INSITU_OK || insitu__exr_read(path, &rb, &m) != INSITU_OK) {
+                    CHECK_MSG(false, "step %d: no frame", st);
+                    continue;
+                }
+                static const char *ch[4] = {"R", "G", "B", "A"};
+                int bad = 0;
+                for (int c = 0; c < 4; ++c) {
+                    const float *v = insitu__exr_find(&rb, ch[c]);
+                    for (int i = 0; v && i < base.w * base.h; ++i)
+                        bad += memcmp(&v[i], &base.rgba[4 * i + c], sizeof(float)) != 0;
+                }
+                printf("%s%s%s, step %d: %d values differ from the bulk's frame\n", mode_name,
+                       by_id ? ", by id" : "", h ? ", hybrid" : "", st, bad);
+                CHECK_MSG(bad == 0, "step %d%s%s: %d values differ from the bulk's frame (want 0)", st,
+                          by_id ? " (by id)" : "", h ? " (hybrid)" : "", bad);
+                insitu__exr_readback_free(&rb);
+            }
+            insitu_destroy(&ctx);
+            free(base.rgba);
+        }
+    extra_render = "";
+}
+
 static void far_exact(void) { mode_name = "exact"; far_out(); }
 static void far_project(void) { mode_name = "project"; far_out(); }
 static void far_sample(void) { mode_name = "sample"; far_out(); }
 static void view_exact(void) { mode_name = "exact"; far_in_view(); }
 static void view_project(void) { mode_name = "project"; far_in_view(); }
 static void view_sample(void) { mode_name = "sample"; far_in_view(); }
+static void steps_exact(void) { mode_name = "exact"; steps(); }
+static void steps_project(void) { mode_name = "project"; steps(); }
+static void steps_sample(void) { mode_name = "sample"; steps(); }
 
 CHECK_MAIN({"far_out_exact", far_exact}, {"far_out_project", far_project}, {"far_out_sample", far_sample},
-           {"in_view_exact", view_exact}, {"in_view_project", view_project}, {"in_view_sample", view_sample})
+           {"in_view_exact", view_exact}, {"in_view_project", view_project}, {"in_view_sample", view_sample},
+           {"steps_exact", steps_exact}, {"steps_project", steps_project}, {"steps_sample", steps_sample})
