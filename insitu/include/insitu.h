@@ -191,6 +191,8 @@ typedef struct insitu_attribute {
  *     1/32 of its extent. A step whose spheres' box crosses a grid line of it (a particle
  *     leaves the box, or the outermost ones retreat by a grid step) rebuilds the tree, as does
  *     a step with particles at exactly the same centre and radius (they are merged into one).
+ *     Particles far outside the rest (escaped ones; README "Runaway particles") are left out
+ *     of the box and the tree and drawn as splats; a step with any rebuilds the tree.
  *   - Otherwise the step updates in place or rebuilds, whichever the measured cost of recent
  *     steps says is cheaper; the INFO log line of each rendered step says which, why, how many
  *     particles moved across leaves, its milliseconds and the bytes uploaded. */

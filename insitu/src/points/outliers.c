@@ -134,6 +134,11 @@ insitu_result insitu__points_split_far(const insitu__particle_set *ps, insitu__p
         const double *c = ps->pos + 3 * i;
         far[i] = !(c[0] >= blo[0] && c[0] <= bhi[0] && c[1] >= blo[1] && c[1] <= bhi[1] &&
                    c[2] >= blo[2] && c[2] <= bhi[2]);
+        double r = ps->radius[i];
+        if (far[i] && !(isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2]) && r > 0.0 && isfinite(r))) {
+            free(far);
+            return INSITU_OK;   /* bad input: the octree's checks name it, as without far ones */
+        }
     }
     /* Candidates whose sphere touches E go back to the bulk, until none does. */
     double lo[3], hi[3], elo[3], ehi[3], ext = 0.0;
