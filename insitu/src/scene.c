@@ -117,16 +117,16 @@ insitu_result insitu_set_particles(insitu_context *ctx, const insitu_particles *
             for (size_t i = 0; i < p->count; ++i) {
                 double r = value_at(p->radius_dtype, p->radius, rstride, i);
                 double scaled = r * ctx->cfg.radius_scale;
-                if (!(r > 0) || !(scaled <= INSITU__MAX_COORD) || !(scaled > 0))
+                if (!(r > 0) || !isfinite(scaled) || !(scaled > 0))
                     return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
                                              "insitu_set_particles: radius[%zu] = %g%s: radii must be > 0 and, times "
-                                             "[particles] radius_scale (%g), at most 1e30", i, r,
+                                             "[particles] radius_scale (%g), finite and > 0", i, r,
                                              isfinite(r) ? "" : " (not finite)", ctx->cfg.radius_scale);
             }
-        } else if (!(p->constant_radius > 0) || !(p->constant_radius * ctx->cfg.radius_scale <= INSITU__MAX_COORD)) {
+        } else if (!(p->constant_radius > 0) || !isfinite(p->constant_radius * ctx->cfg.radius_scale)) {
             return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
                     "insitu_set_particles: constant_radius = %g, must be > 0 and, times [particles] radius_scale, "
-                    "at most 1e30 when radius is NULL", p->constant_radius);
+                    "finite when radius is NULL", p->constant_radius);
         }
     }
     if (p->attribute_count && !p->attributes)
@@ -270,10 +270,12 @@ insitu_result insitu__scene_particles(insitu_context *ctx, int64_t step)
                                         p->radius_stride ? p->radius_stride : dtype_size(p->radius_dtype), i)
                              : p->constant_radius;
         r *= c->radius_scale;
-        if (!finite3(&ps->pos[3 * i]) || !(fabs(ps->pos[3 * i]) <= INSITU__MAX_COORD) ||
-            !(fabs(ps->pos[3 * i + 1]) <= INSITU__MAX_COORD) || !(fabs(ps->pos[3 * i + 2]) <= INSITU__MAX_COORD))
+        /* Any finite position and radius: the GPU's float never sees world coordinates (the
+         * octree's scene space is relative to the bulk's root box, and particles far out of
+         * the rest are drawn apart: points/outliers.c). */
+        if (!finite3(&ps->pos[3 * i]))
             return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
-                                     "particle %zu: position (%g, %g, %g) is not finite or beyond +-1e30", i,
+                                     "particle %zu: position (%g, %g, %g) is not finite", i,
                                      ps->pos[3 * i], ps->pos[3 * i + 1], ps->pos[3 * i + 2]);
         if (!(r > 0) || !isfinite(r))
             return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,

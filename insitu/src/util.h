@@ -9,9 +9,10 @@
 
 #define INSITU__PI 3.14159265358979323846
 
-/* World coordinates (grid boxes, particle positions and radii, camera placement) stay within
- * +-1e30, and extinctions (opacity times opacity_scale, sigma) at most 1e30, so that what the
- * GPU computes in float (3.4e38 at most, with room for products) stays finite. */
+/* World coordinates of grid boxes and the camera stay within +-1e30, and extinctions (opacity
+ * times opacity_scale, sigma) at most 1e30, so that what the GPU computes in float (3.4e38 at
+ * most, with room for products) stays finite. Particles may be anywhere finite: the GPU sees
+ * them relative to their bulk's root box, and runaway ones apart (points/outliers.c). */
 #define INSITU__MAX_COORD 1e30
 #define INSITU__MAX_EXTINCTION 1e30
 /* The largest params file or params text (README "Params file"). */

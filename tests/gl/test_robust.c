@@ -1389,15 +1389,17 @@ static void float_range(void)
     CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_ERR_INVALID_ARGUMENT);
     CHECK_MSG(strstr(insitu_last_error(ctx), "spacing[0] = 1e+300") && strstr(insitu_last_error(ctx), "+-1e30"), "'%s'",
               insitu_last_error(ctx));
-    /* a particle beyond float, found at the step */
+    /* a particle beyond float renders: the GPU never sees world coordinates (the octree is
+     * relative to the bulk's root box and a particle far out of the rest is drawn apart,
+     * points/outliers.c), and the step's frame is checked finite before it is written, so
+     * INSITU_OK means a frame without NaN or Inf (issue 21's runaway particles; this case
+     * was refused before they were handled) */
     g = small_grid();
     insitu_particles p = some_particles(4);
     px_[2] = 1e31;
     CHECK_EQ_INT(insitu_set_grid(ctx, &g), INSITU_OK);
     CHECK_EQ_INT(insitu_set_particles(ctx, &p), INSITU_OK);
-    CHECK_EQ_INT(insitu_step(ctx, 0, 0.0), INSITU_ERR_INVALID_ARGUMENT);
-    CHECK_MSG(strstr(insitu_last_error(ctx), "particle 2") && strstr(insitu_last_error(ctx), "1e30"), "'%s'",
-              insitu_last_error(ctx));
+    CHECK_MSG(insitu_step(ctx, 0, 0.0) == INSITU_OK, "'%s'", insitu_last_error(ctx));
     /* a frame, then one with a NaN pixel: refused, nothing written, the first intact */
     CHECK_EQ_INT(full_step(ctx, 1), INSITU_OK);
     char f1[800], f2[800], f3[800];
