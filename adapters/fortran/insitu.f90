@@ -66,7 +66,8 @@ module insitu
         INSITU_ERR_OVERFLOW = 11, INSITU_ERR_INTERNAL = 12, INSITU_ERR_LIMIT = 13, &
         INSITU_ERR_FORKED = 14
     ! insitu_dtype
-    integer(c_int), parameter, public :: INSITU_FLOAT32 = 1, INSITU_FLOAT64 = 2
+    integer(c_int), parameter, public :: INSITU_FLOAT32 = 1, INSITU_FLOAT64 = 2, &
+        INSITU_INT32 = 3, INSITU_UINT32 = 4, INSITU_INT64 = 5, INSITU_UINT64 = 6
     ! insitu_log_level
     integer(c_int), parameter, public :: INSITU_LOG_ERROR = 0, INSITU_LOG_WARNING = 1, &
         INSITU_LOG_INFO = 2, INSITU_LOG_DEBUG = 3
@@ -111,6 +112,8 @@ module insitu
         type(c_ptr) :: ids = c_null_ptr
         integer(c_size_t) :: attribute_count = 0
         type(c_ptr) :: attributes = c_null_ptr
+        integer(c_size_t) :: ids_stride = 0      ! bytes between ids; 0: packed
+        integer(c_int) :: ids_dtype = 0          ! 0: INSITU_INT64
     end type
 
     type, bind(c), public :: insitu_step_stats_c

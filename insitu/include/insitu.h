@@ -81,10 +81,15 @@ typedef enum insitu_result {
     INSITU_ERR_FORKED = 14           /* the context was created by another process (fork) */
 } insitu_result;
 
-/* Element types of arrays handed over by the simulation. */
+/* Element types of arrays handed over by the simulation. Grid values, positions, radii and
+ * attributes are FLOAT32 or FLOAT64; particle ids are one of the four integer types. */
 typedef enum insitu_dtype {
     INSITU_FLOAT32 = 1,
-    INSITU_FLOAT64 = 2
+    INSITU_FLOAT64 = 2,
+    INSITU_INT32 = 3,     /* int32_t */
+    INSITU_UINT32 = 4,    /* uint32_t */
+    INSITU_INT64 = 5,     /* int64_t */
+    INSITU_UINT64 = 6     /* uint64_t */
 } insitu_dtype;
 
 typedef enum insitu_log_level {
@@ -193,8 +198,15 @@ typedef struct insitu_attribute {
  * (char*)xyz + i*stride (3 consecutive values; stride 0 means 3 * element size).
  * Radius: per particle (radius, radius_stride) or, when radius is NULL, constant_radius; the
  * params key [particles] radius_scale multiplies either.
- * ids: optional 64-bit ids; when present, particles are matched between steps by id (the
- * simulation may reorder them), otherwise by index.
+ * ids: optional particle ids; when present, particles are matched between steps by id (the
+ * simulation may reorder them), otherwise by index. Id i is at (char*)ids + i*ids_stride
+ * (ids_stride 0 means the size of one id), of type ids_dtype: INSITU_INT64 (the default, 0),
+ * INSITU_UINT64, INSITU_INT32 or INSITU_UINT32; so an id kept inside the simulation's own
+ * particle struct is handed over in place, e.g. REBOUND's uint32_t hash:
+ *     p.ids = &sim->particles[0].hash;  p.ids_dtype = INSITU_UINT32;
+ *     p.ids_stride = sizeof(struct reb_particle);
+ * Packed int64_t ids are read in place; ids of any other type or stride are copied at each
+ * rendered step into 8 bytes a particle that the context keeps until insitu_destroy.
  * Every pointer is borrowed until the next insitu_step returns.
  *
  * Between two steps anything may change: positions, radii, attributes, the count (births and
@@ -230,13 +242,17 @@ typedef struct insitu_particles {
     const void *radius;
     size_t radius_stride;
     double constant_radius;
-    const int64_t *ids;
+    const void *ids;              /* was const int64_t *: code that sets it is unchanged */
     size_t attribute_count;
     const insitu_attribute *attributes;
+    size_t ids_stride;            /* bytes between ids; 0 means tightly packed */
+    insitu_dtype ids_dtype;       /* 0 means INSITU_INT64 */
 } insitu_particles;
 
 /* Hands over the particles for the next step (see insitu_particles). Checks the arguments:
  * count * stride must fit size_t, position arrays set in exactly one of the two layouts,
+ * ids_dtype one of the integer types (or 0), ids_stride 0 or at least the size of one id and
+ * count * ids_stride within size_t,
  * every radius (per particle or constant) > 0 and, times [particles] radius_scale, at most
  * 1e30 (reading each radius once here), attribute names unique and non-NULL. Positions are
  * read at the step: one not finite or beyond +-1e30 fails it naming the particle. */

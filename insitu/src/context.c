@@ -289,6 +289,7 @@ void insitu_destroy(insitu_context **pctx)
     free(ctx->pset.radius);
     free(ctx->pset.sigma);
     free(ctx->pset.rgb);
+    free(ctx->ids_copy);
     free(ctx);
     *pctx = NULL;
 }

@@ -32,6 +32,8 @@ struct insitu_context {
     /* owned per-step data */
     insitu__particle_set pset;
     size_t pset_cap;
+    int64_t *ids_copy;         /* pset.ids for ids that are not packed int64_t */
+    size_t ids_cap;
     insitu_step_stats stats;
 };
 

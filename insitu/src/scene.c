@@ -23,6 +23,12 @@ static size_t dtype_size(insitu_dtype t)
     return t == INSITU_FLOAT64 ? 8 : t == INSITU_FLOAT32 ? 4 : 0;
 }
 
+/* The size of one id of type t (0 meaning INSITU_INT64), 0 for a type ids cannot have. */
+static size_t id_size(insitu_dtype t)
+{
+    return t == 0 || t == INSITU_INT64 || t == INSITU_UINT64 ? 8 : t == INSITU_INT32 || t == INSITU_UINT32 ? 4 : 0;
+}
+
 insitu_result insitu_set_grid(insitu_context *ctx, const insitu_grid *g)
 {
     insitu_result r = insitu__check_context(ctx);
@@ -128,6 +134,20 @@ insitu_result insitu_set_particles(insitu_context *ctx, const insitu_particles *
                     "insitu_set_particles: constant_radius = %g, must be > 0 and, times [particles] radius_scale, "
                     "at most 1e30 when radius is NULL", p->constant_radius);
         }
+    }
+    if (p->ids) {
+        size_t is = id_size(p->ids_dtype), tmp;
+        if (!is)
+            return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
+                    "insitu_set_particles: ids_dtype %d is none of INSITU_INT64, INSITU_UINT64, INSITU_INT32, "
+                    "INSITU_UINT32", (int)p->ids_dtype);
+        if (p->ids_stride && p->ids_stride < is)
+            return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT,
+                    "insitu_set_particles: ids_stride %zu is smaller than one id (%zu bytes)", p->ids_stride, is);
+        if (!insitu__mul_size(p->count, p->ids_stride ? p->ids_stride : is, &tmp))
+            return insitu__set_error(ctx, INSITU_ERR_OVERFLOW,
+                                     "insitu_set_particles: count %zu times ids_stride %zu overflows size_t",
+                                     p->count, p->ids_stride);
     }
     if (p->attribute_count && !p->attributes)
         return insitu__set_error(ctx, INSITU_ERR_INVALID_ARGUMENT, "insitu_set_particles: attributes is NULL");
@@ -235,6 +255,44 @@ static bool grow(void **p, size_t n, size_t elem)
     return true;
 }
 
+/* ctx->pset.ids from the borrowed ids: packed int64 ones in place, any other kind copied.
+ * Unsigned 64-bit ids keep their bit pattern, so distinct ids stay distinct. */
+static insitu_result resolve_ids(insitu_context *ctx)
+{
+    const insitu_particles *p = &ctx->particles;
+    insitu__particle_set *ps = &ctx->pset;
+    insitu_dtype t = p->ids_dtype ? p->ids_dtype : INSITU_INT64;
+    size_t n = p->count, is = id_size(t), stride = p->ids_stride ? p->ids_stride : is;
+    ps->ids_unsigned = t == INSITU_UINT64;
+    if (!p->ids || (t == INSITU_INT64 && stride == sizeof(int64_t))) {
+        ps->ids = (int64_t *)p->ids;
+        return INSITU_OK;
+    }
+    if (n > ctx->ids_cap) {
+        if (n > SIZE_MAX / sizeof(int64_t) || !grow((void **)&ctx->ids_copy, n, sizeof(int64_t)))
+            return insitu__set_error(ctx, INSITU_ERR_OUT_OF_MEMORY, "out of memory for the ids of %zu particles", n);
+        ctx->ids_cap = n;
+    }
+    const char *b = (const char *)p->ids;
+    for (size_t i = 0; i < n; ++i, b += stride) {
+        if (t == INSITU_INT32) {
+            int32_t v;
+            memcpy(&v, b, sizeof v);
+            ctx->ids_copy[i] = v;
+        } else if (t == INSITU_UINT32) {
+            uint32_t v;
+            memcpy(&v, b, sizeof v);
+            ctx->ids_copy[i] = v;
+        } else {
+            uint64_t v;
+            memcpy(&v, b, sizeof v);
+            memcpy(&ctx->ids_copy[i], &v, sizeof v);
+        }
+    }
+    ps->ids = ctx->ids_copy;
+    return INSITU_OK;
+}
+
 /* Resolves the borrowed particle arrays into ctx->pset (double, world, colours, sigma). */
 insitu_result insitu__scene_particles(insitu_context *ctx, int64_t step)
 {
@@ -324,7 +382,9 @@ insitu_result insitu__scene_particles(insitu_context *ctx, int64_t step)
             ps->sigma[i] *= ok ? t : 0.0;
         }
     }
-    ps->ids = (int64_t *)p->ids;
+    insitu_result ir = resolve_ids(ctx);
+    if (ir != INSITU_OK)
+        return ir;
     ps->count = n;
     return insitu__auto_sigma(ctx, step);
 }

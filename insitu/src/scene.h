@@ -25,6 +25,7 @@ typedef struct insitu__particle_set {
     double *rgb;               /* 3 * count, linear RGB */
     int64_t *ids;              /* count or NULL */
     double kappa;
+    bool ids_unsigned;         /* ids were uint64_t: messages print them so */
 } insitu__particle_set;
 
 /* scene.c, for context.c: a due step's scene, from the context's borrowed arrays. */

@@ -15,6 +15,7 @@ size_t insitu_test_sizeof(int which)
     case 5: return offsetof(insitu_particles, constant_radius);
     case 6: return offsetof(insitu_step_stats, render_ms);
     case 7: return offsetof(insitu_grid, values);
+    case 8: return offsetof(insitu_particles, ids_dtype);
     default: return 0;
     }
 }

@@ -101,6 +101,8 @@ contains
         base = transfer(c_loc(p), base)
         call check_size(int(transfer(c_loc(p%constant_radius), base) - base, c_size_t), 5_c_int, &
                         "offsetof(insitu_particles, constant_radius)")
+        call check_size(int(transfer(c_loc(p%ids_dtype), base) - base, c_size_t), 8_c_int, &
+                        "offsetof(insitu_particles, ids_dtype)")
         base = transfer(c_loc(s), base)
         call check_size(int(transfer(c_loc(s%render_ms), base) - base, c_size_t), 6_c_int, &
                         "offsetof(insitu_step_stats, render_ms)")

@@ -939,7 +939,7 @@ static void gl_objects_counted(void)
             rad[i] = 0.03;
             sig[i] = 20;
         }
-        insitu__particle_set ps = {counts[k], pos, rad, sig, rgb, NULL, 4.0};
+        insitu__particle_set ps = {counts[k], pos, rad, sig, rgb, NULL, 4.0, false};
         CHECK_EQ_INT(insitu__renderer_set_grid(ren, &gv, &tf, NULL, &m), INSITU_OK);
         CHECK_EQ_INT(insitu__renderer_set_particles(ren, &ps, &rs, &m), INSITU_OK);
         /* alternate the layers, so programs and ray state images are made again */

@@ -27,7 +27,7 @@ static void make_scene(scene *s, size_t n, double shift, bool with_ids)
     }
     for (size_t i = 0; i < n / 2; ++i)   /* the first half moves by `shift` */
         s->pos[3 * i] += shift;
-    insitu__particle_set ps = {n, s->pos, s->rad, s->sig, s->rgb, with_ids ? s->ids : NULL, 4.0};
+    insitu__particle_set ps = {n, s->pos, s->rad, s->sig, s->rgb, with_ids ? s->ids : NULL, 4.0, false};
     s->ps = ps;
 }
 
@@ -145,7 +145,7 @@ static void slots_follow_ids(void)
         sig[i] = 1;
         rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = 0.5;
     }
-    insitu__particle_set ps = {4, pos, rad, sig, rgb, ids, 4.0};
+    insitu__particle_set ps = {4, pos, rad, sig, rgb, ids, 4.0, false};
     bool matched = true;
     CHECK_EQ_INT(insitu__points_assign_slots(&p, &ps, &matched, &m), INSITU_OK);
     CHECK(!matched);
@@ -162,7 +162,7 @@ static void slots_follow_ids(void)
         sig2[k] = sig[i];
         ids2[k] = ids[i];
     }
-    insitu__particle_set ps2 = {4, pos2, rad2, sig2, rgb2, ids2, 4.0};
+    insitu__particle_set ps2 = {4, pos2, rad2, sig2, rgb2, ids2, 4.0, false};
     CHECK_EQ_INT(insitu__points_assign_slots(&p, &ps2, &matched, &m), INSITU_OK);
     CHECK(matched);
     for (int s = 0; s < 4; ++s) {
@@ -177,7 +177,7 @@ static void slots_follow_ids(void)
     /* 10 and 12 die, 99 is born: 13 (slot 3, past the new count) takes the hole at 0, 99 the
      * one at 2, 11 keeps slot 1 */
     int64_t ids3[3] = {13, 99, 11};
-    insitu__particle_set ps3 = {3, pos2, rad2, sig2, rgb2, ids3, 4.0};
+    insitu__particle_set ps3 = {3, pos2, rad2, sig2, rgb2, ids3, 4.0, false};
     CHECK_EQ_INT(insitu__points_assign_slots(&p, &ps3, &matched, &m), INSITU_OK);
     CHECK(matched);
     const int64_t want[3] = {13, 11, 99};
@@ -185,7 +185,7 @@ static void slots_follow_ids(void)
         CHECK_EQ_INT(p.scratch_id[s], want[s]);
     /* a duplicated id is refused */
     int64_t dup[3] = {13, 13, 11};
-    insitu__particle_set ps4 = {3, pos2, rad2, sig2, rgb2, dup, 4.0};
+    insitu__particle_set ps4 = {3, pos2, rad2, sig2, rgb2, dup, 4.0, false};
     CHECK_EQ_INT(insitu__points_assign_slots(&p, &ps4, &matched, &m), INSITU_ERR_INVALID_ARGUMENT);
     insitu__points_free(&p);
 }
@@ -198,7 +198,7 @@ static void coincident_merged(void)
     insitu__msg m = {{0}};
     double pos[9] = {0.5, 0.5, 0.5, 0.2, 0.3, 0.4, 0.5, 0.5, 0.5}, rad[3] = {0.1, 0.1, 0.1};
     double sig[3] = {1, 2, 3}, rgb[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-    insitu__particle_set ps = {3, pos, rad, sig, rgb, NULL, 4.0}, out;
+    insitu__particle_set ps = {3, pos, rad, sig, rgb, NULL, 4.0, false}, out;
     bool merged = false;
     CHECK_EQ_INT(insitu__points_merge_coincident(&ps, &out, &merged, &p.coin_table, &p.coin_cap, &m), INSITU_OK);
     CHECK(merged);
@@ -216,7 +216,7 @@ static void coincident_merged(void)
     double pos2[9];
     memcpy(pos2, pos, sizeof pos2);
     pos2[3] = 0.5, pos2[4] = 0.5, pos2[5] = 0.5;
-    insitu__particle_set next = {3, pos2, rad, sig, rgb, NULL, 4.0};
+    insitu__particle_set next = {3, pos2, rad, sig, rgb, NULL, 4.0, false};
     const uint32_t changed[1] = {1};
     bool coincident = false;
     CHECK(insitu__points_coin_update(&p, &ps, &next, changed, 1, &coincident));
@@ -237,7 +237,7 @@ static void point_words_layout(void)
     p.root_min[0] = 1, p.root_min[1] = 2, p.root_min[2] = 3;
     p.root_size = 4;
     double pos[3] = {3, 3, 3}, rad = 1, sig = 0.5, rgb[3] = {1, 1, 1};
-    insitu__particle_set ps = {1, pos, &rad, &sig, rgb, NULL, 4.0};
+    insitu__particle_set ps = {1, pos, &rad, &sig, rgb, NULL, 4.0, false};
     float pt[INSITU_POINT_WORDS], all_pt[INSITU_POINT_WORDS];
     uint32_t col[INSITU_COLOR_WORDS], all_col[INSITU_COLOR_WORDS];
     insitu__point_words(&p, &ps, 0, pt, col);

@@ -18,6 +18,7 @@
 #include "parallel.h"
 
 #include <stdatomic.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -154,9 +155,14 @@ insitu_result insitu__points_assign_slots(insitu__points *p, const insitu__parti
             while ((tab[h].slot != UINT32_MAX || tab[h].claimed != UINT32_MAX) && tab[h].id != id)
                 h = (h + 1) & (cap - 1);
             if (tab[h].claimed != UINT32_MAX) {
+                char name[24];
+                if (in->ids_unsigned)
+                    snprintf(name, sizeof name, "%llu", (unsigned long long)(uint64_t)id);
+                else
+                    snprintf(name, sizeof name, "%lld", (long long)id);
                 res = insitu__fail(m, INSITU_ERR_INVALID_ARGUMENT,
-                                   "particles: id %lld is given twice (particles %lu and %zu); ids "
-                                   "must be unique", (long long)id, (unsigned long)tab[h].claimed, i);
+                                   "particles: id %s is given twice (particles %lu and %zu); ids "
+                                   "must be unique", name, (unsigned long)tab[h].claimed, i);
                 break;
             }
             tab[h].id = id;
