@@ -1,6 +1,9 @@
 # check_install.cmake -- the test install.consumers: install insitu into a fresh prefix and
 # build and run a small consumer against it, once through the CMake package
-# (find_package(insitu) + insitu::insitu) and once through pkg-config (insitu.pc).
+# (find_package(insitu) + insitu::insitu) and once through pkg-config (insitu.pc). Each
+# program is run as a user would run it, without LD_LIBRARY_PATH: the CMake build and its
+# install through their RPATHs, the pkg-config build with -Wl,-rpath (and the one without
+# must fail to start, naming libinsitu.so, as the README warns, until LD_LIBRARY_PATH is set).
 #
 # cmake -DSRC=<source dir> -DBIN=<build dir> -DWORK=<scratch dir> -P check_install.cmake
 foreach(v SRC BIN WORK)
@@ -24,6 +27,31 @@ function(checked step)
                         "command: ${text}\nstdout:\n${out}\nstderr:\n${err}")
   endif()
   set(checked_output "${out}" PARENT_SCOPE)
+endfunction()
+
+# Runs a program as a user's shell would, without LD_LIBRARY_PATH: it must find
+# libinsitu.so by itself (an RPATH), or it does not start.
+function(runs step exe)
+  checked("${step}" "${CMAKE_COMMAND}" -E env --unset=LD_LIBRARY_PATH "${exe}" ${ARGN})
+  set(checked_output "${checked_output}" PARENT_SCOPE)
+endfunction()
+
+# The trap the README warns of: linked without an RPATH, a program does not start unless the
+# loader is told where libinsitu.so is. Where an insitu is on the loader's default path
+# (installed into /usr/local and ldconfig run) it starts with that one: said, not failed.
+function(does_not_start step exe)
+  message(STATUS "${step}: ${exe} (without LD_LIBRARY_PATH: want a loader error)")
+  execute_process(COMMAND "${CMAKE_COMMAND}" -E env --unset=LD_LIBRARY_PATH "${exe}"
+                  RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(rc STREQUAL "0")
+    message(STATUS "${step}: it started: a libinsitu.so is on the loader's default path")
+  elseif(NOT err MATCHES "libinsitu\\.so")
+    message(FATAL_ERROR "install.consumers: ${step}: want a loader error naming libinsitu.so, "
+                        "got exit '${rc}'\nstdout:\n${out}\nstderr:\n${err}")
+  else()
+    string(STRIP "${err}" err)
+    message(STATUS "${step}: as the README says: ${err}")
+  endif()
 endfunction()
 
 # The compiler the project was built with, for both consumers.
@@ -75,8 +103,10 @@ if(at EQUAL -1)
                       "fresh prefix ${prefix}: ${insitu_dir_line}")
 endif()
 checked("build (find_package)" "${CMAKE_COMMAND}" --build "${fp_build}")
-checked("run (find_package)" "${CMAKE_COMMAND}" -E env "LD_LIBRARY_PATH=${libdir}"
-        "${fp_build}/consumer")
+runs("run (find_package, build tree)" "${fp_build}/consumer")
+message(STATUS "${checked_output}")
+checked("install (find_package)" "${CMAKE_COMMAND}" --install "${fp_build}" --prefix "${WORK}/consumer_prefix")
+runs("run (find_package, installed)" "${WORK}/consumer_prefix/bin/consumer")
 message(STATUS "${checked_output}")
 
 # ---- consumer 2: pkg-config insitu
@@ -119,10 +149,20 @@ if(NOT found_include OR NOT found_lib)
 endif()
 set(pc_build "${WORK}/pkg-config")
 file(MAKE_DIRECTORY "${pc_build}")
+checked("pkg-config --variable=libdir" "${CMAKE_COMMAND}" -E env "PKG_CONFIG_PATH=${pc_dir}"
+        "${PKG_CONFIG_EXECUTABLE}" --variable=libdir insitu)
+string(STRIP "${checked_output}" pc_libdir)
+# The README's line as it is: starts only with LD_LIBRARY_PATH.
 checked("build (pkg-config)" "${cc}" -std=c11 -Wall -Wextra -Werror
         "${consumer_src}/main.c" ${pc_args} -o "${pc_build}/consumer")
-checked("run (pkg-config)" "${CMAKE_COMMAND}" -E env "LD_LIBRARY_PATH=${libdir}"
+does_not_start("run (pkg-config, no rpath)" "${pc_build}/consumer")
+checked("run (pkg-config, LD_LIBRARY_PATH)" "${CMAKE_COMMAND}" -E env "LD_LIBRARY_PATH=${pc_libdir}"
         "${pc_build}/consumer")
+message(STATUS "${checked_output}")
+# ... and with the README's rpath: starts as it is.
+checked("build (pkg-config, rpath)" "${cc}" -std=c11 -Wall -Wextra -Werror
+        "${consumer_src}/main.c" ${pc_args} "-Wl,-rpath,${pc_libdir}" -o "${pc_build}/consumer_rpath")
+runs("run (pkg-config, rpath)" "${pc_build}/consumer_rpath")
 message(STATUS "${checked_output}")
 
 message(STATUS "install.consumers: both consumers built and passed against ${prefix}")
