@@ -14,6 +14,14 @@ option(INSITU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitiz
 option(INSITU_FUZZ "Build the libFuzzer targets in tests/fuzz (clang; implies ASan + UBSan)" OFF)
 
 include(GNUInstallDirs)
+# The tools installed beside the library (insitu_replay, insitu_bench) find it from bin/ through
+# this rpath, relative to themselves, so an install under any --prefix starts as it is.
+if(IS_ABSOLUTE "${CMAKE_INSTALL_LIBDIR}")
+  set(INSITU_TOOL_RPATH "${CMAKE_INSTALL_LIBDIR}")
+else()
+  file(RELATIVE_PATH INSITU_BIN_TO_LIB "/${CMAKE_INSTALL_BINDIR}" "/${CMAKE_INSTALL_LIBDIR}")
+  set(INSITU_TOOL_RPATH "$ORIGIN/${INSITU_BIN_TO_LIB}")
+endif()
 # Fortran (the `use insitu` module, adapters/fortran) only where a compiler is found.
 option(INSITU_WITH_FORTRAN "Build the Fortran module when a Fortran compiler is found" ON)
 if(INSITU_WITH_FORTRAN)

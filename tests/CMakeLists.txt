@@ -103,6 +103,7 @@ target_include_directories(test_header_cxx PRIVATE ${PROJECT_SOURCE_DIR}/insitu/
 add_test(NAME install.consumers
   COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DBIN=${PROJECT_BINARY_DIR}
           -DWORK=${CMAKE_CURRENT_BINARY_DIR}/install_check
+          -DTOOLS=$<$<TARGET_EXISTS:insitu_replay>:insitu_replay> -DDATA=${INSITU_DATA_DIR}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/api/install/check_install.cmake)
 set_tests_properties(install.consumers PROPERTIES TIMEOUT 600)
 
@@ -123,6 +124,10 @@ file(GLOB INSITU_BENCH_SCENES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/benc
 add_executable(insitu_bench bench/bench_main.c ${INSITU_BENCH_SCENES})
 target_link_libraries(insitu_bench PRIVATE insitu_internal)
 target_compile_options(insitu_bench PRIVATE -Wall -Wextra)
+# Installed beside the library too: a user's own machine (a GPU, tools/gpu_check.sh) measured
+# the same way. It links libinsitu statically; the rpath is for the day it does not.
+set_target_properties(insitu_bench PROPERTIES INSTALL_RPATH "${INSITU_TOOL_RPATH}")
+install(TARGETS insitu_bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 add_test(NAME bench.paper_quick COMMAND insitu_bench --scene paper --quick --frames 2
          --csv ${CMAKE_CURRENT_BINARY_DIR}/bench_paper_quick.csv)
 set_tests_properties(bench.paper_quick PROPERTIES TIMEOUT 600)

@@ -24,3 +24,7 @@ if(TARGET insitu_vtk)
   target_compile_definitions(insitu_replay PRIVATE INSITU_REPLAY_HAVE_VTK)
   target_link_libraries(insitu_replay PRIVATE insitu_vtk VTK::IOXML VTK::IOLegacy)
 endif()
+
+# Installed beside the library (cmake --install: <prefix>/bin/insitu_replay), with an rpath to it.
+set_target_properties(insitu_replay PROPERTIES INSTALL_RPATH "${INSITU_TOOL_RPATH}")
+install(TARGETS insitu_replay RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

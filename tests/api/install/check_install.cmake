@@ -92,6 +92,47 @@ if(NOT shared_libs)
   message(FATAL_ERROR "install.consumers: no libinsitu.so in ${libdir}")
 endif()
 
+# ---- the tools installed beside the library start as they are: their rpath finds it
+# (TOOLS lists insitu_replay when the examples were built; insitu_bench comes with the tests)
+set(bindir "${prefix}/${CMAKE_INSTALL_BINDIR}")
+if(NOT CMAKE_INSTALL_BINDIR)
+  set(bindir "${prefix}/bin")
+endif()
+if(NOT EXISTS "${bindir}/insitu_bench")
+  message(FATAL_ERROR "install.consumers: insitu_bench was not installed into ${bindir}")
+endif()
+# without arguments it prints its usage and exits 2: enough to show that it starts
+execute_process(COMMAND "${CMAKE_COMMAND}" -E env --unset=LD_LIBRARY_PATH "${bindir}/insitu_bench"
+                RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+if(NOT rc STREQUAL "2" OR NOT err MATCHES "usage: insitu_bench")
+  message(FATAL_ERROR "install.consumers: the installed insitu_bench did not start: exit '${rc}'\n"
+                      "stdout:\n${out}\nstderr:\n${err}")
+endif()
+message(STATUS "installed insitu_bench starts (its usage, exit 2)")
+list(FIND TOOLS insitu_replay replay_at)
+if(NOT replay_at EQUAL -1)
+  if(NOT EXISTS "${bindir}/insitu_replay")
+    message(FATAL_ERROR "install.consumers: insitu_replay was not installed into ${bindir}")
+  endif()
+  runs("insitu_replay --help" "${bindir}/insitu_replay" --help)
+  if(NOT checked_output MATCHES "usage: insitu_replay")
+    message(FATAL_ERROR "install.consumers: insitu_replay --help printed '${checked_output}'")
+  endif()
+  # and renders: the shared halo's particles through a copy of its params file
+  set(halo "${DATA}/vtk/halo_low_res.npy")
+  if(DATA AND EXISTS "${halo}")
+    file(MAKE_DIRECTORY "${WORK}/replay")
+    configure_file("${SRC}/examples/replay/params/halo.ini" "${WORK}/replay/halo.ini" COPYONLY)
+    runs("insitu_replay (installed) renders" "${bindir}/insitu_replay" "${WORK}/replay/halo.ini" "${halo}")
+    if(NOT EXISTS "${WORK}/replay/frames/halo_main_0000.exr")
+      message(FATAL_ERROR "install.consumers: the installed insitu_replay wrote no frame:\n${checked_output}")
+    endif()
+    message(STATUS "installed insitu_replay rendered ${WORK}/replay/frames/halo_main_0000.exr")
+  else()
+    message(STATUS "no ${halo}: the installed insitu_replay is run with --help only")
+  endif()
+endif()
+
 # ---- consumer 1: find_package(insitu) + insitu::insitu
 set(fp_build "${WORK}/find_package")
 checked("configure (find_package)" "${CMAKE_COMMAND}" -S "${consumer_src}" -B "${fp_build}"
