@@ -6,7 +6,8 @@
  * After every N LAMMPS steps the atoms are handed to insitu as they lie in LAMMPS's own arrays:
  * lammps_extract_atom "x" (positions; LAMMPS keeps x[i] in one contiguous block, so the
  * interleaved layout is borrowed without a copy), "radius" (each grain's radius, borrowed) and
- * "v" (speed, an attribute for colour), and "id" as particle ids. insitu renders the hand-over
+ * "v" (speed, an attribute for colour), and "id" as particle ids (LAMMPS's int tags, borrowed:
+ * ids_dtype INSITU_INT32). insitu renders the hand-over
  * as step 1, 2, 3, ... at the simulated time.
  *
  * Usage: insitu_example_lammps PARAMS [HANDOVERS] [--every N] [--particles N] [--input FILE]
@@ -128,7 +129,6 @@ int main(int argc, char **argv)
     }
 
     double *speed = NULL;
-    int64_t *ids = NULL;
     size_t cap = 0;
     double dt = 0.001;
     char cmd[64];
@@ -152,10 +152,8 @@ int main(int argc, char **argv)
         if ((size_t)nlocal > cap) {
             cap = (size_t)nlocal;
             free(speed);
-            free(ids);
             speed = malloc(cap * sizeof *speed);
-            ids = malloc(cap * sizeof *ids);
-            if (!speed || !ids) {
+            if (!speed) {
                 fprintf(stderr, "insitu_example_lammps: out of memory\n");
                 failures++;
                 break;
@@ -165,7 +163,6 @@ int main(int argc, char **argv)
         int contiguous = 1;
         for (int i = 0; i < nlocal; ++i) {
             speed[i] = sqrt(v[i][0] * v[i][0] + v[i][1] * v[i][1] + v[i][2] * v[i][2]);
-            ids[i] = id[i];
             contiguous &= x[i] == x[0] + 3 * i;
             zmax = fmax(zmax, x[i][2]);
             vmax = fmax(vmax, speed[i]);
@@ -182,7 +179,8 @@ int main(int argc, char **argv)
         p.xyz = x[0];
         p.radius_dtype = INSITU_FLOAT64;
         p.radius = radius;
-        p.ids = ids;
+        p.ids = id;   /* LAMMPS's own tags, read in place */
+        p.ids_dtype = sizeof *id == 4 ? INSITU_INT32 : INSITU_INT64;
         p.attribute_count = 1;
         p.attributes = &attr;
         insitu_result r = insitu_set_particles(vis, &p);
@@ -201,7 +199,6 @@ int main(int argc, char **argv)
     insitu_destroy(&vis);
     lammps_close(lmp);
     free(speed);
-    free(ids);
     printf("frames written: %d \n", frames);
     /* out before exit: a sanitizer build's leak check ends the process without flushing */
     fflush(stdout);
