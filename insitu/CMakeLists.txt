@@ -11,6 +11,7 @@ set(INSITU_SOURCES
   src/colormap.c              # built-in colormaps and ParaView JSON presets (cJSON)
   src/transfer.c              # scalar scaling, ranges, opacity curves
   src/exr_writer.c            # OpenEXR (OpenEXRCore) output, temp file + rename
+  src/writer.c                # [output] write = background: the writer thread and its queue
   src/reference.c             # double-precision CPU reference renderer (tests, benchmark)
   src/reference_particles.c   # its particles: merged copy, BVH, the chords on a ray
   src/gl/egl_context.c        # headless EGL display + OpenGL 4.5 core context

@@ -10,6 +10,7 @@
 #include "params.h"
 #include "scene.h"
 #include "util.h"
+#include "writer.h"
 #include "gl/egl_context.h"
 #include "gl/renderer.h"
 
@@ -133,6 +134,12 @@ static insitu_result check_frame_memory(insitu_context *ctx, bool at_step, const
     uint64_t need = most * bpp;
     uint64_t readback = gl ? insitu__renderer_readback_bytes(c->cameras[big].width, c->cameras[big].height) : 0;
     need += readback;
+    /* write = background: the writer may hold `queue` frames besides the one being made. At a
+     * step the frames it holds are allocated already, so the budget has them in use. */
+    uint64_t queued = c->background_write && !at_step
+                          ? (uint64_t)c->write_queue * most * insitu__frame_host_bytes_per_pixel(c, false, false)
+                          : 0;
+    need += queued;
     if (at_step && need < ((uint64_t)64 << 20) && !insitu__memory_budget_override())
         return INSITU_OK;
     insitu__memory_budget b;
@@ -140,17 +147,21 @@ static insitu_result check_frame_memory(insitu_context *ctx, bool at_step, const
     if (!b.known || need <= b.bytes)
         return INSITU_OK;
     const insitu__camera *cam = &c->cameras[big];
-    char rb[64] = "";
+    char rb[160] = "";
     if (gl)
         snprintf(rb, sizeof rb, ", and %.1f MiB for the GL readback", (double)readback / 1048576.0);
+    if (queued)
+        snprintf(rb + strlen(rb), sizeof rb - strlen(rb),
+                 ", and %.1f MiB for the %d frame(s) [output] queue lets the background writer hold",
+                 (double)queued / 1048576.0, c->write_queue);
     return insitu__fail(m, INSITU_ERR_OUT_OF_MEMORY,
                         "%s[camera %s]: a %dx%d frame needs about %.1f MiB of host memory (%zu bytes a pixel: "
                         "the frame%s%s), more than the %.1f MiB this "
-                        "process may still take (%s); lower width and height, drop [output] layers, or "
+                        "process may still take (%s); lower width and height, drop [output] layers%s, or "
                         "give the job more memory",
                         what, cam->name, cam->width, cam->height, (double)need / 1048576.0, bpp,
                         gl && !at_step && ctx->software_gl ? " and the software rasteriser's render targets" : "",
-                        rb, (double)b.bytes / 1048576.0, b.source);
+                        rb, (double)b.bytes / 1048576.0, b.source, queued ? ", lower [output] queue" : "");
 }
 
 static insitu_result create_fail(insitu_context *ctx, insitu_result r, const char *text)
@@ -264,9 +275,17 @@ insitu_result insitu_create(const insitu_desc *desc, insitu_context **out)
         insitu__fail(&full, r, "%s: %s", name, m.text);
         return create_fail(ctx, r, full.text);
     }
+    if (ctx->cfg.background_write) {
+        if ((r = insitu__writer_start(ctx->cfg.write_queue, &ctx->writer, &m)) != INSITU_OK)
+            return create_fail(ctx, r, m.text);
+        insitu__log(ctx, INSITU_LOG_INFO, "frames are encoded and written by a background writer thread "
+                    "(write = background, queue = %d)", ctx->cfg.write_queue);
+    }
     *out = ctx;
     return INSITU_OK;
 }
+
+static insitu_result take_writer_errors(insitu_context *ctx, bool in_call);
 
 void insitu_destroy(insitu_context **pctx)
 {
@@ -274,6 +293,14 @@ void insitu_destroy(insitu_context **pctx)
         return;
     insitu_context *ctx = *pctx;
     bool forked = ctx->pid != getpid();
+    /* The writer finishes its queue: those frames are the run's output, and a destroy that
+     * waits for at most `queue` frames costs less than frames lost. In a fork child the
+     * writer thread is not there (its lock may be held by it in the parent): left alone. */
+    if (ctx->writer && !forked) {
+        insitu__writer_drain(ctx->writer);
+        take_writer_errors(ctx, false);
+        insitu__writer_finish(&ctx->writer);
+    }
     if (ctx->gl && !forked) {
         insitu__gl_saved saved;
         if (insitu__gl_begin(ctx->gl, &saved, NULL) == INSITU_OK) {
@@ -293,6 +320,31 @@ void insitu_destroy(insitu_context **pctx)
     *pctx = NULL;
 }
 
+/* Frames the background writer failed to write since the last call: each is logged here, on
+ * the caller's thread, and the first becomes this call's error (and disables the context
+ * with on_error = disable). `in_call`: false from insitu_destroy, which only logs. */
+static insitu_result take_writer_errors(insitu_context *ctx, bool in_call)
+{
+    insitu_result first = INSITU_OK;
+    insitu__msg fm, lm;
+    int n = ctx->writer ? insitu__writer_take_errors(ctx->writer, &first, &fm, &lm) : 0;
+    if (n == 0)
+        return INSITU_OK;
+    char more[2300] = "";
+    if (n > 1)
+        snprintf(more, sizeof more, "; %d frame(s) failed in all since the last call, the last: %.2000s", n, lm.text);
+    if (!in_call) {
+        insitu__log(ctx, INSITU_LOG_ERROR, "insitu_destroy: %s%s", fm.text, more);
+        return first;
+    }
+    insitu__set_error(ctx, first, "%s%s (reported by this call, which did nothing else)", fm.text, more);
+    if (ctx->cfg.on_error == INSITU__ON_ERROR_DISABLE) {
+        ctx->disabled = true;
+        insitu__log(ctx, INSITU_LOG_ERROR, "insitu disabled (on_error = disable); the simulation goes on");
+    }
+    return first;
+}
+
 insitu_result insitu__check_context(insitu_context *ctx)
 {
     if (!ctx)
@@ -307,6 +359,11 @@ insitu_result insitu__check_context(insitu_context *ctx)
     if (ctx->disabled)
         return INSITU_ERR_DISABLED;
     ctx->error[0] = '\0'; /* the message is the last call's, not an old one */
+    if (ctx->writer) {
+        insitu_result r = take_writer_errors(ctx, true);
+        if (r != INSITU_OK)
+            return r;
+    }
     return INSITU_OK;
 }
 

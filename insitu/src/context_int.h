@@ -33,6 +33,7 @@ struct insitu_context {
     insitu__particle_set pset;
     size_t pset_cap;
     insitu_step_stats stats;
+    struct insitu__writer *writer; /* [output] write = background, else NULL (writer.h) */
 };
 
 /* Logs through the user's callback, if there is one and `level` is within the context's

@@ -619,6 +619,13 @@ static insitu_result encode(const char *name, const char *path, const insitu__ex
     return res;
 }
 
+static _Atomic int rename_delay_ms;
+
+void insitu__exr_set_rename_delay_ms(int ms)
+{
+    rename_delay_ms = ms;
+}
+
 insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, insitu__msg *m)
 {
     size_t pixels = 0;
@@ -649,6 +656,10 @@ insitu_result insitu__exr_write(const char *path, const insitu__exr_image *img, 
     if (close(fd) != 0) {
         res = insitu__fail(m, INSITU_ERR_IO, "cannot write '%s': %s", path, strerror(errno));
         goto fail;
+    }
+    for (int d = rename_delay_ms; d > 0; d -= 10) {
+        struct timespec ts = {0, 10000000L};
+        nanosleep(&ts, NULL);
     }
     if (rename(tmp, path) != 0) {
         res = insitu__fail(m, INSITU_ERR_IO, "cannot rename '%s' to '%s': %s", tmp, path,

@@ -10,8 +10,10 @@
 #include "testing.h"
 #include "gl/renderer.h"
 #include "util.h"
+#include "writer.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -156,6 +158,28 @@ insitu_result insitu__frame_render(insitu_context *ctx, int ci, int64_t step, do
         free(mem);
         return insitu__set_error(ctx, INSITU_ERR_IO,
                                  "step %lld, camera %s: frame path too long", (long long)step, cam->name);
+    }
+    if (ctx->writer) {
+        /* The frame's buffers go to the writer as they are: no copy, and the step is done
+         * with them. */
+        insitu__write_job job;
+        job.img = img;
+        job.pixels = mem;
+        job.bytes = floats * sizeof(float);
+        memcpy(job.path, path, sizeof job.path);
+        snprintf(job.camera, sizeof job.camera, "%s", cam->name);
+        job.step = step;
+        double waited = 0;
+        r = insitu__writer_submit(ctx->writer, &job, &waited, &m);
+        *write_ms += insitu__now_ms() - t1;
+        if (r != INSITU_OK)
+            return insitu__set_error(ctx, r, "step %lld, camera %s: %s", (long long)step, cam->name, m.text);
+        if (waited > 0)
+            insitu__log(ctx, INSITU_LOG_INFO,
+                        "step %lld, camera %s: the background writer holds [output] queue = %d frames: the "
+                        "step waited %.1f ms for room", (long long)step, cam->name, c->write_queue, waited);
+        ctx->stats.frames_written++;
+        return INSITU_OK;
     }
     r = insitu__exr_write(path, &img, &m);
     *write_ms += insitu__now_ms() - t1;

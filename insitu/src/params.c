@@ -78,6 +78,7 @@ static const char *const pixel_types[] = {"half", "float", NULL};
 static const char *const compressions[] = {"none", "rle", "zips", "zip", "piz", "pxr24",
                                            "b44", "b44a", "dwaa", "dwab", NULL};
 static const char *const on_errors[] = {"skip_frame", "disable", NULL};
+static const char *const write_modes[] = {"foreground", "background", NULL};
 static const char *const log_levels[] = {"error", "warning", "info", "debug", NULL};
 static const char *const scales[] = {"linear", "log", NULL};
 static const char *const qualities[] = {"draft", "balanced", "high", "reference", NULL};
@@ -174,6 +175,14 @@ static void key_output(parser *p, const char *key, const char *v)
             errorf(p, "output", key, "skip_frame or disable", v);
         else
             c->on_error = (insitu__on_error)i;
+    } else if (!strcmp(key, "write")) {
+        if ((i = insitu__parse_enum(v, write_modes)) < 0)
+            errorf(p, "output", key, "foreground or background", v);
+        else
+            c->background_write = i == 1;
+    } else if (!strcmp(key, "queue")) {
+        if (!insitu__parse_int(v, 1, INSITU__MAX_WRITE_QUEUE, &c->write_queue))
+            errorf(p, "output", key, "an integer from 1 to 64 (frames the background writer may hold)", v);
     } else if (!strcmp(key, "log_level")) {
         if ((i = insitu__parse_enum(v, log_levels)) < 0)
             errorf(p, "output", key, "error, warning, info or debug", v);
@@ -185,7 +194,7 @@ static void key_output(parser *p, const char *key, const char *v)
     } else {
         errorf(p, "output", key,
                "a known key (directory pattern every step_digits pixel_type compression layers "
-               "on_error log_level egl_device)", v);
+               "on_error write queue log_level egl_device)", v);
     }
 }
 
@@ -835,6 +844,7 @@ insitu_result insitu__config_parse_n(const char *text, size_t len, const char *n
     cfg->step_digits = 6;
     cfg->half = true;
     cfg->compression = INSITU__COMPRESS_ZIP;
+    cfg->write_queue = 2;
     cfg->log_level = -1;
     cfg->egl_device = -1;
     transfer_defaults(&cfg->grid_tf);

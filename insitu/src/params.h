@@ -47,6 +47,8 @@ typedef enum insitu__on_error {
 #define INSITU__MIN_STEP_VOXELS 0.01
 #define INSITU__MIN_PARTICLE_STEP 0.001
 #define INSITU__MAX_RAY_SAMPLES 65536.0
+/* The most frames [output] queue lets the background writer hold. */
+#define INSITU__MAX_WRITE_QUEUE 64
 
 typedef struct insitu__render_settings {
     insitu__quality quality;
@@ -76,6 +78,8 @@ typedef struct insitu__config {
     insitu__compression compression;
     unsigned layers;           /* INSITU__LAYER_* */
     insitu__on_error on_error;
+    bool background_write;     /* write = background: a writer thread encodes and writes */
+    int write_queue;           /* queue: frames that writer may hold (queued or being written) */
     int log_level;             /* -1: unset (use desc) */
     int egl_device;            /* -1: unset (INSITU_EGL_DEVICE or 0) */
     /* [camera NAME] */

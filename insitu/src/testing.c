@@ -2,6 +2,7 @@
  * behind a renderer. The library itself never sets a fault. */
 #include "testing.h"
 #include "context_int.h"
+#include "writer.h"
 
 static _Thread_local insitu__fault fault_injected;
 
@@ -30,4 +31,20 @@ void insitu__set_memory_budget(uint64_t bytes)
 uint64_t insitu__memory_budget_override(void)
 {
     return budget_override;
+}
+
+bool insitu__context_writer_drain(insitu_context *ctx)
+{
+    if (!ctx || !ctx->writer)
+        return false;
+    insitu__writer_drain(ctx->writer);
+    return true;
+}
+
+bool insitu__context_writer_totals(insitu_context *ctx, double *ms, long *frames)
+{
+    if (!ctx || !ctx->writer)
+        return false;
+    insitu__writer_totals(ctx->writer, ms, frames);
+    return true;
 }

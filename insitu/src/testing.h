@@ -36,6 +36,20 @@ insitu__fault insitu__fault_now(void);
 void insitu__set_memory_budget(uint64_t bytes);
 uint64_t insitu__memory_budget_override(void);
 
+/* ------------------------------------------------------------------ background writer (testing.c) */
+
+/* [output] write = background: waits until the context's writer holds no frame (false when
+ * the context has none). */
+bool insitu__context_writer_drain(insitu_context *ctx);
+/* The time the context's writer spent encoding and writing, and the frames it wrote; false
+ * when it has none. */
+bool insitu__context_writer_totals(insitu_context *ctx, double *ms, long *frames);
+/* The writer sleeps this long before each frame (writer.c); process-wide. */
+void insitu__writer_set_delay_ms(int ms);
+/* insitu__exr_write sleeps this long with its temporary file complete, before the rename
+ * (exr_writer.c): a process killed then leaves the temporary file; process-wide. */
+void insitu__exr_set_rename_delay_ms(int ms);
+
 /* ------------------------------------------------------------------ octree hooks */
 
 /* Defined in octree/testing_octree.c. */
