@@ -15,6 +15,9 @@
  * the end not above those at step 100, and every step succeeded.
  * Scene option --no-rss-check: leave RSS out of --check (sanitizer builds, whose allocator
  * keeps freed memory in quarantine, so RSS grows without a leak; LeakSanitizer checks leaks).
+ * Scene option --write background: [output] write = background, queue = 2; a frame is then
+ * checked (and deleted) once the writer has it on disk, and after insitu_destroy every step's
+ * frame must have been there.
  * Default 10000 steps. */
 #include "bench.h"
 #include "util.h"
@@ -53,13 +56,29 @@ static size_t particle_count(long s)
     return (size_t)n;
 }
 
+/* write = background: deletes the frames from `next` on that the writer has written (it
+ * writes them in step order), up to step `last`; returns the first not there yet. */
+static long take_frames(const char *out_dir, long next, long last)
+{
+    for (; next <= last; ++next) {
+        char frame[4400];
+        snprintf(frame, sizeof frame, "%s/soak_%06ld.exr", out_dir, next);
+        if (unlink(frame) != 0)
+            break;
+    }
+    return next;
+}
+
 int bench_scene_soak(const bench_args *a)
 {
     long steps = a->steps > 0 ? a->steps : 10000;
-    bool rss_check = true;
+    bool rss_check = true, background = false;
     for (int i = 0; i < a->argc; ++i) {
         if (!strcmp(a->argv[i], "--no-rss-check")) {
             rss_check = false;
+        } else if (!strcmp(a->argv[i], "--write") && i + 1 < a->argc &&
+                   (!strcmp(a->argv[i + 1], "background") || !strcmp(a->argv[i + 1], "foreground"))) {
+            background = !strcmp(a->argv[++i], "background");
         } else {
             fprintf(stderr, "soak: unknown option '%s'\n", a->argv[i]);
             return 2;
@@ -74,13 +93,13 @@ int bench_scene_soak(const bench_args *a)
     snprintf(out_dir, sizeof out_dir, "%s.frames", a->csv);
     char text[8192];
     snprintf(text, sizeof text,
-             "[output]\ndirectory = %s\npattern = soak_{step}.exr\nstep_digits = 6\nlayers = Z\n"
+             "[output]\ndirectory = %s\npattern = soak_{step}.exr\nstep_digits = 6\nlayers = Z\n%s"
              "[camera main]\nposition = 0.5, 0.6, 2.6\nlook_at = 0.5, 0.5, 0.5\nwidth = 32\nheight = 24\n"
              "orbit = 3\n"
              "[grid]\nopacity = 0:0, 1:6\n"
              "[particles]\nsigma = 30\ncolor_by = temperature\n"
              "[render]\nquality = draft\n",
-             out_dir);
+             out_dir, background ? "write = background\nqueue = 2\n" : "");
     insitu_desc d = {0};
     d.params_text = text;
     d.params_name = "soak.ini";
@@ -102,7 +121,7 @@ int bench_scene_soak(const bench_args *a)
     }
     bench_seed(8);
     fprintf(csv, "step,rss_kb,gl_objects\n");
-    long rss100 = -1, gl100 = -1, rss_end = -1, gl_end = -1, failures = 0;
+    long rss100 = -1, gl100 = -1, rss_end = -1, gl_end = -1, failures = 0, next_frame = 1;
     double t0 = insitu__now_ms();
     for (long s = 1; s <= steps; ++s) {
         for (int k = 0; k < SOAK_GRID; ++k)
@@ -166,7 +185,9 @@ int bench_scene_soak(const bench_args *a)
         }
         char frame[4400];
         snprintf(frame, sizeof frame, "%s/soak_%06ld.exr", out_dir, s);
-        if (r == INSITU_OK && unlink(frame) != 0 && failures++ < 5)
+        if (background)
+            next_frame = take_frames(out_dir, next_frame, s);
+        else if (r == INSITU_OK && unlink(frame) != 0 && failures++ < 5)
             fprintf(stderr, "soak: step %ld: frame %s missing\n", s, frame);
         if (s % 100 == 0) {
             long rss = rss_kb();
@@ -183,6 +204,13 @@ int bench_scene_soak(const bench_args *a)
     }
     double ms = insitu__now_ms() - t0;
     insitu_destroy(&ctx);
+    if (background) {
+        next_frame = take_frames(out_dir, next_frame, steps);
+        if (next_frame <= steps) {
+            fprintf(stderr, "soak: the background writer left frames %ld to %ld unwritten\n", next_frame, steps);
+            failures += steps - next_frame + 1;
+        }
+    }
     rmdir(out_dir);
     free(field);
     free(x);

@@ -5,3 +5,13 @@
 insitu_test_program(bgwrite api/test_bgwrite.c frames_match_foreground queue_full_waits
   destroy_finishes_queue error_next_call error_disable file_size_limit disk_full killed_mid_queue
   fork_child thread_blocks_signals memory_budget_counts_queue params_checked)
+
+# The soak, reduced, with write = background: the same checks (RSS, GL objects, every step
+# succeeded) and every frame written by the writer thread.
+set(INSITU_SOAK_BG_ARGS --scene soak --steps 1000 --check --csv ${CMAKE_CURRENT_BINARY_DIR}/soak_background.csv
+  --write background)
+if(INSITU_SANITIZE)
+  list(APPEND INSITU_SOAK_BG_ARGS --no-rss-check)
+endif()
+add_test(NAME soak.background COMMAND insitu_bench ${INSITU_SOAK_BG_ARGS})
+set_tests_properties(soak.background PROPERTIES TIMEOUT 600)
