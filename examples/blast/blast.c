@@ -584,7 +584,7 @@ int main(int argc, char **argv)
     printf("blast: %d^3 cells, %zu particles, %ld steps, params %s\n", set.n, set.particles,
            set.steps, set.params_path);
 
-    double t = blast_t0, sim_ms = 0.0;
+    double t = blast_t0, sim_ms = 0.0, hook_ms = 0.0, run_start = now_ms();
     for (long step = 1; step <= set.steps; ++step) {
         double t_start = now_ms();
         double dt = gas_time_step(&g, t);
@@ -600,7 +600,9 @@ int main(int argc, char **argv)
                step, t, shock_radius(t), rho_max, mass, elapsed);
         fflush(stdout);
 
+        double h0 = now_ms();
         pictures_step(&pic, &g, &dm, step, t);
+        hook_ms += now_ms() - h0;
     }
 
     double median = 0.0;
@@ -623,7 +625,12 @@ int main(int argc, char **argv)
                 pic.failures > 0 ? "an insitu call failed" : "no frame was written");
         status = 1;
     }
+    /* with [output] write = background, insitu_destroy writes the frames still queued */
+    double d0 = now_ms();
     insitu_destroy(&pic.vis);
+    double destroy_ms = now_ms() - d0, run_ms = now_ms() - run_start;
+    printf("insitu's share of the run: %.1f ms in the steps + %.1f ms in insitu_destroy of %.1f ms (%.1f%%)\n",
+           hook_ms, destroy_ms, run_ms, run_ms > 0 ? 100.0 * (hook_ms + destroy_ms) / run_ms : 0.0);
     free(pic.frame_ms);
     dark_matter_free(&dm);
     gas_free(&g);

@@ -42,6 +42,11 @@
  * octree may run the build on threads of its own (`[render] build_threads`, default `auto`:
  * the CPUs of the process's affinity mask, at most 8); they block every signal and are
  * joined before the call returns, so none outlives it (nor insitu_destroy).
+ * With `[output] write = background` a context also has one writer thread of its own from
+ * insitu_create to insitu_destroy (which writes what is queued, then joins it): it blocks
+ * every signal (so a SIGXFSZ its writes raise stays pending there, never delivered), never
+ * calls the log callback, and touches only the frames handed to it; the context's calls
+ * still come from one thread at a time, and its failures reach the context's next call.
  */
 #ifndef INSITU_H
 #define INSITU_H
@@ -258,7 +263,8 @@ INSITU_API insitu_result insitu_step(insitu_context *ctx, int64_t step, double t
 /* Statistics of the last rendered step, for logs and tests. */
 typedef struct insitu_step_stats {
     int64_t step;              /* step number of the last rendered step, -1 if none */
-    int frames_written;        /* EXR files written by that step */
+    int frames_written;        /* EXR files written by that step (write = background:
+                                  frames handed to the writer) */
     uint64_t grid_invalid;     /* NaN or Inf grid values seen (rendered transparent) */
     double grid_range[2];      /* value range the grid's transfer function used */
     double upload_ms, render_ms, write_ms;

@@ -15,3 +15,13 @@ if(INSITU_SANITIZE)
 endif()
 add_test(NAME soak.background COMMAND insitu_bench ${INSITU_SOAK_BG_ARGS})
 set_tests_properties(soak.background PROPERTIES TIMEOUT 600)
+
+# The blast example with write = background: every frame there, no temporary file left, once
+# the program has returned (insitu_destroy finished the queue).
+if(TARGET insitu_example_blast)
+  add_test(NAME example.blast_background COMMAND ${CMAKE_COMMAND}
+    -DEXE=$<TARGET_FILE:insitu_example_blast> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/example_blast_background
+    -DPARAMS=${PROJECT_SOURCE_DIR}/examples/blast/blast_test_background.ini
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/api/run_example.cmake)
+  set_tests_properties(example.blast_background PROPERTIES TIMEOUT 600)
+endif()
