@@ -35,6 +35,7 @@ struct insitu_context {
     int64_t *ids_copy;         /* pset.ids for ids that are not packed int64_t */
     size_t ids_cap;
     insitu_step_stats stats;
+    struct insitu__writer *writer; /* [output] write = background, else NULL (writer.h) */
 };
 
 /* Logs through the user's callback, if there is one and `level` is within the context's
