@@ -801,10 +801,21 @@ static void step_log_line_with(int holes)
     CHECK(strstr(l.lines[1], "moved across leaves") != NULL);
     CHECK((strstr(l.lines[1], "; lists with holes)") != NULL) == (holes != 0));
     CHECK(strstr(l.lines[2], "octree none") != NULL && strstr(l.lines[2], " 0 bytes uploaded"));
-    /* The measured costs (an update walks each changed particle twice; a rebuild visits each
-     * once per level) make the choice for the step that changed all of them. */
-    CHECK_MSG(strstr(l.lines[3], "octree rebuild (estimated cheaper to rebuild)") != NULL,
-              "%s", l.lines[3]);
+    /* The measured costs make the choice for the step that changed all of them, and the line
+     * says which and why: the kind it names is the cheaper of the two estimates it logs. Which
+     * one is cheaper depends on the machine's timings (on a quiet machine the rebuild; under
+     * AddressSanitizer and load the two came within 20% and the update won), so the choice
+     * is checked against the line's own estimates here; the choice from given estimates is
+     * points.policy_picks_by_estimate's, with no timing in it. */
+    {
+        double eu = -1.0, er = -1.0;
+        const char *e = strstr(l.lines[3], "(estimates: update ");
+        CHECK_MSG(e && sscanf(e, "(estimates: update %lf ms, rebuild %lf ms)", &eu, &er) == 2, "%s", l.lines[3]);
+        const char *want = eu > er ? "octree rebuild (estimated cheaper to rebuild)"
+                                   : "octree incremental (estimated cheaper to update)";
+        CHECK_MSG(eu >= 0.0 && er >= 0.0 && strstr(l.lines[3], want) != NULL, "want '%s' in: %s", want, l.lines[3]);
+        CHECK_MSG(strstr(l.lines[3], "2000 changed") != NULL, "%s", l.lines[3]);
+    }
     for (int i = 0; i < l.n; ++i)
         CHECK(strstr(l.lines[i], " ms, ") && strstr(l.lines[i], "bytes uploaded") &&
               strstr(l.lines[i], "render ") && strstr(l.lines[i], "write "));
