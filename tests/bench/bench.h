@@ -36,6 +36,7 @@ int bench_scene_incremental(const bench_args *a);
 int bench_scene_soak(const bench_args *a);
 int bench_scene_farfield(const bench_args *a);
 int bench_scene_tradeoff(const bench_args *a);
+int bench_scene_sph(const bench_args *a);
 
 static uint64_t rng_state = 0x9E3779B97F4A7C15ull;
 static inline void bench_seed(uint64_t s)

@@ -10,6 +10,7 @@
  *   soak         many steps of a small scene: resident memory and GL objects
  *   farfield     far-field splats at several distances against the plain raycast
  *   tradeoff     speed against accuracy: every knob swept, presets, Pareto front
+ *   sph          SPH-like overlapping kernels and the Gadget-4 snapshot against the paper frame
  * Exit status: 0 done, 1 failed (or --check failed), 2 bad arguments. */
 #include "bench.h"
 
@@ -19,7 +20,7 @@ static const struct {
 } scenes[] = {
     {"paper", bench_scene_paper},         {"incremental", bench_scene_incremental},
     {"soak", bench_scene_soak},           {"farfield", bench_scene_farfield},
-    {"tradeoff", bench_scene_tradeoff},
+    {"tradeoff", bench_scene_tradeoff},       {"sph", bench_scene_sph},
 };
 
 static void usage(void)
