@@ -470,7 +470,9 @@ static void collect_leaf(void *user, const insitu__octree_leaf *l)
     b->idx = l->particles;
 }
 
-static bool ray_box(const double o[3], const double inv[3], const double lo[3], const double hi[3])
+/* The ray's parameter interval in the box, or false when it misses. */
+static bool ray_box(const double o[3], const double inv[3], const double lo[3], const double hi[3], double *tin,
+                    double *tout)
 {
     double t0 = 0, t1 = INFINITY;
     for (int k = 0; k < 3; ++k) {
@@ -483,14 +485,28 @@ static bool ray_box(const double o[3], const double inv[3], const double lo[3], 
         t0 = fmax(t0, a);
         t1 = fmin(t1, b);
     }
-    return t0 <= t1;
+    *tin = t0;
+    *tout = t1;
+    return t0 < t1;
 }
 
-static bool ray_sphere(const double o[3], const double dir[3], const double c[3], double r)
+typedef struct crossed {
+    double tin, tout;
+    size_t leaf;
+} crossed;
+static int cmp_crossed(const void *a, const void *b)
+{
+    double x = ((const crossed *)a)->tin, y = ((const crossed *)b)->tin;
+    return x < y ? -1 : x > y;
+}
+
+/* Whether the ray meets the sphere; *tc: its closest approach to the centre. */
+static bool ray_sphere(const double o[3], const double dir[3], const double c[3], double r, double *tc)
 {
     double oc[3] = {c[0] - o[0], c[1] - o[1], c[2] - o[2]};
     double t = oc[0] * dir[0] + oc[1] * dir[1] + oc[2] * dir[2];
     double d2 = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - t * t;
+    *tc = t;
     return t > -r && d2 < r * r;
 }
 
@@ -509,7 +525,10 @@ static void ray_census(const sph_data *d, const insitu__view *view, int leaf, in
     insitu__octree_root(t, ls.root, &ls.size);
     insitu__octree_for_each_leaf(t, collect_leaf, &ls);
     uint32_t *stamp = calloc(d->ps.count, sizeof *stamp);
+    crossed *cr = malloc(ls.n * sizeof *cr);
+    double *tcs = malloc((d->ps.count + 64) * sizeof *tcs);
     double rays = 0, hit_rays = 0, kernels = 0, leaves = 0, entries = 0, hits_in_lists = 0, kmax = 0;
+    double walks = 0, reads = 0;
     uint32_t ray_id = 0;
     for (int y = stride / 2; y < view->height; y += stride)
         for (int x = stride / 2; x < view->width; x += stride) {
@@ -519,16 +538,19 @@ static void ray_census(const sph_data *d, const insitu__view *view, int leaf, in
             for (int k = 0; k < 3; ++k)
                 inv[k] = 1.0 / dir[k];
             ++ray_id;
-            double kc = 0, lc = 0, ec = 0, hl = 0;
+            double kc = 0, ec = 0, hl = 0;
+            size_t nc = 0;
             for (size_t b = 0; b < ls.n; ++b) {
                 const leafbox *lb = &ls.v[b];
-                if (!ray_box(o, inv, lb->lo, lb->hi))
+                double tin, tout;
+                if (!ray_box(o, inv, lb->lo, lb->hi, &tin, &tout))
                     continue;
-                lc += 1;
+                cr[nc++] = (crossed){tin, tout, b};
                 ec += (double)lb->count;
                 for (size_t e = 0; e < lb->count; ++e) {
                     uint32_t p = lb->idx[e];
-                    if (!ray_sphere(o, dir, d->ps.pos + 3 * (size_t)p, d->ps.radius[p]))
+                    double tc;
+                    if (!ray_sphere(o, dir, d->ps.pos + 3 * (size_t)p, d->ps.radius[p], &tc))
                         continue;
                     hl += 1;
                     if (stamp[p] != ray_id) {
@@ -538,29 +560,64 @@ static void ray_census(const sph_data *d, const insitu__view *view, int leaf, in
                 }
             }
             rays += 1;
-            if (kc > 0) {
-                hit_rays += 1;
-                kernels += kc;
-                leaves += lc;
-                entries += ec;
-                hits_in_lists += hl;
-                kmax = fmax(kmax, kc);
+            if (kc == 0)
+                continue;
+            /* The shader's chunked walk (shaders/raycast_frag.glsl, walk()), emulated: from t,
+             * read the leaves in ray order whole, keeping the hits whose closest approach lies in
+             * the leaf and after t, until more than LOCAL_MAX (32) are kept; the next walk starts
+             * at the 33rd and reads that leaf again. Early termination is left out. */
+            qsort(cr, nc, sizeof *cr, cmp_crossed);
+            double t = 0;
+            size_t first = 0;
+            for (;;) {
+                walks += 1;
+                size_t nt = 0;
+                while (first < nc && cr[first].tout <= t)
+                    first++;
+                bool over = false;
+                for (size_t c = first; c < nc && !over; ++c) {
+                    const leafbox *lb = &ls.v[cr[c].leaf];
+                    reads += (double)lb->count;
+                    double lo = fmax(t, cr[c].tin);
+                    for (size_t e = 0; e < lb->count; ++e) {
+                        uint32_t p = lb->idx[e];
+                        double tc;
+                        if (ray_sphere(o, dir, d->ps.pos + 3 * (size_t)p, d->ps.radius[p], &tc) && tc >= lo &&
+                            tc < cr[c].tout)
+                            tcs[nt++] = tc;
+                    }
+                    over = nt > 32;
+                }
+                if (!over)
+                    break;
+                qsort(tcs, nt, sizeof *tcs, cmp_double);
+                t = tcs[32];
             }
+            hit_rays += 1;
+            kernels += kc;
+            leaves += (double)nc;
+            entries += ec;
+            hits_in_lists += hl;
+            kmax = fmax(kmax, kc);
         }
+    free(cr);
+    free(tcs);
     insitu__octree_stats st;
     insitu__octree_get_stats(t, &st);
     fprintf(stderr,
             "study: rays (every %d pixels) at leaf %d: %.0f rays, %.0f meet a kernel; per such ray: %.1f kernels "
-            "crossed (max %.0f), %.1f leaves crossed, %.1f list entries in them (%.2f a kernel crossed), the "
-            "crossed kernels listed %.2f times each along the ray (in %.2f leaves); tree: %zu leaves, depth %d, "
-            "largest leaf %zu, %.2f entries a particle\n",
+            "crossed (max %.0f), %.1f leaves crossed, %.1f list entries in them (%.2f a kernel crossed), each "
+            "crossed kernel listed in %.2f of the crossed leaves; the shader's walk emulated: %.1f walks a ray, "
+            "%.1f entries read (%.2f a kernel crossed); tree: %zu leaves, depth %d, largest leaf %zu, %.2f entries "
+            "a particle\n",
             stride, leaf, rays, hit_rays, kernels / fmax(hit_rays, 1), kmax, leaves / fmax(hit_rays, 1),
             entries / fmax(hit_rays, 1), entries / fmax(kernels, 1), hits_in_lists / fmax(kernels, 1),
-            hits_in_lists / fmax(kernels, 1), st.leaves, st.depth, st.max_leaf_count,
+            walks / fmax(hit_rays, 1), reads / fmax(hit_rays, 1), reads / fmax(kernels, 1), st.leaves, st.depth, st.max_leaf_count,
             (double)st.point_entries / (double)d->ps.count);
-    printf("study_rays,%s,%zu,%d,%d,%.1f,%.0f,%.1f,%.1f,%.3f,%.3f,%zu,%d,%zu,%.3f\n", d->scene, d->ps.count,
-           d->neighbours, leaf, kernels / fmax(hit_rays, 1), kmax, leaves / fmax(hit_rays, 1),
-           entries / fmax(hit_rays, 1), entries / fmax(kernels, 1), hits_in_lists / fmax(kernels, 1), st.leaves,
+    printf("study_rays,%s,%zu,%d,%d,%.1f,%.0f,%.1f,%.1f,%.3f,%.3f,%.1f,%.1f,%.3f,%zu,%d,%zu,%.3f\n", d->scene,
+           d->ps.count, d->neighbours, leaf, kernels / fmax(hit_rays, 1), kmax, leaves / fmax(hit_rays, 1),
+           entries / fmax(hit_rays, 1), entries / fmax(kernels, 1), hits_in_lists / fmax(kernels, 1),
+           walks / fmax(hit_rays, 1), reads / fmax(hit_rays, 1), reads / fmax(kernels, 1), st.leaves,
            st.depth, st.max_leaf_count, (double)st.point_entries / (double)d->ps.count);
     free(stamp);
     free(ls.v);
@@ -614,7 +671,8 @@ static int sph_study(const bench_args *a, insitu__renderer **renp, const sph_dat
         }
     (void)px;
     printf("study_rays,scene,particles,neighbours,leaf_threshold,kernels_per_ray,max_kernels,leaves_per_ray,"
-           "entries_per_ray,entries_per_kernel_crossed,listings_per_kernel_crossed,leaves,depth,max_leaf,"
+           "entries_per_ray,entries_per_kernel_crossed,listings_per_kernel_crossed,walks_per_ray,reads_per_ray,"
+           "reads_per_kernel_crossed,leaves,depth,max_leaf,"
            "entries_per_particle\n");
     int stride = view->width >= 400 ? 8 : 4;
     int leaves[5] = {auto_leaf, 8, 16, 32, 64};
