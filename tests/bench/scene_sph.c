@@ -25,7 +25,7 @@
  * the issue's goals. A failed draw, timed or not, fails the run.
  *
  * Options: --particles N (default: 32768 and 1000000), --neighbours K (default: 32 and 64),
- * --preset NAME (balanced or high), --no-gadget, --gadget FILE, --sigma V, --width W --height H,
+ * --preset NAME (balanced or high), --ref-tolerance V (the reference's, default 1e-5), --no-gadget, --only-gadget, --gadget FILE, --sigma V, --width W --height H,
  * --ref PREFIX (reference images kept in PREFIX.<key words>, keyed as bench_ref_key does: scene,
  * reference version, tolerance, size, content hash; read back on a later run whose key
  * matches), --build-only (the balanced build and upload alone, no reference or draw: a line
@@ -302,7 +302,8 @@ static int sph_gadget(sph_data *d, const char *path, double sigma)
 static int sph_reference(const bench_args *a, const sph_data *d, const insitu__view *view, float *ref,
                          size_t px, double *ref_s)
 {
-    insitu__ref_scene rsc = {NULL, NULL, &d->ps, SPH_TOLERANCE};
+    const char *tol = bench_option(a, "--ref-tolerance");
+    insitu__ref_scene rsc = {NULL, NULL, &d->ps, tol ? atof(tol) : SPH_TOLERANCE};
     char name[64], key[1024], path[1024];
     snprintf(name, sizeof name, "%s-n%zu-k%d", d->scene, d->ps.count, d->neighbours);
     bench_ref_key(key, sizeof key, name, &rsc, view);
@@ -748,9 +749,10 @@ int bench_scene_sph(const bench_args *a)
     }
     const char *only_preset = bench_option(a, "--preset");
     double sigma = bench_option(a, "--sigma") ? atof(bench_option(a, "--sigma")) : 0;
-    bool gadget = true, study = false, build_only = false;
+    bool gadget = true, study = false, build_only = false, only_gadget = false;
     for (int i = 0; i < a->argc; ++i) {
         build_only = build_only || !strcmp(a->argv[i], "--build-only");
+        only_gadget = only_gadget || !strcmp(a->argv[i], "--only-gadget");
         gadget = gadget && strcmp(a->argv[i], "--no-gadget");
         study = study || !strcmp(a->argv[i], "--study");
     }
@@ -785,6 +787,13 @@ int bench_scene_sph(const bench_args *a)
     int npaper = 0;
     if (paper_yardstick(ren, quick, frames, paper_ms, &npaper))
         return 1;
+    {
+        double first[64];
+        int nf = npaper < 64 ? npaper : 64;
+        memcpy(first, paper_ms, sizeof(double) * (size_t)nf);
+        fprintf(stderr, "paper scene balanced frame, before the rows: median %.1f ms of %d frames\n",
+                median(first, (size_t)nf), nf);
+    }
     /* the sph rows have no grid: a renderer of their own */
     insitu__renderer_destroy(&ren);
     if (insitu__renderer_create(&ren, &m) != INSITU_OK) {
@@ -813,6 +822,8 @@ int bench_scene_sph(const bench_args *a)
     bool studied = !study;
     for (int ds = 0; ds < sets && !rc; ++ds) {
         sph_data d;
+        if (only_gadget && ds < sets - 1)
+            continue;
         if (ds == sets - 1) {
             if (!gadget)
                 continue;
