@@ -566,7 +566,9 @@ static void ray_census(const sph_data *d, const insitu__view *view, int leaf, in
             /* The shader's chunked walk (shaders/raycast_frag.glsl, walk()), emulated: from t,
              * read the leaves in ray order whole, keeping the hits whose closest approach lies in
              * the leaf and after t, until more than LOCAL_MAX (32) are kept; the next walk starts
-             * at the 33rd and reads that leaf again. Early termination is left out. */
+             * at the 33rd and reads that leaf again. The walks counted are those overflow cuts;
+             * the shader also ends a walk every CHUNK_LEAVES leaves, at a leaf's end, which reads
+             * nothing twice. Early termination is left out. */
             qsort(cr, nc, sizeof *cr, cmp_crossed);
             double t = 0;
             size_t first = 0;
@@ -608,7 +610,7 @@ static void ray_census(const sph_data *d, const insitu__view *view, int leaf, in
     fprintf(stderr,
             "study: rays (every %d pixels) at leaf %d: %.0f rays, %.0f meet a kernel; per such ray: %.1f kernels "
             "crossed (max %.0f), %.1f leaves crossed, %.1f list entries in them (%.2f a kernel crossed), each "
-            "crossed kernel listed in %.2f of the crossed leaves; the shader's walk emulated: %.1f walks a ray, "
+            "crossed kernel listed in %.2f of the crossed leaves; the shader's walk emulated: %.1f walks a ray (cut by overflow), "
             "%.1f entries read (%.2f a kernel crossed); tree: %zu leaves, depth %d, largest leaf %zu, %.2f entries "
             "a particle\n",
             stride, leaf, rays, hit_rays, kernels / fmax(hit_rays, 1), kmax, leaves / fmax(hit_rays, 1),
