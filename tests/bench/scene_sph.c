@@ -921,6 +921,8 @@ int bench_scene_sph(const bench_args *a)
         for (int i = 0; i < nrows; ++i) {
             const row *r = &rows[i];
             double ratio = r->t.med / pm, goal = r->n >= 1000000 ? 8.0 : r->n == 32768 ? 2.0 : 0.0;
+            if (quick || W != 830 || H != 520)
+                goal = 0; /* the goals are for 830x520 against the full paper frame */
             fprintf(stderr, "%-7s %7zu k%-2d %-8s %9.1f ms = %7.2fx the paper frame%s%s; RMSE %.3g%s; %.1f GPU bytes a "
                             "particle%s; build %.1f ms%s\n",
                     r->scene, r->n, r->k, presets[r->preset], r->t.med, ratio,
