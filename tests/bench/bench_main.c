@@ -11,6 +11,7 @@
  *   farfield     far-field splats at several distances against the plain raycast
  *   tradeoff     speed against accuracy: every knob swept, presets, Pareto front
  *   host         the time a step blocks the simulation, [output] write = foreground/background
+ *   sph          SPH-like overlapping kernels and the Gadget-4 snapshot against the paper frame
  * Exit status: 0 done, 1 failed (or --check failed), 2 bad arguments. */
 #include "bench.h"
 
@@ -21,6 +22,7 @@ static const struct {
     {"paper", bench_scene_paper},         {"incremental", bench_scene_incremental},
     {"soak", bench_scene_soak},           {"farfield", bench_scene_farfield},
     {"tradeoff", bench_scene_tradeoff},   {"host", bench_scene_host},
+    {"sph", bench_scene_sph},
 };
 
 static void usage(void)
