@@ -5,6 +5,7 @@
  * the memory budget counting the queue, the params keys. */
 #define _GNU_SOURCE
 #include "check.h"
+#include "files.h"
 #include "testing.h"
 #include "exr_read.h"
 #include "insitu.h"
@@ -30,48 +31,6 @@ static void fresh_dir(const char *name)
     snprintf(dir, sizeof dir, "%s/bgwrite_%s_%d", INSITU_TEST_TMP, name, (int)getpid());
     mkdir(INSITU_TEST_TMP, 0777);
     mkdir(dir, 0777);
-}
-
-static int count_files(const char *d, const char *needle)
-{
-    DIR *dp = opendir(d);
-    if (!dp)
-        return -1;
-    int n = 0;
-    struct dirent *e;
-    while ((e = readdir(dp)))
-        if (e->d_name[0] != '.' && (!needle || strstr(e->d_name, needle)))
-            n++;
-    closedir(dp);
-    return n;
-}
-
-static unsigned char *slurp(const char *path, size_t *len)
-{
-    *len = 0;
-    FILE *f = fopen(path, "rb");
-    if (!f)
-        return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    unsigned char *b = malloc(n > 0 ? (size_t)n : 1);
-    if (b && fread(b, 1, (size_t)n, f) != (size_t)n) {
-        free(b);
-        b = NULL;
-    }
-    fclose(f);
-    *len = (size_t)n;
-    return b;
-}
-
-static bool same_bytes(const unsigned char *a, size_t na, const char *path)
-{
-    size_t nb = 0;
-    unsigned char *b = slurp(path, &nb);
-    bool same = a && b && na == nb && memcmp(a, b, na) == 0;
-    free(b);
-    return same;
 }
 
 static void frame_path(char *out, size_t n, const char *d, int step)
