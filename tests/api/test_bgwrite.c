@@ -389,10 +389,10 @@ static void disk_full_child(void)
     char mnt[700];
     snprintf(mnt, sizeof mnt, "%s/tmpfs", dir);
     CHECK(mkdir(mnt, 0777) == 0);
-    if (unshare(CLONE_NEWNS) != 0 || mount("none", "/", NULL, MS_REC | MS_PRIVATE, NULL) != 0 ||
-        mount("insitu_test", mnt, "tmpfs", 0, "size=512k") != 0) {
+    int err = mount_small_tmpfs(mnt);
+    if (err != 0) {
         printf("disk_full: cannot mount a tmpfs here (%s): the output is filled with RLIMIT_FSIZE instead\n",
-               strerror(errno));
+               strerror(err));
         write_failure_child(mnt, fsize_fill, fsize_unfill, EFBIG);
         return;
     }

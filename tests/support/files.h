@@ -4,6 +4,9 @@
 #define INSITU_TESTS_FILES_H
 
 #include <dirent.h>
+#include <errno.h>
+#include <sched.h>
+#include <sys/mount.h>
 #include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -52,6 +55,17 @@ static inline bool same_bytes(const unsigned char *a, size_t na, const char *pat
     bool same = a && b && na == nb && memcmp(a, b, na) == 0;
     free(b);
     return same;
+}
+
+/* Mounts a 512 KiB tmpfs on mnt in a private mount namespace of the calling process (a test's
+ * child, so that nothing outlives it); 0, or the errno of the step that failed (no
+ * CAP_SYS_ADMIN, ...). */
+static inline int mount_small_tmpfs(const char *mnt)
+{
+    if (unshare(CLONE_NEWNS) != 0 || mount("none", "/", NULL, MS_REC | MS_PRIVATE, NULL) != 0 ||
+        mount("insitu_test", mnt, "tmpfs", 0, "size=512k") != 0)
+        return errno ? errno : -1;
+    return 0;
 }
 
 #endif /* INSITU_TESTS_FILES_H */
